@@ -1,0 +1,73 @@
+"""Numeric / symbolic dispatch: one formula, three back-ends (float, numpy, casadi).
+
+The model functions in this package are written once against a tiny set of
+elementary operations.  `ops(*args)` picks the implementation from the type of
+the arguments:
+
+* plain Python floats  -> `math` (the FMU hot path: no array overhead),
+* numpy arrays         -> `numpy`,
+* casadi SX/MX/DM      -> `casadi` (the MPC and identification build symbolic
+  expressions from the *same* functions).
+
+casadi is imported lazily so that the FMU, which ships this package in its
+`resources/`, runs on a Python that has numpy only.
+"""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+
+def _sign_float(x: float) -> float:
+    return (x > 0.0) - (x < 0.0)
+
+
+MATH = SimpleNamespace(
+    name="math",
+    exp=math.exp,
+    tanh=math.tanh,
+    sqrt=math.sqrt,
+    fabs=abs,
+    sign=_sign_float,
+)
+
+NUMPY = SimpleNamespace(
+    name="numpy",
+    exp=np.exp,
+    tanh=np.tanh,
+    sqrt=np.sqrt,
+    fabs=np.abs,
+    sign=np.sign,
+)
+
+_CASADI: SimpleNamespace | None = None
+
+
+def _casadi_ops() -> SimpleNamespace:
+    global _CASADI
+    if _CASADI is None:
+        import casadi as ca
+
+        _CASADI = SimpleNamespace(
+            name="casadi", exp=ca.exp, tanh=ca.tanh, sqrt=ca.sqrt, fabs=ca.fabs, sign=ca.sign
+        )
+    return _CASADI
+
+
+def is_symbolic(x: Any) -> bool:
+    """True for casadi SX/MX/DM objects (without importing casadi)."""
+    return type(x).__module__.startswith("casadi")
+
+
+def ops(*args: Any) -> SimpleNamespace:
+    """Return the elementary-operation namespace fit for these arguments."""
+    for a in args:
+        if is_symbolic(a):
+            return _casadi_ops()
+    for a in args:
+        if isinstance(a, np.ndarray):
+            return NUMPY
+    return MATH

@@ -1,0 +1,138 @@
+"""Mechanical model: tip law (3.19), strip dynamics, deflection along x (3.21)-(3.31).
+
+* Tip law.  (3.19) says dy/dt = -k_y di/dt: the tip moves as the current decays.
+  For a step from rest that is y(t) = k_y (i(0+) - i(t)).  For arbitrary V(t) we
+  keep the rate law but exclude the part of di/dt caused by dV/dt (the resistive,
+  instantaneous part of the current moves no ions), i.e. dy/dt = -k_y di/dt|_V.
+  With i = V_s/R_p + (V_s - v_C)/R_s this integrates to
+
+      y_qs = k_y (v_C / R_s + w),    dw/dt = -V_s d(1/R_s)/dt              (gen. 3.19)
+
+  where w (V/Ohm) accumulates the change of the series conductance under the
+  applied voltage.  From rest under a step, w = V (1/R_s(0) - 1/R_s(t)) and y_qs is
+  exactly k_y (i(0+) - i(t)).
+* Strip dynamics: the first Euler-Bernoulli bending mode of the clamped-free strip
+  driven by the quasi-static tip: eta'' + 2 zeta w1 eta' + w1^2 eta = w1^2 y_qs,
+  w1 = 1.8751^2 / L^2 sqrt(E I / (rho A)).  Its static limit is the thesis law.
+* Profile along x: a uniform load q (Fig. 17, (3.21)-(3.23)) with the exact
+  curvature (3.25)-(3.27); shear (3.24) is neglected as the thesis argues.  The load
+  is chosen so that the profile's tip equals the tip law.
+
+All functions work on floats, numpy arrays and casadi expressions.
+"""
+from __future__ import annotations
+
+from typing import Any, Tuple
+
+import numpy as np
+
+from .backend import ops
+from .electrical import abs_migration_rate
+
+BETA1_L = 1.8751040687119611  # first root of cos(b) cosh(b) = -1 (clamped-free beam)
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
+_GL_X = 0.5 * (_GL_X + 1.0)  # nodes on [0, 1]
+_GL_W = 0.5 * _GL_W
+
+
+def quasi_static_tip(v_C: Any, R_s: Any, w: Any, k_y: Any) -> Any:
+    """Quasi-static tip deflection y_qs = k_y (v_C / R_s + w) (generalised 3.19)."""
+    return k_y * (v_C / R_s + w)
+
+
+def conductance_work_rate(V_s: Any, m_r: Any, p: Any) -> Any:
+    """dw/dt = -V_s d(1/R_s)/dt = V_s (r_1 / r_0) d|m_r|/dt (generalised 3.19 with 3.8)."""
+    return V_s * (p.r_1 / p.r_0) * abs_migration_rate(m_r, V_s, p.beta_r, p.V_sign)
+
+
+def second_moment_per_area(h: Any) -> Any:
+    """I / A = h^2 / 12 for a rectangular section (width cancels)."""
+    return h * h / 12.0
+
+
+def bending_stiffness(E: Any, w: Any, h: Any) -> Any:
+    """E I with I = w h^3 / 12."""
+    return E * w * h**3 / 12.0
+
+
+def mode_frequency(E: Any, rho: Any, L: Any, h: Any) -> Any:
+    """First bending mode omega_1 (rad/s) of a clamped-free Euler-Bernoulli strip."""
+    return BETA1_L**2 / L**2 * ops(E, rho, L, h).sqrt(E * second_moment_per_area(h) / rho)
+
+
+def beam_rhs(eta: Any, eta_dot: Any, y_qs: Any, omega: Any, zeta: Any) -> Tuple[Any, Any]:
+    """First-mode dynamics of the tip: (d eta/dt, d eta_dot/dt)."""
+    return eta_dot, omega * omega * (y_qs - eta) - 2.0 * zeta * omega * eta_dot
+
+
+# ---- deflection along x: uniform load, (3.21)-(3.31) ----
+
+
+def linear_profile(x: Any, q: Any, L: Any, EI: Any) -> Any:
+    """Small-slope uniform-load cantilever: y = q x^2 (6L^2 - 4Lx + x^2) / (24 EI)."""
+    return q * x * x * (6.0 * L * L - 4.0 * L * x + x * x) / (24.0 * EI)
+
+
+def _sine_of_slope(xi: Any, K0: Any) -> Any:
+    # Integrating (3.26) once with M = q (L - x)^2 / 2 ((3.21) with M(L) = M'(L) = 0):
+    # y' / sqrt(1 + y'^2) = q (L^3 - (L - x)^3) / (6 EI) = K0 (1 - (1 - x/L)^3).
+    return K0 * (1.0 - (1.0 - xi) ** 3)
+
+
+def large_slope(xi: Any, K0: Any) -> Any:
+    """Slope y'(x) of the exact-curvature profile (3.25)-(3.27) at xi = x/L, load number K0 = qL^3/(6EI)."""
+    s = _sine_of_slope(xi, K0)
+    return s / ops(s).sqrt(1.0 - s * s)
+
+
+def large_profile_unit(xi: Any, K0: Any) -> Any:
+    """y(x)/L of the exact-curvature profile at xi = x/L (Gauss-Legendre quadrature of the slope)."""
+    acc = 0.0
+    for node, weight in zip(_GL_X, _GL_W):
+        acc = acc + weight * large_slope(node * xi, K0)
+    return acc * xi
+
+
+def load_number(q: Any, L: Any, EI: Any) -> Any:
+    """K0 = q L^3 / (6 EI): the sine of the tip slope under the uniform load q."""
+    return q * L**3 / (6.0 * EI)
+
+
+def large_profile(x: Any, q: Any, L: Any, EI: Any) -> Any:
+    """Deflection y(x) under uniform load q with the exact curvature (3.26); requires |K0| < 1."""
+    return L * large_profile_unit(x / L, load_number(q, L, EI))
+
+
+def load_number_for_tip(y_tip: Any, L: Any, iterations: int = 12) -> Any:
+    """K0 whose exact-curvature profile has tip deflection y_tip (Newton on K0 = u / sqrt(1 + u^2))."""
+    target = y_tip / L
+    u = 4.0 * target / 3.0  # small-slope guess: y_tip / L = 3 K0 / 4
+    for _ in range(iterations):
+        o = ops(u)
+        root = o.sqrt(1.0 + u * u)
+        K0 = u / root
+        g = 0.0
+        dg = 0.0
+        for node, weight in zip(_GL_X, _GL_W):
+            s = K0 * (1.0 - (1.0 - node) ** 3)
+            c = 1.0 - s * s
+            g = g + weight * s / o.sqrt(c)
+            dg = dg + weight * (1.0 - (1.0 - node) ** 3) / (c * o.sqrt(c))
+        u = u - (g - target) / (dg / root**3)
+    return u / ops(u).sqrt(1.0 + u * u)
+
+
+def profile_for_tip(x: Any, y_tip: Any, L: Any) -> Tuple[Any, Any]:
+    """(y(x), slope at tip) of the exact-curvature uniform-load profile whose tip is y_tip."""
+    K0 = load_number_for_tip(y_tip, L)
+    return L * large_profile_unit(x / L, K0), large_slope(1.0, K0)
+
+
+def normalised_per_length(y: Any, L: Any) -> Any:
+    """Deflection per unit length y / L (section 6.2)."""
+    return y / L
+
+
+def normalised_per_volume(y: Any, L: Any, w: Any, h: Any) -> Any:
+    """Deflection per unit volume y / (L w h) (section 6.2)."""
+    return y / (L * w * h)
