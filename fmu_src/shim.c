@@ -1,0 +1,322 @@
+/*
+ * Loader shim for a pythonfmu FMU: binaries/linux64/<id>.so.
+ *
+ * Why: pythonfmu's export library is not linked against libpython, so a host
+ * that is not itself a Python process (a Modelica tool, a C master, a
+ * compliance checker) fails with "undefined symbol: _Py_NoneStruct" unless the
+ * user preloads libpython.  This shim is what the host loads.  On the first
+ * fmi2Instantiate it
+ *   1. loads libpython with RTLD_GLOBAL, unless the process already has a
+ *      Python runtime (a Python host such as fmpy: loading a second one would
+ *      crash it), then
+ *   2. loads the pythonfmu library (<id>_pythonfmu.so beside this file) and
+ *      forwards every fmi2 function to it.
+ * It also maps pythonfmu's limitations onto FMI status codes:
+ *   - a non-finite real passed to fmi2SetReal is refused with fmi2Error before
+ *     it reaches Python (the state stays as it was);
+ *   - a failed step (the Python slave returns False: fmi2Discard) is fmi2Error;
+ *   - a failed initialisation (parameter out of range) is reported through the
+ *     Integer variable with value reference SHIM_ERROR_VR and becomes fmi2Error.
+ * A Python exception never escapes the slave (it would be fmi2Fatal).
+ *
+ * Compile-time definitions (build_fmu.py):
+ *   SHIM_IMPL        file name of the pythonfmu library, e.g. "IPMC_pythonfmu.so"
+ *   SHIM_LIBPYTHON   colon-separated libpython candidates (absolute paths, then sonames)
+ *   SHIM_ERROR_VR    value reference of the error flag (Integer), or -1 for none
+ *   SHIM_PYTHONHOME  sys.base_prefix of the building interpreter
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <wchar.h>
+
+typedef void* fmi2Component;
+typedef void* fmi2ComponentEnvironment;
+typedef void* fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef char fmi2Char;
+typedef const fmi2Char* fmi2String;
+typedef char fmi2Byte;
+typedef int fmi2Status; /* 0 OK, 1 Warning, 2 Discard, 3 Error, 4 Fatal, 5 Pending */
+typedef int fmi2Type;
+typedef int fmi2StatusKind;
+
+typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
+typedef struct {
+    fmi2CallbackLogger logger;
+    void* (*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void*);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+enum { OK = 0, WARNING = 1, DISCARD = 2, ERROR = 3, FATAL = 4 };
+
+typedef struct {
+    fmi2Component inner;
+    fmi2CallbackFunctions cb;
+    char* name;
+} Shim;
+
+#define FMI2_FUNCTIONS(X)                                                                                    \
+    X(const char*, fmi2GetTypesPlatform, (void))                                                             \
+    X(const char*, fmi2GetVersion, (void))                                                                   \
+    X(fmi2Status, fmi2SetDebugLogging, (fmi2Component, fmi2Boolean, size_t, const fmi2String[]))             \
+    X(fmi2Component, fmi2Instantiate,                                                                        \
+      (fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions*, fmi2Boolean, fmi2Boolean)) \
+    X(void, fmi2FreeInstance, (fmi2Component))                                                               \
+    X(fmi2Status, fmi2SetupExperiment, (fmi2Component, fmi2Boolean, fmi2Real, fmi2Real, fmi2Boolean, fmi2Real)) \
+    X(fmi2Status, fmi2EnterInitializationMode, (fmi2Component))                                              \
+    X(fmi2Status, fmi2ExitInitializationMode, (fmi2Component))                                               \
+    X(fmi2Status, fmi2Terminate, (fmi2Component))                                                            \
+    X(fmi2Status, fmi2Reset, (fmi2Component))                                                                \
+    X(fmi2Status, fmi2GetReal, (fmi2Component, const fmi2ValueReference[], size_t, fmi2Real[]))              \
+    X(fmi2Status, fmi2GetInteger, (fmi2Component, const fmi2ValueReference[], size_t, fmi2Integer[]))        \
+    X(fmi2Status, fmi2GetBoolean, (fmi2Component, const fmi2ValueReference[], size_t, fmi2Boolean[]))        \
+    X(fmi2Status, fmi2GetString, (fmi2Component, const fmi2ValueReference[], size_t, fmi2String[]))          \
+    X(fmi2Status, fmi2SetReal, (fmi2Component, const fmi2ValueReference[], size_t, const fmi2Real[]))        \
+    X(fmi2Status, fmi2SetInteger, (fmi2Component, const fmi2ValueReference[], size_t, const fmi2Integer[]))  \
+    X(fmi2Status, fmi2SetBoolean, (fmi2Component, const fmi2ValueReference[], size_t, const fmi2Boolean[]))  \
+    X(fmi2Status, fmi2SetString, (fmi2Component, const fmi2ValueReference[], size_t, const fmi2String[]))    \
+    X(fmi2Status, fmi2GetFMUstate, (fmi2Component, fmi2FMUstate*))                                           \
+    X(fmi2Status, fmi2SetFMUstate, (fmi2Component, fmi2FMUstate))                                            \
+    X(fmi2Status, fmi2FreeFMUstate, (fmi2Component, fmi2FMUstate*))                                          \
+    X(fmi2Status, fmi2SerializedFMUstateSize, (fmi2Component, fmi2FMUstate, size_t*))                        \
+    X(fmi2Status, fmi2SerializeFMUstate, (fmi2Component, fmi2FMUstate, fmi2Byte[], size_t))                  \
+    X(fmi2Status, fmi2DeSerializeFMUstate, (fmi2Component, const fmi2Byte[], size_t, fmi2FMUstate*))         \
+    X(fmi2Status, fmi2GetDirectionalDerivative,                                                              \
+      (fmi2Component, const fmi2ValueReference[], size_t, const fmi2ValueReference[], size_t, const fmi2Real[], fmi2Real[])) \
+    X(fmi2Status, fmi2SetRealInputDerivatives,                                                               \
+      (fmi2Component, const fmi2ValueReference[], size_t, const fmi2Integer[], const fmi2Real[]))            \
+    X(fmi2Status, fmi2GetRealOutputDerivatives,                                                              \
+      (fmi2Component, const fmi2ValueReference[], size_t, const fmi2Integer[], fmi2Real[]))                  \
+    X(fmi2Status, fmi2DoStep, (fmi2Component, fmi2Real, fmi2Real, fmi2Boolean))                              \
+    X(fmi2Status, fmi2CancelStep, (fmi2Component))                                                           \
+    X(fmi2Status, fmi2GetStatus, (fmi2Component, const fmi2StatusKind, fmi2Status*))                         \
+    X(fmi2Status, fmi2GetRealStatus, (fmi2Component, const fmi2StatusKind, fmi2Real*))                       \
+    X(fmi2Status, fmi2GetIntegerStatus, (fmi2Component, const fmi2StatusKind, fmi2Integer*))                 \
+    X(fmi2Status, fmi2GetBooleanStatus, (fmi2Component, const fmi2StatusKind, fmi2Boolean*))                 \
+    X(fmi2Status, fmi2GetStringStatus, (fmi2Component, const fmi2StatusKind, fmi2String*))
+
+#define DECLARE_POINTER(ret, name, args) static ret(*p_##name) args;
+FMI2_FUNCTIONS(DECLARE_POINTER)
+
+static void* impl_handle = NULL;
+static char load_error[2048] = "";
+
+static void set_home(void* py)
+{
+    static wchar_t* home = NULL;
+    int (*is_init)(void) = (int (*)(void))dlsym(py, "Py_IsInitialized");
+    void (*set_home_fn)(const wchar_t*) = (void (*)(const wchar_t*))dlsym(py, "Py_SetPythonHome");
+    wchar_t* (*decode)(const char*, size_t*) = (wchar_t * (*)(const char*, size_t*)) dlsym(py, "Py_DecodeLocale");
+    if (is_init == NULL || is_init()) return;
+    if (set_home_fn != NULL && decode != NULL) {
+        if (home == NULL) home = decode(SHIM_PYTHONHOME, NULL);
+        if (home != NULL) set_home_fn(home);
+    } else {
+        setenv("PYTHONHOME", SHIM_PYTHONHOME, 0);
+    }
+}
+
+static int load_python(void)
+{
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) return 1; /* Python host: use its runtime */
+    char candidates[] = SHIM_LIBPYTHON;
+    for (char* tok = strtok(candidates, ":"); tok != NULL; tok = strtok(NULL, ":")) {
+        void* py = dlopen(tok, RTLD_NOW | RTLD_GLOBAL);
+        if (py == NULL) continue;
+        /* The interpreter derives its home from "python3" on PATH, which may be another
+         * installation; the build's own libpython gets the build's home (its stdlib). */
+        if (strncmp(tok, SHIM_PYTHONHOME "/", strlen(SHIM_PYTHONHOME) + 1) == 0) set_home(py);
+        return 1;
+    }
+    snprintf(load_error, sizeof load_error, "cannot load a Python runtime; tried %s (%s)", SHIM_LIBPYTHON, dlerror());
+    return 0;
+}
+
+static int load_impl(void)
+{
+    if (impl_handle != NULL) return 1;
+    if (!load_python()) return 0;
+    Dl_info info;
+    if (dladdr((void*)&load_impl, &info) == 0 || info.dli_fname == NULL) {
+        snprintf(load_error, sizeof load_error, "cannot locate the FMU binary directory");
+        return 0;
+    }
+    char path[4096];
+    snprintf(path, sizeof path, "%s", info.dli_fname);
+    char* slash = strrchr(path, '/');
+    size_t dir_len = slash ? (size_t)(slash - path + 1) : 0;
+    snprintf(path + dir_len, sizeof path - dir_len, "%s", SHIM_IMPL);
+    void* h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (h == NULL) {
+        snprintf(load_error, sizeof load_error, "cannot load %s: %s", path, dlerror());
+        return 0;
+    }
+#define RESOLVE(ret, name, args)                                                             \
+    *(void**)(&p_##name) = dlsym(h, #name);                                                  \
+    if (p_##name == NULL) {                                                                  \
+        snprintf(load_error, sizeof load_error, "%s does not export %s", path, #name);       \
+        return 0;                                                                            \
+    }
+    FMI2_FUNCTIONS(RESOLVE)
+    impl_handle = h;
+    return 1;
+}
+
+static void shim_log(Shim* s, fmi2Status status, const char* fmt, ...)
+{
+    char msg[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    if (s->cb.logger) s->cb.logger(s->cb.componentEnvironment, s->name, status, "logStatusError", "%s", msg);
+}
+
+#define INNER(c) (((Shim*)(c))->inner)
+
+const char* fmi2GetTypesPlatform(void) { return "default"; }
+const char* fmi2GetVersion(void) { return "2.0"; }
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
+                              const fmi2CallbackFunctions* cb, fmi2Boolean visible, fmi2Boolean logging)
+{
+    if (cb == NULL) return NULL;
+    if (!load_impl()) {
+        if (cb->logger) cb->logger(cb->componentEnvironment, name, FATAL, "logStatusFatal", "%s", load_error);
+        return NULL;
+    }
+    Shim* s = (Shim*)calloc(1, sizeof(Shim));
+    if (s == NULL) return NULL;
+    s->cb = *cb;
+    s->name = strdup(name ? name : "");
+    s->inner = p_fmi2Instantiate(name, type, guid, resources, cb, visible, logging);
+    if (s->inner == NULL) {
+        free(s->name);
+        free(s);
+        return NULL;
+    }
+    return s;
+}
+
+void fmi2FreeInstance(fmi2Component c)
+{
+    if (c == NULL) return;
+    Shim* s = (Shim*)c;
+    p_fmi2FreeInstance(s->inner);
+    free(s->name);
+    free(s);
+}
+
+static fmi2Status error_flag(Shim* s, fmi2Status st)
+{
+#if SHIM_ERROR_VR >= 0
+    if (st <= WARNING) {
+        fmi2ValueReference vr = SHIM_ERROR_VR;
+        fmi2Integer flag = 0;
+        if (p_fmi2GetInteger(s->inner, &vr, 1, &flag) <= WARNING && flag != 0) return ERROR;
+    }
+#endif
+    return st;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    return error_flag((Shim*)c, p_fmi2ExitInitializationMode(INNER(c)));
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
+{
+    if (!(isfinite(t) && isfinite(h) && h > 0.0)) {
+        shim_log((Shim*)c, ERROR, "fmi2DoStep: communication point %g s and step size %g s must be finite, step > 0", t, h);
+        return ERROR;
+    }
+    fmi2Status st = p_fmi2DoStep(INNER(c), t, h, no_prior);
+    return st == DISCARD ? ERROR : st;
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
+{
+    for (size_t k = 0; k < n; ++k) {
+        if (!isfinite(v[k])) {
+            shim_log((Shim*)c, ERROR, "fmi2SetReal: value %g for value reference %u is not finite; nothing was set",
+                     v[k], vr[k]);
+            return ERROR;
+        }
+    }
+    return p_fmi2SetReal(INNER(c), vr, n, v);
+}
+
+#define FORWARD0(name) \
+    fmi2Status name(fmi2Component c) { return p_##name(INNER(c)); }
+FORWARD0(fmi2EnterInitializationMode)
+FORWARD0(fmi2Terminate)
+FORWARD0(fmi2Reset)
+FORWARD0(fmi2CancelStep)
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
+{
+    return p_fmi2SetDebugLogging(INNER(c), on, n, cat);
+}
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1)
+{
+    return p_fmi2SetupExperiment(INNER(c), td, tol, t0, sd, t1);
+}
+
+#define FORWARD_ARRAY(name, T) \
+    fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[]) { return p_##name(INNER(c), vr, n, v); }
+FORWARD_ARRAY(fmi2GetReal, fmi2Real)
+FORWARD_ARRAY(fmi2GetInteger, fmi2Integer)
+FORWARD_ARRAY(fmi2GetBoolean, fmi2Boolean)
+FORWARD_ARRAY(fmi2GetString, fmi2String)
+FORWARD_ARRAY(fmi2SetInteger, const fmi2Integer)
+FORWARD_ARRAY(fmi2SetBoolean, const fmi2Boolean)
+FORWARD_ARRAY(fmi2SetString, const fmi2String)
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) { return p_fmi2GetFMUstate(INNER(c), s); }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { return p_fmi2SetFMUstate(INNER(c), s); }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* s) { return p_fmi2FreeFMUstate(INNER(c), s); }
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t* n)
+{
+    return p_fmi2SerializedFMUstateSize(INNER(c), s, n);
+}
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
+{
+    return p_fmi2SerializeFMUstate(INNER(c), s, b, n);
+}
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate* s)
+{
+    return p_fmi2DeSerializeFMUstate(INNER(c), b, n, s);
+}
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[])
+{
+    return p_fmi2GetDirectionalDerivative(INNER(c), u, nu, z, nz, dv, dz);
+}
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer o[], const fmi2Real v[])
+{
+    return p_fmi2SetRealInputDerivatives(INNER(c), vr, n, o, v);
+}
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer o[], fmi2Real v[])
+{
+    return p_fmi2GetRealOutputDerivatives(INNER(c), vr, n, o, v);
+}
+
+#define FORWARD_STATUS(name, T) \
+    fmi2Status name(fmi2Component c, const fmi2StatusKind k, T* v) { return p_##name(INNER(c), k, v); }
+FORWARD_STATUS(fmi2GetStatus, fmi2Status)
+FORWARD_STATUS(fmi2GetRealStatus, fmi2Real)
+FORWARD_STATUS(fmi2GetIntegerStatus, fmi2Integer)
+FORWARD_STATUS(fmi2GetBooleanStatus, fmi2Boolean)
+FORWARD_STATUS(fmi2GetStringStatus, fmi2String)

@@ -1,0 +1,93 @@
+/* A minimal FMI 2.0 co-simulation host that is not Python: dlopens
+ * <fmu_dir>/binaries/linux64/<id>.so, instantiates, steps and prints outputs.
+ * usage: host FMU_DIR ID GUID VR_IN VALUE DT STEPS VR_OUT [VR_OUT...]
+ * prints one line per 1/10 of the run: t out1 out2 ..., then "ns_per_step N". */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+typedef void* fmi2Component;
+typedef int fmi2Status;
+typedef void (*logger_t)(void*, const char*, int, const char*, const char*, ...);
+typedef struct {
+    logger_t logger;
+    void* (*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void*);
+    void (*stepFinished)(void*, int);
+    void* env;
+} callbacks_t;
+
+static void logger(void* env, const char* name, int status, const char* cat, const char* msg, ...)
+{
+    va_list ap;
+    va_start(ap, msg);
+    fprintf(stderr, "[%s:%d:%s] ", name, status, cat);
+    vfprintf(stderr, msg, ap);
+    fputc('\n', stderr);
+    va_end(ap);
+}
+
+#define LOAD(name) \
+    name##_t name = (name##_t)dlsym(h, #name); \
+    if (!name) { fprintf(stderr, "missing %s\n", #name); return 2; }
+
+typedef fmi2Component (*fmi2Instantiate_t)(const char*, int, const char*, const char*, const callbacks_t*, int, int);
+typedef fmi2Status (*fmi2SetupExperiment_t)(fmi2Component, int, double, double, int, double);
+typedef fmi2Status (*fmi2EnterInitializationMode_t)(fmi2Component);
+typedef fmi2Status (*fmi2ExitInitializationMode_t)(fmi2Component);
+typedef fmi2Status (*fmi2SetReal_t)(fmi2Component, const unsigned*, size_t, const double*);
+typedef fmi2Status (*fmi2GetReal_t)(fmi2Component, const unsigned*, size_t, double*);
+typedef fmi2Status (*fmi2DoStep_t)(fmi2Component, double, double, int);
+typedef fmi2Status (*fmi2Terminate_t)(fmi2Component);
+typedef void (*fmi2FreeInstance_t)(fmi2Component);
+
+int main(int argc, char** argv)
+{
+    if (argc < 9) { fprintf(stderr, "usage: host FMU_DIR ID GUID VR_IN VALUE DT STEPS VR_OUT...\n"); return 2; }
+    char lib[4096], uri[4200];
+    snprintf(lib, sizeof lib, "%s/binaries/linux64/%s.so", argv[1], argv[2]);
+    snprintf(uri, sizeof uri, "file://%s/resources", argv[1]);
+    void* h = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
+    if (!h) { fprintf(stderr, "dlopen failed: %s\n", dlerror()); return 3; }
+    LOAD(fmi2Instantiate) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
+    LOAD(fmi2ExitInitializationMode) LOAD(fmi2SetReal) LOAD(fmi2GetReal) LOAD(fmi2DoStep)
+    LOAD(fmi2Terminate) LOAD(fmi2FreeInstance)
+    callbacks_t cb = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = fmi2Instantiate("chost", 1, argv[3], uri, &cb, 0, 0);
+    if (!c) { fprintf(stderr, "instantiate failed\n"); return 4; }
+    unsigned vr_in = (unsigned)atoi(argv[4]);
+    double value = atof(argv[5]), dt = atof(argv[6]);
+    long steps = atol(argv[7]);
+    int nout = argc - 8;
+    unsigned* vr_out = malloc(sizeof(unsigned) * nout);
+    double* out = malloc(sizeof(double) * nout);
+    for (int k = 0; k < nout; ++k) vr_out[k] = (unsigned)atoi(argv[8 + k]);
+    if (fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) > 1 || fmi2EnterInitializationMode(c) > 1 ||
+        fmi2SetReal(c, &vr_in, 1, &value) > 1 || fmi2ExitInitializationMode(c) > 1) {
+        fprintf(stderr, "initialisation failed\n");
+        return 5;
+    }
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    long every = steps / 10 > 0 ? steps / 10 : 1;
+    for (long n = 0; n < steps; ++n) {
+        fmi2Status st = fmi2DoStep(c, n * dt, dt, 1);
+        if (st > 1) { fprintf(stderr, "fmi2DoStep returned %d at step %ld\n", st, n); return 6; }
+        if ((n + 1) % every == 0) {
+            fmi2GetReal(c, vr_out, nout, out);
+            printf("%.17g", (n + 1) * dt);
+            for (int k = 0; k < nout; ++k) printf(" %.17g", out[k]);
+            printf("\n");
+        }
+    }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    double ns = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / (double)steps;
+    printf("ns_per_step %.1f\n", ns);
+    fmi2Terminate(c);
+    fmi2FreeInstance(c);
+    return 0;
+}
