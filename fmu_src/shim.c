@@ -172,6 +172,26 @@ static int load_impl(void)
     return 1;
 }
 
+/* Hosts differ in whether they format the message (FMI says it is a format string):
+ * pass a literal with every '%' doubled, so both kinds show the same text. */
+static void escape_percent(const char* in, char* out, size_t size)
+{
+    size_t j = 0;
+    for (size_t i = 0; in[i] != '\0' && j + 2 < size; ++i) {
+        if (in[i] == '%') out[j++] = '%';
+        out[j++] = in[i];
+    }
+    out[j] = '\0';
+}
+
+static void host_log(const fmi2CallbackFunctions* cb, fmi2String name, fmi2Status status, const char* msg)
+{
+    char escaped[2100];
+    if (cb == NULL || cb->logger == NULL) return;
+    escape_percent(msg, escaped, sizeof escaped);
+    cb->logger(cb->componentEnvironment, name, status, status >= ERROR ? "logStatusError" : "logAll", escaped);
+}
+
 static void shim_log(Shim* s, fmi2Status status, const char* fmt, ...)
 {
     char msg[1024];
@@ -179,7 +199,7 @@ static void shim_log(Shim* s, fmi2Status status, const char* fmt, ...)
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
-    if (s->cb.logger) s->cb.logger(s->cb.componentEnvironment, s->name, status, "logStatusError", "%s", msg);
+    host_log(&s->cb, s->name, status, msg);
 }
 
 #define INNER(c) (((Shim*)(c))->inner)
@@ -187,12 +207,34 @@ static void shim_log(Shim* s, fmi2Status status, const char* fmt, ...)
 const char* fmi2GetTypesPlatform(void) { return "default"; }
 const char* fmi2GetVersion(void) { return "2.0"; }
 
+/* pythonfmu drops every message unless its category is switched on; errors must
+ * reach the host whatever it asked for, so their categories stay on. */
+static fmi2Status set_logging(fmi2Component inner, fmi2Boolean on, size_t n, const fmi2String cat[], int warnings)
+{
+    static const fmi2String always[] = {"logStatusError", "logStatusFatal", "logStatusWarning"};
+    size_t n_always = warnings ? 3 : 2;
+    if (on && n == 0) return p_fmi2SetDebugLogging(inner, 1, 0, cat); /* everything */
+    fmi2String* all = (fmi2String*)calloc(n + 3, sizeof(fmi2String));
+    if (all == NULL) return ERROR;
+    size_t m = 0;
+    for (size_t k = 0; on && k < n; ++k) all[m++] = cat[k];
+    for (size_t k = 0; k < n_always; ++k) all[m++] = always[k];
+    fmi2Status st = p_fmi2SetDebugLogging(inner, 1, m, all);
+    free(all);
+    return st;
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
+{
+    return set_logging(INNER(c), on, n, cat, on);
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions* cb, fmi2Boolean visible, fmi2Boolean logging)
 {
     if (cb == NULL) return NULL;
     if (!load_impl()) {
-        if (cb->logger) cb->logger(cb->componentEnvironment, name, FATAL, "logStatusFatal", "%s", load_error);
+        host_log(cb, name, FATAL, load_error);
         return NULL;
     }
     Shim* s = (Shim*)calloc(1, sizeof(Shim));
@@ -205,6 +247,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         free(s);
         return NULL;
     }
+    if (!logging) set_logging(s->inner, 0, 0, NULL, 1); /* errors and warnings until the host says otherwise */
     return s;
 }
 
@@ -263,10 +306,7 @@ FORWARD0(fmi2Terminate)
 FORWARD0(fmi2Reset)
 FORWARD0(fmi2CancelStep)
 
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
-{
-    return p_fmi2SetDebugLogging(INNER(c), on, n, cat);
-}
+
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1)
 {
     return p_fmi2SetupExperiment(INNER(c), td, tol, t0, sd, t1);
