@@ -1,0 +1,27 @@
+"""Shared fixtures: the FMUs are built once per test session into a temporary directory."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    """Directory holding freshly built FMUs of this checkout."""
+    import build_fmu
+
+    out = tmp_path_factory.mktemp("dist")
+    build_fmu.build_all(out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def ipmc_fmu(fmu_dir) -> Path:
+    """Path of a freshly built IPMC.fmu."""
+    return fmu_dir / "IPMC.fmu"

@@ -1,0 +1,280 @@
+"""IPMC.fmu in real hosts: fmpy, a C program, libcosim; FMI features, validity and bad input."""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import textwrap
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.fmi_slave import FMUError, Slave
+from models import IPMCParams, specimen
+from models.stepper import PlantStepper
+
+ROOT = Path(__file__).resolve().parent.parent
+V_STEP = 0.1714
+
+
+def run(slave: Slave, V: float, dt: float, n: int, names=("i", "y_tip")) -> np.ndarray:
+    slave.set({"V": V})
+    out = np.empty((n, len(names)))
+    vrs = slave.vr(names)
+    for k in range(n):
+        slave.step(dt)
+        out[k] = slave.get_real_vr(vrs)
+    return out
+
+
+def library(p: IPMCParams, V: float, dt: float, n: int) -> np.ndarray:
+    st = PlantStepper(p)
+    out = np.empty((n, 2))
+    for k in range(n):
+        a = st.advance(V, dt)
+        out[k] = (a.i, a.y_tip)
+    return out
+
+
+def test_validates_clean_with_units_and_initial_unknowns(ipmc_fmu):
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(ipmc_fmu)) == []
+    with zipfile.ZipFile(ipmc_fmu) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+        names = set(z.namelist())
+    cs = root.find("CoSimulation")
+    assert cs.get("modelIdentifier") == "IPMC"
+    assert cs.get("needsExecutionTool") == "false"
+    for flag in ("canGetAndSetFMUstate", "canSerializeFMUstate", "canHandleVariableCommunicationStepSize"):
+        assert cs.get(flag) == "true"
+    units = {sv.get("name"): sv.find("Real").get("unit") for sv in root.iter("ScalarVariable") if sv.find("Real") is not None}
+    assert (units["V"], units["i"], units["y_tip"], units["v_shunt"], units["R_p"], units["C_0"]) == ("V", "A", "m", "V", "Ohm", "F")
+    assert all(sv.get("description") for sv in root.iter("ScalarVariable"))
+    assert len(root.find("ModelStructure/InitialUnknowns")) >= 10
+    de = root.find("DefaultExperiment")
+    assert (float(de.get("startTime")), float(de.get("stopTime"))) == (0.0, 40.0)
+    assert {"documentation/index.html", "resources/models/plant.py", "binaries/linux64/IPMC.so"} <= names
+    with zipfile.ZipFile(ipmc_fmu) as z:
+        doc = z.read("documentation/index.html").decode()
+    assert "R_p" in doc and "(3.19)" in doc and "V_max" in doc
+
+
+def test_step_reproduces_the_model_library(ipmc_fmu):
+    s = Slave(ipmc_fmu, "step")
+    s.initialize()
+    fmu = run(s, V_STEP, 1e-3, 40000)
+    s.close()
+    ref = library(IPMCParams(), V_STEP, 1e-3, 40000)
+    assert np.max(np.abs(fmu[:, 0] - ref[:, 0]) / ref[:, 0]) < 1e-3
+    assert np.max(np.abs(fmu[:, 1] - ref[:, 1])) < 1e-3 * 4.5e-3
+    assert fmu[-1, 1] == pytest.approx(4.5e-3, rel=1e-3)
+
+
+def test_communication_step_from_1e5_to_1_s(ipmc_fmu):
+    ref = library(IPMCParams(), V_STEP, 1e-3, 4000)  # 4 s at 1 ms
+    for dt, n in ((1.0, 4), (0.1, 40), (1e-2, 400), (1e-3, 4000)):
+        s = Slave(ipmc_fmu, f"dt{dt}")
+        s.initialize()
+        out = run(s, V_STEP, dt, n)
+        s.close()
+        idx = np.round((np.arange(1, n + 1) * dt) / 1e-3).astype(int) - 1
+        assert np.max(np.abs(out[:, 1] - ref[idx, 1]) / np.abs(ref[idx, 1]).max()) < 1e-3, dt
+        assert np.max(np.abs(out[:, 0] - ref[idx, 0]) / ref[idx, 0]) < 1e-3, dt
+    s = Slave(ipmc_fmu, "dt1e-5")
+    s.initialize()
+    out = run(s, V_STEP, 1e-5, 5000)  # 50 ms
+    s.close()
+    assert out[-1, 1] == pytest.approx(ref[49, 1], rel=1e-3)
+    assert out[-1, 0] == pytest.approx(ref[49, 0], rel=1e-3)
+
+
+def test_state_restore_is_bit_exact_and_serialises(ipmc_fmu):
+    s = Slave(ipmc_fmu, "state")
+    s.initialize(start_values={"V": V_STEP})
+    run(s, V_STEP, 1e-3, 500)
+    state = s.get_state()
+    a = run(s, -0.3, 1e-3, 300, names=("i", "y_tip", "v_C", "R_s", "C", "y_profile[5]"))
+    s.set_state(state)
+    b = run(s, -0.3, 1e-3, 300, names=("i", "y_tip", "v_C", "R_s", "C", "y_profile[5]"))
+    assert np.array_equal(a, b)
+    blob = s.serialize(state)
+    s.free_state(state)
+    run(s, 1.0, 1e-3, 100)
+    s.set_state(s.deserialize(blob, 0.5))
+    c = run(s, -0.3, 1e-3, 300, names=("i", "y_tip", "v_C", "R_s", "C", "y_profile[5]"))
+    assert np.array_equal(a, c)
+    s.close()
+
+
+def test_reset_returns_to_a_fresh_instance(ipmc_fmu):
+    s = Slave(ipmc_fmu, "reset")
+    s.initialize()
+    first = run(s, 0.2, 1e-3, 200)
+    s.reset()
+    s.initialize()
+    second = run(s, 0.2, 1e-3, 200)
+    s.close()
+    assert np.array_equal(first, second)
+
+
+PARAM_SETS = [
+    {"specimen": 1}, {"specimen": 2}, {"specimen": 3}, {"r_0": 120.0}, {"C_0": 0.02, "beam": False},
+    {"R_series": 10.0}, {"zeta": 0.5, "E": 5e8}, {"k_y": 1.0, "R_p": 500.0},
+]
+
+
+def test_eight_instances_are_independent(ipmc_fmu):
+    alone = []
+    for k, pset in enumerate(PARAM_SETS):
+        s = Slave(ipmc_fmu, f"alone{k}")
+        s.initialize(start_values=pset)
+        alone.append(run(s, 0.1 + 0.02 * k, 1e-3, 300))
+        s.close()
+    together = [Slave(ipmc_fmu, f"together{k}") for k in range(8)]
+    for s, pset in zip(together, PARAM_SETS):
+        s.initialize(start_values=pset)
+    outs = [np.empty((300, 2)) for _ in together]
+    for n in range(300):  # interleaved stepping
+        for k, s in enumerate(together):
+            s.set({"V": 0.1 + 0.02 * k})
+            s.step(1e-3)
+            outs[k][n] = s.get(["i", "y_tip"])
+    for s in together:
+        s.close()
+    for a, b in zip(alone, outs):
+        assert np.array_equal(a, b)
+    assert len({round(o[-1, 1], 12) for o in outs}) == 8  # the parameter sets really differ
+
+
+def test_specimen_selection_matches_library(ipmc_fmu):
+    s = Slave(ipmc_fmu, "specC")
+    s.initialize(start_values={"specimen": 3})
+    assert s.get(["L"])[0] == pytest.approx(0.01)
+    out = run(s, V_STEP, 1e-3, 1000)
+    s.close()
+    ref = library(specimen("C"), V_STEP, 1e-3, 1000)
+    assert np.max(np.abs(out - ref) / np.abs(ref).max(axis=0)) < 1e-12
+
+
+def test_non_finite_input_is_an_error_and_keeps_the_state(ipmc_fmu):
+    twin, s = Slave(ipmc_fmu, "twin"), Slave(ipmc_fmu, "nan")
+    for x in (twin, s):
+        x.initialize()
+        run(x, 0.15, 1e-3, 100)
+    for bad in (float("nan"), float("inf"), -float("inf")):
+        with pytest.raises(FMUError) as err:
+            s.set({"V": bad})
+        assert err.value.status == 3 and "not finite" in str(err.value)
+    assert np.array_equal(run(s, 0.15, 1e-3, 100), run(twin, 0.15, 1e-3, 100))
+    twin.close()
+    s.close()
+
+
+def test_overvoltage_applies_v_max_and_warns(ipmc_fmu):
+    s = Slave(ipmc_fmu, "over")
+    s.initialize(start_values={"V_max": 1.0})
+    s.set({"V": -3.0})
+    s.step(1e-3)
+    assert s.get(["V_applied"]) == [-1.0]
+    assert s.get_bool(["overvoltage"]) == [True]
+    assert any("exceeds V_max" in m for m in s.messages(1))
+    s.set({"V": 0.5})
+    s.step(1e-3)
+    assert s.get(["V_applied"]) == [0.5] and s.get_bool(["overvoltage"]) == [False]
+    s.close()
+
+
+@pytest.mark.parametrize("name,value,text", [("R_p", -1.0, "R_p = -1.0 Ohm is outside the allowed range (0, inf)"),
+                                             ("r_1", -0.2, "r_1 = -0.2 1 is outside the allowed range [0, inf)"),
+                                             ("L", 0.0, "L = 0.0 m is outside the allowed range (0, 1]"),
+                                             ("specimen", 7, "specimen = 7 is outside the allowed range [1, 3]")])
+def test_invalid_parameter_fails_initialisation_with_its_range(ipmc_fmu, name, value, text):
+    s = Slave(ipmc_fmu, "bad")
+    with pytest.raises(FMUError) as err:
+        s.initialize(start_values={name: value})
+    assert err.value.status == 3 and text in str(err.value)
+    with pytest.raises(FMUError):
+        s.step(1e-3)  # not initialised: an error, not a crash
+    s.reset()
+    s.initialize()  # the instance is still usable
+    s.step(1e-3)
+    s.close()
+
+
+def test_fmpy_command_line_simulate(ipmc_fmu, tmp_path):
+    out = tmp_path / "out.csv"
+    fmpy_cli = Path(sys.executable).parent / "fmpy"  # the console script installed with fmpy
+    r = subprocess.run([str(fmpy_cli), "simulate", str(ipmc_fmu), "--start-values", "V", str(V_STEP),
+                        "--output-file", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    data = np.genfromtxt(out, delimiter=",", names=True)
+    assert data["time"][-1] == pytest.approx(40.0)
+    assert data["y_tip"][-1] == pytest.approx(4.5e-3, rel=1e-3)
+
+
+def _unpack(fmu: Path, dest: Path) -> tuple:
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(dest)
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    vrs = {sv.get("name"): sv.get("valueReference") for sv in root.iter("ScalarVariable")}
+    return root.get("guid"), vrs
+
+
+def test_c_host_loads_without_ld_preload(ipmc_fmu, tmp_path):
+    exe = tmp_path / "host"
+    subprocess.run(["cc", "-O2", "-o", str(exe), str(ROOT / "tests" / "c_host" / "host.c"), "-ldl"], check=True)
+    guid, vrs = _unpack(ipmc_fmu, tmp_path / "fmu")
+    env = {"PATH": "/usr/bin:/bin"}  # no LD_PRELOAD, no PYTHONPATH, no PYTHONHOME, no venv
+    r = subprocess.run([str(exe), str(tmp_path / "fmu"), "IPMC", guid, vrs["V"], str(V_STEP), "0.001", "4000",
+                        vrs["i"], vrs["y_tip"]], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = np.array([[float(v) for v in line.split()] for line in r.stdout.splitlines() if not line.startswith("ns_")])
+    ref = library(IPMCParams(), V_STEP, 1e-3, 4000)
+    assert np.allclose(rows[:, 1:], ref[399::400], rtol=1e-12, atol=0)
+
+
+def test_libcosim_runs_it_with_the_same_numbers(ipmc_fmu):
+    script = textwrap.dedent(f"""
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimSlave import CosimLocalSlave
+        from libcosimpy.CosimObserver import CosimObserver
+        ex = CosimExecution.from_step_size(step_size=1000000)
+        idx = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path={str(ipmc_fmu)!r}, instance_name="ipmc"))
+        obs = CosimObserver.create_last_value()
+        ex.add_observer(observer=obs)
+        ex.real_initial_value(slave_index=idx, variable_reference=0, value={V_STEP})
+        assert ex.simulate_until(target_time=2000000000)
+        print("RESULT", *obs.last_real_values(slave_index=idx, variable_references=[1, 2]))
+    """)
+    pytest.importorskip("libcosimpy")
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))
+    i, y = (float(v) for v in line.split()[1:])
+    ref = library(IPMCParams(), V_STEP, 1e-3, 2000)[-1]
+    assert (i, y) == pytest.approx(tuple(ref), rel=1e-12)
+
+
+def test_runs_in_a_fresh_venv_with_only_fmpy_and_numpy(ipmc_fmu, tmp_path):
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    py = venv / "bin" / "python"
+    r = subprocess.run([str(py), "-m", "pip", "install", "-q", "fmpy", "numpy"], capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    listed = subprocess.run([str(py), "-m", "pip", "list", "--format=freeze"], capture_output=True, text=True).stdout
+    assert "casadi" not in listed and "pythonfmu" not in listed and "scipy" not in listed
+    script = (f"from fmpy import simulate_fmu\n"
+              f"r = simulate_fmu({str(ipmc_fmu)!r}, stop_time=4.0, output_interval=1e-3, start_values={{'V': {V_STEP}}})\n"
+              f"print(r['i'][-1], r['y_tip'][-1])\n")
+    r = subprocess.run([str(py), "-c", script], capture_output=True, text=True, timeout=600, cwd=tmp_path,
+                       env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")})
+    assert r.returncode == 0, r.stderr[-2000:]
+    i, y = (float(v) for v in r.stdout.split()[-2:])
+    ref = library(IPMCParams(), V_STEP, 1e-3, 4000)[-1]
+    assert (i, y) == pytest.approx(tuple(ref), rel=1e-9)
