@@ -201,8 +201,8 @@ class IPMC(Fmi2Slave):
         self._V_applied = 0.0
         self._refresh()
 
-    def _refresh(self) -> None:
-        a = self._stepper.outputs(self._V_applied)
+    def _refresh(self, a=None) -> None:
+        a = self._stepper.outputs(self._V_applied) if a is None else a
         self._outputs = a
         self._extra = {"V_applied": self._V_applied, "v_shunt": a.i * self._stepper.p.R_series}
         self._profile_cache = None
@@ -242,13 +242,13 @@ class IPMC(Fmi2Slave):
             return False
         try:
             V = self._limit(self.V)
-            self._stepper.advance(V, step_size)
+            a = self._stepper.advance(V, step_size)
         except (ValueError, OverflowError, ZeroDivisionError) as err:
             self._fail(f"step at t = {current_time!r} s with h = {step_size!r} s failed: {err}")
             return False
         self._V_applied = V
         self._time = current_time + step_size
-        self._refresh()
+        self._refresh(a)
         return True
 
     def _slope(self) -> float:

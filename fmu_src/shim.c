@@ -109,7 +109,36 @@ typedef struct {
 FMI2_FUNCTIONS(DECLARE_POINTER)
 
 static void* impl_handle = NULL;
+static int loaded_python = 0; /* 1: this shim loaded libpython (the host is not a Python process) */
 static char load_error[2048] = "";
+
+/* pythonfmu keeps its interpreter in a static shared_ptr and resets it again from a
+ * library destructor; at process exit the static is destroyed first and the
+ * destructor then touches freed memory (abort in free()).  Resetting it from an
+ * atexit handler registered after the library was loaded -- so it runs before
+ * the static's destructor -- makes the exit clean. */
+/* pythonfmu wraps every call in PyGILState_Ensure/Release.  On a thread that has
+ * no Python thread state (any thread of a non-Python host) that creates and
+ * destroys one per call, which costs more than a model step.  Pin one thread
+ * state to each calling thread instead (its GIL released between calls). */
+static void pin_thread_state(void)
+{
+    static __thread int pinned = 0;
+    if (!loaded_python || pinned) return;
+    int (*ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    void* (*save)(void) = (void* (*)(void))dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+    int (*is_init)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (ensure == NULL || save == NULL || is_init == NULL || !is_init()) return;
+    ensure();
+    save();
+    pinned = 1;
+}
+
+static void finalize_at_exit(void)
+{
+    void (*fin)(void) = (void (*)(void))dlsym(impl_handle, "finalizePythonInterpreter");
+    if (fin != NULL) fin();
+}
 
 static void set_home(void* py)
 {
@@ -136,6 +165,7 @@ static int load_python(void)
         /* The interpreter derives its home from "python3" on PATH, which may be another
          * installation; the build's own libpython gets the build's home (its stdlib). */
         if (strncmp(tok, SHIM_PYTHONHOME "/", strlen(SHIM_PYTHONHOME) + 1) == 0) set_home(py);
+        loaded_python = 1;
         return 1;
     }
     snprintf(load_error, sizeof load_error, "cannot load a Python runtime; tried %s (%s)", SHIM_LIBPYTHON, dlerror());
@@ -169,6 +199,7 @@ static int load_impl(void)
     }
     FMI2_FUNCTIONS(RESOLVE)
     impl_handle = h;
+    if (loaded_python) atexit(finalize_at_exit);
     return 1;
 }
 
@@ -248,6 +279,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         return NULL;
     }
     if (!logging) set_logging(s->inner, 0, 0, NULL, 1); /* errors and warnings until the host says otherwise */
+    pin_thread_state();
     return s;
 }
 

@@ -22,7 +22,7 @@ import numpy as np
 
 
 def _sign_float(x: float) -> float:
-    return (x > 0.0) - (x < 0.0)
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
 MATH = SimpleNamespace(
@@ -64,6 +64,11 @@ def is_symbolic(x: Any) -> bool:
 
 def ops(*args: Any) -> SimpleNamespace:
     """Return the elementary-operation namespace fit for these arguments."""
+    for a in args:  # fast path: the FMU evaluates on plain floats every step
+        if type(a) is not float:
+            break
+    else:
+        return MATH
     for a in args:
         if is_symbolic(a):
             return _casadi_ops()

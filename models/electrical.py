@@ -47,12 +47,12 @@ def abs_migration_rate(m: Any, V: Any, beta: Any, V_sign: Any) -> Any:
 
 def series_resistance(m_r: Any, r_0: Any, r_1: Any) -> Any:
     """R_s as a function of its migration state (3.8)."""
-    return r_0 / (1.0 + r_1 * (1.0 - ops(m_r).fabs(m_r)))
+    return r_0 / (1.0 + r_1 * (1.0 - abs(m_r)))  # abs(): float, ndarray and casadi alike
 
 
 def capacitance(m_c: Any, C_0: Any, c_1: Any) -> Any:
     """C as a function of its migration state (3.9)."""
-    return C_0 / (1.0 + c_1 * (1.0 - ops(m_c).fabs(m_c)))
+    return C_0 / (1.0 + c_1 * (1.0 - abs(m_c)))
 
 
 def series_resistance_step(t: Any, r_0: Any, r_1: Any, beta_r: Any) -> Any:

@@ -1,14 +1,23 @@
-"""Fixed-input time stepping of the plant, as the FMU needs it (numpy only, no scipy).
+"""Fixed-input time stepping of the plant, as the FMU needs it (plain floats + numpy, no scipy).
 
 Over a communication step the input V is held (zero-order hold).  The step is
-split into equal sub-steps no longer than `h_max`:
-* the electrical states (q, m_r, m_c, w) advance by classical RK4; their fastest
-  time scale (the RC branch, 1/beta) bounds `h_max`, so the explicit method stays
-  well inside its stability region for any parameter set;
-* the first bending mode is linear and can be stiff (113 Hz for specimen C), so it
-  is advanced *exactly* for a quasi-static tip that varies linearly over the
-  sub-step (first-order-hold discretisation via a matrix exponential).
-The result is independent of the communication step to well below 0.1 %.
+split into equal sub-steps no longer than `H_MAX`, each advanced by an
+exponential integrator fit for the stiffness of every part of `models.plant.rhs`:
+
+* migration states (gen. 3.8/3.9): dm/dt = beta (s - m) is linear with constant s
+  while the terminal voltage V_s is constant, so m(t + h) = s + (m - s) e^(-beta h)
+  is exact (R_series = 0); with R_series > 0, s is averaged over the sub-step
+  (predictor-corrector, second order);
+* conductance work (gen. 3.19): dw/dt = V_s (r_1/r_0) d|m_r|/dt integrates to
+  w + V_s (r_1/r_0) (|m_r(t+h)| - |m_r(t)|), exact for constant V_s;
+* charge (3.10)-(3.13): dq/dt = (V - k q/C)/(G R_s) with k = 1 + R_series/R_p,
+  G = 1 + R_series (1/R_p + 1/R_s) is linear in q; with R_s and C frozen at the
+  sub-step midpoint it is solved exactly (exponential midpoint rule, second order,
+  A-stable: any RC time constant, however small, is stable);
+* first bending mode: linear, advanced exactly for a quasi-static tip that varies
+  linearly over the sub-step (first-order-hold discretisation, matrix exponential).
+
+`tests/test_model.py` checks it against scipy's solve_ivp on `models.plant.rhs`.
 """
 from __future__ import annotations
 
@@ -17,12 +26,12 @@ from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
 
-from .mechanical import mode_frequency
+from .electrical import capacitance, polarity, series_resistance
+from .mechanical import mode_frequency, quasi_static_tip
 from .parameters import IPMCParams
-from .plant import REST, Algebraic, algebraic, electrical_part_rhs
+from .plant import REST, Algebraic, algebraic
 
-H_MAX = 0.02  # s, upper bound of the RK4 sub-step
-_FRACTION_OF_FASTEST = 0.1
+H_MAX = 0.02  # s, longest sub-step
 
 
 def expm(M: np.ndarray) -> np.ndarray:
@@ -56,11 +65,16 @@ def beam_foh(omega: float, zeta: float, h: float) -> Tuple[Tuple[float, ...], ..
     return tuple(tuple(float(E[r, c]) for c in (0, 1, 2, 3)) for r in (0, 1))
 
 
-def fastest_time_constant(p: IPMCParams) -> float:
-    """Smallest time scale of the electrical states (s)."""
-    R_par = p.R_series * p.R_p / (p.R_series + p.R_p)
-    tau_rc = p.C_0 / (1.0 + p.c_1) * (p.r_0 / (1.0 + p.r_1) + R_par)
-    return min(tau_rc, 1.0 / p.beta_r, 1.0 / p.beta_c)
+class _SubstepCoefficients:
+    """Everything of a sub-step that depends only on its length h."""
+
+    __slots__ = ("h", "er", "ec", "er2", "ec2", "beam")
+
+    def __init__(self, p: IPMCParams, omega: float, h: float) -> None:
+        self.h = h
+        self.er, self.ec = math.exp(-p.beta_r * h), math.exp(-p.beta_c * h)
+        self.er2, self.ec2 = math.exp(-0.5 * p.beta_r * h), math.exp(-0.5 * p.beta_c * h)
+        self.beam = beam_foh(omega, p.zeta, h) if p.beam else None
 
 
 class PlantStepper:
@@ -69,21 +83,67 @@ class PlantStepper:
     def __init__(self, p: IPMCParams) -> None:
         self.p = p.validated()
         self.omega = float(mode_frequency(p.E, p.rho, p.L, p.h))
-        self.h_max = min(H_MAX, _FRACTION_OF_FASTEST * fastest_time_constant(p))
-        self._foh: Dict[float, Tuple[Tuple[float, ...], ...]] = {}
-        self.x: List[float] = list(REST)
+        self._coeffs: Dict[float, _SubstepCoefficients] = {}
+        self._k = 1.0 + p.R_series / p.R_p
+        self.reset()
 
     def reset(self, x: Sequence[float] = REST) -> None:
         """Set the state (default: at rest)."""
-        self.x = [float(v) for v in x]
+        self.x: List[float] = [float(v) for v in x]
+        p = self.p
+        self._y_qs = quasi_static_tip(self.x[0] / capacitance(self.x[2], p.C_0, p.c_1),
+                                      series_resistance(self.x[1], p.r_0, p.r_1), self.x[3], p.k_y)
 
-    def _foh_for(self, h: float) -> Tuple[Tuple[float, ...], ...]:
-        table = self._foh.get(h)
-        if table is None:
-            if len(self._foh) > 64:  # variable step sizes: keep the cache bounded
-                self._foh.clear()
-            table = self._foh[h] = beam_foh(self.omega, self.p.zeta, h)
-        return table
+    def _coefficients(self, h: float) -> _SubstepCoefficients:
+        c = self._coeffs.get(h)
+        if c is None:
+            if len(self._coeffs) > 64:  # variable step sizes: keep the cache bounded
+                self._coeffs.clear()
+            c = self._coeffs[h] = _SubstepCoefficients(self.p, self.omega, h)
+        return c
+
+    def _charge(self, q: float, V: float, m_r: float, m_c: float, h: float) -> float:
+        # exact solution of the charge equation with R_s, C frozen at (m_r, m_c)
+        p = self.p
+        R = series_resistance(m_r, p.r_0, p.r_1)
+        C = capacitance(m_c, p.C_0, p.c_1)
+        G = 1.0 + p.R_series * (1.0 / p.R_p + 1.0 / R)
+        q_inf = C * V / self._k
+        return q_inf + (q - q_inf) * math.exp(-h * self._k / (G * R * C))
+
+    def _terminal(self, q: float, V: float, m_r: float, m_c: float) -> float:
+        p = self.p
+        if p.R_series == 0.0:
+            return V
+        R = series_resistance(m_r, p.r_0, p.r_1)
+        v_C = q / capacitance(m_c, p.C_0, p.c_1)
+        return (V + p.R_series * v_C / R) / (1.0 + p.R_series * (1.0 / p.R_p + 1.0 / R))
+
+    def _substep(self, x: List[float], V: float, c: _SubstepCoefficients, y0: float) -> Tuple[List[float], float]:
+        p = self.p
+        q, mr, mc, w, eta, deta = x
+        Vs0 = self._terminal(q, V, mr, mc)
+        s = polarity(Vs0, p.V_sign)
+        mr1 = s + (mr - s) * c.er
+        mc1 = s + (mc - s) * c.ec
+        q1 = self._charge(q, V, s + (mr - s) * c.er2, s + (mc - s) * c.ec2, c.h)
+        Vs = Vs0
+        if p.R_series != 0.0:  # corrector: V_s moves with v_C
+            Vs = 0.5 * (Vs0 + self._terminal(q1, V, mr1, mc1))
+            s = polarity(Vs, p.V_sign)  # polarity at the mean terminal voltage
+            mr1 = s + (mr - s) * c.er
+            mc1 = s + (mc - s) * c.ec
+            q1 = self._charge(q, V, s + (mr - s) * c.er2, s + (mc - s) * c.ec2, c.h)
+        w1 = w + Vs * (p.r_1 / p.r_0) * (abs(mr1) - abs(mr))
+        R1 = series_resistance(mr1, p.r_0, p.r_1)
+        C1 = capacitance(mc1, p.C_0, p.c_1)
+        y1 = quasi_static_tip(q1 / C1, R1, w1, p.k_y)
+        if c.beam is not None:
+            r1, r2 = c.beam
+            du = y1 - y0
+            eta, deta = (r1[0] * eta + r1[1] * deta + r1[2] * y0 + r1[3] * du,
+                         r2[0] * eta + r2[1] * deta + r2[2] * y0 + r2[3] * du)
+        return [q1, mr1, mc1, w1, eta, deta], y1
 
     def advance(self, V: float, dt: float) -> Algebraic:
         """Advance the state by dt (s) with V held; return the algebraic outputs at the end."""
@@ -91,35 +151,13 @@ class PlantStepper:
             raise ValueError(f"step size dt = {dt!r} s must be finite and > 0")
         if not math.isfinite(V):
             raise ValueError(f"input V = {V!r} V is not finite; a finite voltage in V is required")
-        n = max(1, int(math.ceil(dt / self.h_max - 1e-9)))
-        h = dt / n
-        p = self.p
-        x = self.x
-        beam = p.beam
-        (r1, r2) = self._foh_for(h) if beam else ((0.0,) * 4, (0.0,) * 4)
-        h2 = 0.5 * h
-        h6 = h / 6.0
-        d1, a = electrical_part_rhs(x, V, p)
+        n = max(1, int(math.ceil(dt / H_MAX - 1e-9)))
+        c = self._coefficients(dt / n)
+        x, y = self.x, self._y_qs
         for _ in range(n):
-            q, mr, mc, w, eta, deta = x
-            y0 = a.y_qs
-            d2, _ = electrical_part_rhs((q + h2 * d1[0], mr + h2 * d1[1], mc + h2 * d1[2], w + h2 * d1[3], eta), V, p)
-            d3, _ = electrical_part_rhs((q + h2 * d2[0], mr + h2 * d2[1], mc + h2 * d2[2], w + h2 * d2[3], eta), V, p)
-            d4, _ = electrical_part_rhs((q + h * d3[0], mr + h * d3[1], mc + h * d3[2], w + h * d3[3], eta), V, p)
-            q += h6 * (d1[0] + 2.0 * (d2[0] + d3[0]) + d4[0])
-            mr += h6 * (d1[1] + 2.0 * (d2[1] + d3[1]) + d4[1])
-            mc += h6 * (d1[2] + 2.0 * (d2[2] + d3[2]) + d4[2])
-            w += h6 * (d1[3] + 2.0 * (d2[3] + d3[3]) + d4[3])
-            d1, a = electrical_part_rhs((q, mr, mc, w, eta), V, p)
-            if beam:
-                du = a.y_qs - y0
-                eta, deta = (
-                    r1[0] * eta + r1[1] * deta + r1[2] * y0 + r1[3] * du,
-                    r2[0] * eta + r2[1] * deta + r2[2] * y0 + r2[3] * du,
-                )
-            x = [q, mr, mc, w, eta, deta]
-        self.x = x
-        return a._replace(y_tip=x[4]) if beam else a
+            x, y = self._substep(x, V, c, y)
+        self.x, self._y_qs = x, y
+        return algebraic(x, V, self.p)
 
     def outputs(self, V: float) -> Algebraic:
         """Algebraic outputs at the current state for input V."""

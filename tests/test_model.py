@@ -270,3 +270,30 @@ def test_every_parameter_has_a_spec():
     p = IPMCParams()
     for name in PARAMETERS:
         assert hasattr(p, name)
+
+
+def test_stepper_matches_solve_ivp_on_the_plant_rhs_for_arbitrary_input():
+    """The FMU's exponential integrator against scipy on models.plant.rhs (series resistor, beam, sine)."""
+    p = P.replace(R_series=10.0, zeta=0.3)
+
+    def V_of_t(t):
+        return 0.3 * math.sin(2 * math.pi * 0.6 * t) + (0.2 if t > 2.0 else 0.0)
+
+    dt = 1e-3
+    out, st = simulate(p, V_of_t, 5.0, dt=dt)
+    t_grid = np.arange(0.0, 5.0 + 1e-12, dt)
+    ys = [np.array(REST)]
+    x = np.array(REST)
+    for k in range(len(t_grid) - 1):  # zero-order hold like the FMU, one solve per held interval
+        Vk = V_of_t(t_grid[k])
+        sol = solve_ivp(lambda t, xx: rhs(list(xx), Vk, p), (t_grid[k], t_grid[k + 1]), x, rtol=1e-10,
+                        atol=1e-14, method="LSODA")
+        x = sol.y[:, -1]
+        if (k + 1) % 100 == 0:
+            ys.append(x.copy())
+    ref = np.array(ys)
+    ours = out[::100]
+    y_ref = np.array([algebraic(list(r), V_of_t(t), p).y_tip for r, t in zip(ref, out[::100, 0])])
+    i_ref = np.array([algebraic(list(r), V_of_t(t - dt), p).i for r, t in zip(ref, out[::100, 0])])
+    assert np.max(np.abs(ours[:, 2] - y_ref)) < 1e-4 * np.max(np.abs(y_ref))
+    assert np.max(np.abs(ours[1:, 1] - i_ref[1:])) < 1e-4 * np.max(np.abs(i_ref))
