@@ -78,10 +78,12 @@ class Slave:
         return [m for s, _, m in self.log if s >= min_status]
 
     def _call(self, what: str, fn, *args):
+        start = len(self.log)
         try:
             return fn(*args)
         except FMICallException as err:
-            raise FMUError(self.name, what, err.status, self.messages(1)) from None
+            fresh = [m for s, _, m in self.log[start:] if s >= 1]
+            raise FMUError(self.name, what, err.status, fresh) from None
 
     # ---- life cycle ----
 

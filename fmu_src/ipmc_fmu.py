@@ -210,6 +210,9 @@ class IPMC(Fmi2Slave):
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
         self._time = float(start_time)
 
+    def terminate(self):
+        pass
+
     def exit_initialization_mode(self):
         self._error = 0
         try:
@@ -219,7 +222,7 @@ class IPMC(Fmi2Slave):
             for name, spec in PARAMETERS.items():
                 check_parameter(name, getattr(p, name), spec)
             self._stepper = PlantStepper(p)
-        except ValueError as err:
+        except Exception as err:  # noqa: BLE001 - never let pythonfmu see an exception
             self._fail(f"initialisation failed: {err}")
             return
         self._initialized = True
@@ -243,7 +246,7 @@ class IPMC(Fmi2Slave):
         try:
             V = self._limit(self.V)
             a = self._stepper.advance(V, step_size)
-        except (ValueError, OverflowError, ZeroDivisionError) as err:
+        except Exception as err:  # noqa: BLE001 - the state was not changed; the shim returns fmi2Error
             self._fail(f"step at t = {current_time!r} s with h = {step_size!r} s failed: {err}")
             return False
         self._V_applied = V
@@ -254,16 +257,67 @@ class IPMC(Fmi2Slave):
     def _slope(self) -> float:
         return self._profile()[1]
 
+    # ---- no exception may reach pythonfmu (it would make the instance fatal) ----
+
+    def get_real(self, vrs):
+        try:
+            return super().get_real(vrs)
+        except Exception as err:  # noqa: BLE001 - reported as fmi2Error by the shim (non-finite value)
+            self._fail(f"fmi2GetReal failed: {err!r}")
+            return [math.nan] * len(vrs)
+
+    def _guarded(self, what, fn, *args):
+        try:
+            return fn(*args)
+        except Exception as err:  # noqa: BLE001
+            self._fail(f"{what} failed: {err!r}")
+            return None
+
+    def set_real(self, vrs, values):
+        self._guarded("fmi2SetReal", super().set_real, vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._guarded("fmi2SetInteger", super().set_integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._guarded("fmi2SetBoolean", super().set_boolean, vrs, values)
+
+    def get_integer(self, vrs):
+        out = self._guarded("fmi2GetInteger", super().get_integer, vrs)
+        return out if out is not None else [0] * len(vrs)
+
+    def get_boolean(self, vrs):
+        out = self._guarded("fmi2GetBoolean", super().get_boolean, vrs)
+        return out if out is not None else [False] * len(vrs)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes):
+        try:
+            return Fmi2Slave._fmu_state_from_bytes(state)
+        except Exception as err:  # noqa: BLE001 - rejected by _set_fmu_state
+            return {"invalid": f"serialized FMU state is not readable: {err!r}"}
+
     # ---- state ----
 
     def _get_fmu_state(self):
         return {
             "x": list(self._stepper.x), "V": self.V, "V_applied": self._V_applied, "time": self._time,
             "specimen": self.specimen, "overrides": dict(self._overrides), "initialized": self._initialized,
-            "overvoltage": self._overvoltage, "error": self._error,
+            "overvoltage": self._overvoltage,
         }
 
     def _set_fmu_state(self, state):
+        self._error = 0
+        before = self._get_fmu_state()
+        try:
+            if "invalid" in state:
+                raise ValueError(state["invalid"])
+            self._restore(state)
+        except Exception as err:  # noqa: BLE001 - the shim returns fmi2Error; nothing changed
+            self._restore(before)
+            self._fail(f"fmi2SetFMUstate failed: {err!r}")
+
+    def _restore(self, state):
         self.specimen = int(state["specimen"])
         self._overrides = dict(state["overrides"])
         self._initialized = bool(state["initialized"])
@@ -273,5 +327,4 @@ class IPMC(Fmi2Slave):
         self._V_applied = float(state["V_applied"])
         self._time = float(state["time"])
         self._overvoltage = bool(state["overvoltage"])
-        self._error = int(state["error"])
         self._refresh()

@@ -63,6 +63,7 @@ typedef struct {
     fmi2Component inner;
     fmi2CallbackFunctions cb;
     char* name;
+    int dead; /* the inner instance returned fmi2Fatal: pythonfmu destroyed its Python object */
 } Shim;
 
 #define FMI2_FUNCTIONS(X)                                                                                    \
@@ -233,11 +234,6 @@ static void shim_log(Shim* s, fmi2Status status, const char* fmt, ...)
     host_log(&s->cb, s->name, status, msg);
 }
 
-#define INNER(c) (((Shim*)(c))->inner)
-
-const char* fmi2GetTypesPlatform(void) { return "default"; }
-const char* fmi2GetVersion(void) { return "2.0"; }
-
 /* pythonfmu drops every message unless its category is switched on; errors must
  * reach the host whatever it asked for, so their categories stay on. */
 static fmi2Status set_logging(fmi2Component inner, fmi2Boolean on, size_t n, const fmi2String cat[], int warnings)
@@ -255,10 +251,8 @@ static fmi2Status set_logging(fmi2Component inner, fmi2Boolean on, size_t n, con
     return st;
 }
 
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
-{
-    return set_logging(INNER(c), on, n, cat, on);
-}
+const char* fmi2GetTypesPlatform(void) { return "default"; }
+const char* fmi2GetVersion(void) { return "2.0"; }
 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions* cb, fmi2Boolean visible, fmi2Boolean logging)
@@ -287,10 +281,34 @@ void fmi2FreeInstance(fmi2Component c)
 {
     if (c == NULL) return;
     Shim* s = (Shim*)c;
-    p_fmi2FreeInstance(s->inner);
+    if (!s->dead) p_fmi2FreeInstance(s->inner); /* a dead pythonfmu instance crashes when freed: leak it */
     free(s->name);
     free(s);
 }
+
+
+/* Every call but fmi2FreeInstance goes through CALL: a dead instance answers
+ * fmi2Error instead of crashing, and fmi2Fatal from the inner FMU marks it dead. */
+static fmi2Status checked(Shim* s, fmi2Status st, const char* what)
+{
+    if (st == FATAL) {
+        s->dead = 1;
+        shim_log(s, ERROR, "%s returned fmi2Fatal; the instance can only be freed now", what);
+    }
+    return st;
+}
+
+#define SHIM(c) ((Shim*)(c))
+#define CALL(c, what, expr)                                                                     \
+    do {                                                                                        \
+        if ((c) == NULL) return ERROR;                                                          \
+        if (SHIM(c)->dead) {                                                                    \
+            shim_log(SHIM(c), ERROR, "%s: the instance failed fatally before; free it", what);  \
+            return ERROR;                                                                       \
+        }                                                                                       \
+        return checked(SHIM(c), (expr), what);                                                  \
+    } while (0)
+#define INNER(c) (SHIM(c)->inner)
 
 static fmi2Status error_flag(Shim* s, fmi2Status st)
 {
@@ -304,49 +322,84 @@ static fmi2Status error_flag(Shim* s, fmi2Status st)
     return st;
 }
 
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
+{
+    CALL(c, "fmi2SetDebugLogging", set_logging(INNER(c), on, n, cat, on));
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1)
+{
+    CALL(c, "fmi2SetupExperiment", p_fmi2SetupExperiment(INNER(c), td, tol, t0, sd, t1));
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    CALL(c, "fmi2EnterInitializationMode", p_fmi2EnterInitializationMode(INNER(c)));
+}
+
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    return error_flag((Shim*)c, p_fmi2ExitInitializationMode(INNER(c)));
+    CALL(c, "fmi2ExitInitializationMode", error_flag(SHIM(c), p_fmi2ExitInitializationMode(INNER(c))));
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) { CALL(c, "fmi2Terminate", p_fmi2Terminate(INNER(c))); }
+fmi2Status fmi2Reset(fmi2Component c) { CALL(c, "fmi2Reset", p_fmi2Reset(INNER(c))); }
+fmi2Status fmi2CancelStep(fmi2Component c) { CALL(c, "fmi2CancelStep", p_fmi2CancelStep(INNER(c))); }
+
+static fmi2Status do_step(Shim* s, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
+{
+    if (!(isfinite(t) && isfinite(h) && h > 0.0)) {
+        shim_log(s, ERROR, "fmi2DoStep: communication point %g s and step size %g s must be finite, step > 0", t, h);
+        return ERROR;
+    }
+    fmi2Status st = p_fmi2DoStep(s->inner, t, h, no_prior);
+    return st == DISCARD ? ERROR : st; /* the slave returns False only on failure */
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
 {
-    if (!(isfinite(t) && isfinite(h) && h > 0.0)) {
-        shim_log((Shim*)c, ERROR, "fmi2DoStep: communication point %g s and step size %g s must be finite, step > 0", t, h);
-        return ERROR;
+    CALL(c, "fmi2DoStep", do_step(SHIM(c), t, h, no_prior));
+}
+
+static fmi2Status set_real(Shim* s, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
+{
+    for (size_t k = 0; k < n; ++k) {
+        if (!isfinite(v[k])) {
+            shim_log(s, ERROR, "fmi2SetReal: value %g for value reference %u is not finite; nothing was set", v[k], vr[k]);
+            return ERROR;
+        }
     }
-    fmi2Status st = p_fmi2DoStep(INNER(c), t, h, no_prior);
-    return st == DISCARD ? ERROR : st;
+    return p_fmi2SetReal(s->inner, vr, n, v);
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
 {
+    CALL(c, "fmi2SetReal", set_real(SHIM(c), vr, n, v));
+}
+
+static fmi2Status get_real(Shim* s, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
+{
+    fmi2Status st = p_fmi2GetReal(s->inner, vr, n, v);
+    if (st > WARNING) return st;
     for (size_t k = 0; k < n; ++k) {
-        if (!isfinite(v[k])) {
-            shim_log((Shim*)c, ERROR, "fmi2SetReal: value %g for value reference %u is not finite; nothing was set",
-                     v[k], vr[k]);
+        if (!isfinite(v[k])) { /* the slave reports a failed evaluation as NaN */
+            shim_log(s, ERROR, "fmi2GetReal: value reference %u could not be evaluated", vr[k]);
             return ERROR;
         }
     }
-    return p_fmi2SetReal(INNER(c), vr, n, v);
+    return st;
 }
 
-#define FORWARD0(name) \
-    fmi2Status name(fmi2Component c) { return p_##name(INNER(c)); }
-FORWARD0(fmi2EnterInitializationMode)
-FORWARD0(fmi2Terminate)
-FORWARD0(fmi2Reset)
-FORWARD0(fmi2CancelStep)
-
-
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1)
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
 {
-    return p_fmi2SetupExperiment(INNER(c), td, tol, t0, sd, t1);
+    CALL(c, "fmi2GetReal", get_real(SHIM(c), vr, n, v));
 }
 
-#define FORWARD_ARRAY(name, T) \
-    fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[]) { return p_##name(INNER(c), vr, n, v); }
-FORWARD_ARRAY(fmi2GetReal, fmi2Real)
+#define FORWARD_ARRAY(name, T)                                                          \
+    fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[])    \
+    {                                                                                   \
+        CALL(c, #name, p_##name(INNER(c), vr, n, v));                                   \
+    }
 FORWARD_ARRAY(fmi2GetInteger, fmi2Integer)
 FORWARD_ARRAY(fmi2GetBoolean, fmi2Boolean)
 FORWARD_ARRAY(fmi2GetString, fmi2String)
@@ -354,39 +407,45 @@ FORWARD_ARRAY(fmi2SetInteger, const fmi2Integer)
 FORWARD_ARRAY(fmi2SetBoolean, const fmi2Boolean)
 FORWARD_ARRAY(fmi2SetString, const fmi2String)
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) { return p_fmi2GetFMUstate(INNER(c), s); }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { return p_fmi2SetFMUstate(INNER(c), s); }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* s) { return p_fmi2FreeFMUstate(INNER(c), s); }
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2GetFMUstate", p_fmi2GetFMUstate(INNER(c), s)); }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
+{
+    CALL(c, "fmi2SetFMUstate", error_flag(SHIM(c), p_fmi2SetFMUstate(INNER(c), s)));
+}
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2FreeFMUstate", p_fmi2FreeFMUstate(INNER(c), s)); }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t* n)
 {
-    return p_fmi2SerializedFMUstateSize(INNER(c), s, n);
+    CALL(c, "fmi2SerializedFMUstateSize", p_fmi2SerializedFMUstateSize(INNER(c), s, n));
 }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
 {
-    return p_fmi2SerializeFMUstate(INNER(c), s, b, n);
+    CALL(c, "fmi2SerializeFMUstate", p_fmi2SerializeFMUstate(INNER(c), s, b, n));
 }
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate* s)
 {
-    return p_fmi2DeSerializeFMUstate(INNER(c), b, n, s);
+    CALL(c, "fmi2DeSerializeFMUstate", p_fmi2DeSerializeFMUstate(INNER(c), b, n, s));
 }
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[])
 {
-    return p_fmi2GetDirectionalDerivative(INNER(c), u, nu, z, nz, dv, dz);
+    CALL(c, "fmi2GetDirectionalDerivative", p_fmi2GetDirectionalDerivative(INNER(c), u, nu, z, nz, dv, dz));
 }
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                        const fmi2Integer o[], const fmi2Real v[])
 {
-    return p_fmi2SetRealInputDerivatives(INNER(c), vr, n, o, v);
+    CALL(c, "fmi2SetRealInputDerivatives", p_fmi2SetRealInputDerivatives(INNER(c), vr, n, o, v));
 }
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                         const fmi2Integer o[], fmi2Real v[])
 {
-    return p_fmi2GetRealOutputDerivatives(INNER(c), vr, n, o, v);
+    CALL(c, "fmi2GetRealOutputDerivatives", p_fmi2GetRealOutputDerivatives(INNER(c), vr, n, o, v));
 }
 
-#define FORWARD_STATUS(name, T) \
-    fmi2Status name(fmi2Component c, const fmi2StatusKind k, T* v) { return p_##name(INNER(c), k, v); }
+#define FORWARD_STATUS(name, T)                                                  \
+    fmi2Status name(fmi2Component c, const fmi2StatusKind k, T* v)               \
+    {                                                                            \
+        CALL(c, #name, p_##name(INNER(c), k, v));                                \
+    }
 FORWARD_STATUS(fmi2GetStatus, fmi2Status)
 FORWARD_STATUS(fmi2GetRealStatus, fmi2Real)
 FORWARD_STATUS(fmi2GetIntegerStatus, fmi2Integer)

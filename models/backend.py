@@ -27,6 +27,7 @@ def _sign_float(x: float) -> float:
 
 MATH = SimpleNamespace(
     name="math",
+    clip=lambda x, lo, hi: min(max(x, lo), hi),
     exp=math.exp,
     tanh=math.tanh,
     sqrt=math.sqrt,
@@ -36,6 +37,7 @@ MATH = SimpleNamespace(
 
 NUMPY = SimpleNamespace(
     name="numpy",
+    clip=np.clip,
     exp=np.exp,
     tanh=np.tanh,
     sqrt=np.sqrt,
@@ -52,7 +54,8 @@ def _casadi_ops() -> SimpleNamespace:
         import casadi as ca
 
         _CASADI = SimpleNamespace(
-            name="casadi", exp=ca.exp, tanh=ca.tanh, sqrt=ca.sqrt, fabs=ca.fabs, sign=ca.sign
+            name="casadi", exp=ca.exp, tanh=ca.tanh, sqrt=ca.sqrt, fabs=ca.fabs, sign=ca.sign,
+            clip=lambda x, lo, hi: ca.fmin(ca.fmax(x, lo), hi),
         )
     return _CASADI
 

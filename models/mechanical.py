@@ -103,9 +103,16 @@ def large_profile(x: Any, q: Any, L: Any, EI: Any) -> Any:
     return L * large_profile_unit(x / L, load_number(q, L, EI))
 
 
+PROFILE_MAX_TIP_RATIO = 2.0  # |y_tip| / L beyond which the profile is held at this ratio
+
+
 def load_number_for_tip(y_tip: Any, L: Any, iterations: int = 12) -> Any:
-    """K0 whose exact-curvature profile has tip deflection y_tip (Newton on K0 = u / sqrt(1 + u^2))."""
-    target = y_tip / L
+    """K0 whose exact-curvature profile has tip deflection y_tip (Newton on K0 = u / sqrt(1 + u^2)).
+
+    |y_tip| / L is clipped to PROFILE_MAX_TIP_RATIO: beyond it the formulation (3.26),
+    with x the horizontal coordinate, has left its meaning (the slope tends to 90 deg).
+    """
+    target = ops(y_tip, L).clip(y_tip / L, -PROFILE_MAX_TIP_RATIO, PROFILE_MAX_TIP_RATIO)
     u = 4.0 * target / 3.0  # small-slope guess: y_tip / L = 3 K0 / 4
     for _ in range(iterations):
         o = ops(u)

@@ -34,9 +34,9 @@ INF = math.inf
 
 PARAMETERS: Dict[str, ParamSpec] = {
     # geometry (Table 2)
-    "L": ParamSpec("m", 0.0, True, 1.0, "free length of the cantilevered strip (Table 2)"),
-    "w": ParamSpec("m", 0.0, True, 1.0, "width of the strip (Table 2)"),
-    "h": ParamSpec("m", 0.0, True, 0.01, "thickness of the strip (Table 2)"),
+    "L": ParamSpec("m", 1e-4, False, 1.0, "free length of the cantilevered strip (Table 2)"),
+    "w": ParamSpec("m", 1e-4, False, 1.0, "width of the strip (Table 2)"),
+    "h": ParamSpec("m", 1e-6, False, 0.01, "thickness of the strip (Table 2)"),
     # electrical (3.1)-(3.9), Table 1
     "R_p": ParamSpec("Ohm", 0.0, True, INF, "polymer/electrode parallel resistance R_p (3.1)"),
     "r_0": ParamSpec("Ohm", 0.0, True, INF, "final series resistance r_0 of R_s (3.8)"),

@@ -36,6 +36,11 @@ H_MAX = 0.02  # s, longest sub-step
 
 def expm(M: np.ndarray) -> np.ndarray:
     """Matrix exponential by scaling and squaring of a Taylor series (small dense matrices)."""
+    with np.errstate(all="ignore"):  # overflow shows as non-finite entries, checked by the caller
+        return _expm(M)
+
+
+def _expm(M: np.ndarray) -> np.ndarray:
     norm = float(np.max(np.sum(np.abs(M), axis=1)))
     squarings = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
     A = M / (2.0**squarings)
@@ -75,6 +80,9 @@ class _SubstepCoefficients:
         self.er, self.ec = math.exp(-p.beta_r * h), math.exp(-p.beta_c * h)
         self.er2, self.ec2 = math.exp(-0.5 * p.beta_r * h), math.exp(-0.5 * p.beta_c * h)
         self.beam = beam_foh(omega, p.zeta, h) if p.beam else None
+        if self.beam is not None and not all(math.isfinite(v) for row in self.beam for v in row):
+            raise ValueError(f"the bending mode ({omega / (2 * math.pi):.3g} Hz, zeta = {p.zeta!r}) cannot be "
+                             f"discretised over {h!r} s; use a smaller step or beam = false")
 
 
 class PlantStepper:
@@ -156,6 +164,9 @@ class PlantStepper:
         x, y = self.x, self._y_qs
         for _ in range(n):
             x, y = self._substep(x, V, c, y)
+        if not math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + y):  # nan/inf anywhere
+            raise ValueError(f"the state became non-finite stepping {dt!r} s at V = {V!r} V; "
+                             f"the parameters are outside the range the integrator can resolve")
         self.x, self._y_qs = x, y
         return algebraic(x, V, self.p)
 

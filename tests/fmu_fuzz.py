@@ -1,0 +1,128 @@
+"""Property-based driving of IPMC.fmu (run in a child process by test_fmu_fuzz.py).
+
+Random sequences of inputs (finite or not), step sizes (valid or not), parameter
+sets (valid or not), resets and state save/restore.  Properties: every call
+either succeeds with finite outputs or returns an FMI error status; the process
+never crashes (the parent checks the exit status).
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from controller.fmi_slave import FMUError, Slave  # noqa: E402
+
+FMU = os.environ["IPMC_FMU"]
+OUTPUTS = ["i", "y_tip", "slope_tip", "v_shunt", "V_applied", "v_C", "R_s", "C"] + [
+    f"y_profile[{k}]" for k in range(1, 11)]
+SLAVE = Slave(FMU, "fuzz")
+TRACE = bool(os.environ.get("IPMC_FUZZ_TRACE"))
+if TRACE:  # print every FMI call, so that a crash shows the sequence that led to it
+    _plain_call = Slave._call
+
+    def _traced_call(self, what, fn, *args):
+        print(what, args, file=sys.stderr, flush=True)
+        try:
+            return _plain_call(self, what, fn, *args)
+        except FMUError as err:
+            print("  ->", err, file=sys.stderr, flush=True)
+            raise
+
+    Slave._call = _traced_call
+
+anything = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-5, 5))
+positive = st.floats(1e-9, 1e9)
+PARAMS = {
+    "R_p": positive, "r_0": positive, "r_1": st.floats(0, 1e3), "beta_r": st.floats(1e-3, 1e3),
+    "C_0": positive, "c_1": st.floats(0, 1e3), "beta_c": st.floats(1e-3, 1e3), "R_series": st.floats(0, 1e4),
+    "k_y": st.floats(-1e3, 1e3), "E": positive, "rho": positive, "zeta": st.floats(0, 10),
+    "L": st.floats(1e-4, 1.0), "h": st.floats(1e-6, 1e-2), "w": st.floats(1e-4, 1.0), "V_max": st.floats(1e-3, 10),
+}
+
+
+@st.composite
+def param_sets(draw):
+    """A few parameters, each either from its valid range or any float at all."""
+    names = draw(st.lists(st.sampled_from(sorted(PARAMS)), max_size=5, unique=True))
+    return {n: draw(PARAMS[n]) if draw(st.booleans()) else draw(anything) for n in names}
+
+
+class FMUMachine(RuleBasedStateMachine):
+    """Drives one FMU instance through arbitrary legal and illegal call sequences."""
+
+    def __init__(self):
+        super().__init__()
+        self.ready = False
+        self.saved = None
+
+    def _try(self, fn, *args):
+        try:
+            fn(*args)
+            return True
+        except FMUError as err:
+            assert err.status in (2, 3), err  # discard/error, never fatal
+            return False
+
+    @initialize(params=param_sets(), specimen=st.integers(0, 4), beam=st.booleans())
+    def start(self, params, specimen, beam):
+        SLAVE.reset()
+        values = dict(params, specimen=specimen, beam=beam)
+        self.ready = self._try(SLAVE.initialize, 0.0, None, values)
+        self.saved = None
+
+    @rule(V=anything)
+    def set_input(self, V):
+        ok = self._try(SLAVE.set, {"V": V})
+        assert ok == math.isfinite(V)
+
+    @rule(h=st.one_of(st.floats(1e-6, 1.0), st.sampled_from([0.0, -1e-3, float("nan"), float("inf")])))
+    def step(self, h):
+        ok = self._try(SLAVE.step, h)  # a failed step leaves the master's clock where it was
+        if not (h > 0 and math.isfinite(h)) or not self.ready:
+            assert not ok
+
+    @precondition(lambda self: self.ready)
+    @rule()
+    def save(self):
+        if self.saved is not None:
+            SLAVE.free_state(self.saved)
+        self.saved = SLAVE.get_state()
+
+    @precondition(lambda self: self.saved is not None)
+    @rule(serialise=st.booleans())
+    def restore(self, serialise):
+        state = self.saved
+        if serialise:
+            state = SLAVE.deserialize(SLAVE.serialize(self.saved), self.saved[1])
+        SLAVE.set_state(state)
+
+    @rule(blob=st.binary(max_size=64))
+    def restore_garbage(self, blob):
+        state = SLAVE.deserialize(blob, SLAVE.time)
+        before = SLAVE.get(OUTPUTS)
+        assert not self._try(SLAVE.set_state, state)  # refused ...
+        assert SLAVE.get(OUTPUTS) == before  # ... and nothing changed
+        SLAVE.free_state(state)
+
+    @rule(params=param_sets())
+    def reset_and_init(self, params):
+        self.saved = None
+        SLAVE.reset()
+        self.ready = self._try(SLAVE.initialize, 0.0, None, params)
+
+    @invariant()
+    def outputs_finite(self):
+        values = SLAVE.get(OUTPUTS)
+        assert all(math.isfinite(v) for v in values), dict(zip(OUTPUTS, values))
+
+
+FMUMachine.TestCase.settings = settings(max_examples=int(os.environ.get("IPMC_FUZZ_EXAMPLES", "600")),
+                                        stateful_step_count=40, deadline=None, derandomize=True,
+                                        suppress_health_check=list(HealthCheck))
+TestFMU = FMUMachine.TestCase

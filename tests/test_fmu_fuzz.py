@@ -1,0 +1,16 @@
+"""Runs the property-based FMU driver (tests/fmu_fuzz.py) in a child process."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+
+def test_random_call_sequences_never_crash_the_host(ipmc_fmu, tmp_path):
+    env = dict(os.environ, IPMC_FMU=str(ipmc_fmu))
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                        str(Path(__file__).with_name("fmu_fuzz.py"))],
+                       capture_output=True, text=True, env=env, timeout=1200, cwd=tmp_path)
+    assert r.returncode == 0, (r.returncode, r.stdout[-4000:], r.stderr[-2000:])  # < 0 would be a signal
+    assert "1 passed" in r.stdout
