@@ -27,6 +27,11 @@ from typing import Dict, Iterable, Optional, Tuple
 
 ROOT = Path(__file__).resolve().parent
 DIST = ROOT / "dist"
+FMU_SRC = ROOT / "fmu_src"
+if str(FMU_SRC) not in sys.path:  # the slave modules import robust_slave as FMU resources do
+    sys.path.insert(0, str(FMU_SRC))
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 # SI base-unit exponents (kg, m, s, A) of every unit used in an FMU interface.
 BASE_UNITS: Dict[str, Dict[str, int]] = {
@@ -193,7 +198,8 @@ def package_fmu(script: Path, model_identifier: str, meta: VarMeta, doc_html: st
         docdir.mkdir()
         (docdir / "index.html").write_text(doc_html, encoding="utf-8")
         raw = FmuBuilder.build_FMU(
-            script, dest=tmp / "raw", project_files=[ROOT / "models", paths_file], documentation_folder=docdir,
+            script, dest=tmp / "raw", project_files=[ROOT / "models", FMU_SRC / "robust_slave.py", paths_file],
+            documentation_folder=docdir,
             newargs=newargs, needsExecutionTool=False, canGetAndSetFMUstate=True, canSerializeFMUstate=True,
         )
         with zipfile.ZipFile(raw) as zin:
@@ -219,21 +225,27 @@ def package_fmu(script: Path, model_identifier: str, meta: VarMeta, doc_html: st
 # ---- the IPMC plant ----
 
 
-def ipmc_meta(defaults: Optional[dict] = None) -> VarMeta:
-    """Units, limits and descriptions of the IPMC FMU's variables (from models.parameters)."""
-    from fmu_src.ipmc_fmu import OUTPUT_UNITS
-    from models.parameters import PARAMETERS
-
+def slave_meta(output_units: dict, specs: dict, extras: Optional[dict] = None) -> VarMeta:
+    """Units, limits and descriptions of a slave's variables (from its tables)."""
     meta: VarMeta = {}
-    for name, (unit, desc) in OUTPUT_UNITS.items():
+    for name, (unit, desc) in output_units.items():
         meta[name] = (unit, None, None, desc)
-    for name, spec in PARAMETERS.items():
+    for name, spec in specs.items():
         lo = spec.lo if not spec.lo_open else None  # FMI min is inclusive; open bounds are checked at init
         desc = spec.description + ("" if not spec.lo_open else f" (> {spec.lo:g})")
         meta[name] = (spec.unit, lo, spec.hi, desc)
-    meta["specimen"] = ("", 1, 3, "specimen of Table 2: 1 = A (4 cm), 2 = B (2 cm), 3 = C (1 cm)")
+    meta.update(extras or {})
     meta["fmu_error"] = ("", None, None, "nonzero after a failed call; the message is logged")
     return meta
+
+
+def ipmc_meta() -> VarMeta:
+    """Units, limits and descriptions of the IPMC FMU's variables (from models.parameters)."""
+    from ipmc_fmu import OUTPUT_UNITS
+    from models.parameters import PARAMETERS
+
+    return slave_meta(OUTPUT_UNITS, PARAMETERS,
+                      {"specimen": ("", 1, 3, "specimen of Table 2: 1 = A (4 cm), 2 = B (2 cm), 3 = C (1 cm)")})
 
 
 def ipmc_documentation(meta: VarMeta, source: str) -> str:
@@ -304,9 +316,42 @@ def build_ipmc(dest_dir: Path = DIST, params_file: Optional[Path] = None) -> Pat
                        newargs=newargs)
 
 
+def build_sensor(dest_dir: Path = DIST) -> Path:
+    """Build dist/LaserSensor.fmu."""
+    from laser_sensor_fmu import OUTPUT_UNITS
+    from models.laser_sensor import SENSOR_PARAMETERS
+
+    meta = slave_meta(OUTPUT_UNITS, SENSOR_PARAMETERS, {
+        "response_model": ("", 1, 2, "1 = first-order lag (90 % of a step after response_time), 2 = dead time"),
+        "seed": ("", 0, 2**31 - 1, "seed of the noise generator")})
+    doc = documentation_html(
+        "LaserSensor.fmu: OMRON Z4M-W40 laser displacement sensor",
+        "Input: the true deflection y. Output: the reading y_meas, the analog voltage v_out and in_range.",
+        meta, [("Model", "<p>" + html.escape(__import__("models.laser_sensor", fromlist=["x"]).__doc__) + "</p>")])
+    return package_fmu(FMU_SRC / "laser_sensor_fmu.py", "LaserSensor", meta, doc, dest_dir)
+
+
+def build_driver(dest_dir: Path = DIST) -> Path:
+    """Build dist/VoltageDriver.fmu."""
+    from voltage_driver_fmu import OUTPUT_UNITS
+    from models.voltage_driver import DRIVER_PARAMETERS
+
+    meta = slave_meta(OUTPUT_UNITS, DRIVER_PARAMETERS, {
+        "bits": ("", 1, 32, "DAC resolution in bits"),
+        "mode": ("", 0, 3, "0 = external V_cmd, 1 = step, 2 = sine, 3 = square")})
+    doc = documentation_html(
+        "VoltageDriver.fmu: DAQ analog output / function generator",
+        "Input: the commanded voltage V_cmd (external mode). Output: the voltage V applied to the strip.",
+        meta, [("Model", "<p>" + html.escape(__import__("models.voltage_driver", fromlist=["x"]).__doc__) + "</p>")])
+    return package_fmu(FMU_SRC / "voltage_driver_fmu.py", "VoltageDriver", meta, doc, dest_dir)
+
+
 def build_all(dest_dir: Path = DIST, params_file: Optional[Path] = None) -> list:
-    """Build every FMU of the project; return their paths."""
-    return [build_ipmc(dest_dir, params_file)]
+    """Build every FMU of the project and the open-loop bench SSP; return their paths."""
+    from controller.bench import build_ssp
+
+    fmus = [build_ipmc(dest_dir, params_file), build_driver(dest_dir), build_sensor(dest_dir)]
+    return fmus + [build_ssp(dest_dir)]
 
 
 def main(argv: Optional[list] = None) -> int:

@@ -238,7 +238,9 @@ def test_c_host_loads_without_ld_preload(ipmc_fmu, tmp_path):
     assert np.allclose(rows[:, 1:], ref[399::400], rtol=1e-12, atol=0)
 
 
-def test_libcosim_runs_it_with_the_same_numbers(ipmc_fmu):
+def test_libcosim_runs_it_with_the_same_numbers(ipmc_fmu, tmp_path):
+    _, vrs = _unpack(ipmc_fmu, tmp_path / "fmu")
+    vr_V, vr_i, vr_y = vrs["V"], vrs["i"], vrs["y_tip"]
     script = textwrap.dedent(f"""
         from libcosimpy.CosimExecution import CosimExecution
         from libcosimpy.CosimSlave import CosimLocalSlave
@@ -247,9 +249,9 @@ def test_libcosim_runs_it_with_the_same_numbers(ipmc_fmu):
         idx = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path={str(ipmc_fmu)!r}, instance_name="ipmc"))
         obs = CosimObserver.create_last_value()
         ex.add_observer(observer=obs)
-        ex.real_initial_value(slave_index=idx, variable_reference=0, value={V_STEP})
+        ex.real_initial_value(slave_index=idx, variable_reference={vr_V}, value={V_STEP})
         assert ex.simulate_until(target_time=2000000000)
-        print("RESULT", *obs.last_real_values(slave_index=idx, variable_references=[1, 2]))
+        print("RESULT", *obs.last_real_values(slave_index=idx, variable_references=[{vr_i}, {vr_y}]))
     """)
     pytest.importorskip("libcosimpy")
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)

@@ -1,0 +1,115 @@
+"""The `ipmc` command line: build the FMUs, run the open-loop bench, run closed-loop control."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _dist(args) -> Path:
+    return Path(args.dist)
+
+
+def _ensure_built(dist: Path, names=("IPMC.fmu", "VoltageDriver.fmu", "LaserSensor.fmu", "OpenLoopBench.ssp")) -> None:
+    missing = [n for n in names if not (dist / n).is_file()]
+    if missing:
+        import build_fmu
+
+        print(f"building {', '.join(missing)} into {dist}", file=sys.stderr)
+        build_fmu.build_all(dist)
+
+
+def cmd_build(args) -> int:
+    """ipmc build [--params params.json]."""
+    import build_fmu
+
+    for path in build_fmu.build_all(_dist(args), args.params):
+        print(f"built {path}")
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    """ipmc simulate --bench step|sine --out DIR."""
+    from controller.bench import SSP_NAME, run_bench
+
+    dist = _dist(args)
+    _ensure_built(dist)
+    paths = run_bench(dist / SSP_NAME, args.bench, Path(args.out), args.duration)
+    for kind, path in paths.items():
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_control(args) -> int:
+    """ipmc control ... (closed loop through the FMUs)."""
+    from controller.campaign import run_control_command
+
+    _ensure_built(_dist(args))
+    return run_control_command(args)
+
+
+def cmd_demo(args) -> int:
+    """The README's main job: build the FMUs, run the MPC on the sine scenario."""
+    import build_fmu
+
+    for path in build_fmu.build_all(_dist(args)):
+        print(f"built {path}")
+    args.scenario, args.controller, args.compare = "sine", "mpc", False
+    return cmd_control(args)
+
+
+def parser() -> argparse.ArgumentParser:
+    """The argument parser of `ipmc`."""
+    ap = argparse.ArgumentParser(prog="ipmc", description="IPMC actuator FMUs and model-predictive control")
+    ap.add_argument("--dist", default=str(ROOT / "dist"), help="where the FMUs are (default: dist/)")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    b = sub.add_parser("build", help="build IPMC.fmu, VoltageDriver.fmu, LaserSensor.fmu and OpenLoopBench.ssp")
+    b.add_argument("--params", type=Path, help="params.json (e.g. from `ipmc identify`) as IPMC.fmu defaults")
+    b.set_defaults(func=cmd_build)
+
+    s = sub.add_parser("simulate", help="run a thesis open-loop experiment on the bench SSP (fmpy)")
+    s.add_argument("--bench", choices=["step", "sine"], required=True)
+    s.add_argument("--out", required=True, help="output directory for results.csv and bench.png")
+    s.add_argument("--duration", type=float, default=None, help="stop time in s (default: the thesis's)")
+    s.set_defaults(func=cmd_simulate)
+
+    for name, helptext in (("control", "closed-loop control of the FMUs"),
+                           ("demo", "build the FMUs and run the MPC on the sine scenario")):
+        c = sub.add_parser(name, help=helptext)
+        if name == "control":
+            c.add_argument("--scenario", choices=["step", "sine", "file"], default="sine")
+            c.add_argument("--controller", choices=["mpc", "pid", "open-loop"], default="mpc")
+            c.add_argument("--reference", type=Path, help="CSV with columns time, y_ref (m) for --scenario file")
+            c.add_argument("--compare", action="store_true", help="run mpc, pid and open-loop; write a table")
+        c.add_argument("--realistic", action="store_true", help="sensor lag, quantisation and noise (5 um, seeded)")
+        c.add_argument("--mismatch", nargs="*", default=[], metavar="NAME=FACTOR",
+                       help="scale plant FMU parameters; the controller keeps its nominal model")
+        c.add_argument("--duration", type=float, default=None, help="run length in s")
+        c.add_argument("--horizon", type=int, default=20, help="MPC horizon (samples)")
+        c.add_argument("--sample-time", type=float, default=None, help="controller sample time in s")
+        c.add_argument("--solver", choices=["fast", "ipopt"], default="fast", help="MPC solver path")
+        c.add_argument("--system", type=Path, help="system description JSON (default: the bench)")
+        c.add_argument("--seed", type=int, default=1)
+        c.add_argument("--no-progress", action="store_true")
+        c.add_argument("--out", default="out/demo" if name == "demo" else None, required=name == "control")
+        c.set_defaults(func=cmd_control if name == "control" else cmd_demo)
+    return ap
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point of the `ipmc` console script."""
+    sys.path.insert(0, str(ROOT))
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, KeyError) as err:
+        print(f"ipmc: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,91 @@
+"""Plots laid out like the thesis's Figs. 25-27: deflection, voltage, current (and solve time)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Dict, Sequence
+
+import numpy as np
+
+
+def _figure(rows: int):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(rows, 1, figsize=(8, 2.4 * rows), sharex=True)
+    return plt, fig, axes
+
+
+def _save(plt, fig, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".partial.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def plot_bench(cols: Dict[str, Sequence[float]], path: Path, title: str) -> Path:
+    """Tip deflection (true, measured), voltage and current against time."""
+    plt, fig, (ax_y, ax_v, ax_i) = _figure(3)
+    t = np.asarray(cols["time"])
+    ax_y.plot(t, np.asarray(cols["y_tip"]) * 1e3, label="tip deflection (model)")
+    ax_y.plot(t, np.asarray(cols["y_meas"]) * 1e3, "--", label="laser sensor reading")
+    ax_y.set_ylabel("deflection [mm]")
+    ax_y.legend(loc="best")
+    ax_y.set_title(title)
+    ax_v.plot(t, np.asarray(cols["V"]) * 1e3)
+    ax_v.set_ylabel("voltage [mV]")
+    ax_i.plot(t, np.asarray(cols["i"]) * 1e3)
+    ax_i.set_ylabel("current [mA]")
+    ax_i.set_xlabel("time [s]")
+    for ax in (ax_y, ax_v, ax_i):
+        ax.grid(True, alpha=0.3)
+    return _save(plt, fig, path)
+
+
+def plot_control(cols: Dict[str, Sequence[float]], path: Path, title: str) -> Path:
+    """Reference vs tip, voltage, current and solve time of a closed-loop run."""
+    plt, fig, axes = _figure(4)
+    t = np.asarray(cols["time"])
+    ax_y, ax_v, ax_i, ax_s = axes
+    ax_y.plot(t, np.asarray(cols["y_ref"]) * 1e3, "k--", label="reference")
+    ax_y.plot(t, np.asarray(cols["y_tip"]) * 1e3, label="tip deflection")
+    ax_y.plot(t, np.asarray(cols["y_meas"]) * 1e3, alpha=0.5, label="sensor reading")
+    ax_y.set_ylabel("deflection [mm]")
+    ax_y.legend(loc="best")
+    ax_y.set_title(title)
+    ax_v.plot(t, np.asarray(cols["V_cmd"]) * 1e3, label="commanded")
+    ax_v.plot(t, np.asarray(cols["V"]) * 1e3, "--", label="applied")
+    ax_v.set_ylabel("voltage [mV]")
+    ax_v.legend(loc="best")
+    ax_i.plot(t, np.asarray(cols["i"]) * 1e3)
+    ax_i.set_ylabel("current [mA]")
+    ax_s.plot(t, np.asarray(cols["solve_ms"]))
+    ax_s.set_ylabel("solve [ms]")
+    ax_s.set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return _save(plt, fig, path)
+
+
+def plot_overlay(runs: Dict[str, Dict[str, Sequence[float]]], path: Path, title: str) -> Path:
+    """Reference and the tip deflection of several controllers, plus their voltages."""
+    plt, fig, (ax_y, ax_v) = _figure(2)
+    first = next(iter(runs.values()))
+    ax_y.plot(np.asarray(first["time"]), np.asarray(first["y_ref"]) * 1e3, "k--", label="reference")
+    for name, cols in runs.items():
+        ax_y.plot(np.asarray(cols["time"]), np.asarray(cols["y_tip"]) * 1e3, label=name)
+        ax_v.plot(np.asarray(cols["time"]), np.asarray(cols["V"]) * 1e3, label=name)
+    ax_y.set_ylabel("deflection [mm]")
+    ax_y.set_title(title)
+    ax_y.legend(loc="best")
+    ax_v.set_ylabel("voltage [mV]")
+    ax_v.set_xlabel("time [s]")
+    ax_v.legend(loc="best")
+    for ax in (ax_y, ax_v):
+        ax.grid(True, alpha=0.3)
+    return _save(plt, fig, path)

@@ -1,0 +1,61 @@
+"""FMI 2.0 co-simulation slave of the laser displacement sensor: maps FMI variables to models.laser_sensor."""
+from __future__ import annotations
+
+from robust_slave import RobustSlave as Fmi2Slave  # the name pythonfmu's loader looks for
+
+from pythonfmu import Fmi2Causality, Fmi2Variability
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.variables import Boolean, Real
+
+from models.laser_sensor import SENSOR_PARAMETERS, LaserSensor as SensorModel, SensorParams
+
+OUTPUT_UNITS = {
+    "y": ("m", "true deflection at the measuring spot (input)"),
+    "y_meas": ("m", "measured deflection: response, noise, saturation, quantisation"),
+    "v_out": ("V", "analog output voltage, -v_full..+v_full over -range..+range"),
+}
+
+
+class LaserSensor(Fmi2Slave):
+    """OMRON Z4M-W40 laser displacement sensor (thesis 5.2)."""
+
+    author = "ipmc-fmu"
+    description = "Laser displacement sensor OMRON Z4M-W40: response time, resolution, range, noise"
+    version = "0.1.0"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-4)
+    PARAM_CLASS = SensorParams
+
+    def __init__(self, defaults: dict = None, **kwargs):
+        super().__init__(defaults=defaults, **kwargs)
+        self.y = 0.0
+        self._model = SensorModel(SensorParams())
+        self._reading = self._model.reading()
+        cont = Fmi2Variability.continuous
+        self.register_variable(Real("y", causality=Fmi2Causality.input, variability=cont,
+                                    description=OUTPUT_UNITS["y"][1]))
+        self.register_variable(Real("y_meas", causality=Fmi2Causality.output, variability=cont,
+                                    description=OUTPUT_UNITS["y_meas"][1], getter=lambda: self._reading[0]))
+        self.register_variable(Real("v_out", causality=Fmi2Causality.output, variability=cont,
+                                    description=OUTPUT_UNITS["v_out"][1], getter=lambda: self._reading[1]))
+        self.register_variable(Boolean("in_range", causality=Fmi2Causality.output,
+                                       variability=Fmi2Variability.discrete,
+                                       description="false while the deflection is outside the measuring range",
+                                       getter=lambda: self._reading[2]))
+        self.register_parameters(SENSOR_PARAMETERS, {
+            "response_model": ("Integer", "1 = first-order lag (90 % after response_time), 2 = dead time"),
+            "seed": ("Integer", "seed of the noise generator (same seed, same noise)")})
+
+    def _initialise(self, p: SensorParams) -> None:
+        self._model = SensorModel(p)
+        self._reading = self._model.reading()
+
+    def _advance(self, t: float, dt: float) -> None:
+        self._reading = self._model.step(float(self.y), dt)
+
+    def _snapshot(self) -> dict:
+        return {"model": self._model.get_state(), "y": self.y}
+
+    def _restore(self, s: dict) -> None:
+        self._model.set_state(s["model"])
+        self.y = float(s["y"])
+        self._reading = self._model.reading()

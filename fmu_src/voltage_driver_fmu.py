@@ -1,0 +1,56 @@
+"""FMI 2.0 co-simulation slave of the voltage driver (DAQ analog output / function generator)."""
+from __future__ import annotations
+
+from robust_slave import RobustSlave as Fmi2Slave  # the name pythonfmu's loader looks for
+
+from pythonfmu import Fmi2Causality, Fmi2Variability
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.variables import Real
+
+from models.voltage_driver import DRIVER_PARAMETERS, DriverParams, VoltageDriver as DriverModel
+
+OUTPUT_UNITS = {
+    "V_cmd": ("V", "commanded voltage (input; ignored in waveform modes)"),
+    "V": ("V", "voltage applied to the strip"),
+}
+
+
+class VoltageDriver(Fmi2Slave):
+    """NI PCI-6014 analog output with built-in step / sine / square waveforms (thesis 5.4-5.5)."""
+
+    author = "ipmc-fmu"
+    description = "Voltage driver: DAC update rate, resolution, saturation, slew rate; step/sine/square waveforms"
+    version = "0.1.0"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+    PARAM_CLASS = DriverParams
+
+    def __init__(self, defaults: dict = None, **kwargs):
+        super().__init__(defaults=defaults, **kwargs)
+        self.V_cmd = 0.0
+        self._model = DriverModel(DriverParams())
+        cont = Fmi2Variability.continuous
+        self.register_variable(Real("V_cmd", causality=Fmi2Causality.input, variability=cont,
+                                    description=OUTPUT_UNITS["V_cmd"][1]))
+        self.register_variable(Real("V", causality=Fmi2Causality.output, variability=cont,
+                                    description=OUTPUT_UNITS["V"][1], getter=lambda: self._model.V))
+        self.register_parameters(DRIVER_PARAMETERS, {
+            "bits": ("Integer", "DAC resolution in bits over [-dac_range, dac_range]"),
+            "mode": ("Integer", "0 = external V_cmd, 1 = step, 2 = sine, 3 = square")})
+
+    def _initialise(self, p: DriverParams) -> None:
+        self._model = DriverModel(p)
+
+    def _advance(self, t: float, dt: float) -> None:
+        before = self._model.get_state()
+        try:
+            self._model.step(float(self.V_cmd), dt)
+        except Exception:
+            self._model.set_state(before)
+            raise
+
+    def _snapshot(self) -> dict:
+        return {"model": self._model.get_state(), "V_cmd": self.V_cmd}
+
+    def _restore(self, s: dict) -> None:
+        self._model.set_state(s["model"])
+        self.V_cmd = float(s["V_cmd"])

@@ -1,0 +1,115 @@
+"""OMRON Z4M-W40 laser displacement sensor of the bench (thesis section 5.2).
+
+Published data (thesis 5.2 and the OMRON Z4M catalogue): measuring range 40 +- 10 mm
+(here: deflection +-10 mm about the nominal distance), analog output -4..+4 V over
+that range (0.4 V/mm), resolution 10 um at the 2 ms response-time setting.
+
+Response: the catalogue's "response time" is the time the output needs to follow a
+step.  Two models are offered: a first-order lag whose output reaches 90 % of a
+step after `response_time` (default, tau = T / ln 10: the sensor averages
+internally, so its output moves smoothly), or a pure dead time of `response_time`
+(the "observable delay" of thesis section 5.5).  Noise (optional, Gaussian, seeded)
+is added after the response, then the reading is saturated to the range and
+quantised to the resolution.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Dict, Tuple
+
+import numpy as np
+
+from .parameters import ParamSpec, check_parameter, INF
+
+LAG, DEAD_TIME = 1, 2
+
+SENSOR_PARAMETERS: Dict[str, ParamSpec] = {
+    "range": ParamSpec("m", 0.0, True, 1.0, "half measuring range: readings saturate at +-range (Z4M-W40: 10 mm)"),
+    "resolution": ParamSpec("m", 0.0, False, 1e-3, "quantisation step of the reading (10 um at 2 ms response)"),
+    "response_time": ParamSpec("s", 0.0, False, 1.0, "response time (2 ms setting)"),
+    "v_full": ParamSpec("V", 0.0, True, 100.0, "analog output at +range (Z4M: 4 V)"),
+    "noise_sigma": ParamSpec("m", 0.0, False, 1e-2, "standard deviation of Gaussian measurement noise"),
+}
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Parameters of the laser sensor (SI units)."""
+
+    range: float = 10e-3
+    resolution: float = 10e-6
+    response_time: float = 2e-3
+    v_full: float = 4.0
+    noise_sigma: float = 0.0
+    response_model: int = LAG
+    seed: int = 0
+
+    def validated(self) -> "SensorParams":
+        """Return self after checking every parameter."""
+        for name, spec in SENSOR_PARAMETERS.items():
+            check_parameter(name, getattr(self, name), spec)
+        if self.response_model not in (LAG, DEAD_TIME):
+            raise ValueError(f"parameter response_model = {self.response_model!r} is outside the allowed range [1, 2]"
+                             " (1 = first-order lag, 2 = dead time)")
+        if not 0 <= int(self.seed) < 2**31:
+            raise ValueError(f"parameter seed = {self.seed!r} is outside the allowed range [0, 2147483647]")
+        return self
+
+
+class LaserSensor:
+    """Stateful sensor: feed the true deflection per step, read the measurement."""
+
+    def __init__(self, p: SensorParams) -> None:
+        self.p = p.validated()
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to power-on: output 0, noise generator reseeded."""
+        self.t = 0.0
+        self.z = 0.0  # lag state, or the delayed input
+        self.history: deque = deque()  # (time the value started, value) for the dead time
+        self.rng = np.random.Generator(np.random.PCG64(int(self.p.seed)))
+        self.noise = 0.0
+
+    def step(self, y: float, dt: float) -> Tuple[float, float, bool]:
+        """Advance by dt with the true deflection y held; return (y_meas, v_out, in_range)."""
+        if not (math.isfinite(y) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"sensor input y = {y!r} m over dt = {dt!r} s: both must be finite, dt > 0")
+        p = self.p
+        if p.response_model == LAG:
+            if p.response_time > 0:
+                tau = p.response_time / math.log(10.0)  # 90 % of a step after response_time
+                self.z = y + (self.z - y) * math.exp(-dt / tau)  # exact for y held over dt
+            else:
+                self.z = y
+        else:
+            self.history.append((self.t, y))
+            t_seen = self.t + dt - p.response_time
+            while len(self.history) > 1 and self.history[1][0] <= t_seen + 1e-12:
+                self.history.popleft()
+            self.z = self.history[0][1] if self.history[0][0] <= t_seen + 1e-12 else 0.0
+        self.t += dt
+        self.noise = float(self.rng.normal(0.0, p.noise_sigma)) if p.noise_sigma > 0 else 0.0
+        return self.reading()
+
+    def reading(self) -> Tuple[float, float, bool]:
+        """(y_meas, v_out, in_range) for the current internal state."""
+        p = self.p
+        raw = self.z + self.noise
+        in_range = abs(self.z) <= p.range
+        clipped = min(max(raw, -p.range), p.range)
+        y_meas = round(clipped / p.resolution) * p.resolution if p.resolution > 0 else clipped
+        return y_meas, y_meas * p.v_full / p.range, in_range
+
+    def get_state(self) -> Dict[str, Any]:
+        """Everything needed to continue bit-exactly (JSON-serialisable)."""
+        return {"t": self.t, "z": self.z, "noise": self.noise, "history": [list(h) for h in self.history],
+                "rng": self.rng.bit_generator.state}
+
+    def set_state(self, s: Dict[str, Any]) -> None:
+        """Restore a state from get_state()."""
+        self.t, self.z, self.noise = float(s["t"]), float(s["z"]), float(s["noise"])
+        self.history = deque((float(a), float(b)) for a, b in s["history"])
+        self.rng.bit_generator.state = s["rng"]

@@ -1,0 +1,122 @@
+"""Voltage source of the bench: NI PCI-6014 analog output / function generator (thesis 5.4-5.5).
+
+The DAC updates at `update_rate` (zero-order hold between updates); each update takes
+the command (the input V_cmd, or the built-in waveform), saturates it to
+[-V_sat, V_sat] and quantises it to `bits` over [-dac_range, dac_range].  The analog
+output follows the held value at most at `slew_rate`.
+Defaults (NI PCI-6014 data sheet): 16-bit, +-10 V output range, 10 kS/s update
+rate per channel; slew rate 5 V/us (E-series analog output, typical).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Dict
+
+from .parameters import ParamSpec, check_parameter
+
+EXTERNAL, STEP, SINE, SQUARE = 0, 1, 2, 3
+WAVEFORMS = {"external": EXTERNAL, "step": STEP, "sine": SINE, "square": SQUARE}
+
+DRIVER_PARAMETERS: Dict[str, ParamSpec] = {
+    "V_sat": ParamSpec("V", 0.0, True, 1e3, "output saturation: |V| <= V_sat"),
+    "dac_range": ParamSpec("V", 0.0, True, 1e3, "DAC full scale: codes span [-dac_range, dac_range]"),
+    "update_rate": ParamSpec("Hz", 0.0, True, 1e9, "DAC update rate (zero-order hold between updates)"),
+    "slew_rate": ParamSpec("V/s", 0.0, True, 1e12, "largest rate of change of the output"),
+    "amplitude": ParamSpec("V", -1e3, False, 1e3, "waveform amplitude (step height)"),
+    "frequency": ParamSpec("Hz", 0.0, False, 1e6, "waveform frequency (sine, square)"),
+    "offset": ParamSpec("V", -1e3, False, 1e3, "waveform offset"),
+    "start_time": ParamSpec("s", 0.0, False, 1e9, "waveform start time (0 V before)"),
+}
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """Parameters of the voltage driver (SI units)."""
+
+    V_sat: float = 10.0
+    bits: int = 16
+    dac_range: float = 10.0
+    update_rate: float = 10e3
+    slew_rate: float = 5e6
+    mode: int = EXTERNAL
+    amplitude: float = 0.0
+    frequency: float = 0.0
+    offset: float = 0.0
+    start_time: float = 0.0
+
+    def validated(self) -> "DriverParams":
+        """Return self after checking every parameter."""
+        for name, spec in DRIVER_PARAMETERS.items():
+            check_parameter(name, getattr(self, name), spec)
+        if not 1 <= int(self.bits) <= 32:
+            raise ValueError(f"parameter bits = {self.bits!r} is outside the allowed range [1, 32]")
+        if int(self.mode) not in WAVEFORMS.values():
+            raise ValueError(f"parameter mode = {self.mode!r} is outside the allowed range [0, 3]"
+                             " (0 external, 1 step, 2 sine, 3 square)")
+        return self
+
+
+def waveform(p: DriverParams, t: float, V_cmd: float) -> float:
+    """The command at time t: the input (external mode) or the built-in waveform."""
+    if p.mode == EXTERNAL:
+        return V_cmd
+    if t < p.start_time:
+        return 0.0
+    phase = 2.0 * math.pi * p.frequency * (t - p.start_time)
+    if p.mode == STEP:
+        return p.offset + p.amplitude
+    if p.mode == SINE:
+        return p.offset + p.amplitude * math.sin(phase)
+    return p.offset + (p.amplitude if math.sin(phase) >= 0.0 else -p.amplitude)  # SQUARE
+
+
+class VoltageDriver:
+    """Stateful DAC: command in, analog voltage out."""
+
+    def __init__(self, p: DriverParams) -> None:
+        self.p = p.validated()
+        self.lsb = 2.0 * p.dac_range / (2 ** int(p.bits))
+        self.reset()
+
+    def reset(self) -> None:
+        """Output 0 V, no update done yet."""
+        self.t = 0.0
+        self.held = 0.0  # value latched at the last update
+        self.V = 0.0  # analog output
+        self.n_updates = 0
+
+    def _latch(self, cmd: float) -> float:
+        p = self.p
+        v = min(max(cmd, -p.V_sat), p.V_sat)
+        return min(max(round(v / self.lsb) * self.lsb, -p.dac_range), p.dac_range)
+
+    def _slew(self, span: float) -> None:
+        limit = self.p.slew_rate * span
+        self.V += min(max(self.held - self.V, -limit), limit)
+
+    def step(self, V_cmd: float, dt: float) -> float:
+        """Advance by dt with V_cmd held; return the output voltage at the end."""
+        if not (math.isfinite(V_cmd) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"driver input V_cmd = {V_cmd!r} V over dt = {dt!r} s: both must be finite, dt > 0")
+        t_end = self.t + dt
+        period = 1.0 / self.p.update_rate
+        while True:  # every DAC update in [t, t_end), on the grid n / update_rate
+            t_next = self.n_updates * period
+            if t_next >= t_end - 1e-12 * max(1.0, t_end):  # an update at t_end belongs to the next step
+                break
+            self._slew(max(t_next - self.t, 0.0))
+            self.t = max(self.t, t_next)
+            self.held = self._latch(waveform(self.p, t_next, V_cmd))
+            self.n_updates += 1
+        self._slew(t_end - self.t)
+        self.t = t_end
+        return self.V
+
+    def get_state(self) -> dict:
+        """JSON-serialisable state."""
+        return {"t": self.t, "held": self.held, "V": self.V, "n": self.n_updates}
+
+    def set_state(self, s: dict) -> None:
+        """Restore a state from get_state()."""
+        self.t, self.held, self.V, self.n_updates = float(s["t"]), float(s["held"]), float(s["V"]), int(s["n"])

@@ -1,0 +1,241 @@
+"""LaserSensor.fmu, VoltageDriver.fmu and the open-loop bench SSP."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.fmi_slave import FMUError, Slave
+from models.laser_sensor import LaserSensor, SensorParams
+from models.voltage_driver import DriverParams, VoltageDriver
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def drive(slave: Slave, inp: str, values, dt: float, outs) -> np.ndarray:
+    vr_in, vr_out = slave.vr([inp]), slave.vr(outs)
+    rows = []
+    for v in values:
+        slave.set_real_vr(vr_in, [float(v)])
+        slave.step(dt)
+        rows.append(slave.get_real_vr(vr_out))
+    return np.array(rows)
+
+
+@pytest.fixture
+def sensor(fmu_dir):
+    made = []
+
+    def make(**params):
+        s = Slave(fmu_dir / "LaserSensor.fmu", f"sensor{len(made)}")
+        s.initialize(start_values=params)
+        made.append(s)
+        return s
+    yield make
+    for s in made:
+        s.close()
+
+
+@pytest.fixture
+def driver(fmu_dir):
+    made = []
+
+    def make(**params):
+        s = Slave(fmu_dir / "VoltageDriver.fmu", f"driver{len(made)}")
+        s.initialize(start_values=params)
+        made.append(s)
+        return s
+    yield make
+    for s in made:
+        s.close()
+
+
+def test_bench_fmus_validate(fmu_dir):
+    from fmpy.validation import validate_fmu
+
+    for name in ("LaserSensor", "VoltageDriver"):
+        assert validate_fmu(str(fmu_dir / f"{name}.fmu")) == []
+        with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
+            assert "documentation/index.html" in z.namelist()
+            root = ET.fromstring(z.read("modelDescription.xml"))
+        assert root.find("CoSimulation").get("canSerializeFMUstate") == "true"
+
+
+def test_sensor_lag_reaches_90_percent_after_the_response_time(sensor):
+    s = sensor()
+    dt = 1e-5
+    y = drive(s, "y", np.full(600, 1e-3), dt, ["y_meas"])[:, 0]
+    t90 = (np.argmax(y >= 0.9e-3 - 5e-6) + 1) * dt  # first reading at 90 % (to the 10 um resolution)
+    assert t90 == pytest.approx(2e-3, abs=0.1e-3)
+    assert y[-1] == pytest.approx(1e-3, abs=10e-6)
+
+
+def test_sensor_dead_time_delays_by_the_response_time(sensor):
+    s = sensor(response_model=2)
+    dt = 1e-4
+    y = drive(s, "y", np.full(40, 1e-3), dt, ["y_meas"])[:, 0]
+    first = (np.argmax(y > 0) + 1) * dt
+    assert first == pytest.approx(2e-3 + dt, abs=1e-9 + dt)  # the input reaches the output 2 ms later
+    assert np.all(y[: int(round(2e-3 / dt)) - 1] == 0.0)
+
+
+def test_sensor_quantises_to_10_um_and_scales_to_4_V(sensor):
+    s = sensor(response_time=0.0)
+    ramp = np.linspace(-1e-3, 1e-3, 2001)
+    out = drive(s, "y", ramp, 1e-3, ["y_meas", "v_out"])
+    steps = np.unique(np.round(np.diff(out[:, 0]), 12))
+    assert set(steps) <= {0.0, 1e-5}
+    assert np.max(np.abs(out[:, 0] - ramp)) <= 5e-6 + 1e-12
+    assert np.allclose(out[:, 1], out[:, 0] * 4.0 / 10e-3)
+
+
+def test_sensor_saturates_and_flags_outside_the_range(sensor):
+    s = sensor(response_time=0.0)
+    for y, expect, ok in ((9e-3, 9e-3, True), (12e-3, 10e-3, False), (-15e-3, -10e-3, False)):
+        s.set({"y": y})
+        s.step(1e-3)
+        assert s.get(["y_meas"])[0] == pytest.approx(expect)
+        assert s.get_bool(["in_range"]) == [ok]
+        assert abs(s.get(["v_out"])[0]) <= 4.0 + 1e-12
+
+
+def test_sensor_noise_is_reproducible_by_seed(sensor):
+    def record(seed):
+        return drive(sensor(noise_sigma=5e-6, seed=seed), "y", np.full(300, 2e-3), 1e-3, ["y_meas"])[:, 0]
+    a, b, c = record(7), record(7), record(8)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert np.std(a[50:]) == pytest.approx(5e-6, rel=0.3)
+
+
+def test_sensor_state_restore_continues_the_noise_exactly(sensor):
+    s = sensor(noise_sigma=5e-6, seed=3)
+    drive(s, "y", np.full(50, 1e-3), 1e-3, ["y_meas"])
+    st = s.get_state()
+    a = drive(s, "y", np.full(50, 2e-3), 1e-3, ["y_meas"])
+    s.set_state(s.deserialize(s.serialize(st), st[1]))
+    b = drive(s, "y", np.full(50, 2e-3), 1e-3, ["y_meas"])
+    assert np.array_equal(a, b)
+
+
+def test_sensor_rejects_bad_parameters(fmu_dir):
+    s = Slave(fmu_dir / "LaserSensor.fmu", "bad")
+    with pytest.raises(FMUError, match="response_model = 5 is outside the allowed range"):
+        s.initialize(start_values={"response_model": 5})
+    s.close()
+
+
+def test_driver_saturates_slews_and_quantises(driver):
+    d = driver(V_sat=1.0, slew_rate=100.0)
+    out = drive(d, "V_cmd", np.full(30, 5.0), 1e-3, ["V"])[:, 0]
+    assert np.allclose(np.diff(out[:12]), 0.1, atol=1e-9) or out[0] == pytest.approx(0.1)  # 100 V/s * 1 ms
+    assert out[-1] == pytest.approx(1.0, abs=20.0 / 2**16)  # saturated at V_sat
+    q = driver(bits=8, dac_range=1.0)
+    vals = drive(q, "V_cmd", np.linspace(-0.5, 0.5, 400), 1e-3, ["V"])[:, 0]
+    lsb = 2.0 / 2**8
+    assert np.allclose(vals / lsb, np.round(vals / lsb), atol=1e-9)
+    assert len(np.unique(np.round(vals, 12))) < 140  # 0.5 V / lsb = 64 codes each side
+
+
+def test_driver_zero_order_hold_at_the_update_rate(driver):
+    d = driver(update_rate=100.0)  # 10 ms
+    out = drive(d, "V_cmd", np.linspace(0, 1, 50), 1e-3, ["V"])[:, 0]
+    changes = np.nonzero(np.diff(out))[0] + 1
+    assert np.all(np.diff(changes) == 10)
+
+
+@pytest.mark.parametrize("mode,amplitude,frequency,offset", [(2, 0.15, 0.6, 0.0), (3, 0.2, 2.0, 0.05)])
+def test_driver_waveforms_have_the_configured_amplitude_and_frequency(driver, mode, amplitude, frequency, offset):
+    d = driver(mode=mode, amplitude=amplitude, frequency=frequency, offset=offset)
+    dt = 1e-3
+    v = drive(d, "V_cmd", np.zeros(10000), dt, ["V"])[:, 0]
+    lsb = 20.0 / 2**16
+    assert (v.max() - v.min()) / 2 == pytest.approx(amplitude, abs=lsb)
+    assert (v.max() + v.min()) / 2 == pytest.approx(offset, abs=lsb)
+    spectrum = np.abs(np.fft.rfft(v - v.mean()))
+    f_peak = np.fft.rfftfreq(len(v), dt)[np.argmax(spectrum)]
+    assert f_peak == pytest.approx(frequency, abs=1 / (len(v) * dt))
+
+
+def test_driver_step_waveform_starts_at_start_time(driver):
+    d = driver(mode=1, amplitude=0.1714, start_time=0.005)
+    v = drive(d, "V_cmd", np.zeros(10), 1e-3, ["V"])[:, 0]
+    assert np.all(v[:4] == 0.0) and v[-1] == pytest.approx(0.1714, abs=20.0 / 2**16)
+
+
+def _c_host(tmp_path: Path) -> Path:
+    exe = tmp_path / "host"
+    subprocess.run(["cc", "-O2", "-o", str(exe), str(ROOT / "tests" / "c_host" / "host.c"), "-ldl"], check=True)
+    return exe
+
+
+@pytest.mark.parametrize("name,inp,value,out", [("LaserSensor", "y", 3.3e-3, "y_meas"),
+                                                ("VoltageDriver", "V_cmd", 0.5, "V")])
+def test_bench_fmus_run_in_the_c_host_and_libcosim(fmu_dir, tmp_path, name, inp, value, out):
+    fmu = fmu_dir / f"{name}.fmu"
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(tmp_path / "fmu")
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    vrs = {sv.get("name"): sv.get("valueReference") for sv in root.iter("ScalarVariable")}
+    r = subprocess.run([str(_c_host(tmp_path)), str(tmp_path / "fmu"), name, root.get("guid"), vrs[inp], str(value),
+                        "0.001", "100", vrs[out]], capture_output=True, text=True, env={"PATH": "/usr/bin:/bin"},
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    last = float(r.stdout.splitlines()[-2].split()[1])
+    model = LaserSensor(SensorParams()) if name == "LaserSensor" else VoltageDriver(DriverParams())
+    ref = [model.step(value, 1e-3) for _ in range(100)][-1]
+    assert last == pytest.approx(ref[0] if name == "LaserSensor" else ref, rel=1e-12)
+    pytest.importorskip("libcosimpy")
+    script = textwrap.dedent(f"""
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimSlave import CosimLocalSlave
+        from libcosimpy.CosimObserver import CosimObserver
+        ex = CosimExecution.from_step_size(step_size=1000000)
+        idx = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path={str(fmu)!r}, instance_name="x"))
+        obs = CosimObserver.create_last_value()
+        ex.add_observer(observer=obs)
+        ex.real_initial_value(slave_index=idx, variable_reference={vrs[inp]}, value={value})
+        assert ex.simulate_until(target_time=100000000)
+        print("RESULT", *obs.last_real_values(slave_index=idx, variable_references=[{vrs[out]}]))
+    """)
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))
+    assert float(line.split()[1]) == pytest.approx(last, rel=1e-12)
+
+
+def test_ssp_runs_both_thesis_experiments(fmu_dir):
+    from controller.bench import simulate
+
+    ssp = fmu_dir / "OpenLoopBench.ssp"
+    step = simulate(ssp, "step")
+    assert step["time"][-1] >= 40.0 - 1e-3 - 1e-9  # fmpy steps while t < stop_time
+    assert step["sensor.y_meas"][-1] == pytest.approx(4.5e-3, abs=20e-6)  # the sensor reads about 4.5 mm
+    assert step["driver.V"][-1] == pytest.approx(0.1714, abs=20.0 / 2**16)
+    sine = simulate(ssp, "sine")
+    late = sine["time"] > 10
+    V = sine["driver.V"][late]
+    assert (V.max() - V.min()) / 2 == pytest.approx(0.150, abs=1e-3)
+    y = sine["ipmc.y_tip"][late]
+    assert 0.2e-3 < (y.max() - y.min()) / 2 < 0.5e-3  # the model's amplitude (docs/model.md: vs 3 mm measured)
+
+
+def test_ipmc_simulate_writes_csv_and_png_matching_the_ssp(fmu_dir, tmp_path):
+    from controller.bench import simulate
+    from controller.cli import main
+    from controller.results import read_csv
+
+    assert main(["--dist", str(fmu_dir), "simulate", "--bench", "step", "--duration", "2", "--out",
+                 str(tmp_path)]) == 0
+    cols = read_csv(tmp_path / "results.csv")
+    assert (tmp_path / "bench.png").stat().st_size > 10000
+    ref = simulate(fmu_dir / "OpenLoopBench.ssp", "step", stop_time=2.0)
+    assert np.array_equal(cols["y_meas"], ref["sensor.y_meas"])
+    assert np.array_equal(cols["i"], ref["ipmc.i"])
+    assert {"time", "y_tip", "y_meas", "V", "i"} <= set(cols)
