@@ -45,7 +45,7 @@ def cmd_simulate(args) -> int:
 
 def cmd_control(args) -> int:
     """ipmc control ... (closed loop through the FMUs)."""
-    from controller.campaign import run_control_command
+    from controller.closed_loop import run_control_command
 
     _ensure_built(_dist(args))
     return run_control_command(args)

@@ -110,7 +110,6 @@ typedef struct {
 FMI2_FUNCTIONS(DECLARE_POINTER)
 
 static void* impl_handle = NULL;
-static int loaded_python = 0; /* 1: this shim loaded libpython (the host is not a Python process) */
 static char load_error[2048] = "";
 
 /* pythonfmu keeps its interpreter in a static shared_ptr and resets it again from a
@@ -125,14 +124,16 @@ static char load_error[2048] = "";
 static void pin_thread_state(void)
 {
     static __thread int pinned = 0;
-    if (!loaded_python || pinned) return;
+    if (pinned) return;
     int (*ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
     void* (*save)(void) = (void* (*)(void))dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
     int (*is_init)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    if (ensure == NULL || save == NULL || is_init == NULL || !is_init()) return;
+    void* (*this_state)(void) = (void* (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_GetThisThreadState");
+    if (ensure == NULL || save == NULL || is_init == NULL || this_state == NULL || !is_init()) return;
+    pinned = 1;
+    if (this_state() != NULL) return; /* a Python thread (Python host): it has its own state */
     ensure();
     save();
-    pinned = 1;
 }
 
 static void finalize_at_exit(void)
@@ -166,7 +167,6 @@ static int load_python(void)
         /* The interpreter derives its home from "python3" on PATH, which may be another
          * installation; the build's own libpython gets the build's home (its stdlib). */
         if (strncmp(tok, SHIM_PYTHONHOME "/", strlen(SHIM_PYTHONHOME) + 1) == 0) set_home(py);
-        loaded_python = 1;
         return 1;
     }
     snprintf(load_error, sizeof load_error, "cannot load a Python runtime; tried %s (%s)", SHIM_LIBPYTHON, dlerror());
@@ -200,7 +200,10 @@ static int load_impl(void)
     }
     FMI2_FUNCTIONS(RESOLVE)
     impl_handle = h;
-    if (loaded_python) atexit(finalize_at_exit);
+    /* Stay mapped until exit (a host may unload this FMU while another still runs Python),
+     * so that finalize_at_exit runs at process exit and only then. */
+    dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+    atexit(finalize_at_exit);
     return 1;
 }
 

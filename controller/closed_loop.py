@@ -1,0 +1,201 @@
+"""Closed-loop runs: the bench FMUs + a controller, metrics, result files (`ipmc control`)."""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from controller import scenarios
+from controller.controllers import MPCController, OpenLoopController, PIDController
+from controller.master import Master, SystemDescription
+from controller.mpc import MPCConfig
+from controller.plots import plot_control, plot_overlay
+from controller.results import write_csv, write_json
+from models.parameters import PARAMETERS, IPMCParams, check_parameter
+
+COMM_STEP = 1e-3
+R_SHUNT = 10.0  # Ohm, the current-measuring resistor of thesis 5.3
+NOISE_SIGMA = 5e-6
+CSV_COLUMNS = ["time", "y_ref", "y_tip", "y_meas", "V_cmd", "V", "i", "solve_ms"]
+
+
+def bench_system(realistic: bool = False, seed: int = 1) -> SystemDescription:
+    """Driver -> IPMC (with the 10 Ohm shunt) -> laser sensor, the controller closing the loop."""
+    # nominal: an ideal sensor; realistic: the Z4M-W40's 2 ms lag, 10 um resolution, plus 5 um noise
+    sensor = {"noise_sigma": NOISE_SIGMA, "seed": int(seed)} if realistic else {"response_time": 0.0,
+                                                                                 "resolution": 0.0}
+    return SystemDescription.from_dict({
+        "step_size": COMM_STEP,
+        "components": [
+            {"name": "driver", "fmu": "VoltageDriver.fmu", "start": {"mode": 0}},
+            {"name": "ipmc", "fmu": "IPMC.fmu", "start": {"R_series": R_SHUNT}},
+            {"name": "sensor", "fmu": "LaserSensor.fmu", "start": sensor},
+        ],
+        "connections": [["driver.V", "ipmc.V"], ["ipmc.y_tip", "sensor.y"]],
+        "controller": {"inputs": {"y_meas": "sensor.y_meas", "v_shunt": "ipmc.v_shunt"}, "output": "driver.V_cmd"},
+        "record": {"y_tip": "ipmc.y_tip", "y_meas": "sensor.y_meas", "V": "driver.V", "i": "ipmc.i"},
+    })
+
+
+def parse_mismatch(items: List[str], nominal: IPMCParams) -> Dict[str, float]:
+    """'r_0=1.2' -> plant start value r_0 = 1.2 * nominal r_0 (validated)."""
+    out = {}
+    for item in items:
+        name, sep, factor = item.partition("=")
+        if not sep or name not in PARAMETERS:
+            raise ValueError(f"--mismatch {item!r}: expected NAME=FACTOR with NAME one of {', '.join(PARAMETERS)}")
+        try:
+            f = float(factor)
+        except ValueError:
+            raise ValueError(f"--mismatch {item!r}: factor {factor!r} is not a number") from None
+        value = getattr(nominal, name) * f
+        check_parameter(name, value)
+        out[name] = value
+    return out
+
+
+class Progress:
+    """A one-line progress bar on stderr, shown for runs that take more than a second."""
+
+    def __init__(self, label: str, enabled: bool = True) -> None:
+        self.label, self.enabled, self.t0, self.shown = label, enabled, time.perf_counter(), False
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled or (not self.shown and time.perf_counter() - self.t0 < 1.0):
+            return
+        self.shown = True
+        frac = done / max(total, 1)
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r{self.label} [{bar:<30s}] {100 * frac:5.1f}%")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def metrics(cols: Dict[str, np.ndarray], scenario: str, wall_s: float) -> dict:
+    """Tracking metrics against the true tip deflection, after the first second."""
+    t, y, ref = cols["time"], cols["y_tip"], cols["y_ref"]
+    late = t >= 1.0
+    err = (y - ref)[late] if np.any(late) else np.array([np.nan])
+    out = {"rms_error_m": float(np.sqrt(np.mean(err**2))), "max_abs_error_m": float(np.max(np.abs(err))),
+           "V_peak": float(np.max(np.abs(cols["V"]))) if len(t) else 0.0,
+           "duration_s": float(t[-1]) if len(t) else 0.0,
+           "realtime_factor": float(t[-1] / wall_s) if len(t) and wall_s > 0 else 0.0}
+    if scenario == "step" and len(t):
+        target = scenarios.STEP_HEIGHT
+        outside = np.nonzero(np.abs(y - target) > 0.02 * target)[0]
+        out["settling_time_s"] = float(t[outside[-1]]) if outside.size else 0.0
+        out["overshoot_frac"] = float(max(0.0, np.max(y) / target - 1.0))
+    return out
+
+
+@dataclass
+class ControlRun:
+    """Everything a closed-loop run produced."""
+
+    columns: Dict[str, np.ndarray]
+    summary: dict
+
+
+def make_controller(kind: str, p: IPMCParams, scen: scenarios.Scenario, cfg: MPCConfig, duration: float):
+    """Controller object by name (mpc, pid, open-loop)."""
+    if kind == "mpc":
+        return MPCController(p, scen.reference, cfg)
+    if kind == "pid":
+        return PIDController(scen.reference, cfg.Ts, cfg.V_max)
+    if kind == "open-loop":
+        return OpenLoopController(p, scen.reference, cfg, duration, COMM_STEP)
+    raise ValueError(f"controller {kind!r} is unknown; choose mpc, pid or open-loop")
+
+
+def run(fmu_dir: Path, scenario: str = "sine", controller: str = "mpc", duration: Optional[float] = None,
+        realistic: bool = False, mismatch: Optional[Dict[str, float]] = None, cfg: Optional[MPCConfig] = None,
+        reference_file: Optional[Path] = None, system: Optional[SystemDescription] = None, seed: int = 1,
+        progress: bool = False) -> ControlRun:
+    """One closed-loop run through the FMUs."""
+    scen = scenarios.make(scenario, reference_file)
+    duration = scen.duration if duration is None else float(duration)
+    if not duration > 0:
+        raise ValueError(f"--duration {duration!r} s must be > 0")
+    nominal = IPMCParams(R_series=R_SHUNT)
+    cfg = cfg or MPCConfig(V_max=nominal.V_max)
+    ctrl = make_controller(controller, nominal, scen, cfg, duration)
+    system = system or bench_system(realistic, seed)
+    master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(mismatch or {})})
+    res = master.run(duration, ctrl, ctrl.sample_time, scen.reference,
+                     Progress(f"{controller} {scenario}", progress))
+    summary = {"scenario": scenario, "controller": controller, "realistic": realistic,
+               "mismatch": dict(mismatch or {}), "sample_time_s": ctrl.sample_time, "horizon": cfg.N,
+               "solver": cfg.solver, "completed": res.error is None, "error": res.error,
+               **metrics(res.columns, scenario, res.wall_s), **ctrl.summary()}
+    if controller != "mpc":  # the solve time column holds the controller's own computing time
+        s = res.columns["solve_ms"][~np.isnan(res.columns["solve_ms"])]
+        s = s if s.size else np.zeros(1)
+        summary.update({"solve_ms_median": float(np.median(s)), "solve_ms_p95": float(np.percentile(s, 95)),
+                        "solve_ms_p99": float(np.percentile(s, 99)), "solve_ms_max": float(np.max(s))})
+    return ControlRun(res.columns, summary)
+
+
+def write_run(r: ControlRun, out: Path, title: str) -> Dict[str, Path]:
+    """results.csv, summary.json and control.png in out."""
+    out = Path(out)
+    csv = write_csv(out / "results.csv", {k: r.columns[k] for k in CSV_COLUMNS})
+    js = write_json(out / "summary.json", r.summary)
+    png = plot_control(r.columns, out / "control.png", title) if len(r.columns["time"]) else None
+    return {"csv": csv, "summary": js, "png": png}
+
+
+def compare(fmu_dir: Path, out: Path, **kw) -> Path:
+    """Run mpc, pid and open-loop on one scenario; write comparison.md and compare.png."""
+    runs = {}
+    for kind in ("mpc", "pid", "open-loop"):
+        r = run(fmu_dir, controller=kind, **kw)
+        write_run(r, Path(out) / kind, f"{kind}: {kw.get('scenario', 'sine')}")
+        runs[kind] = r
+    keys = ["rms_error_m", "max_abs_error_m", "V_peak", "solve_ms_median", "solve_ms_p99", "solver_failures",
+            "realtime_factor"]
+    if kw.get("scenario") == "step":
+        keys[2:2] = ["settling_time_s", "overshoot_frac"]
+    lines = ["| controller | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for kind, r in runs.items():
+        vals = [r.summary.get(k) for k in keys]
+        lines.append(f"| {kind} | " + " | ".join("-" if v is None else f"{v:.4g}" for v in vals) + " |")
+    table = Path(out) / "comparison.md"
+    table.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    plot_overlay({k: r.columns for k, r in runs.items()}, Path(out) / "compare.png",
+                 f"controllers on the {kw.get('scenario', 'sine')} scenario")
+    return table
+
+
+def run_control_command(args) -> int:
+    """`ipmc control` / `ipmc demo`."""
+    fmu_dir = Path(args.dist)
+    mismatch = parse_mismatch(args.mismatch, IPMCParams(R_series=R_SHUNT))
+    nominal = IPMCParams(R_series=R_SHUNT)
+    cfg = MPCConfig(N=args.horizon, Ts=args.sample_time or MPCConfig.Ts, solver=args.solver, V_max=nominal.V_max)
+    system = SystemDescription.load(args.system) if args.system else None
+    kw = dict(scenario=args.scenario, duration=args.duration, realistic=args.realistic, mismatch=mismatch, cfg=cfg,
+              reference_file=getattr(args, "reference", None), system=system, seed=args.seed,
+              progress=not args.no_progress)
+    if getattr(args, "compare", False):
+        table = compare(fmu_dir, Path(args.out), **kw)
+        print(table.read_text())
+        print(f"wrote {table}")
+        return 0
+    r = run(fmu_dir, controller=args.controller, **kw)
+    paths = write_run(r, Path(args.out), f"{args.controller}: {args.scenario}")
+    s = r.summary
+    print(f"{args.controller} on {args.scenario}: rms error {s['rms_error_m'] * 1e6:.2f} um, "
+          f"max {s['max_abs_error_m'] * 1e6:.2f} um, V_peak {s['V_peak']:.3f} V, "
+          f"solve median {s['solve_ms_median']:.3f} ms, x{s['realtime_factor']:.1f} real time")
+    for p in paths.values():
+        if p:
+            print(f"wrote {p}")
+    if s["error"]:
+        print(f"ipmc: run stopped early: {s['error']}", file=sys.stderr)
+        return 1
+    return 0

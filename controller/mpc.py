@@ -1,0 +1,201 @@
+"""Nonlinear model-predictive control of the tip deflection (thesis 4.15-4.18).
+
+Problem, over N samples of length Ts with the input held (zero-order hold):
+
+    min  sum_k q (y_k - y_ref,k)^2 + r_u u_k^2 + r_du (u_k - u_{k-1})^2
+    s.t. x_{k+1} = F(x_k, u_k)            (models.plant via controller.prediction)
+         |u_k| <= V_max,  |u_k - u_{k-1}| <= du_max,  |y_k| <= y_max (sensor range)
+
+Solvers:
+* "fast" (default): real-time iteration.  One Gauss-Newton step of the single-
+  shooting problem per sample, linearised along the shifted previous plan (the
+  warm start): casadi evaluates the nonlinear rollout Y(U) and its Jacobian in one
+  call, numpy solves the dense N x N QP in closed form, and only when a constraint
+  would be violated is the QP handed to qpOASES (shipped with casadi, hot-started).
+* "ipopt": the full nonlinear program (multiple shooting) solved by IPOPT, warm-
+  started from the previous solution; slower, exact.
+A failed solve never stops the loop: the shifted previous plan is applied and the
+failure counted.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Dict, Optional
+
+import casadi as ca
+import numpy as np
+
+from controller.prediction import PredictionModel, rollout
+from models.parameters import IPMCParams
+from models.plant import N_STATES
+
+Y_SCALE = 1e-3  # tracking error is weighted in mm
+
+
+@dataclass
+class MPCConfig:
+    """Horizon, sample time, weights, constraints and solver of the MPC."""
+
+    N: int = 20
+    Ts: float = 0.01
+    q: float = 1.0  # per mm^2 of tracking error
+    r_u: float = 1e-4  # per V^2
+    r_du: float = 1e-3  # per V^2 of change per sample
+    V_max: float = 2.0
+    du_max: float = 0.5  # V per sample
+    y_max: float = 10e-3  # sensor half range (m)
+    solver: str = "fast"
+    jit: bool = False
+
+
+@dataclass
+class MPCStats:
+    """Counters of the solver."""
+
+    solves: int = 0
+    constrained: int = 0
+    failures: int = 0
+    solve_s: list = field(default_factory=list)
+
+
+class MPC:
+    """Warm-started nonlinear MPC on the model library's equations."""
+
+    def __init__(self, p: IPMCParams, cfg: MPCConfig) -> None:
+        if cfg.N < 1 or not cfg.Ts > 0:
+            raise ValueError(f"MPC horizon N = {cfg.N!r} must be >= 1 and Ts = {cfg.Ts!r} s > 0")
+        if cfg.solver not in ("fast", "ipopt"):
+            raise ValueError(f"MPC solver {cfg.solver!r} is unknown; choose fast or ipopt")
+        self.cfg = cfg
+        self.model = PredictionModel.build(p, cfg.Ts)
+        opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} if cfg.jit else {}
+        self.G = rollout(self.model, cfg.N)
+        if opts:
+            self.G = ca.Function("rollout_jit", self.G.mx_in(), self.G.call(self.G.mx_in()), opts)
+        N = cfg.N
+        self.D = np.eye(N) - np.eye(N, k=-1)  # u_k - u_{k-1}
+        self.e0 = np.zeros(N)
+        self.e0[0] = 1.0
+        self.U = np.zeros(N)
+        self.stats = MPCStats()
+        self._qp = None
+        self._nlp = None
+
+    # ---- the QP of one real-time iteration ----
+
+    def _qp_solver(self):
+        if self._qp is None:
+            N = self.cfg.N
+            H = ca.Sparsity.dense(N, N)
+            A = ca.Sparsity.dense(2 * N, N)
+            self._qp = ca.conic("mpc_qp", "qpoases", {"h": H, "a": A},
+                                {"printLevel": "none", "sparse": False, "error_on_fail": False})
+        return self._qp
+
+    def _solve_fast(self, x0, theta, d, y_ref, u_prev):
+        c = self.cfg
+        U0 = np.concatenate([self.U[1:], self.U[-1:]])  # shifted previous plan
+        Y, J = self.G(x0, U0, theta, d)
+        Y = np.asarray(Y).ravel() / Y_SCALE
+        J = np.asarray(J) / Y_SCALE
+        ref = np.asarray(y_ref) / Y_SCALE
+        D, e0 = self.D, self.e0
+        rate0 = D @ U0 - e0 * u_prev
+        H = c.q * (J.T @ J) + c.r_u * np.eye(c.N) + c.r_du * (D.T @ D)
+        g = c.q * (J.T @ (Y - ref)) + c.r_u * U0 + c.r_du * (D.T @ rate0)
+        delta = np.linalg.solve(H, -g)
+        U = U0 + delta
+        tol = 1e-9
+        ok = (np.max(np.abs(U)) <= c.V_max + tol and np.max(np.abs(rate0 + D @ delta)) <= c.du_max + tol
+              and np.max(np.abs(Y + J @ delta)) * Y_SCALE <= c.y_max + tol)
+        if ok:
+            return U, True
+        self.stats.constrained += 1
+        qp = self._qp_solver()
+        ymax = c.y_max / Y_SCALE
+        sol = qp(h=H, g=g, a=np.vstack([D, J]),
+                 lbx=-c.V_max - U0, ubx=c.V_max - U0,
+                 lba=np.concatenate([-c.du_max - rate0, -ymax - Y]),
+                 uba=np.concatenate([c.du_max - rate0, ymax - Y]))
+        if not qp.stats()["success"]:
+            return U0, False
+        return U0 + np.asarray(sol["x"]).ravel(), True
+
+    # ---- full NLP with IPOPT ----
+
+    def _nlp_solver(self):
+        if self._nlp is None:
+            c = self.cfg
+            N = c.N
+            X = ca.SX.sym("X", N_STATES, N + 1)
+            U = ca.SX.sym("U", N)
+            P = ca.SX.sym("P", N_STATES + 3 + N)  # x0, theta, d, u_prev, y_ref
+            x0, theta, d, u_prev, ref = P[:N_STATES], P[N_STATES], P[N_STATES + 1], P[N_STATES + 2], P[N_STATES + 3:]
+            J, g = 0, [X[:, 0] - x0]
+            for k in range(N):
+                g.append(X[:, k + 1] - self.model.step(X[:, k], U[k]))
+                y = (1 + theta) * self.model.outputs(X[:, k + 1], U[k])[0] + d
+                du = U[k] - (u_prev if k == 0 else U[k - 1])
+                J += c.q * ((y - ref[k]) / Y_SCALE) ** 2 + c.r_u * U[k] ** 2 + c.r_du * du**2
+                g += [du, y]
+            w = ca.vertcat(ca.vec(X), U)
+            self._nlp = ca.nlpsol("mpc_nlp", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g), "p": P},
+                                  {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                                   "ipopt.max_iter": 100, "error_on_fail": False})
+            nx = N_STATES * (N + 1)
+            lbg, ubg = [0.0] * N_STATES, [0.0] * N_STATES
+            for _ in range(N):
+                lbg += [0.0] * N_STATES + [-c.du_max, -c.y_max]
+                ubg += [0.0] * N_STATES + [c.du_max, c.y_max]
+            self._nlp_bounds = (np.r_[np.full(nx, -np.inf), np.full(N, -c.V_max)],
+                                np.r_[np.full(nx, np.inf), np.full(N, c.V_max)], np.array(lbg), np.array(ubg))
+            self._w0 = None
+        return self._nlp
+
+    def _solve_ipopt(self, x0, theta, d, y_ref, u_prev):
+        nlp = self._nlp_solver()
+        c = self.cfg
+        lbx, ubx, lbg, ubg = self._nlp_bounds
+        if self._w0 is None:
+            self._w0 = np.r_[np.tile(x0, c.N + 1), self.U]
+        sol = nlp(x0=self._w0, p=np.r_[x0, theta, d, u_prev, y_ref], lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        if not nlp.stats()["success"]:
+            return np.concatenate([self.U[1:], self.U[-1:]]), False
+        w = np.asarray(sol["x"]).ravel()
+        nx = N_STATES * (c.N + 1)
+        X = w[:nx].reshape(c.N + 1, N_STATES)
+        self._w0 = np.r_[np.vstack([X[1:], X[-1:]]).ravel(), w[nx + 1:], w[-1]]  # shifted warm start
+        return w[nx:], True
+
+    # ---- public ----
+
+    def control(self, x0, theta: float, d: float, y_ref, u_prev: float) -> float:
+        """The voltage to apply now, for state estimate x0 and the reference over the horizon."""
+        t0 = time.perf_counter()
+        try:
+            solve = self._solve_fast if self.cfg.solver == "fast" else self._solve_ipopt
+            U, ok = solve(np.asarray(x0, dtype=float), float(theta), float(d), np.asarray(y_ref, dtype=float),
+                          float(u_prev))
+            if not np.all(np.isfinite(U)):
+                U, ok = np.concatenate([self.U[1:], self.U[-1:]]), False
+        except (RuntimeError, np.linalg.LinAlgError):
+            U, ok = np.concatenate([self.U[1:], self.U[-1:]]), False
+        self.stats.solves += 1
+        if not ok:
+            self.stats.failures += 1
+        c = self.cfg
+        U = np.clip(U, -c.V_max, c.V_max)
+        U[0] = float(np.clip(U[0], u_prev - c.du_max, u_prev + c.du_max))
+        self.U = U
+        self.stats.solve_s.append(time.perf_counter() - t0)
+        return float(U[0])
+
+    def summary(self) -> Dict[str, float]:
+        """Solve-time percentiles (ms) and counters."""
+        s = np.asarray(self.stats.solve_s) * 1e3
+        if s.size == 0:
+            s = np.zeros(1)
+        return {"solve_ms_median": float(np.median(s)), "solve_ms_p95": float(np.percentile(s, 95)),
+                "solve_ms_p99": float(np.percentile(s, 99)), "solve_ms_max": float(np.max(s)),
+                "solver_failures": int(self.stats.failures), "constrained_solves": int(self.stats.constrained)}

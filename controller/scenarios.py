@@ -1,0 +1,69 @@
+"""Reference trajectories of the control scenarios (thesis section 5.5)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+STEP_HEIGHT = 4.5e-3  # m, Fig. 25
+SINE_AMPLITUDE = 3e-3  # m, Figs. 26-27
+SINE_FREQUENCY = 0.6  # Hz
+
+
+@dataclass
+class Scenario:
+    """A reference y_ref(t) and its default duration."""
+
+    name: str
+    reference: Callable[[float], float]
+    duration: float
+
+
+def step() -> Scenario:
+    """4.5 mm step at t = 0."""
+    return Scenario("step", lambda t: STEP_HEIGHT if t >= 0.0 else 0.0, 5.0)
+
+
+def sine() -> Scenario:
+    """3 mm, 0.6 Hz sine for 20 s."""
+    return Scenario("sine", lambda t: SINE_AMPLITUDE * math.sin(2 * math.pi * SINE_FREQUENCY * t), 20.0)
+
+
+def from_file(path: Path) -> Scenario:
+    """Reference from a CSV with columns time (s), y_ref (m); linear interpolation, held at the ends."""
+    from controller.results import read_csv
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"reference file {path} does not exist")
+    try:
+        cols = read_csv(path)
+    except ValueError as err:
+        raise ValueError(f"reference file {path}: {err}") from None
+    for name in ("time", "y_ref"):
+        if name not in cols:
+            raise ValueError(f"reference file {path}: missing column {name!r} (found {', '.join(cols)})")
+    t, y = cols["time"], cols["y_ref"]
+    bad = np.nonzero(~np.isfinite(t) | ~np.isfinite(y))[0]
+    if bad.size:
+        raise ValueError(f"reference file {path}, data row {bad[0] + 1}: non-numeric or non-finite value")
+    if t.size < 2 or np.any(np.diff(t) <= 0):
+        row = int(np.argmax(np.diff(t) <= 0)) + 2 if t.size >= 2 else 1
+        raise ValueError(f"reference file {path}, data row {row}: time must increase strictly (>= 2 rows)")
+    return Scenario("file", lambda tt: float(np.interp(tt, t, y)), float(t[-1]))
+
+
+def make(name: str, reference: Optional[Path] = None) -> Scenario:
+    """Scenario by name: step, sine or file."""
+    if name == "step":
+        return step()
+    if name == "sine":
+        return sine()
+    if name == "file":
+        if reference is None:
+            raise ValueError("--scenario file needs --reference ref.csv")
+        return from_file(reference)
+    raise ValueError(f"scenario {name!r} is unknown; choose step, sine or file")
