@@ -31,7 +31,7 @@ def bench_system(realistic: bool = False, seed: int = 1) -> SystemDescription:
     return SystemDescription.from_dict({
         "step_size": COMM_STEP,
         "components": [
-            {"name": "driver", "fmu": "VoltageDriver.fmu", "start": {"mode": 0}},
+            {"name": "driver", "fmu": "VoltageDriver.fmu", "start": {"mode": 0, "V_sat": IPMCParams().V_max}},
             {"name": "ipmc", "fmu": "IPMC.fmu", "start": {"R_series": R_SHUNT}},
             {"name": "sensor", "fmu": "LaserSensor.fmu", "start": sensor},
         ],

@@ -37,7 +37,7 @@ class MPCController:
         self.ekf.update(meas["y_meas"], self.current(meas), self.u)
         Ts, N = self.cfg.Ts, self.cfg.N
         ref = [self.reference(t + (k + 1) * Ts) for k in range(N)]
-        self.u = self.mpc.control(self.ekf.x, self.ekf.theta, self.ekf.d, ref, self.u)
+        self.u = self.mpc.control(self.ekf.x, self.ekf.a, self.ekf.d, ref, self.u)
         return self.u
 
     def summary(self) -> dict:

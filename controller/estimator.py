@@ -1,8 +1,10 @@
 """Extended Kalman filter on the prediction model, with the disturbance states of (4.17).
 
-State z = [x (6 plant states), theta, d]; measurements: the sensor reading
-y_meas = (1 + theta) y_tip(x) + d and the shunt current i(x, u).  theta and d are
-random walks, so tracking stays offset-free when the plant differs from the model.
+State z = [x (6 plant states), a (log-factors on the adapted parameters), d];
+measurements: the sensor reading y_meas = y_tip(x; a) + d and the shunt current
+i(x, u; a).  a and d are random walks: the filter re-identifies the hydration-
+dependent parameters while it runs, and d keeps tracking offset-free for what
+the model cannot explain.
 """
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.prediction import N_DIST, PredictionModel, augmented
+from controller.prediction import PredictionModel, augmented
 from models.plant import N_STATES
 
 
@@ -18,15 +20,17 @@ from models.plant import N_STATES
 class EKFConfig:
     """Noise levels (standard deviations per sample)."""
 
-    sigma_y: float = 2e-6  # sensor reading (m)
+    sigma_y: float = 8e-6  # sensor reading (m): noise, quantisation and what the model cannot explain
     sigma_i: float = 2e-6  # current (A)
-    q_charge: float = 1e-6  # process noise on the charge (C per sample)
+    q_charge: float = 1e-7  # process noise on the charge (C per sample)
     q_state: float = 1e-4  # on the migration states
-    q_w: float = 1e-6  # on the conductance work
-    q_eta: float = 1e-6  # on the mode deflection (m)
+    q_w: float = 1e-7  # on the conductance work
+    q_eta: float = 1e-7  # on the mode deflection (m)
     q_eta_dot: float = 1e-4  # on its velocity (m/s)
-    q_theta: float = 2e-3  # gain-error random walk
-    q_d: float = 2e-6  # offset random walk (m)
+    q_a: float = 3e-4  # random walk of the log-factors (per sample)
+    q_d: float = 1e-6  # offset random walk (m)
+    a_spread: float = 0.2  # prior standard deviation of the log-factors
+    a_limit: float = 0.7  # |log-factor| bound: the estimate stays within a factor 2 of nominal
 
 
 class EKF:
@@ -35,11 +39,11 @@ class EKF:
     def __init__(self, model: PredictionModel, cfg: EKFConfig = EKFConfig()) -> None:
         self.f, self.h = augmented(model)
         self.cfg = cfg
-        n = N_STATES + N_DIST
-        self.z = np.zeros(n)
-        self.P = np.diag([1e-8, 1e-4, 1e-4, 1e-8, 1e-8, 1e-6, 1e-4, 1e-8])
-        self.Q = np.diag(np.square([cfg.q_charge, cfg.q_state, cfg.q_state, cfg.q_w, cfg.q_eta, cfg.q_eta_dot,
-                                    cfg.q_theta, cfg.q_d]))
+        self.n_a = na = model.n_a
+        self.z = np.r_[np.zeros(N_STATES), np.zeros(na), 0.0]
+        self.P = np.diag(np.r_[1e-10, 1e-6, 1e-6, 1e-10, 1e-10, 1e-8, np.full(na, cfg.a_spread**2), 1e-10])
+        self.Q = np.diag(np.square(np.r_[cfg.q_charge, cfg.q_state, cfg.q_state, cfg.q_w, cfg.q_eta, cfg.q_eta_dot,
+                                         np.full(na, cfg.q_a), cfg.q_d]))
         self.R = np.diag(np.square([cfg.sigma_y, cfg.sigma_i]))
 
     def predict(self, u: float) -> None:
@@ -57,6 +61,8 @@ class EKF:
         S = H @ self.P @ H.T + self.R
         K = np.linalg.solve(S, H @ self.P).T
         self.z = self.z + K @ (np.array([y_meas, i_meas]) - h)
+        a = slice(N_STATES, N_STATES + self.n_a)
+        self.z[a] = np.clip(self.z[a], -self.cfg.a_limit, self.cfg.a_limit)  # keep the parameters physical
         I_KH = np.eye(len(self.z)) - K @ H
         self.P = I_KH @ self.P @ I_KH.T + K @ self.R @ K.T  # Joseph form: stays symmetric positive
 
@@ -66,11 +72,11 @@ class EKF:
         return self.z[:N_STATES]
 
     @property
-    def theta(self) -> float:
-        """Gain-error estimate."""
-        return float(self.z[N_STATES])
+    def a(self) -> np.ndarray:
+        """Estimated log-factors on the adapted parameters (0 = nominal)."""
+        return self.z[N_STATES:N_STATES + self.n_a]
 
     @property
     def d(self) -> float:
         """Offset estimate (m)."""
-        return float(self.z[N_STATES + 1])
+        return float(self.z[N_STATES + self.n_a])

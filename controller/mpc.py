@@ -8,10 +8,11 @@ Problem, over N samples of length Ts with the input held (zero-order hold):
 
 Solvers:
 * "fast" (default): real-time iteration.  One Gauss-Newton step of the single-
-  shooting problem per sample, linearised along the shifted previous plan (the
-  warm start): casadi evaluates the nonlinear rollout Y(U) and its Jacobian in one
-  call, numpy solves the dense N x N QP in closed form, and only when a constraint
-  would be violated is the QP handed to qpOASES (shipped with casadi, hot-started).
+  shooting problem per sample from the shifted previous plan (the warm start):
+  casadi evaluates the nonlinear prediction Y(U) and the impulse response of the
+  model linearised at the current estimate in one call (controller.prediction);
+  numpy solves the dense N x N QP in closed form, and only when a constraint would
+  be violated is the QP handed to qpOASES (shipped with casadi).
 * "ipopt": the full nonlinear program (multiple shooting) solved by IPOPT, warm-
   started from the previous solution; slower, exact.
 A failed solve never stops the loop: the shifted previous plan is applied and the
@@ -19,6 +20,9 @@ failure counted.
 """
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Dict, Optional
@@ -26,11 +30,29 @@ from typing import Dict, Optional
 import casadi as ca
 import numpy as np
 
-from controller.prediction import PredictionModel, rollout
+from controller.prediction import DEFAULT_ADAPTED, PredictionModel, prediction
 from models.parameters import IPMCParams
 from models.plant import N_STATES
 
 Y_SCALE = 1e-3  # tracking error is weighted in mm
+
+
+@contextlib.contextmanager
+def quiet_stdout():
+    """Silence output written by C libraries to file descriptor 1."""
+    import ctypes
+
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+            libc.fflush(None)  # C and C++ buffers go to /dev/null, not to the restored stdout
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 @dataclass
@@ -40,13 +62,13 @@ class MPCConfig:
     N: int = 20
     Ts: float = 0.01
     q: float = 1.0  # per mm^2 of tracking error
+    q_v: float = 20.0  # per mm^2 of change of the tracking error between samples (damps the bending mode)
     r_u: float = 1e-4  # per V^2
     r_du: float = 1e-3  # per V^2 of change per sample
-    V_max: float = 2.0
+    V_max: float = 4.0
     du_max: float = 0.5  # V per sample
     y_max: float = 10e-3  # sensor half range (m)
     solver: str = "fast"
-    jit: bool = False
 
 
 @dataclass
@@ -62,19 +84,20 @@ class MPCStats:
 class MPC:
     """Warm-started nonlinear MPC on the model library's equations."""
 
-    def __init__(self, p: IPMCParams, cfg: MPCConfig) -> None:
+    def __init__(self, p: IPMCParams, cfg: MPCConfig, adapted=DEFAULT_ADAPTED) -> None:
         if cfg.N < 1 or not cfg.Ts > 0:
             raise ValueError(f"MPC horizon N = {cfg.N!r} must be >= 1 and Ts = {cfg.Ts!r} s > 0")
         if cfg.solver not in ("fast", "ipopt"):
             raise ValueError(f"MPC solver {cfg.solver!r} is unknown; choose fast or ipopt")
         self.cfg = cfg
-        self.model = PredictionModel.build(p, cfg.Ts)
-        opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} if cfg.jit else {}
-        self.G = rollout(self.model, cfg.N)
-        if opts:
-            self.G = ca.Function("rollout_jit", self.G.mx_in(), self.G.call(self.G.mx_in()), opts)
+        self.model = PredictionModel.build(p, cfg.Ts, adapted)
+        self.G = prediction(self.model, cfg.N)
         N = cfg.N
+        lag = np.subtract.outer(np.arange(N), np.arange(N))
+        self._toeplitz = (np.clip(lag, 0, N - 1), lag >= 0)  # J[k, j] = h[k - j] for j <= k
         self.D = np.eye(N) - np.eye(N, k=-1)  # u_k - u_{k-1}
+        self.Dy = (np.eye(N) - np.eye(N, k=-1))[1:]  # e_k - e_{k-1} along the horizon
+        self.W = cfg.q * np.eye(N) + cfg.q_v * (self.Dy.T @ self.Dy)  # weight of the tracking error
         self.e0 = np.zeros(N)
         self.e0[0] = 1.0
         self.U = np.zeros(N)
@@ -89,21 +112,26 @@ class MPC:
             N = self.cfg.N
             H = ca.Sparsity.dense(N, N)
             A = ca.Sparsity.dense(2 * N, N)
-            self._qp = ca.conic("mpc_qp", "qpoases", {"h": H, "a": A},
-                                {"printLevel": "none", "sparse": False, "error_on_fail": False})
+            with quiet_stdout():  # qpOASES prints its licence banner on first use
+                self._qp = ca.conic("mpc_qp", "qpoases", {"h": H, "a": A},
+                                    {"printLevel": "none", "sparse": False, "error_on_fail": False})
+                self._qp(h=np.eye(N), g=np.zeros(N), a=np.zeros((2 * N, N)), lbx=-np.ones(N), ubx=np.ones(N),
+                         lba=-np.ones(2 * N), uba=np.ones(2 * N))
         return self._qp
 
-    def _solve_fast(self, x0, theta, d, y_ref, u_prev):
+    def _solve_fast(self, x0, a, d, y_ref, u_prev):
         c = self.cfg
         U0 = np.concatenate([self.U[1:], self.U[-1:]])  # shifted previous plan
-        Y, J = self.G(x0, U0, theta, d)
+        Y, h = self.G(x0, U0, a, d)
         Y = np.asarray(Y).ravel() / Y_SCALE
-        J = np.asarray(J) / Y_SCALE
+        idx, lower = self._toeplitz
+        J = np.where(lower, np.asarray(h).ravel()[idx], 0.0) / Y_SCALE
         ref = np.asarray(y_ref) / Y_SCALE
         D, e0 = self.D, self.e0
         rate0 = D @ U0 - e0 * u_prev
-        H = c.q * (J.T @ J) + c.r_u * np.eye(c.N) + c.r_du * (D.T @ D)
-        g = c.q * (J.T @ (Y - ref)) + c.r_u * U0 + c.r_du * (D.T @ rate0)
+        JW = J.T @ self.W
+        H = JW @ J + c.r_u * np.eye(c.N) + c.r_du * (D.T @ D)
+        g = JW @ (Y - ref) + c.r_u * U0 + c.r_du * (D.T @ rate0)
         delta = np.linalg.solve(H, -g)
         U = U0 + delta
         tol = 1e-9
@@ -130,15 +158,20 @@ class MPC:
             N = c.N
             X = ca.SX.sym("X", N_STATES, N + 1)
             U = ca.SX.sym("U", N)
-            P = ca.SX.sym("P", N_STATES + 3 + N)  # x0, theta, d, u_prev, y_ref
-            x0, theta, d, u_prev, ref = P[:N_STATES], P[N_STATES], P[N_STATES + 1], P[N_STATES + 2], P[N_STATES + 3:]
-            J, g = 0, [X[:, 0] - x0]
+            na = self.model.n_a
+            P = ca.SX.sym("P", N_STATES + na + 2 + N)  # x0, a, d, u_prev, y_ref
+            x0, a = P[:N_STATES], P[N_STATES:N_STATES + na]
+            d, u_prev, ref = P[N_STATES + na], P[N_STATES + na + 1], P[N_STATES + na + 2:]
+            J, g, errs = 0, [X[:, 0] - x0], []
             for k in range(N):
-                g.append(X[:, k + 1] - self.model.step(X[:, k], U[k]))
-                y = (1 + theta) * self.model.outputs(X[:, k + 1], U[k])[0] + d
+                g.append(X[:, k + 1] - self.model.step(X[:, k], U[k], a))
+                y = self.model.outputs(X[:, k + 1], U[k], a)[0] + d
                 du = U[k] - (u_prev if k == 0 else U[k - 1])
-                J += c.q * ((y - ref[k]) / Y_SCALE) ** 2 + c.r_u * U[k] ** 2 + c.r_du * du**2
+                errs.append((y - ref[k]) / Y_SCALE)
+                J += c.r_u * U[k] ** 2 + c.r_du * du**2
                 g += [du, y]
+            e = ca.vertcat(*errs)
+            J += ca.bilin(ca.DM(self.W), e, e)
             w = ca.vertcat(ca.vec(X), U)
             self._nlp = ca.nlpsol("mpc_nlp", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g), "p": P},
                                   {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
@@ -153,13 +186,13 @@ class MPC:
             self._w0 = None
         return self._nlp
 
-    def _solve_ipopt(self, x0, theta, d, y_ref, u_prev):
+    def _solve_ipopt(self, x0, a, d, y_ref, u_prev):
         nlp = self._nlp_solver()
         c = self.cfg
         lbx, ubx, lbg, ubg = self._nlp_bounds
         if self._w0 is None:
             self._w0 = np.r_[np.tile(x0, c.N + 1), self.U]
-        sol = nlp(x0=self._w0, p=np.r_[x0, theta, d, u_prev, y_ref], lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        sol = nlp(x0=self._w0, p=np.r_[x0, a, d, u_prev, y_ref], lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         if not nlp.stats()["success"]:
             return np.concatenate([self.U[1:], self.U[-1:]]), False
         w = np.asarray(sol["x"]).ravel()
@@ -170,12 +203,13 @@ class MPC:
 
     # ---- public ----
 
-    def control(self, x0, theta: float, d: float, y_ref, u_prev: float) -> float:
-        """The voltage to apply now, for state estimate x0 and the reference over the horizon."""
+    def control(self, x0, a, d: float, y_ref, u_prev: float) -> float:
+        """The voltage to apply now, for the estimates (state x0, factors a, offset d) and the reference."""
         t0 = time.perf_counter()
         try:
             solve = self._solve_fast if self.cfg.solver == "fast" else self._solve_ipopt
-            U, ok = solve(np.asarray(x0, dtype=float), float(theta), float(d), np.asarray(y_ref, dtype=float),
+            U, ok = solve(np.asarray(x0, dtype=float), np.asarray(a, dtype=float), float(d),
+                          np.asarray(y_ref, dtype=float),
                           float(u_prev))
             if not np.all(np.isfinite(U)):
                 U, ok = np.concatenate([self.U[1:], self.U[-1:]]), False

@@ -89,7 +89,7 @@ class IPMCParams:
     # Assumed light damping of a thin strip in air; identified from data by `ipmc identify`.
     zeta: float = 0.1
     beam: bool = True
-    V_max: float = 2.0
+    V_max: float = 4.0  # IPMCs are commonly driven at 1-5 V (docs/model.md, "Voltage limit")
 
     def replace(self, **changes: Any) -> "IPMCParams":
         """Copy with some fields changed (validated)."""

@@ -88,8 +88,12 @@ class VoltageDriver:
 
     def _latch(self, cmd: float) -> float:
         p = self.p
-        v = min(max(cmd, -p.V_sat), p.V_sat)
-        return min(max(round(v / self.lsb) * self.lsb, -p.dac_range), p.dac_range)
+        limit = min(p.V_sat, p.dac_range)
+        v = min(max(cmd, -limit), limit)
+        code = round(v / self.lsb)
+        if abs(code * self.lsb) > limit:  # the nearest code lies outside: take the one inside
+            code -= 1 if code > 0 else -1
+        return code * self.lsb
 
     def _slew(self, span: float) -> None:
         limit = self.p.slew_rate * span
