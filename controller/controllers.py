@@ -47,11 +47,17 @@ class MPCController:
 
 @dataclass
 class PIDGains:
-    """PID gains on the tip error in m (V/m, V/(m s), V s/m) and the derivative filter."""
+    """PID gains on the tip error in m (V/m, V/(m s), V s/m) and the derivative filter.
 
-    kp: float = 150.0
-    ki: float = 900.0
-    kd: float = 2.0
+    Tuned by grid search (kp 100-8000, ki 0-1e5, kd 0-30) on the nominal model at
+    Ts = 10 ms for the least RMS error on the sine scenario; higher kp destabilises
+    the lightly damped bending mode.  The same gains overshoot the step by ~45 %:
+    one fixed PID cannot serve both, which is the point of the comparison.
+    """
+
+    kp: float = 1000.0
+    ki: float = 3.0e4
+    kd: float = 10.0
     tf: float = 0.01  # s, derivative filter time constant
 
 

@@ -10,8 +10,6 @@ import tempfile
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
-from ctypes import byref
-
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
@@ -56,12 +54,9 @@ class Slave:
         self._callbacks.logger = self._logger
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:  # fmpy's C proxy formats the variadic message before it reaches Python
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(byref(self._callbacks))
-        except Exception:  # noqa: BLE001 - without the proxy messages arrive unformatted
-            pass
+        # No fmpy logger proxy: it keeps one logger for the whole process, so with several
+        # instances messages would reach the wrong one.  This project's FMUs pass literal
+        # messages; another FMU's printf-style arguments arrive unformatted.
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
@@ -97,10 +92,11 @@ class Slave:
         self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
         self.time = start_time
 
-    def step(self, h: float) -> None:
-        """fmi2DoStep from the current time over h."""
-        self._call("fmi2DoStep", self.fmu.doStep, self.time, h)
-        self.time += h
+    def step(self, h: float, t: Optional[float] = None) -> None:
+        """fmi2DoStep over h from t (default: where the last step ended)."""
+        t = self.time if t is None else t
+        self._call("fmi2DoStep", self.fmu.doStep, t, h)
+        self.time = t + h
 
     def reset(self) -> None:
         """fmi2Reset."""

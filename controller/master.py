@@ -179,7 +179,7 @@ class Master:
                     links = self.links[c]
                     if links:
                         s.set_real_vr([vr for vr, _, _ in links], [self.values[(sc, svr)] for _, sc, svr in links])
-                    s.step(h)
+                    s.step(h, t)  # communication points k h, free of accumulated rounding
                     if read[c]:
                         for vr, v in zip(read[c], s.get_real_vr(read[c])):
                             self.values[(c, vr)] = v

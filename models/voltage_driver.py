@@ -105,14 +105,19 @@ class VoltageDriver:
             raise ValueError(f"driver input V_cmd = {V_cmd!r} V over dt = {dt!r} s: both must be finite, dt > 0")
         t_end = self.t + dt
         period = 1.0 / self.p.update_rate
+        eps = 1e-12 * max(1.0, t_end)
+        external = self.p.mode == EXTERNAL
         while True:  # every DAC update in [t, t_end), on the grid n / update_rate
             t_next = self.n_updates * period
-            if t_next >= t_end - 1e-12 * max(1.0, t_end):  # an update at t_end belongs to the next step
+            if t_next >= t_end - eps:  # an update at t_end belongs to the next step
                 break
             self._slew(max(t_next - self.t, 0.0))
             self.t = max(self.t, t_next)
             self.held = self._latch(waveform(self.p, t_next, V_cmd))
             self.n_updates += 1
+            if external:  # the command is held over the step: later updates latch the same code
+                self.n_updates = max(self.n_updates, int(math.ceil((t_end - eps) / period)))
+                break
         self._slew(t_end - self.t)
         self.t = t_end
         return self.V

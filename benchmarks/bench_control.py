@@ -1,0 +1,69 @@
+"""Closed-loop figures of the MPC (and the baselines) through the three FMUs.
+
+usage: python benchmarks/bench_control.py [--quick]
+Prints, per scenario: RMS / max tracking error, settling and overshoot (step),
+V_peak, MPC solve time (median, p95, p99, max), solver failures and the
+real-time factor of the whole co-simulation (1 ms communication step).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import build_fmu  # noqa: E402
+from controller.closed_loop import R_SHUNT, parse_mismatch, run  # noqa: E402
+from models import IPMCParams  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="shorter runs")
+    ap.add_argument("--dist", type=Path, default=None, help="use FMUs from here instead of building them")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        dist = args.dist or Path(tmp)
+        if args.dist is None:
+            build_fmu.build_all(dist)
+        nominal = IPMCParams(R_series=R_SHUNT)
+        T = 8.0 if args.quick else 20.0
+        cases = [
+            ("sine, nominal", dict(scenario="sine", duration=T)),
+            ("sine, realistic, r_0 C_0 k_y x1.2", dict(scenario="sine", duration=T, realistic=True,
+                                                     mismatch=parse_mismatch(["r_0=1.2", "C_0=1.2", "k_y=1.2"],
+                                                                             nominal))),
+            ("sine, realistic, r_0 C_0 k_y x0.8", dict(scenario="sine", duration=T, realistic=True,
+                                                     mismatch=parse_mismatch(["r_0=0.8", "C_0=0.8", "k_y=0.8"],
+                                                                             nominal))),
+            ("step, nominal", dict(scenario="step", duration=3.0 if args.quick else 5.0)),
+        ]
+        print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+        head = (f"{'case':38s} {'rms um':>8s} {'max um':>8s} {'settle s':>8s} {'oversh %':>8s} {'V_peak':>7s} "
+                f"{'med ms':>7s} {'p95 ms':>7s} {'p99 ms':>7s} {'max ms':>7s} {'fails':>5s} {'x real':>7s}")
+        print(head)
+        for label, kw in cases:
+            s = run(dist, controller="mpc", **kw).summary
+            settle = f"{s['settling_time_s']:8.3f}" if "settling_time_s" in s else f"{'-':>8s}"
+            over = f"{100 * s['overshoot_frac']:8.2f}" if "overshoot_frac" in s else f"{'-':>8s}"
+            print(f"{label:38s} {s['rms_error_m'] * 1e6:8.2f} {s['max_abs_error_m'] * 1e6:8.2f} {settle} {over} "
+                  f"{s['V_peak']:7.3f} {s['solve_ms_median']:7.3f} {s['solve_ms_p95']:7.3f} {s['solve_ms_p99']:7.3f} "
+                  f"{s['solve_ms_max']:7.3f} {s['solver_failures']:5d} {s['realtime_factor']:7.1f}")
+        print("\nbaselines on the sine, nominal:")
+        for kind in ("open-loop", "pid"):
+            s = run(dist, controller=kind, scenario="sine", duration=T).summary
+            print(f"  {kind:10s} rms {s['rms_error_m'] * 1e6:9.2f} um, max {s['max_abs_error_m'] * 1e6:9.2f} um, "
+                  f"V_peak {s['V_peak']:.3f} V")
+        s = run(dist, controller="open-loop", scenario="sine", duration=T, realistic=True,
+                mismatch=parse_mismatch(["r_0=1.2", "C_0=1.2", "k_y=1.2"], nominal)).summary
+        print(f"  open-loop, realistic x1.2: rms {s['rms_error_m'] * 1e6:9.2f} um")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
