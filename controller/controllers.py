@@ -38,6 +38,7 @@ class MPCController:
         Ts, N = self.cfg.Ts, self.cfg.N
         ref = [self.reference(t + (k + 1) * Ts) for k in range(N)]
         self.u = self.mpc.control(self.ekf.x, self.ekf.a, self.ekf.d, ref, self.u)
+        self.last_solve_ms = self.mpc.stats.solve_s[-1] * 1e3
         return self.u
 
     def summary(self) -> dict:

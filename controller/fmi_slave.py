@@ -6,6 +6,7 @@ The master and the tests talk to every FMU through this class: it speaks FMI onl
 from __future__ import annotations
 
 import shutil
+from ctypes import c_double, c_uint
 import tempfile
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
@@ -164,6 +165,32 @@ class Slave:
         """Get Integer variables by name."""
         return self._call("fmi2GetInteger", self.fmu.getInteger, self.vr(names))
 
+    # ---- hot path: raw ctypes calls with preallocated arrays ----
+
+    def real_io(self, vrs: Sequence[int]) -> "RealIO":
+        """Preallocated fmi2SetReal/fmi2GetReal for a fixed list of value references."""
+        return RealIO(self, vrs)
+
+    def fast_step(self, t: float, h: float) -> None:
+        """fmi2DoStep through the raw function (same checks, less Python)."""
+        start = len(self.log)
+        st = self._do_step(self._component, t, h, 1)
+        if st > 1:
+            fresh = [m for s, _, m in self.log[start:] if s >= 1]
+            raise FMUError(self.name, "fmi2DoStep", st, fresh)
+        self.time = t + h
+
+    @property
+    def _component(self):
+        return self.fmu.component
+
+    @property
+    def _do_step(self):
+        f = self.__dict__.get("_do_step_fn")
+        if f is None:
+            f = self.__dict__["_do_step_fn"] = self.fmu._functions["fmi2DoStep"]
+        return f
+
     # ---- FMU state ----
 
     def get_state(self):
@@ -186,3 +213,29 @@ class Slave:
     def deserialize(self, data: bytes, time: float):
         """fmi2DeSerializeFMUstate."""
         return self._call("fmi2DeSerializeFMUstate", self.fmu.deSerializeFMUstate, data), time
+
+
+class RealIO:
+    """fmi2SetReal / fmi2GetReal on fixed value references, without per-call allocation."""
+
+    def __init__(self, slave: Slave, vrs: Sequence[int]) -> None:
+        n = len(vrs)
+        self.slave, self.n = slave, n
+        self.vr = (c_uint * n)(*vrs)
+        self.val = (c_double * n)()
+        self._set = slave.fmu._functions["fmi2SetReal"]
+        self._get = slave.fmu._functions["fmi2GetReal"]
+
+    def set(self, values: Sequence[float]) -> None:
+        """Set the values (in the order of the value references)."""
+        self.val[:] = values
+        st = self._set(self.slave.fmu.component, self.vr, self.n, self.val)
+        if st > 1:
+            raise FMUError(self.slave.name, "fmi2SetReal", st, self.slave.messages(1)[-3:])
+
+    def get(self):
+        """The values (a ctypes array, indexable like a list)."""
+        st = self._get(self.slave.fmu.component, self.vr, self.n, self.val)
+        if st > 1:
+            raise FMUError(self.slave.name, "fmi2GetReal", st, self.slave.messages(1)[-3:])
+        return self.val

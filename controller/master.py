@@ -116,7 +116,6 @@ class Master:
             sc, sv = _split(src)
             dc, dv = _split(dst)
             self.links[dc].append((self.slaves[dc].vr([dv])[0], sc, self.slaves[sc].vr([sv])[0]))
-        self.values: Dict[Tuple[str, int], float] = {}
 
     def _ref(self, ref: str) -> Tuple[str, int]:
         comp, var = _split(ref)
@@ -153,6 +152,19 @@ class Master:
         for comp, vr in rec_refs + in_refs:
             needed[comp].add(vr)
         read = {c: sorted(v) for c, v in needed.items()}
+        # hot path: per component, preallocated input/output arrays and flat index lists into one value table
+        slot = {key: i for i, key in enumerate((c, vr) for c in self.order for vr in read[c])}
+        values = [0.0] * len(slot)
+        plan = []
+        for c in self.order:
+            s = self.slaves[c]
+            links = self.links[c]
+            setter = s.real_io([vr for vr, _, _ in links]) if links else None
+            getter = s.real_io(read[c]) if read[c] else None
+            plan.append((s, setter, [slot[(sc, svr)] for _, sc, svr in links], getter,
+                         [slot[(c, vr)] for vr in read[c]]))
+        rec_slots = [slot[r] for r in rec_refs]
+        in_slots = [slot[r] for r in in_refs]
         cols = {"time": np.zeros(n)}
         for k in rec_names + ["y_ref", "V_cmd", "solve_ms"]:
             cols[k] = np.full(n, np.nan)
@@ -161,34 +173,37 @@ class Master:
         done = 0
         command, solve_ms = 0.0, 0.0
         try:
-            for c in self.order:
-                self.slaves[c].initialize(0.0, stop_time, self.start[c])
-                if read[c]:
-                    for vr, v in zip(read[c], self.slaves[c].get_real_vr(read[c])):
-                        self.values[(c, vr)] = v
+            for s, _, _, getter, out_slots in plan:
+                s.initialize(0.0, stop_time, self.start[s.name])
+                if getter:
+                    for j, v in zip(out_slots, getter.get()):
+                        values[j] = v
+            out_io = self.slaves[out_ref[0]].real_io([out_ref[1]]) if controller else None
+            time_col = cols["time"]
+            rec_cols = [cols[name] for name in rec_names]
+            ref_col, cmd_col, solve_col = cols["y_ref"], cols["V_cmd"], cols["solve_ms"]
             for k in range(n):
-                t = k * h
+                t = k * h  # communication points k h, free of accumulated rounding
                 if controller and k % every == 0:
-                    meas = {name: self.values[ref] for name, ref in zip(in_names, in_refs)}
+                    meas = {name: values[j] for name, j in zip(in_names, in_slots)}
                     tc = time.perf_counter()
                     command = float(controller(t, meas))
-                    solve_ms = (time.perf_counter() - tc) * 1e3
-                    self.slaves[out_ref[0]].set_real_vr([out_ref[1]], [command])
-                for c in self.order:
-                    s = self.slaves[c]
-                    links = self.links[c]
-                    if links:
-                        s.set_real_vr([vr for vr, _, _ in links], [self.values[(sc, svr)] for _, sc, svr in links])
-                    s.step(h, t)  # communication points k h, free of accumulated rounding
-                    if read[c]:
-                        for vr, v in zip(read[c], s.get_real_vr(read[c])):
-                            self.values[(c, vr)] = v
-                cols["time"][k] = t + h
-                for name, ref in zip(rec_names, rec_refs):
-                    cols[name][k] = self.values[ref]
-                cols["y_ref"][k] = reference(t + h) if reference else np.nan
-                cols["V_cmd"][k] = command
-                cols["solve_ms"][k] = solve_ms
+                    # the controller's own solve time if it reports one (MPC), else the whole call
+                    solve_ms = getattr(controller, "last_solve_ms", (time.perf_counter() - tc) * 1e3)
+                    out_io.set([command])
+                for s, setter, src, getter, out_slots in plan:
+                    if setter:
+                        setter.set([values[j] for j in src])
+                    s.fast_step(t, h)
+                    if getter:
+                        for j, v in zip(out_slots, getter.get()):
+                            values[j] = v
+                time_col[k] = t + h
+                for col, j in zip(rec_cols, rec_slots):
+                    col[k] = values[j]
+                ref_col[k] = reference(t + h) if reference else np.nan
+                cmd_col[k] = command
+                solve_col[k] = solve_ms
                 done = k + 1
                 if progress and k % 500 == 0:
                     progress(done, n)

@@ -11,8 +11,9 @@ Solvers:
   shooting problem per sample from the shifted previous plan (the warm start):
   casadi evaluates the nonlinear prediction Y(U) and the impulse response of the
   model linearised at the current estimate in one call (controller.prediction);
-  numpy solves the dense N x N QP in closed form, and only when a constraint would
-  be violated is the QP handed to qpOASES (shipped with casadi).
+  numpy solves the dense N x N QP in closed form, with a primal active set when
+  input bounds are active, and only when a rate or output constraint binds is the
+  QP handed to qpOASES (shipped with casadi).
 * "ipopt": the full nonlinear program (multiple shooting) solved by IPOPT, warm-
   started from the previous solution; slower, exact.
 A failed solve never stops the loop: the shifted previous plan is applied and the
@@ -81,6 +82,33 @@ class MPCStats:
     solve_s: list = field(default_factory=list)
 
 
+def box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, iterations: int = 10):
+    """min 1/2 x'Hx + g'x s.t. lo <= x <= hi by a primal active set on the bounds; None if not converged."""
+    n = len(g)
+    at_lo = np.zeros(n, dtype=bool)
+    at_hi = np.zeros(n, dtype=bool)
+    x = np.clip(np.linalg.solve(H, -g), lo, hi)
+    at_lo, at_hi = x <= lo, x >= hi
+    for _ in range(iterations):
+        fixed = at_lo | at_hi
+        free = ~fixed
+        x = np.where(at_lo, lo, np.where(at_hi, hi, 0.0))
+        if free.any():
+            x[free] = np.linalg.solve(H[np.ix_(free, free)], -(g[free] + H[np.ix_(free, fixed)] @ x[fixed]))
+        new_lo, new_hi = free & (x < lo), free & (x > hi)
+        if new_lo.any() or new_hi.any():  # add the violated bounds
+            at_lo |= new_lo
+            at_hi |= new_hi
+            continue
+        grad = H @ x + g  # multipliers of the active bounds must push outwards
+        release = (at_lo & (grad < 0)) | (at_hi & (grad > 0))
+        if not release.any():
+            return x
+        at_lo &= ~release
+        at_hi &= ~release
+    return None
+
+
 class MPC:
     """Warm-started nonlinear MPC on the model library's equations."""
 
@@ -102,22 +130,24 @@ class MPC:
         self.e0[0] = 1.0
         self.U = np.zeros(N)
         self.stats = MPCStats()
-        self._qp = None
+        self._qp = {}
         self._nlp = None
 
     # ---- the QP of one real-time iteration ----
 
-    def _qp_solver(self):
-        if self._qp is None:
+    def _qp_solver(self, with_outputs: bool):
+        """qpOASES for the QP with the rate constraints, and the output constraints if they can bind."""
+        key = bool(with_outputs)
+        if key not in self._qp:
             N = self.cfg.N
-            H = ca.Sparsity.dense(N, N)
-            A = ca.Sparsity.dense(2 * N, N)
+            rows = 2 * N if key else N
             with quiet_stdout():  # qpOASES prints its licence banner on first use
-                self._qp = ca.conic("mpc_qp", "qpoases", {"h": H, "a": A},
-                                    {"printLevel": "none", "sparse": False, "error_on_fail": False})
-                self._qp(h=np.eye(N), g=np.zeros(N), a=np.zeros((2 * N, N)), lbx=-np.ones(N), ubx=np.ones(N),
-                         lba=-np.ones(2 * N), uba=np.ones(2 * N))
-        return self._qp
+                qp = ca.conic(f"mpc_qp{rows}", "qpoases", {"h": ca.Sparsity.dense(N, N), "a": ca.Sparsity.dense(rows, N)},
+                              {"printLevel": "none", "sparse": False, "error_on_fail": False})
+                qp(h=np.eye(N), g=np.zeros(N), a=np.zeros((rows, N)), lbx=-np.ones(N), ubx=np.ones(N),
+                   lba=-np.ones(rows), uba=np.ones(rows))
+            self._qp[key] = qp
+        return self._qp[key]
 
     def _solve_fast(self, x0, a, d, y_ref, u_prev):
         c = self.cfg
@@ -140,15 +170,30 @@ class MPC:
         if ok:
             return U, True
         self.stats.constrained += 1
-        qp = self._qp_solver()
+        lo, hi = -c.V_max - U0, c.V_max - U0
+        delta = box_qp(H, g, lo, hi)  # most active sets are input bounds only: solve those in numpy
+        if delta is not None and np.max(np.abs(rate0 + D @ delta)) <= c.du_max + tol and \
+                np.max(np.abs(Y + J @ delta)) * Y_SCALE <= c.y_max + tol:
+            return U0 + delta, True
         ymax = c.y_max / Y_SCALE
-        sol = qp(h=H, g=g, a=np.vstack([D, J]),
-                 lbx=-c.V_max - U0, ubx=c.V_max - U0,
-                 lba=np.concatenate([-c.du_max - rate0, -ymax - Y]),
-                 uba=np.concatenate([c.du_max - rate0, ymax - Y]))
+        outputs_bind = np.max(np.abs(Y + J @ delta if delta is not None else Y)) > 0.9 * ymax
+        qp = self._qp_solver(outputs_bind)
+        if outputs_bind:
+            a, lba, uba = np.vstack([D, J]), np.r_[-c.du_max - rate0, -ymax - Y], np.r_[c.du_max - rate0, ymax - Y]
+        else:
+            a, lba, uba = D, -c.du_max - rate0, c.du_max - rate0
+        sol = qp(h=H, g=g, a=a, lbx=lo, ubx=hi, lba=lba, uba=uba)
         if not qp.stats()["success"]:
             return U0, False
-        return U0 + np.asarray(sol["x"]).ravel(), True
+        delta = np.asarray(sol["x"]).ravel()
+        if np.max(np.abs(Y + J @ delta)) > ymax + tol:  # the output rows were left out but do bind
+            qp = self._qp_solver(True)
+            sol = qp(h=H, g=g, a=np.vstack([D, J]), lbx=lo, ubx=hi, lba=np.r_[-c.du_max - rate0, -ymax - Y],
+                     uba=np.r_[c.du_max - rate0, ymax - Y])
+            if not qp.stats()["success"]:
+                return U0, False
+            delta = np.asarray(sol["x"]).ravel()
+        return U0 + delta, True
 
     # ---- full NLP with IPOPT ----
 
