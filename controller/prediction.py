@@ -125,18 +125,3 @@ def prediction(model: PredictionModel, N: int) -> ca.Function:
         v = A @ v
     return ca.Function("prediction", [x0, U, a, d], [ca.vertcat(*ys), ca.vertcat(*hs)],
                        ["x0", "U", "a", "d"], ["Y", "h"])
-
-
-def rollout(model: PredictionModel, N: int) -> ca.Function:
-    """(x0, U, a, d) -> (Y, dY/dU): predicted sensor reading over N samples and its exact Jacobian."""
-    x0 = ca.SX.sym("x0", N_STATES)
-    U = ca.SX.sym("U", N)
-    a = ca.SX.sym("a", model.n_a)
-    d = ca.SX.sym("d")
-    xk = x0
-    ys = []
-    for k in range(N):
-        xk = model.step(xk, U[k], a)
-        ys.append(model.outputs(xk, U[k], a)[0] + d)
-    Y = ca.vertcat(*ys)
-    return ca.Function("rollout", [x0, U, a, d], [Y, ca.jacobian(Y, U)], ["x0", "U", "a", "d"], ["Y", "J"])

@@ -28,15 +28,20 @@ def drive(slave: Slave, inp: str, values, dt: float, outs) -> np.ndarray:
     return np.array(rows)
 
 
-@pytest.fixture
-def sensor(fmu_dir):
+def _factory(fmu: Path, prefix: str):
     made = []
 
     def make(**params):
-        s = Slave(fmu_dir / "LaserSensor.fmu", f"sensor{len(made)}")
+        s = Slave(fmu, f"{prefix}{len(made)}")
         s.initialize(start_values=params)
         made.append(s)
         return s
+    return make, made
+
+
+@pytest.fixture
+def sensor(fmu_dir):
+    make, made = _factory(fmu_dir / "LaserSensor.fmu", "sensor")
     yield make
     for s in made:
         s.close()
@@ -44,13 +49,7 @@ def sensor(fmu_dir):
 
 @pytest.fixture
 def driver(fmu_dir):
-    made = []
-
-    def make(**params):
-        s = Slave(fmu_dir / "VoltageDriver.fmu", f"driver{len(made)}")
-        s.initialize(start_values=params)
-        made.append(s)
-        return s
+    make, made = _factory(fmu_dir / "VoltageDriver.fmu", "driver")
     yield make
     for s in made:
         s.close()
