@@ -51,6 +51,13 @@ def cmd_control(args) -> int:
     return run_control_command(args)
 
 
+def cmd_identify(args) -> int:
+    """ipmc identify DATA.csv ... --out params.json [--plot fit.png]."""
+    from controller.identification import run_identify_command
+
+    return run_identify_command(args)
+
+
 def cmd_demo(args) -> int:
     """The README's main job: build the FMUs, run the MPC on the sine scenario."""
     import build_fmu
@@ -76,6 +83,13 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output directory for results.csv and bench.png")
     s.add_argument("--duration", type=float, default=None, help="stop time in s (default: the thesis's)")
     s.set_defaults(func=cmd_simulate)
+
+    i = sub.add_parser("identify", help="fit the model to lab records (CSV: time, V, i[, y_tip])")
+    i.add_argument("data", nargs="+", type=Path, help="one CSV per experiment, fitted jointly")
+    i.add_argument("--out", required=True, help="params.json to write (FMU parameter names)")
+    i.add_argument("--plot", help="PNG of data, fitted model and residuals")
+    i.add_argument("--guess", type=Path, help="params.json with initial guesses (default: Table 1)")
+    i.set_defaults(func=cmd_identify)
 
     for name, helptext in (("control", "closed-loop control of the FMUs"),
                            ("demo", "build the FMUs and run the MPC on the sine scenario")):

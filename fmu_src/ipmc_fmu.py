@@ -4,8 +4,7 @@ This module, robust_slave.py and the `models` package travel inside the FMU's
 resources/.  Nothing here computes physics: the state equations, the stepping
 and the deflection profile are those of `models`.
 """
-from __future__ import annotations
-
+# no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
 import dataclasses
 import math
 

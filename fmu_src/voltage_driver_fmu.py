@@ -1,6 +1,5 @@
 """FMI 2.0 co-simulation slave of the voltage driver (DAQ analog output / function generator)."""
-from __future__ import annotations
-
+# no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
 from robust_slave import RobustSlave as Fmi2Slave  # the name pythonfmu's loader looks for
 
 from pythonfmu import Fmi2Causality, Fmi2Variability

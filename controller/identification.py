@@ -1,0 +1,361 @@
+"""Parameter identification from lab records (thesis section 3.3): `ipmc identify`.
+
+Input: CSV files with columns time (s), V (V), i (A) and optionally y_tip (m), one experiment
+each, sampled uniformly.  Fitted jointly:
+
+* electrical: R_p, r_0, r_1, beta_r, C_0, c_1, beta_c from the current.  Formulation: output
+  error — the model (models.plant, simulated for the recorded voltage by models.trajectory) is
+  fitted to the measured current by bounded nonlinear least squares in log-parameters.  The
+  thesis's route, (3.14)-(3.18), fits Theta di/dt + Psi i = Phi V and needs di/dt of a noisy
+  current; differentiating 1 % noise at 1 kHz makes that equation-error fit biased and poorly
+  conditioned, and it holds for a single step from rest only.  The output-error fit uses any
+  voltage history and weights the data as measured.
+* mechanical: k_y, the mode frequency and its damping from the deflection, with the
+  electrical parameters fixed.  The frequency is written as E (rho kept at its default, since
+  only E/rho is observable from a tip record).
+
+Reported: estimates with 95 % intervals (linearised, from the Jacobian at the optimum), the
+residual RMS, the correlation of the estimates, and warnings for parameters the data do not
+determine.  Log-parameters keep every estimate positive; the bounds are the physical ranges.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from models.mechanical import BETA1_L, mode_frequency
+from models.parameters import IPMCParams
+from models.trajectory import beam_response, simulate_record
+
+ELECTRICAL = ("R_p", "r_0", "r_1", "beta_r", "C_0", "c_1", "beta_c")
+LOG_BOUNDS = {"R_p": (1e-2, 1e7), "r_0": (1e-2, 1e7), "r_1": (1e-6, 1e3), "beta_r": (1e-4, 1e3),
+              "C_0": (1e-9, 1e3), "c_1": (1e-6, 1e3), "beta_c": (1e-4, 1e3)}
+MIN_SAMPLES = 50
+Z95 = 1.959963984540054
+
+
+@dataclass
+class Record:
+    """One experiment: uniformly sampled voltage, current and (optionally) tip deflection."""
+
+    path: Path
+    t: np.ndarray
+    V: np.ndarray  # held over [t_k, t_k + dt]
+    i: np.ndarray  # measured at t_k + dt (end of the interval)
+    y: Optional[np.ndarray]
+    dt: float
+
+
+def load_record(path: Path) -> Record:
+    """Read and check one CSV; errors name the file and the data row."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"data file {path} does not exist")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            data = np.genfromtxt(path, delimiter=",", names=True, dtype=float, invalid_raise=True)
+    except ValueError as err:
+        raise ValueError(f"data file {path}: {err}") from None
+    names = data.dtype.names or ()
+    missing = [c for c in ("time", "V", "i") if c not in names]
+    if missing:
+        raise ValueError(f"data file {path}: missing column(s) {', '.join(missing)} (found: {', '.join(names)}); "
+                         f"required: time (s), V (V), i (A), optional y_tip (m)")
+    data = np.atleast_1d(data)
+    cols = ["time", "V", "i"] + (["y_tip"] if "y_tip" in names else [])
+    for c in cols:
+        bad = np.nonzero(~np.isfinite(data[c]))[0]
+        if bad.size:
+            raise ValueError(f"data file {path}, data row {bad[0] + 1}: column {c} is not a finite number")
+    t = data["time"]
+    if t.size < MIN_SAMPLES:
+        raise ValueError(f"data file {path}: {t.size} rows; at least {MIN_SAMPLES} samples are needed to identify "
+                         f"anything")
+    dts = np.diff(t)
+    if np.any(dts <= 0):
+        row = int(np.argmax(dts <= 0)) + 2
+        raise ValueError(f"data file {path}, data row {row}: time {float(t[row - 1])!r} s does not increase")
+    dt = float(np.median(dts))
+    off = np.nonzero(np.abs(dts - dt) > 0.01 * dt)[0]
+    if off.size:
+        raise ValueError(f"data file {path}, data row {int(off[0]) + 2}: sampling is not uniform (step "
+                         f"{float(dts[off[0]])!r} s, median {dt!r} s); resample the record to a fixed rate")
+    if np.all(data["V"] == 0):
+        raise ValueError(f"data file {path}: the voltage is zero throughout; nothing moves, nothing to identify")
+    # the sample at t_k is the response at the end of the interval over which V[k-1] was held
+    return Record(path, t[1:], data["V"][:-1], data["i"][1:], data["y_tip"][1:] if "y_tip" in names else None, dt)
+
+
+@dataclass
+class Estimate:
+    """A fitted parameter with its 95 % interval."""
+
+    value: float
+    ci95: List[float]
+
+
+@dataclass
+class FitResult:
+    """Everything `ipmc identify` reports."""
+
+    params: IPMCParams
+    estimates: Dict[str, Estimate]
+    correlation: Dict[str, Dict[str, float]]
+    residual_rms: Dict[str, float]
+    warnings: List[str] = field(default_factory=list)
+    derived: Dict[str, float] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def to_json(self, sources: Sequence[Path]) -> dict:
+        """params.json layout (FMU parameter names)."""
+        return {"parameters": {k: {"value": e.value, "ci95": e.ci95} for k, e in self.estimates.items()},
+                "derived": self.derived, "residual_rms": self.residual_rms, "correlation": self.correlation,
+                "warnings": self.warnings, "sources": [str(s) for s in sources], "fit_seconds": self.seconds}
+
+
+def _interval_and_correlation(names, theta, jac, resid, transform):
+    n, k = jac.shape
+    dof = max(n - k, 1)
+    s2 = float(resid @ resid) / dof
+    JTJ = jac.T @ jac
+    try:
+        cov = s2 * np.linalg.inv(JTJ)
+    except np.linalg.LinAlgError:
+        cov = np.full((k, k), np.inf)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(sd, sd)
+    est = {nm: Estimate(float(transform(th)), sorted([float(transform(th - Z95 * s)), float(transform(th + Z95 * s))]))
+           for nm, th, s in zip(names, theta, sd)}
+    correlation = {a: {b: (float(corr[i, j]) if np.isfinite(corr[i, j]) else None) for j, b in enumerate(names)}
+                   for i, a in enumerate(names)}
+    return est, correlation, sd
+
+
+def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mechanics: bool = True) -> FitResult:
+    """Fit the electrical (and, with y_tip, the mechanical) parameters to the records jointly."""
+    t0 = time.perf_counter()
+    base = (guess or IPMCParams()).replace(R_series=0.0)
+    scales = [max(float(np.max(np.abs(r.i))), 1e-30) for r in records]
+
+    def params_of(theta):
+        return dataclasses.replace(base, **{n: float(np.exp(v)) for n, v in zip(ELECTRICAL, theta)}, beam=False)
+
+    def residual(theta):
+        p = params_of(theta)
+        return np.concatenate([(simulate_record(r.V, r.dt, p)["i"] - r.i) / s for r, s in zip(records, scales)])
+
+    lo = np.log([LOG_BOUNDS[n][0] for n in ELECTRICAL])
+    hi = np.log([LOG_BOUNDS[n][1] for n in ELECTRICAL])
+    theta0 = np.clip(np.log([getattr(base, n) for n in ELECTRICAL]), lo + 1e-9, hi - 1e-9)
+    sol = least_squares(residual, theta0, bounds=(lo, hi), method="trf", x_scale=1.0, diff_step=1e-6,
+                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
+    est, corr, sd = _interval_and_correlation(ELECTRICAL, sol.x, sol.jac, sol.fun, np.exp)
+    fitted = params_of(sol.x)
+    warn = [f"{n} is not identifiable from these data (95 % interval {est[n].ci95[0]:.3g} .. {est[n].ci95[1]:.3g}); "
+            f"a longer record or more voltage levels would pin it down" for n, s in zip(ELECTRICAL, sd)
+            if not (Z95 * s < 0.2)]
+    rms = {"i_A": float(np.sqrt(np.mean(np.concatenate([(simulate_record(r.V, r.dt, fitted)["i"] - r.i) ** 2
+                                                           for r in records]))))}
+    derived: Dict[str, float] = {}
+    result_params = fitted.replace(beam=base.beam)
+    if fit_mechanics and all(r.y is not None for r in records):
+        staged, _, _, _, _, _ = _fit_mechanics(records, fitted, base)
+        return _fit_joint(records, staged, base, t0)
+    return FitResult(result_params, est, corr, rms, warn, derived, time.perf_counter() - t0)
+
+
+JOINT = ELECTRICAL + ("k_y", "omega", "zeta")
+
+
+def _fit_joint(records, start: IPMCParams, base: IPMCParams, t0: float) -> FitResult:
+    """All parameters on current and deflection together, from the staged estimates."""
+    si = [max(float(np.max(np.abs(r.i))), 1e-30) for r in records]
+    sy = [max(float(np.max(np.abs(r.y))), 1e-30) for r in records]
+
+    def unpack(th):
+        vals = {n: float(np.exp(v)) for n, v in zip(ELECTRICAL, th[:7])}
+        return dataclasses.replace(start, **vals, k_y=float(th[7]), zeta=float(np.exp(th[9])), beam=True), \
+            float(np.exp(th[8]))
+
+    def residual(th):
+        p, om = unpack(th)
+        out = []
+        for r, a, b in zip(records, si, sy):
+            sim = simulate_record(r.V, r.dt, p.replace(beam=False))
+            out += [(sim["i"] - r.i) / a, (beam_response(sim["y_qs"], r.dt, p, omega=om) - r.y) / b]
+        return np.concatenate(out)
+
+    omega0 = float(mode_frequency(start.E, start.rho, start.L, start.h))
+    th0 = np.r_[np.log([getattr(start, n) for n in ELECTRICAL]), start.k_y, math.log(omega0), math.log(start.zeta)]
+    lo = np.r_[np.log([LOG_BOUNDS[n][0] for n in ELECTRICAL]), -1e4, math.log(2 * math.pi * 0.01), math.log(1e-4)]
+    hi = np.r_[np.log([LOG_BOUNDS[n][1] for n in ELECTRICAL]), 1e4, math.log(2 * math.pi * 1e5), math.log(10.0)]
+    sol = least_squares(residual, np.clip(th0, lo + 1e-9, hi - 1e-9), bounds=(lo, hi), method="trf",
+                        diff_step=1e-7, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100)
+
+    def transform(j):
+        if j < 7 or j == 9:
+            return np.exp
+        if j == 8:
+            return lambda v: np.exp(v) / (2 * math.pi)
+        return lambda v: v
+
+    n, k = sol.jac.shape
+    s2 = float(sol.fun @ sol.fun) / max(n - k, 1)
+    try:
+        cov = s2 * np.linalg.inv(sol.jac.T @ sol.jac)
+    except np.linalg.LinAlgError:
+        cov = np.full((k, k), np.inf)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
+    names = list(ELECTRICAL) + ["k_y", "f_mode", "zeta"]
+    est = {}
+    for j, nm in enumerate(names):
+        f = transform(j)
+        est[nm] = Estimate(float(f(sol.x[j])), sorted([float(f(sol.x[j] - Z95 * sd[j])),
+                                                       float(f(sol.x[j] + Z95 * sd[j]))]))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = cov / np.outer(sd, sd)
+    corr = {a: {b: (float(c[i, j]) if np.isfinite(c[i, j]) else None) for j, b in enumerate(names)}
+            for i, a in enumerate(names)}
+    rel_sd = [sd[j] if j != 7 else sd[j] / max(abs(sol.x[7]), 1e-30) for j in range(k)]
+    warn = [f"{nm} is not identifiable from these data (95 % interval {est[nm].ci95[0]:.3g} .. "
+            f"{est[nm].ci95[1]:.3g}); a longer or richer record would pin it down"
+            for nm, r in zip(names, rel_sd) if not Z95 * r < 0.2]
+    p, om = unpack(sol.x)
+    E = base.rho * 12.0 / base.h**2 * (om * base.L**2 / BETA1_L**2) ** 2
+    E_ci = sorted(base.rho * 12.0 / base.h**2 * (2 * math.pi * f * base.L**2 / BETA1_L**2) ** 2
+                  for f in est["f_mode"].ci95)
+    derived = {"f_mode_Hz": est.pop("f_mode").value, "rho_assumed": base.rho}
+    est["E"] = Estimate(float(E), [float(v) for v in E_ci])
+    p = p.replace(E=float(E))
+    res = residual(sol.x)
+    ni = sum(len(r.i) for r in records)
+    i_res = np.concatenate([res[sum(2 * len(rr.i) for rr in records[:m]):][:len(r.i)] * a
+                            for m, (r, a) in enumerate(zip(records, si))])
+    y_res = np.concatenate([res[sum(2 * len(rr.i) for rr in records[:m]) + len(r.i):][:len(r.i)] * b
+                            for m, (r, b) in enumerate(zip(records, sy))])
+    rms = {"i_A": float(np.sqrt(np.mean(i_res**2))), "y_tip_m": float(np.sqrt(np.mean(y_res**2)))}
+    del ni
+    return FitResult(p, est, corr, rms, warn, derived, time.perf_counter() - t0)
+
+
+def _fit_mechanics(records, fitted: IPMCParams, base: IPMCParams):
+    # y_qs is linear in k_y: compute the unit response once, then fit k_y, omega, zeta on the beam filter
+    unit = [simulate_record(r.V, r.dt, fitted.replace(k_y=1.0, beam=False))["y_qs"] for r in records]
+    scales = [max(float(np.max(np.abs(r.y))), 1e-30) for r in records]
+    omega0 = float(mode_frequency(base.E, base.rho, base.L, base.h))
+    names = ("k_y", "f_mode", "zeta")
+
+    def model(th, k):
+        ky, om, ze = th[0], math.exp(th[1]), math.exp(th[2])
+        return beam_response(ky * unit[k], records[k].dt, fitted.replace(zeta=ze, beam=True), omega=om)
+
+    def residual(th):
+        return np.concatenate([(model(th, k) - r.y) / s for k, (r, s) in enumerate(zip(records, scales))])
+
+    th0 = np.array([base.k_y, math.log(omega0), math.log(max(base.zeta, 1e-3))])
+    lo = np.array([-1e4, math.log(2 * math.pi * 0.01), math.log(1e-4)])
+    hi = np.array([1e4, math.log(2 * math.pi * 1e5), math.log(10.0)])
+    best = None
+    for start in (th0, th0 + [0, math.log(0.5), 0], th0 + [0, math.log(2.0), 0]):  # the frequency is multimodal
+        s = least_squares(residual, np.clip(start, lo + 1e-9, hi - 1e-9), bounds=(lo, hi), method="trf",
+                          diff_step=1e-7, xtol=1e-12, ftol=1e-12, max_nfev=200)
+        if best is None or s.cost < best.cost:
+            best = s
+
+    def transform_one(i):
+        return (lambda v: v) if i == 0 else (lambda v: math.exp(v) / (2 * math.pi) if i == 1 else math.exp(v))
+
+    k, nn = best.jac.shape[1], best.jac.shape[0]
+    s2 = float(best.fun @ best.fun) / max(nn - k, 1)
+    try:
+        cov = s2 * np.linalg.inv(best.jac.T @ best.jac)
+    except np.linalg.LinAlgError:
+        cov = np.full((k, k), np.inf)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
+    est = {}
+    for i, n in enumerate(names):
+        f = transform_one(i)
+        est[n] = Estimate(float(f(best.x[i])), sorted([float(f(best.x[i] - Z95 * sd[i])),
+                                                       float(f(best.x[i] + Z95 * sd[i]))]))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = cov / np.outer(sd, sd)
+    corr = {a: {b: (float(c[i, j]) if np.isfinite(c[i, j]) else None) for j, b in enumerate(names)}
+            for i, a in enumerate(names)}
+    warn = []
+    if not Z95 * sd[0] < 0.2 * abs(best.x[0]):
+        warn.append(f"k_y is not identifiable from these data (95 % interval {est['k_y'].ci95})")
+    for i, n in ((1, "f_mode"), (2, "zeta")):
+        if not Z95 * sd[i] < 0.2:
+            warn.append(f"{n} is not identifiable from these data (95 % interval {est[n].ci95[0]:.3g} .. "
+                        f"{est[n].ci95[1]:.3g}): the record does not excite the bending mode enough")
+    omega = math.exp(best.x[1])
+    # omega = BETA1_L^2 / L^2 sqrt(E h^2 / (12 rho)) -> E at the default density
+    E = base.rho * 12.0 / base.h**2 * (omega * base.L**2 / BETA1_L**2) ** 2
+    E_ci = sorted(base.rho * 12.0 / base.h**2 * (2 * math.pi * f * base.L**2 / BETA1_L**2) ** 2
+                  for f in est["f_mode"].ci95)
+    est["E"] = Estimate(float(E), [float(v) for v in E_ci])
+    params = fitted.replace(k_y=float(best.x[0]), zeta=float(math.exp(best.x[2])), E=float(E), beam=True)
+    rms_y = float(np.sqrt(np.mean(np.concatenate([(model(best.x, k) - r.y) ** 2 for k, r in enumerate(records)]))))
+    derived = {"f_mode_Hz": est.pop("f_mode").value, "rho_assumed": base.rho}
+    return params, est, corr, warn, rms_y, derived
+
+
+def plot_fit(records: Sequence[Record], result: FitResult, path: Path) -> Path:
+    """Data against the fitted model, with residuals."""
+    from controller.plots import _figure, _save
+
+    has_y = all(r.y is not None for r in records)
+    plt, fig, axes = _figure(4 if has_y else 2)
+    p = result.params
+    for r in records:
+        sim = simulate_record(r.V, r.dt, p)
+        axes[0].plot(r.t, r.i * 1e3, ".", ms=1, alpha=0.4, label=f"{r.path.name} data")
+        axes[0].plot(r.t, sim["i"] * 1e3, label=f"{r.path.name} model")
+        axes[1].plot(r.t, (r.i - sim["i"]) * 1e3, lw=0.5)
+        if has_y:
+            axes[2].plot(r.t, r.y * 1e3, ".", ms=1, alpha=0.4)
+            axes[2].plot(r.t, sim["y_tip"] * 1e3)
+            axes[3].plot(r.t, (r.y - sim["y_tip"]) * 1e6, lw=0.5)
+    axes[0].set_ylabel("current [mA]")
+    axes[0].legend(loc="best", fontsize=7)
+    axes[0].set_title("identification: data and fitted model")
+    axes[1].set_ylabel("residual [mA]")
+    if has_y:
+        axes[2].set_ylabel("tip [mm]")
+        axes[3].set_ylabel("residual [um]")
+    axes[-1].set_xlabel("time [s]")
+    return _save(plt, fig, path)
+
+
+def run_identify_command(args) -> int:
+    """`ipmc identify DATA.csv ... --out params.json [--plot fit.png]`."""
+    from controller.results import write_json
+
+    records = [load_record(p) for p in args.data]
+    guess = None
+    if args.guess:
+        import build_fmu
+
+        guess = IPMCParams().replace(**build_fmu.load_params_file(args.guess))
+    result = fit(records, guess)
+    write_json(Path(args.out), result.to_json(args.data))
+    for name, e in result.estimates.items():
+        print(f"{name:8s} {e.value:12.6g}   95 % [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]")
+    for k, v in result.residual_rms.items():
+        print(f"residual RMS {k}: {v:.4g}")
+    for w in result.warnings:
+        print(f"warning: {w}")
+    print(f"fitted in {result.seconds:.2f} s; wrote {args.out}")
+    if args.plot:
+        print(f"wrote {plot_fit(records, result, Path(args.plot))}")
+    return 0
