@@ -58,6 +58,14 @@ def cmd_identify(args) -> int:
     return run_identify_command(args)
 
 
+def cmd_sweep(args) -> int:
+    """ipmc sweep ... (Monte Carlo closed-loop campaign on dask)."""
+    from controller.sweep import run_sweep_command
+
+    _ensure_built(_dist(args))
+    return run_sweep_command(args)
+
+
 def cmd_demo(args) -> int:
     """The README's main job: build the FMUs, run the MPC on the sine scenario."""
     import build_fmu
@@ -90,6 +98,21 @@ def parser() -> argparse.ArgumentParser:
     i.add_argument("--plot", help="PNG of data, fitted model and residuals")
     i.add_argument("--guess", type=Path, help="params.json with initial guesses (default: Table 1)")
     i.set_defaults(func=cmd_identify)
+
+    w = sub.add_parser("sweep", help="Monte Carlo closed-loop runs over parameter spread (dask)")
+    w.add_argument("--scenario", choices=["step", "sine"], default="sine")
+    w.add_argument("--controller", choices=["mpc", "pid", "open-loop"], default="mpc")
+    w.add_argument("--samples", type=int, required=True)
+    w.add_argument("--spread", nargs="+", required=True, metavar="NAME=REL",
+                   help="plant parameter NAME drawn uniformly within +-REL of nominal")
+    w.add_argument("--seed", type=int, default=1)
+    w.add_argument("--duration", type=float, default=None, help="run length per sample in s")
+    w.add_argument("--realistic", action="store_true")
+    w.add_argument("--scheduler", help="address of an existing dask scheduler (default: a LocalCluster)")
+    w.add_argument("--workers", type=int, help="LocalCluster workers (default: one per core)")
+    w.add_argument("--no-progress", action="store_true")
+    w.add_argument("--out", required=True)
+    w.set_defaults(func=cmd_sweep)
 
     for name, helptext in (("control", "closed-loop control of the FMUs"),
                            ("demo", "build the FMUs and run the MPC on the sine scenario")):

@@ -1,0 +1,233 @@
+"""Robustness campaigns: Monte Carlo closed-loop runs over specimen spread, on dask.distributed.
+
+`ipmc sweep --scenario sine --controller mpc --samples 200 --spread r_0=0.2 C_0=0.2 --seed 1 --out DIR`
+
+* Sampling: sample j draws, for every `NAME=REL`, a factor uniform in [1 - REL, 1 + REL] on the
+  nominal value of the plant FMU parameter NAME, from numpy's Generator seeded by
+  SeedSequence(seed).spawn: sample j's parameters depend on (seed, j) only, not on the order in
+  which samples run, so the same seed gives the same table.
+* Each sample runs the closed loop exactly as `ipmc control` does (controller.closed_loop.run),
+  inside a dask worker process that loads its own FMU instances.
+* Results: DIR/samples/NNNNN.json per finished sample (written atomically), then DIR/results.csv
+  (one row per sample), DIR/summary.json (percentiles, failures) and DIR/sweep.png.  Rerunning the
+  same command skips the samples already on disk (resume after an interrupt).
+* A sample whose run raises is retried once in the task and then recorded as failed; a worker that
+  dies has its task rescheduled by dask (retries=1).  Neither stops the campaign.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from controller.results import write_csv, write_json
+from models.parameters import PARAMETERS, IPMCParams, check_parameter
+
+METRICS = ("rms_error_m", "max_abs_error_m", "V_peak", "solver_failures")
+
+
+def parse_spread(items: Sequence[str]) -> Dict[str, float]:
+    """'r_0=0.2' -> {'r_0': 0.2} (relative half-width, 0 <= REL < 1)."""
+    out = {}
+    for item in items:
+        name, sep, rel = item.partition("=")
+        if not sep or name not in PARAMETERS:
+            raise ValueError(f"--spread {item!r}: expected NAME=REL with NAME one of {', '.join(PARAMETERS)}")
+        try:
+            r = float(rel)
+        except ValueError:
+            raise ValueError(f"--spread {item!r}: {rel!r} is not a number") from None
+        if not 0.0 <= r < 1.0:
+            raise ValueError(f"--spread {item!r}: REL = {r!r} is outside the allowed range [0, 1)")
+        out[name] = r
+    if not out:
+        raise ValueError("--spread needs at least one NAME=REL")
+    return out
+
+
+def draw(seed: int, n: int, spread: Dict[str, float], nominal: IPMCParams) -> List[Dict[str, float]]:
+    """The plant parameters of samples 0..n-1 (independent of evaluation order)."""
+    children = np.random.SeedSequence(int(seed)).spawn(n)
+    samples = []
+    for child in children:
+        rng = np.random.Generator(np.random.PCG64(child))
+        values = {}
+        for name in sorted(spread):
+            value = getattr(nominal, name) * rng.uniform(1.0 - spread[name], 1.0 + spread[name])
+            check_parameter(name, value)
+            values[name] = float(value)
+        samples.append(values)
+    return samples
+
+
+def run_sample(index: int, params: Dict[str, float], fmu_dir: str, scenario: str, controller: str,
+               duration: Optional[float], realistic: bool, seed: int) -> dict:
+    """One closed-loop run in a worker; never raises (a failure becomes a row with status 'failed')."""
+    from controller.closed_loop import run
+
+    t0 = time.perf_counter()
+    error = None
+    for attempt in (1, 2):  # a failing sample is retried once
+        try:
+            r = run(Path(fmu_dir), scenario, controller, duration=duration, realistic=realistic, mismatch=params,
+                    seed=seed + index)
+            s = r.summary
+            status = "ok" if s["completed"] else "failed"
+            row = {"sample": index, **params, **{m: s.get(m) for m in METRICS}, "wall_s": time.perf_counter() - t0,
+                   "status": status, "attempts": attempt, "error": s.get("error"), "pid": os.getpid()}
+            if status == "ok":
+                return row
+            error = s.get("error")
+        except Exception as err:  # noqa: BLE001 - recorded, never fatal to the campaign
+            error = f"{type(err).__name__}: {err}"
+    return {"sample": index, **params, **{m: None for m in METRICS}, "wall_s": time.perf_counter() - t0,
+            "status": "failed", "attempts": 2, "error": error, "pid": os.getpid()}
+
+
+def _sample_path(out: Path, index: int) -> Path:
+    return out / "samples" / f"{index:05d}.json"
+
+
+def done_samples(out: Path) -> Dict[int, dict]:
+    """Rows already on disk (a half-written file is ignored and rerun)."""
+    rows = {}
+    for f in sorted((out / "samples").glob("*.json")):
+        try:
+            row = json.loads(f.read_text())
+            rows[int(row["sample"])] = row
+        except (ValueError, KeyError):
+            continue
+    return rows
+
+
+class _Bar:
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total, self.enabled, self.t0 = total, enabled, time.perf_counter()
+
+    def update(self, done: int) -> None:
+        if not self.enabled:
+            return
+        frac = done / max(self.total, 1)
+        rate = done / max(time.perf_counter() - self.t0, 1e-9)
+        sys.stderr.write(f"\rsweep [{'#' * int(30 * frac):<30s}] {done}/{self.total} ({rate:.2f} samples/s)")
+        if done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def sweep(fmu_dir: Path, out: Path, samples: int, spread: Dict[str, float], seed: int = 1, scenario: str = "sine",
+          controller: str = "mpc", duration: Optional[float] = None, realistic: bool = False,
+          scheduler: Optional[str] = None, workers: Optional[int] = None, progress: bool = True,
+          limit: Optional[int] = None) -> dict:
+    """Run (or resume) a campaign; return the summary.  `limit` stops after that many new samples."""
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    if samples < 1:
+        raise ValueError(f"--samples {samples!r} must be >= 1")
+    out = Path(out)
+    (out / "samples").mkdir(parents=True, exist_ok=True)
+    nominal = IPMCParams()
+    params = draw(seed, samples, spread, nominal)
+    done = done_samples(out)
+    todo = [j for j in range(samples) if j not in done]
+    if limit is not None:
+        todo = todo[:limit]
+    t0 = time.perf_counter()
+    if todo:
+        cluster = None
+        if scheduler:
+            client = Client(scheduler)
+        else:
+            n = workers or os.cpu_count() or 1
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+            client = Client(cluster)
+        t0 = time.perf_counter()  # the campaign's rate, not the cluster's start-up
+        try:
+            futures = [client.submit(run_sample, j, params[j], str(fmu_dir), scenario, controller, duration,
+                                     realistic, seed, key=f"ipmc-sample-{seed}-{j}-{time.time_ns()}", retries=1,
+                                     pure=False) for j in todo]
+            bar = _Bar(samples, progress)
+            bar.update(len(done))
+            for fut in as_completed(futures):
+                try:
+                    row = fut.result()
+                except Exception as err:  # noqa: BLE001 - the worker died twice: record and go on
+                    j = todo[futures.index(fut)]
+                    row = {"sample": j, **params[j], **{m: None for m in METRICS}, "wall_s": None,
+                           "status": "failed", "attempts": 2, "error": f"worker lost: {err}", "pid": None}
+                write_json(_sample_path(out, row["sample"]), row)
+                done[row["sample"]] = row
+                bar.update(len(done))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    wall = time.perf_counter() - t0
+    return finish(out, done, samples, spread, seed, len(todo), wall)
+
+
+def finish(out: Path, done: Dict[int, dict], samples: int, spread: Dict[str, float], seed: int, ran: int,
+           wall: float) -> dict:
+    """results.csv, summary.json and sweep.png from the rows on disk."""
+    rows = [done[j] for j in sorted(done)]
+    names = sorted(spread)
+    cols = {"sample": [r["sample"] for r in rows]}
+    for n in names:
+        cols[n] = [r[n] for r in rows]
+    for m in METRICS + ("wall_s",):
+        cols[m] = [np.nan if r.get(m) is None else r[m] for r in rows]
+    cols["ok"] = [1.0 if r["status"] == "ok" else 0.0 for r in rows]
+    write_csv(out / "results.csv", cols)
+    ok = [r for r in rows if r["status"] == "ok"]
+    pct = {}
+    for m in METRICS:
+        vals = np.array([r[m] for r in ok if r[m] is not None], dtype=float)
+        pct[m] = ({f"p{q}": float(np.percentile(vals, q)) for q in (5, 50, 95, 99)} | {"max": float(vals.max())}
+                  if vals.size else {})
+    summary = {"samples": samples, "completed": len(rows), "ok": len(ok), "failures": len(rows) - len(ok),
+               "seed": seed, "spread": spread, "distribution": "uniform factor in [1 - REL, 1 + REL] on the nominal",
+               "ran_this_call": ran, "wall_s_this_call": wall,
+               "samples_per_s_this_call": ran / wall if wall > 0 and ran else None, "percentiles": pct,
+               "failed": [{"sample": r["sample"], "error": r["error"]} for r in rows if r["status"] != "ok"]}
+    write_json(out / "summary.json", summary)
+    if ok:
+        _plot(out / "sweep.png", ok, names)
+    return summary
+
+
+def _plot(path: Path, ok: List[dict], names: List[str]) -> Path:
+    from controller.plots import _save
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 1 + len(names), figsize=(4 * (1 + len(names)), 3.2), squeeze=False)
+    rms = np.array([r["rms_error_m"] for r in ok]) * 1e6
+    axes[0, 0].hist(rms, bins=max(5, int(math.sqrt(len(rms)))))
+    axes[0, 0].set_xlabel("RMS tracking error [um]")
+    axes[0, 0].set_ylabel("samples")
+    for k, n in enumerate(names, start=1):
+        axes[0, k].plot([r[n] for r in ok], rms, ".")
+        axes[0, k].set_xlabel(n)
+        axes[0, k].set_ylabel("RMS error [um]")
+    return _save(plt, fig, path)
+
+
+def run_sweep_command(args) -> int:
+    """`ipmc sweep`."""
+    summary = sweep(Path(args.dist), Path(args.out), args.samples, parse_spread(args.spread), args.seed,
+                    args.scenario, args.controller, args.duration, args.realistic, args.scheduler, args.workers,
+                    not args.no_progress)
+    p = summary["percentiles"].get("rms_error_m", {})
+    print(f"{summary['ok']}/{summary['samples']} samples ok, {summary['failures']} failed; RMS error p50 "
+          f"{p.get('p50', float('nan')) * 1e6:.2f} um, p95 {p.get('p95', float('nan')) * 1e6:.2f} um")
+    print(f"wrote {Path(args.out) / 'results.csv'}, summary.json, sweep.png")
+    return 0

@@ -1,0 +1,85 @@
+"""Monte Carlo campaigns on dask: completion, worker death, resume, reproducibility."""
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("dask.distributed")
+
+from controller.results import read_csv  # noqa: E402
+from controller.sweep import draw, parse_spread, sweep  # noqa: E402
+from models import IPMCParams  # noqa: E402
+
+SPREAD = {"r_0": 0.2, "C_0": 0.2, "k_y": 0.1}
+KW = dict(scenario="sine", controller="mpc", duration=1.2, progress=False)
+
+
+def test_a_20_sample_campaign_completes_on_a_local_cluster(fmu_dir, tmp_path):
+    s = sweep(fmu_dir, tmp_path, 20, SPREAD, seed=3, workers=2, **KW)
+    assert s["completed"] == 20 and s["ok"] == 20 and s["failures"] == 0
+    cols = read_csv(tmp_path / "results.csv")
+    assert len(cols["sample"]) == 20 and np.all(cols["ok"] == 1)
+    assert set(SPREAD) <= set(cols) and (tmp_path / "sweep.png").is_file()
+    assert s["percentiles"]["rms_error_m"]["p95"] < 100e-6
+    nominal = IPMCParams()
+    for name, rel in SPREAD.items():
+        f = cols[name] / getattr(nominal, name)
+        assert np.all((f >= 1 - rel) & (f <= 1 + rel)) and f.std() > rel / 5
+
+
+def test_same_seed_same_table_and_order_independent_draws(fmu_dir, tmp_path):
+    a = sweep(fmu_dir, tmp_path / "a", 6, SPREAD, seed=9, workers=2, **KW)
+    b = sweep(fmu_dir, tmp_path / "b", 6, SPREAD, seed=9, workers=1, **KW)
+    ca, cb = read_csv(tmp_path / "a" / "results.csv"), read_csv(tmp_path / "b" / "results.csv")
+    for k in ca:
+        if k != "wall_s":
+            assert np.array_equal(ca[k], cb[k]), k
+    assert a["ok"] == b["ok"] == 6
+    assert draw(9, 6, SPREAD, IPMCParams())[4] == draw(9, 10, SPREAD, IPMCParams())[4]
+    assert draw(9, 6, SPREAD, IPMCParams()) != draw(10, 6, SPREAD, IPMCParams())
+
+
+def test_rerun_after_interruption_does_only_the_rest(fmu_dir, tmp_path):
+    first = sweep(fmu_dir, tmp_path, 12, SPREAD, seed=4, workers=2, limit=5, **KW)  # "interrupted" after 5
+    assert first["completed"] == 5 and first["ran_this_call"] == 5
+    (tmp_path / "samples" / "00011.json").write_text('{"sample": 11, "half-writt')  # a torn file is rerun
+    second = sweep(fmu_dir, tmp_path, 12, SPREAD, seed=4, workers=2, **KW)
+    assert second["ran_this_call"] == 7 and second["completed"] == 12 and second["ok"] == 12
+
+
+def test_a_worker_killed_mid_campaign_loses_no_sample(fmu_dir, tmp_path):
+    from dask.distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    result = {}
+    try:
+        t = threading.Thread(target=lambda: result.update(sweep(fmu_dir, tmp_path, 14, SPREAD, seed=5,
+                                                                scheduler=cluster.scheduler_address, **KW)))
+        t.start()
+        deadline = time.time() + 120
+        while len(list((tmp_path / "samples").glob("*.json"))) < 3 and time.time() < deadline:
+            time.sleep(0.05)
+        with Client(cluster) as c:
+            pids = list(c.run(os.getpid).values())
+        os.kill(pids[0], signal.SIGKILL)  # a worker dies mid-campaign
+        t.join(timeout=300)
+        assert not t.is_alive()
+    finally:
+        cluster.close()
+    assert result["completed"] == 14 and result["ok"] == 14
+    rows = read_csv(tmp_path / "results.csv")
+    assert sorted(rows["sample"].astype(int)) == list(range(14))
+
+
+def test_spread_arguments_are_checked():
+    assert parse_spread(["r_0=0.2"]) == {"r_0": 0.2}
+    with pytest.raises(ValueError, match="outside the allowed range"):
+        parse_spread(["r_0=1.5"])
+    with pytest.raises(ValueError, match="NAME=REL"):
+        parse_spread(["bogus=0.1"])
