@@ -94,6 +94,10 @@ class PlantStepper:
         self._coeffs: Dict[float, _SubstepCoefficients] = {}
         self._k = 1.0 + p.R_series / p.R_p
         self.reset()
+        rest = algebraic(self.x, 0.0, p)
+        if not all(math.isfinite(v) for v in rest):
+            raise ValueError("the parameter set gives non-finite outputs at rest (over- or underflow); "
+                             "check for extreme values")
 
     def reset(self, x: Sequence[float] = REST) -> None:
         """Set the state (default: at rest)."""

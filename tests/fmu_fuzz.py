@@ -19,8 +19,11 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from controller.fmi_slave import FMUError, Slave  # noqa: E402
 
 FMU = os.environ["IPMC_FMU"]
-OUTPUTS = ["i", "y_tip", "slope_tip", "v_shunt", "V_applied", "v_C", "R_s", "C"] + [
-    f"y_profile[{k}]" for k in range(1, 11)]
+KIND = os.environ.get("IPMC_FUZZ_KIND", "IPMC")
+INPUT = {"IPMC": "V", "LaserSensor": "y", "VoltageDriver": "V_cmd"}[KIND]
+OUTPUTS = {"IPMC": ["i", "y_tip", "slope_tip", "v_shunt", "V_applied", "v_C", "R_s", "C"]
+           + [f"y_profile[{k}]" for k in range(1, 11)],
+           "LaserSensor": ["y_meas", "v_out"], "VoltageDriver": ["V"]}[KIND]
 SLAVE = Slave(FMU, "fuzz")
 TRACE = bool(os.environ.get("IPMC_FUZZ_TRACE"))
 if TRACE:  # print every FMI call, so that a crash shows the sequence that led to it
@@ -38,12 +41,22 @@ if TRACE:  # print every FMI call, so that a crash shows the sequence that led t
 
 anything = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-5, 5))
 positive = st.floats(1e-9, 1e9)
-PARAMS = {
+IPMC_PARAMS = {
     "R_p": positive, "r_0": positive, "r_1": st.floats(0, 1e3), "beta_r": st.floats(1e-3, 1e3),
     "C_0": positive, "c_1": st.floats(0, 1e3), "beta_c": st.floats(1e-3, 1e3), "R_series": st.floats(0, 1e4),
     "k_y": st.floats(-1e3, 1e3), "E": positive, "rho": positive, "zeta": st.floats(0, 10),
     "L": st.floats(1e-4, 1.0), "h": st.floats(1e-6, 1e-2), "w": st.floats(1e-4, 1.0), "V_max": st.floats(1e-3, 10),
 }
+PARAMS = {
+    "IPMC": IPMC_PARAMS,
+    "LaserSensor": {"range": st.floats(1e-4, 0.1), "resolution": st.floats(0, 1e-4), "response_time": st.floats(0, 0.1),
+                    "noise_sigma": st.floats(0, 1e-4), "v_full": st.floats(0.1, 10)},
+    "VoltageDriver": {"V_sat": st.floats(0.01, 20), "dac_range": st.floats(0.1, 20), "update_rate": st.floats(1, 1e5),
+                      "slew_rate": st.floats(1e-3, 1e7), "amplitude": st.floats(-5, 5), "frequency": st.floats(0, 50),
+                      "offset": st.floats(-1, 1), "start_time": st.floats(0, 1)},
+}[KIND]
+INTEGERS = {"IPMC": {"specimen": (0, 4)}, "LaserSensor": {"response_model": (0, 3), "seed": (-1, 5)},
+            "VoltageDriver": {"mode": (-1, 4), "bits": (0, 33)}}[KIND]
 
 
 @st.composite
@@ -69,19 +82,20 @@ class FMUMachine(RuleBasedStateMachine):
             assert err.status in (2, 3), err  # discard/error, never fatal
             return False
 
-    @initialize(params=param_sets(), specimen=st.integers(0, 4), beam=st.booleans())
-    def start(self, params, specimen, beam):
+    @initialize(params=param_sets(), ints=st.data())
+    def start(self, params, ints):
         SLAVE.reset()
-        values = dict(params, specimen=specimen, beam=beam)
+        values = dict(params, **{n: ints.draw(st.integers(*r)) for n, r in INTEGERS.items()})
         self.ready = self._try(SLAVE.initialize, 0.0, None, values)
         self.saved = None
 
     @rule(V=anything)
     def set_input(self, V):
-        ok = self._try(SLAVE.set, {"V": V})
+        ok = self._try(SLAVE.set, {INPUT: V})
         assert ok == math.isfinite(V)
 
-    @rule(h=st.one_of(st.floats(1e-6, 1.0), st.sampled_from([0.0, -1e-3, float("nan"), float("inf")])))
+    @rule(h=st.one_of(st.floats(1e-6, 1.0 if KIND != "VoltageDriver" else 0.05),
+                      st.sampled_from([0.0, -1e-3, float("nan"), float("inf")])))
     def step(self, h):
         ok = self._try(SLAVE.step, h)  # a failed step leaves the master's clock where it was
         if not (h > 0 and math.isfinite(h)) or not self.ready:

@@ -238,3 +238,45 @@ def test_ipmc_simulate_writes_csv_and_png_matching_the_ssp(fmu_dir, tmp_path):
     assert np.array_equal(cols["y_meas"], ref["sensor.y_meas"])
     assert np.array_equal(cols["i"], ref["ipmc.i"])
     assert {"time", "y_tip", "y_meas", "V", "i"} <= set(cols)
+
+
+def test_driver_state_restore_is_exact_and_bad_parameters_are_named(driver, fmu_dir):
+    d = driver(mode=2, amplitude=0.3, frequency=2.0, slew_rate=50.0)
+    drive(d, "V_cmd", np.zeros(77), 1e-3, ["V"])
+    st = d.get_state()
+    a = drive(d, "V_cmd", np.zeros(200), 1e-3, ["V"])
+    d.set_state(d.deserialize(d.serialize(st), st[1]))
+    assert np.array_equal(a, drive(d, "V_cmd", np.zeros(200), 1e-3, ["V"]))
+    bad = Slave(fmu_dir / "VoltageDriver.fmu", "bad")
+    with pytest.raises(FMUError, match="bits = 40 is outside the allowed range"):
+        bad.initialize(start_values={"bits": 40})
+    with pytest.raises(FMUError, match="not finite"):
+        bad.set({"V_cmd": float("inf")})
+    bad.close()
+
+
+@pytest.mark.parametrize("name,inp,starts", [
+    ("LaserSensor", "y", [{"noise_sigma": 5e-6, "seed": k} for k in range(4)]),
+    ("VoltageDriver", "V_cmd", [{"slew_rate": 10.0 * (k + 1)} for k in range(4)]),
+])
+def test_several_bench_instances_in_one_process_stay_independent(fmu_dir, name, inp, starts):
+    out = "y_meas" if name == "LaserSensor" else "V"
+    signal = np.linspace(0, 2e-3 if name == "LaserSensor" else 1.0, 100)
+    alone = []
+    for k, st in enumerate(starts):
+        s = Slave(fmu_dir / f"{name}.fmu", f"alone{k}")
+        s.initialize(start_values=st)
+        alone.append(drive(s, inp, signal, 1e-3, [out]))
+        s.close()
+    together = [Slave(fmu_dir / f"{name}.fmu", f"t{k}") for k in range(len(starts))]
+    for s, st in zip(together, starts):
+        s.initialize(start_values=st)
+    res = [np.empty((len(signal), 1)) for _ in together]
+    for j, v in enumerate(signal):
+        for k, s in enumerate(together):
+            res[k][j] = drive(s, inp, [v], 1e-3, [out])[0]
+    for s in together:
+        s.close()
+    for a, b in zip(alone, res):
+        assert np.array_equal(a, b)
+    assert len({float(r[-1, 0]) for r in res}) > 1

@@ -189,8 +189,8 @@ def test_overvoltage_applies_v_max_and_warns(ipmc_fmu):
     s.close()
 
 
-@pytest.mark.parametrize("name,value,text", [("R_p", -1.0, "R_p = -1.0 Ohm is outside the allowed range (0, inf)"),
-                                             ("r_1", -0.2, "r_1 = -0.2 1 is outside the allowed range [0, inf)"),
+@pytest.mark.parametrize("name,value,text", [("R_p", -1.0, "R_p = -1.0 Ohm is outside the allowed range [1e-06, 1e+12]"),
+                                             ("r_1", -0.2, "r_1 = -0.2 1 is outside the allowed range [0, 1e+06]"),
                                              ("L", 0.0, "L = 0.0 m is outside the allowed range [0.0001, 1]"),
                                              ("specimen", 7, "specimen = 7 is outside the allowed range [1, 3]")])
 def test_invalid_parameter_fails_initialisation_with_its_range(ipmc_fmu, name, value, text):

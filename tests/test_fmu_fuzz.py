@@ -7,8 +7,12 @@ import sys
 from pathlib import Path
 
 
-def test_random_call_sequences_never_crash_the_host(ipmc_fmu, tmp_path):
-    env = dict(os.environ, IPMC_FMU=str(ipmc_fmu))
+import pytest
+
+
+@pytest.mark.parametrize("kind", ["IPMC", "LaserSensor", "VoltageDriver"])
+def test_random_call_sequences_never_crash_the_host(fmu_dir, tmp_path, kind):
+    env = dict(os.environ, IPMC_FMU=str(fmu_dir / f"{kind}.fmu"), IPMC_FUZZ_KIND=kind)
     r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                         str(Path(__file__).with_name("fmu_fuzz.py"))],
                        capture_output=True, text=True, env=env, timeout=1200, cwd=tmp_path)

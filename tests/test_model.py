@@ -224,8 +224,8 @@ def test_float_numpy_and_casadi_agree():
 
 @pytest.mark.parametrize(
     "name,value,fragment",
-    [("R_p", -1.0, "(0, inf)"), ("r_0", 0.0, "(0, inf)"), ("C_0", -0.1, "(0, inf)"), ("L", 0.0, "[0.0001, 1]"),
-     ("h", -2e-4, "[1e-06, 0.01]"), ("r_1", -0.5, "[0, inf)"), ("c_1", -1e-3, "[0, inf)"), ("E", float("nan"), "(0, inf)")],
+    [("R_p", -1.0, "[1e-06, 1e+12]"), ("r_0", 0.0, "[1e-06, 1e+12]"), ("C_0", -0.1, "[1e-12, 1e+06]"), ("L", 0.0, "[0.0001, 1]"),
+     ("h", -2e-4, "[1e-06, 0.01]"), ("r_1", -0.5, "[0, 1e+06]"), ("c_1", -1e-3, "[0, 1e+06]"), ("E", float("nan"), "[1000, 1e+13]")],
 )
 def test_invalid_parameters_are_named_with_value_and_range(name, value, fragment):
     with pytest.raises(ValueError) as err:

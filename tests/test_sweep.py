@@ -83,3 +83,14 @@ def test_spread_arguments_are_checked():
         parse_spread(["r_0=1.5"])
     with pytest.raises(ValueError, match="NAME=REL"):
         parse_spread(["bogus=0.1"])
+
+
+def test_a_failing_sample_is_retried_once_and_recorded(fmu_dir, tmp_path):
+    s = sweep(fmu_dir, tmp_path, 3, SPREAD, seed=2, workers=1, scenario="sine", controller="no-such-controller",
+              duration=0.5, progress=False)
+    assert s["completed"] == 3 and s["ok"] == 0 and s["failures"] == 3
+    assert all("no-such-controller" in f["error"] for f in s["failed"])
+    import json
+
+    row = json.loads((tmp_path / "samples" / "00000.json").read_text())
+    assert row["status"] == "failed" and row["attempts"] == 2
