@@ -11,9 +11,9 @@ Solvers:
   shooting problem per sample from the shifted previous plan (the warm start):
   casadi evaluates the nonlinear prediction Y(U) and the impulse response of the
   model linearised at the current estimate in one call (controller.prediction);
-  numpy solves the dense N x N QP in closed form, with a primal active set when
-  input bounds are active, and only when a rate or output constraint binds is the
-  QP handed to qpOASES (shipped with casadi).
+  numpy solves the dense N x N QP in closed form when no constraint binds, else
+  by a primal active-set method warm-started with the previous sample's active
+  set; qpOASES (shipped with casadi) is the fallback if that fails.
 * "ipopt": the full nonlinear program (multiple shooting) solved by IPOPT, warm-
   started from the previous solution; slower, exact.
 A failed solve never stops the loop: the shifted previous plan is applied and the
@@ -109,6 +109,55 @@ def box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, iterati
     return None
 
 
+def active_set_qp(H: np.ndarray, g: np.ndarray, G: np.ndarray, h: np.ndarray, working=(), iterations: int = 60):
+    """min 1/2 x'Hx + g'x s.t. G x <= h by a primal active set started at x = 0 (must be feasible).
+
+    `working`: a guess of the active rows (warm start).  Returns (x, active rows) or None when the
+    start is infeasible, the working set degenerates or the iteration limit is hit.
+    """
+    if np.any(h < -1e-12):
+        return None
+    n = len(g)
+    x = np.zeros(n)
+    W = [i for i in working if h[i] <= 1e-12]  # only rows active at the start are valid
+    for _ in range(iterations):
+        grad = H @ x + g
+        m = len(W)
+        if m:
+            GW = G[W]
+            K = np.zeros((n + m, n + m))
+            K[:n, :n] = H
+            K[:n, n:] = GW.T
+            K[n:, :n] = GW
+            try:
+                sol = np.linalg.solve(K, np.r_[-grad, np.zeros(m)])
+            except np.linalg.LinAlgError:
+                return None
+            p, lam = sol[:n], sol[n:]
+        else:
+            p, lam = np.linalg.solve(H, -grad), np.zeros(0)
+        if np.max(np.abs(p)) <= 1e-12 * (1.0 + np.max(np.abs(x))):
+            if m == 0 or lam.min() >= -1e-10:
+                return x, W
+            W.pop(int(np.argmin(lam)))  # release the constraint with the most negative multiplier
+            continue
+        Gp = G @ p
+        slack = h - G @ x
+        cand = Gp > 1e-14
+        if W:
+            cand[W] = False
+        alpha, block = 1.0, -1
+        if cand.any():
+            ratios = np.where(cand, slack / np.where(cand, Gp, 1.0), np.inf)
+            j = int(np.argmin(ratios))
+            if ratios[j] < 1.0:
+                alpha, block = max(ratios[j], 0.0), j
+        x = x + alpha * p
+        if block >= 0:
+            W.append(block)
+    return None
+
+
 class MPC:
     """Warm-started nonlinear MPC on the model library's equations."""
 
@@ -131,6 +180,7 @@ class MPC:
         self.U = np.zeros(N)
         self.stats = MPCStats()
         self._qp = {}
+        self._active = []
         self._nlp = None
 
     # ---- the QP of one real-time iteration ----
@@ -171,10 +221,20 @@ class MPC:
             return U, True
         self.stats.constrained += 1
         lo, hi = -c.V_max - U0, c.V_max - U0
-        delta = box_qp(H, g, lo, hi)  # most active sets are input bounds only: solve those in numpy
-        if delta is not None and np.max(np.abs(rate0 + D @ delta)) <= c.du_max + tol and \
-                np.max(np.abs(Y + J @ delta)) * Y_SCALE <= c.y_max + tol:
+        N = c.N
+        ymax = c.y_max / Y_SCALE
+        I = np.eye(N)
+        G = np.vstack([I, -I, D, -D, J, -J])
+        hh = np.r_[hi, -lo, c.du_max - rate0, c.du_max + rate0, ymax - Y, ymax + Y]
+        shifted = [i - 1 for i in self._active if i % N != 0]  # last sample's active rows, one sample on
+        violated = np.nonzero(G @ delta > hh + tol)[0]
+        found = None
+        if len(set(violated) - set(shifted)) <= 3:  # a few changes of the active set: cheap here
+            found = active_set_qp(H, g, G, hh, shifted, iterations=8)
+        if found is not None:
+            delta, self._active = found
             return U0 + delta, True
+        self._active = []
         ymax = c.y_max / Y_SCALE
         outputs_bind = np.max(np.abs(Y + J @ delta if delta is not None else Y)) > 0.9 * ymax
         qp = self._qp_solver(outputs_bind)
@@ -186,6 +246,7 @@ class MPC:
         if not qp.stats()["success"]:
             return U0, False
         delta = np.asarray(sol["x"]).ravel()
+        self._active = [i for i in range(4 * N) if abs((G[i] @ delta) - hh[i]) <= 1e-9]  # warm start next time
         if np.max(np.abs(Y + J @ delta)) > ymax + tol:  # the output rows were left out but do bind
             qp = self._qp_solver(True)
             sol = qp(h=H, g=g, a=np.vstack([D, J]), lbx=lo, ubx=hi, lba=np.r_[-c.du_max - rate0, -ymax - Y],
@@ -207,9 +268,10 @@ class MPC:
             P = ca.SX.sym("P", N_STATES + na + 2 + N)  # x0, a, d, u_prev, y_ref
             x0, a = P[:N_STATES], P[N_STATES:N_STATES + na]
             d, u_prev, ref = P[N_STATES + na], P[N_STATES + na + 1], P[N_STATES + na + 2:]
-            J, g, errs = 0, [X[:, 0] - x0], []
+            scale = ca.DM([1e-2, 1.0, 1.0, 1e-4, 1e-3, 1e-2])  # typical state magnitudes: defects ~ 1
+            J, g, errs = 0, [(X[:, 0] - x0) / scale], []
             for k in range(N):
-                g.append(X[:, k + 1] - self.model.step(X[:, k], U[k], a))
+                g.append((X[:, k + 1] - self.model.step(X[:, k], U[k], a)) / scale)
                 y = self.model.outputs(X[:, k + 1], U[k], a)[0] + d
                 du = U[k] - (u_prev if k == 0 else U[k - 1])
                 errs.append((y - ref[k]) / Y_SCALE)
@@ -220,7 +282,7 @@ class MPC:
             w = ca.vertcat(ca.vec(X), U)
             self._nlp = ca.nlpsol("mpc_nlp", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g), "p": P},
                                   {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                                   "ipopt.max_iter": 100, "error_on_fail": False})
+                                   "ipopt.max_iter": 300, "ipopt.tol": 1e-10, "error_on_fail": False})
             nx = N_STATES * (N + 1)
             lbg, ubg = [0.0] * N_STATES, [0.0] * N_STATES
             for _ in range(N):
