@@ -51,14 +51,14 @@ class PIDGains:
     """PID gains on the tip error in m (V/m, V/(m s), V s/m) and the derivative filter.
 
     Tuned by grid search (kp 100-8000, ki 0-1e5, kd 0-30) on the nominal model at
-    Ts = 10 ms for the least RMS error on the sine scenario; higher kp destabilises
-    the lightly damped bending mode.  The same gains overshoot the step by ~45 %:
-    one fixed PID cannot serve both, which is the point of the comparison.
+    Ts = 10 ms for the least RMS error over the 20 s sine scenario; higher kp
+    destabilises the lightly damped bending mode.  The same gains overshoot the step
+    by ~40 %: one fixed PID cannot serve both, which is the point of the comparison.
     """
 
-    kp: float = 1000.0
+    kp: float = 600.0
     ki: float = 3.0e4
-    kd: float = 10.0
+    kd: float = 0.0
     tf: float = 0.01  # s, derivative filter time constant
 
 
