@@ -280,3 +280,21 @@ def test_runs_in_a_fresh_venv_with_only_fmpy_and_numpy(ipmc_fmu, tmp_path):
     i, y = (float(v) for v in r.stdout.split()[-2:])
     ref = library(IPMCParams(), V_STEP, 1e-3, 4000)[-1]
     assert (i, y) == pytest.approx(tuple(ref), rel=1e-9)
+
+
+def test_log_categories_are_switched_by_the_host_errors_always_reach_it(ipmc_fmu):
+    s = Slave(ipmc_fmu, "logs")
+    s.initialize(start_values={"V_max": 1.0})
+    s.fmu.setDebugLogging(False, [])  # host switches logging off
+    s.set({"V": 2.0})
+    s.step(1e-3)
+    assert not s.messages(1)  # the overvoltage warning is not logged ...
+    with pytest.raises(FMUError, match="not finite"):
+        s.set({"V": float("nan")})  # ... errors still are
+    s.fmu.setDebugLogging(True, ["logStatusWarning"])
+    s.set({"V": 0.0})
+    s.step(1e-3)
+    s.set({"V": -2.0})
+    s.step(1e-3)
+    assert any("exceeds V_max" in m for m in s.messages(1))
+    s.close()

@@ -297,3 +297,59 @@ def test_stepper_matches_solve_ivp_on_the_plant_rhs_for_arbitrary_input():
     i_ref = np.array([algebraic(list(r), V_of_t(t - dt), p).i for r, t in zip(ref, out[::100, 0])])
     assert np.max(np.abs(ours[:, 2] - y_ref)) < 1e-4 * np.max(np.abs(y_ref))
     assert np.max(np.abs(ours[1:, 1] - i_ref[1:])) < 1e-4 * np.max(np.abs(i_ref))
+
+
+# every public model function of models.electrical and models.mechanical, with a generator of
+# arguments, evaluated on floats, numpy arrays and casadi symbols
+MODEL_FUNCTIONS = {
+    "electrical.polarity": (el.polarity, lambda r: (r.uniform(-1, 1), 5e-3)),
+    "electrical.migration_rate": (el.migration_rate, lambda r: (r.uniform(-1, 1), r.uniform(-1, 1), 0.9, 5e-3)),
+    "electrical.abs_migration_rate": (el.abs_migration_rate,
+                                      lambda r: (r.uniform(-1, 1), r.uniform(-1, 1), 0.9, 5e-3)),
+    "electrical.series_resistance": (el.series_resistance, lambda r: (r.uniform(-1, 1), 91.3, 0.1)),
+    "electrical.capacitance": (el.capacitance, lambda r: (r.uniform(-1, 1), 0.044, 0.1)),
+    "electrical.series_resistance_step": (el.series_resistance_step, lambda r: (r.uniform(0, 40), 91.3, 0.1, 0.9)),
+    "electrical.capacitance_step": (el.capacitance_step, lambda r: (r.uniform(0, 40), 0.044, 0.1, 0.6)),
+    "electrical.terminal_voltage": (el.terminal_voltage,
+                                    lambda r: (r.uniform(-2, 2), r.uniform(-1, 1), r.uniform(80, 95), 351.0, 10.0)),
+    "electrical.branch_current": (el.branch_current, lambda r: (r.uniform(-2, 2), r.uniform(-1, 1), r.uniform(80, 95))),
+    "electrical.total_current": (el.total_current,
+                                 lambda r: (r.uniform(-2, 2), r.uniform(-1, 1), r.uniform(80, 95), 351.0)),
+    "electrical.parallel_resistance_geometry": (el.parallel_resistance_geometry,
+                                                lambda r: (r.uniform(1, 10), 2e-4, r.uniform(1e-4, 1e-3))),
+    "mechanical.quasi_static_tip": (me.quasi_static_tip,
+                                    lambda r: (r.uniform(-1, 1), r.uniform(80, 95), r.uniform(-1e-3, 1e-3), 2.18)),
+    "mechanical.conductance_work_rate": (lambda V, m: me.conductance_work_rate(V, m, P),
+                                         lambda r: (r.uniform(-2, 2), r.uniform(-1, 1))),
+    "mechanical.second_moment_per_area": (me.second_moment_per_area, lambda r: (r.uniform(1e-4, 1e-3),)),
+    "mechanical.bending_stiffness": (me.bending_stiffness, lambda r: (r.uniform(1e8, 1e9), 0.01, r.uniform(1e-4, 1e-3))),
+    "mechanical.mode_frequency": (me.mode_frequency, lambda r: (r.uniform(1e8, 1e9), 1980.0, r.uniform(0.01, 0.04),
+                                                                2e-4)),
+    "mechanical.beam_rhs": (lambda *a: me.beam_rhs(*a)[1], lambda r: (r.uniform(-1e-3, 1e-3), r.uniform(-0.1, 0.1),
+                                                                      r.uniform(-1e-3, 1e-3), 45.0, 0.1)),
+    "mechanical.linear_profile": (me.linear_profile, lambda r: (r.uniform(0, 0.04), r.uniform(0, 1e-3), 0.04, 2e-6)),
+    "mechanical.large_slope": (me.large_slope, lambda r: (r.uniform(0, 1), r.uniform(-0.8, 0.8))),
+    "mechanical.large_profile": (me.large_profile, lambda r: (r.uniform(0, 0.04), r.uniform(0, 1e-3), 0.04, 1e-6)),
+    "mechanical.load_number": (me.load_number, lambda r: (r.uniform(0, 1e-3), 0.04, 1e-6)),
+    "mechanical.normalised_per_length": (me.normalised_per_length, lambda r: (r.uniform(-1e-3, 1e-3), 0.04)),
+    "mechanical.normalised_per_volume": (me.normalised_per_volume,
+                                         lambda r: (r.uniform(-1e-3, 1e-3), 0.04, 0.01, 2e-4)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(MODEL_FUNCTIONS))
+def test_each_model_function_agrees_on_floats_numpy_and_casadi(name):
+    ca = pytest.importorskip("casadi")
+    fn, gen = MODEL_FUNCTIONS[name]
+    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    samples = [gen(rng) for _ in range(20)]
+    n_args = len(samples[0])
+    syms = [ca.SX.sym(f"a{k}") for k in range(n_args)]
+    f_sym = ca.Function("f", syms, [fn(*syms)])
+    arrays = [np.array([s[k] for s in samples]) for k in range(n_args)]
+    vec = np.asarray(fn(*arrays), dtype=float) * np.ones(len(samples))
+    for j, args in enumerate(samples):
+        fl = float(fn(*[float(a) for a in args]))
+        cs = float(f_sym(*args))
+        assert cs == pytest.approx(fl, rel=1e-12, abs=1e-300)
+        assert vec[j] == pytest.approx(fl, rel=1e-12, abs=1e-300)
