@@ -15,21 +15,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from controller.identification import Record, fit  # noqa: E402
+from controller.identification import Record, fit, step_sequence  # noqa: E402
 from models import IPMCParams  # noqa: E402
 from models.trajectory import simulate_record  # noqa: E402
 
 
 def record(seed: int, with_y: bool) -> Record:
     """A synthetic record from the model library."""
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed + 1000)
     n, dt = 40000, 1e-3
-    V = np.zeros(n)
-    k = 0
-    while k < n:
-        d = int(rng.uniform(0.05, 0.5) / dt)
-        V[k:k + d] = rng.uniform(-1, 1)
-        k += d
+    V = step_sequence(seed, n * dt, dt)
     sim = simulate_record(V, dt, IPMCParams())
     noisy = {c: sim[c] + rng.normal(0, 0.01 * np.sqrt(np.mean(sim[c] ** 2)), n) for c in ("i", "y_tip")}
     return Record(Path(f"synthetic{seed}"), np.arange(1, n + 1) * dt, V, noisy["i"],

@@ -15,7 +15,7 @@ from controller.master import Master, SystemDescription
 from controller.mpc import MPCConfig
 from controller.plots import plot_control, plot_overlay
 from controller.results import write_csv, write_json
-from models.parameters import PARAMETERS, IPMCParams, check_parameter
+from models.parameters import IPMCParams, check_parameter, parse_assignments
 
 COMM_STEP = 1e-3
 R_SHUNT = 10.0  # Ohm, the current-measuring resistor of thesis 5.3
@@ -44,17 +44,9 @@ def bench_system(realistic: bool = False, seed: int = 1) -> SystemDescription:
 def parse_mismatch(items: List[str], nominal: IPMCParams) -> Dict[str, float]:
     """'r_0=1.2' -> plant start value r_0 = 1.2 * nominal r_0 (validated)."""
     out = {}
-    for item in items:
-        name, sep, factor = item.partition("=")
-        if not sep or name not in PARAMETERS:
-            raise ValueError(f"--mismatch {item!r}: expected NAME=FACTOR with NAME one of {', '.join(PARAMETERS)}")
-        try:
-            f = float(factor)
-        except ValueError:
-            raise ValueError(f"--mismatch {item!r}: factor {factor!r} is not a number") from None
-        value = getattr(nominal, name) * f
-        check_parameter(name, value)
-        out[name] = value
+    for name, factor in parse_assignments(items, "--mismatch", "FACTOR").items():
+        out[name] = getattr(nominal, name) * factor
+        check_parameter(name, out[name])
     return out
 
 

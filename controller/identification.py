@@ -42,6 +42,23 @@ MIN_SAMPLES = 50
 Z95 = 1.959963984540054
 
 
+def step_sequence(seed: int, duration: float, dt: float, amplitude: float = 1.0, hold=(0.05, 0.5)) -> np.ndarray:
+    """An identification input: voltage steps held 0.05-0.5 s within +-amplitude (seeded).
+
+    Rich enough for every parameter: several levels and both polarities for the electrical
+    laws, frequent steps that ring the bending mode for its frequency and damping.
+    """
+    rng = np.random.default_rng(seed)
+    n = int(round(duration / dt))
+    V = np.zeros(n)
+    k = 0
+    while k < n:
+        d = max(1, int(rng.uniform(*hold) / dt))
+        V[k:k + d] = rng.uniform(-amplitude, amplitude)
+        k += d
+    return V
+
+
 @dataclass
 class Record:
     """One experiment: uniformly sampled voltage, current and (optionally) tip deflection."""
@@ -122,23 +139,34 @@ class FitResult:
                 "warnings": self.warnings, "sources": [str(s) for s in sources], "fit_seconds": self.seconds}
 
 
-def _interval_and_correlation(names, theta, jac, resid, transform):
+def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid: np.ndarray, transforms,
+                relative_to=None):
+    """Estimates with linearised 95 % intervals, the correlation matrix and identifiability warnings.
+
+    transforms[j] maps the fitted coordinate to the parameter; relative_to[j] (optional) is the scale
+    against which a coordinate's standard deviation is judged (default 1: log coordinates).
+    """
     n, k = jac.shape
-    dof = max(n - k, 1)
-    s2 = float(resid @ resid) / dof
-    JTJ = jac.T @ jac
+    s2 = float(resid @ resid) / max(n - k, 1)
     try:
-        cov = s2 * np.linalg.inv(JTJ)
+        cov = s2 * np.linalg.inv(jac.T @ jac)
     except np.linalg.LinAlgError:
         cov = np.full((k, k), np.inf)
     sd = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
+    est = {}
+    for j, nm in enumerate(names):
+        f = transforms[j]
+        est[nm] = Estimate(float(f(theta[j])), sorted([float(f(theta[j] - Z95 * sd[j])),
+                                                       float(f(theta[j] + Z95 * sd[j]))]))
     with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(sd, sd)
-    est = {nm: Estimate(float(transform(th)), sorted([float(transform(th - Z95 * s)), float(transform(th + Z95 * s))]))
-           for nm, th, s in zip(names, theta, sd)}
-    correlation = {a: {b: (float(corr[i, j]) if np.isfinite(corr[i, j]) else None) for j, b in enumerate(names)}
-                   for i, a in enumerate(names)}
-    return est, correlation, sd
+        c = cov / np.outer(sd, sd)
+    corr = {a: {b: (float(c[i, j]) if np.isfinite(c[i, j]) else None) for j, b in enumerate(names)}
+            for i, a in enumerate(names)}
+    scale = relative_to or [1.0] * k
+    warn = [f"{nm} is not identifiable from these data (95 % interval {est[nm].ci95[0]:.3g} .. "
+            f"{est[nm].ci95[1]:.3g}); a longer record or more voltage levels would pin it down"
+            for nm, sdj, sc in zip(names, sd, scale) if not Z95 * sdj < 0.2 * sc]
+    return est, corr, warn
 
 
 def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mechanics: bool = True) -> FitResult:
@@ -159,18 +187,14 @@ def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mecha
     theta0 = np.clip(np.log([getattr(base, n) for n in ELECTRICAL]), lo + 1e-9, hi - 1e-9)
     sol = least_squares(residual, theta0, bounds=(lo, hi), method="trf", x_scale=1.0, diff_step=1e-6,
                         xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
-    est, corr, sd = _interval_and_correlation(ELECTRICAL, sol.x, sol.jac, sol.fun, np.exp)
+    est, corr, warn = _statistics(ELECTRICAL, sol.x, sol.jac, sol.fun, [np.exp] * len(ELECTRICAL))
     fitted = params_of(sol.x)
-    warn = [f"{n} is not identifiable from these data (95 % interval {est[n].ci95[0]:.3g} .. {est[n].ci95[1]:.3g}); "
-            f"a longer record or more voltage levels would pin it down" for n, s in zip(ELECTRICAL, sd)
-            if not (Z95 * s < 0.2)]
     rms = {"i_A": float(np.sqrt(np.mean(np.concatenate([(simulate_record(r.V, r.dt, fitted)["i"] - r.i) ** 2
                                                            for r in records]))))}
     derived: Dict[str, float] = {}
     result_params = fitted.replace(beam=base.beam)
     if fit_mechanics and all(r.y is not None for r in records):
-        staged, _, _, _, _, _ = _fit_mechanics(records, fitted, base)
-        return _fit_joint(records, staged, base, t0)
+        return _fit_joint(records, _fit_mechanics(records, fitted, base), base, t0)
     return FitResult(result_params, est, corr, rms, warn, derived, time.perf_counter() - t0)
 
 
@@ -202,34 +226,10 @@ def _fit_joint(records, start: IPMCParams, base: IPMCParams, t0: float) -> FitRe
     sol = least_squares(residual, np.clip(th0, lo + 1e-9, hi - 1e-9), bounds=(lo, hi), method="trf",
                         diff_step=1e-7, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100)
 
-    def transform(j):
-        if j < 7 or j == 9:
-            return np.exp
-        if j == 8:
-            return lambda v: np.exp(v) / (2 * math.pi)
-        return lambda v: v
-
-    n, k = sol.jac.shape
-    s2 = float(sol.fun @ sol.fun) / max(n - k, 1)
-    try:
-        cov = s2 * np.linalg.inv(sol.jac.T @ sol.jac)
-    except np.linalg.LinAlgError:
-        cov = np.full((k, k), np.inf)
-    sd = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
     names = list(ELECTRICAL) + ["k_y", "f_mode", "zeta"]
-    est = {}
-    for j, nm in enumerate(names):
-        f = transform(j)
-        est[nm] = Estimate(float(f(sol.x[j])), sorted([float(f(sol.x[j] - Z95 * sd[j])),
-                                                       float(f(sol.x[j] + Z95 * sd[j]))]))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = cov / np.outer(sd, sd)
-    corr = {a: {b: (float(c[i, j]) if np.isfinite(c[i, j]) else None) for j, b in enumerate(names)}
-            for i, a in enumerate(names)}
-    rel_sd = [sd[j] if j != 7 else sd[j] / max(abs(sol.x[7]), 1e-30) for j in range(k)]
-    warn = [f"{nm} is not identifiable from these data (95 % interval {est[nm].ci95[0]:.3g} .. "
-            f"{est[nm].ci95[1]:.3g}); a longer or richer record would pin it down"
-            for nm, r in zip(names, rel_sd) if not Z95 * r < 0.2]
+    transforms = [np.exp] * 7 + [lambda v: v, lambda v: np.exp(v) / (2 * math.pi), np.exp]
+    est, corr, warn = _statistics(names, sol.x, sol.jac, sol.fun, transforms,
+                                  relative_to=[1.0] * 7 + [max(abs(sol.x[7]), 1e-30), 1.0, 1.0])
     p, om = unpack(sol.x)
     E = base.rho * 12.0 / base.h**2 * (om * base.L**2 / BETA1_L**2) ** 2
     E_ci = sorted(base.rho * 12.0 / base.h**2 * (2 * math.pi * f * base.L**2 / BETA1_L**2) ** 2
@@ -237,23 +237,24 @@ def _fit_joint(records, start: IPMCParams, base: IPMCParams, t0: float) -> FitRe
     derived = {"f_mode_Hz": est.pop("f_mode").value, "rho_assumed": base.rho}
     est["E"] = Estimate(float(E), [float(v) for v in E_ci])
     p = p.replace(E=float(E))
+    i_res, y_res, pos = [], [], 0
     res = residual(sol.x)
-    ni = sum(len(r.i) for r in records)
-    i_res = np.concatenate([res[sum(2 * len(rr.i) for rr in records[:m]):][:len(r.i)] * a
-                            for m, (r, a) in enumerate(zip(records, si))])
-    y_res = np.concatenate([res[sum(2 * len(rr.i) for rr in records[:m]) + len(r.i):][:len(r.i)] * b
-                            for m, (r, b) in enumerate(zip(records, sy))])
-    rms = {"i_A": float(np.sqrt(np.mean(i_res**2))), "y_tip_m": float(np.sqrt(np.mean(y_res**2)))}
-    del ni
+    for r, a, b in zip(records, si, sy):  # residuals are [i, y] per record, each scaled
+        n_r = len(r.i)
+        i_res.append(res[pos:pos + n_r] * a)
+        y_res.append(res[pos + n_r:pos + 2 * n_r] * b)
+        pos += 2 * n_r
+    rms = {"i_A": float(np.sqrt(np.mean(np.concatenate(i_res) ** 2))),
+           "y_tip_m": float(np.sqrt(np.mean(np.concatenate(y_res) ** 2)))}
     return FitResult(p, est, corr, rms, warn, derived, time.perf_counter() - t0)
 
 
-def _fit_mechanics(records, fitted: IPMCParams, base: IPMCParams):
+def _fit_mechanics(records, fitted: IPMCParams, base: IPMCParams) -> IPMCParams:
+    """Starting values for the joint fit: k_y, omega, zeta with the electrical parameters fixed."""
     # y_qs is linear in k_y: compute the unit response once, then fit k_y, omega, zeta on the beam filter
     unit = [simulate_record(r.V, r.dt, fitted.replace(k_y=1.0, beam=False))["y_qs"] for r in records]
     scales = [max(float(np.max(np.abs(r.y))), 1e-30) for r in records]
     omega0 = float(mode_frequency(base.E, base.rho, base.L, base.h))
-    names = ("k_y", "f_mode", "zeta")
 
     def model(th, k):
         ky, om, ze = th[0], math.exp(th[1]), math.exp(th[2])
@@ -272,42 +273,9 @@ def _fit_mechanics(records, fitted: IPMCParams, base: IPMCParams):
         if best is None or s.cost < best.cost:
             best = s
 
-    def transform_one(i):
-        return (lambda v: v) if i == 0 else (lambda v: math.exp(v) / (2 * math.pi) if i == 1 else math.exp(v))
-
-    k, nn = best.jac.shape[1], best.jac.shape[0]
-    s2 = float(best.fun @ best.fun) / max(nn - k, 1)
-    try:
-        cov = s2 * np.linalg.inv(best.jac.T @ best.jac)
-    except np.linalg.LinAlgError:
-        cov = np.full((k, k), np.inf)
-    sd = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
-    est = {}
-    for i, n in enumerate(names):
-        f = transform_one(i)
-        est[n] = Estimate(float(f(best.x[i])), sorted([float(f(best.x[i] - Z95 * sd[i])),
-                                                       float(f(best.x[i] + Z95 * sd[i]))]))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = cov / np.outer(sd, sd)
-    corr = {a: {b: (float(c[i, j]) if np.isfinite(c[i, j]) else None) for j, b in enumerate(names)}
-            for i, a in enumerate(names)}
-    warn = []
-    if not Z95 * sd[0] < 0.2 * abs(best.x[0]):
-        warn.append(f"k_y is not identifiable from these data (95 % interval {est['k_y'].ci95})")
-    for i, n in ((1, "f_mode"), (2, "zeta")):
-        if not Z95 * sd[i] < 0.2:
-            warn.append(f"{n} is not identifiable from these data (95 % interval {est[n].ci95[0]:.3g} .. "
-                        f"{est[n].ci95[1]:.3g}): the record does not excite the bending mode enough")
     omega = math.exp(best.x[1])
-    # omega = BETA1_L^2 / L^2 sqrt(E h^2 / (12 rho)) -> E at the default density
-    E = base.rho * 12.0 / base.h**2 * (omega * base.L**2 / BETA1_L**2) ** 2
-    E_ci = sorted(base.rho * 12.0 / base.h**2 * (2 * math.pi * f * base.L**2 / BETA1_L**2) ** 2
-                  for f in est["f_mode"].ci95)
-    est["E"] = Estimate(float(E), [float(v) for v in E_ci])
-    params = fitted.replace(k_y=float(best.x[0]), zeta=float(math.exp(best.x[2])), E=float(E), beam=True)
-    rms_y = float(np.sqrt(np.mean(np.concatenate([(model(best.x, k) - r.y) ** 2 for k, r in enumerate(records)]))))
-    derived = {"f_mode_Hz": est.pop("f_mode").value, "rho_assumed": base.rho}
-    return params, est, corr, warn, rms_y, derived
+    E = base.rho * 12.0 / base.h**2 * (omega * base.L**2 / BETA1_L**2) ** 2  # omega -> E at the default rho
+    return fitted.replace(k_y=float(best.x[0]), zeta=float(math.exp(best.x[2])), E=float(E), beam=True)
 
 
 def plot_fit(records: Sequence[Record], result: FitResult, path: Path) -> Path:

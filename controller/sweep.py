@@ -27,25 +27,17 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from controller.results import write_csv, write_json
-from models.parameters import PARAMETERS, IPMCParams, check_parameter
+from models.parameters import IPMCParams, check_parameter, parse_assignments
 
 METRICS = ("rms_error_m", "max_abs_error_m", "V_peak", "solver_failures")
 
 
 def parse_spread(items: Sequence[str]) -> Dict[str, float]:
     """'r_0=0.2' -> {'r_0': 0.2} (relative half-width, 0 <= REL < 1)."""
-    out = {}
-    for item in items:
-        name, sep, rel = item.partition("=")
-        if not sep or name not in PARAMETERS:
-            raise ValueError(f"--spread {item!r}: expected NAME=REL with NAME one of {', '.join(PARAMETERS)}")
-        try:
-            r = float(rel)
-        except ValueError:
-            raise ValueError(f"--spread {item!r}: {rel!r} is not a number") from None
+    out = parse_assignments(items, "--spread", "REL")
+    for name, r in out.items():
         if not 0.0 <= r < 1.0:
-            raise ValueError(f"--spread {item!r}: REL = {r!r} is outside the allowed range [0, 1)")
-        out[name] = r
+            raise ValueError(f"--spread {name}={r!r}: REL = {r!r} is outside the allowed range [0, 1)")
     if not out:
         raise ValueError("--spread needs at least one NAME=REL")
     return out

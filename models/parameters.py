@@ -135,4 +135,18 @@ def check_voltage(V: Any, name: str = "V") -> float:
     return v
 
 
+def parse_assignments(items, option: str, what: str = "VALUE") -> Dict[str, float]:
+    """Command-line 'NAME=NUMBER' items -> {NAME: NUMBER}, NAME a model parameter (errors name the item)."""
+    out: Dict[str, float] = {}
+    for item in items:
+        name, sep, value = str(item).partition("=")
+        if not sep or name not in PARAMETERS:
+            raise ValueError(f"{option} {item!r}: expected NAME={what} with NAME one of {', '.join(PARAMETERS)}")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ValueError(f"{option} {item!r}: {value!r} is not a number") from None
+    return out
+
+
 TABLE_1 = {"C_0": _C0, "c_1": _C1, "beta_c": _BETA_C, "r_0": _R0, "r_1": _R1, "beta_r": _BETA_R}

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controller.fmi_slave import Slave
-from controller.identification import ELECTRICAL, fit, load_record
+from controller.identification import ELECTRICAL, fit, load_record, step_sequence
 from controller.results import write_csv
 from models import IPMCParams
 
@@ -25,14 +25,9 @@ def make_record(fmu: Path, truth: dict, seed: int, path: Path, T: float = 40.0, 
                 noise: float = 0.01) -> Path:
     """A 1 kHz record through the FMU: voltage steps every 0.05-0.5 s within +-1 V (they excite the bending
     mode, so its frequency and damping are identifiable), 1 % Gaussian noise (of the RMS) on i and y."""
-    rng = np.random.default_rng(seed)
-    n = int(round(T / dt))
-    V = np.zeros(n)
-    k = 0
-    while k < n:
-        d = int(rng.uniform(0.05, 0.5) / dt)
-        V[k:k + d] = rng.uniform(-1.0, 1.0)
-        k += d
+    rng = np.random.default_rng(seed + 1000)
+    V = step_sequence(seed, T, dt)
+    n = len(V)
     s = Slave(fmu, f"gen{seed}")
     s.initialize(start_values={**truth, "V": V[0]})
     vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
