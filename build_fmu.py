@@ -14,7 +14,6 @@ import argparse
 import html
 import json
 import os
-import shutil
 import site
 import subprocess
 import sys

@@ -11,9 +11,9 @@ Solvers:
   shooting problem per sample from the shifted previous plan (the warm start):
   casadi evaluates the nonlinear prediction Y(U) and the impulse response of the
   model linearised at the current estimate in one call (controller.prediction);
-  numpy solves the dense N x N QP in closed form when no constraint binds, else
-  by a primal active-set method warm-started with the previous sample's active
-  set; qpOASES (shipped with casadi) is the fallback if that fails.
+  numpy solves the dense N x N QP in closed form when no constraint binds; else
+  qpOASES (shipped with casadi) solves it with move blocking (all moves free early
+  in the horizon, fewer later), which keeps the constrained solves well under 1 ms.
 * "ipopt": the full nonlinear program (multiple shooting) solved by IPOPT, warm-
   started from the previous solution; slower, exact.
 A failed solve never stops the loop: the shifted previous plan is applied and the
@@ -26,7 +26,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Dict, Optional
+from typing import Dict
 
 import casadi as ca
 import numpy as np
@@ -70,6 +70,9 @@ class MPCConfig:
     du_max: float = 0.5  # V per sample
     y_max: float = 10e-3  # sensor half range (m)
     solver: str = "fast"
+    # move blocking of the constrained QP: sample counts of the free moves (sum = N); the
+    # unconstrained path keeps all N moves
+    blocks: tuple = (1, 1, 1, 1, 1, 1, 2, 2, 4, 6)
 
 
 @dataclass
@@ -80,82 +83,6 @@ class MPCStats:
     constrained: int = 0
     failures: int = 0
     solve_s: list = field(default_factory=list)
-
-
-def box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, iterations: int = 10):
-    """min 1/2 x'Hx + g'x s.t. lo <= x <= hi by a primal active set on the bounds; None if not converged."""
-    n = len(g)
-    at_lo = np.zeros(n, dtype=bool)
-    at_hi = np.zeros(n, dtype=bool)
-    x = np.clip(np.linalg.solve(H, -g), lo, hi)
-    at_lo, at_hi = x <= lo, x >= hi
-    for _ in range(iterations):
-        fixed = at_lo | at_hi
-        free = ~fixed
-        x = np.where(at_lo, lo, np.where(at_hi, hi, 0.0))
-        if free.any():
-            x[free] = np.linalg.solve(H[np.ix_(free, free)], -(g[free] + H[np.ix_(free, fixed)] @ x[fixed]))
-        new_lo, new_hi = free & (x < lo), free & (x > hi)
-        if new_lo.any() or new_hi.any():  # add the violated bounds
-            at_lo |= new_lo
-            at_hi |= new_hi
-            continue
-        grad = H @ x + g  # multipliers of the active bounds must push outwards
-        release = (at_lo & (grad < 0)) | (at_hi & (grad > 0))
-        if not release.any():
-            return x
-        at_lo &= ~release
-        at_hi &= ~release
-    return None
-
-
-def active_set_qp(H: np.ndarray, g: np.ndarray, G: np.ndarray, h: np.ndarray, working=(), iterations: int = 60):
-    """min 1/2 x'Hx + g'x s.t. G x <= h by a primal active set started at x = 0 (must be feasible).
-
-    `working`: a guess of the active rows (warm start).  Returns (x, active rows) or None when the
-    start is infeasible, the working set degenerates or the iteration limit is hit.
-    """
-    if np.any(h < -1e-12):
-        return None
-    n = len(g)
-    x = np.zeros(n)
-    W = [i for i in working if h[i] <= 1e-12]  # only rows active at the start are valid
-    for _ in range(iterations):
-        grad = H @ x + g
-        m = len(W)
-        if m:
-            GW = G[W]
-            K = np.zeros((n + m, n + m))
-            K[:n, :n] = H
-            K[:n, n:] = GW.T
-            K[n:, :n] = GW
-            try:
-                sol = np.linalg.solve(K, np.r_[-grad, np.zeros(m)])
-            except np.linalg.LinAlgError:
-                return None
-            p, lam = sol[:n], sol[n:]
-        else:
-            p, lam = np.linalg.solve(H, -grad), np.zeros(0)
-        if np.max(np.abs(p)) <= 1e-12 * (1.0 + np.max(np.abs(x))):
-            if m == 0 or lam.min() >= -1e-10:
-                return x, W
-            W.pop(int(np.argmin(lam)))  # release the constraint with the most negative multiplier
-            continue
-        Gp = G @ p
-        slack = h - G @ x
-        cand = Gp > 1e-14
-        if W:
-            cand[W] = False
-        alpha, block = 1.0, -1
-        if cand.any():
-            ratios = np.where(cand, slack / np.where(cand, Gp, 1.0), np.inf)
-            j = int(np.argmin(ratios))
-            if ratios[j] < 1.0:
-                alpha, block = max(ratios[j], 0.0), j
-        x = x + alpha * p
-        if block >= 0:
-            W.append(block)
-    return None
 
 
 class MPC:
@@ -180,17 +107,21 @@ class MPC:
         self.U = np.zeros(N)
         self.stats = MPCStats()
         self._qp = {}
-        self._active = []
+        if sum(cfg.blocks) != N:
+            cfg = self.cfg = MPCConfig(**{**cfg.__dict__, "blocks": (1,) * N})  # blocking must span the horizon
+        cols = np.repeat(np.arange(len(cfg.blocks)), cfg.blocks)
+        self.T = np.zeros((N, len(cfg.blocks)))
+        self.T[np.arange(N), cols] = 1.0  # U = U0 + T z
         self._nlp = None
 
     # ---- the QP of one real-time iteration ----
 
     def _qp_solver(self, with_outputs: bool):
-        """qpOASES for the QP with the rate constraints, and the output constraints if they can bind."""
+        """qpOASES for the blocked QP with the rate constraints, and the output constraints if they can bind."""
         key = bool(with_outputs)
         if key not in self._qp:
-            N = self.cfg.N
-            rows = 2 * N if key else N
+            N = self.T.shape[1]
+            rows = 2 * self.cfg.N if key else self.cfg.N
             with quiet_stdout():  # qpOASES prints its licence banner on first use
                 qp = ca.conic(f"mpc_qp{rows}", "qpoases", {"h": ca.Sparsity.dense(N, N), "a": ca.Sparsity.dense(rows, N)},
                               {"printLevel": "none", "sparse": False, "error_on_fail": False})
@@ -221,39 +152,26 @@ class MPC:
             return U, True
         self.stats.constrained += 1
         lo, hi = -c.V_max - U0, c.V_max - U0
-        N = c.N
         ymax = c.y_max / Y_SCALE
-        I = np.eye(N)
-        G = np.vstack([I, -I, D, -D, J, -J])
-        hh = np.r_[hi, -lo, c.du_max - rate0, c.du_max + rate0, ymax - Y, ymax + Y]
-        shifted = [i - 1 for i in self._active if i % N != 0]  # last sample's active rows, one sample on
-        violated = np.nonzero(G @ delta > hh + tol)[0]
-        found = None
-        if len(set(violated) - set(shifted)) <= 3:  # a few changes of the active set: cheap here
-            found = active_set_qp(H, g, G, hh, shifted, iterations=8)
-        if found is not None:
-            delta, self._active = found
-            return U0 + delta, True
-        self._active = []
-        ymax = c.y_max / Y_SCALE
+        T = self.T
+        Hz, gz = T.T @ H @ T, T.T @ g
+        lz = np.array([lo[T[:, j] > 0].max() for j in range(T.shape[1])])
+        uz = np.array([hi[T[:, j] > 0].min() for j in range(T.shape[1])])
         outputs_bind = np.max(np.abs(Y + J @ delta if delta is not None else Y)) > 0.9 * ymax
-        qp = self._qp_solver(outputs_bind)
-        if outputs_bind:
-            a, lba, uba = np.vstack([D, J]), np.r_[-c.du_max - rate0, -ymax - Y], np.r_[c.du_max - rate0, ymax - Y]
-        else:
-            a, lba, uba = D, -c.du_max - rate0, c.du_max - rate0
-        sol = qp(h=H, g=g, a=a, lbx=lo, ubx=hi, lba=lba, uba=uba)
-        if not qp.stats()["success"]:
-            return U0, False
-        delta = np.asarray(sol["x"]).ravel()
-        self._active = [i for i in range(4 * N) if abs((G[i] @ delta) - hh[i]) <= 1e-9]  # warm start next time
-        if np.max(np.abs(Y + J @ delta)) > ymax + tol:  # the output rows were left out but do bind
-            qp = self._qp_solver(True)
-            sol = qp(h=H, g=g, a=np.vstack([D, J]), lbx=lo, ubx=hi, lba=np.r_[-c.du_max - rate0, -ymax - Y],
-                     uba=np.r_[c.du_max - rate0, ymax - Y])
+        DT, JT = D @ T, J @ T
+        for with_outputs in ((True,) if outputs_bind else (False, True)):
+            qp = self._qp_solver(with_outputs)
+            if with_outputs:
+                a, lba, uba = np.vstack([DT, JT]), np.r_[-c.du_max - rate0, -ymax - Y], np.r_[c.du_max - rate0,
+                                                                                           ymax - Y]
+            else:
+                a, lba, uba = DT, -c.du_max - rate0, c.du_max - rate0
+            sol = qp(h=Hz, g=gz, a=a, lbx=lz, ubx=uz, lba=lba, uba=uba)
             if not qp.stats()["success"]:
                 return U0, False
-            delta = np.asarray(sol["x"]).ravel()
+            delta = T @ np.asarray(sol["x"]).ravel()
+            if with_outputs or np.max(np.abs(Y + J @ delta)) <= ymax + tol:
+                break  # the output rows were left out and do not bind, or they were in
         return U0 + delta, True
 
     # ---- full NLP with IPOPT ----

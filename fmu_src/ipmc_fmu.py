@@ -13,7 +13,7 @@ from robust_slave import RobustSlave as Fmi2Slave  # the name pythonfmu's loader
 from pythonfmu import Fmi2Causality, Fmi2Variability
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial
-from pythonfmu.variables import Boolean, Integer, Real
+from pythonfmu.variables import Boolean, Real
 
 from models.mechanical import mode_frequency, profile_for_tip
 from models.parameters import PARAMETERS, IPMCParams

@@ -21,7 +21,7 @@ from typing import Any, Dict, Tuple
 
 import numpy as np
 
-from .parameters import ParamSpec, check_parameter, INF
+from .parameters import ParamSpec, check_parameter
 
 LAG, DEAD_TIME = 1, 2
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 from controller import scenarios
 from controller.closed_loop import R_SHUNT, bench_system, parse_mismatch, run
 from controller.master import Master, SystemDescription
-from controller.mpc import MPC, MPCConfig
+from controller.mpc import MPC
 from controller.prediction import PredictionModel
 from models import IPMCParams
 from models.stepper import PlantStepper
@@ -199,25 +198,3 @@ def test_mismatch_arguments_are_checked():
         parse_mismatch(["q=2"], NOMINAL)
     with pytest.raises(ValueError, match="R_p = -351.0 Ohm is outside"):
         parse_mismatch(["R_p=-1"], NOMINAL)
-
-
-def test_box_qp_matches_qpoases_on_random_problems():
-    import casadi as ca
-
-    from controller.mpc import box_qp
-
-    rng = np.random.default_rng(0)
-    n = 20
-    solver = ca.conic("ref", "qpoases", {"h": ca.Sparsity.dense(n, n)}, {"printLevel": "none"})
-    solved = 0
-    for _ in range(30):
-        M = rng.normal(size=(n, n))
-        H = M @ M.T + 0.1 * np.eye(n)
-        g = rng.normal(size=n) * 5
-        lo, hi = -np.abs(rng.normal(size=n)), np.abs(rng.normal(size=n))
-        x = box_qp(H, g, lo, hi, iterations=50)
-        ref = np.asarray(solver(h=H, g=g, lbx=lo, ubx=hi)["x"]).ravel()
-        if x is not None:
-            solved += 1
-            assert np.allclose(x, ref, atol=1e-7)
-    assert solved >= 25
