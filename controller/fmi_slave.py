@@ -161,10 +161,6 @@ class Slave:
         """Get Boolean variables by name."""
         return self._call("fmi2GetBoolean", self.fmu.getBoolean, self.vr(names))
 
-    def get_int(self, names: Sequence[str]) -> List[int]:
-        """Get Integer variables by name."""
-        return self._call("fmi2GetInteger", self.fmu.getInteger, self.vr(names))
-
     # ---- hot path: raw ctypes calls with preallocated arrays ----
 
     def real_io(self, vrs: Sequence[int]) -> "RealIO":

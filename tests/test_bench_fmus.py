@@ -28,7 +28,8 @@ def drive(slave: Slave, inp: str, values, dt: float, outs) -> np.ndarray:
     return np.array(rows)
 
 
-def _factory(fmu: Path, prefix: str):
+def _instances(fmu: Path, prefix: str):
+    """Fixture body: a factory of initialised instances, all closed afterwards."""
     made = []
 
     def make(**params):
@@ -36,23 +37,19 @@ def _factory(fmu: Path, prefix: str):
         s.initialize(start_values=params)
         made.append(s)
         return s
-    return make, made
+    yield make
+    for s in made:
+        s.close()
 
 
 @pytest.fixture
 def sensor(fmu_dir):
-    make, made = _factory(fmu_dir / "LaserSensor.fmu", "sensor")
-    yield make
-    for s in made:
-        s.close()
+    yield from _instances(fmu_dir / "LaserSensor.fmu", "sensor")
 
 
 @pytest.fixture
 def driver(fmu_dir):
-    make, made = _factory(fmu_dir / "VoltageDriver.fmu", "driver")
-    yield make
-    for s in made:
-        s.close()
+    yield from _instances(fmu_dir / "VoltageDriver.fmu", "driver")
 
 
 def test_bench_fmus_validate(fmu_dir):
