@@ -127,18 +127,38 @@ PARAM_SETS = [
 ]
 
 
+ALONE = """
+import json, sys
+sys.path.insert(0, {root!r})
+import numpy as np
+from controller.fmi_slave import Slave
+s = Slave({fmu!r}, "alone")
+s.initialize(start_values=json.loads({pset!r}))
+vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
+rows = []
+for _ in range(300):
+    s.set_real_vr(vin, [{V!r}])
+    s.step(1e-3)
+    rows.append(list(s.get_real_vr(vout)))
+s.close()
+print("RESULT", json.dumps(rows))
+"""
+
+
 def test_eight_instances_are_independent(ipmc_fmu):
+    import json
+
     alone = []
-    for k, pset in enumerate(PARAM_SETS):
-        s = Slave(ipmc_fmu, f"alone{k}")
-        s.initialize(start_values=pset)
-        alone.append(run(s, 0.1 + 0.02 * k, 1e-3, 300))
-        s.close()
+    for k, pset in enumerate(PARAM_SETS):  # each alone, in a process of its own
+        code = ALONE.format(root=str(ROOT), fmu=str(ipmc_fmu), pset=json.dumps(pset), V=0.1 + 0.02 * k)
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        alone.append(np.array(json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])))
     together = [Slave(ipmc_fmu, f"together{k}") for k in range(8)]
     for s, pset in zip(together, PARAM_SETS):
         s.initialize(start_values=pset)
     outs = [np.empty((300, 2)) for _ in together]
-    for n in range(300):  # interleaved stepping
+    for n in range(300):  # interleaved stepping in this one process
         for k, s in enumerate(together):
             s.set({"V": 0.1 + 0.02 * k})
             s.step(1e-3)
