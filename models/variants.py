@@ -1,0 +1,142 @@
+"""Model variants of the tip deflection: thesis chapter 4 and the literature models of chapter 2.
+
+Work in progress for issue 7: the variants, their published or fitted parameters and their fit
+to the physics model are here; selecting them inside IPMC.fmu and using them as the MPC's
+prediction model are not done yet.
+
+Each variant maps a voltage record (and, for Asaka, the current) sampled at dt to the tip
+deflection, from rest.  The literature models are linear or nearly so and are written as
+small state-space systems; their parameters are identified from the physics model's step
+responses at several voltages (`fit_variant`), so every variant describes the same specimen.
+
+* kanno (2.1): y = A e^-at + B e^-bt + C e^-ct + D e^-dt + E for a step: four real poles,
+  Y/V = sum_j g_j / (1 + s tau_j).
+* xiao (2.2): dK/dt = (K_v V - K) / tau, tip y = K L^2 / 2 (uniform curvature of length L).
+* mallavarapu_leo: second-order state space y'' + 2 zeta w y' + w^2 y = K_r w^2 V.
+* asaka (2.12): kappa = 2 k_1 I (1 - e^(-t/tau)) + k_2 I t for a current step I, i.e.
+  ds/dt = (I - s)/tau, dQ/dt = I, kappa = 2 k_1 s + k_2 Q, y = kappa L^2 / 2.
+* chapter4 (4.3), (4.8): the control-oriented power law of the tip after a step from rest,
+  q_2(t) = c_2 + a_2 t^b with the published c_2 = 7.99 mm, a_2 = -5.55 mm, b = -0.2 (OCR
+  "7.99 - 5.55t^-0.2"); the slope and curvature laws (4.10)-(4.12) with their published
+  coefficients are in CHAPTER4.  Valid only for the calibration step (171.4 mV from rest) and
+  t > (a_2/c_2)^(1/-b) = 0.16 s, where q_2 > 0.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Dict, Sequence, Tuple
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import lfilter
+
+# (4.3) q_i = a_i t^b_i + c_i with the published coefficients (4.8), (4.10), (4.11), (4.12);
+# units: q_2 in mm, q_3 (slope) 1, q_4, q_5 as printed.  Exponent b = -0.2 throughout (OCR "702",
+# "°2", "7%2" read as t^-0.2, the only exponent consistent with Fig. 18's rise over 35 s).
+CHAPTER4 = {
+    "q2": {"c": 7.99, "a": -5.55, "b": -0.2, "eq": "(4.8)"},
+    "q3": {"c": 0.171, "a": -0.123, "b": -0.2, "eq": "(4.10)"},
+    "q4": {"c": -0.063, "a": 0.043, "b": -0.2, "eq": "(4.11)"},
+    "q5": {"c": -0.008, "a": 0.01, "b": -0.2, "eq": "(4.12), arbitrary per the thesis"},
+}
+
+
+def chapter4_tip(t: np.ndarray) -> np.ndarray:
+    """Tip deflection (m) of the chapter 4 power law (4.8) after the 171.4 mV step; NaN where t <= 0."""
+    q = CHAPTER4["q2"]
+    t = np.asarray(t, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        y_mm = np.where(t > 0, q["c"] + q["a"] * t ** q["b"], np.nan)
+    return y_mm * 1e-3
+
+
+def _first_order(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """x' = (u - x)/tau with u held over each sample (exact), from rest; values at the sample ends."""
+    a = math.exp(-dt / tau)
+    return lfilter([1.0 - a], [1.0, -a], u)
+
+
+def _second_order(u: np.ndarray, dt: float, omega: float, zeta: float) -> np.ndarray:
+    """y'' + 2 zeta w y' + w^2 y = w^2 u, u held (zero-order hold, exact), from rest."""
+    from scipy.signal import cont2discrete
+
+    A = np.array([[0.0, 1.0], [-omega**2, -2 * zeta * omega]])
+    B = np.array([[0.0], [omega**2]])
+    Ad, Bd, _, _, _ = cont2discrete((A, B, np.eye(2), np.zeros((2, 1))), dt, method="zoh")
+    # y_{k+1} = c (zI - Ad)^-1 Bd u_k with c = [1, 0]
+    tr, det = Ad[0, 0] + Ad[1, 1], Ad[0, 0] * Ad[1, 1] - Ad[0, 1] * Ad[1, 0]
+    b1 = Bd[0, 0]
+    b2 = Ad[0, 1] * Bd[1, 0] - Ad[1, 1] * Bd[0, 0]
+    return lfilter([0.0, b1, b2], [1.0, -tr, det], np.r_[u, 0.0])[1:]
+
+
+@dataclass
+class Variant:
+    """A tip-deflection model: parameter names, initial guesses, and its response to a record."""
+
+    name: str
+    equation: str
+    params: Tuple[str, ...]
+    guess: Tuple[float, ...]
+    log_params: Tuple[bool, ...]
+    response: Callable[[np.ndarray, np.ndarray, float, Sequence[float], float], np.ndarray]  # (V, i, dt, p, L)
+    captures: str
+
+
+def _kanno(V, i, dt, p, L):
+    g, tau = p[:4], p[4:]
+    return sum(gj * _first_order(V, dt, tj) for gj, tj in zip(g, tau))
+
+
+def _xiao(V, i, dt, p, L):
+    K_v, tau = p
+    return _first_order(K_v * V, dt, tau) * L * L / 2.0
+
+
+def _mallavarapu_leo(V, i, dt, p, L):
+    K_r, omega, zeta = p
+    return _second_order(K_r * V, dt, omega, zeta)
+
+
+def _asaka(V, i, dt, p, L):
+    k_1, k_2, tau = p
+    s = _first_order(i, dt, tau)
+    Q = np.cumsum(i) * dt
+    return (2.0 * k_1 * s + k_2 * Q) * L * L / 2.0
+
+
+VARIANTS: Dict[str, Variant] = {
+    "kanno": Variant("kanno", "(2.1) y = sum_j g_j V (1 - e^(-t/tau_j)), 4 real poles",
+                     ("g_1", "g_2", "g_3", "g_4", "tau_1", "tau_2", "tau_3", "tau_4"),
+                     (5e-3, 5e-3, 5e-3, 5e-3, 0.05, 0.5, 3.0, 20.0), (False,) * 4 + (True,) * 4, _kanno,
+                     "several time scales; linear in V; no length scaling"),
+    "xiao": Variant("xiao", "(2.2) dK/dt = (K_v V - K)/tau, y = K L^2/2", ("K_v", "tau"), (1.0, 3.0),
+                    (False, True), _xiao, "one time scale; linear in V; length through L^2"),
+    "mallavarapu_leo": Variant("mallavarapu_leo", "y'' + 2 zeta w y' + w^2 y = K_r w^2 V", ("K_r", "omega", "zeta"),
+                               (0.02, 1.0, 1.0), (False, True, True), _mallavarapu_leo,
+                               "second order: can overshoot; linear in V; no length scaling"),
+    "asaka": Variant("asaka", "(2.12) kappa = 2 k_1 s + k_2 Q, ds/dt = (I - s)/tau, dQ/dt = I, y = kappa L^2/2",
+                     ("k_1", "k_2", "tau"), (1e3, 50.0, 10.0), (False, False, True), _asaka,
+                     "driven by the current (charge): inherits the electrical nonlinearity"),
+}
+
+
+def _unpack(v: Variant, th: np.ndarray) -> list:
+    return [math.exp(x) if lg else x for x, lg in zip(th, v.log_params)]
+
+
+def fit_variant(name: str, records: Sequence[Tuple[np.ndarray, np.ndarray, np.ndarray]], dt: float,
+                L: float) -> Tuple[list, float]:
+    """Least-squares parameters of a variant on records (V, i, y_tip); returns (params, relative RMS error)."""
+    v = VARIANTS[name]
+    scale = max(float(np.max(np.abs(y))) for _, _, y in records)
+
+    def residual(th):
+        p = _unpack(v, th)
+        return np.concatenate([(v.response(V, i, dt, p, L) - y) / scale for V, i, y in records])
+
+    th0 = np.array([math.log(g) if lg else g for g, lg in zip(v.guess, v.log_params)])
+    best = least_squares(residual, th0, method="trf", xtol=1e-10, ftol=1e-10, max_nfev=300)
+    err = float(np.sqrt(np.mean(best.fun**2)))
+    return _unpack(v, best.x), err

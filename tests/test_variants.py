@@ -1,0 +1,43 @@
+"""Model variants (issue 7, in progress): published chapter-4 coefficients, literature models fitted to the physics."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models import IPMCParams
+from models.trajectory import simulate_record
+from models.variants import CHAPTER4, VARIANTS, chapter4_tip, fit_variant
+
+DT, N = 1e-2, 4000
+
+
+@pytest.fixture(scope="module")
+def step_records():
+    p = IPMCParams()
+    recs = []
+    for V0 in (0.1, 0.1714, 0.3):
+        V = np.full(N, V0)
+        s = simulate_record(V, DT, p)
+        recs.append((V, s["i"], s["y_tip"]))
+    return recs
+
+
+def test_chapter4_coefficients_are_the_published_ones():
+    assert (CHAPTER4["q2"]["c"], CHAPTER4["q2"]["a"]) == (7.99, -5.55)  # (4.8)
+    assert (CHAPTER4["q3"]["c"], CHAPTER4["q3"]["a"]) == (0.171, -0.123)  # (4.10)
+    assert (CHAPTER4["q4"]["c"], CHAPTER4["q4"]["a"]) == (-0.063, 0.043)  # (4.11)
+    assert (CHAPTER4["q5"]["c"], CHAPTER4["q5"]["a"]) == (-0.008, 0.01)  # (4.12)
+    t = np.array([1.0, 35.0])
+    assert np.allclose(chapter4_tip(t), [(7.99 - 5.55) * 1e-3, (7.99 - 5.55 * 35.0**-0.2) * 1e-3])
+    assert np.isnan(chapter4_tip(np.array([0.0]))[0])
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_each_variant_reproduces_the_physics_step_within_its_error(step_records, name):
+    v = VARIANTS[name]
+    params, err = fit_variant(name, step_records, DT, IPMCParams().L)
+    assert err < 0.02  # relative RMS over the three step voltages
+    V, i, y = step_records[1]
+    y_var = v.response(V, i, DT, params, IPMCParams().L)
+    assert np.sqrt(np.mean((y_var - y) ** 2)) / np.max(np.abs(y)) < 1.5 * err + 1e-3
+    assert y_var[-1] == pytest.approx(y[-1], rel=0.05)
