@@ -18,17 +18,23 @@ def _atomic_write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def write_csv(path: Path, columns: Dict[str, Sequence[float]]) -> Path:
-    """Write equal-length columns as CSV with a header row."""
+def _cell(v) -> str:
+    if isinstance(v, str):
+        return '"' + v.replace('"', "'").replace("\n", " ") + '"'
+    return repr(float(v))
+
+
+def write_csv(path: Path, columns: Dict[str, Sequence]) -> Path:
+    """Write equal-length columns as CSV with a header row (numbers, or quoted text)."""
     names = list(columns)
-    data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names]) if names else np.empty((0, 0))
-    lines = [",".join(names)] + [",".join(repr(float(v)) for v in row) for row in data]
+    rows = zip(*[list(columns[n]) for n in names]) if names else []
+    lines = [",".join(names)] + [",".join(_cell(v) for v in row) for row in rows]
     _atomic_write(path, "\n".join(lines) + "\n")
     return Path(path)
 
 
 def read_csv(path: Path) -> Dict[str, np.ndarray]:
-    """Read a CSV written by write_csv (or any numeric CSV with a header)."""
+    """Read the numeric columns of a CSV written by write_csv (or any CSV with a header); text is NaN."""
     data = np.genfromtxt(path, delimiter=",", names=True)
     return {n: np.atleast_1d(data[n]) for n in data.dtype.names}
 

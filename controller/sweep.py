@@ -175,6 +175,8 @@ def finish(out: Path, done: Dict[int, dict], samples: int, spread: Dict[str, flo
     for m in METRICS + ("wall_s",):
         cols[m] = [np.nan if r.get(m) is None else r[m] for r in rows]
     cols["ok"] = [1.0 if r["status"] == "ok" else 0.0 for r in rows]
+    cols["status"] = [r["status"] for r in rows]
+    cols["error"] = [r.get("error") or "" for r in rows]
     write_csv(out / "results.csv", cols)
     ok = [r for r in rows if r["status"] == "ok"]
     pct = {}

@@ -38,7 +38,7 @@ def test_same_seed_same_table_and_order_independent_draws(fmu_dir, tmp_path):
     ca, cb = read_csv(tmp_path / "a" / "results.csv"), read_csv(tmp_path / "b" / "results.csv")
     for k in ca:
         if k != "wall_s":
-            assert np.array_equal(ca[k], cb[k]), k
+            assert np.array_equal(ca[k], cb[k], equal_nan=True), k
     assert a["ok"] == b["ok"] == 6
     assert draw(9, 6, SPREAD, IPMCParams())[4] == draw(9, 10, SPREAD, IPMCParams())[4]
     assert draw(9, 6, SPREAD, IPMCParams()) != draw(10, 6, SPREAD, IPMCParams())
@@ -89,6 +89,8 @@ def test_a_failing_sample_is_retried_once_and_recorded(fmu_dir, tmp_path):
               duration=0.5, progress=False)
     assert s["completed"] == 3 and s["ok"] == 0 and s["failures"] == 3
     assert all("no-such-controller" in f["error"] for f in s["failed"])
+    text = (tmp_path / "results.csv").read_text().splitlines()
+    assert text[0].endswith(",ok,status,error") and all('"failed"' in line for line in text[1:])
     import json
 
     row = json.loads((tmp_path / "samples" / "00000.json").read_text())
