@@ -140,3 +140,104 @@ def fit_variant(name: str, records: Sequence[Tuple[np.ndarray, np.ndarray, np.nd
     best = least_squares(residual, th0, method="trf", xtol=1e-10, ftol=1e-10, max_nfev=300)
     err = float(np.sqrt(np.mean(best.fun**2)))
     return _unpack(v, best.x), err
+
+
+# ---- stepping, as the FMU needs it (numpy only, exact for a held input) ----
+
+VARIANT_IDS = {"physics": 0, "chapter4": 1, "kanno": 2, "xiao": 3, "mallavarapu_leo": 4, "asaka": 5}
+PARAMS_FILE = "variant_params.json"
+
+
+class VariantStepper:
+    """Advances one variant over communication steps with V (and the current i) held."""
+
+    def __init__(self, name: str, params: Sequence[float], L: float) -> None:
+        if name not in VARIANTS and name != "chapter4":
+            raise ValueError(f"model variant {name!r} is unknown; choose one of {', '.join(VARIANT_IDS)}")
+        self.name, self.p, self.L = name, [float(v) for v in params], float(L)
+        self._zoh: Dict[float, np.ndarray] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to rest."""
+        self.x = [0.0] * {"chapter4": 2, "kanno": 4, "xiao": 1, "mallavarapu_leo": 2, "asaka": 2}[self.name]
+        self.y = 0.0
+
+    def _second_order(self, u: float, dt: float) -> None:
+        from .stepper import expm
+
+        E = self._zoh.get(dt)
+        if E is None:
+            _, omega, zeta = self.p
+            M = np.zeros((3, 3))
+            M[0, 1], M[1, 0], M[1, 1], M[1, 2] = 1.0, -omega**2, -2 * zeta * omega, omega**2
+            E = self._zoh[dt] = expm(M * dt)  # zero-order hold: [z; u] -> exp(M dt) [z; u]
+        z0, z1 = self.x
+        self.x = [E[0, 0] * z0 + E[0, 1] * z1 + E[0, 2] * u, E[1, 0] * z0 + E[1, 1] * z1 + E[1, 2] * u]
+
+    def step(self, V: float, i: float, dt: float) -> float:
+        """Advance by dt; return the tip deflection (m) at the end."""
+        name, p, L = self.name, self.p, self.L
+
+        def lag(x, u, tau):
+            return u + (x - u) * math.exp(-dt / tau)
+
+        if name == "kanno":
+            self.x = [lag(x, g * V, tau) for x, g, tau in zip(self.x, p[:4], p[4:])]
+            self.y = sum(self.x)
+        elif name == "xiao":
+            self.x = [lag(self.x[0], p[0] * V, p[1])]
+            self.y = self.x[0] * L * L / 2.0
+        elif name == "mallavarapu_leo":
+            self._second_order(p[0] * V, dt)
+            self.y = self.x[0]
+        elif name == "asaka":
+            s = lag(self.x[0], i, p[2])
+            self.x = [s, self.x[1] + i * dt]
+            self.y = (2.0 * p[0] * s + p[1] * self.x[1]) * L * L / 2.0
+        else:  # chapter4: time since the voltage was switched on (x[0] = 1 once on), valid for that step only
+            on, t = self.x
+            if on or V != 0.0:
+                on, t = 1.0, t + dt
+            self.x = [on, t]
+            self.y = max(float(chapter4_tip(np.array([t]))[0]), 0.0) if t > 0 else 0.0
+        return self.y
+
+
+def fit_all(p, dt: float = 1e-2, duration: float = 40.0, voltages=(0.1, 0.1714, 0.3)) -> Dict[str, dict]:
+    """Fit every literature variant to the physics model's step responses for parameters p."""
+    from .trajectory import simulate_record
+
+    n = int(round(duration / dt))
+    recs = []
+    for V0 in voltages:
+        V = np.full(n, V0)
+        s = simulate_record(V, dt, p)
+        recs.append((V, s["i"], s["y_tip"]))
+    out = {}
+    for name in VARIANTS:
+        params, err = fit_variant(name, recs, dt, p.L)
+        out[name] = {"params": [float(v) for v in params], "fit_error": err}
+    return out
+
+
+def load_fitted(specimen_name: str, directory=None) -> Dict[str, dict]:
+    """The shipped fitted parameters of the variants for specimen A, B or C (models/variant_params.json)."""
+    import json
+    import os
+
+    here = directory or os.path.dirname(os.path.abspath(__file__))
+    with open(os.path.join(here, PARAMS_FILE), encoding="utf-8") as fh:
+        return json.load(fh)[specimen_name]
+
+
+if __name__ == "__main__":  # regenerate models/variant_params.json: python -m models.variants
+    import json
+    import os
+
+    from .specimens import TABLE_2, specimen
+
+    table = {s: fit_all(specimen(s)) for s in TABLE_2}
+    with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), PARAMS_FILE), "w", encoding="utf-8") as fh:
+        json.dump(table, fh, indent=1)
+    print(json.dumps({s: {k: round(v["fit_error"], 5) for k, v in t.items()} for s, t in table.items()}))

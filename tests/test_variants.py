@@ -41,3 +41,28 @@ def test_each_variant_reproduces_the_physics_step_within_its_error(step_records,
     y_var = v.response(V, i, DT, params, IPMCParams().L)
     assert np.sqrt(np.mean((y_var - y) ** 2)) / np.max(np.abs(y)) < 1.5 * err + 1e-3
     assert y_var[-1] == pytest.approx(y[-1], rel=0.05)
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_the_fmu_stepping_of_each_variant_equals_its_record_response(name):
+    from models.variants import VariantStepper, load_fitted
+
+    p = IPMCParams()
+    params = load_fitted("A")[name]["params"]
+    rng = np.random.default_rng(3)
+    V = np.repeat(rng.uniform(-0.5, 0.5, 20), 50)
+    s = simulate_record(V, DT, p)
+    ref = VARIANTS[name].response(V, s["i"], DT, params, p.L)
+    st = VariantStepper(name, params, p.L)
+    ys = [st.step(v, i, DT) for v, i in zip(V, s["i"])]
+    assert np.max(np.abs(np.array(ys) - ref)) <= 1e-8 * np.max(np.abs(ref))  # two exact discretisations
+
+
+def test_shipped_variant_parameters_are_the_fits_of_the_physics_model(step_records):
+    from models.variants import load_fitted
+
+    stored = load_fitted("A")
+    for name in ("xiao", "asaka"):  # quick ones; the generator refits all (python -m models.variants)
+        params, err = fit_variant(name, step_records, DT, IPMCParams().L)
+        assert np.allclose(params, stored[name]["params"], rtol=1e-3)
+        assert err == pytest.approx(stored[name]["fit_error"], rel=1e-2)
