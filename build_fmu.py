@@ -243,8 +243,11 @@ def ipmc_meta() -> VarMeta:
     from ipmc_fmu import OUTPUT_UNITS
     from models.parameters import PARAMETERS
 
+    from ipmc_fmu import VARIANT_DOC, VARIANT_NAMES
+
     return slave_meta(OUTPUT_UNITS, PARAMETERS,
-                      {"specimen": ("", 1, 3, "specimen of Table 2: 1 = A (4 cm), 2 = B (2 cm), 3 = C (1 cm)")})
+                      {"specimen": ("", 1, 3, "specimen of Table 2: 1 = A (4 cm), 2 = B (2 cm), 3 = C (1 cm)"),
+                       "variant": ("", 0, max(VARIANT_NAMES), VARIANT_DOC)})
 
 
 def ipmc_documentation(meta: VarMeta, source: str) -> str:

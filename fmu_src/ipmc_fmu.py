@@ -7,6 +7,7 @@ and the deflection profile are those of `models`.
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
 import dataclasses
 import math
+import os
 
 from robust_slave import RobustSlave as Fmi2Slave  # the name pythonfmu's loader looks for
 
@@ -19,9 +20,12 @@ from models.mechanical import mode_frequency, profile_for_tip
 from models.parameters import PARAMETERS, IPMCParams
 from models.specimens import TABLE_2, specimen
 from models.stepper import PlantStepper
+from models.variants import VARIANT_IDS, VariantStepper, load_fitted
 
 N_PROFILE = 10
 SPECIMENS = tuple(TABLE_2)  # ("A", "B", "C"), FMU parameter specimen = 1, 2, 3
+VARIANT_NAMES = {v: k for k, v in VARIANT_IDS.items()}
+VARIANT_DOC = "tip model: " + ", ".join(f"{v} = {k}" for k, v in VARIANT_IDS.items()) + " (docs/models.md)"
 
 # name -> (unit, description) of the non-parameter variables; used by build_fmu.py
 OUTPUT_UNITS = {
@@ -79,7 +83,8 @@ class IPMC(Fmi2Slave):
         for name in ("v_C", "R_s", "C", "V_s", "y_qs"):
             self.register_variable(Real(name, causality=L, variability=cont, description=OUTPUT_UNITS[name][1],
                                         getter=self._out(name)))
-        self.register_parameters({}, {"specimen": ("Integer", "specimen of Table 2: 1 = A, 2 = B, 3 = C")})
+        self.register_parameters({}, {"specimen": ("Integer", "specimen of Table 2: 1 = A, 2 = B, 3 = C"),
+                                      "variant": ("Integer", VARIANT_DOC)})
         self.register_parameters(PARAMETERS, {"beam": ("Boolean", "include the first bending mode")})
         for k in range(N_PROFILE):
             self.register_variable(Real(f"x_profile[{k + 1}]", causality=C, variability=Fmi2Variability.fixed,
@@ -97,13 +102,16 @@ class IPMC(Fmi2Slave):
             return self._active
         values = {**self._defaults, **self._overrides}
         sel = int(values.pop("specimen", 1))
+        var = int(values.pop("variant", 0))
+        if var not in VARIANT_NAMES:
+            raise ValueError(f"parameter variant = {var!r} is outside the allowed range [0, {len(VARIANT_NAMES) - 1}]")
         if not 1 <= sel <= len(SPECIMENS):
             raise ValueError(f"parameter specimen = {sel!r} is outside the allowed range [1, {len(SPECIMENS)}]")
         return dataclasses.replace(specimen(SPECIMENS[sel - 1]), **values)
 
     def _param_getter(self, name):
-        if name == "specimen":
-            return lambda: int({**self._defaults, **self._overrides}.get("specimen", 1))
+        if name in ("specimen", "variant"):
+            return lambda: int({**self._defaults, **self._overrides}.get(name, 1 if name == "specimen" else 0))
         return super()._param_getter(name)
 
     def _f_mode(self) -> float:
@@ -119,10 +127,6 @@ class IPMC(Fmi2Slave):
         if name in ("V_applied", "v_shunt"):
             return lambda: self._V_applied if name == "V_applied" else self._outputs.i * self._stepper.p.R_series
         return lambda: getattr(self._outputs, name)
-
-    def _refresh(self, a=None) -> None:
-        self._outputs = self._stepper.outputs(self._V_applied) if a is None else a
-        self._profile_cache = None
 
     def _profile(self):
         if self._profile_cache is None:
@@ -144,20 +148,47 @@ class IPMC(Fmi2Slave):
 
     def _initialise(self, p: IPMCParams) -> None:
         self._stepper = PlantStepper(p)
+        self._variant = None
+        var = self._param_getter("variant")()
+        if var:  # a literature / chapter-4 tip model instead of the physics tip law (docs/models.md)
+            name = VARIANT_NAMES[var]
+            # read from this instance's own resources: several FMUs in one process share imported modules
+            here = os.path.join(self.resources, "models") if self.resources else None
+            params = [] if name == "chapter4" else load_fitted(SPECIMENS[self._param_getter("specimen")() - 1],
+                                                               here)[name]["params"]
+            self._variant = VariantStepper(name, params, p.L)
         self._V_applied, self._overvoltage = self._limit(self.V)
         self._refresh()
 
     def _advance(self, t: float, dt: float) -> None:
         V, over = self._limit(self.V)
+        before = list(self._stepper.x)
         a = self._stepper.advance(V, dt)  # raises before changing the state
+        if self._variant is not None:
+            try:
+                a = a._replace(y_tip=self._variant.step(V, a.i, dt))
+            except Exception:
+                self._stepper.reset(before)
+                raise
         self._V_applied, self._overvoltage = V, over
         self._refresh(a)
 
+    def _refresh(self, a=None) -> None:
+        if a is None:
+            a = self._stepper.outputs(self._V_applied)
+            if getattr(self, "_variant", None) is not None:
+                a = a._replace(y_tip=self._variant.y)
+        self._outputs = a
+        self._profile_cache = None
+
     def _snapshot(self) -> dict:
         return {"x": list(self._stepper.x), "V": self.V, "V_applied": self._V_applied,
-                "overvoltage": self._overvoltage}
+                "overvoltage": self._overvoltage,
+                "variant": None if self._variant is None else [list(self._variant.x), self._variant.y]}
 
     def _restore(self, s: dict) -> None:
         self._stepper.reset(s["x"])
+        if self._variant is not None:
+            self._variant.x, self._variant.y = list(s["variant"][0]), float(s["variant"][1])
         self.V, self._V_applied, self._overvoltage = float(s["V"]), float(s["V_applied"]), bool(s["overvoltage"])
         self._refresh()

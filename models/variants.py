@@ -28,8 +28,8 @@ from dataclasses import dataclass
 from typing import Callable, Dict, Sequence, Tuple
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.signal import lfilter
+
+# scipy only where records are fitted or filtered: the FMU, which imports this module, needs numpy only
 
 # (4.3) q_i = a_i t^b_i + c_i with the published coefficients (4.8), (4.10), (4.11), (4.12);
 # units: q_2 in mm, q_3 (slope) 1, q_4, q_5 as printed.  Exponent b = -0.2 throughout (OCR "702",
@@ -53,13 +53,15 @@ def chapter4_tip(t: np.ndarray) -> np.ndarray:
 
 def _first_order(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
     """x' = (u - x)/tau with u held over each sample (exact), from rest; values at the sample ends."""
+    from scipy.signal import lfilter
+
     a = math.exp(-dt / tau)
     return lfilter([1.0 - a], [1.0, -a], u)
 
 
 def _second_order(u: np.ndarray, dt: float, omega: float, zeta: float) -> np.ndarray:
     """y'' + 2 zeta w y' + w^2 y = w^2 u, u held (zero-order hold, exact), from rest."""
-    from scipy.signal import cont2discrete
+    from scipy.signal import cont2discrete, lfilter
 
     A = np.array([[0.0, 1.0], [-omega**2, -2 * zeta * omega]])
     B = np.array([[0.0], [omega**2]])
@@ -129,6 +131,8 @@ def _unpack(v: Variant, th: np.ndarray) -> list:
 def fit_variant(name: str, records: Sequence[Tuple[np.ndarray, np.ndarray, np.ndarray]], dt: float,
                 L: float) -> Tuple[list, float]:
     """Least-squares parameters of a variant on records (V, i, y_tip); returns (params, relative RMS error)."""
+    from scipy.optimize import least_squares
+
     v = VARIANTS[name]
     scale = max(float(np.max(np.abs(y))) for _, _, y in records)
 

@@ -55,7 +55,7 @@ PARAMS = {
                       "slew_rate": st.floats(1e-3, 1e7), "amplitude": st.floats(-5, 5), "frequency": st.floats(0, 50),
                       "offset": st.floats(-1, 1), "start_time": st.floats(0, 1)},
 }[KIND]
-INTEGERS = {"IPMC": {"specimen": (0, 4)}, "LaserSensor": {"response_model": (0, 3), "seed": (-1, 5)},
+INTEGERS = {"IPMC": {"specimen": (0, 4), "variant": (-1, 6)}, "LaserSensor": {"response_model": (0, 3), "seed": (-1, 5)},
             "VoltageDriver": {"mode": (-1, 4), "bits": (0, 33)}}[KIND]
 
 

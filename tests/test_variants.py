@@ -66,3 +66,37 @@ def test_shipped_variant_parameters_are_the_fits_of_the_physics_model(step_recor
         params, err = fit_variant(name, step_records, DT, IPMCParams().L)
         assert np.allclose(params, stored[name]["params"], rtol=1e-3)
         assert err == pytest.approx(stored[name]["fit_error"], rel=1e-2)
+
+
+@pytest.mark.parametrize("name", ["chapter4", "kanno", "xiao", "mallavarapu_leo", "asaka"])
+def test_selecting_a_variant_in_the_fmu_changes_the_tip_accordingly(ipmc_fmu, name):
+    from controller.fmi_slave import Slave
+    from models.stepper import PlantStepper
+    from models.variants import VARIANT_IDS, VariantStepper, load_fitted
+
+    p = IPMCParams()
+    params = [] if name == "chapter4" else load_fitted("A")[name]["params"]
+    plant, var = PlantStepper(p), VariantStepper(name, params, p.L)
+    s = Slave(ipmc_fmu, name)
+    s.initialize(start_values={"variant": VARIANT_IDS[name], "V": 0.1714})
+    fmu, ref, physics = [], [], []
+    for _ in range(3000):
+        s.step(1e-3)
+        fmu.append(s.get(["y_tip", "i", "y_profile[10]"]))
+        a = plant.advance(0.1714, 1e-3)
+        ref.append(var.step(0.1714, a.i, 1e-3))
+        physics.append(a.y_tip)
+    s.close()
+    fmu = np.array(fmu)
+    assert np.allclose(fmu[:, 0], ref, rtol=1e-12, atol=1e-15)  # the FMU's tip is the variant's
+    assert np.allclose(fmu[:, 2], fmu[:, 0], rtol=1e-9)  # the profile follows it
+    assert np.max(np.abs(fmu[:, 0] - np.array(physics))) > 1e-6  # and it is not the physics tip
+
+
+def test_an_unknown_variant_is_an_initialisation_error(ipmc_fmu):
+    from controller.fmi_slave import FMUError, Slave
+
+    s = Slave(ipmc_fmu, "badvariant")
+    with pytest.raises(FMUError, match=r"variant = 9 is outside the allowed range \[0, 5\]"):
+        s.initialize(start_values={"variant": 9})
+    s.close()
