@@ -129,6 +129,9 @@ def parser() -> argparse.ArgumentParser:
         c.add_argument("--horizon", type=int, default=20, help="MPC horizon (samples)")
         c.add_argument("--sample-time", type=float, default=None, help="controller sample time in s")
         c.add_argument("--solver", choices=["fast", "ipopt"], default="fast", help="MPC solver path")
+        c.add_argument("--prediction-model", default="physics",
+                       choices=["physics", "kanno", "xiao", "mallavarapu_leo", "asaka", "chapter4"],
+                       help="the MPC's prediction model (the plant stays the physics FMU); docs/models.md")
         c.add_argument("--system", type=Path, help="system description JSON (default: the bench)")
         c.add_argument("--seed", type=int, default=1)
         c.add_argument("--no-progress", action="store_true")

@@ -93,10 +93,11 @@ class ControlRun:
     summary: dict
 
 
-def make_controller(kind: str, p: IPMCParams, scen: scenarios.Scenario, cfg: MPCConfig, duration: float):
+def make_controller(kind: str, p: IPMCParams, scen: scenarios.Scenario, cfg: MPCConfig, duration: float,
+                    prediction_model: str = "physics"):
     """Controller object by name (mpc, pid, open-loop)."""
     if kind == "mpc":
-        return MPCController(p, scen.reference, cfg)
+        return MPCController(p, scen.reference, cfg, prediction_model=prediction_model)
     if kind == "pid":
         return PIDController(scen.reference, cfg.Ts, cfg.V_max)
     if kind == "open-loop":
@@ -107,7 +108,7 @@ def make_controller(kind: str, p: IPMCParams, scen: scenarios.Scenario, cfg: MPC
 def run(fmu_dir: Path, scenario: str = "sine", controller: str = "mpc", duration: Optional[float] = None,
         realistic: bool = False, mismatch: Optional[Dict[str, float]] = None, cfg: Optional[MPCConfig] = None,
         reference_file: Optional[Path] = None, system: Optional[SystemDescription] = None, seed: int = 1,
-        progress: bool = False) -> ControlRun:
+        progress: bool = False, prediction_model: str = "physics") -> ControlRun:
     """One closed-loop run through the FMUs."""
     scen = scenarios.make(scenario, reference_file)
     duration = scen.duration if duration is None else float(duration)
@@ -115,14 +116,15 @@ def run(fmu_dir: Path, scenario: str = "sine", controller: str = "mpc", duration
         raise ValueError(f"--duration {duration!r} s must be > 0")
     nominal = IPMCParams(R_series=R_SHUNT)
     cfg = cfg or MPCConfig(V_max=nominal.V_max)
-    ctrl = make_controller(controller, nominal, scen, cfg, duration)
+    ctrl = make_controller(controller, nominal, scen, cfg, duration, prediction_model)
     system = system or bench_system(realistic, seed)
     master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(mismatch or {})})
     res = master.run(duration, ctrl, ctrl.sample_time, scen.reference,
                      Progress(f"{controller} {scenario}", progress))
     summary = {"scenario": scenario, "controller": controller, "realistic": realistic,
                "mismatch": dict(mismatch or {}), "sample_time_s": ctrl.sample_time, "horizon": cfg.N,
-               "solver": cfg.solver, "completed": res.error is None, "error": res.error,
+               "solver": cfg.solver, "prediction_model": prediction_model, "completed": res.error is None,
+               "error": res.error,
                **metrics(res.columns, scenario, res.wall_s), **ctrl.summary()}
     if controller != "mpc":  # the solve time column holds the controller's own computing time
         s = res.columns["solve_ms"][~np.isnan(res.columns["solve_ms"])]
@@ -172,7 +174,7 @@ def run_control_command(args) -> int:
     system = SystemDescription.load(args.system) if args.system else None
     kw = dict(scenario=args.scenario, duration=args.duration, realistic=args.realistic, mismatch=mismatch, cfg=cfg,
               reference_file=getattr(args, "reference", None), system=system, seed=args.seed,
-              progress=not args.no_progress)
+              progress=not args.no_progress, prediction_model=args.prediction_model)
     if getattr(args, "compare", False):
         table = compare(fmu_dir, Path(args.out), **kw)
         print(table.read_text())

@@ -16,9 +16,17 @@ class MPCController:
     """EKF + MPC: measures the sensor reading and the shunt current, commands the driver."""
 
     def __init__(self, p: IPMCParams, reference: Callable[[float], float], cfg: MPCConfig,
-                 ekf_cfg: EKFConfig = EKFConfig()) -> None:
+                 ekf_cfg: EKFConfig = EKFConfig(), prediction_model: str = "physics") -> None:
         self.p, self.reference, self.cfg = p, reference, cfg
-        self.mpc = MPC(p, cfg)
+        vparams = ()
+        if prediction_model not in ("physics", "chapter4"):
+            from models.variants import VARIANTS, load_fitted
+
+            if prediction_model not in VARIANTS:
+                raise ValueError(f"prediction model {prediction_model!r} is unknown; choose physics, "
+                                 f"{', '.join(VARIANTS)} (chapter4 cannot control)")
+            vparams = load_fitted("A")[prediction_model]["params"]  # fitted to the nominal specimen
+        self.mpc = MPC(p, cfg, variant=prediction_model, variant_params=vparams)
         self.ekf = EKF(self.mpc.model, ekf_cfg)
         self.sample_time = cfg.Ts
         self.u = 0.0

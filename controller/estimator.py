@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.prediction import PredictionModel, augmented
-from models.plant import N_STATES
 
 
 @dataclass
@@ -40,9 +39,13 @@ class EKF:
         self.f, self.h = augmented(model)
         self.cfg = cfg
         self.n_a = na = model.n_a
-        self.z = np.r_[np.zeros(N_STATES), np.zeros(na), 0.0]
-        self.P = np.diag(np.r_[1e-10, 1e-6, 1e-6, 1e-10, 1e-10, 1e-8, np.full(na, cfg.a_spread**2), 1e-10])
-        self.Q = np.diag(np.square(np.r_[cfg.q_charge, cfg.q_state, cfg.q_state, cfg.q_w, cfg.q_eta, cfg.q_eta_dot,
+        self.n_x = nx = model.n_x
+        extra = nx - 4  # the tip states: the bending mode (physics) or a variant's states
+        p_tip = [1e-10, 1e-8] if model.variant == "physics" else [1e-10] * extra
+        q_tip = [cfg.q_eta, cfg.q_eta_dot] if model.variant == "physics" else [cfg.q_eta] * extra
+        self.z = np.r_[np.zeros(nx), np.zeros(na), 0.0]
+        self.P = np.diag(np.r_[1e-10, 1e-6, 1e-6, 1e-10, p_tip, np.full(na, cfg.a_spread**2), 1e-10])
+        self.Q = np.diag(np.square(np.r_[cfg.q_charge, cfg.q_state, cfg.q_state, cfg.q_w, q_tip,
                                          np.full(na, cfg.q_a), cfg.q_d]))
         self.R = np.diag(np.square([cfg.sigma_y, cfg.sigma_i]))
 
@@ -61,7 +64,7 @@ class EKF:
         S = H @ self.P @ H.T + self.R
         K = np.linalg.solve(S, H @ self.P).T
         self.z = self.z + K @ (np.array([y_meas, i_meas]) - h)
-        a = slice(N_STATES, N_STATES + self.n_a)
+        a = slice(self.n_x, self.n_x + self.n_a)
         self.z[a] = np.clip(self.z[a], -self.cfg.a_limit, self.cfg.a_limit)  # keep the parameters physical
         I_KH = np.eye(len(self.z)) - K @ H
         self.P = I_KH @ self.P @ I_KH.T + K @ self.R @ K.T  # Joseph form: stays symmetric positive
@@ -69,14 +72,14 @@ class EKF:
     @property
     def x(self) -> np.ndarray:
         """Plant-state estimate."""
-        return self.z[:N_STATES]
+        return self.z[:self.n_x]
 
     @property
     def a(self) -> np.ndarray:
         """Estimated log-factors on the adapted parameters (0 = nominal)."""
-        return self.z[N_STATES:N_STATES + self.n_a]
+        return self.z[self.n_x:self.n_x + self.n_a]
 
     @property
     def d(self) -> float:
         """Offset estimate (m)."""
-        return float(self.z[N_STATES + self.n_a])
+        return float(self.z[self.n_x + self.n_a])

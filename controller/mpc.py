@@ -33,7 +33,6 @@ import numpy as np
 
 from controller.prediction import DEFAULT_ADAPTED, PredictionModel, prediction
 from models.parameters import IPMCParams
-from models.plant import N_STATES
 
 Y_SCALE = 1e-3  # tracking error is weighted in mm
 
@@ -88,13 +87,14 @@ class MPCStats:
 class MPC:
     """Warm-started nonlinear MPC on the model library's equations."""
 
-    def __init__(self, p: IPMCParams, cfg: MPCConfig, adapted=DEFAULT_ADAPTED) -> None:
+    def __init__(self, p: IPMCParams, cfg: MPCConfig, adapted=DEFAULT_ADAPTED, variant: str = "physics",
+                 variant_params=()) -> None:
         if cfg.N < 1 or not cfg.Ts > 0:
             raise ValueError(f"MPC horizon N = {cfg.N!r} must be >= 1 and Ts = {cfg.Ts!r} s > 0")
         if cfg.solver not in ("fast", "ipopt"):
             raise ValueError(f"MPC solver {cfg.solver!r} is unknown; choose fast or ipopt")
         self.cfg = cfg
-        self.model = PredictionModel.build(p, cfg.Ts, adapted)
+        self.model = PredictionModel.build(p, cfg.Ts, adapted, variant, variant_params)
         self.G = prediction(self.model, cfg.N)
         N = cfg.N
         lag = np.subtract.outer(np.arange(N), np.arange(N))
@@ -180,13 +180,14 @@ class MPC:
         if self._nlp is None:
             c = self.cfg
             N = c.N
-            X = ca.SX.sym("X", N_STATES, N + 1)
+            nxs = self.model.n_x
+            X = ca.SX.sym("X", nxs, N + 1)
             U = ca.SX.sym("U", N)
             na = self.model.n_a
-            P = ca.SX.sym("P", N_STATES + na + 2 + N)  # x0, a, d, u_prev, y_ref
-            x0, a = P[:N_STATES], P[N_STATES:N_STATES + na]
-            d, u_prev, ref = P[N_STATES + na], P[N_STATES + na + 1], P[N_STATES + na + 2:]
-            scale = ca.DM([1e-2, 1.0, 1.0, 1e-4, 1e-3, 1e-2])  # typical state magnitudes: defects ~ 1
+            P = ca.SX.sym("P", nxs + na + 2 + N)  # x0, a, d, u_prev, y_ref
+            x0, a = P[:nxs], P[nxs:nxs + na]
+            d, u_prev, ref = P[nxs + na], P[nxs + na + 1], P[nxs + na + 2:]
+            scale = ca.DM([1e-2, 1.0, 1.0, 1e-4] + [1e-3] * (nxs - 4))  # typical state magnitudes: defects ~ 1
             J, g, errs = 0, [(X[:, 0] - x0) / scale], []
             for k in range(N):
                 g.append((X[:, k + 1] - self.model.step(X[:, k], U[k], a)) / scale)
@@ -201,11 +202,11 @@ class MPC:
             self._nlp = ca.nlpsol("mpc_nlp", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g), "p": P},
                                   {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                                    "ipopt.max_iter": 300, "ipopt.tol": 1e-10, "error_on_fail": False})
-            nx = N_STATES * (N + 1)
-            lbg, ubg = [0.0] * N_STATES, [0.0] * N_STATES
+            nx = nxs * (N + 1)
+            lbg, ubg = [0.0] * nxs, [0.0] * nxs
             for _ in range(N):
-                lbg += [0.0] * N_STATES + [-c.du_max, -c.y_max]
-                ubg += [0.0] * N_STATES + [c.du_max, c.y_max]
+                lbg += [0.0] * nxs + [-c.du_max, -c.y_max]
+                ubg += [0.0] * nxs + [c.du_max, c.y_max]
             self._nlp_bounds = (np.r_[np.full(nx, -np.inf), np.full(N, -c.V_max)],
                                 np.r_[np.full(nx, np.inf), np.full(N, c.V_max)], np.array(lbg), np.array(ubg))
             self._w0 = None
@@ -221,8 +222,8 @@ class MPC:
         if not nlp.stats()["success"]:
             return np.concatenate([self.U[1:], self.U[-1:]]), False
         w = np.asarray(sol["x"]).ravel()
-        nx = N_STATES * (c.N + 1)
-        X = w[:nx].reshape(c.N + 1, N_STATES)
+        nx = self.model.n_x * (c.N + 1)
+        X = w[:nx].reshape(c.N + 1, self.model.n_x)
         self._w0 = np.r_[np.vstack([X[1:], X[-1:]]).ravel(), w[nx + 1:], w[-1]]  # shifted warm start
         return w[nx:], True
 

@@ -44,6 +44,8 @@ class PredictionModel:
     step: ca.Function  # (x, u, a) -> x_next
     outputs: ca.Function  # (x, u, a) -> [y_tip, i]
     n_sub: int
+    n_x: int = N_STATES
+    variant: str = "physics"
 
     @property
     def n_a(self) -> int:
@@ -51,9 +53,16 @@ class PredictionModel:
         return len(self.adapted)
 
     @classmethod
-    def build(cls, p: IPMCParams, Ts: float, adapted: Sequence[str] = DEFAULT_ADAPTED) -> "PredictionModel":
-        """Discretise models.plant for sample time Ts, with factors on the adapted parameters."""
+    def build(cls, p: IPMCParams, Ts: float, adapted: Sequence[str] = DEFAULT_ADAPTED,
+              variant: str = "physics", variant_params: Sequence[float] = ()) -> "PredictionModel":
+        """Discretise models.plant for sample time Ts, with factors on the adapted parameters.
+
+        variant: the tip model of the prediction (models.variants); the electrical model, which
+        gives the current the estimator measures, is always the physics one.
+        """
         p = p.validated()
+        if variant != "physics":
+            return _build_variant(cls, p, Ts, tuple(a for a in adapted if a != "k_y"), variant, variant_params)
         adapted = tuple(adapted)
         for name in adapted:
             if name not in ("r_0", "C_0", "k_y", "R_p", "r_1", "c_1", "beta_r", "beta_c"):
@@ -82,12 +91,75 @@ class PredictionModel:
         return cls(p, Ts, adapted, step, outputs, n)
 
 
+def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name: str, vp: Sequence[float]):
+    """Electrical states (q, m_r, m_c, w) + the states of a tip-model variant."""
+    import numpy as np
+
+    from models.plant import electrical_part_rhs
+    from models.stepper import expm
+
+    if name == "chapter4":
+        raise ValueError("prediction model 'chapter4' cannot be used for control: its tip is a function of the "
+                         "time since one step and does not depend on the voltage (docs/models.md)")
+    n_e = 4
+    n_sub = max(1, math.ceil(Ts / 5e-3 - 1e-9))
+    h = Ts / n_sub
+    x = ca.SX.sym("x", n_e + {"kanno": 4, "xiao": 1, "mallavarapu_leo": 2, "asaka": 2}[name])
+    u = ca.SX.sym("u")
+    a = ca.SX.sym("a", len(adapted))
+    ps = dataclasses.replace(p, **{n: getattr(p, n) * ca.exp(a[j]) for j, n in enumerate(adapted)})
+
+    def elec(xx):
+        d, alg = electrical_part_rhs([xx[0], xx[1], xx[2], xx[3], 0.0], u, ps)
+        return ca.vertcat(*d), alg
+
+    def f(xx):  # continuous rhs of the electrical states (+ Asaka's current-driven states)
+        d, alg = elec(xx)
+        if name == "asaka":
+            return ca.vertcat(d, (alg.i - xx[4]) / vp[2], alg.i)
+        return d
+
+    xe = x if name == "asaka" else x[:n_e]
+    for _ in range(n_sub):
+        k1 = f(xe)
+        k2 = f(xe + 0.5 * h * k1)
+        k3 = f(xe + 0.5 * h * k2)
+        k4 = f(xe + h * k3)
+        xe = xe + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    L = p.L
+    if name == "asaka":
+        x_next = xe
+        tip = (2.0 * vp[0] * x[4] + vp[1] * x[5]) * L * L / 2.0
+    else:  # linear in V: exact zero-order-hold discretisation
+        if name == "kanno":
+            A = np.diag([-1.0 / t for t in vp[4:]])
+            B = np.array([g / t for g, t in zip(vp[:4], vp[4:])])
+            c = np.ones(4)
+        elif name == "xiao":
+            A, B, c = np.array([[-1.0 / vp[1]]]), np.array([vp[0] / vp[1]]), np.array([L * L / 2.0])
+        else:
+            K_r, om, ze = vp
+            A = np.array([[0.0, 1.0], [-om * om, -2.0 * ze * om]])
+            B, c = np.array([0.0, om * om * K_r]), np.array([1.0, 0.0])
+        nz = len(B)
+        M = np.zeros((nz + 1, nz + 1))
+        M[:nz, :nz], M[:nz, nz] = A, B
+        E = expm(M * Ts)
+        z = x[n_e:]
+        x_next = ca.vertcat(xe, ca.DM(E[:nz, :nz]) @ z + ca.DM(E[:nz, nz]) * u)
+        tip = ca.dot(ca.DM(c), z)
+    _, alg = elec(x)
+    step = ca.Function("step", [x, u, a], [x_next], ["x", "u", "a"], ["x_next"])
+    outputs = ca.Function("outputs", [x, u, a], [ca.vertcat(tip, alg.i)], ["x", "u", "a"], ["y"])
+    return cls(p, Ts, adapted, step, outputs, n_sub, int(x.numel()), name)
+
+
 def augmented(model: PredictionModel) -> Tuple[ca.Function, ca.Function]:
     """EKF functions on z = [x, a, d]: (z, u) -> (z_next, A) and (z, u) -> (h, H), h = [y_meas, i]."""
-    na = model.n_a
-    z = ca.SX.sym("z", N_STATES + na + 1)
+    na, nx = model.n_a, model.n_x
+    z = ca.SX.sym("z", nx + na + 1)
     u = ca.SX.sym("u")
-    x, a, d = z[:N_STATES], z[N_STATES:N_STATES + na], z[N_STATES + na]
+    x, a, d = z[:nx], z[nx:nx + na], z[nx + na]
     z_next = ca.vertcat(model.step(x, u, a), a, d)
     y = model.outputs(x, u, a)
     h = ca.vertcat(y[0] + d, y[1])
@@ -105,7 +177,7 @@ def prediction(model: PredictionModel, N: int) -> ca.Function:
     both: exact where it matters (the free response), approximate only in the
     sensitivities, and cheap enough for a 1 kHz loop.
     """
-    x0 = ca.SX.sym("x0", N_STATES)
+    x0 = ca.SX.sym("x0", model.n_x)
     U = ca.SX.sym("U", N)
     a = ca.SX.sym("a", model.n_a)
     d = ca.SX.sym("d")
@@ -117,7 +189,7 @@ def prediction(model: PredictionModel, N: int) -> ca.Function:
     x_next = model.step(x0, U[0], a)
     A = ca.jacobian(x_next, x0)
     B = ca.jacobian(x_next, U[0])
-    xs = ca.SX.sym("xs", N_STATES)  # output row c at the predicted next state
+    xs = ca.SX.sym("xs", model.n_x)  # output row c at the predicted next state
     c = ca.substitute(ca.jacobian(model.outputs(xs, U[0], a)[0], xs), xs, x_next)
     hs, v = [], B
     for _ in range(N):

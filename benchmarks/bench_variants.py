@@ -1,0 +1,85 @@
+"""The model variants side by side (docs/models.md): fit errors, FMU step cost, tracking inside the MPC.
+
+usage: python benchmarks/bench_variants.py [--duration S]
+Errors are RMS relative to the peak of the physics model's tip deflection (specimen A).
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import build_fmu  # noqa: E402
+from controller.closed_loop import run  # noqa: E402
+from controller.fmi_slave import Slave  # noqa: E402
+from models import IPMCParams  # noqa: E402
+from models.trajectory import simulate_record  # noqa: E402
+from models.variants import VARIANT_IDS, VARIANTS, chapter4_tip, load_fitted  # noqa: E402
+
+
+def step_cost(fmu: Path, variant: int, steps: int = 5000, repeats: int = 3) -> float:
+    """Median seconds per doStep of IPMC.fmu with this variant (fmpy)."""
+    s = Slave(fmu, f"cost{variant}")
+    s.initialize(start_values={"variant": variant, "V": 0.1714})
+    do, t, out = s.fmu.doStep, 0.0, []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            do(t, 1e-3)
+            t += 1e-3
+        out.append((time.perf_counter() - t0) / steps)
+    s.close()
+    return statistics.median(out)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--duration", type=float, default=10.0, help="MPC sine run per prediction model (s)")
+    args = ap.parse_args()
+    p = IPMCParams()
+    dt, n = 1e-2, 4000
+    step = simulate_record(np.full(n, 0.1714), dt, p)
+    sine_V = 0.15 * np.sin(2 * np.pi * 0.6 * np.arange(n) * dt)
+    sine = simulate_record(sine_V, dt, p)
+    fitted = load_fitted("A")
+    t = np.arange(1, n + 1) * dt
+    with tempfile.TemporaryDirectory() as tmp:
+        dist = Path(tmp)
+        build_fmu.build_all(dist)
+        print("| variant | parameters | fit (3 steps) | 171.4 mV step | 150 mV sine | FMU step [us] | MPC sine RMS [um] |")
+        print("|---|---|---|---|---|---|---|")
+        for name, vid in VARIANT_IDS.items():
+            cost = step_cost(dist / "IPMC.fmu", vid) * 1e6
+            if name == "physics":
+                fit, e_step, e_sine, npar = "-", 0.0, 0.0, 19
+            elif name == "chapter4":
+                m = t > 0.16
+                e_step = np.sqrt(np.mean((chapter4_tip(t[m]) - step["y_tip"][m]) ** 2)) / step["y_tip"].max()
+                fit, e_sine, npar = "-", float("nan"), 3
+            else:
+                v, par = VARIANTS[name], fitted[name]["params"]
+                fit = f"{100 * fitted[name]['fit_error']:.2f} %"
+                e_step = np.sqrt(np.mean((v.response(np.full(n, 0.1714), step["i"], dt, par, p.L) - step["y_tip"]) ** 2))
+                e_step /= step["y_tip"].max()
+                e_sine = np.sqrt(np.mean((v.response(sine_V, sine["i"], dt, par, p.L) - sine["y_tip"]) ** 2))
+                e_sine /= np.abs(sine["y_tip"]).max()
+                npar = len(par)
+            if name == "chapter4":
+                mpc = "not controllable"
+            else:
+                s = run(dist, "sine", "mpc", duration=args.duration, prediction_model=name).summary
+                mpc = f"{s['rms_error_m'] * 1e6:.1f}"
+            sine_txt = "n/a" if np.isnan(e_sine) else f"{100 * e_sine:.1f} %"
+            print(f"| {name} | {npar} | {fit} | {100 * e_step:.2f} % | {sine_txt} | {cost:.1f} | {mpc} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
