@@ -11,9 +11,11 @@ script then completes what pythonfmu leaves out:
 from __future__ import annotations
 
 import argparse
+import hashlib
 import html
 import json
 import os
+import shutil
 import site
 import subprocess
 import sys
@@ -196,8 +198,15 @@ def package_fmu(script: Path, model_identifier: str, meta: VarMeta, doc_html: st
         docdir = tmp / "documentation"
         docdir.mkdir()
         (docdir / "index.html").write_text(doc_html, encoding="utf-8")
+        # A unique module name per build: pythonfmu imports the slave by module name, and two FMUs
+        # in one process (two specimens, a fitted and a default IPMC.fmu) must not share one module.
+        tag = hashlib.sha1(script.read_bytes() + repr(sorted((newargs or {}).items())).encode()).hexdigest()[:10]
+        src = tmp / "src"
+        src.mkdir()
+        unique = src / f"{script.stem}_{tag}.py"
+        shutil.copy2(script, unique)
         raw = FmuBuilder.build_FMU(
-            script, dest=tmp / "raw", project_files=[ROOT / "models", FMU_SRC / "robust_slave.py", paths_file],
+            unique, dest=tmp / "raw", project_files=[ROOT / "models", FMU_SRC / "robust_slave.py", paths_file],
             documentation_folder=docdir,
             newargs=newargs, needsExecutionTool=False, canGetAndSetFMUstate=True, canSerializeFMUstate=True,
         )

@@ -39,10 +39,33 @@ def step_cost(fmu: Path, variant: int, steps: int = 5000, repeats: int = 3) -> f
     return statistics.median(out)
 
 
+def plot_chapter4(path: Path) -> Path:
+    """The chapter-4 law beside the physics model on the 171.4 mV step, with their difference."""
+    from controller.plots import _figure, _save
+
+    p, dt, n = IPMCParams(), 1e-2, 4000
+    t = np.arange(1, n + 1) * dt
+    phys = simulate_record(np.full(n, 0.1714), dt, p)["y_tip"]
+    ch4 = chapter4_tip(t)
+    plt, fig, (ax, ax_e) = _figure(2)
+    ax.plot(t, phys * 1e3, label="physics model (chapter 3)")
+    ax.plot(t[t > 0.16], ch4[t > 0.16] * 1e3, "--", label="chapter 4 power law (4.8)")
+    ax.set_ylabel("tip [mm]")
+    ax.set_title("171.4 mV step from rest")
+    ax.legend(loc="best")
+    ax_e.plot(t[t > 0.16], (ch4 - phys)[t > 0.16] * 1e3)
+    ax_e.set_ylabel("chapter 4 - physics [mm]")
+    ax_e.set_xlabel("time [s]")
+    return _save(plt, fig, path)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--duration", type=float, default=10.0, help="MPC sine run per prediction model (s)")
+    ap.add_argument("--plot", type=Path, help="also write the chapter-4 step comparison PNG here")
     args = ap.parse_args()
+    if args.plot:
+        print(f"wrote {plot_chapter4(args.plot)}")
     p = IPMCParams()
     dt, n = 1e-2, 4000
     step = simulate_record(np.full(n, 0.1714), dt, p)

@@ -28,6 +28,17 @@ from models.plant import N_STATES, algebraic, rhs
 DEFAULT_ADAPTED = ("r_0", "C_0", "k_y")
 
 
+def rk4(f, x, h: float, n: int):
+    """n classical Runge-Kutta steps of length h of dx/dt = f(x) (the input held), symbolic."""
+    for _ in range(n):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
 def substeps(p: IPMCParams, Ts: float) -> int:
     """RK4 sub-steps per sample: omega h <= 0.5 for the bending mode, h <= 5 ms."""
     omega = float(mode_frequency(p.E, p.rho, p.L, p.h)) if p.beam else 0.0
@@ -78,13 +89,7 @@ class PredictionModel:
         def f(xx):
             return ca.vertcat(*rhs([xx[k] for k in range(N_STATES)], u, ps))
 
-        xk = x
-        for _ in range(n):
-            k1 = f(xk)
-            k2 = f(xk + 0.5 * h * k1)
-            k3 = f(xk + 0.5 * h * k2)
-            k4 = f(xk + h * k3)
-            xk = xk + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xk = rk4(f, x, h, n)
         alg = algebraic([x[k] for k in range(N_STATES)], u, ps)
         step = ca.Function("step", [x, u, a], [xk], ["x", "u", "a"], ["x_next"])
         outputs = ca.Function("outputs", [x, u, a], [ca.vertcat(alg.y_tip, alg.i)], ["x", "u", "a"], ["y"])
@@ -119,13 +124,7 @@ def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name
             return ca.vertcat(d, (alg.i - xx[4]) / vp[2], alg.i)
         return d
 
-    xe = x if name == "asaka" else x[:n_e]
-    for _ in range(n_sub):
-        k1 = f(xe)
-        k2 = f(xe + 0.5 * h * k1)
-        k3 = f(xe + 0.5 * h * k2)
-        k4 = f(xe + h * k3)
-        xe = xe + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xe = rk4(f, x if name == "asaka" else x[:n_e], h, n_sub)
     L = p.L
     if name == "asaka":
         x_next = xe

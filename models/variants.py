@@ -1,8 +1,7 @@
 """Model variants of the tip deflection: thesis chapter 4 and the literature models of chapter 2.
 
-Work in progress for issue 7: the variants, their published or fitted parameters and their fit
-to the physics model are here; selecting them inside IPMC.fmu and using them as the MPC's
-prediction model are not done yet.
+IPMC.fmu selects one with its parameter `variant`; the MPC predicts with one through
+`ipmc control --prediction-model NAME`; docs/models.md compares them.
 
 Each variant maps a voltage record (and, for Asaka, the current) sampled at dt to the tip
 deflection, from rest.  The literature models are linear or nearly so and are written as
@@ -245,3 +244,35 @@ if __name__ == "__main__":  # regenerate models/variant_params.json: python -m m
     with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), PARAMS_FILE), "w", encoding="utf-8") as fh:
         json.dump(table, fh, indent=1)
     print(json.dumps({s: {k: round(v["fit_error"], 5) for k, v in t.items()} for s, t in table.items()}))
+
+
+# ---- the chapter-4 control-oriented state space (4.1)-(4.18) ----
+
+
+def chapter4_vector_field(t: float, q: Sequence[float], V: float, p, delta: float = 0.0):
+    """dq/dt = F(q, t) + g(q, t) V + Delta of (4.17) for q = (i, q_2, q_3, q_4, q_5), t since the step.
+
+    * q_1 = i: the electrical model in the thesis's identification form (3.15)-(3.18),
+      di/dt = (Phi(t) V - Psi(t) i) / Theta, the only place V enters (g = (Phi/Theta, 0, 0, 0, 0));
+    * q_2..q_5 (deflection and its x-derivatives at the tip, (4.1)): the reduction trick (4.5)
+      applied to the power laws (4.3): dq_j/dt = b_j (q_j - c_j) / t, coefficients (4.8)-(4.12);
+    * Delta acts on q_5, whose law the thesis calls arbitrary (4.12), as in (4.17).
+    q_6 (the fourth x-derivative) is, in the thesis's words, "pass through unknown quantity",
+    estimated from the other states; it is not part of the vector field.  Valid for the
+    calibration step from rest (t > 0.16 s), like the power laws it is built from.
+    """
+    from .electrical import step_response_coefficients
+
+    theta, psi, phi = step_response_coefficients(t, p)
+    i = q[0]
+    dq = [(phi * V - psi * i) / theta]
+    for j, key in enumerate(("q2", "q3", "q4", "q5"), start=1):
+        c = CHAPTER4[key]
+        dq.append(c["b"] * (q[j] - c["c"]) / t)
+    dq[4] += delta
+    return dq
+
+
+def chapter4_output(q: Sequence[float]) -> float:
+    """The controlled output (4.14), (4.18): y = q_2, in m (the laws are in mm)."""
+    return q[1] * 1e-3

@@ -317,3 +317,20 @@ def test_log_categories_are_switched_by_the_host_errors_always_reach_it(ipmc_fmu
     s.step(1e-3)
     assert any("exceeds V_max" in m for m in s.messages(1))
     s.close()
+
+
+def test_two_builds_with_different_defaults_in_one_process_keep_their_own(ipmc_fmu, tmp_path):
+    import json
+
+    import build_fmu
+
+    params = tmp_path / "p.json"
+    params.write_text(json.dumps({"parameters": {"r_0": {"value": 120.0}, "k_y": {"value": 1.0}}}))
+    other = build_fmu.build_ipmc(tmp_path / "other", params)
+    a, b, c = Slave(ipmc_fmu, "default1"), Slave(other, "fitted"), Slave(ipmc_fmu, "default2")
+    for s in (a, b, c):
+        s.initialize(start_values={"V": V_STEP})
+    assert (a.get(["r_0"])[0], b.get(["r_0"])[0], c.get(["r_0"])[0]) == (91.3, 120.0, 91.3)
+    assert b.get(["k_y"])[0] == 1.0 and a.get(["k_y"])[0] == pytest.approx(IPMCParams().k_y)
+    for s in (a, b, c):
+        s.close()

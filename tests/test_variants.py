@@ -100,3 +100,40 @@ def test_an_unknown_variant_is_an_initialisation_error(ipmc_fmu):
     with pytest.raises(FMUError, match=r"variant = 9 is outside the allowed range \[0, 5\]"):
         s.initialize(start_values={"variant": 9})
     s.close()
+
+
+def test_chapter4_state_space_reproduces_its_power_laws_and_the_thesis_current():
+    """(4.5)/(4.6): integrating F + g V from t0 gives the published power laws and, for q_1, the (3.15) current."""
+    from scipy.integrate import solve_ivp
+
+    from models.electrical import series_resistance_step
+    from models.variants import chapter4_output, chapter4_vector_field
+
+    p, V, t0 = IPMCParams(), 0.1714, 0.5
+    i0 = V / series_resistance_step(0.0, p.r_0, p.r_1, p.beta_r) + V / p.R_p
+    # start q_1 on the (3.15) solution at t0 (computed by the physics model) and q_2..q_5 on their laws
+    s = simulate_record(np.full(int(round(t0 / 1e-3)), V), 1e-3, p)
+    q0 = [float(s["i"][-1])] + [CHAPTER4[k]["c"] + CHAPTER4[k]["a"] * t0 ** CHAPTER4[k]["b"]
+                                for k in ("q2", "q3", "q4", "q5")]
+    sol = solve_ivp(lambda t, q: chapter4_vector_field(t, q, V, p), (t0, 30.0), q0, t_eval=[5.0, 30.0],
+                    rtol=1e-10, atol=1e-13)
+    for j, k in enumerate(("q2", "q3", "q4", "q5"), start=1):
+        c = CHAPTER4[k]
+        assert np.allclose(sol.y[j], c["c"] + c["a"] * sol.t ** c["b"], rtol=1e-7)
+    ref = simulate_record(np.full(30000, V), 1e-3, p)["i"]
+    assert sol.y[0][-1] == pytest.approx(ref[-1], rel=1e-4)
+    assert chapter4_output(sol.y[:, -1]) == pytest.approx(chapter4_tip(np.array([30.0]))[0], rel=1e-7)
+    assert i0 > sol.y[0][-1]  # the current decays, as in Fig. 9
+
+
+def test_mpc_predicts_with_a_variant_and_refuses_chapter4(fmu_dir):
+    from pathlib import Path
+
+    from controller.closed_loop import run
+
+    phys = run(Path(fmu_dir), "sine", "mpc", duration=2.0).summary
+    xiao = run(Path(fmu_dir), "sine", "mpc", duration=2.0, prediction_model="xiao").summary
+    assert xiao["completed"] and xiao["prediction_model"] == "xiao"
+    assert xiao["rms_error_m"] > 10 * phys["rms_error_m"]  # what the simpler model costs
+    with pytest.raises(ValueError, match="chapter4.*cannot be used for control"):
+        run(Path(fmu_dir), "sine", "mpc", duration=1.0, prediction_model="chapter4")
