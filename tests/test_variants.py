@@ -137,3 +137,19 @@ def test_mpc_predicts_with_a_variant_and_refuses_chapter4(fmu_dir):
     assert xiao["rms_error_m"] > 10 * phys["rms_error_m"]  # what the simpler model costs
     with pytest.raises(ValueError, match="chapter4.*cannot be used for control"):
         run(Path(fmu_dir), "sine", "mpc", duration=1.0, prediction_model="chapter4")
+
+
+@pytest.mark.parametrize("variant", [1, 4, 5])
+def test_variant_state_is_saved_and_restored_bit_exactly(ipmc_fmu, variant):
+    from controller.fmi_slave import Slave
+
+    s = Slave(ipmc_fmu, f"state{variant}")
+    s.initialize(start_values={"variant": variant, "V": 0.2})
+    for _ in range(300):
+        s.step(1e-3)
+    st = s.get_state()
+    a = [s.step(1e-3) or s.get(["y_tip", "i"]) for _ in range(200)]
+    s.set_state(s.deserialize(s.serialize(st), st[1]))
+    b = [s.step(1e-3) or s.get(["y_tip", "i"]) for _ in range(200)]
+    s.close()
+    assert a == b
