@@ -32,6 +32,10 @@ def test_chapter4_coefficients_are_the_published_ones():
     assert np.isnan(chapter4_tip(np.array([0.0]))[0])
 
 
+# the "171.4 mV step" column of docs/models.md (relative RMS error against the physics model)
+REPORTED_STEP_ERROR = {"kanno": 0.0003, "xiao": 0.010, "mallavarapu_leo": 0.010, "asaka": 0.011, "chapter4": 0.14}
+
+
 @pytest.mark.parametrize("name", sorted(VARIANTS))
 def test_each_variant_reproduces_the_physics_step_within_its_error(step_records, name):
     v = VARIANTS[name]
@@ -39,8 +43,17 @@ def test_each_variant_reproduces_the_physics_step_within_its_error(step_records,
     assert err < 0.02  # relative RMS over the three step voltages
     V, i, y = step_records[1]
     y_var = v.response(V, i, DT, params, IPMCParams().L)
-    assert np.sqrt(np.mean((y_var - y) ** 2)) / np.max(np.abs(y)) < 1.5 * err + 1e-3
+    step_err = np.sqrt(np.mean((y_var - y) ** 2)) / np.max(np.abs(y))
+    assert step_err <= REPORTED_STEP_ERROR[name] * 1.05 + 5e-5  # the table's figure holds
     assert y_var[-1] == pytest.approx(y[-1], rel=0.05)
+
+
+def test_chapter4_step_error_is_the_reported_one(step_records):
+    t = np.arange(1, N + 1) * DT
+    y = step_records[1][2]
+    m = t > 0.16
+    err = np.sqrt(np.mean((chapter4_tip(t[m]) - y[m]) ** 2)) / np.max(y)
+    assert err <= REPORTED_STEP_ERROR["chapter4"] * 1.05
 
 
 @pytest.mark.parametrize("name", sorted(VARIANTS))
