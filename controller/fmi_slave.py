@@ -61,6 +61,7 @@ class Slave:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        self._do_step = self.fmu._functions["fmi2DoStep"]  # the raw function, for fast_step
         self.time = 0.0
 
     # ---- logging ----
@@ -170,22 +171,11 @@ class Slave:
     def fast_step(self, t: float, h: float) -> None:
         """fmi2DoStep through the raw function (same checks, less Python)."""
         start = len(self.log)
-        st = self._do_step(self._component, t, h, 1)
+        st = self._do_step(self.fmu.component, t, h, 1)
         if st > 1:
             fresh = [m for s, _, m in self.log[start:] if s >= 1]
             raise FMUError(self.name, "fmi2DoStep", st, fresh)
         self.time = t + h
-
-    @property
-    def _component(self):
-        return self.fmu.component
-
-    @property
-    def _do_step(self):
-        f = self.__dict__.get("_do_step_fn")
-        if f is None:
-            f = self.__dict__["_do_step_fn"] = self.fmu._functions["fmi2DoStep"]
-        return f
 
     # ---- FMU state ----
 

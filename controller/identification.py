@@ -189,8 +189,8 @@ def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mecha
                         xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
     est, corr, warn = _statistics(ELECTRICAL, sol.x, sol.jac, sol.fun, [np.exp] * len(ELECTRICAL))
     fitted = params_of(sol.x)
-    rms = {"i_A": float(np.sqrt(np.mean(np.concatenate([(simulate_record(r.V, r.dt, fitted)["i"] - r.i) ** 2
-                                                           for r in records]))))}
+    unscaled = sol.fun * np.concatenate([np.full(len(r.i), s) for r, s in zip(records, scales)])
+    rms = {"i_A": float(np.sqrt(np.mean(unscaled**2)))}  # the residuals at the optimum, in A
     derived: Dict[str, float] = {}
     result_params = fitted.replace(beam=base.beam)
     if fit_mechanics and all(r.y is not None for r in records):
@@ -238,7 +238,7 @@ def _fit_joint(records, start: IPMCParams, base: IPMCParams, t0: float) -> FitRe
     est["E"] = Estimate(float(E), [float(v) for v in E_ci])
     p = p.replace(E=float(E))
     i_res, y_res, pos = [], [], 0
-    res = residual(sol.x)
+    res = sol.fun  # the scaled residuals at the optimum
     for r, a, b in zip(records, si, sy):  # residuals are [i, y] per record, each scaled
         n_r = len(r.i)
         i_res.append(res[pos:pos + n_r] * a)

@@ -144,13 +144,14 @@ def sweep(fmu_dir: Path, out: Path, samples: int, spread: Dict[str, float], seed
             futures = [client.submit(run_sample, j, params[j], str(fmu_dir), scenario, controller, duration,
                                      realistic, seed, key=f"ipmc-sample-{seed}-{j}-{time.time_ns()}", retries=1,
                                      pure=False) for j in todo]
+            index_of = {f.key: j for f, j in zip(futures, todo)}
             bar = _Bar(samples, progress)
             bar.update(len(done))
             for fut in as_completed(futures):
                 try:
                     row = fut.result()
                 except Exception as err:  # noqa: BLE001 - the worker died twice: record and go on
-                    j = todo[futures.index(fut)]
+                    j = index_of[fut.key]
                     row = {"sample": j, **params[j], **{m: None for m in METRICS}, "wall_s": None,
                            "status": "failed", "attempts": 2, "error": f"worker lost: {err}", "pid": None}
                 write_json(_sample_path(out, row["sample"]), row)

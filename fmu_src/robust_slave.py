@@ -85,8 +85,7 @@ class RobustSlave(_PythonFmuSlave):
         """The parameter set in force (after initialisation: the validated one)."""
         if self._initialized:
             return self._active
-        base = self.PARAM_CLASS() if not hasattr(self, "_base_params") else self._base_params()
-        return dataclasses.replace(base, **{**self._defaults, **self._overrides})
+        return dataclasses.replace(self.PARAM_CLASS(), **{**self._defaults, **self._overrides})
 
     def register_parameters(self, specs: dict, extra: dict = None) -> None:
         """Register a Real parameter per ParamSpec and Integer/Boolean ones from extra {name: (type, description)}."""
