@@ -97,56 +97,42 @@ class PredictionModel:
 
 
 def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name: str, vp: Sequence[float]):
-    """Electrical states (q, m_r, m_c, w) + the states of a tip-model variant."""
-    import numpy as np
-
+    """Electrical states (q, m_r, m_c, w) + the states of a tip-model variant (models.variants)."""
     from models.plant import electrical_part_rhs
-    from models.stepper import expm
+    from models.variants import VARIANT_STATES, VARIANTS, discrete_model
 
     if name == "chapter4":
         raise ValueError("prediction model 'chapter4' cannot be used for control: its tip is a function of the "
                          "time since one step and does not depend on the voltage (docs/models.md)")
+    v = VARIANTS[name]
     n_e = 4
     n_sub = max(1, math.ceil(Ts / 5e-3 - 1e-9))
     h = Ts / n_sub
-    x = ca.SX.sym("x", n_e + {"kanno": 4, "xiao": 1, "mallavarapu_leo": 2, "asaka": 2}[name])
+    x = ca.SX.sym("x", n_e + VARIANT_STATES[name])
     u = ca.SX.sym("u")
     a = ca.SX.sym("a", len(adapted))
     ps = dataclasses.replace(p, **{n: getattr(p, n) * ca.exp(a[j]) for j, n in enumerate(adapted)})
+    A, B, c = (ca.DM(m) for m in v.state_space(vp, p.L))
 
     def elec(xx):
         d, alg = electrical_part_rhs([xx[0], xx[1], xx[2], xx[3], 0.0], u, ps)
         return ca.vertcat(*d), alg
 
-    def f(xx):  # continuous rhs of the electrical states (+ Asaka's current-driven states)
+    def f(xx):  # continuous rhs of the electrical states (+ a current-driven variant's states)
         d, alg = elec(xx)
-        if name == "asaka":
-            return ca.vertcat(d, (alg.i - xx[4]) / vp[2], alg.i)
+        if v.driven_by == "i":
+            return ca.vertcat(d, A @ xx[n_e:] + B * alg.i)
         return d
 
-    xe = rk4(f, x if name == "asaka" else x[:n_e], h, n_sub)
-    L = p.L
-    if name == "asaka":
+    current_driven = v.driven_by == "i"
+    xe = rk4(f, x if current_driven else x[:n_e], h, n_sub)
+    z = x[n_e:]
+    if current_driven:
         x_next = xe
-        tip = (2.0 * vp[0] * x[4] + vp[1] * x[5]) * L * L / 2.0
-    else:  # linear in V: exact zero-order-hold discretisation
-        if name == "kanno":
-            A = np.diag([-1.0 / t for t in vp[4:]])
-            B = np.array([g / t for g, t in zip(vp[:4], vp[4:])])
-            c = np.ones(4)
-        elif name == "xiao":
-            A, B, c = np.array([[-1.0 / vp[1]]]), np.array([vp[0] / vp[1]]), np.array([L * L / 2.0])
-        else:
-            K_r, om, ze = vp
-            A = np.array([[0.0, 1.0], [-om * om, -2.0 * ze * om]])
-            B, c = np.array([0.0, om * om * K_r]), np.array([1.0, 0.0])
-        nz = len(B)
-        M = np.zeros((nz + 1, nz + 1))
-        M[:nz, :nz], M[:nz, nz] = A, B
-        E = expm(M * Ts)
-        z = x[n_e:]
-        x_next = ca.vertcat(xe, ca.DM(E[:nz, :nz]) @ z + ca.DM(E[:nz, nz]) * u)
-        tip = ca.dot(ca.DM(c), z)
+    else:  # driven by V, linear: its exact zero-order-hold discretisation
+        Ad, Bd, _ = discrete_model(name, vp, p.L, Ts)
+        x_next = ca.vertcat(xe, ca.DM(Ad) @ z + ca.DM(Bd) * u)
+    tip = ca.dot(c, z)
     _, alg = elec(x)
     step = ca.Function("step", [x, u, a], [x_next], ["x", "u", "a"], ["x_next"])
     outputs = ca.Function("outputs", [x, u, a], [ca.vertcat(tip, alg.i)], ["x", "u", "a"], ["y"])

@@ -16,13 +16,12 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial
 from pythonfmu.variables import Boolean, Real
 
-from models.mechanical import mode_frequency, profile_for_tip
+from models.mechanical import N_PROFILE, fixed_point_profile, mode_frequency
 from models.parameters import PARAMETERS, IPMCParams
 from models.specimens import TABLE_2, specimen
 from models.stepper import PlantStepper
 from models.variants import VARIANT_IDS, VariantStepper, load_fitted
 
-N_PROFILE = 10
 SPECIMENS = tuple(TABLE_2)  # ("A", "B", "C"), FMU parameter specimen = 1, 2, 3
 VARIANT_NAMES = {v: k for k, v in VARIANT_IDS.items()}
 VARIANT_DOC = "tip model: " + ", ".join(f"{v} = {k}" for k, v in VARIANT_IDS.items()) + " (docs/models.md)"
@@ -130,11 +129,8 @@ class IPMC(Fmi2Slave):
 
     def _profile(self):
         if self._profile_cache is None:
-            import numpy as np
-
-            L = self._stepper.p.L
-            y, slope = profile_for_tip(np.arange(1, N_PROFILE + 1) * (L / N_PROFILE), float(self._outputs.y_tip), L)
-            self._profile_cache = ([float(v) for v in y], float(slope))
+            y, slope = fixed_point_profile(float(self._outputs.y_tip), self._stepper.p.L)
+            self._profile_cache = (y.tolist(), float(slope))
         return self._profile_cache
 
     def _limit(self, V: float):

@@ -33,6 +33,8 @@ MATH = SimpleNamespace(
     sqrt=math.sqrt,
     fabs=abs,
     sign=_sign_float,
+    fmax=max,
+    where=lambda c, a, b: a if c else b,
 )
 
 NUMPY = SimpleNamespace(
@@ -43,6 +45,8 @@ NUMPY = SimpleNamespace(
     sqrt=np.sqrt,
     fabs=np.abs,
     sign=np.sign,
+    fmax=np.maximum,
+    where=np.where,
 )
 
 _CASADI: SimpleNamespace | None = None
@@ -55,7 +59,7 @@ def _casadi_ops() -> SimpleNamespace:
 
         _CASADI = SimpleNamespace(
             name="casadi", exp=ca.exp, tanh=ca.tanh, sqrt=ca.sqrt, fabs=ca.fabs, sign=ca.sign,
-            clip=lambda x, lo, hi: ca.fmin(ca.fmax(x, lo), hi),
+            clip=lambda x, lo, hi: ca.fmin(ca.fmax(x, lo), hi), fmax=ca.fmax, where=ca.if_else,
         )
     return _CASADI
 

@@ -22,6 +22,7 @@ All functions work on floats, numpy arrays and casadi expressions.
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Tuple
 
 import numpy as np
@@ -133,6 +134,57 @@ def profile_for_tip(x: Any, y_tip: Any, L: Any) -> Tuple[Any, Any]:
     """(y(x), slope at tip) of the exact-curvature uniform-load profile whose tip is y_tip."""
     K0 = load_number_for_tip(y_tip, L)
     return L * large_profile_unit(x / L, K0), large_slope(1.0, K0)
+
+
+# ---- the profile at the FMU's fixed points x_k = k L / N_PROFILE, as a Chebyshev table ----
+# Newton + quadrature (above) costs ~1 ms per evaluation; a host that records every output at
+# every step cannot afford it.  The profile at the fixed points, divided by the tip, is a smooth
+# even function of tau = y_tip / L on the clip range, so a Chebyshev series in
+# u = 2 (tau / PROFILE_MAX_TIP_RATIO)^2 - 1 reproduces it to ~1e-14 with PROFILE_DEGREE + 1 terms
+# (tested against `profile_for_tip`): ~0.1 us in C, a few us on floats.
+
+N_PROFILE = 10
+PROFILE_DEGREE = 32
+_PROFILE_TABLE = None
+
+
+def profile_table() -> np.ndarray:
+    """Chebyshev coefficients (N_PROFILE + 1, PROFILE_DEGREE + 1): rows y(x_k) / (L tau), k = 1..N, and slope / tau."""
+    global _PROFILE_TABLE
+    if _PROFILE_TABLE is None:
+        n = PROFILE_DEGREE + 1
+        u = np.cos(np.pi * (np.arange(n) + 0.5) / n)  # Chebyshev points of the first kind: tau > 0
+        tau = PROFILE_MAX_TIP_RATIO * np.sqrt(0.5 * (u + 1.0))
+        K0 = load_number_for_tip(tau, 1.0)
+        xi = np.arange(1, N_PROFILE + 1) / N_PROFILE
+        F = np.vstack([large_profile_unit(x, K0) for x in xi] + [large_slope(1.0, K0)]) / tau
+        T = np.polynomial.chebyshev.chebvander(u, PROFILE_DEGREE)  # (n, n): T_k(u_j)
+        coeffs = F @ T * (2.0 / n)
+        coeffs[:, 0] *= 0.5
+        _PROFILE_TABLE = coeffs
+    return _PROFILE_TABLE
+
+
+def fixed_point_profile(y_tip: Any, L: Any) -> Tuple[Any, Any]:
+    """(y(x_k) for k = 1..N_PROFILE, slope at the tip) of the profile whose tip is y_tip (clipped as above)."""
+    o = ops(y_tip, L)
+    tau = o.clip(y_tip / L, -PROFILE_MAX_TIP_RATIO, PROFILE_MAX_TIP_RATIO)
+    u = 2.0 * (tau / PROFILE_MAX_TIP_RATIO) ** 2 - 1.0
+    table = profile_table()
+    if o.name == "casadi":  # T_k by the three-term recurrence, straight-line code for the generated C
+        import casadi as ca
+
+        T = [1.0 + 0.0 * u, u]
+        for _ in range(PROFILE_DEGREE - 1):
+            T.append(2.0 * u * T[-1] - T[-2])
+        vals = ca.mtimes(ca.DM(table), ca.vertcat(*T))
+        return [L * tau * vals[k] for k in range(N_PROFILE)], tau * vals[N_PROFILE]
+    # T_k(u) = cos(k arccos u): the same basis in two numpy calls (|u| <= 1 after the clip)
+    vals = table @ np.cos(_DEGREES * math.acos(o.clip(u, -1.0, 1.0)))
+    return L * tau * vals[:N_PROFILE], tau * vals[N_PROFILE]
+
+
+_DEGREES = np.arange(PROFILE_DEGREE + 1, dtype=float)
 
 
 def normalised_per_length(y: Any, L: Any) -> Any:

@@ -1,8 +1,8 @@
 """Whole-trajectory simulation for sampled voltage records, vectorised over time (identification).
 
 The same exponential integrator as `models.stepper` (one sub-step per sample,
-input held), written as linear recurrences x_{k+1} = a_k x_k + b_k that numpy
-solves for all samples at once: ~1000x faster than stepping in Python, which
+input held, the same `relax` / `charge_relaxation` / `substep_coefficients` updates),
+written as linear recurrences x_{k+1} = a_k x_k + b_k that numpy solves for all samples at once: ~1000x faster than stepping in Python, which
 is what lets `ipmc identify` evaluate the model hundreds of times per fit.
 Every physical formula comes from `models.electrical` / `models.mechanical`.
 Requires R_series = 0 (V is the voltage across the strip).
@@ -16,7 +16,7 @@ import numpy as np
 from .electrical import capacitance, polarity, series_resistance, total_current
 from .mechanical import mode_frequency, quasi_static_tip
 from .parameters import IPMCParams
-from .stepper import beam_foh
+from .stepper import charge_relaxation, relax, substep_coefficients
 
 _CHUNK = 512  # samples per block of the recurrence (keeps the running products in range)
 
@@ -48,17 +48,15 @@ def simulate_record(V: np.ndarray, dt: float, p: IPMCParams) -> Dict[str, np.nda
         raise ValueError(f"parameter R_series = {p.R_series!r} Ohm: record simulation needs R_series = 0")
     V = np.asarray(V, dtype=float)
     s = polarity(V, p.V_sign)
-    er, ec = np.exp(-p.beta_r * dt), np.exp(-p.beta_c * dt)
-    # migration states: m_{k+1} = s_k + (m_k - s_k) e^(-beta dt)   (gen. 3.8, 3.9)
+    er, ec, er2, ec2 = substep_coefficients(p.replace(beam=False), dt)[:4]
+    # migration states: m_{k+1} = relax(m_k, s_k, e^(-beta dt)) as a recurrence   (gen. 3.8, 3.9)
     m_r = linear_recurrence(np.full(len(V), er), s * (1.0 - er), 0.0)
     m_c = linear_recurrence(np.full(len(V), ec), s * (1.0 - ec), 0.0)
     m_r0 = np.r_[0.0, m_r[:-1]]
     m_c0 = np.r_[0.0, m_c[:-1]]
     # charge: exact with R_s, C frozen at the sub-step midpoint (3.10)-(3.13)
-    R_mid = series_resistance(s + (m_r0 - s) * np.exp(-0.5 * p.beta_r * dt), p.r_0, p.r_1)
-    C_mid = capacitance(s + (m_c0 - s) * np.exp(-0.5 * p.beta_c * dt), p.C_0, p.c_1)
-    E = np.exp(-dt / (R_mid * C_mid))
-    q = linear_recurrence(E, C_mid * V * (1.0 - E), 0.0)
+    a, q_inf = charge_relaxation(V, relax(m_r0, s, er2), relax(m_c0, s, ec2), dt, p)
+    q = linear_recurrence(a, q_inf * (1.0 - a), 0.0)
     # conductance work (gen. 3.19): w += V (r_1/r_0) (|m_r(k+1)| - |m_r(k)|)
     w = np.cumsum(V * (p.r_1 / p.r_0) * (np.abs(m_r) - np.abs(m_r0)))
     R_s = series_resistance(m_r, p.r_0, p.r_1)
@@ -75,7 +73,7 @@ def beam_response(y_qs: np.ndarray, dt: float, p: IPMCParams, omega: float = Non
     from scipy.signal import lfilter
 
     om = float(mode_frequency(p.E, p.rho, p.L, p.h)) if omega is None else omega
-    (p11, p12, g01, g11), (p21, p22, g02, g12) = beam_foh(om, p.zeta, dt)
+    p11, p12, g01, g11, p21, p22, g02, g12 = (float(v) for v in substep_coefficients(p, dt, om)[4:])
     # z_{k+1} = Phi z_k + (G0 - G1) u_k + G1 u_{k+1}; output eta: a 2nd-order IIR filter on u
     u = np.r_[0.0, y_qs]
     A = np.array([[p11, p12], [p21, p22]])

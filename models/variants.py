@@ -24,9 +24,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Dict, Sequence, Tuple
+from typing import Any, Callable, Dict, Sequence, Tuple
 
 import numpy as np
+
+from .backend import ops
+from .discretise import zoh
 
 # scipy only where records are fitted or filtered: the FMU, which imports this module, needs numpy only
 
@@ -41,86 +44,118 @@ CHAPTER4 = {
 }
 
 
+def chapter4_power_law(t: Any) -> Any:
+    """Tip deflection (m) of the chapter 4 power law (4.8), q_2 = c_2 + a_2 t^b, for t > 0 (any backend)."""
+    q = CHAPTER4["q2"]
+    return (q["c"] + q["a"] * t ** q["b"]) * 1e-3
+
+
 def chapter4_tip(t: np.ndarray) -> np.ndarray:
     """Tip deflection (m) of the chapter 4 power law (4.8) after the 171.4 mV step; NaN where t <= 0."""
-    q = CHAPTER4["q2"]
     t = np.asarray(t, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        y_mm = np.where(t > 0, q["c"] + q["a"] * t ** q["b"], np.nan)
-    return y_mm * 1e-3
+        return np.where(t > 0, chapter4_power_law(t), np.nan)
 
 
-def _first_order(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
-    """x' = (u - x)/tau with u held over each sample (exact), from rest; values at the sample ends."""
-    from scipy.signal import lfilter
-
-    a = math.exp(-dt / tau)
-    return lfilter([1.0 - a], [1.0, -a], u)
-
-
-def _second_order(u: np.ndarray, dt: float, omega: float, zeta: float) -> np.ndarray:
-    """y'' + 2 zeta w y' + w^2 y = w^2 u, u held (zero-order hold, exact), from rest."""
-    from scipy.signal import cont2discrete, lfilter
-
-    A = np.array([[0.0, 1.0], [-omega**2, -2 * zeta * omega]])
-    B = np.array([[0.0], [omega**2]])
-    Ad, Bd, _, _, _ = cont2discrete((A, B, np.eye(2), np.zeros((2, 1))), dt, method="zoh")
-    # y_{k+1} = c (zI - Ad)^-1 Bd u_k with c = [1, 0]
-    tr, det = Ad[0, 0] + Ad[1, 1], Ad[0, 0] * Ad[1, 1] - Ad[0, 1] * Ad[1, 0]
-    b1 = Bd[0, 0]
-    b2 = Ad[0, 1] * Bd[1, 0] - Ad[1, 1] * Bd[0, 0]
-    return lfilter([0.0, b1, b2], [1.0, -tr, det], np.r_[u, 0.0])[1:]
-
-
-@dataclass
+@dataclass(frozen=True)
 class Variant:
-    """A tip-deflection model: parameter names, initial guesses, and its response to a record."""
+    """A tip-deflection model: its parameters and its continuous linear model dz/dt = A z + B u, y = c z."""
 
     name: str
     equation: str
     params: Tuple[str, ...]
     guess: Tuple[float, ...]
     log_params: Tuple[bool, ...]
-    response: Callable[[np.ndarray, np.ndarray, float, Sequence[float], float], np.ndarray]  # (V, i, dt, p, L)
+    n_states: int
+    driven_by: str  # "V" (the applied voltage) or "i" (the current)
+    state_space: Callable[[Sequence[Any], Any], Tuple[list, list, list]]  # (params, L) -> (A, B, c)
     captures: str
 
+    def response(self, V: np.ndarray, i: np.ndarray, dt: float, p: Sequence[float], L: float) -> np.ndarray:
+        """Tip deflection at the end of each sample for V (or i) held over it, from rest."""
+        from scipy.signal import lfilter
 
-def _kanno(V, i, dt, p, L):
+        Ad, Bd, c = (np.array(m, dtype=float) for m in discrete_model(self.name, p, L, dt))
+        u = np.asarray(i if self.driven_by == "i" else V, dtype=float)
+        lam, T = np.linalg.eig(Ad)  # modal form: one exact first-order recurrence per mode
+        if np.linalg.cond(T) > 1e8:  # (nearly) defective: step the state space sample by sample
+            z, y = np.zeros(len(Bd)), np.empty(len(u))
+            for k, uk in enumerate(u):
+                z = Ad @ z + Bd * uk
+                y[k] = c @ z
+            return y
+        b_modal, c_modal = np.linalg.solve(T, Bd.astype(complex)), c @ T
+        y = np.zeros(len(u), dtype=complex)
+        for j in range(len(lam)):  # w_{k+1} = lam w_k + b u_k, y_{k+1} = c T w_{k+1}
+            y += c_modal[j] * lfilter([b_modal[j]], [1.0, -lam[j]], u)
+        return y.real
+
+
+def _diag(values: Sequence[Any]) -> list:
+    return [[v if r == c else 0.0 for c in range(len(values))] for r, v in enumerate(values)]
+
+
+def _kanno(p, L):  # four first-order lags g_j / (1 + s tau_j)
     g, tau = p[:4], p[4:]
-    return sum(gj * _first_order(V, dt, tj) for gj, tj in zip(g, tau))
+    return _diag([-1.0 / t for t in tau]), [gj / t for gj, t in zip(g, tau)], [1.0] * 4
 
 
-def _xiao(V, i, dt, p, L):
+def _xiao(p, L):  # curvature K: dK/dt = (K_v V - K) / tau, y = K L^2 / 2
     K_v, tau = p
-    return _first_order(K_v * V, dt, tau) * L * L / 2.0
+    return [[-1.0 / tau]], [K_v / tau], [L * L / 2.0]
 
 
-def _mallavarapu_leo(V, i, dt, p, L):
+def _mallavarapu_leo(p, L):  # y'' + 2 zeta w y' + w^2 y = K_r w^2 V
     K_r, omega, zeta = p
-    return _second_order(K_r * V, dt, omega, zeta)
+    return [[0.0, 1.0], [-omega * omega, -2.0 * zeta * omega]], [0.0, omega * omega * K_r], [1.0, 0.0]
 
 
-def _asaka(V, i, dt, p, L):
+def _asaka(p, L):  # ds/dt = (I - s)/tau, dQ/dt = I, kappa = 2 k_1 s + k_2 Q, y = kappa L^2 / 2
     k_1, k_2, tau = p
-    s = _first_order(i, dt, tau)
-    Q = np.cumsum(i) * dt
-    return (2.0 * k_1 * s + k_2 * Q) * L * L / 2.0
+    return [[-1.0 / tau, 0.0], [0.0, 0.0]], [1.0 / tau, 1.0], [k_1 * L * L, k_2 * L * L / 2.0]
 
 
 VARIANTS: Dict[str, Variant] = {
     "kanno": Variant("kanno", "(2.1) y = sum_j g_j V (1 - e^(-t/tau_j)), 4 real poles",
                      ("g_1", "g_2", "g_3", "g_4", "tau_1", "tau_2", "tau_3", "tau_4"),
-                     (5e-3, 5e-3, 5e-3, 5e-3, 0.05, 0.5, 3.0, 20.0), (False,) * 4 + (True,) * 4, _kanno,
+                     (5e-3, 5e-3, 5e-3, 5e-3, 0.05, 0.5, 3.0, 20.0), (False,) * 4 + (True,) * 4, 4, "V", _kanno,
                      "several time scales; linear in V; no length scaling"),
     "xiao": Variant("xiao", "(2.2) dK/dt = (K_v V - K)/tau, y = K L^2/2", ("K_v", "tau"), (1.0, 3.0),
-                    (False, True), _xiao, "one time scale; linear in V; length through L^2"),
+                    (False, True), 1, "V", _xiao, "one time scale; linear in V; length through L^2"),
     "mallavarapu_leo": Variant("mallavarapu_leo", "y'' + 2 zeta w y' + w^2 y = K_r w^2 V", ("K_r", "omega", "zeta"),
-                               (0.02, 1.0, 1.0), (False, True, True), _mallavarapu_leo,
+                               (0.02, 1.0, 1.0), (False, True, True), 2, "V", _mallavarapu_leo,
                                "second order: can overshoot; linear in V; no length scaling"),
     "asaka": Variant("asaka", "(2.12) kappa = 2 k_1 s + k_2 Q, ds/dt = (I - s)/tau, dQ/dt = I, y = kappa L^2/2",
-                     ("k_1", "k_2", "tau"), (1e3, 50.0, 10.0), (False, False, True), _asaka,
+                     ("k_1", "k_2", "tau"), (1e3, 50.0, 10.0), (False, False, True), 2, "i", _asaka,
                      "driven by the current (charge): inherits the electrical nonlinearity"),
 }
+
+# The one table of tip models: FMU parameter `variant` = index, and the state count of each.
+VARIANT_IDS = {"physics": 0, "chapter4": 1, **{name: 2 + k for k, name in enumerate(VARIANTS)}}
+VARIANT_STATES = {"physics": 0, "chapter4": 2, **{name: v.n_states for name, v in VARIANTS.items()}}
+
+
+def discrete_model(name: str, p: Sequence[Any], L: Any, dt: Any) -> Tuple[list, list, list]:
+    """(Ad, Bd, c) of a linear variant for its input held over dt (exact, models.discretise.zoh)."""
+    A, B, c = VARIANTS[name].state_space(p, L)
+    Ad, Bd = zoh(A, B, dt)
+    return Ad, Bd, c
+
+
+def variant_update(name: str, x: Sequence[Any], V: Any, i: Any, dt: Any,
+                   model: Tuple[list, list, list]) -> Tuple[list, Any]:
+    """One step of a variant with its input held: (x_next, tip deflection y); model from discrete_model."""
+    if name == "chapter4":  # time since the voltage was switched on (x[0] = 1 once on), valid for that step only
+        o = ops(V, x[1])
+        on = o.where(x[0] != 0.0, 1.0, o.where(V != 0.0, 1.0, 0.0))
+        t = x[1] + on * dt
+        y = o.where(t > 0.0, o.fmax(chapter4_power_law(o.fmax(t, 1e-300)), 0.0), 0.0)
+        return [on, t], y
+    Ad, Bd, c = model
+    u = i if VARIANTS[name].driven_by == "i" else V
+    n = len(Bd)
+    x1 = [sum(Ad[r][k] * x[k] for k in range(n)) + Bd[r] * u for r in range(n)]
+    return x1, sum(c[k] * x1[k] for k in range(n))
 
 
 def _unpack(v: Variant, th: np.ndarray) -> list:
@@ -145,65 +180,42 @@ def fit_variant(name: str, records: Sequence[Tuple[np.ndarray, np.ndarray, np.nd
     return _unpack(v, best.x), err
 
 
-# ---- stepping, as the FMU needs it (numpy only, exact for a held input) ----
+# ---- stepping, as the FMU needs it (numpy only) ----
 
-VARIANT_IDS = {"physics": 0, "chapter4": 1, "kanno": 2, "xiao": 3, "mallavarapu_leo": 4, "asaka": 5}
 PARAMS_FILE = "variant_params.json"
 
 
 class VariantStepper:
-    """Advances one variant over communication steps with V (and the current i) held."""
+    """Advances one variant over communication steps with V (and the current i) held (floats)."""
 
     def __init__(self, name: str, params: Sequence[float], L: float) -> None:
-        if name not in VARIANTS and name != "chapter4":
+        if name not in VARIANT_STATES or name == "physics":
             raise ValueError(f"model variant {name!r} is unknown; choose one of {', '.join(VARIANT_IDS)}")
         self.name, self.p, self.L = name, [float(v) for v in params], float(L)
-        self._zoh: Dict[float, np.ndarray] = {}
+        self._models: Dict[float, Tuple[list, list, list]] = {}
         self.reset()
 
     def reset(self) -> None:
         """Back to rest."""
-        self.x = [0.0] * {"chapter4": 2, "kanno": 4, "xiao": 1, "mallavarapu_leo": 2, "asaka": 2}[self.name]
+        self.x = [0.0] * VARIANT_STATES[self.name]
         self.y = 0.0
 
-    def _second_order(self, u: float, dt: float) -> None:
-        from .stepper import expm
-
-        E = self._zoh.get(dt)
-        if E is None:
-            _, omega, zeta = self.p
-            M = np.zeros((3, 3))
-            M[0, 1], M[1, 0], M[1, 1], M[1, 2] = 1.0, -omega**2, -2 * zeta * omega, omega**2
-            E = self._zoh[dt] = expm(M * dt)  # zero-order hold: [z; u] -> exp(M dt) [z; u]
-        z0, z1 = self.x
-        self.x = [E[0, 0] * z0 + E[0, 1] * z1 + E[0, 2] * u, E[1, 0] * z0 + E[1, 1] * z1 + E[1, 2] * u]
+    def _model(self, dt: float):
+        if self.name == "chapter4":
+            return None
+        m = self._models.get(dt)
+        if m is None:
+            Ad, Bd, c = discrete_model(self.name, self.p, self.L, dt)
+            m = ([[float(v) for v in row] for row in Ad], [float(v) for v in Bd], [float(v) for v in c])
+            if len(self._models) > 64:  # variable step sizes: keep the cache bounded
+                self._models.clear()
+            self._models[dt] = m
+        return m
 
     def step(self, V: float, i: float, dt: float) -> float:
         """Advance by dt; return the tip deflection (m) at the end."""
-        name, p, L = self.name, self.p, self.L
-
-        def lag(x, u, tau):
-            return u + (x - u) * math.exp(-dt / tau)
-
-        if name == "kanno":
-            self.x = [lag(x, g * V, tau) for x, g, tau in zip(self.x, p[:4], p[4:])]
-            self.y = sum(self.x)
-        elif name == "xiao":
-            self.x = [lag(self.x[0], p[0] * V, p[1])]
-            self.y = self.x[0] * L * L / 2.0
-        elif name == "mallavarapu_leo":
-            self._second_order(p[0] * V, dt)
-            self.y = self.x[0]
-        elif name == "asaka":
-            s = lag(self.x[0], i, p[2])
-            self.x = [s, self.x[1] + i * dt]
-            self.y = (2.0 * p[0] * s + p[1] * self.x[1]) * L * L / 2.0
-        else:  # chapter4: time since the voltage was switched on (x[0] = 1 once on), valid for that step only
-            on, t = self.x
-            if on or V != 0.0:
-                on, t = 1.0, t + dt
-            self.x = [on, t]
-            self.y = max(float(chapter4_tip(np.array([t]))[0]), 0.0) if t > 0 else 0.0
+        x, y = variant_update(self.name, self.x, V, i, dt, self._model(dt))
+        self.x, self.y = [float(v) for v in x], float(y)
         return self.y
 
 

@@ -1,0 +1,85 @@
+"""Discretisation of linear time-invariant models, written once for numpy and for casadi.
+
+Every linear part of the project (the first bending mode, the linear literature
+variants) is a continuous model dz/dt = A z + B u; `zoh` and `foh` turn it into the
+exact discrete step for an input held over the step (zero-order hold) or varying
+linearly over it (first-order hold), the way python-control's `sample_system`
+serves every linear model.  Both go through `expm`, which evaluates on numpy
+arrays (the FMU, identification) and on casadi SX matrices (the generated C of
+IPMC_native.fmu): the same scaling-and-squaring Taylor series on both.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence, Tuple
+
+import numpy as np
+
+from .backend import is_symbolic
+
+TAYLOR_TERMS = 20  # after scaling to norm <= 1: truncation error below 1e-18
+MAX_SQUARINGS = 128  # symbolic case: squarings are selected, not counted (norms up to 2^127)
+
+
+def matrix(rows: Sequence[Sequence[Any]]) -> Any:
+    """A dense matrix from rows of floats (numpy array) or of casadi expressions (SX)."""
+    if any(is_symbolic(v) for r in rows for v in r):
+        import casadi as ca
+
+        return ca.vertcat(*[ca.horzcat(*r) for r in rows])
+    return np.array(rows, dtype=float)
+
+
+def _squarings(norm: float) -> int:
+    return max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+
+
+def expm(M: Any) -> Any:
+    """Matrix exponential of a small dense matrix by scaling and squaring of a Taylor series."""
+    if is_symbolic(M):
+        return _expm_symbolic(M)
+    with np.errstate(all="ignore"):  # overflow shows as non-finite entries, checked by the caller
+        norm = float(np.max(np.sum(np.abs(M), axis=1)))
+        s = _squarings(norm)
+        out = _taylor(M / (2.0**s), np.eye(M.shape[0]), lambda a, b: a @ b)
+        for _ in range(s):
+            out = out @ out
+    return out
+
+
+def _taylor(A: Any, eye: Any, mul) -> Any:
+    term, out = eye, eye
+    for k in range(1, TAYLOR_TERMS):
+        term = mul(term, A) / k
+        out = out + term
+    return out
+
+
+def _expm_symbolic(M: Any) -> Any:
+    import casadi as ca
+
+    norm = ca.mmax(ca.sum2(ca.fabs(M)))
+    s = ca.if_else(norm > 0.5, ca.fmax(0, ca.ceil(ca.log(norm) / math.log(2.0)) + 1), 0)
+    out = _taylor(M / (2.0**s), ca.SX.eye(M.shape[0]), ca.mtimes)
+    for j in range(MAX_SQUARINGS):
+        out = ca.if_else(j < s, ca.mtimes(out, out), out)
+    return out
+
+
+def zoh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any) -> Tuple[Any, Any]:
+    """(Ad, Bd) of dz/dt = A z + B u with u held over [0, h]: z(h) = Ad z(0) + Bd u."""
+    n = len(B)
+    rows = [[A[r][c] * h for c in range(n)] + [B[r] * h] for r in range(n)] + [[0.0] * (n + 1)]
+    E = expm(matrix(rows))
+    return [[E[r, c] for c in range(n)] for r in range(n)], [E[r, n] for r in range(n)]
+
+
+def foh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any) -> Tuple[Any, Any, Any]:
+    """(Phi, G0, G1) with z(h) = Phi z(0) + G0 u(0) + G1 (u(h) - u(0)) for u linear over [0, h]."""
+    n = len(B)
+    # augmented state [z, u, u'], u' = (u(h) - u(0)) / h carried as a constant
+    rows = ([[A[r][c] * h for c in range(n)] + [B[r] * h, 0.0] for r in range(n)]
+            + [[0.0] * n + [0.0, 1.0], [0.0] * (n + 2)])
+    E = expm(matrix(rows))
+    return ([[E[r, c] for c in range(n)] for r in range(n)], [E[r, n] for r in range(n)],
+            [E[r, n + 1] for r in range(n)])
