@@ -13,7 +13,8 @@ def _dist(args) -> Path:
     return Path(args.dist)
 
 
-def _ensure_built(dist: Path, names=("IPMC.fmu", "VoltageDriver.fmu", "LaserSensor.fmu", "OpenLoopBench.ssp")) -> None:
+def _ensure_built(dist: Path, names=("IPMC.fmu", "IPMC_native.fmu", "VoltageDriver.fmu", "LaserSensor.fmu",
+                                     "OpenLoopBench.ssp")) -> None:
     missing = [n for n in names if not (dist / n).is_file()]
     if missing:
         import build_fmu
@@ -133,6 +134,8 @@ def parser() -> argparse.ArgumentParser:
                        choices=["physics", "kanno", "xiao", "mallavarapu_leo", "asaka", "chapter4"],
                        help="the MPC's prediction model (the plant stays the physics FMU); docs/models.md")
         c.add_argument("--system", type=Path, help="system description JSON (default: the bench)")
+        c.add_argument("--plant", choices=["python", "native"], default="python",
+                       help="plant FMU of the bench: IPMC.fmu (python) or IPMC_native.fmu (native C)")
         c.add_argument("--seed", type=int, default=1)
         c.add_argument("--no-progress", action="store_true")
         c.add_argument("--out", default="out/demo" if name == "demo" else None, required=name == "control")

@@ -23,8 +23,13 @@ NOISE_SIGMA = 5e-6
 CSV_COLUMNS = ["time", "y_ref", "y_tip", "y_meas", "V_cmd", "V", "i", "solve_ms"]
 
 
-def bench_system(realistic: bool = False, seed: int = 1) -> SystemDescription:
+PLANT_FMUS = {"python": "IPMC.fmu", "native": "IPMC_native.fmu"}  # the same plant and interface
+
+
+def bench_system(realistic: bool = False, seed: int = 1, plant: str = "python") -> SystemDescription:
     """Driver -> IPMC (with the 10 Ohm shunt) -> laser sensor, the controller closing the loop."""
+    if plant not in PLANT_FMUS:
+        raise ValueError(f"plant {plant!r} is unknown; choose one of {', '.join(PLANT_FMUS)}")
     # nominal: an ideal sensor; realistic: the Z4M-W40's 2 ms lag, 10 um resolution, plus 5 um noise
     sensor = {"noise_sigma": NOISE_SIGMA, "seed": int(seed)} if realistic else {"response_time": 0.0,
                                                                                  "resolution": 0.0}
@@ -32,7 +37,7 @@ def bench_system(realistic: bool = False, seed: int = 1) -> SystemDescription:
         "step_size": COMM_STEP,
         "components": [
             {"name": "driver", "fmu": "VoltageDriver.fmu", "start": {"mode": 0, "V_sat": IPMCParams().V_max}},
-            {"name": "ipmc", "fmu": "IPMC.fmu", "start": {"R_series": R_SHUNT}},
+            {"name": "ipmc", "fmu": PLANT_FMUS[plant], "start": {"R_series": R_SHUNT}},
             {"name": "sensor", "fmu": "LaserSensor.fmu", "start": sensor},
         ],
         "connections": [["driver.V", "ipmc.V"], ["ipmc.y_tip", "sensor.y"]],
@@ -108,8 +113,8 @@ def make_controller(kind: str, p: IPMCParams, scen: scenarios.Scenario, cfg: MPC
 def run(fmu_dir: Path, scenario: str = "sine", controller: str = "mpc", duration: Optional[float] = None,
         realistic: bool = False, mismatch: Optional[Dict[str, float]] = None, cfg: Optional[MPCConfig] = None,
         reference_file: Optional[Path] = None, system: Optional[SystemDescription] = None, seed: int = 1,
-        progress: bool = False, prediction_model: str = "physics") -> ControlRun:
-    """One closed-loop run through the FMUs."""
+        progress: bool = False, prediction_model: str = "physics", plant: str = "python") -> ControlRun:
+    """One closed-loop run through the FMUs (plant: IPMC.fmu = python, IPMC_native.fmu = native)."""
     scen = scenarios.make(scenario, reference_file)
     duration = scen.duration if duration is None else float(duration)
     if not duration > 0:
@@ -117,13 +122,14 @@ def run(fmu_dir: Path, scenario: str = "sine", controller: str = "mpc", duration
     nominal = IPMCParams(R_series=R_SHUNT)
     cfg = cfg or MPCConfig(V_max=nominal.V_max)
     ctrl = make_controller(controller, nominal, scen, cfg, duration, prediction_model)
-    system = system or bench_system(realistic, seed)
+    system = system or bench_system(realistic, seed, plant)
     master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(mismatch or {})})
     res = master.run(duration, ctrl, ctrl.sample_time, scen.reference,
                      Progress(f"{controller} {scenario}", progress))
     summary = {"scenario": scenario, "controller": controller, "realistic": realistic,
                "mismatch": dict(mismatch or {}), "sample_time_s": ctrl.sample_time, "horizon": cfg.N,
-               "solver": cfg.solver, "prediction_model": prediction_model, "completed": res.error is None,
+               "solver": cfg.solver, "prediction_model": prediction_model,
+               "plant": plant, "completed": res.error is None,
                "error": res.error,
                **metrics(res.columns, scenario, res.wall_s), **ctrl.summary()}
     if controller != "mpc":  # the solve time column holds the controller's own computing time
@@ -174,7 +180,7 @@ def run_control_command(args) -> int:
     system = SystemDescription.load(args.system) if args.system else None
     kw = dict(scenario=args.scenario, duration=args.duration, realistic=args.realistic, mismatch=mismatch, cfg=cfg,
               reference_file=getattr(args, "reference", None), system=system, seed=args.seed,
-              progress=not args.no_progress, prediction_model=args.prediction_model)
+              progress=not args.no_progress, prediction_model=args.prediction_model, plant=args.plant)
     if getattr(args, "compare", False):
         table = compare(fmu_dir, Path(args.out), **kw)
         print(table.read_text())

@@ -91,8 +91,16 @@ static void logmsg(Instance* c, fmi2Status st, const char* category, const char*
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
     va_end(ap);
-    /* the host's logger is printf-like: pass the text as an argument, never as the format */
-    c->cb.logger(c->cb.componentEnvironment, c->name, st, category, "%s", buf);
+    /* The logger is printf-like, but many hosts print the format as it is: pass the text as the
+     * format with every '%' doubled, so that both kinds of host show it right. */
+    char esc[2 * sizeof buf];
+    size_t j = 0;
+    for (const char* p = buf; *p && j + 2 < sizeof esc; ++p) {
+        if (*p == '%') esc[j++] = '%';
+        esc[j++] = *p;
+    }
+    esc[j] = 0;
+    c->cb.logger(c->cb.componentEnvironment, c->name, st, category, esc);
 }
 
 static fmi2Status fail(Instance* c, const char* fmt, ...)

@@ -1,14 +1,38 @@
-/* A minimal FMI 2.0 co-simulation host that is not Python: dlopens
- * <fmu_dir>/binaries/linux64/<id>.so, instantiates, steps and prints outputs.
+/* A minimal FMI 2.0 co-simulation host that is not Python: loads
+ * <fmu_dir>/binaries/linux64/<id>.so (or, built with MinGW for Windows, binaries/win64/<id>.dll),
+ * instantiates, steps and prints outputs.
  * usage: host FMU_DIR ID GUID VR_IN VALUE DT STEPS VR_OUT [VR_OUT...]
- * prints one line per 1/10 of the run: t out1 out2 ..., then "ns_per_step N". */
+ * prints one line per 1/10 of the run: t out1 out2 ..., then "ns_per_step N".
+ * HOST_READ_EVERY_STEP=1 in the environment reads the outputs after every step (recording cost). */
 #define _GNU_SOURCE
-#include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#ifdef _WIN32
+#include <windows.h>
+#define dlsym(h, name) ((void*)GetProcAddress((HMODULE)(h), name))
+#define PLATFORM "win64"
+#define LIBEXT ".dll"
+static double now_ns(void)
+{
+    LARGE_INTEGER f, c;
+    QueryPerformanceFrequency(&f);
+    QueryPerformanceCounter(&c);
+    return (double)c.QuadPart * 1e9 / (double)f.QuadPart;
+}
+#else
+#include <dlfcn.h>
+#define PLATFORM "linux64"
+#define LIBEXT ".so"
+static double now_ns(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec * 1e9 + t.tv_nsec;
+}
+#endif
 
 typedef void* fmi2Component;
 typedef int fmi2Status;
@@ -49,10 +73,15 @@ int main(int argc, char** argv)
 {
     if (argc < 9) { fprintf(stderr, "usage: host FMU_DIR ID GUID VR_IN VALUE DT STEPS VR_OUT...\n"); return 2; }
     char lib[4096], uri[4200];
-    snprintf(lib, sizeof lib, "%s/binaries/linux64/%s.so", argv[1], argv[2]);
+    snprintf(lib, sizeof lib, "%s/binaries/" PLATFORM "/%s" LIBEXT, argv[1], argv[2]);
     snprintf(uri, sizeof uri, "file://%s/resources", argv[1]);
+#ifdef _WIN32
+    void* h = (void*)LoadLibraryA(lib);
+    if (!h) { fprintf(stderr, "LoadLibrary failed: %s (error %lu)\n", lib, (unsigned long)GetLastError()); return 3; }
+#else
     void* h = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
     if (!h) { fprintf(stderr, "dlopen failed: %s\n", dlerror()); return 3; }
+#endif
     LOAD(fmi2Instantiate) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
     LOAD(fmi2ExitInitializationMode) LOAD(fmi2SetReal) LOAD(fmi2GetReal) LOAD(fmi2DoStep)
     LOAD(fmi2Terminate) LOAD(fmi2FreeInstance)
@@ -71,12 +100,14 @@ int main(int argc, char** argv)
         fprintf(stderr, "initialisation failed\n");
         return 5;
     }
-    struct timespec t0, t1;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
+    const char* every_step = getenv("HOST_READ_EVERY_STEP");
+    int read_all = every_step && every_step[0] == '1';
+    double t0 = now_ns();
     long every = steps / 10 > 0 ? steps / 10 : 1;
     for (long n = 0; n < steps; ++n) {
         fmi2Status st = fmi2DoStep(c, n * dt, dt, 1);
         if (st > 1) { fprintf(stderr, "fmi2DoStep returned %d at step %ld\n", st, n); return 6; }
+        if (read_all && fmi2GetReal(c, vr_out, nout, out) > 1) { fprintf(stderr, "fmi2GetReal failed\n"); return 7; }
         if ((n + 1) % every == 0) {
             fmi2GetReal(c, vr_out, nout, out);
             printf("%.17g", (n + 1) * dt);
@@ -84,8 +115,7 @@ int main(int argc, char** argv)
             printf("\n");
         }
     }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    double ns = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / (double)steps;
+    double ns = (now_ns() - t0) / (double)steps;
     printf("ns_per_step %.1f\n", ns);
     fmi2Terminate(c);
     fmi2FreeInstance(c);
