@@ -33,7 +33,7 @@ WRAPPER = HERE / "native" / "ipmc_native.c"
 IDENT = "IPMC_native"
 MINGW = "x86_64-w64-mingw32-gcc"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
-SOURCES = ("ipmc_native.c", "ipmcn_model.c")
+SOURCES = ("ipmc_native.c", "ipmcn_model.c", "ipmcn_setup.c")
 
 
 def fmi_header_dir() -> Path:
@@ -157,11 +157,16 @@ def native_model_description(model_description: bytes, guid: str) -> bytes:
 
 BUILD_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
 <fmiBuildDescription fmiVersion="3.0">
-  <!-- compile: cc -shared -fPIC -O1 -DCASADI_SYMBOL_EXPORT= -I. ipmc_native.c ipmcn_model.c -lm -->
+  <!-- cc -shared -fPIC -O2 -DCASADI_SYMBOL_EXPORT= -I. ipmc_native.c ipmcn_model.c ipmcn_setup.c -lm
+       (ipmcn_setup.c compiles twice as fast with -O1, at no cost per step) -->
   <BuildConfiguration modelIdentifier="IPMC_native" description="plain C99, needs only libc and libm">
-    <SourceFileSet language="C99" compiler="cc" compilerOptions="-O1">
+    <SourceFileSet language="C99" compilerOptions="-O2">
       <SourceFile name="ipmc_native.c"/>
       <SourceFile name="ipmcn_model.c"/>
+      <PreprocessorDefinition name="CASADI_SYMBOL_EXPORT" value=""/>
+    </SourceFileSet>
+    <SourceFileSet language="C99" compilerOptions="-O1">
+      <SourceFile name="ipmcn_setup.c"/>
       <PreprocessorDefinition name="CASADI_SYMBOL_EXPORT" value=""/>
     </SourceFileSet>
     <Library name="m"/>
@@ -178,7 +183,7 @@ def generate_sources(dest: Path, model_description: bytes, build_defaults: Dict[
         shutil.copy2(fmi_header_dir() / h, dest / h)
     shutil.copy2(WRAPPER, dest / "ipmc_native.c")
     digest = hashlib.sha256()
-    for name in ("ipmcn_model.c", "ipmc_native.c"):
+    for name in SOURCES:
         digest.update((dest / name).read_bytes())
     digest.update(model_description)
     digest.update(json.dumps(build_defaults, sort_keys=True).encode())
@@ -190,11 +195,17 @@ def generate_sources(dest: Path, model_description: bytes, build_defaults: Dict[
 
 def compile_library(src: Path, out: Path, compiler: str, windows: bool = False) -> None:
     """Compile the wrapper and the generated model into one shared library exporting only fmi2*."""
-    cmd = [compiler, "-shared", "-O1", "-std=c99", "-DCASADI_SYMBOL_EXPORT=", f"-I{src}", "-o", str(out),
-           str(src / "ipmc_native.c"), str(src / "ipmcn_model.c")]
-    cmd += ["-static-libgcc"] if windows else ["-fPIC", "-fvisibility=hidden", "-lm"]
+    flags = ["-std=c99", "-DCASADI_SYMBOL_EXPORT=", f"-I{src}"] + ([] if windows else ["-fPIC", "-fvisibility=hidden"])
+    objects = []
+    levels = {"ipmc_native": "-O2", **cg.GENERATED}
     try:
-        subprocess.run(cmd, check=True, capture_output=True, text=True)
+        for stem, level in levels.items():
+            obj = out.parent / f"{out.stem}_{stem}.o"
+            subprocess.run([compiler, "-c", level, *flags, "-o", str(obj), str(src / f"{stem}.c")], check=True,
+                           capture_output=True, text=True)
+            objects.append(str(obj))
+        link = [compiler, "-shared", "-o", str(out), *objects] + (["-static-libgcc"] if windows else ["-lm"])
+        subprocess.run(link, check=True, capture_output=True, text=True)
     except FileNotFoundError:
         raise RuntimeError(f"no C compiler '{compiler}' found") from None
     except subprocess.CalledProcessError as err:

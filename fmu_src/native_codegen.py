@@ -88,12 +88,22 @@ def model_size(name: str) -> int:
     return 0 if name == "chapter4" else n * n + 2 * n
 
 
+# Hot functions run every step and get -O2; the setup functions (matrix exponentials, once per
+# step length) are long straight-line code that -O1 compiles in half the time at no cost per step.
+HOT = ("substep", "outputs", "yqs", "profile", "vstep_")
+GENERATED = {"ipmcn_model": "-O2", "ipmcn_setup": "-O1"}  # file stem -> optimisation level
+
+
 def generate(dest: Path) -> Dict[str, Path]:
-    """Write ipmcn_model.c / .h into dest; return their paths."""
+    """Write ipmcn_model.c/.h (per-step functions) and ipmcn_setup.c/.h (per-step-length ones) into dest."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    cg = ca.CodeGenerator("ipmcn_model.c", {"with_header": True})
+    gens = {stem: ca.CodeGenerator(f"{stem}.c", {"with_header": True}) for stem in GENERATED}
     for f in _plant_functions() + _variant_functions():
-        cg.add(f)
-    cg.generate(str(dest) + "/")
-    return {"c": dest / "ipmcn_model.c", "h": dest / "ipmcn_model.h"}
+        hot = any(f.name().startswith(PREFIX + h) for h in HOT)
+        gens["ipmcn_model" if hot else "ipmcn_setup"].add(f)
+    out = {}
+    for stem, gen in gens.items():
+        gen.generate(str(dest) + "/")
+        out[stem] = dest / f"{stem}.c"
+    return out

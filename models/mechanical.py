@@ -104,7 +104,7 @@ def large_profile(x: Any, q: Any, L: Any, EI: Any) -> Any:
     return L * large_profile_unit(x / L, load_number(q, L, EI))
 
 
-PROFILE_MAX_TIP_RATIO = 2.0  # |y_tip| / L beyond which the profile is held at this ratio
+PROFILE_MAX_TIP_RATIO = 1.0  # |y_tip| / L beyond which the profile is held at this ratio (docs/model.md M2)
 
 
 def load_number_for_tip(y_tip: Any, L: Any, iterations: int = 12) -> Any:
@@ -140,11 +140,11 @@ def profile_for_tip(x: Any, y_tip: Any, L: Any) -> Tuple[Any, Any]:
 # Newton + quadrature (above) costs ~1 ms per evaluation; a host that records every output at
 # every step cannot afford it.  The profile at the fixed points, divided by the tip, is a smooth
 # even function of tau = y_tip / L on the clip range, so a Chebyshev series in
-# u = 2 (tau / PROFILE_MAX_TIP_RATIO)^2 - 1 reproduces it to ~1e-14 with PROFILE_DEGREE + 1 terms
-# (tested against `profile_for_tip`): ~0.1 us in C, a few us on floats.
+# u = 2 (tau / PROFILE_MAX_TIP_RATIO)^2 - 1 reproduces it to 5e-11 with PROFILE_DEGREE + 1 terms
+# (tested against `profile_for_tip`): ~40 ns in C, a few us on floats.
 
 N_PROFILE = 10
-PROFILE_DEGREE = 32
+PROFILE_DEGREE = 12
 _PROFILE_TABLE = None
 
 
@@ -171,13 +171,10 @@ def fixed_point_profile(y_tip: Any, L: Any) -> Tuple[Any, Any]:
     tau = o.clip(y_tip / L, -PROFILE_MAX_TIP_RATIO, PROFILE_MAX_TIP_RATIO)
     u = 2.0 * (tau / PROFILE_MAX_TIP_RATIO) ** 2 - 1.0
     table = profile_table()
-    if o.name == "casadi":  # T_k by the three-term recurrence, straight-line code for the generated C
-        import casadi as ca
-
-        T = [1.0 + 0.0 * u, u]
-        for _ in range(PROFILE_DEGREE - 1):
-            T.append(2.0 * u * T[-1] - T[-2])
-        vals = ca.mtimes(ca.DM(table), ca.vertcat(*T))
+    if o.name == "casadi":  # straight-line code for the generated C: the same polynomials in power form,
+        # by Estrin's scheme (short dependency chains; the power-form coefficients of a degree-12
+        # Chebyshev series on [-1, 1] cost at most ~3 of the 16 digits)
+        vals = [_estrin(np.polynomial.chebyshev.cheb2poly(row), u) for row in table]
         return [L * tau * vals[k] for k in range(N_PROFILE)], tau * vals[N_PROFILE]
     # T_k(u) = cos(k arccos u): the same basis in two numpy calls (|u| <= 1 after the clip)
     vals = table @ np.cos(_DEGREES * math.acos(o.clip(u, -1.0, 1.0)))
@@ -185,6 +182,15 @@ def fixed_point_profile(y_tip: Any, L: Any) -> Tuple[Any, Any]:
 
 
 _DEGREES = np.arange(PROFILE_DEGREE + 1, dtype=float)
+
+
+def _estrin(coeffs: np.ndarray, x: Any) -> Any:
+    """sum_j coeffs[j] x^j, evaluated pairwise: (c0 + c1 x) + x^2 (c2 + c3 x) + ..."""
+    terms, power = [float(c) for c in coeffs], x
+    while len(terms) > 1:
+        terms = [terms[k] + power * terms[k + 1] if k + 1 < len(terms) else terms[k] for k in range(0, len(terms), 2)]
+        power = power * power
+    return terms[0]
 
 
 def normalised_per_length(y: Any, L: Any) -> Any:

@@ -23,6 +23,7 @@
 
 #include "fmi2Functions.h"
 #include "ipmcn_model.h"
+#include "ipmcn_setup.h"
 
 /* what a variable of the table is; the generated table below refers to these */
 enum Kind {
