@@ -35,6 +35,7 @@ def main() -> int:
         T = 8.0 if args.quick else 20.0
         cases = [
             ("sine, nominal", dict(scenario="sine", duration=T)),
+            ("sine, nominal, native plant", dict(scenario="sine", duration=T, plant="native")),
             ("sine, realistic, r_0 C_0 k_y x1.2", dict(scenario="sine", duration=T, realistic=True,
                                                      mismatch=parse_mismatch(["r_0=1.2", "C_0=1.2", "k_y=1.2"],
                                                                              nominal))),
@@ -54,6 +55,11 @@ def main() -> int:
             print(f"{label:38s} {s['rms_error_m'] * 1e6:8.2f} {s['max_abs_error_m'] * 1e6:8.2f} {settle} {over} "
                   f"{s['V_peak']:7.3f} {s['solve_ms_median']:7.3f} {s['solve_ms_p95']:7.3f} {s['solve_ms_p99']:7.3f} "
                   f"{s['solve_ms_max']:7.3f} {s['solver_failures']:5d} {s['realtime_factor']:7.1f}")
+        s_py = run(dist, controller="pid", scenario="sine", duration=T).summary
+        s_c = run(dist, controller="pid", scenario="sine", duration=T, plant="native").summary
+        print(f"\nplant FMU in the loop (PID, a continuous control law): IPMC.fmu x{s_py['realtime_factor']:.1f} real time,"
+              f" IPMC_native.fmu x{s_c['realtime_factor']:.1f}; rms {s_py['rms_error_m'] * 1e6:.4f} vs"
+              f" {s_c['rms_error_m'] * 1e6:.4f} um")
         print("\nbaselines on the sine, nominal:")
         for kind in ("open-loop", "pid"):
             s = run(dist, controller=kind, scenario="sine", duration=T).summary

@@ -1,16 +1,23 @@
-"""Per-step cost of IPMC.fmu against an empty pythonfmu FMU (the floor), in fmpy and in a C host.
+"""Per-step cost of IPMC.fmu and IPMC_native.fmu against floors of their own kind, in fmpy and in a C host.
 
 usage: python benchmarks/bench_fmu.py [--steps N] [--repeats R]
-Prints medians over R repeats of N steps (1 ms communication step) and the ratio to the floor.
+
+Prints medians over R repeats of N steps (1 ms communication step) and ratios within this one run:
+* floors: an empty pythonfmu FMU ('plain' as pythonfmu builds it, the C host needs LD_PRELOAD=libpython;
+  'shim' packaged like IPMC.fmu) and a minimal native FMU (one state, one output: a casadi-generated
+  step and a minimal wrapper, compiled like IPMC_native);
+* recording: the cost of reading i and y_tip after every step against reading every output
+  (i, y_tip, slope_tip, y_profile[1..10], v_shunt, V_applied).
 """
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import statistics
-import sysconfig
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import time
 import xml.etree.ElementTree as ET
@@ -23,18 +30,21 @@ sys.path.insert(0, str(ROOT))
 import build_fmu  # noqa: E402
 from controller.fmi_slave import Slave  # noqa: E402
 
+ALL_OUTPUTS = ["i", "y_tip", "slope_tip"] + [f"y_profile[{k}]" for k in range(1, 11)] + ["v_shunt", "V_applied"]
 
-def fmpy_cost(fmu: Path, steps: int, repeats: int) -> float:
-    """Median seconds per step of set V / doStep / get (i, y_tip) through fmpy."""
+
+def fmpy_cost(fmu: Path, steps: int, repeats: int, outputs=("i", "y_tip")) -> float:
+    """Median seconds per step of set V / doStep / get outputs through fmpy."""
     s = Slave(fmu, "bench")
     s.initialize()
-    vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
+    names = [n for n in outputs if n in s.vars]
+    vin, vout = s.vr(["V"]), s.vr(names)
     setr, getr, step = s.fmu.setReal, s.fmu.getReal, s.fmu.doStep
     samples = []
     t = 0.0
     for _ in range(repeats):
         t0 = time.perf_counter()
-        for k in range(steps):
+        for _k in range(steps):
             setr(vin, [0.1714])
             step(t, 1e-3)
             getr(vout)
@@ -44,30 +54,66 @@ def fmpy_cost(fmu: Path, steps: int, repeats: int) -> float:
     return statistics.median(samples)
 
 
-def c_cost(fmu: Path, ident: str, steps: int, repeats: int, exe: Path, work: Path, preload: str = "") -> float:
-    """Median seconds per doStep in the C host (tests/c_host/host.c); preload: libpython for plain pythonfmu."""
-    d = work / ident
+def unpack(fmu: Path, dest: Path) -> tuple:
+    """Extract an FMU; return (guid, {name: vr})."""
     with zipfile.ZipFile(fmu) as z:
-        z.extractall(d)
+        z.extractall(dest)
         root = ET.fromstring(z.read("modelDescription.xml"))
-    vrs = {sv.get("name"): sv.get("valueReference") for sv in root.iter("ScalarVariable")}
+    return root.get("guid"), {sv.get("name"): sv.get("valueReference") for sv in root.iter("ScalarVariable")}
+
+
+def c_cost(fmu_dir: Path, ident: str, guid: str, vrs: dict, steps: int, repeats: int, exe: Path, outputs=("i", "y_tip"),
+           preload: str = "") -> float:
+    """Median seconds per step (doStep + fmi2GetReal of the outputs) in the C host (tests/c_host/host.c)."""
+    out_vrs = [vrs[n] for n in outputs if n in vrs]
+    env = {"PATH": os.environ["PATH"], "HOST_READ_EVERY_STEP": "1", **({"LD_PRELOAD": preload} if preload else {})}
     samples = []
     for _ in range(repeats):
-        r = subprocess.run([str(exe), str(d), ident, root.get("guid"), vrs["V"], "0.1714", "0.001", str(steps),
-                            vrs["i"], vrs["y_tip"]], capture_output=True, text=True, check=True,
-                           env={"PATH": os.environ["PATH"], **({"LD_PRELOAD": preload} if preload else {})})
+        r = subprocess.run([str(exe), str(fmu_dir), ident, guid, vrs["V"], "0.1714", "0.001", str(steps), *out_vrs],
+                           capture_output=True, text=True, check=True, env=env)
         samples.append(float(r.stdout.split("ns_per_step")[1]) * 1e-9)
     return statistics.median(samples)
 
 
+def minimal_native(work: Path) -> Path:
+    """The floor of a native FMU: one state x' = (u - x)/tau, y = x, built like IPMC_native."""
+    import casadi as ca
+
+    sys.path.insert(0, str(ROOT / "fmu_src"))
+    import native_build
+
+    x, u, h = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("h")
+    step = ca.Function("minn_step", [x, u, h], [u + (x - u) * ca.exp(-h / 0.5)])
+    src = work / "minimal_src"
+    src.mkdir(parents=True)
+    gen = ca.CodeGenerator("minn_model.c", {"with_header": True})
+    gen.add(step)
+    gen.generate(str(src) + "/")
+    for hdr in native_build.FMI_HEADERS:
+        shutil.copy2(native_build.fmi_header_dir() / hdr, src / hdr)
+    shutil.copy2(ROOT / "benchmarks" / "minimal_native.c", src / "minimal_native.c")
+    lib = work / "minimal" / "binaries" / "linux64" / "Minimal.so"
+    lib.parent.mkdir(parents=True)
+    objs = []
+    for stem in ("minimal_native", "minn_model"):
+        obj = work / f"{stem}.o"
+        subprocess.run(["cc", "-c", "-O2", "-std=c99", "-fPIC", "-fvisibility=hidden", "-DCASADI_SYMBOL_EXPORT=",
+                        f"-I{src}", "-o", str(obj), str(src / f"{stem}.c")], check=True)
+        objs.append(str(obj))
+    subprocess.run(["cc", "-shared", "-o", str(lib), *objs, "-lm"], check=True)
+    return work / "minimal"
+
+
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--repeats", type=int, default=7)
     args = ap.parse_args()
+    N, R = args.steps, args.repeats
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         ipmc = build_fmu.build_ipmc(tmp)
+        native = build_fmu.build_native(tmp, ipmc)
         empty = build_fmu.package_fmu(ROOT / "benchmarks" / "empty_slave.py", "Empty",
                                       {"V": ("V", None, None, "input"), "i": ("A", None, None, "output"),
                                        "y_tip": ("m", None, None, "output")},
@@ -78,20 +124,39 @@ def main() -> int:
         libpython = os.path.join(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME"))
         exe = tmp / "host"
         subprocess.run(["cc", "-O2", "-o", str(exe), str(ROOT / "tests/c_host/host.c"), "-ldl"], check=True)
-        fmpy_costs = {name: fmpy_cost(f, args.steps, args.repeats)
-                      for name, f in (("plain", plain), ("shim", empty), ("IPMC", ipmc))}
-        c_costs = {"plain": c_cost(plain, "Empty", args.steps, args.repeats, exe, tmp / "p", preload=libpython),
-                   "shim": c_cost(empty, "Empty", args.steps, args.repeats, exe, tmp / "s"),
-                   "IPMC": c_cost(ipmc, "IPMC", args.steps, args.repeats, exe, tmp / "i")}
-    print(f"per-step cost, median of {args.repeats} x {args.steps} steps at h = 1 ms (fmpy: setReal+doStep+getReal,"
-          " C host: doStep)")
-    print("floor = an empty pythonfmu FMU: 'plain' as pythonfmu builds it (the C host needs LD_PRELOAD=libpython),")
-    print("        'shim' packaged like IPMC.fmu (loader shim, pinned thread state)")
-    print(f"{'host':8s} {'floor plain [us]':>16s} {'floor shim [us]':>15s} {'IPMC [us]':>10s} "
-          f"{'IPMC/plain':>10s} {'IPMC/shim':>9s}")
-    for host, c in (("fmpy", fmpy_costs), ("C host", c_costs)):
-        print(f"{host:8s} {c['plain'] * 1e6:16.2f} {c['shim'] * 1e6:15.2f} {c['IPMC'] * 1e6:10.2f} "
-              f"{c['IPMC'] / c['plain']:10.2f} {c['IPMC'] / c['shim']:9.2f}")
+        minimal = minimal_native(tmp)
+        units = {}
+        for name, fmu, ident in (("plain", plain, "Empty"), ("shim", empty, "Empty"), ("IPMC", ipmc, "IPMC"),
+                                 ("native", native, "IPMC_native")):
+            units[name] = (tmp / f"u_{name}", ident, *unpack(fmu, tmp / f"u_{name}"))
+        units["minimal"] = (minimal, "Minimal", "{minimal}", {"V": "0", "i": "1", "y_tip": "1"})
+
+        def c(name, outputs=("i", "y_tip")):
+            d, ident, guid, vrs = units[name]
+            return c_cost(d, ident, guid, vrs, N, R, exe, outputs, preload=libpython if name == "plain" else "")
+
+        fm = {name: fmpy_cost(f, N, R) for name, f in (("plain", plain), ("shim", empty), ("IPMC", ipmc),
+                                                       ("native", native))}
+        fm_all = {name: fmpy_cost(f, N, R, ALL_OUTPUTS) for name, f in (("IPMC", ipmc), ("native", native))}
+        ch = {name: c(name) for name in ("plain", "shim", "IPMC", "native", "minimal")}
+        ch_all = {name: c(name, ALL_OUTPUTS) for name in ("IPMC", "native")}
+    us = 1e6
+    print(f"per-step cost, median of {R} x {N} steps at h = 1 ms (fmpy: setReal + doStep + getReal; C host:"
+          f" doStep + getReal), in us; ratios from this run")
+    print(f"{'host':7s} {'empty plain':>11s} {'empty shim':>10s} {'IPMC':>8s} {'native':>8s} {'minimal':>8s} "
+          f"{'IPMC/shim':>9s} {'IPMC/native':>11s} {'native/minimal':>14s}")
+    for host, cc in (("fmpy", fm), ("C host", ch)):
+        mini = cc.get("minimal")
+        print(f"{host:7s} {cc['plain'] * us:11.3f} {cc['shim'] * us:10.3f} {cc['IPMC'] * us:8.3f} {cc['native'] * us:8.3f} "
+              f"{(mini or float('nan')) * us:8.3f} {cc['IPMC'] / cc['shim']:9.2f} {cc['IPMC'] / cc['native']:11.1f} "
+              f"{(cc['native'] / mini) if mini else float('nan'):14.2f}")
+    print("steps per second (C host, reading i and y_tip): "
+          f"IPMC.fmu {1 / ch['IPMC']:,.0f}, IPMC_native.fmu {1 / ch['native']:,.0f}")
+    print(f"recording every output ({len(ALL_OUTPUTS)} values) vs i and y_tip only, per step:")
+    for host, two, every in (("fmpy", fm, fm_all), ("C host", ch, ch_all)):
+        for name in ("IPMC", "native"):
+            print(f"  {host:7s} {name:7s} {two[name] * us:8.3f} -> {every[name] * us:8.3f} us  "
+                  f"(x{every[name] / two[name]:.2f})")
     return 0
 
 
