@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import build_fmu  # noqa: E402
-from controller.closed_loop import R_SHUNT, parse_mismatch, run  # noqa: E402
+from controller.experiments.closed_loop import R_SHUNT, parse_mismatch, run  # noqa: E402
 from models import IPMCParams  # noqa: E402
 
 

@@ -28,14 +28,16 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import build_fmu  # noqa: E402
-from controller.fmi_slave import Slave  # noqa: E402
+from fmu_src.documentation import documentation_html  # noqa: E402
+from fmu_src.packaging import package_fmu  # noqa: E402
+from controller.cosim.fmu_instance import FMUInstance  # noqa: E402
 
 ALL_OUTPUTS = ["i", "y_tip", "slope_tip"] + [f"y_profile[{k}]" for k in range(1, 11)] + ["v_shunt", "V_applied"]
 
 
 def fmpy_cost(fmu: Path, steps: int, repeats: int, outputs=("i", "y_tip")) -> float:
     """Median seconds per step of set V / doStep / get outputs through fmpy."""
-    s = Slave(fmu, "bench")
+    s = FMUInstance(fmu, "bench")
     s.initialize()
     names = [n for n in outputs if n in s.vars]
     vin, vout = s.vr(["V"]), s.vr(names)
@@ -79,8 +81,7 @@ def minimal_native(work: Path) -> Path:
     """The floor of a native FMU: one state x' = (u - x)/tau, y = x, built like IPMC_native."""
     import casadi as ca
 
-    sys.path.insert(0, str(ROOT / "fmu_src"))
-    import native_build
+    from fmu_src import native_build
 
     x, u, h = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("h")
     step = ca.Function("minn_step", [x, u, h], [u + (x - u) * ca.exp(-h / 0.5)])
@@ -114,10 +115,8 @@ def main() -> int:
         tmp = Path(tmp)
         ipmc = build_fmu.build_ipmc(tmp)
         native = build_fmu.build_native(tmp, ipmc)
-        empty = build_fmu.package_fmu(ROOT / "benchmarks" / "empty_slave.py", "Empty",
-                                      {"V": ("V", None, None, "input"), "i": ("A", None, None, "output"),
-                                       "y_tip": ("m", None, None, "output")},
-                                      build_fmu.documentation_html("Empty", "floor", {}, []), tmp)
+        empty = package_fmu(ROOT / "benchmarks" / "empty_slave.py", "Empty",
+                            lambda meta: documentation_html("Empty", "floor", meta, []), tmp)
         from pythonfmu.builder import FmuBuilder
 
         plain = FmuBuilder.build_FMU(ROOT / "benchmarks" / "empty_slave.py", dest=tmp / "plain")

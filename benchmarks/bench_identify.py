@@ -15,7 +15,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from controller.identification import Record, fit, step_sequence  # noqa: E402
+from controller.identification.fit import Record, fit, step_sequence  # noqa: E402
 from models import IPMCParams  # noqa: E402
 from models.trajectory import simulate_record  # noqa: E402
 

@@ -15,7 +15,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import build_fmu  # noqa: E402
-from controller.sweep import sweep  # noqa: E402
+from controller.experiments.sweep import CampaignSettings, ClusterSettings, sweep  # noqa: E402
 
 
 def main() -> int:
@@ -31,8 +31,9 @@ def main() -> int:
         for workers in (1, 2):
             r = []
             for rep in range(args.repeats):
-                s = sweep(dist, Path(tmp) / f"w{workers}-{rep}", args.samples, {"r_0": 0.2, "C_0": 0.2}, seed=rep,
-                          duration=args.duration, workers=workers, progress=False)
+                s = sweep(dist, Path(tmp) / f"w{workers}-{rep}",
+                          CampaignSettings(args.samples, {"r_0": 0.2, "C_0": 0.2}, seed=rep, duration=args.duration),
+                          ClusterSettings(workers=workers, progress=False))
                 r.append(s["samples_per_s_this_call"])
             rates[workers] = statistics.median(r)
             print(f"{workers} worker(s): {rates[workers]:.2f} samples/s (median of {args.repeats} campaigns of "

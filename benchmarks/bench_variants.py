@@ -17,8 +17,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import build_fmu  # noqa: E402
-from controller.closed_loop import run  # noqa: E402
-from controller.fmi_slave import Slave  # noqa: E402
+from controller.experiments.closed_loop import run  # noqa: E402
+from controller.cosim.fmu_instance import FMUInstance  # noqa: E402
 from models import IPMCParams  # noqa: E402
 from models.trajectory import simulate_record  # noqa: E402
 from models.variants import VARIANT_IDS, VARIANTS, chapter4_tip, load_fitted  # noqa: E402
@@ -26,7 +26,7 @@ from models.variants import VARIANT_IDS, VARIANTS, chapter4_tip, load_fitted  # 
 
 def step_cost(fmu: Path, variant: int, steps: int = 5000, repeats: int = 3) -> float:
     """Median seconds per doStep of IPMC.fmu with this variant (fmpy)."""
-    s = Slave(fmu, f"cost{variant}")
+    s = FMUInstance(fmu, f"cost{variant}")
     s.initialize(start_values={"variant": variant, "V": 0.1714})
     do, t, out = s.fmu.doStep, 0.0, []
     for _ in range(repeats):
@@ -41,7 +41,7 @@ def step_cost(fmu: Path, variant: int, steps: int = 5000, repeats: int = 3) -> f
 
 def plot_chapter4(path: Path) -> Path:
     """The chapter-4 law beside the physics model on the 171.4 mV step, with their difference."""
-    from controller.plots import _figure, _save
+    from controller.reporting.plots import _figure, _save
 
     p, dt, n = IPMCParams(), 1e-2, 4000
     t = np.arange(1, n + 1) * dt
@@ -97,7 +97,7 @@ def main() -> int:
             if name == "chapter4":
                 mpc = "not controllable"
             else:
-                s = run(dist, "sine", "mpc", duration=args.duration, prediction_model=name).summary
+                s = run(dist, scenario="sine", controller="mpc", duration=args.duration, prediction_model=name).summary
                 mpc = f"{s['rms_error_m'] * 1e6:.1f}"
             sine_txt = "n/a" if np.isnan(e_sine) else f"{100 * e_sine:.1f} %"
             print(f"| {name} | {npar} | {fit} | {100 * e_step:.2f} % | {sine_txt} | {cost:.1f} | {mpc} |")

@@ -1,6 +1,6 @@
 """FMI 2.0 co-simulation slave of the IPMC plant: maps FMI variables to `models/` calls.
 
-This module, robust_slave.py and the `models` package travel inside the FMU's
+This module, guarded_slave.py and the `models` package travel inside the FMU's
 resources/.  Nothing here computes physics: the state equations, the stepping
 and the deflection profile are those of `models`.
 """
@@ -9,7 +9,7 @@ import dataclasses
 import math
 import os
 
-from robust_slave import RobustSlave as Fmi2Slave  # the name pythonfmu's loader looks for
+from guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
 from pythonfmu.default_experiment import DefaultExperiment
@@ -17,7 +17,7 @@ from pythonfmu.enums import Fmi2Initial
 from pythonfmu.variables import Boolean, Real
 
 from models.mechanical import N_PROFILE, fixed_point_profile, mode_frequency
-from models.parameters import PARAMETERS, IPMCParams
+from models.parameters import PARAMETERS, IntegerSpec, IPMCParams, check_integer
 from models.specimens import TABLE_2, specimen
 from models.stepper import PlantStepper
 from models.variants import VARIANT_IDS, VariantStepper, load_fitted
@@ -26,8 +26,14 @@ SPECIMENS = tuple(TABLE_2)  # ("A", "B", "C"), FMU parameter specimen = 1, 2, 3
 VARIANT_NAMES = {v: k for k, v in VARIANT_IDS.items()}
 VARIANT_DOC = "tip model: " + ", ".join(f"{v} = {k}" for k, v in VARIANT_IDS.items()) + " (docs/models.md)"
 
-# name -> (unit, description) of the non-parameter variables; used by build_fmu.py
-OUTPUT_UNITS = {
+INTEGER_PARAMS = {  # the one place of their ranges: registration, validation and modelDescription.xml
+    "specimen": IntegerSpec(1, len(SPECIMENS), "specimen of Table 2: "
+                            + ", ".join(f"{k + 1} = {s} ({TABLE_2[s][0] * 100:g} cm)" for k, s in enumerate(SPECIMENS))),
+    "variant": IntegerSpec(0, max(VARIANT_NAMES), VARIANT_DOC),
+}
+
+# name -> (unit, description) of the input, the outputs, the locals and the calculated parameters
+VARIABLES = {
     "V": ("V", "voltage applied at the clamp (input)"),
     "V_applied": ("V", "voltage actually applied after the V_max limit"),
     "i": ("A", "total current through the strip (3.12)"),
@@ -42,8 +48,8 @@ OUTPUT_UNITS = {
     "f_mode": ("Hz", "first bending mode frequency"),
 }
 for _k in range(1, N_PROFILE + 1):
-    OUTPUT_UNITS[f"y_profile[{_k}]"] = ("m", f"deflection at x_profile[{_k}]")
-    OUTPUT_UNITS[f"x_profile[{_k}]"] = ("m", f"position of profile point {_k} along the strip")
+    VARIABLES[f"y_profile[{_k}]"] = ("m", f"deflection at x_profile[{_k}]")
+    VARIABLES[f"x_profile[{_k}]"] = ("m", f"position of profile point {_k} along the strip")
 
 
 class IPMC(Fmi2Slave):
@@ -54,6 +60,10 @@ class IPMC(Fmi2Slave):
     version = "0.1.0"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=40.0, step_size=1e-3)
     PARAM_CLASS = IPMCParams
+    PARAM_SPECS = PARAMETERS
+    INTEGER_PARAMS = INTEGER_PARAMS
+    BOOLEAN_PARAMS = {"beam": "include the first bending mode"}
+    VARIABLES = VARIABLES
 
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(defaults=defaults, **kwargs)
@@ -63,36 +73,29 @@ class IPMC(Fmi2Slave):
         self._stepper = PlantStepper(IPMCParams())
         self._refresh()
 
-        P, O, L, C = (Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.local,
-                      Fmi2Causality.calculatedParameter)
-        cont = Fmi2Variability.continuous
-        self.register_variable(Real("V", causality=P, variability=cont, description=OUTPUT_UNITS["V"][1],
-                                    setter=self._set_V))
+        cont, fixed = Fmi2Variability.continuous, Fmi2Variability.fixed
+        self._real("V", Fmi2Causality.input, cont, setter=self._set_V)
         for name in ("i", "y_tip", "slope_tip", "v_shunt", "V_applied"):
             getter = (lambda: self._profile()[1]) if name == "slope_tip" else self._out(name)
-            self.register_variable(Real(name, causality=O, variability=cont, description=OUTPUT_UNITS[name][1],
-                                        getter=getter))
+            self._real(name, Fmi2Causality.output, cont, getter=getter)
         for k in range(N_PROFILE):
-            self.register_variable(Real(f"y_profile[{k + 1}]", causality=O, variability=cont,
-                                        description=OUTPUT_UNITS[f"y_profile[{k + 1}]"][1],
-                                        getter=lambda k=k: self._profile()[0][k]))
-        self.register_variable(Boolean("overvoltage", causality=O, variability=Fmi2Variability.discrete,
+            self._real(f"y_profile[{k + 1}]", Fmi2Causality.output, cont, getter=lambda k=k: self._profile()[0][k])
+        self.register_variable(Boolean("overvoltage", causality=Fmi2Causality.output,
+                                       variability=Fmi2Variability.discrete,
                                        description="true while |V| > V_max and V_max is applied instead",
                                        getter=lambda: self._overvoltage))
         for name in ("v_C", "R_s", "C", "V_s", "y_qs"):
-            self.register_variable(Real(name, causality=L, variability=cont, description=OUTPUT_UNITS[name][1],
-                                        getter=self._out(name)))
-        self.register_parameters({}, {"specimen": ("Integer", "specimen of Table 2: 1 = A, 2 = B, 3 = C"),
-                                      "variant": ("Integer", VARIANT_DOC)})
-        self.register_parameters(PARAMETERS, {"beam": ("Boolean", "include the first bending mode")})
+            self._real(name, Fmi2Causality.local, cont, getter=self._out(name))
+        self.register_parameters()
         for k in range(N_PROFILE):
-            self.register_variable(Real(f"x_profile[{k + 1}]", causality=C, variability=Fmi2Variability.fixed,
-                                        initial=Fmi2Initial.calculated,
-                                        description=OUTPUT_UNITS[f"x_profile[{k + 1}]"][1],
-                                        getter=lambda k=k: self.params().L * (k + 1) / N_PROFILE))
-        self.register_variable(Real("f_mode", causality=C, variability=Fmi2Variability.fixed,
-                                    initial=Fmi2Initial.calculated, description=OUTPUT_UNITS["f_mode"][1],
-                                    getter=self._f_mode))
+            self._real(f"x_profile[{k + 1}]", Fmi2Causality.calculatedParameter, fixed, initial=Fmi2Initial.calculated,
+                       getter=lambda k=k: self.params().L * (k + 1) / N_PROFILE)
+        self._real("f_mode", Fmi2Causality.calculatedParameter, fixed, initial=Fmi2Initial.calculated,
+                   getter=self._f_mode)
+
+    def _real(self, name, causality, variability, **kw):
+        self.register_variable(Real(name, causality=causality, variability=variability,
+                                    description=VARIABLES[name][1], **kw))
 
     # ---- parameters: specimen A/B/C is the base, explicit values override it ----
 
@@ -100,13 +103,9 @@ class IPMC(Fmi2Slave):
         if self._initialized:
             return self._active
         values = {**self._defaults, **self._overrides}
-        sel = int(values.pop("specimen", 1))
-        var = int(values.pop("variant", 0))
-        if var not in VARIANT_NAMES:
-            raise ValueError(f"parameter variant = {var!r} is outside the allowed range [0, {len(VARIANT_NAMES) - 1}]")
-        if not 1 <= sel <= len(SPECIMENS):
-            raise ValueError(f"parameter specimen = {sel!r} is outside the allowed range [1, {len(SPECIMENS)}]")
-        return dataclasses.replace(specimen(SPECIMENS[sel - 1]), **values)
+        choice = {name: check_integer(name, values.pop(name, default), INTEGER_PARAMS[name])
+                  for name, default in (("variant", 0), ("specimen", 1))}
+        return dataclasses.replace(specimen(SPECIMENS[choice["specimen"] - 1]), **values)
 
     def _param_getter(self, name):
         if name in ("specimen", "variant"):

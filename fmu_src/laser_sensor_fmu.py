@@ -1,14 +1,14 @@
 """FMI 2.0 co-simulation slave of the laser displacement sensor: maps FMI variables to models.laser_sensor."""
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
-from robust_slave import RobustSlave as Fmi2Slave  # the name pythonfmu's loader looks for
+from guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.variables import Boolean, Real
 
-from models.laser_sensor import SENSOR_PARAMETERS, LaserSensor as SensorModel, SensorParams
+from models.laser_sensor import SENSOR_INTEGERS, SENSOR_PARAMETERS, LaserSensor as SensorModel, SensorParams
 
-OUTPUT_UNITS = {
+VARIABLES = {
     "y": ("m", "true deflection at the measuring spot (input)"),
     "y_meas": ("m", "measured deflection: response, noise, saturation, quantisation"),
     "v_out": ("V", "analog output voltage, -v_full..+v_full over -range..+range"),
@@ -23,6 +23,9 @@ class LaserSensor(Fmi2Slave):
     version = "0.1.0"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-4)
     PARAM_CLASS = SensorParams
+    PARAM_SPECS = SENSOR_PARAMETERS
+    INTEGER_PARAMS = SENSOR_INTEGERS
+    VARIABLES = VARIABLES
 
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(defaults=defaults, **kwargs)
@@ -31,18 +34,16 @@ class LaserSensor(Fmi2Slave):
         self._reading = self._model.reading()
         cont = Fmi2Variability.continuous
         self.register_variable(Real("y", causality=Fmi2Causality.input, variability=cont,
-                                    description=OUTPUT_UNITS["y"][1]))
+                                    description=VARIABLES["y"][1]))
         self.register_variable(Real("y_meas", causality=Fmi2Causality.output, variability=cont,
-                                    description=OUTPUT_UNITS["y_meas"][1], getter=lambda: self._reading[0]))
+                                    description=VARIABLES["y_meas"][1], getter=lambda: self._reading[0]))
         self.register_variable(Real("v_out", causality=Fmi2Causality.output, variability=cont,
-                                    description=OUTPUT_UNITS["v_out"][1], getter=lambda: self._reading[1]))
+                                    description=VARIABLES["v_out"][1], getter=lambda: self._reading[1]))
         self.register_variable(Boolean("in_range", causality=Fmi2Causality.output,
                                        variability=Fmi2Variability.discrete,
                                        description="false while the deflection is outside the measuring range",
                                        getter=lambda: self._reading[2]))
-        self.register_parameters(SENSOR_PARAMETERS, {
-            "response_model": ("Integer", "1 = first-order lag (90 % after response_time), 2 = dead time"),
-            "seed": ("Integer", "seed of the noise generator (same seed, same noise)")})
+        self.register_parameters()
 
     def _initialise(self, p: SensorParams) -> None:
         self._model = SensorModel(p)

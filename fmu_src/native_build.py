@@ -21,7 +21,7 @@ import zipfile
 from pathlib import Path
 from typing import Dict, List, Optional
 
-import native_codegen as cg
+from . import native_codegen as cg
 from models.mechanical import N_PROFILE
 from models.parameters import PARAMETERS, allowed_range
 from models.specimens import TABLE_2, specimen

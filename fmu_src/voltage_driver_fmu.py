@@ -1,14 +1,14 @@
 """FMI 2.0 co-simulation slave of the voltage driver (DAQ analog output / function generator)."""
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
-from robust_slave import RobustSlave as Fmi2Slave  # the name pythonfmu's loader looks for
+from guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.variables import Real
 
-from models.voltage_driver import DRIVER_PARAMETERS, DriverParams, VoltageDriver as DriverModel
+from models.voltage_driver import DRIVER_INTEGERS, DRIVER_PARAMETERS, DriverParams, VoltageDriver as DriverModel
 
-OUTPUT_UNITS = {
+VARIABLES = {
     "V_cmd": ("V", "commanded voltage (input; ignored in waveform modes)"),
     "V": ("V", "voltage applied to the strip"),
 }
@@ -22,6 +22,9 @@ class VoltageDriver(Fmi2Slave):
     version = "0.1.0"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
     PARAM_CLASS = DriverParams
+    PARAM_SPECS = DRIVER_PARAMETERS
+    INTEGER_PARAMS = DRIVER_INTEGERS
+    VARIABLES = VARIABLES
 
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(defaults=defaults, **kwargs)
@@ -29,12 +32,10 @@ class VoltageDriver(Fmi2Slave):
         self._model = DriverModel(DriverParams())
         cont = Fmi2Variability.continuous
         self.register_variable(Real("V_cmd", causality=Fmi2Causality.input, variability=cont,
-                                    description=OUTPUT_UNITS["V_cmd"][1]))
+                                    description=VARIABLES["V_cmd"][1]))
         self.register_variable(Real("V", causality=Fmi2Causality.output, variability=cont,
-                                    description=OUTPUT_UNITS["V"][1], getter=lambda: self._model.V))
-        self.register_parameters(DRIVER_PARAMETERS, {
-            "bits": ("Integer", "DAC resolution in bits over [-dac_range, dac_range]"),
-            "mode": ("Integer", "0 = external V_cmd, 1 = step, 2 = sine, 3 = square")})
+                                    description=VARIABLES["V"][1], getter=lambda: self._model.V))
+        self.register_parameters()
 
     def _initialise(self, p: DriverParams) -> None:
         self._model = DriverModel(p)

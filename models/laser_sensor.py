@@ -21,7 +21,7 @@ from typing import Any, Dict, Tuple
 
 import numpy as np
 
-from .parameters import ParamSpec, check_parameter
+from .parameters import IntegerSpec, ParamSpec, check_integer, check_parameter
 
 LAG, DEAD_TIME = 1, 2
 
@@ -31,6 +31,11 @@ SENSOR_PARAMETERS: Dict[str, ParamSpec] = {
     "response_time": ParamSpec("s", 0.0, False, 1.0, "response time (2 ms setting)"),
     "v_full": ParamSpec("V", 0.0, True, 100.0, "analog output at +range (Z4M: 4 V)"),
     "noise_sigma": ParamSpec("m", 0.0, False, 1e-2, "standard deviation of Gaussian measurement noise"),
+}
+
+SENSOR_INTEGERS: Dict[str, IntegerSpec] = {
+    "response_model": IntegerSpec(LAG, DEAD_TIME, "1 = first-order lag (90 % of a step after response_time), 2 = dead time"),
+    "seed": IntegerSpec(0, 2**31 - 1, "seed of the noise generator (same seed, same noise)"),
 }
 
 
@@ -50,11 +55,8 @@ class SensorParams:
         """Return self after checking every parameter."""
         for name, spec in SENSOR_PARAMETERS.items():
             check_parameter(name, getattr(self, name), spec)
-        if self.response_model not in (LAG, DEAD_TIME):
-            raise ValueError(f"parameter response_model = {self.response_model!r} is outside the allowed range [1, 2]"
-                             " (1 = first-order lag, 2 = dead time)")
-        if not 0 <= int(self.seed) < 2**31:
-            raise ValueError(f"parameter seed = {self.seed!r} is outside the allowed range [0, 2147483647]")
+        for name, ispec in SENSOR_INTEGERS.items():
+            check_integer(name, getattr(self, name), ispec)
         return self
 
 
@@ -100,7 +102,9 @@ class LaserSensor:
         raw = self.z + self.noise
         in_range = abs(self.z) <= p.range
         clipped = min(max(raw, -p.range), p.range)
-        y_meas = round(clipped / p.resolution) * p.resolution if p.resolution > 0 else clipped
+        steps = clipped / p.resolution if p.resolution > 0 else math.inf
+        # a resolution below the float spacing of the reading (e.g. 5e-324 m) does not quantise
+        y_meas = round(steps) * p.resolution if abs(steps) < 2.0**52 else clipped
         return y_meas, y_meas * p.v_full / p.range, in_range
 
     def get_state(self) -> Dict[str, Any]:

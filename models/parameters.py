@@ -32,6 +32,14 @@ class ParamSpec(NamedTuple):
 
 INF = math.inf
 
+
+class IntegerSpec(NamedTuple):
+    """Allowed interval [lo, hi] and meaning of one Integer parameter."""
+
+    lo: int
+    hi: int
+    description: str
+
 PARAMETERS: Dict[str, ParamSpec] = {
     # geometry (Table 2)
     "L": ParamSpec("m", 1e-4, False, 1.0, "free length of the cantilevered strip (Table 2)"),
@@ -122,6 +130,17 @@ def check_parameter(name: str, value: Any, spec: ParamSpec | None = None) -> Non
     bad = not math.isfinite(v) or v > spec.hi or (v <= spec.lo if spec.lo_open else v < spec.lo)
     if bad:
         raise ValueError(f"parameter {name} = {v!r} {spec.unit} is outside the allowed range {allowed_range(spec)}")
+
+
+def check_integer(name: str, value: Any, spec: IntegerSpec) -> int:
+    """Return value as int, or raise ValueError naming the parameter, its value and its range."""
+    try:
+        v = int(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"parameter {name} = {value!r} is not an integer; allowed range [{spec.lo}, {spec.hi}]") from None
+    if v != value or not spec.lo <= v <= spec.hi:
+        raise ValueError(f"parameter {name} = {value!r} is outside the allowed range [{spec.lo}, {spec.hi}]")
+    return v
 
 
 def check_voltage(V: Any, name: str = "V") -> float:

@@ -26,7 +26,6 @@ from .mechanical import beam_rhs, conductance_work_rate, mode_frequency, quasi_s
 from .parameters import IPMCParams
 
 STATE_NAMES: Tuple[str, ...] = ("q", "m_r", "m_c", "w", "eta", "eta_dot")
-STATE_UNITS: Tuple[str, ...] = ("C", "1", "1", "V/Ohm", "m", "m/s")
 N_STATES = len(STATE_NAMES)
 REST: Tuple[float, ...] = (0.0,) * N_STATES
 

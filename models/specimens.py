@@ -54,4 +54,3 @@ def specimen(name: str) -> IPMCParams:
     return scaled_from(SPECIMEN_A, L, w, h)
 
 
-SPECIMEN_INDEX = {"A": 0, "B": 1, "C": 2}

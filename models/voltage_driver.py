@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Dict
 
-from .parameters import ParamSpec, check_parameter
+from .parameters import IntegerSpec, ParamSpec, check_integer, check_parameter
 
 EXTERNAL, STEP, SINE, SQUARE = 0, 1, 2, 3
 WAVEFORMS = {"external": EXTERNAL, "step": STEP, "sine": SINE, "square": SQUARE}
@@ -27,6 +27,11 @@ DRIVER_PARAMETERS: Dict[str, ParamSpec] = {
     "frequency": ParamSpec("Hz", 0.0, False, 1e6, "waveform frequency (sine, square)"),
     "offset": ParamSpec("V", -1e3, False, 1e3, "waveform offset"),
     "start_time": ParamSpec("s", 0.0, False, 1e9, "waveform start time (0 V before)"),
+}
+
+DRIVER_INTEGERS: Dict[str, IntegerSpec] = {
+    "bits": IntegerSpec(1, 32, "DAC resolution in bits"),
+    "mode": IntegerSpec(EXTERNAL, SQUARE, "0 = external V_cmd, 1 = step, 2 = sine, 3 = square"),
 }
 
 
@@ -49,11 +54,8 @@ class DriverParams:
         """Return self after checking every parameter."""
         for name, spec in DRIVER_PARAMETERS.items():
             check_parameter(name, getattr(self, name), spec)
-        if not 1 <= int(self.bits) <= 32:
-            raise ValueError(f"parameter bits = {self.bits!r} is outside the allowed range [1, 32]")
-        if int(self.mode) not in WAVEFORMS.values():
-            raise ValueError(f"parameter mode = {self.mode!r} is outside the allowed range [0, 3]"
-                             " (0 external, 1 step, 2 sine, 3 square)")
+        for name, ispec in DRIVER_INTEGERS.items():
+            check_integer(name, getattr(self, name), ispec)
         return self
 
 

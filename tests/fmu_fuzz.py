@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from controller.fmi_slave import FMUError, Slave  # noqa: E402
+from controller.cosim.fmu_instance import FMUError, FMUInstance  # noqa: E402
 
 FMU = os.environ["IPMC_FMU"]
 KIND = os.environ.get("IPMC_FUZZ_KIND", "IPMC")
@@ -24,10 +24,10 @@ INPUT = {"IPMC": "V", "LaserSensor": "y", "VoltageDriver": "V_cmd"}[KIND]
 OUTPUTS = {"IPMC": ["i", "y_tip", "slope_tip", "v_shunt", "V_applied", "v_C", "R_s", "C"]
            + [f"y_profile[{k}]" for k in range(1, 11)],
            "LaserSensor": ["y_meas", "v_out"], "VoltageDriver": ["V"]}[KIND]
-SLAVE = Slave(FMU, "fuzz")
+SLAVE = FMUInstance(FMU, "fuzz")
 TRACE = bool(os.environ.get("IPMC_FUZZ_TRACE"))
 if TRACE:  # print every FMI call, so that a crash shows the sequence that led to it
-    _plain_call = Slave._call
+    _plain_call = FMUInstance._call
 
     def _traced_call(self, what, fn, *args):
         print(what, args, file=sys.stderr, flush=True)
@@ -37,7 +37,7 @@ if TRACE:  # print every FMI call, so that a crash shows the sequence that led t
             print("  ->", err, file=sys.stderr, flush=True)
             raise
 
-    Slave._call = _traced_call
+    FMUInstance._call = _traced_call
 
 anything = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-5, 5))
 positive = st.floats(1e-9, 1e9)

@@ -11,14 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.fmi_slave import FMUError, Slave
+from controller.cosim.fmu_instance import FMUError, FMUInstance
 from models.laser_sensor import LaserSensor, SensorParams
 from models.voltage_driver import DriverParams, VoltageDriver
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def drive(slave: Slave, inp: str, values, dt: float, outs) -> np.ndarray:
+def drive(slave: FMUInstance, inp: str, values, dt: float, outs) -> np.ndarray:
     vr_in, vr_out = slave.vr([inp]), slave.vr(outs)
     rows = []
     for v in values:
@@ -33,7 +33,7 @@ def _instances(fmu: Path, prefix: str):
     made = []
 
     def make(**params):
-        s = Slave(fmu, f"{prefix}{len(made)}")
+        s = FMUInstance(fmu, f"{prefix}{len(made)}")
         s.initialize(start_values=params)
         made.append(s)
         return s
@@ -121,7 +121,7 @@ def test_sensor_state_restore_continues_the_noise_exactly(sensor):
 
 
 def test_sensor_rejects_bad_parameters(fmu_dir):
-    s = Slave(fmu_dir / "LaserSensor.fmu", "bad")
+    s = FMUInstance(fmu_dir / "LaserSensor.fmu", "bad")
     with pytest.raises(FMUError, match="response_model = 5 is outside the allowed range"):
         s.initialize(start_values={"response_model": 5})
     s.close()
@@ -206,8 +206,9 @@ def test_bench_fmus_run_in_the_c_host_and_libcosim(fmu_dir, tmp_path, name, inp,
     assert float(line.split()[1]) == pytest.approx(last, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_ssp_runs_both_thesis_experiments(fmu_dir):
-    from controller.bench import simulate
+    from controller.experiments.open_loop import simulate
 
     ssp = fmu_dir / "OpenLoopBench.ssp"
     step = simulate(ssp, "step")
@@ -223,9 +224,9 @@ def test_ssp_runs_both_thesis_experiments(fmu_dir):
 
 
 def test_ipmc_simulate_writes_csv_and_png_matching_the_ssp(fmu_dir, tmp_path):
-    from controller.bench import simulate
-    from controller.cli import main
-    from controller.results import read_csv
+    from controller.experiments.open_loop import simulate
+    from controller.cli.main import main
+    from controller.reporting.results import read_csv
 
     assert main(["--dist", str(fmu_dir), "simulate", "--bench", "step", "--duration", "2", "--out",
                  str(tmp_path)]) == 0
@@ -244,7 +245,7 @@ def test_driver_state_restore_is_exact_and_bad_parameters_are_named(driver, fmu_
     a = drive(d, "V_cmd", np.zeros(200), 1e-3, ["V"])
     d.set_state(d.deserialize(d.serialize(st), st[1]))
     assert np.array_equal(a, drive(d, "V_cmd", np.zeros(200), 1e-3, ["V"]))
-    bad = Slave(fmu_dir / "VoltageDriver.fmu", "bad")
+    bad = FMUInstance(fmu_dir / "VoltageDriver.fmu", "bad")
     with pytest.raises(FMUError, match="bits = 40 is outside the allowed range"):
         bad.initialize(start_values={"bits": 40})
     with pytest.raises(FMUError, match="not finite"):
@@ -261,11 +262,11 @@ def test_several_bench_instances_in_one_process_stay_independent(fmu_dir, name, 
     signal = np.linspace(0, 2e-3 if name == "LaserSensor" else 1.0, 100)
     alone = []
     for k, st in enumerate(starts):
-        s = Slave(fmu_dir / f"{name}.fmu", f"alone{k}")
+        s = FMUInstance(fmu_dir / f"{name}.fmu", f"alone{k}")
         s.initialize(start_values=st)
         alone.append(drive(s, inp, signal, 1e-3, [out]))
         s.close()
-    together = [Slave(fmu_dir / f"{name}.fmu", f"t{k}") for k in range(len(starts))]
+    together = [FMUInstance(fmu_dir / f"{name}.fmu", f"t{k}") for k in range(len(starts))]
     for s, st in zip(together, starts):
         s.initialize(start_values=st)
     res = [np.empty((len(signal), 1)) for _ in together]

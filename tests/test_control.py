@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller import scenarios
-from controller.closed_loop import R_SHUNT, bench_system, parse_mismatch, run
-from controller.master import Master, SystemDescription
-from controller.mpc import MPC
-from controller.prediction import PredictionModel
+from controller.control import scenarios
+from controller.experiments.closed_loop import R_SHUNT, bench_system, parse_mismatch, run
+from controller.cosim.master import Master, SystemDescription
+from controller.control.mpc import MPC
+from controller.control.prediction import PredictionModel
 from models import IPMCParams
 from models.stepper import PlantStepper
 
@@ -42,7 +42,7 @@ def test_prediction_model_is_the_plant_model():
 
 
 def test_mpc_tracks_the_thesis_sine_nominally(fmu_dir):
-    r = run(fmu_dir, "sine", "mpc", duration=4.0)
+    r = run(fmu_dir, scenario="sine", controller="mpc", duration=4.0)
     s = r.summary
     assert s["completed"] and s["solver_failures"] == 0
     assert s["rms_error_m"] <= 6e-6  # 0.2 % of 3 mm
@@ -52,7 +52,7 @@ def test_mpc_tracks_the_thesis_sine_nominally(fmu_dir):
 
 
 def test_mpc_step_settles_fast_without_overshoot(fmu_dir):
-    s = run(fmu_dir, "step", "mpc", duration=2.0).summary
+    s = run(fmu_dir, scenario="step", controller="mpc", duration=2.0).summary
     assert s["settling_time_s"] <= 0.6
     assert s["overshoot_frac"] <= 0.02
     assert s["V_peak"] <= NOMINAL.V_max
@@ -62,21 +62,21 @@ def test_mpc_step_settles_fast_without_overshoot(fmu_dir):
 @pytest.mark.parametrize("factor", [1.2, 0.8])
 def test_mpc_is_offset_free_under_mismatch_and_realistic_sensor(fmu_dir, factor):
     mm = parse_mismatch([f"r_0={factor}", f"C_0={factor}", f"k_y={factor}"], NOMINAL)
-    s = run(fmu_dir, "sine", "mpc", duration=6.0, realistic=True, mismatch=mm).summary
+    s = run(fmu_dir, scenario="sine", controller="mpc", duration=6.0, realistic=True, mismatch=mm).summary
     assert s["rms_error_m"] <= 30e-6  # 1 % of 3 mm
     assert s["V_peak"] <= NOMINAL.V_max
 
 
 def test_open_loop_baseline_fails_under_mismatch_where_mpc_does_not(fmu_dir):
     mm = parse_mismatch(["r_0=1.2", "C_0=1.2", "k_y=1.2"], NOMINAL)
-    ol = run(fmu_dir, "sine", "open-loop", duration=4.0, mismatch=mm).summary
-    nominal_ol = run(fmu_dir, "sine", "open-loop", duration=4.0).summary
+    ol = run(fmu_dir, scenario="sine", controller="open-loop", duration=4.0, mismatch=mm).summary
+    nominal_ol = run(fmu_dir, scenario="sine", controller="open-loop", duration=4.0).summary
     assert nominal_ol["rms_error_m"] < 10e-6  # the thesis's precomputed voltage works on the nominal strip ...
     assert ol["rms_error_m"] > 100e-6  # ... and not on a different one
 
 
 def test_pid_baseline_runs(fmu_dir):
-    s = run(fmu_dir, "sine", "pid", duration=2.0).summary
+    s = run(fmu_dir, scenario="sine", controller="pid", duration=2.0).summary
     assert s["completed"] and math.isfinite(s["rms_error_m"]) and s["V_peak"] <= NOMINAL.V_max
 
 
@@ -91,7 +91,7 @@ def test_solver_failure_falls_back_to_the_shifted_plan(fmu_dir, monkeypatch):
         return real(self, *args)
 
     monkeypatch.setattr(MPC, "_solve_fast", flaky)
-    s = run(fmu_dir, "sine", "mpc", duration=2.0).summary
+    s = run(fmu_dir, scenario="sine", controller="mpc", duration=2.0).summary
     assert s["completed"]
     assert s["solver_failures"] == calls["n"] // 5 > 0
     assert s["rms_error_m"] < 50e-6  # the shifted plan bridges the missing solves
@@ -99,12 +99,11 @@ def test_solver_failure_falls_back_to_the_shifted_plan(fmu_dir, monkeypatch):
 
 @pytest.fixture(scope="session")
 def lowpass_fmu(fmu_dir):
-    import build_fmu
+    from fmu_src.documentation import documentation_html
+    from fmu_src.packaging import package_fmu
 
-    meta = {"u": ("V", None, None, "input"), "y": ("V", None, None, "output"), "tau": ("s", None, None, "tau"),
-            "fail_after": ("s", None, None, "failure time")}
-    return build_fmu.package_fmu(ROOT / "tests" / "fmus" / "lowpass_fmu.py", "LowPass", meta,
-                                 build_fmu.documentation_html("LowPass", "test FMU", meta, []), fmu_dir)
+    return package_fmu(ROOT / "tests" / "fmus" / "lowpass_fmu.py", "LowPass",
+                       lambda meta: documentation_html("LowPass", "test FMU", meta, []), fmu_dir)
 
 
 def _system_with_filter(fmu_dir: Path, tmp_path: Path, filter_start: dict) -> Path:
@@ -131,12 +130,12 @@ def test_master_runs_any_fmu_inserted_in_the_system_description(fmu_dir, lowpass
     # and the MPC, which does not know the filter is there, still closes the loop through a 2 ms one
     (tmp_path / "fast").mkdir()
     fast = SystemDescription.load(_system_with_filter(fmu_dir, tmp_path / "fast", {"tau": 0.002}))
-    r = run(fmu_dir, "sine", "mpc", duration=2.0, system=fast)
+    r = run(fmu_dir, scenario="sine", controller="mpc", duration=2.0, system=fast)
     assert r.summary["completed"] and r.summary["rms_error_m"] < 100e-6
 
 
 def test_an_fmu_error_stops_the_run_cleanly_with_results_so_far(fmu_dir, lowpass_fmu, tmp_path):
-    from controller.cli import main
+    from controller.cli.main import main
 
     path = _system_with_filter(fmu_dir, tmp_path, {"tau": 0.01, "fail_after": 0.5})
     out = tmp_path / "run"
@@ -152,7 +151,7 @@ def test_an_fmu_error_stops_the_run_cleanly_with_results_so_far(fmu_dir, lowpass
 
 
 def test_ipmc_control_writes_results_summary_and_plot(fmu_dir, tmp_path):
-    from controller.cli import main
+    from controller.cli.main import main
 
     out = tmp_path / "step"
     assert main(["--dist", str(fmu_dir), "control", "--scenario", "step", "--controller", "mpc", "--duration", "1.5",
@@ -167,7 +166,7 @@ def test_ipmc_control_writes_results_summary_and_plot(fmu_dir, tmp_path):
 
 
 def test_ipmc_control_compare_writes_a_table(fmu_dir, tmp_path):
-    from controller.cli import main
+    from controller.cli.main import main
 
     assert main(["--dist", str(fmu_dir), "control", "--scenario", "sine", "--compare", "--duration", "1.5",
                  "--out", str(tmp_path), "--no-progress"]) == 0
@@ -179,7 +178,7 @@ def test_ipmc_control_compare_writes_a_table(fmu_dir, tmp_path):
 def test_reference_file_scenario_and_its_errors(fmu_dir, tmp_path):
     good = tmp_path / "ref.csv"
     good.write_text("time,y_ref\n0,0\n0.5,0.001\n1.5,0.001\n")
-    r = run(fmu_dir, "file", "mpc", reference_file=good)
+    r = run(fmu_dir, scenario="file", controller="mpc", reference_file=good)
     assert r.summary["duration_s"] == pytest.approx(1.5)
     assert abs(r.columns["y_tip"][-1] - 1e-3) < 20e-6
     for text, message in (("t,y\n0,0\n1,1\n", "missing column 'time'"),

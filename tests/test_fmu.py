@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.fmi_slave import FMUError, Slave
+from controller.cosim.fmu_instance import FMUError, FMUInstance
 from models import IPMCParams, specimen
 from models.stepper import PlantStepper
 
@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 V_STEP = 0.1714
 
 
-def run(slave: Slave, V: float, dt: float, n: int, names=("i", "y_tip")) -> np.ndarray:
+def run(slave: FMUInstance, V: float, dt: float, n: int, names=("i", "y_tip")) -> np.ndarray:
     slave.set({"V": V})
     out = np.empty((n, len(names)))
     vrs = slave.vr(names)
@@ -64,7 +64,7 @@ def test_validates_clean_with_units_and_initial_unknowns(ipmc_fmu):
 
 
 def test_step_reproduces_the_model_library(ipmc_fmu):
-    s = Slave(ipmc_fmu, "step")
+    s = FMUInstance(ipmc_fmu, "step")
     s.initialize()
     fmu = run(s, V_STEP, 1e-3, 40000)
     s.close()
@@ -77,14 +77,14 @@ def test_step_reproduces_the_model_library(ipmc_fmu):
 def test_communication_step_from_1e5_to_1_s(ipmc_fmu):
     ref = library(IPMCParams(), V_STEP, 1e-3, 4000)  # 4 s at 1 ms
     for dt, n in ((1.0, 4), (0.1, 40), (1e-2, 400), (1e-3, 4000)):
-        s = Slave(ipmc_fmu, f"dt{dt}")
+        s = FMUInstance(ipmc_fmu, f"dt{dt}")
         s.initialize()
         out = run(s, V_STEP, dt, n)
         s.close()
         idx = np.round((np.arange(1, n + 1) * dt) / 1e-3).astype(int) - 1
         assert np.max(np.abs(out[:, 1] - ref[idx, 1]) / np.abs(ref[idx, 1]).max()) < 1e-3, dt
         assert np.max(np.abs(out[:, 0] - ref[idx, 0]) / ref[idx, 0]) < 1e-3, dt
-    s = Slave(ipmc_fmu, "dt1e-5")
+    s = FMUInstance(ipmc_fmu, "dt1e-5")
     s.initialize()
     out = run(s, V_STEP, 1e-5, 5000)  # 50 ms
     s.close()
@@ -93,7 +93,7 @@ def test_communication_step_from_1e5_to_1_s(ipmc_fmu):
 
 
 def test_state_restore_is_bit_exact_and_serialises(ipmc_fmu):
-    s = Slave(ipmc_fmu, "state")
+    s = FMUInstance(ipmc_fmu, "state")
     s.initialize(start_values={"V": V_STEP})
     run(s, V_STEP, 1e-3, 500)
     state = s.get_state()
@@ -111,7 +111,7 @@ def test_state_restore_is_bit_exact_and_serialises(ipmc_fmu):
 
 
 def test_reset_returns_to_a_fresh_instance(ipmc_fmu):
-    s = Slave(ipmc_fmu, "reset")
+    s = FMUInstance(ipmc_fmu, "reset")
     s.initialize()
     first = run(s, 0.2, 1e-3, 200)
     s.reset()
@@ -131,8 +131,8 @@ ALONE = """
 import json, sys
 sys.path.insert(0, {root!r})
 import numpy as np
-from controller.fmi_slave import Slave
-s = Slave({fmu!r}, "alone")
+from controller.cosim.fmu_instance import FMUInstance
+s = FMUInstance({fmu!r}, "alone")
 s.initialize(start_values=json.loads({pset!r}))
 vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
 rows = []
@@ -145,6 +145,7 @@ print("RESULT", json.dumps(rows))
 """
 
 
+@pytest.mark.slow
 def test_eight_instances_are_independent(ipmc_fmu):
     import json
 
@@ -154,7 +155,7 @@ def test_eight_instances_are_independent(ipmc_fmu):
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr[-2000:]
         alone.append(np.array(json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])))
-    together = [Slave(ipmc_fmu, f"together{k}") for k in range(8)]
+    together = [FMUInstance(ipmc_fmu, f"together{k}") for k in range(8)]
     for s, pset in zip(together, PARAM_SETS):
         s.initialize(start_values=pset)
     outs = [np.empty((300, 2)) for _ in together]
@@ -171,7 +172,7 @@ def test_eight_instances_are_independent(ipmc_fmu):
 
 
 def test_specimen_selection_matches_library(ipmc_fmu):
-    s = Slave(ipmc_fmu, "specC")
+    s = FMUInstance(ipmc_fmu, "specC")
     s.initialize(start_values={"specimen": 3})
     assert s.get(["L"])[0] == pytest.approx(0.01)
     out = run(s, V_STEP, 1e-3, 1000)
@@ -181,7 +182,7 @@ def test_specimen_selection_matches_library(ipmc_fmu):
 
 
 def test_non_finite_input_is_an_error_and_keeps_the_state(ipmc_fmu):
-    twin, s = Slave(ipmc_fmu, "twin"), Slave(ipmc_fmu, "nan")
+    twin, s = FMUInstance(ipmc_fmu, "twin"), FMUInstance(ipmc_fmu, "nan")
     for x in (twin, s):
         x.initialize()
         run(x, 0.15, 1e-3, 100)
@@ -195,7 +196,7 @@ def test_non_finite_input_is_an_error_and_keeps_the_state(ipmc_fmu):
 
 
 def test_overvoltage_applies_v_max_and_warns(ipmc_fmu):
-    s = Slave(ipmc_fmu, "over")
+    s = FMUInstance(ipmc_fmu, "over")
     s.initialize(start_values={"V_max": 1.0})
     s.set({"V": -3.0})
     s.step(1e-3)
@@ -213,7 +214,7 @@ def test_overvoltage_applies_v_max_and_warns(ipmc_fmu):
                                              ("L", 0.0, "L = 0.0 m is outside the allowed range [0.0001, 1]"),
                                              ("specimen", 7, "specimen = 7 is outside the allowed range [1, 3]")])
 def test_invalid_parameter_fails_initialisation_with_its_range(ipmc_fmu, name, value, text):
-    s = Slave(ipmc_fmu, "bad")
+    s = FMUInstance(ipmc_fmu, "bad")
     with pytest.raises(FMUError) as err:
         s.initialize(start_values={name: value})
     assert err.value.status == 3 and text in str(err.value)
@@ -281,6 +282,8 @@ def test_libcosim_runs_it_with_the_same_numbers(ipmc_fmu, tmp_path):
     assert (i, y) == pytest.approx(tuple(ref), rel=1e-12)
 
 
+@pytest.mark.slow
+@pytest.mark.network
 def test_runs_in_a_fresh_venv_with_only_fmpy_and_numpy(ipmc_fmu, tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
@@ -302,7 +305,7 @@ def test_runs_in_a_fresh_venv_with_only_fmpy_and_numpy(ipmc_fmu, tmp_path):
 
 
 def test_log_categories_are_switched_by_the_host_errors_always_reach_it(ipmc_fmu):
-    s = Slave(ipmc_fmu, "logs")
+    s = FMUInstance(ipmc_fmu, "logs")
     s.initialize(start_values={"V_max": 1.0})
     s.fmu.setDebugLogging(False, [])  # host switches logging off
     s.set({"V": 2.0})
@@ -327,7 +330,7 @@ def test_two_builds_with_different_defaults_in_one_process_keep_their_own(ipmc_f
     params = tmp_path / "p.json"
     params.write_text(json.dumps({"parameters": {"r_0": {"value": 120.0}, "k_y": {"value": 1.0}}}))
     other = build_fmu.build_ipmc(tmp_path / "other", params)
-    a, b, c = Slave(ipmc_fmu, "default1"), Slave(other, "fitted"), Slave(ipmc_fmu, "default2")
+    a, b, c = FMUInstance(ipmc_fmu, "default1"), FMUInstance(other, "fitted"), FMUInstance(ipmc_fmu, "default2")
     for s in (a, b, c):
         s.initialize(start_values={"V": V_STEP})
     assert (a.get(["r_0"])[0], b.get(["r_0"])[0], c.get(["r_0"])[0]) == (91.3, 120.0, 91.3)

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["IPMC", "LaserSensor", "VoltageDriver"])
 def test_random_call_sequences_never_crash_the_host(fmu_dir, tmp_path, kind):
     env = dict(os.environ, IPMC_FMU=str(fmu_dir / f"{kind}.fmu"), IPMC_FUZZ_KIND=kind)

@@ -16,13 +16,13 @@ ROOT = Path(__file__).resolve().parent.parent
 CHILD = textwrap.dedent("""
     import json, sys
     sys.path.insert(0, {root!r})
-    from controller.fmi_slave import Slave
+    from controller.cosim.fmu_instance import FMUInstance
 
     def rss_kib():
         with open("/proc/self/statm") as fh:
             return int(fh.read().split()[1]) * 4
 
-    s = Slave({fmu!r}, "long")
+    s = FMUInstance({fmu!r}, "long")
     s.initialize(start_values={{"V": 0.1714}})
     step, getr = s.fmu.doStep, s.fmu.getReal
     vr = s.vr(["i", "y_tip", "v_C", "R_s", "C"])
@@ -38,6 +38,7 @@ CHILD = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_a_million_steps_with_flat_memory_and_no_drift(ipmc_fmu):
     code = CHILD.format(root=str(ROOT), fmu=str(ipmc_fmu))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.fmi_slave import Slave
-from controller.identification import ELECTRICAL, fit, load_record, step_sequence
-from controller.results import write_csv
+from controller.cosim.fmu_instance import FMUInstance
+from controller.identification.fit import ELECTRICAL, fit, load_record, step_sequence
+from controller.reporting.results import write_csv
 from models import IPMCParams
 
 TABLE_1 = dict(R_p=351.0, r_0=91.3, r_1=0.1, beta_r=0.9, C_0=0.044, c_1=0.1, beta_c=0.6, k_y=IPMCParams().k_y,
@@ -28,7 +28,7 @@ def make_record(fmu: Path, truth: dict, seed: int, path: Path, T: float = 40.0, 
     rng = np.random.default_rng(seed + 1000)
     V = step_sequence(seed, T, dt)
     n = len(V)
-    s = Slave(fmu, f"gen{seed}")
+    s = FMUInstance(fmu, f"gen{seed}")
     s.initialize(start_values={**truth, "V": V[0]})
     vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
     out = np.zeros((n, 2))
@@ -48,6 +48,7 @@ def off_by_half(truth: dict) -> IPMCParams:
     return IPMCParams().replace(**{k: v * (0.5 if j % 2 else 1.5) for j, (k, v) in enumerate(truth.items())})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("truth", [TABLE_1, SET_2, SET_3], ids=["table1", "set2", "set3"])
 def test_every_parameter_is_recovered_within_2_percent(ipmc_fmu, tmp_path, truth):
     rec = load_record(make_record(ipmc_fmu, truth, 11, tmp_path / "rec.csv"))
@@ -57,6 +58,7 @@ def test_every_parameter_is_recovered_within_2_percent(ipmc_fmu, tmp_path, truth
     assert not res.warnings
 
 
+@pytest.mark.slow
 def test_intervals_cover_the_truth_in_most_seeds(ipmc_fmu, tmp_path):
     covered = {n: 0 for n in FITTED}
     seeds = range(5)
@@ -76,8 +78,9 @@ def test_short_record_warns_that_beta_c_is_not_identifiable(ipmc_fmu, tmp_path):
     assert any(w.startswith("beta_c is not identifiable") for w in res.warnings)
 
 
+@pytest.mark.slow
 def test_round_trip_identify_build_simulate(ipmc_fmu, tmp_path):
-    from controller.cli import main
+    from controller.cli.main import main
 
     data = make_record(ipmc_fmu, SET_2, 21, tmp_path / "lab.csv")
     out = tmp_path / "params.json"
@@ -93,7 +96,7 @@ def test_round_trip_identify_build_simulate(ipmc_fmu, tmp_path):
         assert "params.json" in z.read("documentation/index.html").decode()
     # the new FMU, with no parameters set, reproduces the lab record within its noise
     rec = load_record(data)
-    s = Slave(dist / "IPMC.fmu", "fitted")
+    s = FMUInstance(dist / "IPMC.fmu", "fitted")
     s.initialize(start_values={"V": rec.V[0]})
     vr_in, vr_out = s.vr(["V"]), s.vr(["i", "y_tip"])
     sim = []
@@ -126,7 +129,7 @@ def test_bad_data_names_the_file_and_row(tmp_path, text, message):
 
 
 def test_identify_cli_reports_bad_files_without_a_traceback(tmp_path, capsys):
-    from controller.cli import main
+    from controller.cli.main import main
 
     path = tmp_path / "bad.csv"
     path.write_text("time,V\n0,1\n")

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import math
+import time
+import zlib
 
 import numpy as np
 import pytest
@@ -341,7 +343,7 @@ MODEL_FUNCTIONS = {
 def test_each_model_function_agrees_on_floats_numpy_and_casadi(name):
     ca = pytest.importorskip("casadi")
     fn, gen = MODEL_FUNCTIONS[name]
-    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))  # the same draws in every process (hash() is salted)
     samples = [gen(rng) for _ in range(20)]
     n_args = len(samples[0])
     syms = [ca.SX.sym(f"a{k}") for k in range(n_args)]
@@ -353,3 +355,47 @@ def test_each_model_function_agrees_on_floats_numpy_and_casadi(name):
         cs = float(f_sym(*args))
         assert cs == pytest.approx(fl, rel=1e-12, abs=1e-300)
         assert vec[j] == pytest.approx(fl, rel=1e-12, abs=1e-300)
+
+
+def test_fixed_point_profile_table_matches_the_exact_profile():
+    x = np.arange(1, me.N_PROFILE + 1) * P.L / me.N_PROFILE
+    worst = 0.0
+    for tau in np.r_[np.linspace(-1.0, 1.0, 401), 1e-7, -3e-9]:
+        if tau == 0.0:
+            continue
+        exact, slope = me.profile_for_tip(x, tau * P.L, P.L)  # Newton + 48-point quadrature
+        table, slope_t = me.fixed_point_profile(float(tau * P.L), P.L)
+        worst = max(worst, float(np.max(np.abs(table - exact))) / abs(tau * P.L), abs(slope_t - slope) / abs(slope))
+    assert worst < 1e-11
+    held, _ = me.fixed_point_profile(3.0 * P.L, P.L)  # held at |y_tip| = L beyond
+    assert held[-1] == pytest.approx(P.L, rel=1e-12)
+
+
+def test_expm_and_zoh_agree_with_scipy_on_numpy_and_casadi():
+    import casadi as ca
+    from scipy.linalg import expm as scipy_expm
+    from scipy.signal import cont2discrete
+
+    from models.discretise import expm, zoh
+
+    rng = np.random.default_rng(4)
+    for scale in (1e-3, 1.0, 5.0, 50.0):  # norms from 1e-3 to ~500: no, one and ~10 squarings
+        M = rng.normal(size=(4, 4)) * scale - 3 * scale * np.eye(4)
+        ref = scipy_expm(M)
+        assert np.allclose(expm(M), ref, rtol=1e-10, atol=1e-14 * np.abs(ref).max())
+        S = ca.SX.sym("M", 4, 4)
+        assert np.allclose(np.array(ca.Function("e", [S], [expm(S)])(M)), ref, rtol=1e-10, atol=1e-14 * np.abs(ref).max())
+    A, B, h = [[0.0, 1.0], [-400.0, -4.0]], [0.0, 400.0], 0.013
+    Ad, Bd = zoh(A, B, h)
+    Ad_s, Bd_s, *_ = cont2discrete((np.array(A), np.array(B).reshape(2, 1), np.eye(2), np.zeros((2, 1))), h)
+    assert np.allclose(Ad, Ad_s, rtol=1e-12) and np.allclose(Bd, Bd_s.ravel(), rtol=1e-12)
+
+
+def test_any_finite_step_ends_in_bounded_time_at_the_settled_value():
+    for dt in (1e3, 1e5, 1e7):
+        st = PlantStepper(P)
+        t0 = time.perf_counter()
+        a = st.advance(V_STEP, dt)
+        assert time.perf_counter() - t0 < 0.05
+        assert a.y_tip == pytest.approx(4.5e-3, rel=1e-6)  # section 5.5's settled tip
+        assert a.i == pytest.approx(V_STEP / P.R_p, rel=1e-9)  # the capacitor charged: only R_p conducts (3.12)

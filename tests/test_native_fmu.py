@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.fmi_slave import FMUError, Slave
+from controller.cosim.fmu_instance import FMUError, FMUInstance
 
 ROOT = Path(__file__).resolve().parent.parent
 V_STEP = 0.1714
@@ -38,13 +38,13 @@ def native(fmu_dir) -> Path:
 
 
 def _pair(ipmc_fmu, native, name, start=None):
-    a, b = Slave(ipmc_fmu, f"py-{name}"), Slave(native, f"c-{name}")
+    a, b = FMUInstance(ipmc_fmu, f"py-{name}"), FMUInstance(native, f"c-{name}")
     for s in (a, b):
         s.initialize(start_values=dict(start or {}))
     return a, b
 
 
-def _drive(slave: Slave, voltages, dt: float, names=OUTS) -> np.ndarray:
+def _drive(slave: FMUInstance, voltages, dt: float, names=OUTS) -> np.ndarray:
     vin, vout = slave.vr(["V"]), slave.vr(names)
     out = np.empty((len(voltages), len(names)))
     for k, V in enumerate(voltages):
@@ -81,12 +81,17 @@ def test_same_interface_as_ipmc_fmu_and_validates(ipmc_fmu, native):
     assert c.find("CoSimulation").get("modelIdentifier") == "IPMC_native"
     assert c.get("guid") != py.get("guid")
 
+    def canonical(el):
+        for e in el.iter():
+            e.text, e.tail = (e.text or "").strip() or None, None
+        return ET.tostring(el)
+
     def table(root):
-        return [ET.tostring(sv) for sv in root.iter("ScalarVariable")]
+        return [canonical(sv) for sv in root.iter("ScalarVariable")]
 
     assert table(c) == table(py)  # names, vrs, causality, variability, units, starts, min/max, descriptions
-    assert ET.tostring(c.find("UnitDefinitions")) == ET.tostring(py.find("UnitDefinitions"))
-    assert ET.tostring(c.find("ModelStructure")) == ET.tostring(py.find("ModelStructure"))
+    assert canonical(c.find("UnitDefinitions")) == canonical(py.find("UnitDefinitions"))
+    assert canonical(c.find("ModelStructure")) == canonical(py.find("ModelStructure"))
     with zipfile.ZipFile(native) as z:
         names = set(z.namelist())
         doc = z.read("documentation/index.html").decode()
@@ -184,7 +189,7 @@ def test_long_steps_agree_and_a_1e7_s_step_is_bounded(ipmc_fmu, native):
         ya, yb = _drive(a, [V_STEP], dt), _drive(b, [V_STEP], dt)
         assert _rel(yb, ya) < TOL, dt
     _close(a, b)
-    s = Slave(native, "huge")
+    s = FMUInstance(native, "huge")
     s.initialize(start_values={"V": V_STEP})
     t0 = time.perf_counter()
     s.step(1e7)
@@ -199,7 +204,7 @@ def test_long_steps_agree_and_a_1e7_s_step_is_bounded(ipmc_fmu, native):
 
 
 def test_state_restore_is_bit_exact_and_serialises(native):
-    s = Slave(native, "state")
+    s = FMUInstance(native, "state")
     s.initialize(start_values={"V": V_STEP, "variant": 2})
     _drive(s, [V_STEP] * 300, 1e-3)
     state = s.get_state()
@@ -222,7 +227,7 @@ def _fnv1a(data: bytes) -> int:
 
 
 def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(native):
-    s, twin = Slave(native, "ser"), Slave(native, "twin")
+    s, twin = FMUInstance(native, "ser"), FMUInstance(native, "twin")
     for x in (s, twin):
         x.initialize(start_values={"V": V_STEP})
         _drive(x, [V_STEP] * 100, 1e-3)
@@ -248,7 +253,7 @@ def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(native)
 
 
 def test_reset_and_fifty_independent_instances(native):
-    s = Slave(native, "reset")
+    s = FMUInstance(native, "reset")
     s.initialize(start_values={"specimen": 2})
     first = _drive(s, [0.2] * 200, 1e-3)
     s.reset()
@@ -261,11 +266,11 @@ def test_reset_and_fifty_independent_instances(native):
     volts = [0.05 + 0.01 * k for k in range(50)]
     alone = []
     for k, st in enumerate(starts):  # each on its own
-        x = Slave(native, f"alone{k}")
+        x = FMUInstance(native, f"alone{k}")
         x.initialize(start_values=st)
         alone.append(_drive(x, [volts[k]] * 100, 1e-3, ("i", "y_tip")))
         x.close()
-    many = [Slave(native, f"many{k}") for k in range(50)]
+    many = [FMUInstance(native, f"many{k}") for k in range(50)]
     for x, st in zip(many, starts):
         x.initialize(start_values=st)
     outs = [np.empty((100, 2)) for _ in many]
@@ -282,7 +287,7 @@ def test_reset_and_fifty_independent_instances(native):
 CHILD = textwrap.dedent("""
     import json, math, sys
     sys.path.insert(0, {root!r})
-    from controller.fmi_slave import FMUError, Slave
+    from controller.cosim.fmu_instance import FMUError, FMUInstance
     fmu = {fmu!r}
     out = {{}}
     def attempt(key, fn):
@@ -304,7 +309,7 @@ def child(fmu: Path, body: str) -> dict:
 
 
 BAD_CALLS = """
-s = Slave(fmu, "bad")
+s = FMUInstance(fmu, "bad")
 attempt("step_before_init", lambda: s.step(1e-3))
 attempt("init_range", lambda: s.initialize(start_values={"R_p": -1.0}))
 s.reset()
@@ -423,7 +428,7 @@ def _host_rows(stdout: str) -> np.ndarray:
 
 
 def _reference(ipmc_fmu, n: int) -> np.ndarray:
-    s = Slave(ipmc_fmu, "ref")
+    s = FMUInstance(ipmc_fmu, "ref")
     s.initialize()
     out = _drive(s, [V_STEP] * n, 1e-3, ("i", "y_tip"))
     s.close()
@@ -459,6 +464,7 @@ def test_c_host_and_libcosim_give_the_same_numbers(ipmc_fmu, native, tmp_path):
     assert tuple(float(v) for v in line.split()[1:]) == pytest.approx(tuple(ref[-1]), rel=TOL)
 
 
+@pytest.mark.slow
 def test_windows_build_under_wine_gives_the_linux_numbers(native, tmp_path):
     _skip_without_mingw()
     if not WINE.exists():
@@ -485,7 +491,7 @@ def test_windows_build_under_wine_gives_the_linux_numbers(native, tmp_path):
 
 
 def test_closed_loop_on_the_native_plant(fmu_dir):
-    from controller import closed_loop
+    from controller.experiments import closed_loop
 
     kw = dict(scenario="sine", duration=3.0, progress=False)
     # a continuous control law: the loop on either plant is the same trajectory

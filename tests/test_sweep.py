@@ -10,17 +10,24 @@ import numpy as np
 import pytest
 
 pytest.importorskip("dask.distributed")
+pytestmark = [pytest.mark.slow, pytest.mark.cluster]  # each test starts a dask LocalCluster
 
-from controller.results import read_csv  # noqa: E402
-from controller.sweep import draw, parse_spread, sweep  # noqa: E402
+from controller.reporting.results import read_csv  # noqa: E402
+from controller.experiments.sweep import CampaignSettings, ClusterSettings, draw, parse_spread, sweep  # noqa: E402
 from models import IPMCParams  # noqa: E402
 
 SPREAD = {"r_0": 0.2, "C_0": 0.2, "k_y": 0.1}
-KW = dict(scenario="sine", controller="mpc", duration=1.2, progress=False)
+KW = dict(scenario="sine", controller="mpc", duration=1.2)
+
+
+def campaign(fmu_dir, out, samples, spread, seed, workers=None, scheduler=None, limit=None, **kw):
+    """sweep() with the settings objects."""
+    return sweep(fmu_dir, out, CampaignSettings(samples, spread, seed, **kw),
+                 ClusterSettings(scheduler=scheduler, workers=workers, progress=False, limit=limit))
 
 
 def test_a_20_sample_campaign_completes_on_a_local_cluster(fmu_dir, tmp_path):
-    s = sweep(fmu_dir, tmp_path, 20, SPREAD, seed=3, workers=2, **KW)
+    s = campaign(fmu_dir, tmp_path, 20, SPREAD, seed=3, workers=2, **KW)
     assert s["completed"] == 20 and s["ok"] == 20 and s["failures"] == 0
     cols = read_csv(tmp_path / "results.csv")
     assert len(cols["sample"]) == 20 and np.all(cols["ok"] == 1)
@@ -33,8 +40,8 @@ def test_a_20_sample_campaign_completes_on_a_local_cluster(fmu_dir, tmp_path):
 
 
 def test_same_seed_same_table_and_order_independent_draws(fmu_dir, tmp_path):
-    a = sweep(fmu_dir, tmp_path / "a", 6, SPREAD, seed=9, workers=2, **KW)
-    b = sweep(fmu_dir, tmp_path / "b", 6, SPREAD, seed=9, workers=1, **KW)
+    a = campaign(fmu_dir, tmp_path / "a", 6, SPREAD, seed=9, workers=2, **KW)
+    b = campaign(fmu_dir, tmp_path / "b", 6, SPREAD, seed=9, workers=1, **KW)
     ca, cb = read_csv(tmp_path / "a" / "results.csv"), read_csv(tmp_path / "b" / "results.csv")
     for k in ca:
         if k != "wall_s":
@@ -45,10 +52,10 @@ def test_same_seed_same_table_and_order_independent_draws(fmu_dir, tmp_path):
 
 
 def test_rerun_after_interruption_does_only_the_rest(fmu_dir, tmp_path):
-    first = sweep(fmu_dir, tmp_path, 12, SPREAD, seed=4, workers=2, limit=5, **KW)  # "interrupted" after 5
+    first = campaign(fmu_dir, tmp_path, 12, SPREAD, seed=4, workers=2, limit=5, **KW)  # "interrupted" after 5
     assert first["completed"] == 5 and first["ran_this_call"] == 5
     (tmp_path / "samples" / "00011.json").write_text('{"sample": 11, "half-writt')  # a torn file is rerun
-    second = sweep(fmu_dir, tmp_path, 12, SPREAD, seed=4, workers=2, **KW)
+    second = campaign(fmu_dir, tmp_path, 12, SPREAD, seed=4, workers=2, **KW)
     assert second["ran_this_call"] == 7 and second["completed"] == 12 and second["ok"] == 12
 
 
@@ -58,7 +65,7 @@ def test_a_worker_killed_mid_campaign_loses_no_sample(fmu_dir, tmp_path):
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
     result = {}
     try:
-        t = threading.Thread(target=lambda: result.update(sweep(fmu_dir, tmp_path, 14, SPREAD, seed=5,
+        t = threading.Thread(target=lambda: result.update(campaign(fmu_dir, tmp_path, 14, SPREAD, seed=5,
                                                                 scheduler=cluster.scheduler_address, **KW)))
         t.start()
         deadline = time.time() + 120
@@ -85,8 +92,8 @@ def test_spread_arguments_are_checked():
 
 
 def test_a_failing_sample_is_retried_once_and_recorded(fmu_dir, tmp_path):
-    s = sweep(fmu_dir, tmp_path, 3, SPREAD, seed=2, workers=1, scenario="sine", controller="no-such-controller",
-              duration=0.5, progress=False)
+    s = campaign(fmu_dir, tmp_path, 3, SPREAD, seed=2, workers=1, scenario="sine",
+                 controller="no-such-controller", duration=0.5)
     assert s["completed"] == 3 and s["ok"] == 0 and s["failures"] == 3
     assert all("no-such-controller" in f["error"] for f in s["failed"])
     text = (tmp_path / "results.csv").read_text().splitlines()

@@ -83,14 +83,14 @@ def test_shipped_variant_parameters_are_the_fits_of_the_physics_model(step_recor
 
 @pytest.mark.parametrize("name", ["chapter4", "kanno", "xiao", "mallavarapu_leo", "asaka"])
 def test_selecting_a_variant_in_the_fmu_changes_the_tip_accordingly(ipmc_fmu, name):
-    from controller.fmi_slave import Slave
+    from controller.cosim.fmu_instance import FMUInstance
     from models.stepper import PlantStepper
     from models.variants import VARIANT_IDS, VariantStepper, load_fitted
 
     p = IPMCParams()
     params = [] if name == "chapter4" else load_fitted("A")[name]["params"]
     plant, var = PlantStepper(p), VariantStepper(name, params, p.L)
-    s = Slave(ipmc_fmu, name)
+    s = FMUInstance(ipmc_fmu, name)
     s.initialize(start_values={"variant": VARIANT_IDS[name], "V": 0.1714})
     fmu, ref, physics = [], [], []
     for _ in range(3000):
@@ -107,9 +107,9 @@ def test_selecting_a_variant_in_the_fmu_changes_the_tip_accordingly(ipmc_fmu, na
 
 
 def test_an_unknown_variant_is_an_initialisation_error(ipmc_fmu):
-    from controller.fmi_slave import FMUError, Slave
+    from controller.cosim.fmu_instance import FMUError, FMUInstance
 
-    s = Slave(ipmc_fmu, "badvariant")
+    s = FMUInstance(ipmc_fmu, "badvariant")
     with pytest.raises(FMUError, match=r"variant = 9 is outside the allowed range \[0, 5\]"):
         s.initialize(start_values={"variant": 9})
     s.close()
@@ -142,21 +142,21 @@ def test_chapter4_state_space_reproduces_its_power_laws_and_the_thesis_current()
 def test_mpc_predicts_with_a_variant_and_refuses_chapter4(fmu_dir):
     from pathlib import Path
 
-    from controller.closed_loop import run
+    from controller.experiments.closed_loop import run
 
-    phys = run(Path(fmu_dir), "sine", "mpc", duration=2.0).summary
-    xiao = run(Path(fmu_dir), "sine", "mpc", duration=2.0, prediction_model="xiao").summary
+    phys = run(Path(fmu_dir), scenario="sine", controller="mpc", duration=2.0).summary
+    xiao = run(Path(fmu_dir), scenario="sine", controller="mpc", duration=2.0, prediction_model="xiao").summary
     assert xiao["completed"] and xiao["prediction_model"] == "xiao"
     assert xiao["rms_error_m"] > 10 * phys["rms_error_m"]  # what the simpler model costs
     with pytest.raises(ValueError, match="chapter4.*cannot be used for control"):
-        run(Path(fmu_dir), "sine", "mpc", duration=1.0, prediction_model="chapter4")
+        run(Path(fmu_dir), scenario="sine", controller="mpc", duration=1.0, prediction_model="chapter4")
 
 
 @pytest.mark.parametrize("variant", [1, 4, 5])
 def test_variant_state_is_saved_and_restored_bit_exactly(ipmc_fmu, variant):
-    from controller.fmi_slave import Slave
+    from controller.cosim.fmu_instance import FMUInstance
 
-    s = Slave(ipmc_fmu, f"state{variant}")
+    s = FMUInstance(ipmc_fmu, f"state{variant}")
     s.initialize(start_values={"variant": variant, "V": 0.2})
     for _ in range(300):
         s.step(1e-3)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from robust_slave import RobustSlave as Fmi2Slave  # the name pythonfmu's loader looks for
+from guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
 from pythonfmu.variables import Real
@@ -38,6 +38,8 @@ class LowPass(Fmi2Slave):
     """First-order low-pass filter."""
 
     PARAM_CLASS = LowPassParams
+    VARIABLES = {"u": ("V", "input"), "y": ("V", "filtered output"), "tau": ("s", "time constant"),
+                 "fail_after": ("s", "failure time")}
 
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(defaults=defaults, **kwargs)

@@ -1,4 +1,4 @@
-"""The `ipmc` command line: build the FMUs, run the open-loop bench, run closed-loop control."""
+"""The `ipmc` command line: its arguments (the work is in controller/cli/commands.py)."""
 from __future__ import annotations
 
 import argparse
@@ -6,83 +6,25 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-ROOT = Path(__file__).resolve().parent.parent
+from models.variants import VARIANT_IDS
 
-
-def _dist(args) -> Path:
-    return Path(args.dist)
-
-
-def _ensure_built(dist: Path, names=("IPMC.fmu", "IPMC_native.fmu", "VoltageDriver.fmu", "LaserSensor.fmu",
-                                     "OpenLoopBench.ssp")) -> None:
-    missing = [n for n in names if not (dist / n).is_file()]
-    if missing:
-        import build_fmu
-
-        print(f"building {', '.join(missing)} into {dist}", file=sys.stderr)
-        build_fmu.build_all(dist)
-
-
-def cmd_build(args) -> int:
-    """ipmc build [--params params.json]."""
-    import build_fmu
-
-    for path in build_fmu.build_all(_dist(args), args.params):
-        print(f"built {path}")
-    return 0
-
-
-def cmd_simulate(args) -> int:
-    """ipmc simulate --bench step|sine --out DIR."""
-    from controller.bench import SSP_NAME, run_bench
-
-    dist = _dist(args)
-    _ensure_built(dist)
-    paths = run_bench(dist / SSP_NAME, args.bench, Path(args.out), args.duration)
-    for kind, path in paths.items():
-        print(f"wrote {path}")
-    return 0
-
-
-def cmd_control(args) -> int:
-    """ipmc control ... (closed loop through the FMUs)."""
-    from controller.closed_loop import run_control_command
-
-    _ensure_built(_dist(args))
-    return run_control_command(args)
-
-
-def cmd_identify(args) -> int:
-    """ipmc identify DATA.csv ... --out params.json [--plot fit.png]."""
-    from controller.identification import run_identify_command
-
-    return run_identify_command(args)
-
-
-def cmd_sweep(args) -> int:
-    """ipmc sweep ... (Monte Carlo closed-loop campaign on dask)."""
-    from controller.sweep import run_sweep_command
-
-    _ensure_built(_dist(args))
-    return run_sweep_command(args)
-
-
-def cmd_demo(args) -> int:
-    """The README's main job: build the FMUs, run the MPC on the sine scenario."""
-    import build_fmu
-
-    for path in build_fmu.build_all(_dist(args)):
-        print(f"built {path}")
-    args.scenario, args.controller, args.compare = "sine", "mpc", False
-    return cmd_control(args)
+from controller.cli.commands import cmd_build, cmd_control, cmd_demo, cmd_identify, cmd_simulate, cmd_sweep
 
 
 def parser() -> argparse.ArgumentParser:
     """The argument parser of `ipmc`."""
     ap = argparse.ArgumentParser(prog="ipmc", description="IPMC actuator FMUs and model-predictive control")
-    ap.add_argument("--dist", default=str(ROOT / "dist"), help="where the FMUs are (default: dist/)")
+    ap.add_argument("--dist", default="dist", help="where the FMUs are (default: ./dist of the working directory)")
     sub = ap.add_subparsers(dest="command", required=True)
 
+    _build_and_bench(sub)
+    _identify(sub)
+    _sweep(sub)
+    _control(sub)
+    return ap
+
+
+def _build_and_bench(sub) -> None:
     b = sub.add_parser("build", help="build IPMC.fmu, VoltageDriver.fmu, LaserSensor.fmu and OpenLoopBench.ssp")
     b.add_argument("--params", type=Path, help="params.json (e.g. from `ipmc identify`) as IPMC.fmu defaults")
     b.set_defaults(func=cmd_build)
@@ -93,6 +35,8 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=None, help="stop time in s (default: the thesis's)")
     s.set_defaults(func=cmd_simulate)
 
+
+def _identify(sub) -> None:
     i = sub.add_parser("identify", help="fit the model to lab records (CSV: time, V, i[, y_tip])")
     i.add_argument("data", nargs="+", type=Path, help="one CSV per experiment, fitted jointly")
     i.add_argument("--out", required=True, help="params.json to write (FMU parameter names)")
@@ -100,6 +44,8 @@ def parser() -> argparse.ArgumentParser:
     i.add_argument("--guess", type=Path, help="params.json with initial guesses (default: Table 1)")
     i.set_defaults(func=cmd_identify)
 
+
+def _sweep(sub) -> None:
     w = sub.add_parser("sweep", help="Monte Carlo closed-loop runs over parameter spread (dask)")
     w.add_argument("--scenario", choices=["step", "sine"], default="sine")
     w.add_argument("--controller", choices=["mpc", "pid", "open-loop"], default="mpc")
@@ -115,6 +61,8 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--out", required=True)
     w.set_defaults(func=cmd_sweep)
 
+
+def _control(sub) -> None:
     for name, helptext in (("control", "closed-loop control of the FMUs"),
                            ("demo", "build the FMUs and run the MPC on the sine scenario")):
         c = sub.add_parser(name, help=helptext)
@@ -131,7 +79,7 @@ def parser() -> argparse.ArgumentParser:
         c.add_argument("--sample-time", type=float, default=None, help="controller sample time in s")
         c.add_argument("--solver", choices=["fast", "ipopt"], default="fast", help="MPC solver path")
         c.add_argument("--prediction-model", default="physics",
-                       choices=["physics", "kanno", "xiao", "mallavarapu_leo", "asaka", "chapter4"],
+                       choices=list(VARIANT_IDS),
                        help="the MPC's prediction model (the plant stays the physics FMU); docs/models.md")
         c.add_argument("--system", type=Path, help="system description JSON (default: the bench)")
         c.add_argument("--plant", choices=["python", "native"], default="python",
@@ -140,12 +88,10 @@ def parser() -> argparse.ArgumentParser:
         c.add_argument("--no-progress", action="store_true")
         c.add_argument("--out", default="out/demo" if name == "demo" else None, required=name == "control")
         c.set_defaults(func=cmd_control if name == "control" else cmd_demo)
-    return ap
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point of the `ipmc` console script."""
-    sys.path.insert(0, str(ROOT))
     args = parser().parse_args(argv)
     try:
         return args.func(args)

@@ -6,8 +6,8 @@ from typing import Callable, Dict, Optional
 
 import numpy as np
 
-from controller.estimator import EKF, EKFConfig
-from controller.mpc import MPC, MPCConfig
+from controller.control.estimator import EKF, EKFConfig
+from controller.control.mpc import MPC, MPCConfig
 from models.parameters import IPMCParams
 from models.stepper import PlantStepper
 
@@ -79,7 +79,6 @@ class PIDController:
         self.integral = 0.0
         self.prev_e: Optional[float] = None
         self.deriv = 0.0
-        self.solve_s = []
 
     def __call__(self, t: float, meas: Dict[str, float]) -> float:
         e = self.reference(t) - meas["y_meas"]

@@ -3,18 +3,19 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional
 
 import numpy as np
 
-from controller import scenarios
-from controller.controllers import MPCController, OpenLoopController, PIDController
-from controller.master import Master, SystemDescription
-from controller.mpc import MPCConfig
-from controller.plots import plot_control, plot_overlay
-from controller.results import write_csv, write_json
+from controller.control import scenarios
+from controller.control.controllers import MPCController, OpenLoopController, PIDController
+from controller.cosim.master import Master, SystemDescription
+from controller.control.mpc import MPCConfig
+from controller.reporting.plots import plot_control, plot_overlay
+from controller.reporting.results import write_csv, write_json
 from models.parameters import IPMCParams, check_parameter, parse_assignments
 
 COMM_STEP = 1e-3
@@ -110,34 +111,52 @@ def make_controller(kind: str, p: IPMCParams, scen: scenarios.Scenario, cfg: MPC
     raise ValueError(f"controller {kind!r} is unknown; choose mpc, pid or open-loop")
 
 
-def run(fmu_dir: Path, scenario: str = "sine", controller: str = "mpc", duration: Optional[float] = None,
-        realistic: bool = False, mismatch: Optional[Dict[str, float]] = None, cfg: Optional[MPCConfig] = None,
-        reference_file: Optional[Path] = None, system: Optional[SystemDescription] = None, seed: int = 1,
-        progress: bool = False, prediction_model: str = "physics", plant: str = "python") -> ControlRun:
-    """One closed-loop run through the FMUs (plant: IPMC.fmu = python, IPMC_native.fmu = native)."""
-    scen = scenarios.make(scenario, reference_file)
-    duration = scen.duration if duration is None else float(duration)
+@dataclass
+class RunSettings:
+    """One closed-loop run: what to track, with which controller, on which bench (do-mpc style settings)."""
+
+    scenario: str = "sine"  # step, sine or file (reference_file)
+    controller: str = "mpc"  # mpc, pid or open-loop
+    duration: Optional[float] = None  # s; None: the scenario's own length
+    realistic: bool = False  # sensor lag, quantisation and noise (seeded)
+    mismatch: Dict[str, float] = field(default_factory=dict)  # plant start values that differ from the nominal
+    mpc: MPCConfig = field(default_factory=lambda: MPCConfig(V_max=IPMCParams().V_max))
+    reference_file: Optional[Path] = None  # CSV time, y_ref for scenario "file"
+    system: Optional[SystemDescription] = None  # None: the bench of `bench_system`
+    seed: int = 1  # of the sensor noise
+    progress: bool = False  # a progress bar on stderr
+    prediction_model: str = "physics"  # the MPC's tip model (models.variants)
+    plant: str = "python"  # python (IPMC.fmu) or native (IPMC_native.fmu), for the default bench
+
+
+def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> ControlRun:
+    """One closed-loop run through the FMUs; keyword arguments change fields of the settings."""
+    st = dataclasses.replace(settings or RunSettings(), **changes)
+    scen = scenarios.make(st.scenario, st.reference_file)
+    duration = scen.duration if st.duration is None else float(st.duration)
     if not duration > 0:
         raise ValueError(f"--duration {duration!r} s must be > 0")
     nominal = IPMCParams(R_series=R_SHUNT)
-    cfg = cfg or MPCConfig(V_max=nominal.V_max)
-    ctrl = make_controller(controller, nominal, scen, cfg, duration, prediction_model)
-    system = system or bench_system(realistic, seed, plant)
-    master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(mismatch or {})})
+    ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model)
+    system = st.system or bench_system(st.realistic, st.seed, st.plant)
+    master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(st.mismatch)})
     res = master.run(duration, ctrl, ctrl.sample_time, scen.reference,
-                     Progress(f"{controller} {scenario}", progress))
-    summary = {"scenario": scenario, "controller": controller, "realistic": realistic,
-               "mismatch": dict(mismatch or {}), "sample_time_s": ctrl.sample_time, "horizon": cfg.N,
-               "solver": cfg.solver, "prediction_model": prediction_model,
-               "plant": plant, "completed": res.error is None,
-               "error": res.error,
-               **metrics(res.columns, scenario, res.wall_s), **ctrl.summary()}
-    if controller != "mpc":  # the solve time column holds the controller's own computing time
+                     Progress(f"{st.controller} {st.scenario}", st.progress))
+    return ControlRun(res.columns, _summary(st, ctrl, res))
+
+
+def _summary(st: RunSettings, ctrl, res) -> dict:
+    summary = {"scenario": st.scenario, "controller": st.controller, "realistic": st.realistic,
+               "mismatch": dict(st.mismatch), "sample_time_s": ctrl.sample_time, "horizon": st.mpc.N,
+               "solver": st.mpc.solver, "prediction_model": st.prediction_model, "plant": st.plant,
+               "completed": res.error is None, "error": res.error,
+               **metrics(res.columns, st.scenario, res.wall_s), **ctrl.summary()}
+    if st.controller != "mpc":  # the solve time column holds the controller's own computing time
         s = res.columns["solve_ms"][~np.isnan(res.columns["solve_ms"])]
         s = s if s.size else np.zeros(1)
         summary.update({"solve_ms_median": float(np.median(s)), "solve_ms_p95": float(np.percentile(s, 95)),
                         "solve_ms_p99": float(np.percentile(s, 99)), "solve_ms_max": float(np.max(s))})
-    return ControlRun(res.columns, summary)
+    return summary
 
 
 def write_run(r: ControlRun, out: Path, title: str) -> Dict[str, Path]:
@@ -149,16 +168,16 @@ def write_run(r: ControlRun, out: Path, title: str) -> Dict[str, Path]:
     return {"csv": csv, "summary": js, "png": png}
 
 
-def compare(fmu_dir: Path, out: Path, **kw) -> Path:
+def compare(fmu_dir: Path, out: Path, settings: RunSettings) -> Path:
     """Run mpc, pid and open-loop on one scenario; write comparison.md and compare.png."""
     runs = {}
     for kind in ("mpc", "pid", "open-loop"):
-        r = run(fmu_dir, controller=kind, **kw)
-        write_run(r, Path(out) / kind, f"{kind}: {kw.get('scenario', 'sine')}")
+        r = run(fmu_dir, settings, controller=kind)
+        write_run(r, Path(out) / kind, f"{kind}: {settings.scenario}")
         runs[kind] = r
     keys = ["rms_error_m", "max_abs_error_m", "V_peak", "solve_ms_median", "solve_ms_p99", "solver_failures",
             "realtime_factor"]
-    if kw.get("scenario") == "step":
+    if settings.scenario == "step":
         keys[2:2] = ["settling_time_s", "overshoot_frac"]
     lines = ["| controller | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
     for kind, r in runs.items():
@@ -167,35 +186,5 @@ def compare(fmu_dir: Path, out: Path, **kw) -> Path:
     table = Path(out) / "comparison.md"
     table.write_text("\n".join(lines) + "\n", encoding="utf-8")
     plot_overlay({k: r.columns for k, r in runs.items()}, Path(out) / "compare.png",
-                 f"controllers on the {kw.get('scenario', 'sine')} scenario")
+                 f"controllers on the {settings.scenario} scenario")
     return table
-
-
-def run_control_command(args) -> int:
-    """`ipmc control` / `ipmc demo`."""
-    fmu_dir = Path(args.dist)
-    mismatch = parse_mismatch(args.mismatch, IPMCParams(R_series=R_SHUNT))
-    nominal = IPMCParams(R_series=R_SHUNT)
-    cfg = MPCConfig(N=args.horizon, Ts=args.sample_time or MPCConfig.Ts, solver=args.solver, V_max=nominal.V_max)
-    system = SystemDescription.load(args.system) if args.system else None
-    kw = dict(scenario=args.scenario, duration=args.duration, realistic=args.realistic, mismatch=mismatch, cfg=cfg,
-              reference_file=getattr(args, "reference", None), system=system, seed=args.seed,
-              progress=not args.no_progress, prediction_model=args.prediction_model, plant=args.plant)
-    if getattr(args, "compare", False):
-        table = compare(fmu_dir, Path(args.out), **kw)
-        print(table.read_text())
-        print(f"wrote {table}")
-        return 0
-    r = run(fmu_dir, controller=args.controller, **kw)
-    paths = write_run(r, Path(args.out), f"{args.controller}: {args.scenario}")
-    s = r.summary
-    print(f"{args.controller} on {args.scenario}: rms error {s['rms_error_m'] * 1e6:.2f} um, "
-          f"max {s['max_abs_error_m'] * 1e6:.2f} um, V_peak {s['V_peak']:.3f} V, "
-          f"solve median {s['solve_ms_median']:.3f} ms, x{s['realtime_factor']:.1f} real time")
-    for p in paths.values():
-        if p:
-            print(f"wrote {p}")
-    if s["error"]:
-        print(f"ipmc: run stopped early: {s['error']}", file=sys.stderr)
-        return 1
-    return 0

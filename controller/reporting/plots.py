@@ -7,7 +7,8 @@ from typing import Dict, Sequence
 import numpy as np
 
 
-def _figure(rows: int):
+def new_figure(rows: int):
+    """(pyplot, figure, axes) of a column of `rows` panels sharing the time axis (headless backend)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -17,7 +18,8 @@ def _figure(rows: int):
     return plt, fig, axes
 
 
-def _save(plt, fig, path: Path) -> Path:
+def save_figure(plt, fig, path: Path) -> Path:
+    """Write the figure as a PNG (atomically: a partial file is renamed) and close it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
@@ -30,7 +32,7 @@ def _save(plt, fig, path: Path) -> Path:
 
 def plot_bench(cols: Dict[str, Sequence[float]], path: Path, title: str) -> Path:
     """Tip deflection (true, measured), voltage and current against time."""
-    plt, fig, (ax_y, ax_v, ax_i) = _figure(3)
+    plt, fig, (ax_y, ax_v, ax_i) = new_figure(3)
     t = np.asarray(cols["time"])
     ax_y.plot(t, np.asarray(cols["y_tip"]) * 1e3, label="tip deflection (model)")
     ax_y.plot(t, np.asarray(cols["y_meas"]) * 1e3, "--", label="laser sensor reading")
@@ -44,12 +46,12 @@ def plot_bench(cols: Dict[str, Sequence[float]], path: Path, title: str) -> Path
     ax_i.set_xlabel("time [s]")
     for ax in (ax_y, ax_v, ax_i):
         ax.grid(True, alpha=0.3)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def plot_control(cols: Dict[str, Sequence[float]], path: Path, title: str) -> Path:
     """Reference vs tip, voltage, current and solve time of a closed-loop run."""
-    plt, fig, axes = _figure(4)
+    plt, fig, axes = new_figure(4)
     t = np.asarray(cols["time"])
     ax_y, ax_v, ax_i, ax_s = axes
     ax_y.plot(t, np.asarray(cols["y_ref"]) * 1e3, "k--", label="reference")
@@ -69,12 +71,12 @@ def plot_control(cols: Dict[str, Sequence[float]], path: Path, title: str) -> Pa
     ax_s.set_xlabel("time [s]")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def plot_overlay(runs: Dict[str, Dict[str, Sequence[float]]], path: Path, title: str) -> Path:
     """Reference and the tip deflection of several controllers, plus their voltages."""
-    plt, fig, (ax_y, ax_v) = _figure(2)
+    plt, fig, (ax_y, ax_v) = new_figure(2)
     first = next(iter(runs.values()))
     ax_y.plot(np.asarray(first["time"]), np.asarray(first["y_ref"]) * 1e3, "k--", label="reference")
     for name, cols in runs.items():
@@ -88,4 +90,4 @@ def plot_overlay(runs: Dict[str, Dict[str, Sequence[float]]], path: Path, title:
     ax_v.legend(loc="best")
     for ax in (ax_y, ax_v):
         ax.grid(True, alpha=0.3)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)

@@ -1,8 +1,8 @@
-"""The open-loop bench of thesis chapter 5 as an SSP: driver -> IPMC -> laser sensor.
+"""The open-loop bench of thesis chapter 5 as an SSP, written at build time: driver -> IPMC -> laser sensor.
 
-`build_ssp` writes dist/OpenLoopBench.ssp (SSP 1.0: SystemStructure.ssd, the three
-FMUs and one parameter set per thesis experiment in resources/).  `run_bench` runs
-an experiment with fmpy's SSP simulator and writes results.csv and a plot.
+`build_ssp` writes dist/OpenLoopBench.ssp (SSP 1.0: SystemStructure.ssd, the three FMUs
+and one parameter set per thesis experiment in resources/).  Running it is
+`controller.experiments.open_loop`.
 """
 from __future__ import annotations
 
@@ -11,22 +11,9 @@ from pathlib import Path
 from typing import Dict, Tuple
 from xml.sax.saxutils import quoteattr
 
-import numpy as np
-
-from controller.results import write_csv
+from models.experiments import EXPERIMENTS
 
 SSP_NAME = "OpenLoopBench.ssp"
-STEP_SIZE = 1e-3
-
-# Thesis experiments (section 5.5): the 171.4 mV step (Fig. 25) and the 150 mV, 0.6 Hz sine (Figs. 26-27).
-EXPERIMENTS: Dict[str, Dict] = {
-    "step": {"stop_time": 40.0, "parameters": {"driver.mode": ("Integer", 1), "driver.amplitude": ("Real", 0.1714),
-                                               "driver.start_time": ("Real", 0.0)}},
-    "sine": {"stop_time": 20.0, "parameters": {"driver.mode": ("Integer", 2), "driver.amplitude": ("Real", 0.150),
-                                               "driver.frequency": ("Real", 0.6),
-                                               "driver.start_time": ("Real", 0.0)}},
-}
-
 # component -> (FMU file, [(connector, kind)])
 COMPONENTS: Dict[str, Tuple[str, list]] = {
     "driver": ("VoltageDriver.fmu", [("V", "output")]),  # V_cmd unconnected: waveform mode
@@ -95,35 +82,3 @@ def build_ssp(dist: Path) -> Path:
             z.write(dist / fmu, f"resources/{fmu}")
     partial.replace(out)
     return out
-
-
-def parameter_set(ssp: Path, experiment: str):
-    """The fmpy ParameterSet of a thesis experiment shipped inside the SSP."""
-    from fmpy.ssp.ssd import read_ssv
-
-    if experiment not in EXPERIMENTS:
-        raise ValueError(f"experiment {experiment!r} is unknown; choose one of {', '.join(EXPERIMENTS)}")
-    return read_ssv(str(ssp), resource=f"resources/{experiment}.ssv")
-
-
-def simulate(ssp: Path, experiment: str, stop_time: float = None, step_size: float = STEP_SIZE) -> Dict[str, np.ndarray]:
-    """Run a thesis experiment on the SSP with fmpy.ssp.simulate_ssp; return columns by connector path."""
-    from fmpy.ssp.simulation import simulate_ssp
-
-    stop = EXPERIMENTS[experiment]["stop_time"] if stop_time is None else stop_time
-    res = simulate_ssp(str(ssp), stop_time=stop, step_size=step_size, parameter_set=parameter_set(ssp, experiment))
-    return {n: np.asarray(res[n], dtype=float) for n in res.dtype.names}
-
-
-def run_bench(ssp: Path, experiment: str, out_dir: Path, stop_time: float = None) -> Dict[str, Path]:
-    """Simulate a thesis experiment and write results.csv and bench.png (thesis Figs. 25/27 layout)."""
-    from controller.plots import plot_bench
-
-    res = simulate(ssp, experiment, stop_time)
-    # simulate_ssp stores the values at the start of each step; shift to the end-of-step times
-    cols = {"time": res["time"] + STEP_SIZE, "V": res["driver.V"], "i": res["ipmc.i"], "y_tip": res["ipmc.y_tip"],
-            "y_meas": res["sensor.y_meas"], "v_out": res["sensor.v_out"], "in_range": res["sensor.in_range"]}
-    out_dir = Path(out_dir)
-    csv = write_csv(out_dir / "results.csv", cols)
-    png = plot_bench(cols, out_dir / "bench.png", title=f"Open-loop bench: {experiment} (thesis section 5.5)")
-    return {"csv": csv, "png": png}

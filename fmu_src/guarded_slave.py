@@ -4,9 +4,13 @@
   instance.  Failures are logged (category logStatusError) and flagged through
   the Integer variable `fmu_error`, which the binary shim (shim.c) turns into
   fmi2Error; a failed step returns False (the shim maps it to fmi2Error).
-* Parameters are declared from a table of ParamSpec (unit, range, description);
-  values set before initialisation are overrides on the defaults, checked at
+* Parameters are declared from the subclass's tables (PARAM_SPECS: ParamSpec of each
+  Real parameter, INTEGER_PARAMS: IntegerSpec, BOOLEAN_PARAMS: description); values set
+  before initialisation are overrides on the defaults, checked at
   fmi2ExitInitializationMode; after initialisation they are fixed.
+* The slave describes itself (`to_xml`): units, min/max and descriptions from those
+  tables and VARIABLES (unit, description of every other variable), UnitDefinitions and
+  ModelStructure/InitialUnknowns.
 * FMU state: `_snapshot()` / `_restore()` of the subclass, with rollback when a
   restore fails, and unreadable serialized states refused.
 
@@ -45,12 +49,88 @@ from pythonfmu import Fmi2Causality, Fmi2Variability  # noqa: E402
 from pythonfmu import Fmi2Slave as _PythonFmuSlave  # noqa: E402
 from pythonfmu.enums import Fmi2Status  # noqa: E402
 from pythonfmu.variables import Boolean, Integer, Real  # noqa: E402
+from xml.etree.ElementTree import Element, SubElement  # noqa: E402
+
+# SI base-unit exponents (kg, m, s, A) of every unit used in an FMU interface.
+BASE_UNITS = {
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "A": {"A": 1},
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "F": {"kg": -1, "m": -2, "s": 4, "A": 2},
+    "Pa": {"kg": 1, "m": -1, "s": -2},
+    "kg/m3": {"kg": 1, "m": -3},
+    "1/s": {"s": -1},
+    "Hz": {"s": -1},
+    "m/A": {"m": 1, "A": -1},
+    "m/s": {"m": 1, "s": -1},
+    "V/Ohm": {"A": 1},
+    "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
+}
+ERROR_DESCRIPTION = "nonzero after a failed call (the message is logged)"
 
 
-class RobustSlave(_PythonFmuSlave):
+def _fmt(v: float) -> str:
+    return repr(float(v))
+
+
+def complete_description(root: Element, meta: dict) -> Element:
+    """Add units, min/max, descriptions, UnitDefinitions and InitialUnknowns to pythonfmu's XML."""
+    mv = root.find("ModelVariables")
+    units_used = set()
+    index_of = {}
+    for idx, sv in enumerate(mv.findall("ScalarVariable"), start=1):
+        name = sv.get("name")
+        index_of[name] = idx
+        if name not in meta:
+            continue
+        unit, lo, hi, desc = meta[name]
+        if desc:
+            sv.set("description", desc)
+        real, integer = sv.find("Real"), sv.find("Integer")
+        if real is not None:
+            if unit and unit != "1":
+                real.set("unit", unit)
+                units_used.add(unit)
+            if lo is not None and lo != -float("inf"):
+                real.set("min", _fmt(lo))
+            if hi is not None and hi != float("inf"):
+                real.set("max", _fmt(hi))
+        if integer is not None:
+            if lo is not None:
+                integer.set("min", str(int(lo)))
+            if hi is not None:
+                integer.set("max", str(int(hi)))
+    if units_used:  # UnitDefinitions come before DefaultExperiment/ModelVariables (schema order)
+        ud = Element("UnitDefinitions")
+        for u in sorted(units_used):
+            SubElement(SubElement(ud, "Unit", name=u), "BaseUnit", {k: str(v) for k, v in BASE_UNITS[u].items()})
+        children = list(root)
+        pos = next(i for i, c in enumerate(children) if c.tag in ("TypeDefinitions", "LogCategories",
+                                                                  "DefaultExperiment", "ModelVariables"))
+        root.insert(pos, ud)
+    ms = root.find("ModelStructure")
+    for child in [c for c in ms if c.tag == "InitialUnknowns"]:
+        ms.remove(child)
+    unknowns = sorted(index_of[sv.get("name")] for sv in mv.findall("ScalarVariable")
+                      if (sv.get("causality") == "output" and sv.get("initial") in (None, "approx", "calculated"))
+                      or sv.get("causality") == "calculatedParameter")
+    if unknowns:
+        iu = SubElement(ms, "InitialUnknowns")
+        for idx in unknowns:
+            SubElement(iu, "Unknown", index=str(idx))
+    return root
+
+
+class GuardedSlave(_PythonFmuSlave):
     """pythonfmu slave that reports failures as FMI errors and never as exceptions."""
 
     PARAM_CLASS = None  # dataclass of the parameters (subclass sets it)
+    PARAM_SPECS: dict = {}  # name -> models.parameters.ParamSpec of each Real parameter
+    INTEGER_PARAMS: dict = {}  # name -> models.parameters.IntegerSpec
+    BOOLEAN_PARAMS: dict = {}  # name -> description
+    VARIABLES: dict = {}  # name -> (unit, description) of the inputs, outputs and locals
 
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(**kwargs)
@@ -60,7 +140,7 @@ class RobustSlave(_PythonFmuSlave):
         self._error = 0
         self.register_variable(Integer("fmu_error", causality=Fmi2Causality.local,
                                        variability=Fmi2Variability.discrete,
-                                       description="nonzero after a failed call (the message is logged)",
+                                       description=ERROR_DESCRIPTION,
                                        getter=lambda: self._error))
 
     # ---- failures ----
@@ -87,17 +167,34 @@ class RobustSlave(_PythonFmuSlave):
             return self._active
         return dataclasses.replace(self.PARAM_CLASS(), **{**self._defaults, **self._overrides})
 
-    def register_parameters(self, specs: dict, extra: dict = None) -> None:
-        """Register a Real parameter per ParamSpec and Integer/Boolean ones from extra {name: (type, description)}."""
-        for name, spec in specs.items():
-            self.register_variable(Real(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                                        description=spec.description, getter=self._param_getter(name),
-                                        setter=self._param_setter(name, float)))
-        for name, (typ, desc) in (extra or {}).items():
-            cls, conv = {"Integer": (Integer, int), "Boolean": (Boolean, bool)}[typ]
-            self.register_variable(cls(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                                       description=desc, getter=self._param_getter(name),
-                                       setter=self._param_setter(name, conv)))
+    def register_parameters(self) -> None:
+        """Register the parameters of PARAM_SPECS (Real), INTEGER_PARAMS and BOOLEAN_PARAMS."""
+        fixed, par = Fmi2Variability.fixed, Fmi2Causality.parameter
+        for name, spec in self.PARAM_SPECS.items():
+            self.register_variable(Real(name, causality=par, variability=fixed, description=spec.description,
+                                        getter=self._param_getter(name), setter=self._param_setter(name, float)))
+        for name, spec in self.INTEGER_PARAMS.items():
+            self.register_variable(Integer(name, causality=par, variability=fixed, description=spec.description,
+                                           getter=self._param_getter(name), setter=self._param_setter(name, int)))
+        for name, desc in self.BOOLEAN_PARAMS.items():
+            self.register_variable(Boolean(name, causality=par, variability=fixed, description=desc,
+                                           getter=self._param_getter(name), setter=self._param_setter(name, bool)))
+
+    @classmethod
+    def variable_meta(cls) -> dict:
+        """name -> (unit, min, max, description) of every variable, from the class's tables."""
+        meta = {name: (unit, None, None, desc) for name, (unit, desc) in cls.VARIABLES.items()}
+        for name, spec in cls.PARAM_SPECS.items():
+            lo = spec.lo if not spec.lo_open else None  # FMI min is inclusive; open bounds are checked at init
+            meta[name] = (spec.unit, lo, spec.hi, spec.description + ("" if not spec.lo_open else f" (> {spec.lo:g})"))
+        for name, spec in cls.INTEGER_PARAMS.items():
+            meta[name] = ("", spec.lo, spec.hi, spec.description)
+        meta["fmu_error"] = ("", None, None, ERROR_DESCRIPTION)
+        return meta
+
+    def to_xml(self, model_options: dict = dict()) -> Element:  # noqa: B006 - pythonfmu's signature
+        """pythonfmu's model description, completed from the slave's own tables."""
+        return complete_description(super().to_xml(model_options), self.variable_meta())
 
     def _param_getter(self, name):
         return lambda: getattr(self.params(), name)
@@ -179,7 +276,13 @@ class RobustSlave(_PythonFmuSlave):
                 raise ValueError(state["invalid"])
             self._apply_state(state)
         except Exception as err:  # noqa: BLE001 - the shim returns fmi2Error; nothing changed
-            self._apply_state(before)
+            try:
+                self._apply_state(before)
+            except Exception as again:  # noqa: BLE001 - the state before cannot be rebuilt either
+                self._initialized = False
+                self._fail(f"fmi2SetFMUstate failed: {err}; the state before could not be rebuilt ({again}); "
+                           f"the instance needs fmi2Reset or a valid state")
+                return
             self._fail(f"fmi2SetFMUstate failed: {err}")
 
     def _apply_state(self, state):

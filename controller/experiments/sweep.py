@@ -6,7 +6,7 @@
   nominal value of the plant FMU parameter NAME, from numpy's Generator seeded by
   SeedSequence(seed).spawn: sample j's parameters depend on (seed, j) only, not on the order in
   which samples run, so the same seed gives the same table.
-* Each sample runs the closed loop exactly as `ipmc control` does (controller.closed_loop.run),
+* Each sample runs the closed loop exactly as `ipmc control` does (controller.experiments.closed_loop.run),
   inside a dask worker process that loads its own FMU instances.
 * Results: DIR/samples/NNNNN.json per finished sample (written atomically), then DIR/results.csv
   (one row per sample), DIR/summary.json (percentiles, failures) and DIR/sweep.png.  Rerunning the
@@ -21,12 +21,13 @@ import math
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from controller.results import write_csv, write_json
+from controller.reporting.results import write_csv, write_json
 from models.parameters import IPMCParams, check_parameter, parse_assignments
 
 METRICS = ("rms_error_m", "max_abs_error_m", "V_peak", "solver_failures")
@@ -58,17 +59,40 @@ def draw(seed: int, n: int, spread: Dict[str, float], nominal: IPMCParams) -> Li
     return samples
 
 
-def run_sample(index: int, params: Dict[str, float], fmu_dir: str, scenario: str, controller: str,
-               duration: Optional[float], realistic: bool, seed: int) -> dict:
+@dataclass(frozen=True)
+class CampaignSettings:
+    """What a campaign runs: the samples drawn and the closed-loop run of each (picklable, sent to workers)."""
+
+    samples: int  # number of parameter draws
+    spread: Dict[str, float]  # NAME -> REL: the plant's NAME drawn uniformly within +-REL of nominal
+    seed: int = 1  # seeds the draws and, offset by the sample index, each run's sensor noise
+    scenario: str = "sine"
+    controller: str = "mpc"
+    duration: Optional[float] = None  # s per run; None: the scenario's
+    realistic: bool = False
+
+
+@dataclass(frozen=True)
+class ClusterSettings:
+    """Where a campaign runs: an existing dask scheduler, or a LocalCluster of `workers` processes."""
+
+    scheduler: Optional[str] = None
+    workers: Optional[int] = None  # LocalCluster size; None: one per core
+    progress: bool = True
+    limit: Optional[int] = None  # stop after this many new samples (tests of resuming)
+
+
+def run_sample(index: int, params: Dict[str, float], fmu_dir: str, campaign: CampaignSettings) -> dict:
     """One closed-loop run in a worker; never raises (a failure becomes a row with status 'failed')."""
-    from controller.closed_loop import run
+    from controller.experiments.closed_loop import run
 
     t0 = time.perf_counter()
     error = None
     for attempt in (1, 2):  # a failing sample is retried once
         try:
-            r = run(Path(fmu_dir), scenario, controller, duration=duration, realistic=realistic, mismatch=params,
-                    seed=seed + index)
+            r = run(Path(fmu_dir), scenario=campaign.scenario, controller=campaign.controller,
+                    duration=campaign.duration, realistic=campaign.realistic, mismatch=params,
+                    seed=campaign.seed + index)
             s = r.summary
             status = "ok" if s["completed"] else "failed"
             row = {"sample": index, **params, **{m: s.get(m) for m in METRICS}, "wall_s": time.perf_counter() - t0,
@@ -78,8 +102,12 @@ def run_sample(index: int, params: Dict[str, float], fmu_dir: str, scenario: str
             error = s.get("error")
         except Exception as err:  # noqa: BLE001 - recorded, never fatal to the campaign
             error = f"{type(err).__name__}: {err}"
-    return {"sample": index, **params, **{m: None for m in METRICS}, "wall_s": time.perf_counter() - t0,
-            "status": "failed", "attempts": 2, "error": error, "pid": os.getpid()}
+    return _failed_row(index, params, error, time.perf_counter() - t0, os.getpid())
+
+
+def _failed_row(index: int, params: Dict[str, float], error: str, wall, pid) -> dict:
+    return {"sample": index, **params, **{m: None for m in METRICS}, "wall_s": wall, "status": "failed",
+            "attempts": 2, "error": error, "pid": pid}
 
 
 def _sample_path(out: Path, index: int) -> Path:
@@ -113,63 +141,64 @@ class _Bar:
         sys.stderr.flush()
 
 
-def sweep(fmu_dir: Path, out: Path, samples: int, spread: Dict[str, float], seed: int = 1, scenario: str = "sine",
-          controller: str = "mpc", duration: Optional[float] = None, realistic: bool = False,
-          scheduler: Optional[str] = None, workers: Optional[int] = None, progress: bool = True,
-          limit: Optional[int] = None) -> dict:
-    """Run (or resume) a campaign; return the summary.  `limit` stops after that many new samples."""
-    from dask.distributed import Client, LocalCluster, as_completed
-
-    if samples < 1:
-        raise ValueError(f"--samples {samples!r} must be >= 1")
+def sweep(fmu_dir: Path, out: Path, campaign: CampaignSettings, cluster: ClusterSettings = ClusterSettings()) -> dict:
+    """Run (or resume) a campaign; return the summary."""
+    if campaign.samples < 1:
+        raise ValueError(f"--samples {campaign.samples!r} must be >= 1")
     out = Path(out)
     (out / "samples").mkdir(parents=True, exist_ok=True)
-    nominal = IPMCParams()
-    params = draw(seed, samples, spread, nominal)
+    params = draw(campaign.seed, campaign.samples, campaign.spread, IPMCParams())
     done = done_samples(out)
-    todo = [j for j in range(samples) if j not in done]
-    if limit is not None:
-        todo = todo[:limit]
+    todo = [j for j in range(campaign.samples) if j not in done]
+    if cluster.limit is not None:
+        todo = todo[:cluster.limit]
     t0 = time.perf_counter()
     if todo:
-        cluster = None
-        if scheduler:
-            client = Client(scheduler)
-        else:
-            n = workers or os.cpu_count() or 1
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
-            client = Client(cluster)
-        t0 = time.perf_counter()  # the campaign's rate, not the cluster's start-up
-        try:
-            futures = [client.submit(run_sample, j, params[j], str(fmu_dir), scenario, controller, duration,
-                                     realistic, seed, key=f"ipmc-sample-{seed}-{j}-{time.time_ns()}", retries=1,
-                                     pure=False) for j in todo]
-            index_of = {f.key: j for f, j in zip(futures, todo)}
-            bar = _Bar(samples, progress)
-            bar.update(len(done))
-            for fut in as_completed(futures):
-                try:
-                    row = fut.result()
-                except Exception as err:  # noqa: BLE001 - the worker died twice: record and go on
-                    j = index_of[fut.key]
-                    row = {"sample": j, **params[j], **{m: None for m in METRICS}, "wall_s": None,
-                           "status": "failed", "attempts": 2, "error": f"worker lost: {err}", "pid": None}
-                write_json(_sample_path(out, row["sample"]), row)
-                done[row["sample"]] = row
-                bar.update(len(done))
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        t0 = _run_on_cluster(fmu_dir, out, campaign, cluster, params, todo, done)
     wall = time.perf_counter() - t0
-    return finish(out, done, samples, spread, seed, len(todo), wall)
+    return finish(out, done, campaign, len(todo), wall)
 
 
-def finish(out: Path, done: Dict[int, dict], samples: int, spread: Dict[str, float], seed: int, ran: int,
-           wall: float) -> dict:
+def _run_on_cluster(fmu_dir, out: Path, campaign: CampaignSettings, cluster: ClusterSettings, params, todo,
+                    done) -> float:
+    """Submit the samples still to do; write each row as it arrives; return the campaign's start time."""
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    local = None
+    if cluster.scheduler:
+        client = Client(cluster.scheduler)
+    else:
+        local = LocalCluster(n_workers=cluster.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                             dashboard_address=None)
+        client = Client(local)
+    t0 = time.perf_counter()  # the campaign's rate, not the cluster's start-up
+    try:
+        futures = [client.submit(run_sample, j, params[j], str(fmu_dir), campaign,
+                                 key=f"ipmc-sample-{campaign.seed}-{j}-{time.time_ns()}", retries=1, pure=False)
+                   for j in todo]
+        index_of = {f.key: j for f, j in zip(futures, todo)}
+        bar = _Bar(campaign.samples, cluster.progress)
+        bar.update(len(done))
+        for fut in as_completed(futures):
+            try:
+                row = fut.result()
+            except Exception as err:  # noqa: BLE001 - the worker died twice: record and go on
+                j = index_of[fut.key]
+                row = _failed_row(j, params[j], f"worker lost: {err}", None, None)
+            write_json(_sample_path(out, row["sample"]), row)
+            done[row["sample"]] = row
+            bar.update(len(done))
+    finally:
+        client.close()
+        if local is not None:
+            local.close()
+    return t0
+
+
+def finish(out: Path, done: Dict[int, dict], campaign: CampaignSettings, ran: int, wall: float) -> dict:
     """results.csv, summary.json and sweep.png from the rows on disk."""
     rows = [done[j] for j in sorted(done)]
-    names = sorted(spread)
+    names = sorted(campaign.spread)
     cols = {"sample": [r["sample"] for r in rows]}
     for n in names:
         cols[n] = [r[n] for r in rows]
@@ -185,8 +214,8 @@ def finish(out: Path, done: Dict[int, dict], samples: int, spread: Dict[str, flo
         vals = np.array([r[m] for r in ok if r[m] is not None], dtype=float)
         pct[m] = ({f"p{q}": float(np.percentile(vals, q)) for q in (5, 50, 95, 99)} | {"max": float(vals.max())}
                   if vals.size else {})
-    summary = {"samples": samples, "completed": len(rows), "ok": len(ok), "failures": len(rows) - len(ok),
-               "seed": seed, "spread": spread, "distribution": "uniform factor in [1 - REL, 1 + REL] on the nominal",
+    summary = {"samples": campaign.samples, "completed": len(rows), "ok": len(ok), "failures": len(rows) - len(ok),
+               "seed": campaign.seed, "spread": dict(campaign.spread), "distribution": "uniform factor in [1 - REL, 1 + REL] on the nominal",
                "ran_this_call": ran, "wall_s_this_call": wall,
                "samples_per_s_this_call": ran / wall if wall > 0 and ran else None, "percentiles": pct,
                "failed": [{"sample": r["sample"], "error": r["error"]} for r in rows if r["status"] != "ok"]}
@@ -197,7 +226,7 @@ def finish(out: Path, done: Dict[int, dict], samples: int, spread: Dict[str, flo
 
 
 def _plot(path: Path, ok: List[dict], names: List[str]) -> Path:
-    from controller.plots import _save
+    from controller.reporting.plots import save_figure
 
     import matplotlib
 
@@ -213,16 +242,4 @@ def _plot(path: Path, ok: List[dict], names: List[str]) -> Path:
         axes[0, k].plot([r[n] for r in ok], rms, ".")
         axes[0, k].set_xlabel(n)
         axes[0, k].set_ylabel("RMS error [um]")
-    return _save(plt, fig, path)
-
-
-def run_sweep_command(args) -> int:
-    """`ipmc sweep`."""
-    summary = sweep(Path(args.dist), Path(args.out), args.samples, parse_spread(args.spread), args.seed,
-                    args.scenario, args.controller, args.duration, args.realistic, args.scheduler, args.workers,
-                    not args.no_progress)
-    p = summary["percentiles"].get("rms_error_m", {})
-    print(f"{summary['ok']}/{summary['samples']} samples ok, {summary['failures']} failed; RMS error p50 "
-          f"{p.get('p50', float('nan')) * 1e6:.2f} um, p95 {p.get('p95', float('nan')) * 1e6:.2f} um")
-    print(f"wrote {Path(args.out) / 'results.csv'}, summary.json, sweep.png")
-    return 0
+    return save_figure(plt, fig, path)

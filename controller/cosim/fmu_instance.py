@@ -34,7 +34,7 @@ class FMUError(RuntimeError):
         self.instance, self.call, self.status, self.messages = instance, call, status, list(messages)
 
 
-class Slave:
+class FMUInstance:
     """One instance of a co-simulation FMU, addressed by variable names."""
 
     def __init__(self, fmu_path: str | Path, instance_name: str = "instance", unzip_dir: Optional[str] = None,
@@ -61,7 +61,6 @@ class Slave:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
-        self._do_step = self.fmu._functions["fmi2DoStep"]  # the raw function, for fast_step
         self.time = 0.0
 
     # ---- logging ----
@@ -169,12 +168,12 @@ class Slave:
         return RealIO(self, vrs)
 
     def fast_step(self, t: float, h: float) -> None:
-        """fmi2DoStep through the raw function (same checks, less Python)."""
+        """fmi2DoStep with no keyword handling: the master's hot path."""
         start = len(self.log)
-        st = self._do_step(self.fmu.component, t, h, 1)
-        if st > 1:
-            fresh = [m for s, _, m in self.log[start:] if s >= 1]
-            raise FMUError(self.name, "fmi2DoStep", st, fresh)
+        try:
+            self.fmu.fmi2DoStep(self.fmu.component, t, h, 1)
+        except FMICallException as err:
+            raise FMUError(self.name, "fmi2DoStep", err.status, [m for s, _, m in self.log[start:] if s >= 1]) from None
         self.time = t + h
 
     # ---- FMU state ----
@@ -204,24 +203,25 @@ class Slave:
 class RealIO:
     """fmi2SetReal / fmi2GetReal on fixed value references, without per-call allocation."""
 
-    def __init__(self, slave: Slave, vrs: Sequence[int]) -> None:
+    def __init__(self, slave: FMUInstance, vrs: Sequence[int]) -> None:
         n = len(vrs)
         self.slave, self.n = slave, n
         self.vr = (c_uint * n)(*vrs)
         self.val = (c_double * n)()
-        self._set = slave.fmu._functions["fmi2SetReal"]
-        self._get = slave.fmu._functions["fmi2GetReal"]
+        self._set, self._get = slave.fmu.fmi2SetReal, slave.fmu.fmi2GetReal  # fmpy's typed calls
 
     def set(self, values: Sequence[float]) -> None:
         """Set the values (in the order of the value references)."""
         self.val[:] = values
-        st = self._set(self.slave.fmu.component, self.vr, self.n, self.val)
-        if st > 1:
-            raise FMUError(self.slave.name, "fmi2SetReal", st, self.slave.messages(1)[-3:])
+        try:
+            self._set(self.slave.fmu.component, self.vr, self.n, self.val)
+        except FMICallException as err:
+            raise FMUError(self.slave.name, "fmi2SetReal", err.status, self.slave.messages(1)[-3:]) from None
 
     def get(self):
         """The values (a ctypes array, indexable like a list)."""
-        st = self._get(self.slave.fmu.component, self.vr, self.n, self.val)
-        if st > 1:
-            raise FMUError(self.slave.name, "fmi2GetReal", st, self.slave.messages(1)[-3:])
+        try:
+            self._get(self.slave.fmu.component, self.vr, self.n, self.val)
+        except FMICallException as err:
+            raise FMUError(self.slave.name, "fmi2GetReal", err.status, self.slave.messages(1)[-3:]) from None
         return self.val

@@ -26,7 +26,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from controller.fmi_slave import FMUError, Slave
+from controller.cosim.fmu_instance import FMUError, FMUInstance
 
 
 def _split(ref: str) -> Tuple[str, str]:
@@ -100,13 +100,13 @@ class Master:
                  start_overrides: Optional[Dict[str, Dict[str, float]]] = None) -> None:
         self.system = system
         base = Path(fmu_dir) if fmu_dir is not None else system.base
-        self.slaves: Dict[str, Slave] = {}
+        self.slaves: Dict[str, FMUInstance] = {}
         self.order = [c["name"] for c in system.components]
         self.start = {c["name"]: {**c.get("start", {}), **(start_overrides or {}).get(c["name"], {})}
                       for c in system.components}
         try:
             for c in system.components:
-                self.slaves[c["name"]] = Slave(base / c["fmu"], c["name"])
+                self.slaves[c["name"]] = FMUInstance(base / c["fmu"], c["name"])
         except Exception:
             self.close()
             raise
@@ -137,76 +137,19 @@ class Master:
         """Simulate to stop_time; call controller(t, inputs) -> command every sample_time."""
         h = self.system.step_size
         n = int(round(stop_time / h))
-        ctrl = self.system.controller or {}
-        every = max(1, int(round((sample_time or h) / h))) if controller else 0
-        rec_names = list(self.system.record)
-        rec_refs = [self._ref(self.system.record[k]) for k in rec_names]
-        in_names = list(ctrl.get("inputs", {}))
-        in_refs = [self._ref(ctrl["inputs"][k]) for k in in_names]
-        out_ref = self._ref(ctrl["output"]) if controller else None
-        # which output vrs to read after each component's step
-        needed: Dict[str, set] = {c: set() for c in self.order}
-        for c in self.order:
-            for _, sc, svr in self.links[c]:
-                needed[sc].add(svr)
-        for comp, vr in rec_refs + in_refs:
-            needed[comp].add(vr)
-        read = {c: sorted(v) for c, v in needed.items()}
-        # hot path: per component, preallocated input/output arrays and flat index lists into one value table
-        slot = {key: i for i, key in enumerate((c, vr) for c in self.order for vr in read[c])}
-        values = [0.0] * len(slot)
-        plan = []
-        for c in self.order:
-            s = self.slaves[c]
-            links = self.links[c]
-            setter = s.real_io([vr for vr, _, _ in links]) if links else None
-            getter = s.real_io(read[c]) if read[c] else None
-            plan.append((s, setter, [slot[(sc, svr)] for _, sc, svr in links], getter,
-                         [slot[(c, vr)] for vr in read[c]]))
-        rec_slots = [slot[r] for r in rec_refs]
-        in_slots = [slot[r] for r in in_refs]
+        plan = self._plan(controller is not None)
         cols = {"time": np.zeros(n)}
-        for k in rec_names + ["y_ref", "V_cmd", "solve_ms"]:
+        for k in list(self.system.record) + ["y_ref", "V_cmd", "solve_ms"]:
             cols[k] = np.full(n, np.nan)
-        error = None
+        error, done = None, 0
         t0 = time.perf_counter()
-        done = 0
-        command, solve_ms = 0.0, 0.0
         try:
-            for s, _, _, getter, out_slots in plan:
-                s.initialize(0.0, stop_time, self.start[s.name])
-                if getter:
-                    for j, v in zip(out_slots, getter.get()):
-                        values[j] = v
-            out_io = self.slaves[out_ref[0]].real_io([out_ref[1]]) if controller else None
-            time_col = cols["time"]
-            rec_cols = [cols[name] for name in rec_names]
-            ref_col, cmd_col, solve_col = cols["y_ref"], cols["V_cmd"], cols["solve_ms"]
+            self._initialize(plan, stop_time)
+            every = max(1, int(round((sample_time or h) / h))) if controller else 0
+            loop = _Loop(plan, cols, controller, every, reference, self.slaves, progress)
             for k in range(n):
-                t = k * h  # communication points k h, free of accumulated rounding
-                if controller and k % every == 0:
-                    meas = {name: values[j] for name, j in zip(in_names, in_slots)}
-                    tc = time.perf_counter()
-                    command = float(controller(t, meas))
-                    # the controller's own solve time if it reports one (MPC), else the whole call
-                    solve_ms = getattr(controller, "last_solve_ms", (time.perf_counter() - tc) * 1e3)
-                    out_io.set([command])
-                for s, setter, src, getter, out_slots in plan:
-                    if setter:
-                        setter.set([values[j] for j in src])
-                    s.fast_step(t, h)
-                    if getter:
-                        for j, v in zip(out_slots, getter.get()):
-                            values[j] = v
-                time_col[k] = t + h
-                for col, j in zip(rec_cols, rec_slots):
-                    col[k] = values[j]
-                ref_col[k] = reference(t + h) if reference else np.nan
-                cmd_col[k] = command
-                solve_col[k] = solve_ms
+                loop.step(k, h)
                 done = k + 1
-                if progress and k % 500 == 0:
-                    progress(done, n)
         except FMUError as err:
             error = str(err)
         finally:
@@ -215,3 +158,87 @@ class Master:
         if progress:
             progress(done, n)
         return RunResult({k: v[:done] for k, v in cols.items()}, error, wall, done)
+
+    def _plan(self, with_controller: bool) -> "_Plan":
+        """Value table, per-component I/O arrays and the slots of the recorded and measured variables."""
+        ctrl = self.system.controller or {}
+        rec_names = list(self.system.record)
+        rec_refs = [self._ref(self.system.record[k]) for k in rec_names]
+        in_names = list(ctrl.get("inputs", {}))
+        in_refs = [self._ref(ctrl["inputs"][k]) for k in in_names]
+        needed: Dict[str, set] = {c: set() for c in self.order}  # output vrs to read after each step
+        for c in self.order:
+            for _, sc, svr in self.links[c]:
+                needed[sc].add(svr)
+        for comp, vr in rec_refs + in_refs:
+            needed[comp].add(vr)
+        read = {c: sorted(v) for c, v in needed.items()}
+        slot = {key: i for i, key in enumerate((c, vr) for c in self.order for vr in read[c])}
+        steps = []
+        for c in self.order:
+            s, links = self.slaves[c], self.links[c]
+            steps.append((s, s.real_io([vr for vr, _, _ in links]) if links else None,
+                          [slot[(sc, svr)] for _, sc, svr in links], s.real_io(read[c]) if read[c] else None,
+                          [slot[(c, vr)] for vr in read[c]]))
+        out_ref = self._ref(ctrl["output"]) if with_controller else None
+        return _Plan([0.0] * len(slot), steps, rec_names, [slot[r] for r in rec_refs], in_names,
+                     [slot[r] for r in in_refs], out_ref)
+
+    def _initialize(self, plan: "_Plan", stop_time: float) -> None:
+        """Initialise every FMU with its start values and read its outputs into the value table."""
+        for s, _, _, getter, out_slots in plan.steps:
+            s.initialize(0.0, stop_time, self.start[s.name])
+            if getter:
+                for j, v in zip(out_slots, getter.get()):
+                    plan.values[j] = v
+
+
+@dataclass
+class _Plan:
+    """The hot path's data: one value table and flat index lists into it."""
+
+    values: List[float]
+    steps: list  # per component: (instance, input setter, source slots, output getter, output slots)
+    rec_names: List[str]
+    rec_slots: List[int]
+    in_names: List[str]
+    in_slots: List[int]
+    out_ref: Optional[Tuple[str, int]]
+
+
+class _Loop:
+    """One communication step of the Gauss-Seidel master: controller (every `every` steps), then each FMU."""
+
+    def __init__(self, plan: _Plan, cols: Dict[str, np.ndarray], controller, every: int, reference, slaves,
+                 progress) -> None:
+        self.plan, self.controller, self.every, self.reference, self.progress = plan, controller, every, reference, progress
+        self.out_io = slaves[plan.out_ref[0]].real_io([plan.out_ref[1]]) if controller else None
+        self.time_col, self.rec_cols = cols["time"], [cols[name] for name in plan.rec_names]
+        self.ref_col, self.cmd_col, self.solve_col = cols["y_ref"], cols["V_cmd"], cols["solve_ms"]
+        self.command, self.solve_ms, self.n = 0.0, 0.0, len(cols["time"])
+
+    def step(self, k: int, h: float) -> None:
+        """Step k: from k h to (k + 1) h (communication points free of accumulated rounding)."""
+        plan, values, t = self.plan, self.plan.values, k * h
+        if self.controller and k % self.every == 0:
+            meas = {name: values[j] for name, j in zip(plan.in_names, plan.in_slots)}
+            tc = time.perf_counter()
+            self.command = float(self.controller(t, meas))
+            # the controller's own solve time if it reports one (MPC), else the whole call
+            self.solve_ms = getattr(self.controller, "last_solve_ms", (time.perf_counter() - tc) * 1e3)
+            self.out_io.set([self.command])
+        for s, setter, src, getter, out_slots in plan.steps:
+            if setter:
+                setter.set([values[j] for j in src])
+            s.fast_step(t, h)
+            if getter:
+                for j, v in zip(out_slots, getter.get()):
+                    values[j] = v
+        self.time_col[k] = t + h
+        for col, j in zip(self.rec_cols, plan.rec_slots):
+            col[k] = values[j]
+        self.ref_col[k] = self.reference(t + h) if self.reference else np.nan
+        self.cmd_col[k] = self.command
+        self.solve_col[k] = self.solve_ms
+        if self.progress and k % 500 == 0:
+            self.progress(k + 1, self.n)

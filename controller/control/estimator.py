@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.prediction import PredictionModel, augmented
+from controller.control.prediction import PredictionModel, augmented
 
 
 @dataclass

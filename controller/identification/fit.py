@@ -33,6 +33,7 @@ from scipy.optimize import least_squares
 
 from models.mechanical import BETA1_L, mode_frequency
 from models.parameters import IPMCParams
+from models.params_file import params_document
 from models.trajectory import beam_response, simulate_record
 
 ELECTRICAL = ("R_p", "r_0", "r_1", "beta_r", "C_0", "c_1", "beta_c")
@@ -134,9 +135,10 @@ class FitResult:
 
     def to_json(self, sources: Sequence[Path]) -> dict:
         """params.json layout (FMU parameter names)."""
-        return {"parameters": {k: {"value": e.value, "ci95": e.ci95} for k, e in self.estimates.items()},
-                "derived": self.derived, "residual_rms": self.residual_rms, "correlation": self.correlation,
-                "warnings": self.warnings, "sources": [str(s) for s in sources], "fit_seconds": self.seconds}
+        return params_document({k: e.value for k, e in self.estimates.items()},
+                               {k: e.ci95 for k, e in self.estimates.items()}, derived=self.derived,
+                               residual_rms=self.residual_rms, correlation=self.correlation, warnings=self.warnings,
+                               sources=[str(s) for s in sources], fit_seconds=self.seconds)
 
 
 def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid: np.ndarray, transforms,
@@ -198,7 +200,6 @@ def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mecha
     return FitResult(result_params, est, corr, rms, warn, derived, time.perf_counter() - t0)
 
 
-JOINT = ELECTRICAL + ("k_y", "omega", "zeta")
 
 
 def _fit_joint(records, start: IPMCParams, base: IPMCParams, t0: float) -> FitResult:
@@ -280,10 +281,10 @@ def _fit_mechanics(records, fitted: IPMCParams, base: IPMCParams) -> IPMCParams:
 
 def plot_fit(records: Sequence[Record], result: FitResult, path: Path) -> Path:
     """Data against the fitted model, with residuals."""
-    from controller.plots import _figure, _save
+    from controller.reporting.plots import new_figure, save_figure
 
     has_y = all(r.y is not None for r in records)
-    plt, fig, axes = _figure(4 if has_y else 2)
+    plt, fig, axes = new_figure(4 if has_y else 2)
     p = result.params
     for r in records:
         sim = simulate_record(r.V, r.dt, p)
@@ -302,28 +303,4 @@ def plot_fit(records: Sequence[Record], result: FitResult, path: Path) -> Path:
         axes[2].set_ylabel("tip [mm]")
         axes[3].set_ylabel("residual [um]")
     axes[-1].set_xlabel("time [s]")
-    return _save(plt, fig, path)
-
-
-def run_identify_command(args) -> int:
-    """`ipmc identify DATA.csv ... --out params.json [--plot fit.png]`."""
-    from controller.results import write_json
-
-    records = [load_record(p) for p in args.data]
-    guess = None
-    if args.guess:
-        import build_fmu
-
-        guess = IPMCParams().replace(**build_fmu.load_params_file(args.guess))
-    result = fit(records, guess)
-    write_json(Path(args.out), result.to_json(args.data))
-    for name, e in result.estimates.items():
-        print(f"{name:8s} {e.value:12.6g}   95 % [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]")
-    for k, v in result.residual_rms.items():
-        print(f"residual RMS {k}: {v:.4g}")
-    for w in result.warnings:
-        print(f"warning: {w}")
-    print(f"fitted in {result.seconds:.2f} s; wrote {args.out}")
-    if args.plot:
-        print(f"wrote {plot_fit(records, result, Path(args.plot))}")
-    return 0
+    return save_figure(plt, fig, path)

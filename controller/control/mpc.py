@@ -3,14 +3,14 @@
 Problem, over N samples of length Ts with the input held (zero-order hold):
 
     min  sum_k q (y_k - y_ref,k)^2 + r_u u_k^2 + r_du (u_k - u_{k-1})^2
-    s.t. x_{k+1} = F(x_k, u_k)            (models.plant via controller.prediction)
+    s.t. x_{k+1} = F(x_k, u_k)            (models.plant via controller.control.prediction)
          |u_k| <= V_max,  |u_k - u_{k-1}| <= du_max,  |y_k| <= y_max (sensor range)
 
 Solvers:
 * "fast" (default): real-time iteration.  One Gauss-Newton step of the single-
   shooting problem per sample from the shifted previous plan (the warm start):
   casadi evaluates the nonlinear prediction Y(U) and the impulse response of the
-  model linearised at the current estimate in one call (controller.prediction);
+  model linearised at the current estimate in one call (controller.control.prediction);
   numpy solves the dense N x N QP in closed form when no constraint binds; else
   qpOASES (shipped with casadi) solves it with move blocking (all moves free early
   in the horizon, fewer later), which keeps the constrained solves well under 1 ms.
@@ -31,7 +31,7 @@ from typing import Dict
 import casadi as ca
 import numpy as np
 
-from controller.prediction import DEFAULT_ADAPTED, PredictionModel, prediction
+from controller.control.prediction import DEFAULT_ADAPTED, PredictionModel, prediction
 from models.parameters import IPMCParams
 
 Y_SCALE = 1e-3  # tracking error is weighted in mm
@@ -157,7 +157,7 @@ class MPC:
         Hz, gz = T.T @ H @ T, T.T @ g
         lz = np.array([lo[T[:, j] > 0].max() for j in range(T.shape[1])])
         uz = np.array([hi[T[:, j] > 0].min() for j in range(T.shape[1])])
-        outputs_bind = np.max(np.abs(Y + J @ delta if delta is not None else Y)) > 0.9 * ymax
+        outputs_bind = np.max(np.abs(Y + J @ delta)) > 0.9 * ymax
         DT, JT = D @ T, J @ T
         for with_outputs in ((True,) if outputs_bind else (False, True)):
             qp = self._qp_solver(with_outputs)

@@ -34,7 +34,7 @@ def sine() -> Scenario:
 
 def from_file(path: Path) -> Scenario:
     """Reference from a CSV with columns time (s), y_ref (m); linear interpolation, held at the ends."""
-    from controller.results import read_csv
+    from controller.reporting.results import read_csv
 
     path = Path(path)
     if not path.is_file():

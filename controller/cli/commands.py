@@ -1,0 +1,131 @@
+"""What each `ipmc` subcommand does: the composition root, the one place that calls the build and the runs."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from models.parameters import IPMCParams
+
+FMU_FILES = ("IPMC.fmu", "IPMC_native.fmu", "VoltageDriver.fmu", "LaserSensor.fmu", "OpenLoopBench.ssp")
+
+
+def ensure_built(dist: Path) -> None:
+    """Build the FMUs into dist if any is missing."""
+    missing = [n for n in FMU_FILES if not (dist / n).is_file()]
+    if missing:
+        from fmu_src.build import build_all
+
+        print(f"building {', '.join(missing)} into {dist}", file=sys.stderr)
+        build_all(dist, log=lambda m: print(m, file=sys.stderr))
+
+
+def cmd_build(args) -> int:
+    """ipmc build [--params params.json]."""
+    from fmu_src.build import build_all
+
+    for path in build_all(Path(args.dist), args.params):
+        print(f"built {path}")
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    """ipmc simulate --bench step|sine --out DIR."""
+    from controller.experiments.open_loop import run_bench
+    from fmu_src.ssp import SSP_NAME
+
+    dist = Path(args.dist)
+    ensure_built(dist)
+    for path in run_bench(dist / SSP_NAME, args.bench, Path(args.out), args.duration).values():
+        print(f"wrote {path}")
+    return 0
+
+
+def run_settings(args):
+    """The RunSettings of an `ipmc control` / `ipmc demo` command line."""
+    from controller.control.mpc import MPCConfig
+    from controller.cosim.master import SystemDescription
+    from controller.experiments.closed_loop import R_SHUNT, RunSettings, parse_mismatch
+
+    nominal = IPMCParams(R_series=R_SHUNT)
+    cfg = MPCConfig(N=args.horizon, Ts=args.sample_time or MPCConfig.Ts, solver=args.solver, V_max=nominal.V_max)
+    return RunSettings(scenario=args.scenario, controller=args.controller, duration=args.duration,
+                       realistic=args.realistic, mismatch=parse_mismatch(args.mismatch, nominal), mpc=cfg,
+                       reference_file=getattr(args, "reference", None),
+                       system=SystemDescription.load(args.system) if args.system else None, seed=args.seed,
+                       progress=not args.no_progress, prediction_model=args.prediction_model, plant=args.plant)
+
+
+def cmd_control(args) -> int:
+    """ipmc control ... (closed loop through the FMUs)."""
+    from controller.experiments.closed_loop import compare, run, write_run
+
+    fmu_dir = Path(args.dist)
+    ensure_built(fmu_dir)
+    settings = run_settings(args)
+    if getattr(args, "compare", False):
+        table = compare(fmu_dir, Path(args.out), settings)
+        print(table.read_text())
+        print(f"wrote {table}")
+        return 0
+    r = run(fmu_dir, settings)
+    paths = write_run(r, Path(args.out), f"{args.controller}: {args.scenario}")
+    s = r.summary
+    print(f"{args.controller} on {args.scenario}: rms error {s['rms_error_m'] * 1e6:.2f} um, "
+          f"max {s['max_abs_error_m'] * 1e6:.2f} um, V_peak {s['V_peak']:.3f} V, "
+          f"solve median {s['solve_ms_median']:.3f} ms, x{s['realtime_factor']:.1f} real time")
+    for p in paths.values():
+        if p:
+            print(f"wrote {p}")
+    if s["error"]:
+        print(f"ipmc: run stopped early: {s['error']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """The README's main job: build the FMUs, run the MPC on the sine scenario."""
+    from fmu_src.build import build_all
+
+    for path in build_all(Path(args.dist)):
+        print(f"built {path}")
+    args.scenario, args.controller, args.compare = "sine", "mpc", False
+    return cmd_control(args)
+
+
+def cmd_identify(args) -> int:
+    """ipmc identify DATA.csv ... --out params.json [--plot fit.png]."""
+    from controller.identification.fit import fit, load_record, plot_fit
+    from controller.reporting.results import write_json
+    from models.params_file import read_params
+
+    records = [load_record(p) for p in args.data]
+    guess = IPMCParams().replace(**read_params(args.guess)) if args.guess else None
+    result = fit(records, guess)
+    write_json(Path(args.out), result.to_json(args.data))
+    for name, e in result.estimates.items():
+        print(f"{name:8s} {e.value:12.6g}   95 % [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]")
+    for k, v in result.residual_rms.items():
+        print(f"residual RMS {k}: {v:.4g}")
+    for w in result.warnings:
+        print(f"warning: {w}")
+    print(f"fitted in {result.seconds:.2f} s; wrote {args.out}")
+    if args.plot:
+        print(f"wrote {plot_fit(records, result, Path(args.plot))}")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    """ipmc sweep ... (Monte Carlo closed-loop campaign on dask)."""
+    from controller.experiments.sweep import CampaignSettings, ClusterSettings, parse_spread, sweep
+
+    ensure_built(Path(args.dist))
+    campaign = CampaignSettings(samples=args.samples, spread=parse_spread(args.spread), seed=args.seed,
+                                scenario=args.scenario, controller=args.controller, duration=args.duration,
+                                realistic=args.realistic)
+    cluster = ClusterSettings(scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress)
+    summary = sweep(Path(args.dist), Path(args.out), campaign, cluster)
+    p = summary["percentiles"].get("rms_error_m", {})
+    print(f"{summary['ok']}/{summary['samples']} samples ok, {summary['failures']} failed; RMS error p50 "
+          f"{p.get('p50', float('nan')) * 1e6:.2f} um, p95 {p.get('p95', float('nan')) * 1e6:.2f} um")
+    print(f"wrote {Path(args.out) / 'results.csv'}, summary.json, sweep.png")
+    return 0

@@ -1,0 +1,1 @@
+"""Experiments: the open-loop bench (SSP), closed-loop runs and Monte Carlo campaigns."""

@@ -1,0 +1,45 @@
+"""The open-loop bench of thesis chapter 5: run OpenLoopBench.ssp (written by fmu_src/ssp.py) with fmpy.
+
+`run_bench` runs a thesis experiment with fmpy's SSP simulator and writes results.csv and a plot.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Dict
+
+import numpy as np
+
+from controller.reporting.results import write_csv
+from models.experiments import EXPERIMENTS, STEP_SIZE
+
+
+def parameter_set(ssp: Path, experiment: str):
+    """The fmpy ParameterSet of a thesis experiment shipped inside the SSP."""
+    from fmpy.ssp.ssd import read_ssv
+
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"experiment {experiment!r} is unknown; choose one of {', '.join(EXPERIMENTS)}")
+    return read_ssv(str(ssp), resource=f"resources/{experiment}.ssv")
+
+
+def simulate(ssp: Path, experiment: str, stop_time: float = None, step_size: float = STEP_SIZE) -> Dict[str, np.ndarray]:
+    """Run a thesis experiment on the SSP with fmpy.ssp.simulate_ssp; return columns by connector path."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    stop = EXPERIMENTS[experiment]["stop_time"] if stop_time is None else stop_time
+    res = simulate_ssp(str(ssp), stop_time=stop, step_size=step_size, parameter_set=parameter_set(ssp, experiment))
+    return {n: np.asarray(res[n], dtype=float) for n in res.dtype.names}
+
+
+def run_bench(ssp: Path, experiment: str, out_dir: Path, stop_time: float = None) -> Dict[str, Path]:
+    """Simulate a thesis experiment and write results.csv and bench.png (thesis Figs. 25/27 layout)."""
+    from controller.reporting.plots import plot_bench
+
+    res = simulate(ssp, experiment, stop_time)
+    # simulate_ssp stores the values at the start of each step; shift to the end-of-step times
+    cols = {"time": res["time"] + STEP_SIZE, "V": res["driver.V"], "i": res["ipmc.i"], "y_tip": res["ipmc.y_tip"],
+            "y_meas": res["sensor.y_meas"], "v_out": res["sensor.v_out"], "in_range": res["sensor.in_range"]}
+    out_dir = Path(out_dir)
+    csv = write_csv(out_dir / "results.csv", cols)
+    png = plot_bench(cols, out_dir / "bench.png", title=f"Open-loop bench: {experiment} (thesis section 5.5)")
+    return {"csv": csv, "png": png}

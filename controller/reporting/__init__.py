@@ -1,0 +1,1 @@
+"""Reporting: result files (CSV, JSON, written atomically) and plots."""

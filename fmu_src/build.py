@@ -1,0 +1,76 @@
+"""Build every FMU of the project and the open-loop bench SSP: IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu,
+LaserSensor.fmu, OpenLoopBench.ssp (`python build_fmu.py`, `ipmc build`)."""
+from __future__ import annotations
+
+import html
+import zipfile
+from pathlib import Path
+from typing import Callable, Dict, List, Optional
+
+from models.params_file import read_params
+
+from . import documentation as doc
+from .packaging import HERE, package_fmu
+from .ssp import build_ssp
+
+PYTHON_DEFAULTS = "specimen A, Table 1 of the thesis, R_p = 351 Ohm"
+
+
+def default_dist() -> Path:
+    """Where the FMUs go by default: ./dist of the working directory."""
+    return Path.cwd() / "dist"
+
+
+def _source(values: Dict[str, float], params_file: Optional[Path]) -> str:
+    if not values:
+        return PYTHON_DEFAULTS
+    return f"fitted values from {Path(params_file).name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in values.items())
+
+
+def build_ipmc(dest_dir: Path, params_file: Optional[Path] = None) -> Path:
+    """IPMC.fmu (defaults: specimen A, Table 1, or the values of params_file)."""
+    values = read_params(params_file) if params_file is not None else {}
+    source = _source(values, params_file)
+    return package_fmu(HERE / "ipmc_fmu.py", "IPMC", lambda meta: doc.ipmc_documentation(meta, source), dest_dir,
+                       newargs={"defaults": values} if values else None)
+
+
+def build_native(dest_dir: Path, ipmc_fmu: Path, params_file: Optional[Path] = None, log: Callable = print) -> Path:
+    """IPMC_native.fmu: the plant and interface of ipmc_fmu, in C generated from models/."""
+    from . import native_build
+
+    values = read_params(params_file) if params_file is not None else {}
+    with zipfile.ZipFile(ipmc_fmu) as z:
+        meta = doc.variables_of(z.read("modelDescription.xml"))
+    html_doc = doc.ipmc_documentation(meta, _source(values, params_file), native=True)
+    return native_build.build(ipmc_fmu, dest_dir, html_doc, values, log=log)
+
+
+def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: str, dest_dir: Path) -> Path:
+    import importlib
+
+    model_doc = importlib.import_module(model_module).__doc__
+    return package_fmu(HERE / script, ident, lambda meta: doc.model_documentation(title, html.escape(summary),
+                                                                                   model_doc, meta), dest_dir)
+
+
+def build_sensor(dest_dir: Path) -> Path:
+    """LaserSensor.fmu (OMRON Z4M-W40)."""
+    return _bench_fmu("laser_sensor_fmu.py", "LaserSensor", "LaserSensor.fmu: OMRON Z4M-W40 laser displacement sensor",
+                      "Input: the true deflection y. Output: the reading y_meas, the analog voltage v_out and in_range.",
+                      "models.laser_sensor", dest_dir)
+
+
+def build_driver(dest_dir: Path) -> Path:
+    """VoltageDriver.fmu (DAQ analog output / function generator)."""
+    return _bench_fmu("voltage_driver_fmu.py", "VoltageDriver", "VoltageDriver.fmu: DAQ analog output / function generator",
+                      "Input: the commanded voltage V_cmd (external mode). Output: the voltage V applied to the strip.",
+                      "models.voltage_driver", dest_dir)
+
+
+def build_all(dest_dir: Optional[Path] = None, params_file: Optional[Path] = None, log: Callable = print) -> List[Path]:
+    """Every FMU of the project and the open-loop bench SSP, into dest_dir (default ./dist); their paths."""
+    dest_dir = Path(dest_dir) if dest_dir is not None else default_dist()
+    ipmc = build_ipmc(dest_dir, params_file)
+    fmus = [ipmc, build_native(dest_dir, ipmc, params_file, log), build_driver(dest_dir), build_sensor(dest_dir)]
+    return fmus + [build_ssp(dest_dir)]

@@ -1,0 +1,75 @@
+"""Package one pythonfmu slave as an FMU: pythonfmu's build, plus the loader shim and the documentation.
+
+pythonfmu packs the slave module, `guarded_slave.py` and the `models` package into resources/; the
+slave's own `to_xml` writes units, limits and InitialUnknowns.  This module adds what pythonfmu
+leaves out: the loader shim as binaries/linux64/<id>.so (pythonfmu's library is kept next to it as
+<id>_pythonfmu.so), resources/python_paths.txt and documentation/index.html, generated from the
+finished model description.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+from typing import Callable, Optional
+
+from .documentation import VarMeta, variables_of
+from .shim_build import compile_shim, python_paths
+
+HERE = Path(__file__).resolve().parent
+
+
+def models_dir() -> Path:
+    """The `models` package that travels inside the FMUs (the installed one, or the checkout's)."""
+    import models
+
+    return Path(models.__file__).resolve().parent
+
+
+def package_fmu(script: Path, model_identifier: str, documentation: Callable[[VarMeta], str], dest_dir: Path,
+                newargs: Optional[dict] = None) -> Path:
+    """Build dest_dir/<model_identifier>.fmu from a slave script; documentation(meta) gives its index.html."""
+    from pythonfmu.builder import FmuBuilder
+
+    dest_dir = Path(dest_dir)
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="ipmc_build_") as tmp:
+        tmp = Path(tmp)
+        paths_file = tmp / "python_paths.txt"
+        paths_file.write_text("\n".join(python_paths()) + "\n", encoding="utf-8")
+        # A unique module name per build: pythonfmu imports the slave by module name, and two FMUs
+        # in one process (two specimens, a fitted and a default IPMC.fmu) must not share one module.
+        tag = hashlib.sha1(script.read_bytes() + repr(sorted((newargs or {}).items())).encode()).hexdigest()[:10]
+        src = tmp / "src"
+        src.mkdir()
+        unique = src / f"{script.stem}_{tag}.py"
+        shutil.copy2(script, unique)
+        shutil.copy2(HERE / "guarded_slave.py", src / "guarded_slave.py")  # pythonfmu imports the slave from src/
+        models_copy = tmp / "models"  # without __pycache__
+        shutil.copytree(models_dir(), models_copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        raw = FmuBuilder.build_FMU(
+            unique, dest=tmp / "raw", project_files=[models_copy, HERE / "guarded_slave.py", paths_file],
+            newargs=newargs, needsExecutionTool=False, canGetAndSetFMUstate=True, canSerializeFMUstate=True,
+        )
+        with zipfile.ZipFile(raw) as zin:
+            xml = zin.read("modelDescription.xml")
+            vrs = {sv.get("name"): int(sv.get("valueReference")) for sv in ET.fromstring(xml).iter("ScalarVariable")}
+            impl_name = f"{model_identifier}_pythonfmu.so"
+            shim = tmp / f"{model_identifier}.so"
+            compile_shim(shim, impl_name, vrs.get("fmu_error", -1))
+            out = dest_dir / f"{model_identifier}.fmu"
+            partial = out.with_suffix(".fmu.partial")
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
+                for item in zin.infolist():
+                    if item.filename.startswith(("binaries/", "documentation/")):
+                        continue
+                    zout.writestr(item, zin.read(item.filename))
+                zout.writestr("documentation/index.html", documentation(variables_of(xml)))
+                zout.writestr(f"binaries/linux64/{impl_name}", zin.read(f"binaries/linux64/{model_identifier}.so"))
+                zout.write(shim, f"binaries/linux64/{model_identifier}.so")
+            os.replace(partial, out)  # never leave a half-written FMU behind
+    return out
