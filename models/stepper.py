@@ -101,6 +101,11 @@ def relax(m: Any, target: Any, decay: Any) -> Any:
     return target + (m - target) * decay
 
 
+def work_increment(V_s: Any, m_r0: Any, m_r1: Any, p: Any) -> Any:
+    """Change of w over a step with V_s constant: V_s (r_1/r_0) (|m_r(t+h)| - |m_r(t)|) (gen. 3.19), exact."""
+    return V_s * (p.r_1 / p.r_0) * (abs(m_r1) - abs(m_r0))
+
+
 def _migrate_and_charge(q, mr, mc, V, s, c, h, p):
     a, q_inf = charge_relaxation(V, relax(mr, s, c[2]), relax(mc, s, c[3]), h, p)  # midpoint R_s, C
     return relax(mr, s, c[0]), relax(mc, s, c[1]), q_inf + (q - q_inf) * a
@@ -120,7 +125,7 @@ def substep(x: Sequence[Any], y0: Any, V: Any, p: Any, c: Sequence[Any], h: Any,
     if corrector:  # V_s moves with v_C: polarity at the mean terminal voltage
         Vs = 0.5 * (Vs0 + terminal(q1, V, mr1, mc1, p))
         mr1, mc1, q1 = _migrate_and_charge(q, mr, mc, V, polarity(Vs, p.V_sign), c, h, p)
-    w1 = w + Vs * (p.r_1 / p.r_0) * (abs(mr1) - abs(mr))  # gen. (3.19)
+    w1 = w + work_increment(Vs, mr, mr1, p)
     y1 = quasi_static_tip(q1 / capacitance(mc1, p.C_0, p.c_1), series_resistance(mr1, p.r_0, p.r_1), w1, p.k_y)
     du = y1 - y0
     eta1 = c[4] * eta + c[5] * deta + c[6] * y0 + c[7] * du

@@ -16,7 +16,7 @@ import numpy as np
 from .electrical import capacitance, polarity, series_resistance, total_current
 from .mechanical import mode_frequency, quasi_static_tip
 from .parameters import IPMCParams
-from .stepper import charge_relaxation, relax, substep_coefficients
+from .stepper import charge_relaxation, relax, substep_coefficients, work_increment
 
 _CHUNK = 512  # samples per block of the recurrence (keeps the running products in range)
 
@@ -58,7 +58,7 @@ def simulate_record(V: np.ndarray, dt: float, p: IPMCParams) -> Dict[str, np.nda
     a, q_inf = charge_relaxation(V, relax(m_r0, s, er2), relax(m_c0, s, ec2), dt, p)
     q = linear_recurrence(a, q_inf * (1.0 - a), 0.0)
     # conductance work (gen. 3.19): w += V (r_1/r_0) (|m_r(k+1)| - |m_r(k)|)
-    w = np.cumsum(V * (p.r_1 / p.r_0) * (np.abs(m_r) - np.abs(m_r0)))
+    w = np.cumsum(work_increment(V, m_r0, m_r, p))
     R_s = series_resistance(m_r, p.r_0, p.r_1)
     C = capacitance(m_c, p.C_0, p.c_1)
     v_C = q / C

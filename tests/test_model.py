@@ -262,16 +262,21 @@ def test_specimens_follow_the_geometric_laws():
     # RC time constants are size-independent, so B settles like A, at (L_B/L_A)^4 of A's deflection
     yB = algebraic(steady_state(V_STEP, B), V_STEP, B).y_tip
     assert yB == pytest.approx(4.5e-3 / 16, rel=1e-9)
-    assert me.normalised_per_length(yB, B.L) == pytest.approx(yB / 0.02)
-    assert me.normalised_per_volume(yB, B.L, B.w, B.h) == pytest.approx(yB / (0.02 * 0.01 * 200e-6))
+    # section 6.2: halving the length divides the settled deflection by 16, per length by 8, per volume by 8
+    yA = algebraic(steady_state(V_STEP, A), V_STEP, A).y_tip
+    assert me.normalised_per_length(yB, B.L) == pytest.approx(me.normalised_per_length(yA, A.L) / 8)
+    assert me.normalised_per_volume(yB, B.L, B.w, B.h) == pytest.approx(me.normalised_per_volume(yA, A.L, A.w, A.h) / 8)
     with pytest.raises(ValueError, match="specimen 'D'"):
         specimen("D")
 
 
-def test_every_parameter_has_a_spec():
-    p = IPMCParams()
-    for name in PARAMETERS:
-        assert hasattr(p, name)
+def test_every_parameter_has_a_spec_and_its_default_is_in_range():
+    import dataclasses
+
+    numeric = {f.name for f in dataclasses.fields(IPMCParams) if f.name != "beam"}
+    assert set(PARAMETERS) == numeric  # no parameter without unit and range, no spec without a parameter
+    for s in ("A", "B", "C"):
+        specimen(s).validated()  # every specimen's defaults are inside the declared ranges
 
 
 def test_stepper_matches_solve_ivp_on_the_plant_rhs_for_arbitrary_input():

@@ -1,0 +1,73 @@
+"""The import rule of docs/architecture.md, checked on every module (lazy imports included)."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+SLAVES = {"guarded_slave.py", "ipmc_fmu.py", "laser_sensor_fmu.py", "voltage_driver_fmu.py"}
+PROJECT = ("models", "controller", "fmu_src", "build_fmu", "guarded_slave")
+
+# package -> project packages it may import (prefix match on the absolute module name)
+ALLOWED = {
+    "models": ("models",),
+    "fmu_src/slaves": ("models", "guarded_slave"),
+    "fmu_src": ("models", "fmu_src"),
+    "build_fmu": ("fmu_src",),
+    "controller.reporting": (),
+    "controller.cosim": ("controller.cosim",),
+    "controller.control": ("models", "controller.control", "controller.reporting"),
+    "controller.identification": ("models", "controller.identification", "controller.reporting"),
+    "controller.experiments": ("models", "controller.control", "controller.cosim", "controller.experiments",
+                               "controller.reporting"),
+    "controller.cli": ("models", "controller", "fmu_src.build", "fmu_src.ssp"),
+    "controller": ("controller",),
+}
+
+
+def _package(path: Path) -> str:
+    rel = path.relative_to(ROOT)
+    if rel.parts[0] == "fmu_src":
+        return "fmu_src/slaves" if rel.name in SLAVES else "fmu_src"
+    if rel.name == "build_fmu.py":
+        return "build_fmu"
+    if rel.parts[0] == "controller" and len(rel.parts) > 2:
+        return f"controller.{rel.parts[1]}"
+    return rel.parts[0]
+
+
+def _imports(path: Path):
+    module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative: resolve against the importing module's package
+                base = module.split(".")[: -node.level] if not path.name == "__init__.py" else \
+                    module.split(".")[: len(module.split(".")) - node.level]
+                yield ".".join(base + ([node.module] if node.module else []))
+            else:
+                yield node.module
+
+
+def test_every_module_follows_the_import_rule():
+    files = [p for d in ("models", "controller", "fmu_src") for p in (ROOT / d).rglob("*.py")] + [ROOT / "build_fmu.py"]
+    broken = []
+    for path in files:
+        pkg = _package(path)
+        for mod in _imports(path):
+            if mod and mod.split(".")[0] in PROJECT and not mod.startswith(ALLOWED[pkg]):
+                broken.append(f"{path.relative_to(ROOT)} ({pkg}) imports {mod}")
+    assert not broken, "\n".join(broken)
+    assert len(files) > 40
+
+
+def test_the_rule_catches_a_violation():
+    bad = ROOT / "controller" / "cosim" / "_tmp_violation.py"
+    bad.write_text("from controller.control.mpc import MPC\n")
+    try:
+        pkg = _package(bad)
+        assert pkg == "controller.cosim"
+        assert not all(m.startswith(ALLOWED[pkg]) for m in _imports(bad))
+    finally:
+        bad.unlink()
