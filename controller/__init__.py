@@ -4,6 +4,10 @@ Subpackages, by job: `control` (MPC, EKF, baselines, scenarios), `cosim` (FMU ha
 `experiments` (open-loop bench, closed loop, campaigns), `identification`, `reporting` (files,
 plots) and `cli`.  The names below are the public API; docs/architecture.md has the picture.
 """
+from .reporting.results import project_version
+
+__version__ = project_version()
+
 from .control import EKF, MPC, EKFConfig, MPCConfig, MPCController, OpenLoopController, PIDController, PredictionModel
 from .cosim import FMUError, FMUInstance, Master, SystemDescription
 from .experiments.closed_loop import ControlRun, RunSettings, run

@@ -161,6 +161,8 @@ def parse_assignments(items, option: str, what: str = "VALUE") -> Dict[str, floa
         name, sep, value = str(item).partition("=")
         if not sep or name not in PARAMETERS:
             raise ValueError(f"{option} {item!r}: expected NAME={what} with NAME one of {', '.join(PARAMETERS)}")
+        if name in out:
+            raise ValueError(f"{option}: {name} is given twice ({name}={out[name]!r} and {item!r}); give it once")
         try:
             out[name] = float(value)
         except ValueError:

@@ -1,6 +1,7 @@
 """What each `ipmc` subcommand does: the composition root, the one place that calls the build and the runs."""
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -30,9 +31,15 @@ def cmd_build(args) -> int:
 
 def cmd_simulate(args) -> int:
     """ipmc simulate --bench step|sine --out DIR."""
+    from controller.experiments.closed_loop import MAX_DURATION
     from controller.experiments.open_loop import run_bench
+    from controller.reporting.results import check_output_dir
     from fmu_src.ssp import SSP_NAME
 
+    d = args.duration
+    if d is not None and not (math.isfinite(d) and 0 < d <= MAX_DURATION):
+        raise ValueError(f"--duration = {d!r} s is outside the allowed range (0, {MAX_DURATION:g}] s")
+    check_output_dir(Path(args.out))
     dist = Path(args.dist)
     ensure_built(dist)
     for path in run_bench(dist / SSP_NAME, args.bench, Path(args.out), args.duration).values():
@@ -47,7 +54,7 @@ def run_settings(args):
     from controller.experiments.closed_loop import R_SHUNT, RunSettings, parse_mismatch
 
     nominal = IPMCParams(R_series=R_SHUNT)
-    cfg = MPCConfig(N=args.horizon, Ts=args.sample_time or MPCConfig.Ts, solver=args.solver, V_max=nominal.V_max)
+    cfg = MPCConfig(N=args.horizon, Ts=args.sample_time or MPCConfig.Ts, V_max=nominal.V_max)
     return RunSettings(scenario=args.scenario, controller=args.controller, duration=args.duration,
                        realistic=args.realistic, mismatch=parse_mismatch(args.mismatch, nominal), mpc=cfg,
                        reference_file=getattr(args, "reference", None),
@@ -55,13 +62,20 @@ def run_settings(args):
                        progress=not args.no_progress, prediction_model=args.prediction_model, plant=args.plant)
 
 
+def _um(v) -> str:
+    return "n/a" if v is None else f"{v * 1e6:.2f}"
+
+
 def cmd_control(args) -> int:
     """ipmc control ... (closed loop through the FMUs)."""
-    from controller.experiments.closed_loop import compare, run, write_run
+    from controller.experiments.closed_loop import check_settings, compare, run, write_run
+    from controller.reporting.results import check_output_dir
 
     fmu_dir = Path(args.dist)
-    ensure_built(fmu_dir)
     settings = run_settings(args)
+    check_settings(settings)  # every mistake is reported before the build and the run
+    check_output_dir(Path(args.out))
+    ensure_built(fmu_dir)
     if getattr(args, "compare", False):
         table = compare(fmu_dir, Path(args.out), settings)
         print(table.read_text())
@@ -70,12 +84,16 @@ def cmd_control(args) -> int:
     r = run(fmu_dir, settings)
     paths = write_run(r, Path(args.out), f"{args.controller}: {args.scenario}")
     s = r.summary
-    print(f"{args.controller} on {args.scenario}: rms error {s['rms_error_m'] * 1e6:.2f} um, "
-          f"max {s['max_abs_error_m'] * 1e6:.2f} um, V_peak {s['V_peak']:.3f} V, "
+    print(f"{args.controller} on {args.scenario}: rms error {_um(s['rms_error_m'])} um, "
+          f"max {_um(s['max_abs_error_m'])} um, V_peak {s['V_peak']:.3f} V, "
           f"solve median {s['solve_ms_median']:.3f} ms, x{s['realtime_factor']:.1f} real time")
     for p in paths.values():
         if p:
             print(f"wrote {p}")
+    if s.get("reachable") is False:
+        print(f"ipmc: warning: the reference is out of reach at V_max = {settings.mpc.V_max:g} V: the command "
+              f"saturates {100 * s['saturated_fraction']:.0f} % of the time ({s['solver_failures']} solver failures); "
+              f"summary.json records reachable: false", file=sys.stderr)
     if s["error"]:
         print(f"ipmc: run stopped early: {s['error']}", file=sys.stderr)
         return 1
@@ -98,8 +116,13 @@ def cmd_identify(args) -> int:
     from controller.reporting.results import write_json
     from models.params_file import read_params
 
-    records = [load_record(p) for p in args.data]
+    from controller.reporting.results import check_output_file
+
+    check_output_file(Path(args.out))
+    if args.plot:
+        check_output_file(Path(args.plot))
     guess = IPMCParams().replace(**read_params(args.guess)) if args.guess else None
+    records = [load_record(p) for p in args.data]
     result = fit(records, guess)
     write_json(Path(args.out), result.to_json(args.data))
     for name, e in result.estimates.items():
@@ -118,11 +141,15 @@ def cmd_sweep(args) -> int:
     """ipmc sweep ... (Monte Carlo closed-loop campaign on dask)."""
     from controller.experiments.sweep import CampaignSettings, ClusterSettings, parse_spread, sweep
 
-    ensure_built(Path(args.dist))
+    from controller.experiments.closed_loop import RunSettings, check_settings
+
     campaign = CampaignSettings(samples=args.samples, spread=parse_spread(args.spread), seed=args.seed,
                                 scenario=args.scenario, controller=args.controller, duration=args.duration,
                                 realistic=args.realistic)
-    cluster = ClusterSettings(scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress)
+    check_settings(RunSettings(scenario=campaign.scenario, controller=campaign.controller, duration=campaign.duration))
+    cluster = ClusterSettings(scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress,
+                              restart=args.restart)
+    ensure_built(Path(args.dist))
     summary = sweep(Path(args.dist), Path(args.out), campaign, cluster)
     p = summary["percentiles"].get("rms_error_m", {})
     print(f"{summary['ok']}/{summary['samples']} samples ok, {summary['failures']} failed; RMS error p50 "

@@ -50,7 +50,7 @@ def _sweep(sub) -> None:
     w.add_argument("--scenario", choices=["step", "sine"], default="sine")
     w.add_argument("--controller", choices=["mpc", "pid", "open-loop"], default="mpc")
     w.add_argument("--samples", type=int, required=True)
-    w.add_argument("--spread", nargs="+", required=True, metavar="NAME=REL",
+    w.add_argument("--spread", nargs="+", action="extend", required=True, metavar="NAME=REL",
                    help="plant parameter NAME drawn uniformly within +-REL of nominal")
     w.add_argument("--seed", type=int, default=1)
     w.add_argument("--duration", type=float, default=None, help="run length per sample in s")
@@ -58,6 +58,7 @@ def _sweep(sub) -> None:
     w.add_argument("--scheduler", help="address of an existing dask scheduler (default: a LocalCluster)")
     w.add_argument("--workers", type=int, help="LocalCluster workers (default: one per core)")
     w.add_argument("--no-progress", action="store_true")
+    w.add_argument("--restart", action="store_true", help="discard an earlier, different campaign in --out")
     w.add_argument("--out", required=True)
     w.set_defaults(func=cmd_sweep)
 
@@ -72,12 +73,11 @@ def _control(sub) -> None:
             c.add_argument("--reference", type=Path, help="CSV with columns time, y_ref (m) for --scenario file")
             c.add_argument("--compare", action="store_true", help="run mpc, pid and open-loop; write a table")
         c.add_argument("--realistic", action="store_true", help="sensor lag, quantisation and noise (5 um, seeded)")
-        c.add_argument("--mismatch", nargs="*", default=[], metavar="NAME=FACTOR",
+        c.add_argument("--mismatch", nargs="+", action="extend", default=[], metavar="NAME=FACTOR",
                        help="scale plant FMU parameters; the controller keeps its nominal model")
         c.add_argument("--duration", type=float, default=None, help="run length in s")
         c.add_argument("--horizon", type=int, default=20, help="MPC horizon (samples)")
         c.add_argument("--sample-time", type=float, default=None, help="controller sample time in s")
-        c.add_argument("--solver", choices=["fast", "ipopt"], default="fast", help="MPC solver path")
         c.add_argument("--prediction-model", default="physics",
                        choices=list(VARIANT_IDS),
                        help="the MPC's prediction model (the plant stays the physics FMU); docs/models.md")
@@ -95,8 +95,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, KeyError) as err:
-        print(f"ipmc: error: {err}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("ipmc: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, KeyError) as err:
+        print(f"ipmc: error: {err.args[0] if isinstance(err, KeyError) and err.args else err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a file that cannot be read or written: name it
+        where = f" {err.filename}" if getattr(err, "filename", None) else ""
+        print(f"ipmc: error:{where}: {err.strerror or err}", file=sys.stderr)
         return 2
 
 

@@ -1,6 +1,7 @@
 """Closed-loop runs: the bench FMUs + a controller, metrics, result files (`ipmc control`)."""
 from __future__ import annotations
 
+import math
 import sys
 import time
 import dataclasses
@@ -74,16 +75,27 @@ class Progress:
         sys.stderr.flush()
 
 
-def metrics(cols: Dict[str, np.ndarray], scenario: str, wall_s: float) -> dict:
-    """Tracking metrics against the true tip deflection, after the first second."""
+SETTLE_WINDOW = 1.0  # s left out of the metrics (the start-up transient), or half of a shorter run
+
+
+def metrics(cols: Dict[str, np.ndarray], scenario: str, wall_s: float, V_max: float = IPMCParams().V_max) -> dict:
+    """Tracking metrics against the true tip deflection, after the start-up window; reachability."""
     t, y, ref = cols["time"], cols["y_tip"], cols["y_ref"]
-    late = t >= 1.0
-    err = (y - ref)[late] if np.any(late) else np.array([np.nan])
-    out = {"rms_error_m": float(np.sqrt(np.mean(err**2))), "max_abs_error_m": float(np.max(np.abs(err))),
-           "V_peak": float(np.max(np.abs(cols["V"]))) if len(t) else 0.0,
-           "duration_s": float(t[-1]) if len(t) else 0.0,
-           "realtime_factor": float(t[-1] / wall_s) if len(t) and wall_s > 0 else 0.0}
-    if scenario == "step" and len(t):
+    if not len(t):
+        return {"rms_error_m": None, "max_abs_error_m": None, "V_peak": 0.0, "duration_s": 0.0,
+                "realtime_factor": 0.0, "metrics_from_s": None, "reachable": None}
+    start = min(SETTLE_WINDOW, 0.5 * float(t[-1]))
+    err = (y - ref)[t >= start]
+    rms = float(np.sqrt(np.mean(err**2)))
+    saturated = float(np.mean(np.abs(cols["V_cmd"]) >= 0.99 * V_max))
+    ref_scale = float(np.max(np.abs(ref[t >= start]))) if np.any(np.isfinite(ref)) else 0.0
+    out = {"rms_error_m": rms, "max_abs_error_m": float(np.max(np.abs(err))),
+           "V_peak": float(np.max(np.abs(cols["V"]))), "duration_s": float(t[-1]),
+           "realtime_factor": float(t[-1] / wall_s) if wall_s > 0 else 0.0, "metrics_from_s": start,
+           "saturated_fraction": saturated,
+           # out of reach: the command sits at V_max and the error stays a sizeable part of the reference
+           "reachable": not (saturated > 0.2 and rms > 0.1 * ref_scale)}
+    if scenario == "step":
         target = scenarios.STEP_HEIGHT
         outside = np.nonzero(np.abs(y - target) > 0.02 * target)[0]
         out["settling_time_s"] = float(t[outside[-1]]) if outside.size else 0.0
@@ -129,13 +141,38 @@ class RunSettings:
     plant: str = "python"  # python (IPMC.fmu) or native (IPMC_native.fmu), for the default bench
 
 
+MAX_DURATION = 3600.0  # s of simulated time per run: 3.6 million communication steps
+
+
+def check_settings(st: RunSettings) -> scenarios.Scenario:
+    """The scenario of valid settings; ValueError naming the value and its limit otherwise (before any work)."""
+    if st.controller not in ("mpc", "pid", "open-loop"):
+        raise ValueError(f"controller {st.controller!r} is unknown; choose mpc, pid or open-loop")
+    scen = scenarios.make(st.scenario, st.reference_file)
+    duration = scen.duration if st.duration is None else st.duration
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and 0 < duration <= MAX_DURATION):
+        what = "--duration" if st.duration is not None else f"the {st.scenario} scenario's length"
+        raise ValueError(f"{what} = {duration!r} s is outside the allowed range (0, {MAX_DURATION:g}] s")
+    Ts, N = st.mpc.Ts, st.mpc.N
+    if not (math.isfinite(Ts) and Ts >= COMM_STEP - 1e-12 and abs(Ts / COMM_STEP - round(Ts / COMM_STEP)) < 1e-6
+            and Ts <= 1.0):
+        raise ValueError(f"--sample-time = {Ts!r} s must be a multiple of the communication step {COMM_STEP:g} s "
+                         f"in [{COMM_STEP:g}, 1] s")
+    if not (isinstance(N, int) and 1 <= N <= MAX_HORIZON):
+        raise ValueError(f"--horizon = {N!r} samples is outside the allowed range [1, {MAX_HORIZON}]")
+    if st.plant not in PLANT_FMUS:
+        raise ValueError(f"plant {st.plant!r} is unknown; choose one of {', '.join(PLANT_FMUS)}")
+    return scen
+
+
+MAX_HORIZON = 200  # samples: the dense QP is N x N; 200 keeps one solve in milliseconds
+
+
 def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> ControlRun:
     """One closed-loop run through the FMUs; keyword arguments change fields of the settings."""
     st = dataclasses.replace(settings or RunSettings(), **changes)
-    scen = scenarios.make(st.scenario, st.reference_file)
+    scen = check_settings(st)
     duration = scen.duration if st.duration is None else float(st.duration)
-    if not duration > 0:
-        raise ValueError(f"--duration {duration!r} s must be > 0")
     nominal = IPMCParams(R_series=R_SHUNT)
     ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model)
     system = st.system or bench_system(st.realistic, st.seed, st.plant)
@@ -148,9 +185,9 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
 def _summary(st: RunSettings, ctrl, res) -> dict:
     summary = {"scenario": st.scenario, "controller": st.controller, "realistic": st.realistic,
                "mismatch": dict(st.mismatch), "sample_time_s": ctrl.sample_time, "horizon": st.mpc.N,
-               "solver": st.mpc.solver, "prediction_model": st.prediction_model, "plant": st.plant,
+               "prediction_model": st.prediction_model, "plant": st.plant,
                "completed": res.error is None, "error": res.error,
-               **metrics(res.columns, st.scenario, res.wall_s), **ctrl.summary()}
+               **metrics(res.columns, st.scenario, res.wall_s, st.mpc.V_max), **ctrl.summary()}
     if st.controller != "mpc":  # the solve time column holds the controller's own computing time
         s = res.columns["solve_ms"][~np.isnan(res.columns["solve_ms"])]
         s = s if s.size else np.zeros(1)

@@ -27,7 +27,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from controller.reporting.results import write_csv, write_json
+from controller.reporting.results import project_version, write_csv, write_json
 from models.parameters import IPMCParams, check_parameter, parse_assignments
 
 METRICS = ("rms_error_m", "max_abs_error_m", "V_peak", "solver_failures")
@@ -71,6 +71,18 @@ class CampaignSettings:
     duration: Optional[float] = None  # s per run; None: the scenario's
     realistic: bool = False
 
+    def __post_init__(self) -> None:
+        if not (isinstance(self.samples, int) and 1 <= self.samples <= MAX_SAMPLES):
+            raise ValueError(f"--samples = {self.samples!r} is outside the allowed range [1, {MAX_SAMPLES}]")
+        if not self.spread:
+            raise ValueError("--spread needs at least one NAME=REL")
+
+    def identity(self) -> dict:
+        """What makes two campaigns the same one (all but the sample count), with the project version."""
+        return {"seed": self.seed, "spread": dict(sorted(self.spread.items())), "scenario": self.scenario,
+                "controller": self.controller, "duration": self.duration, "realistic": self.realistic,
+                "version": project_version()}
+
 
 @dataclass(frozen=True)
 class ClusterSettings:
@@ -80,17 +92,53 @@ class ClusterSettings:
     workers: Optional[int] = None  # LocalCluster size; None: one per core
     progress: bool = True
     limit: Optional[int] = None  # stop after this many new samples (tests of resuming)
+    restart: bool = False  # discard what an earlier campaign left in the out folder
+    connect_timeout: float = 10.0  # s to reach an existing scheduler
+
+    def __post_init__(self) -> None:
+        if self.workers is not None and not (isinstance(self.workers, int) and 1 <= self.workers <= 256):
+            raise ValueError(f"--workers = {self.workers!r} is outside the allowed range [1, 256]")
 
 
-def run_sample(index: int, params: Dict[str, float], fmu_dir: str, campaign: CampaignSettings) -> dict:
-    """One closed-loop run in a worker; never raises (a failure becomes a row with status 'failed')."""
+MAX_SAMPLES = 100_000
+CAMPAIGN_FILE = "campaign.json"
+
+
+def fmu_bundle(fmu_dir: Path) -> Dict[str, bytes]:
+    """The FMUs of a folder as bytes, to send to workers that do not see the client's files."""
+    return {p.name: p.read_bytes() for p in sorted(Path(fmu_dir).glob("*.fmu"))}
+
+
+def worker_fmu_dir(bundle: Dict[str, bytes]) -> Path:
+    """A folder holding the bundle's FMUs on this worker, cached by content hash (written once per worker)."""
+    import hashlib
+    import tempfile
+
+    digest = hashlib.sha256()
+    for name in sorted(bundle):
+        digest.update(name.encode() + b"\0" + hashlib.sha256(bundle[name]).digest())
+    folder = Path(tempfile.gettempdir()) / "ipmc-fmu-cache" / digest.hexdigest()[:16]
+    if not all((folder / n).is_file() for n in bundle):
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, data in bundle.items():
+            part = folder / f"{name}.{os.getpid()}.partial"
+            part.write_bytes(data)
+            os.replace(part, folder / name)  # concurrent workers on one machine write the same bytes
+    return folder
+
+
+def run_sample(index: int, params: Dict[str, float], fmus, campaign: CampaignSettings) -> dict:
+    """One closed-loop run in a worker; never raises (a failure becomes a row with status 'failed').
+
+    fmus: the FMU folder (a path this worker can see) or a bundle of FMU bytes (fmu_bundle)."""
     from controller.experiments.closed_loop import run
 
     t0 = time.perf_counter()
+    fmu_dir = worker_fmu_dir(fmus) if isinstance(fmus, dict) else Path(fmus)
     error = None
     for attempt in (1, 2):  # a failing sample is retried once
         try:
-            r = run(Path(fmu_dir), scenario=campaign.scenario, controller=campaign.controller,
+            r = run(fmu_dir, scenario=campaign.scenario, controller=campaign.controller,
                     duration=campaign.duration, realistic=campaign.realistic, mismatch=params,
                     seed=campaign.seed + index)
             s = r.summary
@@ -141,14 +189,12 @@ class _Bar:
         sys.stderr.flush()
 
 
-def sweep(fmu_dir: Path, out: Path, campaign: CampaignSettings, cluster: ClusterSettings = ClusterSettings()) -> dict:
+def sweep(fmu_dir: Path, out: Path, campaign: CampaignSettings, cluster: ClusterSettings = ClusterSettings(),
+          log=lambda message: print(message, file=sys.stderr)) -> dict:
     """Run (or resume) a campaign; return the summary."""
-    if campaign.samples < 1:
-        raise ValueError(f"--samples {campaign.samples!r} must be >= 1")
     out = Path(out)
-    (out / "samples").mkdir(parents=True, exist_ok=True)
+    done = _resume(out, campaign, cluster.restart, log)
     params = draw(campaign.seed, campaign.samples, campaign.spread, IPMCParams())
-    done = done_samples(out)
     todo = [j for j in range(campaign.samples) if j not in done]
     if cluster.limit is not None:
         todo = todo[:cluster.limit]
@@ -159,6 +205,35 @@ def sweep(fmu_dir: Path, out: Path, campaign: CampaignSettings, cluster: Cluster
     return finish(out, done, campaign, len(todo), wall)
 
 
+def _resume(out: Path, campaign: CampaignSettings, restart: bool, log) -> Dict[int, dict]:
+    """The samples already done by this same campaign; refuse another campaign's folder unless restart."""
+    import shutil
+
+    from controller.reporting.results import check_output_dir
+
+    check_output_dir(out)
+    stored_file = out / CAMPAIGN_FILE
+    stored = json.loads(stored_file.read_text()) if stored_file.is_file() else None
+    if stored is None and any((out / "samples").glob("*.json")):
+        stored = {"unknown": "an earlier version's campaign"}
+    if stored is not None and stored != campaign.identity():
+        if not restart:
+            diff = sorted(k for k in set(stored) | set(campaign.identity()) if stored.get(k) != campaign.identity().get(k))
+            raise ValueError(f"{out} holds another campaign (different {', '.join(diff)}: stored "
+                             f"{ {k: stored.get(k) for k in diff} }); use another --out, or --restart to discard it")
+        log(f"ipmc: --restart: discarding the earlier campaign in {out}")
+        shutil.rmtree(out / "samples", ignore_errors=True)
+    (out / "samples").mkdir(parents=True, exist_ok=True)
+    write_json(stored_file, campaign.identity())
+    done = done_samples(out)
+    beyond = sorted(j for j in done if j >= campaign.samples)
+    if beyond:
+        log(f"ipmc: {len(beyond)} samples already done beyond --samples {campaign.samples} are kept on disk but "
+            f"not reported; raise --samples to include them")
+        done = {j: r for j, r in done.items() if j < campaign.samples}
+    return done
+
+
 def _run_on_cluster(fmu_dir, out: Path, campaign: CampaignSettings, cluster: ClusterSettings, params, todo,
                     done) -> float:
     """Submit the samples still to do; write each row as it arrives; return the campaign's start time."""
@@ -166,14 +241,20 @@ def _run_on_cluster(fmu_dir, out: Path, campaign: CampaignSettings, cluster: Clu
 
     local = None
     if cluster.scheduler:
-        client = Client(cluster.scheduler)
+        try:
+            client = Client(cluster.scheduler, timeout=cluster.connect_timeout)
+        except (OSError, TimeoutError) as err:
+            raise ValueError(f"--scheduler {cluster.scheduler}: no dask scheduler reachable within "
+                             f"{cluster.connect_timeout:g} s ({type(err).__name__})") from None
     else:
         local = LocalCluster(n_workers=cluster.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                              dashboard_address=None)
         client = Client(local)
     t0 = time.perf_counter()  # the campaign's rate, not the cluster's start-up
     try:
-        futures = [client.submit(run_sample, j, params[j], str(fmu_dir), campaign,
+        # the FMUs travel to the workers as bytes, once (a worker may not see the client's files)
+        fmus = client.scatter(fmu_bundle(fmu_dir), broadcast=True) if cluster.scheduler else str(fmu_dir)
+        futures = [client.submit(run_sample, j, params[j], fmus, campaign,
                                  key=f"ipmc-sample-{campaign.seed}-{j}-{time.time_ns()}", retries=1, pure=False)
                    for j in todo]
         index_of = {f.key: j for f, j in zip(futures, todo)}

@@ -10,9 +10,42 @@ from typing import Dict, Sequence
 import numpy as np
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def project_version() -> str:
+    """The installed ipmc-fmu version (pyproject.toml is its one place), recorded with results."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ipmc-fmu")
+    except PackageNotFoundError:  # a checkout that was never installed
+        return "0+checkout"
+
+
+def check_output_file(path: Path) -> Path:
+    """Refuse an output path that exists and is not a regular file (a device, a folder), or cannot be written."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.exists() and not path.is_file():
+        raise ValueError(f"output {path} exists and is not a regular file; refusing to replace it")
+    check_output_dir(path.parent)
+    return path
+
+
+def check_output_dir(path: Path) -> Path:
+    """Create the output folder if needed and make sure it can be written; ValueError otherwise."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"output folder {path} exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".ipmc-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        raise ValueError(f"output folder {path} cannot be written: {err.strerror or err}") from None
+    return path
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path = check_output_file(path)
     tmp = path.with_name(path.name + ".partial")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
@@ -34,9 +67,25 @@ def write_csv(path: Path, columns: Dict[str, Sequence]) -> Path:
 
 
 def read_csv(path: Path) -> Dict[str, np.ndarray]:
-    """Read the numeric columns of a CSV written by write_csv (or any CSV with a header); text is NaN."""
-    data = np.genfromtxt(path, delimiter=",", names=True)
-    return {n: np.atleast_1d(data[n]) for n in data.dtype.names}
+    """Read the numeric columns of a CSV with a header row (text cells are NaN); ValueError if it holds no data."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path} is a folder, not a CSV file")
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        header = fh.readline()
+    names = [n.strip().strip('"') for n in header.strip().split(",")] if header.strip() else []
+    if not names or not any(names):
+        raise ValueError(f"{path} is empty: a header row (e.g. time,V,i) and data rows are needed")
+    try:  # numeric files: numpy's fast parser (2 million rows in seconds)
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
+    except ValueError:
+        gen = np.genfromtxt(path, delimiter=",", names=True)
+        data = np.column_stack([np.atleast_1d(gen[n]) for n in gen.dtype.names]) if gen.size else np.empty((0, 0))
+    if data.size == 0 or data.shape[0] == 0:
+        raise ValueError(f"{path} has a header but no data rows")
+    if data.shape[1] != len(names):
+        raise ValueError(f"{path}: {len(names)} column names but {data.shape[1]} columns of data")
+    return {n: data[:, k] for k, n in enumerate(names)}
 
 
 def write_json(path: Path, obj: dict) -> Path:

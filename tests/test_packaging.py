@@ -1,0 +1,44 @@
+"""The installed wheel, not the checkout: `ipmc demo` from an empty folder of a fresh virtual environment."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.slow
+@pytest.mark.network
+def test_wheel_in_a_fresh_venv_builds_and_runs_from_an_empty_folder(tmp_path):
+    wheels = tmp_path / "wheels"
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    wheel = next(wheels.glob("ipmc_fmu-*.whl"))
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    r = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", str(wheel)],
+                       capture_output=True, text=True, timeout=1500)
+    assert r.returncode == 0, r.stderr[-3000:]
+    work = tmp_path / "empty"
+    work.mkdir()
+    env = {"PATH": f"{venv / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path), "MPLBACKEND": "Agg"}
+    where = subprocess.run([str(venv / "bin" / "python"), "-c", "import controller, fmu_src; print(controller.__file__)"],
+                           capture_output=True, text=True, cwd=work, env=env, timeout=120)
+    assert str(venv) in where.stdout, where  # the wheel's code, not the checkout's
+    r = subprocess.run([str(venv / "bin" / "ipmc"), "demo", "--duration", "1.0", "--no-progress"],
+                       capture_output=True, text=True, cwd=work, env=env, timeout=1500)
+    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-3000:])
+    assert "Traceback" not in r.stderr
+    for name in ("IPMC.fmu", "IPMC_native.fmu", "VoltageDriver.fmu", "LaserSensor.fmu", "OpenLoopBench.ssp"):
+        assert (work / "dist" / name).is_file(), name
+    for name in ("results.csv", "summary.json", "control.png"):
+        assert (work / "out" / "demo" / name).is_file(), name
+    r = subprocess.run([str(venv / "bin" / "ipmc"), "control", "--scenario", "step", "--controller", "pid",
+                        "--duration", "0.5", "--no-progress", "--out", "pid"], capture_output=True, text=True,
+                       cwd=work, env=env, timeout=600)
+    assert r.returncode == 0 and (work / "pid" / "results.csv").is_file(), r.stderr[-3000:]
