@@ -162,7 +162,7 @@ class IPMC(Fmi2Slave):
         if self._variant is not None:
             try:
                 a = a._replace(y_tip=self._variant.step(V, a.i, dt))
-            except Exception:
+            except BaseException:  # an error or the host's Ctrl-C: the plant goes back too
                 self._stepper.reset(before)
                 raise
         self._V_applied, self._overvoltage = V, over

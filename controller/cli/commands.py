@@ -54,7 +54,8 @@ def run_settings(args):
     from controller.experiments.closed_loop import R_SHUNT, RunSettings, parse_mismatch
 
     nominal = IPMCParams(R_series=R_SHUNT)
-    cfg = MPCConfig(N=args.horizon, Ts=args.sample_time or MPCConfig.Ts, V_max=nominal.V_max)
+    Ts = MPCConfig.Ts if args.sample_time is None else args.sample_time
+    cfg = MPCConfig(N=args.horizon, Ts=Ts, V_max=nominal.V_max)
     return RunSettings(scenario=args.scenario, controller=args.controller, duration=args.duration,
                        realistic=args.realistic, mismatch=parse_mismatch(args.mismatch, nominal), mpc=cfg,
                        reference_file=getattr(args, "reference", None),
@@ -91,8 +92,10 @@ def cmd_control(args) -> int:
         if p:
             print(f"wrote {p}")
     if s.get("reachable") is False:
-        print(f"ipmc: warning: the reference is out of reach at V_max = {settings.mpc.V_max:g} V: the command "
-              f"saturates {100 * s['saturated_fraction']:.0f} % of the time ({s['solver_failures']} solver failures); "
+        print(f"ipmc: warning: the reference is out of reach: it asks for more than {s['reach_m'] * 1e3:.3g} mm "
+              f"(the settled tip at V_max = {settings.mpc.V_max:g} V, within the sensor range "
+              f"+-{settings.mpc.y_max * 1e3:g} mm). The command saturates "
+              f"{100 * s['saturated_fraction']:.0f} % of the time ({s['solver_failures']} solver failures); "
               f"summary.json records reachable: false", file=sys.stderr)
     if s["error"]:
         print(f"ipmc: run stopped early: {s['error']}", file=sys.stderr)

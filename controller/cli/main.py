@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 from typing import List, Optional
 
 from models.variants import VARIANT_IDS
 
+from controller.cosim.master import INTERRUPT
 from controller.cli.commands import cmd_build, cmd_control, cmd_demo, cmd_identify, cmd_simulate, cmd_sweep
 
 
@@ -93,6 +95,7 @@ def _control(sub) -> None:
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point of the `ipmc` console script."""
     args = parser().parse_args(argv)
+    previous = signal.signal(signal.SIGINT, _on_interrupt)
     try:
         return args.func(args)
     except KeyboardInterrupt:
@@ -102,9 +105,16 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"ipmc: error: {err.args[0] if isinstance(err, KeyError) and err.args else err}", file=sys.stderr)
         return 2
     except OSError as err:  # a file that cannot be read or written: name it
-        where = f" {err.filename}" if getattr(err, "filename", None) else ""
-        print(f"ipmc: error:{where}: {err.strerror or err}", file=sys.stderr)
+        text = f"{err.filename}: {err.strerror}" if getattr(err, "filename", None) and err.strerror else str(err)
+        print(f"ipmc: error: {text}", file=sys.stderr)
         return 2
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _on_interrupt(signum, frame) -> None:
+    INTERRUPT.set()  # seen by the master after the step in progress, even if an in-process FMU swallowed it
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

@@ -37,6 +37,8 @@ def from_file(path: Path) -> Scenario:
     from controller.reporting.results import read_csv
 
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"reference file {path} is a folder; give a CSV file with columns time, y_ref")
     if not path.is_file():
         raise FileNotFoundError(f"reference file {path} does not exist")
     try:
@@ -53,7 +55,23 @@ def from_file(path: Path) -> Scenario:
     if t.size < 2 or np.any(np.diff(t) <= 0):
         row = int(np.argmax(np.diff(t) <= 0)) + 2 if t.size >= 2 else 1
         raise ValueError(f"reference file {path}, data row {row}: time must increase strictly (>= 2 rows)")
-    return Scenario("file", lambda tt: float(np.interp(tt, t, y)), float(t[-1]))
+    return Scenario("file", _interpolator(t, y), float(t[-1]))
+
+
+def _interpolator(t: np.ndarray, y: np.ndarray) -> Callable[[float], float]:
+    """Linear interpolation held at the ends, O(log n) per call (np.interp scans the table: 4 ms at 2e6 rows)."""
+    t0, t1, y0, y1 = float(t[0]), float(t[-1]), float(y[0]), float(y[-1])
+
+    def reference(tt: float) -> float:
+        if tt <= t0:
+            return y0
+        if tt >= t1:
+            return y1
+        k = int(np.searchsorted(t, tt, side="right"))  # t[k-1] <= tt < t[k]
+        w = (tt - t[k - 1]) / (t[k] - t[k - 1])
+        return float(y[k - 1] + w * (y[k] - y[k - 1]))
+
+    return reference
 
 
 def make(name: str, reference: Optional[Path] = None) -> Scenario:

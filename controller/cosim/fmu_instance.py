@@ -6,6 +6,7 @@ The master and the tests talk to every FMU through this class: it speaks FMI onl
 from __future__ import annotations
 
 import shutil
+import zipfile
 from ctypes import c_double, c_uint
 import tempfile
 from pathlib import Path
@@ -42,6 +43,8 @@ class FMUInstance:
         self.path = Path(fmu_path)
         if not self.path.is_file():
             raise FileNotFoundError(f"FMU {self.path} does not exist (build it with `ipmc build`)")
+        if not zipfile.is_zipfile(self.path):
+            raise ValueError(f"FMU {self.path} is not an FMU (not a zip archive)")
         self.md = read_model_description(str(self.path))
         if self.md.coSimulation is None:
             raise ValueError(f"FMU {self.path} has no co-simulation interface")

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,11 @@ from typing import Callable, Dict, List, Optional, Tuple
 import numpy as np
 
 from controller.cosim.fmu_instance import FMUError, FMUInstance
+
+
+# Set by the command line's SIGINT handler.  Python code inside an in-process FMU (pythonfmu) swallows a
+# KeyboardInterrupt raised there, so the master also checks this flag after every step.
+INTERRUPT = threading.Event()
 
 
 def _split(ref: str) -> Tuple[str, str]:
@@ -59,22 +65,41 @@ class SystemDescription:
 
     @classmethod
     def from_dict(cls, data: dict, base: Path = Path(".")) -> "SystemDescription":
-        """Build from a dict of the JSON layout (validated)."""
-        if not isinstance(data, dict) or "components" not in data:
-            raise ValueError("system description needs a 'components' list")
+        """Build from a dict of the JSON layout (validated: every error names the entry and what it needs)."""
+        if not isinstance(data, dict) or not isinstance(data.get("components"), list) or not data["components"]:
+            raise ValueError("system description needs a non-empty 'components' list")
         comps = data["components"]
-        names = [c.get("name") for c in comps]
+        for k, c in enumerate(comps):
+            if not (isinstance(c, dict) and isinstance(c.get("name"), str) and isinstance(c.get("fmu"), str)):
+                raise ValueError(f"components[{k}] must be an object with string 'name' and 'fmu', got {c!r}")
+            start = c.get("start", {})
+            if not (isinstance(start, dict) and all(isinstance(v, (int, float, bool)) for v in start.values())):
+                raise ValueError(f"components[{k}] ({c['name']}): 'start' must map variable names to numbers")
+        names = [c["name"] for c in comps]
         if len(set(names)) != len(names) or not all(names):
             raise ValueError(f"component names must be unique and non-empty: {names}")
-        conns = [tuple(c) for c in data.get("connections", [])]
+        conns = data.get("connections", [])
+        if not isinstance(conns, list) or not all(isinstance(c, (list, tuple)) and len(c) == 2 and
+                                                  all(isinstance(r, str) for r in c) for c in conns):
+            raise ValueError("'connections' must be a list of [\"component.output\", \"component.input\"] pairs")
+        conns = [tuple(c) for c in conns]
         for a, b in conns:
             for ref in (a, b):
                 if _split(ref)[0] not in names:
                     raise ValueError(f"connection {a} -> {b}: no component {_split(ref)[0]!r}")
-        h = float(data.get("step_size", 1e-3))
+        record, ctrl = data.get("record", {}), data.get("controller")
+        if not (isinstance(record, dict) and all(isinstance(v, str) for v in record.values())):
+            raise ValueError("'record' must map column names to \"component.variable\" strings")
+        if ctrl is not None and not (isinstance(ctrl, dict) and isinstance(ctrl.get("inputs", {}), dict)
+                                     and isinstance(ctrl.get("output"), str)):
+            raise ValueError("'controller' must hold 'inputs' (name -> \"component.variable\") and an 'output' string")
+        try:
+            h = float(data.get("step_size", 1e-3))
+        except (TypeError, ValueError):
+            raise ValueError(f"step_size = {data.get('step_size')!r} is not a number of seconds") from None
         if not (h > 0 and math.isfinite(h)):
             raise ValueError(f"step_size = {h!r} s must be finite and > 0")
-        return cls(comps, conns, h, data.get("controller"), dict(data.get("record", {})), Path(base))
+        return cls(comps, conns, h, ctrl, dict(record), Path(base))
 
     def to_dict(self) -> dict:
         """The JSON layout."""
@@ -150,7 +175,11 @@ class Master:
             for k in range(n):
                 loop.step(k, h)
                 done = k + 1
+                if INTERRUPT.is_set():
+                    raise KeyboardInterrupt
         except FMUError as err:
+            if INTERRUPT.is_set():
+                raise KeyboardInterrupt from None
             error = str(err)
         finally:
             wall = time.perf_counter() - t0

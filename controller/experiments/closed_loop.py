@@ -78,23 +78,26 @@ class Progress:
 SETTLE_WINDOW = 1.0  # s left out of the metrics (the start-up transient), or half of a shorter run
 
 
+def reach(nominal: IPMCParams) -> float:
+    """The largest settled tip deflection of the nominal strip at V_max (m): beyond it a reference is out of reach."""
+    from models.stepper import PlantStepper
+
+    return abs(PlantStepper(nominal).advance(nominal.V_max, 1e4).y_tip)  # bounded time for any step
+
+
 def metrics(cols: Dict[str, np.ndarray], scenario: str, wall_s: float, V_max: float = IPMCParams().V_max) -> dict:
-    """Tracking metrics against the true tip deflection, after the start-up window; reachability."""
+    """Tracking metrics against the true tip deflection, after the start-up window."""
     t, y, ref = cols["time"], cols["y_tip"], cols["y_ref"]
     if not len(t):
         return {"rms_error_m": None, "max_abs_error_m": None, "V_peak": 0.0, "duration_s": 0.0,
-                "realtime_factor": 0.0, "metrics_from_s": None, "reachable": None}
+                "realtime_factor": 0.0, "metrics_from_s": None}
     start = min(SETTLE_WINDOW, 0.5 * float(t[-1]))
     err = (y - ref)[t >= start]
     rms = float(np.sqrt(np.mean(err**2)))
-    saturated = float(np.mean(np.abs(cols["V_cmd"]) >= 0.99 * V_max))
-    ref_scale = float(np.max(np.abs(ref[t >= start]))) if np.any(np.isfinite(ref)) else 0.0
     out = {"rms_error_m": rms, "max_abs_error_m": float(np.max(np.abs(err))),
            "V_peak": float(np.max(np.abs(cols["V"]))), "duration_s": float(t[-1]),
            "realtime_factor": float(t[-1] / wall_s) if wall_s > 0 else 0.0, "metrics_from_s": start,
-           "saturated_fraction": saturated,
-           # out of reach: the command sits at V_max and the error stays a sizeable part of the reference
-           "reachable": not (saturated > 0.2 and rms > 0.1 * ref_scale)}
+           "saturated_fraction": float(np.mean(np.abs(cols["V_cmd"]) >= 0.99 * V_max))}
     if scenario == "step":
         target = scenarios.STEP_HEIGHT
         outside = np.nonzero(np.abs(y - target) > 0.02 * target)[0]
@@ -188,6 +191,10 @@ def _summary(st: RunSettings, ctrl, res) -> dict:
                "prediction_model": st.prediction_model, "plant": st.plant,
                "completed": res.error is None, "error": res.error,
                **metrics(res.columns, st.scenario, res.wall_s, st.mpc.V_max), **ctrl.summary()}
+    ref = res.columns["y_ref"]
+    # the settled tip at V_max, within the sensor's range that the MPC keeps the output in
+    summary["reach_m"] = min(reach(IPMCParams(R_series=R_SHUNT).replace(V_max=st.mpc.V_max)), st.mpc.y_max)
+    summary["reachable"] = bool(not np.any(np.abs(ref[np.isfinite(ref)]) > summary["reach_m"]))
     if st.controller != "mpc":  # the solve time column holds the controller's own computing time
         s = res.columns["solve_ms"][~np.isnan(res.columns["solve_ms"])]
         s = s if s.size else np.zeros(1)

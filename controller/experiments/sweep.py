@@ -93,7 +93,7 @@ class ClusterSettings:
     progress: bool = True
     limit: Optional[int] = None  # stop after this many new samples (tests of resuming)
     restart: bool = False  # discard what an earlier campaign left in the out folder
-    connect_timeout: float = 10.0  # s to reach an existing scheduler
+    connect_timeout: float = 5.0  # s to reach an existing scheduler
 
     def __post_init__(self) -> None:
         if self.workers is not None and not (isinstance(self.workers, int) and 1 <= self.workers <= 256):

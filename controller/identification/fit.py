@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
@@ -74,21 +73,20 @@ class Record:
 
 def load_record(path: Path) -> Record:
     """Read and check one CSV; errors name the file and the data row."""
+    from controller.reporting.results import read_csv
+
     path = Path(path)
-    if not path.is_file():
+    if not path.is_file() and not path.is_dir():
         raise FileNotFoundError(f"data file {path} does not exist")
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            data = np.genfromtxt(path, delimiter=",", names=True, dtype=float, invalid_raise=True)
+        data = read_csv(path)
     except ValueError as err:
         raise ValueError(f"data file {path}: {err}") from None
-    names = data.dtype.names or ()
+    names = tuple(data)
     missing = [c for c in ("time", "V", "i") if c not in names]
     if missing:
         raise ValueError(f"data file {path}: missing column(s) {', '.join(missing)} (found: {', '.join(names)}); "
                          f"required: time (s), V (V), i (A), optional y_tip (m)")
-    data = np.atleast_1d(data)
     cols = ["time", "V", "i"] + (["y_tip"] if "y_tip" in names else [])
     for c in cols:
         bad = np.nonzero(~np.isfinite(data[c]))[0]

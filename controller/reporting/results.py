@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import Dict, Sequence
 
@@ -77,7 +78,9 @@ def read_csv(path: Path) -> Dict[str, np.ndarray]:
     if not names or not any(names):
         raise ValueError(f"{path} is empty: a header row (e.g. time,V,i) and data rows are needed")
     try:  # numeric files: numpy's fast parser (2 million rows in seconds)
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data": reported below
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
     except ValueError:
         gen = np.genfromtxt(path, delimiter=",", names=True)
         data = np.column_stack([np.atleast_1d(gen[n]) for n in gen.dtype.names]) if gen.size else np.empty((0, 0))
