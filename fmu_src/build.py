@@ -71,6 +71,10 @@ def build_driver(dest_dir: Path) -> Path:
 def build_all(dest_dir: Optional[Path] = None, params_file: Optional[Path] = None, log: Callable = print) -> List[Path]:
     """Every FMU of the project and the open-loop bench SSP, into dest_dir (default ./dist); their paths."""
     dest_dir = Path(dest_dir) if dest_dir is not None else default_dist()
+    log(f"build: IPMC.fmu (pythonfmu) into {dest_dir} ...")
     ipmc = build_ipmc(dest_dir, params_file)
-    fmus = [ipmc, build_native(dest_dir, ipmc, params_file, log), build_driver(dest_dir), build_sensor(dest_dir)]
+    log("build: IPMC_native.fmu (casadi C code, cc, MinGW-w64; about 20 s) ...")
+    native = build_native(dest_dir, ipmc, params_file, log)
+    log("build: VoltageDriver.fmu, LaserSensor.fmu, OpenLoopBench.ssp ...")
+    fmus = [ipmc, native, build_driver(dest_dir), build_sensor(dest_dir)]
     return fmus + [build_ssp(dest_dir)]

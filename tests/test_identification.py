@@ -136,3 +136,24 @@ def test_identify_cli_reports_bad_files_without_a_traceback(tmp_path, capsys):
     assert main(["identify", str(path), "--out", str(tmp_path / "p.json")]) == 2
     assert "missing column(s) i" in capsys.readouterr().err
     assert not (tmp_path / "p.json").exists()
+
+
+@pytest.mark.slow
+def test_fifty_joined_experiments_are_reported_within_20_s_as_not_one_trajectory(tmp_path):
+    import time
+
+    from controller.identification.fit import Record, fit
+    from models.trajectory import simulate_record
+
+    p, dt = IPMCParams(), 1e-3
+    one = simulate_record(np.full(4000, 0.1714), dt, p)  # a 4 s step from rest ...
+    rng = np.random.default_rng(3)
+    i = np.tile(one["i"], 50)  # ... fifty times, each from rest again, joined end to end
+    i = i + 0.01 * np.max(i) * rng.normal(size=i.size)
+    rec = Record(tmp_path / "joined.csv", np.arange(1, i.size + 1) * dt, np.full(i.size, 0.1714), i,
+                 np.tile(one["y_tip"], 50), dt)
+    t0 = time.perf_counter()
+    result = fit([rec])
+    assert time.perf_counter() - t0 < 20
+    broken = [w for w in result.warnings if "does not follow one trajectory" in w]
+    assert broken and "breaks near t = 4" in broken[0] and "its own file" in broken[0], result.warnings

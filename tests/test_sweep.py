@@ -102,3 +102,63 @@ def test_a_failing_sample_is_retried_once_and_recorded(fmu_dir, tmp_path):
 
     row = json.loads((tmp_path / "samples" / "00000.json").read_text())
     assert row["status"] == "failed" and row["attempts"] == 2
+
+
+def test_a_resume_with_other_settings_is_refused_unless_restart(fmu_dir, tmp_path):
+    campaign(fmu_dir, tmp_path, 3, SPREAD, seed=4, workers=1, **KW)
+    with pytest.raises(ValueError, match=r"holds another campaign \(different seed"):
+        campaign(fmu_dir, tmp_path, 3, SPREAD, seed=5, workers=1, **KW)
+    with pytest.raises(ValueError, match="different duration, spread"):
+        campaign(fmu_dir, tmp_path, 3, {"r_0": 0.3}, seed=4, workers=1, scenario="sine", controller="mpc", duration=1.0)
+    logged = []
+    s = sweep(fmu_dir, tmp_path, CampaignSettings(2, SPREAD, 4, **KW), ClusterSettings(workers=1, progress=False),
+              log=logged.append)  # fewer samples than done: kept on disk, said, not reported
+    assert s["completed"] == 2 and any("beyond --samples 2" in m for m in logged)
+    s = sweep(fmu_dir, tmp_path, CampaignSettings(2, SPREAD, 6, **KW),
+              ClusterSettings(workers=1, progress=False, restart=True), log=logged.append)
+    assert s["seed"] == 6 and s["completed"] == 2 and any("--restart" in m for m in logged)
+
+
+def test_a_worker_that_cannot_see_the_clients_dist_completes_a_campaign(fmu_dir, tmp_path):
+    """The worker runs in its own mount namespace with the FMU folder hidden by an empty tmpfs."""
+    import shutil
+    import subprocess
+    import sys
+
+    if shutil.which("unshare") is None or os.geteuid() != 0:
+        print("SKIP reason: needs root and unshare (util-linux) for a private mount namespace")
+        pytest.skip("needs root and unshare for a private mount namespace")
+    dist = tmp_path / "dist"
+    shutil.copytree(fmu_dir, dist)
+    sched_file = tmp_path / "scheduler.json"
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    sched = subprocess.Popen(dask + ["--scheduler-file", str(sched_file), "--port", "0", "--host", "127.0.0.1",
+                                     "--dashboard-address", ":0"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = None
+    try:
+        deadline = time.time() + 60
+        while not sched_file.exists() and time.time() < deadline:
+            time.sleep(0.2)
+        import json
+
+        address = json.loads(sched_file.read_text())["address"]
+        script = (f"mount -t tmpfs tmpfs {dist} && test -z \"$(ls -A {dist})\" && exec {sys.executable} -m "
+                  f"distributed.cli.dask_worker {address} --nworkers 1 --nthreads 1 --no-dashboard")
+        worker = subprocess.Popen(["unshare", "--mount", "--propagation", "private", "sh", "-c", script],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        from dask.distributed import Client
+
+        with Client(address, timeout=30) as c:
+            c.wait_for_workers(1, timeout=60)
+            assert c.run(lambda: os.path.isfile(str(dist / "IPMC.fmu"))) == {next(iter(c.scheduler_info()["workers"])):
+                                                                             False}  # the worker sees no FMUs
+        s = campaign(dist, tmp_path / "out", 3, SPREAD, seed=8, scheduler=address, **KW)
+        assert s["completed"] == 3 and s["ok"] == 3, s["failed"]
+    finally:
+        for p in (worker, sched):
+            if p is not None:
+                p.terminate()
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()

@@ -115,7 +115,7 @@ def cmd_demo(args) -> int:
 
 def cmd_identify(args) -> int:
     """ipmc identify DATA.csv ... --out params.json [--plot fit.png]."""
-    from controller.identification.fit import fit, load_record, plot_fit
+    from controller.identification.fit import FIT_BUDGET_S, fit, load_record, plot_fit
     from controller.reporting.results import write_json
     from models.params_file import read_params
 
@@ -126,7 +126,9 @@ def cmd_identify(args) -> int:
         check_output_file(Path(args.plot))
     guess = IPMCParams().replace(**read_params(args.guess)) if args.guess else None
     records = [load_record(p) for p in args.data]
-    result = fit(records, guess)
+    print(f"identify: fitting {sum(len(r.i) for r in records)} samples of {len(records)} record(s) "
+          f"(at most {FIT_BUDGET_S:g} s)", file=sys.stderr)
+    result = fit(records, guess, log=lambda m: print(m, file=sys.stderr))
     write_json(Path(args.out), result.to_json(args.data))
     for name, e in result.estimates.items():
         print(f"{name:8s} {e.value:12.6g}   95 % [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]")

@@ -40,7 +40,9 @@ def _build_and_bench(sub) -> None:
 
 def _identify(sub) -> None:
     i = sub.add_parser("identify", help="fit the model to lab records (CSV: time, V, i[, y_tip])")
-    i.add_argument("data", nargs="+", type=Path, help="one CSV per experiment, fitted jointly")
+    i.add_argument("data", nargs="+", type=Path,
+                   help="one CSV per experiment, fitted jointly; separate experiments (each starting from rest) go in "
+                        "separate files, not joined end to end in one")
     i.add_argument("--out", required=True, help="params.json to write (FMU parameter names)")
     i.add_argument("--plot", help="PNG of data, fitted model and residuals")
     i.add_argument("--guess", type=Path, help="params.json with initial guesses (default: Table 1)")

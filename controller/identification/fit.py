@@ -156,8 +156,9 @@ def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid:
     est = {}
     for j, nm in enumerate(names):
         f = transforms[j]
-        est[nm] = Estimate(float(f(theta[j])), sorted([float(f(theta[j] - Z95 * sd[j])),
-                                                       float(f(theta[j] + Z95 * sd[j]))]))
+        with np.errstate(over="ignore"):  # an unbounded interval is reported as such
+            est[nm] = Estimate(float(f(theta[j])), sorted([float(f(theta[j] - Z95 * sd[j])),
+                                                           float(f(theta[j] + Z95 * sd[j]))]))
     with np.errstate(invalid="ignore", divide="ignore"):
         c = cov / np.outer(sd, sd)
     corr = {a: {b: (float(c[i, j]) if np.isfinite(c[i, j]) else None) for j, b in enumerate(names)}
@@ -169,9 +170,52 @@ def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid:
     return est, corr, warn
 
 
-def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mechanics: bool = True) -> FitResult:
+FIT_BUDGET_S = 15.0  # s: a fit that has not converged by then reports what it has, with a warning
+
+
+class _OutOfTime(Exception):
+    pass
+
+
+def _budgeted(residual, deadline: float, log=None):
+    """residual(theta), raising _OutOfTime past the deadline; remembers the best theta seen."""
+    best = {"cost": math.inf, "theta": None, "calls": 0}
+
+    def wrapped(theta):
+        if time.perf_counter() > deadline:
+            raise _OutOfTime
+        r = residual(theta)
+        best["calls"] += 1
+        cost = float(r @ r)
+        if cost < best["cost"]:
+            best["cost"], best["theta"] = cost, np.array(theta, dtype=float)
+        if log and best["calls"] % 25 == 0:
+            log(f"identify: {best['calls']} model evaluations, cost {best['cost']:.4g}")
+        return r
+    return wrapped, best
+
+
+def _least_squares(residual, theta0, deadline: float, log=None, **kw):
+    """scipy's least_squares within a time budget: past it, the best point so far (sol.jac from there)."""
+    from types import SimpleNamespace
+
+
+    wrapped, best = _budgeted(residual, deadline, log)
+    try:
+        return least_squares(wrapped, theta0, **kw), False
+    except _OutOfTime:
+        th = best["theta"] if best["theta"] is not None else np.asarray(theta0, dtype=float)
+        f0 = residual(th)
+        h = 1e-6 * np.maximum(1.0, np.abs(th))
+        jac = np.column_stack([(residual(th + np.eye(len(th))[k] * h[k]) - f0) / h[k] for k in range(len(th))])
+        return SimpleNamespace(x=th, fun=f0, jac=jac, cost=0.5 * float(f0 @ f0)), True
+
+
+def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mechanics: bool = True,
+        budget_s: float = FIT_BUDGET_S, log=None) -> FitResult:
     """Fit the electrical (and, with y_tip, the mechanical) parameters to the records jointly."""
     t0 = time.perf_counter()
+    deadline = t0 + budget_s
     base = (guess or IPMCParams()).replace(R_series=0.0)
     scales = [max(float(np.max(np.abs(r.i))), 1e-30) for r in records]
 
@@ -185,22 +229,61 @@ def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mecha
     lo = np.log([LOG_BOUNDS[n][0] for n in ELECTRICAL])
     hi = np.log([LOG_BOUNDS[n][1] for n in ELECTRICAL])
     theta0 = np.clip(np.log([getattr(base, n) for n in ELECTRICAL]), lo + 1e-9, hi - 1e-9)
-    sol = least_squares(residual, theta0, bounds=(lo, hi), method="trf", x_scale=1.0, diff_step=1e-6,
-                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
+    sol, late = _least_squares(residual, theta0, deadline, log, bounds=(lo, hi), method="trf", x_scale=1.0,
+                               diff_step=1e-6, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
     est, corr, warn = _statistics(ELECTRICAL, sol.x, sol.jac, sol.fun, [np.exp] * len(ELECTRICAL))
+    warn += _trajectory_warnings(records, scales, sol.fun, late, budget_s)
     fitted = params_of(sol.x)
     unscaled = sol.fun * np.concatenate([np.full(len(r.i), s) for r, s in zip(records, scales)])
     rms = {"i_A": float(np.sqrt(np.mean(unscaled**2)))}  # the residuals at the optimum, in A
     derived: Dict[str, float] = {}
     result_params = fitted.replace(beam=base.beam)
-    if fit_mechanics and all(r.y is not None for r in records):
-        return _fit_joint(records, _fit_mechanics(records, fitted, base), base, t0)
+    if fit_mechanics and all(r.y is not None for r in records) and not late and not warn_broken(warn):
+        joint = _fit_joint(records, _fit_mechanics(records, fitted, base), base, t0, deadline, log)
+        if joint is not None:
+            return joint
+        warn.append(f"the joint fit of the deflection did not finish within {budget_s:g} s; only the electrical "
+                    f"parameters were fitted")
     return FitResult(result_params, est, corr, rms, warn, derived, time.perf_counter() - t0)
 
 
+BROKEN = "does not follow one trajectory"
 
 
-def _fit_joint(records, start: IPMCParams, base: IPMCParams, t0: float) -> FitResult:
+def warn_broken(warnings: List[str]) -> bool:
+    """True if a warning says the record is not one experiment."""
+    return any(BROKEN in w for w in warnings)
+
+
+def _trajectory_warnings(records, scales, scaled_residual, late: bool, budget_s: float) -> List[str]:
+    """Warnings when the best fit leaves a residual far above the records' noise, with where it starts."""
+    out, pos = [], 0
+    if late:
+        out.append(f"the fit did not converge within {budget_s:g} s; the estimates are the best point so far")
+    for r, s in zip(records, scales):
+        res = scaled_residual[pos:pos + len(r.i)] * s
+        pos += len(r.i)
+        noise = float(np.median(np.abs(np.diff(r.i)))) / 0.954 + 1e-3 * s  # ~sigma of white noise, or 0.1 %
+        rms = float(np.sqrt(np.mean(res**2)))
+        if rms > 5 * noise:
+            # at a constant voltage the model's current is continuous: a jump there is where the record breaks
+            jumps = np.nonzero((np.abs(np.diff(r.i)) > 20 * noise) & (np.diff(r.V) == 0))[0]
+            if jumps.size:
+                where = (f"the record breaks near t = {float(r.t[jumps[0] + 1]):.4g} s (the current jumps at a "
+                         f"constant voltage there, and at {jumps.size - 1} more places)")
+            else:
+                window = max(1, len(res) // 200)
+                smooth = np.convolve(np.abs(res), np.ones(window) / window, mode="same")
+                where = f"the misfit starts near t = {float(r.t[int(np.argmax(smooth > 5 * noise))]):.4g} s"
+            out.append(f"{r.path.name} {BROKEN} of the model: residual RMS {rms:.3g} A against a noise of about "
+                       f"{noise:.2g} A; {where}. A file that joins separate experiments (each from rest) is not one "
+                       f"record: give each experiment its own file")
+    return out
+
+
+
+
+def _fit_joint(records, start: IPMCParams, base: IPMCParams, t0: float, deadline: float, log=None):
     """All parameters on current and deflection together, from the staged estimates."""
     si = [max(float(np.max(np.abs(r.i))), 1e-30) for r in records]
     sy = [max(float(np.max(np.abs(r.y))), 1e-30) for r in records]
@@ -222,8 +305,10 @@ def _fit_joint(records, start: IPMCParams, base: IPMCParams, t0: float) -> FitRe
     th0 = np.r_[np.log([getattr(start, n) for n in ELECTRICAL]), start.k_y, math.log(omega0), math.log(start.zeta)]
     lo = np.r_[np.log([LOG_BOUNDS[n][0] for n in ELECTRICAL]), -1e4, math.log(2 * math.pi * 0.01), math.log(1e-4)]
     hi = np.r_[np.log([LOG_BOUNDS[n][1] for n in ELECTRICAL]), 1e4, math.log(2 * math.pi * 1e5), math.log(10.0)]
-    sol = least_squares(residual, np.clip(th0, lo + 1e-9, hi - 1e-9), bounds=(lo, hi), method="trf",
-                        diff_step=1e-7, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100)
+    sol, late = _least_squares(residual, np.clip(th0, lo + 1e-9, hi - 1e-9), deadline, log, bounds=(lo, hi),
+                               method="trf", diff_step=1e-7, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100)
+    if late:
+        return None
 
     names = list(ELECTRICAL) + ["k_y", "f_mode", "zeta"]
     transforms = [np.exp] * 7 + [lambda v: v, lambda v: np.exp(v) / (2 * math.pi), np.exp]
