@@ -162,3 +162,9 @@ def test_a_worker_that_cannot_see_the_clients_dist_completes_a_campaign(fmu_dir,
                     p.wait(timeout=20)
                 except subprocess.TimeoutExpired:
                     p.kill()
+
+
+def test_short_runs_give_metrics_and_a_plot(fmu_dir, tmp_path):
+    s = campaign(fmu_dir, tmp_path, 2, SPREAD, seed=1, workers=1, scenario="sine", controller="pid", duration=0.5)
+    assert s["ok"] == 2 and s["percentiles"]["rms_error_m"]["p50"] > 0  # over the run's second half
+    assert (tmp_path / "sweep.png").is_file()

@@ -1,0 +1,94 @@
+# %% [markdown]
+# # ipmc-fmu quickstart
+# Build the FMUs, simulate IPMC.fmu with fmpy (the thesis's 171.4 mV step and its 150 mV / 0.6 Hz sine),
+# identify the parameters from a synthetic record, and close the loop with the MPC from Python.
+# The same steps run without Jupyter: `python examples/quickstart.py` (it writes PNGs instead).
+
+# %%
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+from fmpy import simulate_fmu
+
+import build_fmu
+
+DIST = Path("dist")
+if not (DIST / "IPMC_native.fmu").is_file():
+    build_fmu.build_all(DIST)  # IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu, LaserSensor.fmu, OpenLoopBench.ssp
+IPMC = str(DIST / "IPMC.fmu")
+
+# %% [markdown]
+# ## The thesis's step: 171.4 mV from rest settles at 4.5 mm (section 5.5)
+
+# %%
+step = simulate_fmu(IPMC, stop_time=20.0, output_interval=1e-2, start_values={"V": 0.1714})
+fig, ax = plt.subplots(2, 1, sharex=True, figsize=(7, 4))
+ax[0].plot(step["time"], step["i"] * 1e3)
+ax[0].set_ylabel("i (mA)")
+ax[1].plot(step["time"], step["y_tip"] * 1e3)
+ax[1].set_ylabel("y_tip (mm)")
+ax[1].set_xlabel("t (s)")
+print(f"tip after 20 s: {step['y_tip'][-1] * 1e3:.3f} mm")
+
+# %% [markdown]
+# ## The thesis's sine: 150 mV at 0.6 Hz, as an input signal
+
+# %%
+t = np.arange(0.0, 10.0, 1e-3)
+signal = np.array(list(zip(t, 0.150 * np.sin(2 * np.pi * 0.6 * t))), dtype=[("time", float), ("V", float)])
+sine = simulate_fmu(IPMC, stop_time=10.0, output_interval=1e-2, input=signal)
+fig, ax = plt.subplots(figsize=(7, 2.5))
+ax.plot(sine["time"], sine["y_tip"] * 1e3)
+ax.set_xlabel("t (s)")
+ax.set_ylabel("y_tip (mm)")
+
+# %% [markdown]
+# ## Identify the parameters from a record
+# A synthetic lab record: voltage steps every 0.05-0.5 s (they excite the bending mode), the current and the
+# deflection from IPMC.fmu with a strip whose r_0 and C_0 differ from Table 1, plus 1 % noise.
+
+# %%
+from controller import fit
+from controller.identification import Record, step_sequence
+from models import IPMCParams
+
+dt, T = 1e-3, 20.0
+V = step_sequence(seed=1, duration=T, dt=dt, amplitude=0.3)
+truth = {"r_0": 110.0, "C_0": 0.05}
+inputs = np.array(list(zip(np.arange(len(V)) * dt, V)), dtype=[("time", float), ("V", float)])
+lab = simulate_fmu(IPMC, stop_time=T, step_size=dt, output_interval=dt, input=inputs, start_values=truth)
+rng = np.random.default_rng(0)
+i_meas = lab["i"][1:] + 0.01 * np.max(np.abs(lab["i"])) * rng.normal(size=len(lab["i"]) - 1)
+y_meas = lab["y_tip"][1:] + 0.01 * np.max(np.abs(lab["y_tip"])) * rng.normal(size=len(lab["y_tip"]) - 1)
+n = len(i_meas)
+record = Record(Path("synthetic.csv"), lab["time"][1:], V[:n], i_meas, y_meas, dt)
+result = fit([record], guess=IPMCParams())
+for name in ("r_0", "C_0"):
+    e = result.estimates[name]
+    print(f"{name}: {e.value:.4g} (95 % [{e.ci95[0]:.4g}, {e.ci95[1]:.4g}]), true {truth[name]}")
+
+# %% [markdown]
+# ## Close the loop: the MPC tracks the 3 mm / 0.6 Hz sine through the three FMUs
+
+# %%
+from controller import RunSettings, run
+
+loop = run(DIST, RunSettings(scenario="sine", controller="mpc", duration=5.0))
+cols = loop.columns
+fig, ax = plt.subplots(2, 1, sharex=True, figsize=(7, 4))
+ax[0].plot(cols["time"], cols["y_ref"] * 1e3, label="reference")
+ax[0].plot(cols["time"], cols["y_tip"] * 1e3, label="tip")
+ax[0].set_ylabel("mm")
+ax[0].legend()
+ax[1].plot(cols["time"], cols["V"])
+ax[1].set_ylabel("V (V)")
+ax[1].set_xlabel("t (s)")
+print(f"RMS tracking error {loop.summary['rms_error_m'] * 1e6:.2f} um, "
+      f"x{loop.summary['realtime_factor']:.1f} real time")
+
+# %%
+if __name__ == "__main__" and "ipykernel" not in __import__("sys").modules:
+    for k in plt.get_fignums():
+        plt.figure(k).savefig(f"quickstart_{k}.png", dpi=90)
+    print("wrote", ", ".join(f"quickstart_{k}.png" for k in plt.get_fignums()))
