@@ -20,8 +20,9 @@ def new_figure(rows: int):
 
 def save_figure(plt, fig, path: Path) -> Path:
     """Write the figure as a PNG (atomically: a partial file is renamed) and close it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from controller.reporting.results import check_output_file
+
+    path = check_output_file(Path(path))
     fig.tight_layout()
     tmp = path.with_name(path.stem + ".partial.png")
     fig.savefig(tmp, dpi=110)
