@@ -1,15 +1,14 @@
 """LaserSensor.fmu, VoltageDriver.fmu and the open-loop bench SSP."""
 from __future__ import annotations
 
-import subprocess
-import sys
-import textwrap
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from hosts import c_host, libcosim_last, run_c_host, unpack
 
 from controller.cosim.fmu_instance import FMUError, FMUInstance
 from models.laser_sensor import LaserSensor, SensorParams
@@ -165,45 +164,16 @@ def test_driver_step_waveform_starts_at_start_time(driver):
     assert np.all(v[:4] == 0.0) and v[-1] == pytest.approx(0.1714, abs=20.0 / 2**16)
 
 
-def _c_host(tmp_path: Path) -> Path:
-    exe = tmp_path / "host"
-    subprocess.run(["cc", "-O2", "-o", str(exe), str(ROOT / "tests" / "c_host" / "host.c"), "-ldl"], check=True)
-    return exe
-
-
 @pytest.mark.parametrize("name,inp,value,out", [("LaserSensor", "y", 3.3e-3, "y_meas"),
                                                 ("VoltageDriver", "V_cmd", 0.5, "V")])
 def test_bench_fmus_run_in_the_c_host_and_libcosim(fmu_dir, tmp_path, name, inp, value, out):
     fmu = fmu_dir / f"{name}.fmu"
-    with zipfile.ZipFile(fmu) as z:
-        z.extractall(tmp_path / "fmu")
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    vrs = {sv.get("name"): sv.get("valueReference") for sv in root.iter("ScalarVariable")}
-    r = subprocess.run([str(_c_host(tmp_path)), str(tmp_path / "fmu"), name, root.get("guid"), vrs[inp], str(value),
-                        "0.001", "100", vrs[out]], capture_output=True, text=True, env={"PATH": "/usr/bin:/bin"},
-                       timeout=120)
-    assert r.returncode == 0, r.stderr
-    last = float(r.stdout.splitlines()[-2].split()[1])
+    guid, vrs = unpack(fmu, tmp_path / "fmu")
+    last = run_c_host(c_host(tmp_path), tmp_path / "fmu", name, guid, vrs[inp], value, 1e-3, 100, [vrs[out]])[-1, 1]
     model = LaserSensor(SensorParams()) if name == "LaserSensor" else VoltageDriver(DriverParams())
     ref = [model.step(value, 1e-3) for _ in range(100)][-1]
     assert last == pytest.approx(ref[0] if name == "LaserSensor" else ref, rel=1e-12)
-    pytest.importorskip("libcosimpy")
-    script = textwrap.dedent(f"""
-        from libcosimpy.CosimExecution import CosimExecution
-        from libcosimpy.CosimSlave import CosimLocalSlave
-        from libcosimpy.CosimObserver import CosimObserver
-        ex = CosimExecution.from_step_size(step_size=1000000)
-        idx = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path={str(fmu)!r}, instance_name="x"))
-        obs = CosimObserver.create_last_value()
-        ex.add_observer(observer=obs)
-        ex.real_initial_value(slave_index=idx, variable_reference={vrs[inp]}, value={value})
-        assert ex.simulate_until(target_time=100000000)
-        print("RESULT", *obs.last_real_values(slave_index=idx, variable_references=[{vrs[out]}]))
-    """)
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))
-    assert float(line.split()[1]) == pytest.approx(last, rel=1e-12)
+    assert libcosim_last(fmu, vrs[inp], value, [vrs[out]], 0.1)[0] == pytest.approx(last, rel=1e-12)
 
 
 @pytest.mark.slow

@@ -6,7 +6,6 @@ message and that no traceback reached the user.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys

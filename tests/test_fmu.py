@@ -4,7 +4,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import textwrap
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -13,6 +12,7 @@ import numpy as np
 import pytest
 
 from controller.cosim.fmu_instance import FMUError, FMUInstance
+from hosts import c_host, libcosim_last, run_c_host, unpack
 from models import IPMCParams, specimen
 from models.stepper import PlantStepper
 
@@ -237,47 +237,18 @@ def test_fmpy_command_line_simulate(ipmc_fmu, tmp_path):
     assert data["y_tip"][-1] == pytest.approx(4.5e-3, rel=1e-3)
 
 
-def _unpack(fmu: Path, dest: Path) -> tuple:
-    with zipfile.ZipFile(fmu) as z:
-        z.extractall(dest)
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    vrs = {sv.get("name"): sv.get("valueReference") for sv in root.iter("ScalarVariable")}
-    return root.get("guid"), vrs
-
-
 def test_c_host_loads_without_ld_preload(ipmc_fmu, tmp_path):
-    exe = tmp_path / "host"
-    subprocess.run(["cc", "-O2", "-o", str(exe), str(ROOT / "tests" / "c_host" / "host.c"), "-ldl"], check=True)
-    guid, vrs = _unpack(ipmc_fmu, tmp_path / "fmu")
-    env = {"PATH": "/usr/bin:/bin"}  # no LD_PRELOAD, no PYTHONPATH, no PYTHONHOME, no venv
-    r = subprocess.run([str(exe), str(tmp_path / "fmu"), "IPMC", guid, vrs["V"], str(V_STEP), "0.001", "4000",
-                        vrs["i"], vrs["y_tip"]], capture_output=True, text=True, env=env, timeout=300)
-    assert r.returncode == 0, r.stderr
-    rows = np.array([[float(v) for v in line.split()] for line in r.stdout.splitlines() if not line.startswith("ns_")])
+    guid, vrs = unpack(ipmc_fmu, tmp_path / "fmu")
+    # no LD_PRELOAD, no PYTHONPATH, no PYTHONHOME, no venv
+    rows = run_c_host(c_host(tmp_path), tmp_path / "fmu", "IPMC", guid, vrs["V"], V_STEP, 1e-3, 4000,
+                      [vrs["i"], vrs["y_tip"]])
     ref = library(IPMCParams(), V_STEP, 1e-3, 4000)
     assert np.allclose(rows[:, 1:], ref[399::400], rtol=1e-12, atol=0)
 
 
 def test_libcosim_runs_it_with_the_same_numbers(ipmc_fmu, tmp_path):
-    _, vrs = _unpack(ipmc_fmu, tmp_path / "fmu")
-    vr_V, vr_i, vr_y = vrs["V"], vrs["i"], vrs["y_tip"]
-    script = textwrap.dedent(f"""
-        from libcosimpy.CosimExecution import CosimExecution
-        from libcosimpy.CosimSlave import CosimLocalSlave
-        from libcosimpy.CosimObserver import CosimObserver
-        ex = CosimExecution.from_step_size(step_size=1000000)
-        idx = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path={str(ipmc_fmu)!r}, instance_name="ipmc"))
-        obs = CosimObserver.create_last_value()
-        ex.add_observer(observer=obs)
-        ex.real_initial_value(slave_index=idx, variable_reference={vr_V}, value={V_STEP})
-        assert ex.simulate_until(target_time=2000000000)
-        print("RESULT", *obs.last_real_values(slave_index=idx, variable_references=[{vr_i}, {vr_y}]))
-    """)
-    pytest.importorskip("libcosimpy")
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))
-    i, y = (float(v) for v in line.split()[1:])
+    _, vrs = unpack(ipmc_fmu, tmp_path / "fmu")
+    i, y = libcosim_last(ipmc_fmu, vrs["V"], V_STEP, [vrs["i"], vrs["y_tip"]], 2.0)
     ref = library(IPMCParams(), V_STEP, 1e-3, 2000)[-1]
     assert (i, y) == pytest.approx(tuple(ref), rel=1e-12)
 

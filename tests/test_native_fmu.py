@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from controller.cosim.fmu_instance import FMUError, FMUInstance
+from hosts import c_host, host_rows, libcosim_last, run_c_host, unpack
 
 ROOT = Path(__file__).resolve().parent.parent
 V_STEP = 0.1714
@@ -416,17 +417,6 @@ def test_fmpy_command_line_simulate(native, tmp_path):
     assert data["y_tip"][-1] == pytest.approx(4.5e-3, rel=1e-3)
 
 
-def _unpack(fmu: Path, dest: Path):
-    with zipfile.ZipFile(fmu) as z:
-        z.extractall(dest)
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    return root.get("guid"), {sv.get("name"): sv.get("valueReference") for sv in root.iter("ScalarVariable")}
-
-
-def _host_rows(stdout: str) -> np.ndarray:
-    return np.array([[float(v) for v in ln.split()] for ln in stdout.splitlines() if not ln.startswith("ns_")])
-
-
 def _reference(ipmc_fmu, n: int) -> np.ndarray:
     s = FMUInstance(ipmc_fmu, "ref")
     s.initialize()
@@ -436,32 +426,13 @@ def _reference(ipmc_fmu, n: int) -> np.ndarray:
 
 
 def test_c_host_and_libcosim_give_the_same_numbers(ipmc_fmu, native, tmp_path):
-    exe = tmp_path / "host"
-    subprocess.run(["cc", "-O2", "-o", str(exe), str(ROOT / "tests/c_host/host.c"), "-ldl"], check=True)
-    guid, vrs = _unpack(native, tmp_path / "fmu")
-    r = subprocess.run([str(exe), str(tmp_path / "fmu"), "IPMC_native", guid, vrs["V"], str(V_STEP), "0.001", "2000",
-                        vrs["i"], vrs["y_tip"]], capture_output=True, text=True, env={"PATH": "/usr/bin:/bin"},
-                       timeout=120)
-    assert r.returncode == 0, r.stderr
+    guid, vrs = unpack(native, tmp_path / "fmu")
+    rows = run_c_host(c_host(tmp_path), tmp_path / "fmu", "IPMC_native", guid, vrs["V"], V_STEP, 1e-3, 2000,
+                      [vrs["i"], vrs["y_tip"]])
     ref = _reference(ipmc_fmu, 2000)
-    assert np.allclose(_host_rows(r.stdout)[:, 1:], ref[199::200], rtol=TOL, atol=0)
-    pytest.importorskip("libcosimpy")
-    script = textwrap.dedent(f"""
-        from libcosimpy.CosimExecution import CosimExecution
-        from libcosimpy.CosimSlave import CosimLocalSlave
-        from libcosimpy.CosimObserver import CosimObserver
-        ex = CosimExecution.from_step_size(step_size=1000000)
-        idx = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path={str(native)!r}, instance_name="ipmc"))
-        obs = CosimObserver.create_last_value()
-        ex.add_observer(observer=obs)
-        ex.real_initial_value(slave_index=idx, variable_reference={vrs['V']}, value={V_STEP})
-        assert ex.simulate_until(target_time=2000000000)
-        print("RESULT", *obs.last_real_values(slave_index=idx, variable_references=[{vrs['i']}, {vrs['y_tip']}]))
-    """)
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))
-    assert tuple(float(v) for v in line.split()[1:]) == pytest.approx(tuple(ref[-1]), rel=TOL)
+    assert np.allclose(rows[:, 1:], ref[199::200], rtol=TOL, atol=0)
+    last = libcosim_last(native, vrs["V"], V_STEP, [vrs["i"], vrs["y_tip"]], 2.0)
+    assert tuple(last) == pytest.approx(tuple(ref[-1]), rel=TOL)
 
 
 @pytest.mark.slow
@@ -473,7 +444,7 @@ def test_windows_build_under_wine_gives_the_linux_numbers(native, tmp_path):
     exe_win, exe = tmp_path / "host.exe", tmp_path / "host"
     subprocess.run([MINGW, "-O2", "-o", str(exe_win), str(ROOT / "tests/c_host/host.c")], check=True)
     subprocess.run(["cc", "-O2", "-o", str(exe), str(ROOT / "tests/c_host/host.c"), "-ldl"], check=True)
-    guid, vrs = _unpack(native, tmp_path / "fmu")
+    guid, vrs = unpack(native, tmp_path / "fmu")
     args = [guid, vrs["V"], str(V_STEP), "0.001", "3000", vrs["i"], vrs["y_tip"], vrs["y_profile[7]"]]
     linux = subprocess.run([str(exe), str(tmp_path / "fmu"), "IPMC_native", *args], capture_output=True, text=True,
                            check=True, timeout=120)
@@ -482,7 +453,7 @@ def test_windows_build_under_wine_gives_the_linux_numbers(native, tmp_path):
     r = subprocess.run([str(WINE), str(exe_win), win_dir, "IPMC_native", *args], capture_output=True, text=True,
                        env=env, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
-    a, b = _host_rows(r.stdout), _host_rows(linux.stdout)
+    a, b = host_rows(r.stdout), host_rows(linux.stdout)
     assert a.shape == b.shape == (10, 4)
     assert np.allclose(a, b, rtol=1e-12, atol=0)
 

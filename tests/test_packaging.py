@@ -1,7 +1,6 @@
 """The installed wheel, not the checkout: `ipmc demo` from an empty folder of a fresh virtual environment."""
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
