@@ -14,7 +14,7 @@ ALLOWED = {
     "fmu_src/slaves": ("models", "guarded_slave"),
     "fmu_src": ("models", "fmu_src"),
     "build_fmu": ("fmu_src",),
-    "controller.reporting": (),
+    "controller.reporting": ("controller.reporting",),
     "controller.cosim": ("controller.cosim",),
     "controller.control": ("models", "controller.control", "controller.reporting"),
     "controller.identification": ("models", "controller.identification", "controller.reporting"),
