@@ -73,6 +73,9 @@ def waveform(p: DriverParams, t: float, V_cmd: float) -> float:
     return p.offset + (p.amplitude if math.sin(phase) >= 0.0 else -p.amplitude)  # SQUARE
 
 
+MAX_UPDATES = 20_000  # DAC updates stepped through per communication step at most (bounded time)
+
+
 class VoltageDriver:
     """Stateful DAC: command in, analog voltage out."""
 
@@ -109,6 +112,7 @@ class VoltageDriver:
         period = 1.0 / self.p.update_rate
         eps = 1e-12 * max(1.0, t_end)
         external = self.p.mode == EXTERNAL
+        self._skip_to_last_updates(t_end, period, eps)
         while True:  # every DAC update in [t, t_end), on the grid n / update_rate
             t_next = self.n_updates * period
             if t_next >= t_end - eps:  # an update at t_end belongs to the next step
@@ -123,6 +127,22 @@ class VoltageDriver:
         self._slew(t_end - self.t)
         self.t = t_end
         return self.V
+
+    def _skip_to_last_updates(self, t_end: float, period: float, eps: float) -> None:
+        """Bounded time for any step: past MAX_UPDATES updates, only the last ones are stepped through.
+
+        The output follows each latched value within `settle` updates (the full-range slew time; one
+        update with the default 5 V/us); the updates before those leave no trace in the result.
+        """
+        last = int(math.ceil((t_end - eps) / period)) - 1  # index of the last update in this step
+        settle = int(math.ceil(2.0 * min(self.p.V_sat, self.p.dac_range) / self.p.slew_rate / period)) + 2
+        if last - self.n_updates <= max(MAX_UPDATES, settle):
+            return
+        first = last - min(settle, MAX_UPDATES) + 1
+        self.t = max(self.t, (first - 1) * period)
+        self.held = self._latch(waveform(self.p, (first - 1) * period, 0.0)) if self.p.mode != EXTERNAL else self.held
+        self.V = self.held
+        self.n_updates = first
 
     def get_state(self) -> dict:
         """JSON-serialisable state."""

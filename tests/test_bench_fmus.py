@@ -1,6 +1,7 @@
 """LaserSensor.fmu, VoltageDriver.fmu and the open-loop bench SSP."""
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -12,7 +13,7 @@ from hosts import c_host, libcosim_last, run_c_host, unpack
 
 from controller.cosim.fmu_instance import FMUError, FMUInstance
 from models.laser_sensor import LaserSensor, SensorParams
-from models.voltage_driver import DriverParams, VoltageDriver
+from models.voltage_driver import DriverParams, VoltageDriver, waveform
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -248,3 +249,24 @@ def test_several_bench_instances_in_one_process_stay_independent(fmu_dir, name, 
     for a, b in zip(alone, res):
         assert np.array_equal(a, b)
     assert len({float(r[-1, 0]) for r in res}) > 1
+
+
+@pytest.mark.parametrize("mode", [1, 2, 3])
+def test_a_huge_driver_step_ends_in_bounded_time_with_the_same_output(fmu_dir, mode):
+    import time
+
+    start = {"mode": mode, "amplitude": 0.15, "frequency": 0.6, "slew_rate": 5e6}
+    s = FMUInstance(fmu_dir / "VoltageDriver.fmu", "huge")
+    s.initialize(start_values=start)
+    t0 = time.perf_counter()
+    s.step(1e7 + 0.25)  # 1e11 DAC updates at 10 kS/s
+    elapsed = time.perf_counter() - t0
+    huge = s.get(["V"])[0]
+    s.close()
+    assert elapsed < 0.05, elapsed
+    # independent of the stepping: with a 5 V/us slew the output is the last update's quantised waveform value
+    p = DriverParams(**start)
+    t_end = 1e7 + 0.25
+    last = math.ceil((t_end - 1e-12 * t_end) * p.update_rate) - 1
+    lsb = 2 * p.dac_range / 2**p.bits
+    assert huge == pytest.approx(round(waveform(p, last / p.update_rate, 0.0) / lsb) * lsb, abs=1e-12)
