@@ -123,6 +123,17 @@ def complete_description(root: Element, meta: dict) -> Element:
     return root
 
 
+def _all_finite(obj) -> bool:
+    """True if every number in a JSON-like tree is finite."""
+    if isinstance(obj, float):
+        return math.isfinite(obj)
+    if isinstance(obj, dict):
+        return all(_all_finite(v) for v in obj.values())
+    if isinstance(obj, (list, tuple)):
+        return all(_all_finite(v) for v in obj)
+    return True
+
+
 class GuardedSlave(_PythonFmuSlave):
     """pythonfmu slave that reports failures as FMI errors and never as exceptions."""
 
@@ -298,9 +309,34 @@ class GuardedSlave(_PythonFmuSlave):
             self._initialized = True
             self._restore(state["model"])
 
+    # serialised layout: tag, SHA-256 of the JSON, the JSON; the model's numbers must be finite on the way in
+    STATE_TAG = b"IPMC-PYSTATE-1\n"
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        import hashlib
+        import json
+
+        body = json.dumps(state, sort_keys=True).encode("utf-8")
+        return GuardedSlave.STATE_TAG + hashlib.sha256(body).hexdigest().encode() + b"\n" + body
+
     @staticmethod
     def _fmu_state_from_bytes(state: bytes):
+        """The state, or {"invalid": reason} (refused by _set_fmu_state): tag, checksum and finite values checked."""
+        import hashlib
+        import json
+
+        tag = GuardedSlave.STATE_TAG
         try:
-            return _PythonFmuSlave._fmu_state_from_bytes(state)
+            data = bytes(state)
+            if not data.startswith(tag):
+                return {"invalid": "serialized FMU state has no IPMC-PYSTATE-1 tag (another FMU or version?)"}
+            digest, _, body = data[len(tag):].partition(b"\n")
+            if hashlib.sha256(body).hexdigest().encode() != digest:
+                return {"invalid": "serialized FMU state fails its checksum (truncated or altered)"}
+            loaded = json.loads(body.decode("utf-8"))
+            if not _all_finite(loaded.get("model")):  # parameters may be inf (e.g. 'never'); states may not
+                return {"invalid": "serialized FMU state holds a non-finite state value"}
+            return loaded
         except Exception as err:  # noqa: BLE001 - refused by _set_fmu_state
             return {"invalid": f"serialized FMU state is not readable: {err}"}

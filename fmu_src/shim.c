@@ -59,11 +59,17 @@ typedef struct {
 
 enum { OK = 0, WARNING = 1, DISCARD = 2, ERROR = 3, FATAL = 4 };
 
+/* The FMI call order, kept here (pythonfmu does not): a call out of order is fmi2Error with a message. */
+enum { S_INSTANTIATED, S_INIT, S_STEP, S_TERMINATED };
+
 typedef struct {
     fmi2Component inner;
     fmi2CallbackFunctions cb;
     char* name;
     int dead; /* the inner instance returned fmi2Fatal: pythonfmu destroyed its Python object */
+    int mode;
+    double t_start, t_next; /* the next communication point expected by fmi2DoStep */
+    int t_free;             /* after a restored FMU state, any communication point is accepted */
 } Shim;
 
 #define FMI2_FUNCTIONS(X)                                                                                    \
@@ -330,23 +336,84 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const 
     CALL(c, "fmi2SetDebugLogging", set_logging(INNER(c), on, n, cat, on));
 }
 
+static fmi2Status order(Shim* s, int ok, const char* what, const char* rule)
+{
+    if (ok) return OK;
+    shim_log(s, ERROR, "%s: %s", what, rule);
+    return ERROR;
+}
+
+static fmi2Status setup(Shim* s, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1)
+{
+    if (order(s, s->mode == S_INSTANTIATED, "fmi2SetupExperiment", "allowed only after fmi2Instantiate or fmi2Reset"))
+        return ERROR;
+    if (!isfinite(t0)) {
+        shim_log(s, ERROR, "fmi2SetupExperiment: start time %g s is not finite", t0);
+        return ERROR;
+    }
+    fmi2Status st = p_fmi2SetupExperiment(s->inner, td, tol, t0, sd, t1);
+    if (st <= WARNING) s->t_start = t0;
+    return st;
+}
+
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1)
 {
-    CALL(c, "fmi2SetupExperiment", p_fmi2SetupExperiment(INNER(c), td, tol, t0, sd, t1));
+    CALL(c, "fmi2SetupExperiment", setup(SHIM(c), td, tol, t0, sd, t1));
+}
+
+static fmi2Status enter_init(Shim* s)
+{
+    if (order(s, s->mode == S_INSTANTIATED, "fmi2EnterInitializationMode", "called twice or after initialisation"))
+        return ERROR;
+    fmi2Status st = p_fmi2EnterInitializationMode(s->inner);
+    if (st <= WARNING) s->mode = S_INIT;
+    return st;
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
-    CALL(c, "fmi2EnterInitializationMode", p_fmi2EnterInitializationMode(INNER(c)));
+    CALL(c, "fmi2EnterInitializationMode", enter_init(SHIM(c)));
+}
+
+static fmi2Status exit_init(Shim* s)
+{
+    if (order(s, s->mode == S_INIT, "fmi2ExitInitializationMode", "without fmi2EnterInitializationMode, or twice"))
+        return ERROR;
+    fmi2Status st = error_flag(s, p_fmi2ExitInitializationMode(s->inner));
+    if (st <= WARNING) { /* a failed initialisation stays in initialisation mode: fix the parameters, retry */
+        s->mode = S_STEP;
+        s->t_next = s->t_start;
+        s->t_free = 0;
+    }
+    return st;
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    CALL(c, "fmi2ExitInitializationMode", error_flag(SHIM(c), p_fmi2ExitInitializationMode(INNER(c))));
+    CALL(c, "fmi2ExitInitializationMode", exit_init(SHIM(c)));
 }
 
-fmi2Status fmi2Terminate(fmi2Component c) { CALL(c, "fmi2Terminate", p_fmi2Terminate(INNER(c))); }
-fmi2Status fmi2Reset(fmi2Component c) { CALL(c, "fmi2Reset", p_fmi2Reset(INNER(c))); }
+static fmi2Status terminate(Shim* s)
+{
+    if (order(s, s->mode == S_STEP, "fmi2Terminate", "allowed only after initialisation")) return ERROR;
+    fmi2Status st = p_fmi2Terminate(s->inner);
+    if (st <= WARNING) s->mode = S_TERMINATED;
+    return st;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) { CALL(c, "fmi2Terminate", terminate(SHIM(c))); }
+
+static fmi2Status reset(Shim* s)
+{
+    fmi2Status st = p_fmi2Reset(s->inner);
+    if (st <= WARNING) {
+        s->mode = S_INSTANTIATED;
+        s->t_start = 0.0;
+    }
+    return st;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) { CALL(c, "fmi2Reset", reset(SHIM(c))); }
 fmi2Status fmi2CancelStep(fmi2Component c) { CALL(c, "fmi2CancelStep", p_fmi2CancelStep(INNER(c))); }
 
 static fmi2Status do_step(Shim* s, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
@@ -355,7 +422,20 @@ static fmi2Status do_step(Shim* s, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
         shim_log(s, ERROR, "fmi2DoStep: communication point %g s and step size %g s must be finite, step > 0", t, h);
         return ERROR;
     }
+    if (s->mode == S_TERMINATED) {
+        shim_log(s, ERROR, "fmi2DoStep called after fmi2Terminate");
+        return ERROR;
+    }
+    if (s->mode == S_STEP && !s->t_free && fabs(t - s->t_next) > 1e-9 * fmax(1.0, fabs(s->t_next))) {
+        shim_log(s, ERROR, "fmi2DoStep: communication point t = %.17g s does not continue from the end of the "
+                 "previous step, %.17g s (restore an FMU state to go back in time)", t, s->t_next);
+        return ERROR;
+    }
     fmi2Status st = p_fmi2DoStep(s->inner, t, h, no_prior);
+    if (st <= WARNING) {
+        s->t_next = t + h;
+        s->t_free = 0;
+    }
     return st == DISCARD ? ERROR : st; /* the slave returns False only on failure */
 }
 
@@ -405,16 +485,39 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     }
 FORWARD_ARRAY(fmi2GetInteger, fmi2Integer)
 FORWARD_ARRAY(fmi2GetBoolean, fmi2Boolean)
-FORWARD_ARRAY(fmi2GetString, fmi2String)
 FORWARD_ARRAY(fmi2SetInteger, const fmi2Integer)
 FORWARD_ARRAY(fmi2SetBoolean, const fmi2Boolean)
-FORWARD_ARRAY(fmi2SetString, const fmi2String)
+
+/* These FMUs have no String variables: any String access is the host's mistake (pythonfmu made it fatal). */
+#define NO_STRINGS(name, T)                                                                          \
+    fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[])                \
+    {                                                                                                \
+        (void)v;                                                                                     \
+        if (c == NULL) return ERROR;                                                                 \
+        if (n == 0) return OK;                                                                       \
+        shim_log(SHIM(c), ERROR, "%s: this FMU has no String variables (value reference %u)", #name, \
+                 vr ? vr[0] : 0u);                                                                   \
+        return ERROR;                                                                                \
+    }
+NO_STRINGS(fmi2GetString, fmi2String)
+NO_STRINGS(fmi2SetString, const fmi2String)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2GetFMUstate", p_fmi2GetFMUstate(INNER(c), s)); }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
+static fmi2Status set_state(Shim* s, fmi2FMUstate state)
 {
-    CALL(c, "fmi2SetFMUstate", error_flag(SHIM(c), p_fmi2SetFMUstate(INNER(c), s)));
+    if (state == NULL) {
+        shim_log(s, ERROR, "fmi2SetFMUstate: the state is NULL; the instance is unchanged");
+        return ERROR;
+    }
+    fmi2Status st = error_flag(s, p_fmi2SetFMUstate(s->inner, state));
+    if (st <= WARNING) {
+        s->mode = S_STEP; /* the restored state's own mode is the slave's business; stepping may go on */
+        s->t_free = 1;
+    }
+    return st;
 }
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { CALL(c, "fmi2SetFMUstate", set_state(SHIM(c), s)); }
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2FreeFMUstate", p_fmi2FreeFMUstate(INNER(c), s)); }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t* n)
 {

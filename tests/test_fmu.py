@@ -308,3 +308,29 @@ def test_two_builds_with_different_defaults_in_one_process_keep_their_own(ipmc_f
     assert b.get(["k_y"])[0] == 1.0 and a.get(["k_y"])[0] == pytest.approx(IPMCParams().k_y)
     for s in (a, b, c):
         s.close()
+
+
+def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(ipmc_fmu):
+    import hashlib
+    import json
+
+    s, twin = FMUInstance(ipmc_fmu, "ser"), FMUInstance(ipmc_fmu, "twin")
+    for x in (s, twin):
+        x.initialize(start_values={"V": V_STEP})
+        run(x, V_STEP, 1e-3, 100)
+    good = s.serialize(s.get_state())
+    tag, digest, body = good.split(b"\n", 2)
+    assert tag == b"IPMC-PYSTATE-1" and hashlib.sha256(body).hexdigest().encode() == digest
+    state = json.loads(body)
+    state["model"]["x"][0] = float("nan")
+    nan_body = json.dumps(state, sort_keys=True).encode()
+    resealed = tag + b"\n" + hashlib.sha256(nan_body).hexdigest().encode() + b"\n" + nan_body
+    flipped = bytearray(good)
+    flipped[-5] ^= 0x01
+    for what, blob in {"short": good[:-3], "tag": b"X" + good[1:], "checksum": bytes(flipped), "nan": resealed,
+                       "empty": b""}.items():
+        with pytest.raises(FMUError) as err:
+            s.set_state(s.deserialize(blob, 0.1))
+        assert err.value.status == 3 and err.value.messages, what
+    assert np.array_equal(run(s, 0.2, 1e-3, 100), run(twin, 0.2, 1e-3, 100))  # nothing changed
+    _ = [x.close() for x in (s, twin)]
