@@ -28,6 +28,7 @@
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <math.h>
+#include <sys/stat.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -263,10 +264,95 @@ static fmi2Status set_logging(fmi2Component inner, fmi2Boolean on, size_t n, con
 const char* fmi2GetTypesPlatform(void) { return "default"; }
 const char* fmi2GetVersion(void) { return "2.0"; }
 
+static void quiet_logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status st, fmi2String c, fmi2String m, ...)
+{
+    (void)e; (void)n; (void)st; (void)c; (void)m; /* the host gave no logger: messages go nowhere */
+}
+
+static int hex_value(char c)
+{
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+}
+
+/* resourceLocation (file:///path, file://localhost/path or file:/path, percent-encoded as RFC 3986 asks)
+ * -> the folder's path as UTF-8 bytes; 0 with a message in `why` if it is not a usable local folder. */
+static int resource_folder(const char* uri, char* path, size_t size, char* why, size_t why_size)
+{
+    if (uri == NULL || uri[0] == '\0') {
+        snprintf(why, why_size, "fmi2Instantiate: resourceLocation is empty; the FMU needs its resources/ folder");
+        return 0;
+    }
+    const char* p = NULL;
+    if (strncmp(uri, "file://localhost/", 17) == 0) p = uri + 16;
+    else if (strncmp(uri, "file:///", 8) == 0) p = uri + 7;
+    else if (strncmp(uri, "file:/", 6) == 0 && uri[6] != '/') p = uri + 5;
+    if (p == NULL) {
+        snprintf(why, why_size, "fmi2Instantiate: resourceLocation '%.900s' is not a local file: URI", uri);
+        return 0;
+    }
+    size_t j = 0;
+    for (size_t i = 0; p[i] != '\0'; ++i) {
+        char c = p[i];
+        if (c == '%' && hex_value(p[i + 1]) >= 0 && hex_value(p[i + 2]) >= 0) {
+            c = (char)(hex_value(p[i + 1]) * 16 + hex_value(p[i + 2]));
+            i += 2;
+        }
+        if (j + 1 >= size || c == '\0') {
+            snprintf(why, why_size, "fmi2Instantiate: resourceLocation '%.900s' is too long or malformed", uri);
+            return 0;
+        }
+        path[j++] = c;
+    }
+    path[j] = '\0';
+    while (j > 1 && path[j - 1] == '/') path[--j] = '\0';
+    struct stat st;
+    if (stat(path, &st) != 0 || !S_ISDIR(st.st_mode)) {
+        snprintf(why, why_size, "fmi2Instantiate: the resources folder '%.900s' (from resourceLocation '%.900s') "
+                 "does not exist; extract the whole FMU", path, uri);
+        return 0;
+    }
+    return 1;
+}
+
+/* The GUID in <folder>/../modelDescription.xml against the host's; a file that cannot be read is not checked. */
+static int guid_matches(const char* folder, const char* guid, char* why, size_t why_size)
+{
+    char md[4200], text[8192];
+    snprintf(md, sizeof md, "%s/../modelDescription.xml", folder);
+    FILE* f = fopen(md, "rb");
+    if (f == NULL) return 1;
+    size_t n = fread(text, 1, sizeof text - 1, f);
+    fclose(f);
+    text[n] = '\0';
+    const char* g = strstr(text, " guid=\"");
+    if (g == NULL) return 1;
+    g += 7;
+    const char* end = strchr(g, '"');
+    if (end == NULL) return 1;
+    size_t len = (size_t)(end - g);
+    if (guid != NULL && strlen(guid) == len && strncmp(g, guid, len) == 0) return 1;
+    snprintf(why, why_size, "fmi2Instantiate: GUID %.200s does not match this FMU's %.*s (a modelDescription.xml of "
+             "another build?)", guid ? guid : "(null)", (int)(len < 200 ? len : 200), g);
+    return 0;
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions* cb, fmi2Boolean visible, fmi2Boolean logging)
 {
     if (cb == NULL) return NULL;
+    char folder[4096], why[2048], uri[4200];
+    if (!resource_folder(resources, folder, sizeof folder, why, sizeof why)) {
+        host_log(cb, name, ERROR, why);
+        return NULL;
+    }
+    if (!guid_matches(folder, guid, why, sizeof why)) {
+        host_log(cb, name, ERROR, why);
+        return NULL;
+    }
+    snprintf(uri, sizeof uri, "file://%s", folder); /* pythonfmu takes the path after file:// as it is */
     if (!load_impl()) {
         host_log(cb, name, FATAL, load_error);
         return NULL;
@@ -274,9 +360,17 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Shim* s = (Shim*)calloc(1, sizeof(Shim));
     if (s == NULL) return NULL;
     s->cb = *cb;
+    if (s->cb.logger == NULL) s->cb.logger = quiet_logger; /* pythonfmu calls the logger unconditionally */
     s->name = strdup(name ? name : "");
-    s->inner = p_fmi2Instantiate(name, type, guid, resources, cb, visible, logging);
+    s->inner = p_fmi2Instantiate(name, type, guid, uri, &s->cb, visible, logging);
     if (s->inner == NULL) {
+        char msg[4600];
+        int ascii = 1;
+        for (const char* p = folder; *p; ++p) ascii &= ((unsigned char)*p < 128);
+        snprintf(msg, sizeof msg, "fmi2Instantiate: the Python FMU could not be created from '%.3000s'%s", folder,
+                 ascii ? "" : "; its path is not ASCII, which the embedded pythonfmu handles only in a UTF-8 locale "
+                               "(start the host with LANG=C.UTF-8, or extract the FMU under an ASCII path)");
+        host_log(cb, name, ERROR, msg);
         free(s->name);
         free(s);
         return NULL;

@@ -75,6 +75,8 @@ int main(int argc, char** argv)
     char lib[4096], uri[4200];
     snprintf(lib, sizeof lib, "%s/binaries/" PLATFORM "/%s" LIBEXT, argv[1], argv[2]);
     snprintf(uri, sizeof uri, "file://%s/resources", argv[1]);
+    const char* given_uri = getenv("HOST_RESOURCE_URI"); /* a host's own spelling, e.g. percent-encoded */
+    if (given_uri) snprintf(uri, sizeof uri, "%s", given_uri);
 #ifdef _WIN32
     void* h = (void*)LoadLibraryA(lib);
     if (!h) { fprintf(stderr, "LoadLibrary failed: %s (error %lu)\n", lib, (unsigned long)GetLastError()); return 3; }

@@ -1,0 +1,96 @@
+"""Where hosts put the FMU: '%' and spaces in paths (percent-encoded URIs) work; a bad resourceLocation, a
+missing resources/ folder or a wrong GUID give NULL with a logged message; a NULL logger is tolerated.
+(A non-ASCII path in a host in the C locale still fails inside pythonfmu: NULL with the reason, no crash.)
+Each case runs in a child process (the C host, or ctypes), so that a crash fails one test."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import urllib.parse
+from pathlib import Path
+
+import pytest
+
+from hosts import c_host, unpack
+
+KINDS = {"IPMC": ("V", "0.1714", "y_tip"), "LaserSensor": ("y", "0.001", "y_meas"), "VoltageDriver": ("V_cmd", "0.5", "V")}
+
+
+def _host(exe, folder, kind, guid, vrs, uri=None):
+    inp, value, out = KINDS[kind]
+    env = {"PATH": "/usr/bin:/bin", **({"HOST_RESOURCE_URI": uri} if uri is not None else {})}
+    return subprocess.run([str(exe), str(folder), kind, guid, vrs[inp], value, "0.001", "20", vrs[out]],
+                          capture_output=True, text=True, env=env, timeout=120)
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_non_ascii_and_percent_paths_work_bad_locations_give_null(fmu_dir, tmp_path, kind):
+    exe = c_host(tmp_path)
+    for folder_name in ("100%done", "a b+c"):
+        folder = tmp_path / folder_name / "fmu"
+        guid, vrs = unpack(fmu_dir / f"{kind}.fmu", folder)
+        uri = "file://" + urllib.parse.quote(str(folder / "resources"))  # as RFC 3986 hosts (fmpy) spell it
+        r = _host(exe, folder, kind, guid, vrs, uri)
+        assert r.returncode == 0, (folder_name, r.returncode, r.stderr[-2000:])
+    # a non-ASCII folder in a host left in the C locale: not yet loadable (pythonfmu), but NULL with the reason
+    folder = tmp_path / "répertoire" / "fmu"
+    guid, vrs = unpack(fmu_dir / f"{kind}.fmu", folder)
+    r = _host(exe, folder, kind, guid, vrs, "file://" + urllib.parse.quote(str(folder / "resources")))
+    assert r.returncode in (0, 4) and (r.returncode == 0 or "not ASCII" in r.stderr), r.stderr[-2000:]
+    folder = tmp_path / "plain" / "fmu"
+    guid, vrs = unpack(fmu_dir / f"{kind}.fmu", folder)
+    bad = {"empty": "", "not a file URI": "http://example.invalid/resources",
+           "missing folder": "file:///nonexistent-ipmc-folder/resources"}
+    for what, uri in bad.items():
+        r = _host(exe, folder, kind, guid, vrs, uri)
+        assert r.returncode == 4 and "instantiate failed" in r.stderr, (what, r.returncode, r.stderr[-2000:])
+        assert "resourceLocation" in r.stderr or "resources folder" in r.stderr, (what, r.stderr)
+    r = _host(exe, folder, kind, "{00000000-0000-0000-0000-000000000000}", vrs)
+    assert r.returncode == 4 and "does not match" in r.stderr, r.stderr[-2000:]
+    shutil.rmtree(folder / "resources")
+    r = _host(exe, folder, kind, guid, vrs)
+    assert r.returncode == 4 and "does not exist" in r.stderr, r.stderr[-2000:]
+
+
+NULL_LOGGER = textwrap.dedent("""
+    import ctypes, json, sys, zipfile, tempfile, xml.etree.ElementTree as ET
+    d = tempfile.mkdtemp()
+    zipfile.ZipFile({fmu!r}).extractall(d)
+    root = ET.parse(d + "/modelDescription.xml").getroot()
+    vr = {{sv.get("name"): int(sv.get("valueReference")) for sv in root.iter("ScalarVariable")}}
+    lib = ctypes.CDLL(d + "/binaries/linux64/{kind}.so")
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    lib.fmi2Instantiate.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p,
+                                    ctypes.c_int, ctypes.c_int]
+    cb = (ctypes.c_void_p * 5)()  # logger, allocateMemory, freeMemory, stepFinished, environment: all NULL
+    c = lib.fmi2Instantiate(b"x", 1, root.get("guid").encode(), ("file://" + d + "/resources").encode(), cb, 0, 0)
+    out = {{"instance": c is not None}}
+    c = ctypes.c_void_p(c)
+    for f in ("fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2FreeInstance"):
+        getattr(lib, f).argtypes = [ctypes.c_void_p]
+    lib.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+    lib.fmi2SetReal.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                                ctypes.POINTER(ctypes.c_double)]
+    out["enter"] = lib.fmi2EnterInitializationMode(c)
+    out["exit"] = lib.fmi2ExitInitializationMode(c)
+    out["step"] = lib.fmi2DoStep(c, 0.0, 1e-3, 1)
+    bad = (ctypes.c_double * 1)(float("nan"))
+    out["nan"] = lib.fmi2SetReal(c, (ctypes.c_uint * 1)(vr[{inp!r}]), 1, bad)  # an error, logged to nobody
+    out["step_again"] = lib.fmi2DoStep(c, 1e-3, 1e-3, 1)
+    lib.fmi2FreeInstance(c)
+    print("RESULT", json.dumps(out))
+""")
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_a_null_logger_is_tolerated(fmu_dir, kind):
+    code = NULL_LOGGER.format(fmu=str(fmu_dir / f"{kind}.fmu"), kind=kind, inp=KINDS[kind][0])
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "PYTHONPATH": ""})
+    assert r.returncode == 0, (r.returncode, r.stderr[-3000:])
+    out = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])
+    assert out == {"instance": True, "enter": 0, "exit": 0, "step": 0, "nan": 3, "step_again": 0}, out
