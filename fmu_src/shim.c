@@ -63,7 +63,12 @@ enum { OK = 0, WARNING = 1, DISCARD = 2, ERROR = 3, FATAL = 4 };
 /* The FMI call order, kept here (pythonfmu does not): a call out of order is fmi2Error with a message. */
 enum { S_INSTANTIATED, S_INIT, S_STEP, S_TERMINATED };
 
+#define SHIM_LIVE 0x53484d4cu /* "SHML" */
+#define SHIM_FREED 0xdeadbeefu
+
 typedef struct {
+    unsigned magic; /* SHIM_LIVE while the instance exists: a second fmi2FreeInstance is detected, while the
+                       memory is not reused (calls on a freed instance are undefined in FMI) */
     fmi2Component inner;
     fmi2CallbackFunctions cb;
     char* name;
@@ -360,6 +365,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Shim* s = (Shim*)calloc(1, sizeof(Shim));
     if (s == NULL) return NULL;
     s->cb = *cb;
+    s->magic = SHIM_LIVE;
     if (s->cb.logger == NULL) s->cb.logger = quiet_logger; /* pythonfmu calls the logger unconditionally */
     s->name = strdup(name ? name : "");
     s->inner = p_fmi2Instantiate(name, type, guid, uri, &s->cb, visible, logging);
@@ -382,8 +388,9 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
 
 void fmi2FreeInstance(fmi2Component c)
 {
-    if (c == NULL) return;
+    if (c == NULL || ((Shim*)c)->magic != SHIM_LIVE) return; /* NULL, or freed before */
     Shim* s = (Shim*)c;
+    s->magic = SHIM_FREED;
     if (!s->dead) p_fmi2FreeInstance(s->inner); /* a dead pythonfmu instance crashes when freed: leak it */
     free(s->name);
     free(s);
@@ -404,7 +411,7 @@ static fmi2Status checked(Shim* s, fmi2Status st, const char* what)
 #define SHIM(c) ((Shim*)(c))
 #define CALL(c, what, expr)                                                                     \
     do {                                                                                        \
-        if ((c) == NULL) return ERROR;                                                          \
+        if ((c) == NULL || SHIM(c)->magic != SHIM_LIVE) return ERROR;                           \
         if (SHIM(c)->dead) {                                                                    \
             shim_log(SHIM(c), ERROR, "%s: the instance failed fatally before; free it", what);  \
             return ERROR;                                                                       \

@@ -82,6 +82,8 @@ NULL_LOGGER = textwrap.dedent("""
     out["nan"] = lib.fmi2SetReal(c, (ctypes.c_uint * 1)(vr[{inp!r}]), 1, bad)  # an error, logged to nobody
     out["step_again"] = lib.fmi2DoStep(c, 1e-3, 1e-3, 1)
     lib.fmi2FreeInstance(c)
+    lib.fmi2FreeInstance(c)  # a second free: detected while the memory is not reused
+    out["after_free"] = lib.fmi2DoStep(c, 2e-3, 1e-3, 1)
     print("RESULT", json.dumps(out))
 """)
 
@@ -93,4 +95,4 @@ def test_a_null_logger_is_tolerated(fmu_dir, kind):
                        env={**os.environ, "PYTHONPATH": ""})
     assert r.returncode == 0, (r.returncode, r.stderr[-3000:])
     out = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])
-    assert out == {"instance": True, "enter": 0, "exit": 0, "step": 0, "nan": 3, "step_again": 0}, out
+    assert out == {"instance": True, "enter": 0, "exit": 0, "step": 0, "nan": 3, "step_again": 0, "after_free": 3}, out
