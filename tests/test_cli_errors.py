@@ -169,4 +169,6 @@ def test_a_two_million_row_reference_runs_a_2_s_loop_fast(tmp_path, fmu_dir):
     r, dt = ipmc("--dist", fmu_dir, "control", "--controller", "pid", "--scenario", "file", "--reference", ref,
                  "--no-progress", "--out", tmp_path / "o", timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert dt < 15  # the target is 5 s for the run itself; this includes start-up and reading the file
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["duration_s"] / s["realtime_factor"] < 5.0  # the 2 s closed-loop run itself
+    assert dt < 15  # the whole command: start-up, reading 2e6 rows once, the run, the files and the plot

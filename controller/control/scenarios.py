@@ -32,8 +32,23 @@ def sine() -> Scenario:
     return Scenario("sine", lambda t: SINE_AMPLITUDE * math.sin(2 * math.pi * SINE_FREQUENCY * t), 20.0)
 
 
+_FILES: dict = {}  # (path, size, mtime) -> Scenario: a large reference is read once per process
+
+
 def from_file(path: Path) -> Scenario:
     """Reference from a CSV with columns time (s), y_ref (m); linear interpolation, held at the ends."""
+    p = Path(path)
+    key = (str(p.resolve()), *((p.stat().st_size, p.stat().st_mtime_ns) if p.is_file() else (None, None)))
+    if key[1] is not None and key in _FILES:
+        return _FILES[key]
+    scen = _read_reference(p)
+    if key[1] is not None:
+        _FILES.clear()
+        _FILES[key] = scen
+    return scen
+
+
+def _read_reference(path: Path) -> Scenario:
     from controller.reporting.results import read_csv
 
     path = Path(path)
