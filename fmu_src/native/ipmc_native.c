@@ -822,12 +822,16 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueRefer
     return fail(c, "fmi2GetRealOutputDerivatives is not supported (maxOutputDerivativeOrder = 0)");
 }
 
-fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status* value)
-{
-    ENTER("fmi2GetStatus");
-    (void)s; (void)value;
-    return fail(c, "fmi2GetStatus: steps are synchronous; no status to query");
-}
+/* status queries: steps are synchronous, so only fmi2LastSuccessfulTime (below) has an answer */
+#define NO_STATUS(name, T, why)                                              \
+    fmi2Status name(fmi2Component comp, const fmi2StatusKind s, T* value)    \
+    {                                                                        \
+        ENTER(#name);                                                        \
+        (void)s; (void)value;                                                \
+        return fail(c, "%s: %s", fn_name, why);                              \
+    }
+
+NO_STATUS(fmi2GetStatus, fmi2Status, "steps are synchronous; no status to query")
 
 fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real* value)
 {
@@ -836,23 +840,8 @@ fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Rea
     return fail(c, "fmi2GetRealStatus: only fmi2LastSuccessfulTime is available");
 }
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer* value)
-{
-    ENTER("fmi2GetIntegerStatus");
-    (void)s; (void)value;
-    return fail(c, "fmi2GetIntegerStatus: no integer status");
-}
+NO_STATUS(fmi2GetIntegerStatus, fmi2Integer, "no integer status")
 
-fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean* value)
-{
-    ENTER("fmi2GetBooleanStatus");
-    (void)s; (void)value;
-    return fail(c, "fmi2GetBooleanStatus: no boolean status");
-}
+NO_STATUS(fmi2GetBooleanStatus, fmi2Boolean, "no boolean status")
 
-fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String* value)
-{
-    ENTER("fmi2GetStringStatus");
-    (void)s; (void)value;
-    return fail(c, "fmi2GetStringStatus: no string status");
-}
+NO_STATUS(fmi2GetStringStatus, fmi2String, "no string status")
