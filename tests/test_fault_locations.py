@@ -11,7 +11,6 @@ import subprocess
 import sys
 import textwrap
 import urllib.parse
-from pathlib import Path
 
 import pytest
 

@@ -216,15 +216,16 @@ def _resume(out: Path, campaign: CampaignSettings, restart: bool, log) -> Dict[i
     stored = json.loads(stored_file.read_text()) if stored_file.is_file() else None
     if stored is None and any((out / "samples").glob("*.json")):
         stored = {"unknown": "an earlier version's campaign"}
-    if stored is not None and stored != campaign.identity():
+    identity = campaign.identity()
+    if stored is not None and stored != identity:
         if not restart:
-            diff = sorted(k for k in set(stored) | set(campaign.identity()) if stored.get(k) != campaign.identity().get(k))
+            diff = sorted(k for k in set(stored) | set(identity) if stored.get(k) != identity.get(k))
             raise ValueError(f"{out} holds another campaign (different {', '.join(diff)}: stored "
                              f"{ {k: stored.get(k) for k in diff} }); use another --out, or --restart to discard it")
         log(f"ipmc: --restart: discarding the earlier campaign in {out}")
         shutil.rmtree(out / "samples", ignore_errors=True)
     (out / "samples").mkdir(parents=True, exist_ok=True)
-    write_json(stored_file, campaign.identity())
+    write_json(stored_file, identity)
     done = done_samples(out)
     beyond = sorted(j for j in done if j >= campaign.samples)
     if beyond:
