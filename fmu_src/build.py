@@ -32,7 +32,7 @@ def build_ipmc(dest_dir: Path, params_file: Optional[Path] = None) -> Path:
     values = read_params(params_file) if params_file is not None else {}
     source = _source(values, params_file)
     return package_fmu(HERE / "ipmc_fmu.py", "IPMC", lambda meta: doc.ipmc_documentation(meta, source), dest_dir,
-                       newargs={"defaults": values} if values else None)
+                       newargs={"defaults": values} if values else None, profile_in_c=True)
 
 
 def build_native(dest_dir: Path, ipmc_fmu: Path, params_file: Optional[Path] = None, log: Callable = print) -> Path:

@@ -69,6 +69,9 @@ BASE_UNITS = {
     "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
 }
 ERROR_DESCRIPTION = "nonzero after a failed call (the message is logged)"
+# Value references from here up are the shim's alone (not in the model description; the shim refuses
+# them from hosts): Real values it needs that are no variable, e.g. the strip length in force.
+PRIVATE_VR_BASE = 0x7FFF0000
 
 
 def _fmt(v: float) -> str:
@@ -149,15 +152,37 @@ class GuardedSlave(_PythonFmuSlave):
         self._overrides: dict = {}
         self._initialized = False
         self._error = 0
+        self._cell, self._cell_parts = None, []
+        # the setter is the shim's alone (it refuses hosts' sets of a local variable): see _attach_cell
         self.register_variable(Integer("fmu_error", causality=Fmi2Causality.local,
                                        variability=Fmi2Variability.discrete,
                                        description=ERROR_DESCRIPTION,
-                                       getter=lambda: self._error))
+                                       getter=lambda: self._error, setter=self._attach_cell))
 
     # ---- failures ----
 
+    CELL_ACK = 0x1ACC  # shim.c's SHIM_FLAG_ACK
+
+    def _attach_cell(self, half: int) -> None:
+        """The shim hands over the address of its error cell, low then high 32 bits; _fail then writes 1 there."""
+        self._cell_parts.append(int(half) & 0xFFFFFFFF)
+        if len(self._cell_parts) < 2:
+            return
+        low, high = self._cell_parts
+        self._cell_parts = []
+        try:
+            import ctypes
+
+            cell = ctypes.c_int.from_address(low | (high << 32))
+            cell.value = self.CELL_ACK
+            self._cell = cell
+        except Exception:  # noqa: BLE001 - no ctypes: the shim polls fmu_error instead
+            self._cell = None
+
     def _fail(self, message: str) -> None:
         self._error = 1
+        if self._cell is not None:
+            self._cell.value = 1
         self.log(message, Fmi2Status.error)
 
     def _warn(self, message: str) -> None:
@@ -252,12 +277,29 @@ class GuardedSlave(_PythonFmuSlave):
 
     # ---- guarded FMI accessors ----
 
+    def register_variable(self, var, nested: bool = True):
+        self.__dict__.pop("_real_getters", None)  # rebuilt on the next read
+        return super().register_variable(var, nested)
+
+    def _private_reals(self) -> dict:
+        """PRIVATE_VR_BASE + k -> getter of the values only the shim reads (none by default)."""
+        return {}
+
     def get_real(self, vrs):
+        # pythonfmu's get_real checks each variable's type on every read; a host recording every
+        # output pays that per value and per step, so the getters are looked up once
         try:
-            return super().get_real(vrs)
+            getters = self.__dict__.get("_real_getters")
+            if getters is None:
+                getters = {vr: v.getter for vr, v in self.vars.items() if isinstance(v, Real)}
+                getters.update(self._private_reals())
+                self._real_getters = getters
+            return [float(getters[vr]()) for vr in vrs]
+        except KeyError as err:
+            self._fail(f"fmi2GetReal: value reference {err} is not a Real variable of this FMU")
         except Exception as err:  # noqa: BLE001 - NaN makes the shim return fmi2Error
             self._fail(f"fmi2GetReal failed: {err}")
-            return [math.nan] * len(vrs)
+        return [math.nan] * len(vrs)
 
     def set_real(self, vrs, values):
         self._guarded("fmi2SetReal", super().set_real, vrs, values)

@@ -9,6 +9,7 @@ import dataclasses
 import math
 import os
 
+from guarded_slave import PRIVATE_VR_BASE
 from guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
@@ -126,10 +127,13 @@ class IPMC(Fmi2Slave):
             return lambda: self._V_applied if name == "V_applied" else self._outputs.i * self._stepper.p.R_series
         return lambda: getattr(self._outputs, name)
 
+    def _private_reals(self) -> dict:
+        # the shim evaluates y_profile and slope_tip from y_tip and the length in force (fmu_src/shim.c)
+        return {PRIVATE_VR_BASE: lambda: self._stepper.p.L}
+
     def _profile(self):
         if self._profile_cache is None:
-            y, slope = fixed_point_profile(float(self._outputs.y_tip), self._stepper.p.L)
-            self._profile_cache = (y.tolist(), float(slope))
+            self._profile_cache = fixed_point_profile(float(self._outputs.y_tip), float(self._stepper.p.L))
         return self._profile_cache
 
     def _limit(self, V: float):

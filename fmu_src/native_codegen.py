@@ -51,12 +51,27 @@ def _plant_functions() -> List[ca.Function]:
     outs = [a.i, ca.if_else(p.beam, a.y_tip, a.y_qs), a.v_C, a.R_s, a.C, a.V_s, a.y_qs]
     outputs = ca.Function(PREFIX + "outputs", [x, V, pv], [ca.vertcat(*outs)])
     yqs = ca.Function(PREFIX + "yqs", [x, pv], [quasi_static_at(xs, p)])
-    y_tip, L = ca.SX.sym("y_tip"), ca.SX.sym("L")
-    ys, slope = fixed_point_profile(y_tip, L)
-    profile = ca.Function(PREFIX + "profile", [y_tip, L], [ca.vertcat(*ys, slope)])
+    profile = profile_function(PREFIX)
     fixed = ca.Function(PREFIX + "fixed", [pv], [ca.vertcat(mode_frequency(p.E, p.rho, p.L, p.h) / (2 * ca.pi),
                                                          *[p.L * (k + 1) / N_PROFILE for k in range(N_PROFILE)])])
     return [coeffs, sub, outputs, yqs, profile, fixed]
+
+
+def profile_function(prefix: str) -> ca.Function:
+    """<prefix>profile(y_tip, L) -> [y(x_1) .. y(x_N), slope at the tip] of `models.mechanical.fixed_point_profile`."""
+    y_tip, L = ca.SX.sym("y_tip"), ca.SX.sym("L")
+    ys, slope = fixed_point_profile(y_tip, L)
+    return ca.Function(prefix + "profile", [y_tip, L], [ca.vertcat(*ys, slope)])
+
+
+def generate_profile(dest: Path, prefix: str) -> Path:
+    """Write <prefix>profile.c/.h into dest (IPMC.fmu's shim evaluates the profile outputs with it)."""
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    gen = ca.CodeGenerator(f"{prefix}profile.c", {"with_header": True})
+    gen.add(profile_function(prefix))
+    gen.generate(str(dest) + "/")
+    return dest / f"{prefix}profile.c"
 
 
 def _variant_functions() -> List[ca.Function]:

@@ -31,8 +31,12 @@ def models_dir() -> Path:
 
 
 def package_fmu(script: Path, model_identifier: str, documentation: Callable[[VarMeta], str], dest_dir: Path,
-                newargs: Optional[dict] = None) -> Path:
-    """Build dest_dir/<model_identifier>.fmu from a slave script; documentation(meta) gives its index.html."""
+                newargs: Optional[dict] = None, profile_in_c: bool = False) -> Path:
+    """Build dest_dir/<model_identifier>.fmu from a slave script; documentation(meta) gives its index.html.
+
+    profile_in_c: the shim answers y_profile[k] and slope_tip from y_tip and L with the casadi-generated
+    `models.mechanical.fixed_point_profile` (a host recording every output then pays ~nothing for them).
+    """
     from pythonfmu.builder import FmuBuilder
 
     dest_dir = Path(dest_dir)
@@ -60,7 +64,7 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
             vrs = {sv.get("name"): int(sv.get("valueReference")) for sv in ET.fromstring(xml).iter("ScalarVariable")}
             impl_name = f"{model_identifier}_pythonfmu.so"
             shim = tmp / f"{model_identifier}.so"
-            compile_shim(shim, impl_name, vrs.get("fmu_error", -1))
+            compile_shim(shim, impl_name, vrs.get("fmu_error", -1), xml, profile_in_c)
             out = dest_dir / f"{model_identifier}.fmu"
             partial = out.with_suffix(".fmu.partial")
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:

@@ -30,6 +30,7 @@
 #include <math.h>
 #include <sys/stat.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -60,6 +61,20 @@ typedef struct {
 
 enum { OK = 0, WARNING = 1, DISCARD = 2, ERROR = 3, FATAL = 4 };
 
+/* The variable table, generated from the model description (fmu_src/shim_build.py): the shim refuses
+ * unknown value references, the wrong type, and sets of what cannot be set, before Python sees them. */
+typedef struct {
+    char type;         /* 'R', 'I', 'B', 'S'; 0: no variable has this value reference */
+    char causality;    /* C_* below */
+    char fixed;        /* variability fixed or constant: settable only before initialisation ends */
+    char profile_slot; /* 1 + index into the profile the shim evaluates, 0 for the others */
+    const char* name;
+} ShimVar;
+enum { C_PARAMETER, C_CALCULATED, C_INPUT, C_OUTPUT, C_LOCAL, C_INDEPENDENT };
+#include "shim_vars.h"
+
+#define SHIM_FLAG_ACK 0x1acc /* written by the slave into the error cell when it holds the cell's address */
+
 /* The FMI call order, kept here (pythonfmu does not): a call out of order is fmi2Error with a message. */
 enum { S_INSTANTIATED, S_INIT, S_STEP, S_TERMINATED };
 
@@ -76,6 +91,8 @@ typedef struct {
     int mode;
     double t_start, t_next; /* the next communication point expected by fmi2DoStep */
     int t_free;             /* after a restored FMU state, any communication point is accepted */
+    volatile int flag;      /* the slave's error cell: set by GuardedSlave._fail during any call */
+    int flag_attached;      /* the slave writes into `flag` (else the fmu_error variable is polled) */
 } Shim;
 
 #define FMI2_FUNCTIONS(X)                                                                                    \
@@ -344,6 +361,23 @@ static int guid_matches(const char* folder, const char* guid, char* why, size_t 
     return 0;
 }
 
+/* Hand the slave the address of this instance's error cell (two 32-bit halves through the fmu_error
+ * setter): a failure inside any call is then seen without one more call into Python. */
+static void attach_flag(Shim* s)
+{
+#if SHIM_ERROR_VR >= 0
+    uintptr_t a = (uintptr_t)&s->flag;
+    fmi2ValueReference vr[2] = {SHIM_ERROR_VR, SHIM_ERROR_VR};
+    fmi2Integer parts[2] = {(fmi2Integer)(uint32_t)(a & 0xffffffffu), (fmi2Integer)(uint32_t)((uint64_t)a >> 32)};
+    s->flag = 0;
+    p_fmi2SetInteger(s->inner, vr, 2, parts);
+    s->flag_attached = (s->flag == SHIM_FLAG_ACK);
+    s->flag = 0;
+#else
+    (void)s;
+#endif
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions* cb, fmi2Boolean visible, fmi2Boolean logging)
 {
@@ -382,6 +416,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         return NULL;
     }
     if (!logging) set_logging(s->inner, 0, 0, NULL, 1); /* errors and warnings until the host says otherwise */
+    attach_flag(s);
     pin_thread_state();
     return s;
 }
@@ -405,6 +440,7 @@ static fmi2Status checked(Shim* s, fmi2Status st, const char* what)
         s->dead = 1;
         shim_log(s, ERROR, "%s returned fmi2Fatal; the instance can only be freed now", what);
     }
+    if (st <= WARNING && s->flag_attached && s->flag != 0) return ERROR; /* the slave logged why */
     return st;
 }
 
@@ -416,14 +452,16 @@ static fmi2Status checked(Shim* s, fmi2Status st, const char* what)
             shim_log(SHIM(c), ERROR, "%s: the instance failed fatally before; free it", what);  \
             return ERROR;                                                                       \
         }                                                                                       \
+        SHIM(c)->flag = 0;                                                                      \
         return checked(SHIM(c), (expr), what);                                                  \
     } while (0)
 #define INNER(c) (SHIM(c)->inner)
 
+/* Without the error cell (a Python without ctypes), the flag is polled after the calls that reset it. */
 static fmi2Status error_flag(Shim* s, fmi2Status st)
 {
 #if SHIM_ERROR_VR >= 0
-    if (st <= WARNING) {
+    if (st <= WARNING && !s->flag_attached) {
         fmi2ValueReference vr = SHIM_ERROR_VR;
         fmi2Integer flag = 0;
         if (p_fmi2GetInteger(s->inner, &vr, 1, &flag) <= WARNING && flag != 0) return ERROR;
@@ -510,6 +548,7 @@ static fmi2Status reset(Shim* s)
     if (st <= WARNING) {
         s->mode = S_INSTANTIATED;
         s->t_start = 0.0;
+        attach_flag(s); /* pythonfmu may rebuild the Python object */
     }
     return st;
 }
@@ -545,11 +584,59 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     CALL(c, "fmi2DoStep", do_step(SHIM(c), t, h, no_prior));
 }
 
+static const char* type_name(char t)
+{
+    return t == 'R' ? "Real" : t == 'I' ? "Integer" : t == 'B' ? "Boolean" : "String";
+}
+
+/* Every value reference of a get/set against the table: nothing reaches Python unless all are valid. */
+static int check_refs(Shim* s, const char* fn, char type, const fmi2ValueReference vr[], size_t n, const void* values,
+                      int setting)
+{
+    if (n > 0 && (vr == NULL || values == NULL)) {
+        shim_log(s, ERROR, "%s: NULL array for %zu values", fn, n);
+        return 0;
+    }
+    for (size_t k = 0; k < n; ++k) {
+        if (vr[k] >= SHIM_N_VR || SHIM_VARS[vr[k]].type == 0) {
+            shim_log(s, ERROR, "%s: value reference %u is not a variable of this FMU; nothing was %s", fn,
+                     (unsigned)vr[k], setting ? "set" : "read");
+            return 0;
+        }
+        const ShimVar* v = &SHIM_VARS[vr[k]];
+        if (v->type != type) {
+            shim_log(s, ERROR, "%s: value reference %u is %s, a%s %s variable; nothing was %s", fn, (unsigned)vr[k],
+                     v->name, v->type == 'I' ? "n" : "", type_name(v->type), setting ? "set" : "read");
+            return 0;
+        }
+        if (!setting) continue;
+        if (v->causality != C_PARAMETER && v->causality != C_INPUT) {
+            static const char* what[] = {"a parameter", "a calculated parameter", "an input", "an output", "a local variable",
+                                         "the independent variable"};
+            shim_log(s, ERROR, "%s: %s (value reference %u) is %s; only inputs and parameters can be set; nothing was set",
+                     fn, v->name, (unsigned)vr[k], what[(int)v->causality]);
+            return 0;
+        }
+        if (v->fixed && (s->mode == S_STEP || s->mode == S_TERMINATED)) {
+            shim_log(s, ERROR, "%s: parameter %s is fixed after initialisation (set it before "
+                     "fmi2ExitInitializationMode, or fmi2Reset); nothing was set", fn, v->name);
+            return 0;
+        }
+        if (s->mode == S_TERMINATED) {
+            shim_log(s, ERROR, "%s: %s cannot be set after fmi2Terminate; nothing was set", fn, v->name);
+            return 0;
+        }
+    }
+    return 1;
+}
+
 static fmi2Status set_real(Shim* s, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
 {
+    if (!check_refs(s, "fmi2SetReal", 'R', vr, n, v, 1)) return ERROR;
     for (size_t k = 0; k < n; ++k) {
         if (!isfinite(v[k])) {
-            shim_log(s, ERROR, "fmi2SetReal: value %g for value reference %u is not finite; nothing was set", v[k], vr[k]);
+            shim_log(s, ERROR, "fmi2SetReal: value %g for %s (value reference %u) is not finite; nothing was set", v[k],
+                     SHIM_VARS[vr[k]].name, vr[k]);
             return ERROR;
         }
     }
@@ -561,17 +648,72 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     CALL(c, "fmi2SetReal", set_real(SHIM(c), vr, n, v));
 }
 
-static fmi2Status get_real(Shim* s, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
+static fmi2Status finite_reals(Shim* s, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
 {
-    fmi2Status st = p_fmi2GetReal(s->inner, vr, n, v);
-    if (st > WARNING) return st;
     for (size_t k = 0; k < n; ++k) {
         if (!isfinite(v[k])) { /* the slave reports a failed evaluation as NaN */
-            shim_log(s, ERROR, "fmi2GetReal: value reference %u could not be evaluated", vr[k]);
+            shim_log(s, ERROR, "fmi2GetReal: %s (value reference %u) could not be evaluated",
+                     vr[k] < SHIM_N_VR ? SHIM_VARS[vr[k]].name : "the strip length in force", (unsigned)vr[k]);
             return ERROR;
         }
     }
+    return OK;
+}
+
+#if SHIM_PROFILE
+/* y_profile[k] and slope_tip from y_tip and L, by the casadi-generated models.mechanical.fixed_point_profile:
+ * one call into Python fetches the other values with y_tip and L. */
+static fmi2Status get_real_with_profile(Shim* s, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
+{
+    fmi2ValueReference small_vr[64];
+    fmi2Real small_v[64];
+    fmi2ValueReference* ivr = small_vr;
+    fmi2Real* iv = small_v;
+    if (n + 2 > 64) {
+        ivr = (fmi2ValueReference*)malloc((n + 2) * sizeof *ivr);
+        iv = (fmi2Real*)malloc((n + 2) * sizeof *iv);
+        if (ivr == NULL || iv == NULL) {
+            free(ivr);
+            free(iv);
+            shim_log(s, ERROR, "fmi2GetReal: out of memory for %zu values", n);
+            return ERROR;
+        }
+    }
+    size_t m = 0;
+    for (size_t k = 0; k < n; ++k)
+        if (!SHIM_VARS[vr[k]].profile_slot) ivr[m++] = vr[k];
+    ivr[m] = SHIM_VR_Y_TIP;
+    ivr[m + 1] = SHIM_VR_L;
+    fmi2Status st = p_fmi2GetReal(s->inner, ivr, m + 2, iv);
+    if (st <= WARNING && finite_reals(s, ivr, m + 2, iv) != OK) st = ERROR;
+    if (st <= WARNING) {
+        double prof[SHIM_N_PROFILE], w[SHIM_PROFILE_SZ_W + 1];
+        const double* arg[2] = {&iv[m], &iv[m + 1]};
+        double* res[1] = {prof};
+        SHIM_PROFILE_FN(arg, res, NULL, w, 0);
+        for (size_t k = 0, j = 0; k < n; ++k) {
+            int slot = SHIM_VARS[vr[k]].profile_slot;
+            v[k] = slot ? prof[slot - 1] : iv[j++];
+        }
+    }
+    if (ivr != small_vr) {
+        free(ivr);
+        free(iv);
+    }
     return st;
+}
+#endif
+
+static fmi2Status get_real(Shim* s, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
+{
+    if (!check_refs(s, "fmi2GetReal", 'R', vr, n, v, 0)) return ERROR;
+#if SHIM_PROFILE
+    for (size_t k = 0; k < n; ++k)
+        if (SHIM_VARS[vr[k]].profile_slot) return get_real_with_profile(s, vr, n, v);
+#endif
+    fmi2Status st = p_fmi2GetReal(s->inner, vr, n, v);
+    if (st > WARNING) return st;
+    return finite_reals(s, vr, n, v) == OK ? st : ERROR;
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
@@ -579,15 +721,20 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     CALL(c, "fmi2GetReal", get_real(SHIM(c), vr, n, v));
 }
 
-#define FORWARD_ARRAY(name, T)                                                          \
-    fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[])    \
-    {                                                                                   \
-        CALL(c, #name, p_##name(INNER(c), vr, n, v));                                   \
+#define CHECKED_ARRAY(name, T, type, setting)                                                        \
+    static fmi2Status name##_checked(Shim* s, const fmi2ValueReference vr[], size_t n, T v[])       \
+    {                                                                                                \
+        if (!check_refs(s, #name, type, vr, n, v, setting)) return ERROR;                            \
+        return p_##name(s->inner, vr, n, v);                                                         \
+    }                                                                                                \
+    fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[])                \
+    {                                                                                                \
+        CALL(c, #name, name##_checked(SHIM(c), vr, n, v));                                           \
     }
-FORWARD_ARRAY(fmi2GetInteger, fmi2Integer)
-FORWARD_ARRAY(fmi2GetBoolean, fmi2Boolean)
-FORWARD_ARRAY(fmi2SetInteger, const fmi2Integer)
-FORWARD_ARRAY(fmi2SetBoolean, const fmi2Boolean)
+CHECKED_ARRAY(fmi2GetInteger, fmi2Integer, 'I', 0)
+CHECKED_ARRAY(fmi2GetBoolean, fmi2Boolean, 'B', 0)
+CHECKED_ARRAY(fmi2SetInteger, const fmi2Integer, 'I', 1)
+CHECKED_ARRAY(fmi2SetBoolean, const fmi2Boolean, 'B', 1)
 
 /* These FMUs have no String variables: any String access is the host's mistake (pythonfmu made it fatal). */
 #define NO_STRINGS(name, T)                                                                          \
