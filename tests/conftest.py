@@ -22,6 +22,16 @@ def fmu_dir(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def lowpass_fmu(fmu_dir) -> Path:
+    """A third-party-style FMU (tests/fmus/lowpass_fmu.py) packaged like the project's."""
+    from fmu_src.documentation import documentation_html
+    from fmu_src.packaging import package_fmu
+
+    return package_fmu(Path(__file__).resolve().parent / "fmus" / "lowpass_fmu.py", "LowPass",
+                       lambda meta: documentation_html("LowPass", "test FMU", meta, []), fmu_dir)
+
+
+@pytest.fixture(scope="session")
 def ipmc_fmu(fmu_dir) -> Path:
     """Path of a freshly built IPMC.fmu."""
     return fmu_dir / "IPMC.fmu"

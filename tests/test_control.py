@@ -97,15 +97,6 @@ def test_solver_failure_falls_back_to_the_shifted_plan(fmu_dir, monkeypatch):
     assert s["rms_error_m"] < 50e-6  # the shifted plan bridges the missing solves
 
 
-@pytest.fixture(scope="session")
-def lowpass_fmu(fmu_dir):
-    from fmu_src.documentation import documentation_html
-    from fmu_src.packaging import package_fmu
-
-    return package_fmu(ROOT / "tests" / "fmus" / "lowpass_fmu.py", "LowPass",
-                       lambda meta: documentation_html("LowPass", "test FMU", meta, []), fmu_dir)
-
-
 def _system_with_filter(fmu_dir: Path, tmp_path: Path, filter_start: dict) -> Path:
     """The bench description with a low-pass FMU inserted between driver and plant (edits only the JSON)."""
     d = bench_system().to_dict()

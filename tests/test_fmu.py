@@ -334,3 +334,25 @@ def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(ipmc_fm
         assert err.value.status == 3 and err.value.messages, what
     assert np.array_equal(run(s, 0.2, 1e-3, 100), run(twin, 0.2, 1e-3, 100))  # nothing changed
     _ = [x.close() for x in (s, twin)]
+
+
+def test_profile_outputs_follow_the_exact_large_deflection_profile_of_the_tip(ipmc_fmu):
+    """y_profile[k] and slope_tip (evaluated by the shim's generated C) against the model's exact profile (Newton +
+    quadrature) for the tip the FMU reports, at small and large deflection, and the same profile on floats."""
+    from models.mechanical import N_PROFILE, fixed_point_profile, profile_for_tip
+
+    names = ["y_tip", "slope_tip"] + [f"y_profile[{k}]" for k in range(1, N_PROFILE + 1)]
+    for L, V, k_y in ((0.03, V_STEP, None), (0.03, 3.0, 0.5)):
+        s = FMUInstance(ipmc_fmu, "profile")
+        s.initialize(0.0, None, {"L": L, **({"k_y": k_y} if k_y else {})})
+        got = run(s, V, 1e-3, 400, names=names)[-1]
+        s.close()
+        y_tip = got[0]
+        xs = L * np.arange(1, N_PROFILE + 1) / N_PROFILE
+        exact = [profile_for_tip(x, y_tip, L) for x in xs]
+        np.testing.assert_allclose(got[2:], [e[0] for e in exact], rtol=1e-9, atol=1e-12 * abs(y_tip))
+        np.testing.assert_allclose(got[1], exact[-1][1], rtol=1e-9)
+        ys, slope = fixed_point_profile(float(y_tip), L)  # the Python evaluation of the same table
+        np.testing.assert_allclose(got[2:], ys, rtol=1e-12)
+        assert abs(got[1] - slope) <= 1e-12 * abs(slope)
+        assert abs(got[-1] - y_tip) <= 1e-9 * abs(y_tip)  # the last point is the tip

@@ -47,7 +47,7 @@ class LowPass(Fmi2Slave):
         self.y = 0.0
         self.t = 0.0
         self.register_variable(Real("u", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-                                    description="input"))
+                                    description="input", getter=lambda: self.u, setter=self._set_u))
         self.register_variable(Real("y", causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                                     description="filtered output", getter=lambda: self.y))
         self.register_variable(Real("tau", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
@@ -57,6 +57,12 @@ class LowPass(Fmi2Slave):
                                     variability=Fmi2Variability.fixed, description="failure time",
                                     getter=lambda: min(self.params().fail_after, 1e300),
                                     setter=self._param_setter("fail_after", float)))
+
+    def _set_u(self, value):
+        # a refusal only the slave knows of: the shim sees it through its error cell
+        if abs(value) > 1e6:
+            raise ValueError(f"input u = {value!r} V is outside the filter's range of +-1e6 V")
+        self.u = value
 
     def _initialise(self, p):
         self.y, self.t = 0.0, 0.0
