@@ -9,28 +9,26 @@ import dataclasses
 import math
 import os
 
+# classes only through their modules: pythonfmu re-executes this file per instance (guarded_slave._DefinedOnce)
+import guarded_slave
 from guarded_slave import PRIVATE_VR_BASE
-from guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
 
-from pythonfmu import Fmi2Causality, Fmi2Variability
-from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Initial
-from pythonfmu.variables import Boolean, Real
+from pythonfmu import default_experiment, enums, variables
 
+from models import parameters, stepper, variants
 from models.mechanical import N_PROFILE, fixed_point_profile, mode_frequency
-from models.parameters import PARAMETERS, IntegerSpec, IPMCParams, check_integer
+from models.parameters import PARAMETERS, check_integer
 from models.specimens import TABLE_2, specimen
-from models.stepper import PlantStepper
-from models.variants import VARIANT_IDS, VariantStepper, load_fitted
+from models.variants import VARIANT_IDS, load_fitted
 
 SPECIMENS = tuple(TABLE_2)  # ("A", "B", "C"), FMU parameter specimen = 1, 2, 3
 VARIANT_NAMES = {v: k for k, v in VARIANT_IDS.items()}
 VARIANT_DOC = "tip model: " + ", ".join(f"{v} = {k}" for k, v in VARIANT_IDS.items()) + " (docs/models.md)"
 
 INTEGER_PARAMS = {  # the one place of their ranges: registration, validation and modelDescription.xml
-    "specimen": IntegerSpec(1, len(SPECIMENS), "specimen of Table 2: "
+    "specimen": parameters.IntegerSpec(1, len(SPECIMENS), "specimen of Table 2: "
                             + ", ".join(f"{k + 1} = {s} ({TABLE_2[s][0] * 100:g} cm)" for k, s in enumerate(SPECIMENS))),
-    "variant": IntegerSpec(0, max(VARIANT_NAMES), VARIANT_DOC),
+    "variant": parameters.IntegerSpec(0, max(VARIANT_NAMES), VARIANT_DOC),
 }
 
 # name -> (unit, description) of the input, the outputs, the locals and the calculated parameters
@@ -53,14 +51,14 @@ for _k in range(1, N_PROFILE + 1):
     VARIABLES[f"x_profile[{_k}]"] = ("m", f"position of profile point {_k} along the strip")
 
 
-class IPMC(Fmi2Slave):
+class IPMC(guarded_slave.GuardedSlave):
     """IPMC actuator strip: electrical RC model (3.1-3.18) + tip law (3.19) + first bending mode."""
 
     author = "ipmc-fmu"
     description = "Ionic polymer metal composite cantilever actuator (electrical + mechanical model)"
     version = "0.1.0"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=40.0, step_size=1e-3)
-    PARAM_CLASS = IPMCParams
+    default_experiment = default_experiment.DefaultExperiment(start_time=0.0, stop_time=40.0, step_size=1e-3)
+    PARAM_CLASS = parameters.IPMCParams
     PARAM_SPECS = PARAMETERS
     INTEGER_PARAMS = INTEGER_PARAMS
     BOOLEAN_PARAMS = {"beam": "include the first bending mode"}
@@ -71,36 +69,36 @@ class IPMC(Fmi2Slave):
         self.V = 0.0
         self._V_applied = 0.0
         self._overvoltage = False
-        self._stepper = PlantStepper(IPMCParams())
+        self._stepper = stepper.PlantStepper(parameters.IPMCParams())
         self._refresh()
 
-        cont, fixed = Fmi2Variability.continuous, Fmi2Variability.fixed
-        self._real("V", Fmi2Causality.input, cont, setter=self._set_V)
+        cont, fixed = enums.Fmi2Variability.continuous, enums.Fmi2Variability.fixed
+        self._real("V", enums.Fmi2Causality.input, cont, setter=self._set_V)
         for name in ("i", "y_tip", "slope_tip", "v_shunt", "V_applied"):
             getter = (lambda: self._profile()[1]) if name == "slope_tip" else self._out(name)
-            self._real(name, Fmi2Causality.output, cont, getter=getter)
+            self._real(name, enums.Fmi2Causality.output, cont, getter=getter)
         for k in range(N_PROFILE):
-            self._real(f"y_profile[{k + 1}]", Fmi2Causality.output, cont, getter=lambda k=k: self._profile()[0][k])
-        self.register_variable(Boolean("overvoltage", causality=Fmi2Causality.output,
-                                       variability=Fmi2Variability.discrete,
+            self._real(f"y_profile[{k + 1}]", enums.Fmi2Causality.output, cont, getter=lambda k=k: self._profile()[0][k])
+        self.register_variable(variables.Boolean("overvoltage", causality=enums.Fmi2Causality.output,
+                                       variability=enums.Fmi2Variability.discrete,
                                        description="true while |V| > V_max and V_max is applied instead",
                                        getter=lambda: self._overvoltage))
         for name in ("v_C", "R_s", "C", "V_s", "y_qs"):
-            self._real(name, Fmi2Causality.local, cont, getter=self._out(name))
+            self._real(name, enums.Fmi2Causality.local, cont, getter=self._out(name))
         self.register_parameters()
         for k in range(N_PROFILE):
-            self._real(f"x_profile[{k + 1}]", Fmi2Causality.calculatedParameter, fixed, initial=Fmi2Initial.calculated,
+            self._real(f"x_profile[{k + 1}]", enums.Fmi2Causality.calculatedParameter, fixed, initial=enums.Fmi2Initial.calculated,
                        getter=lambda k=k: self.params().L * (k + 1) / N_PROFILE)
-        self._real("f_mode", Fmi2Causality.calculatedParameter, fixed, initial=Fmi2Initial.calculated,
+        self._real("f_mode", enums.Fmi2Causality.calculatedParameter, fixed, initial=enums.Fmi2Initial.calculated,
                    getter=self._f_mode)
 
     def _real(self, name, causality, variability, **kw):
-        self.register_variable(Real(name, causality=causality, variability=variability,
+        self.register_variable(variables.Real(name, causality=causality, variability=variability,
                                     description=VARIABLES[name][1], **kw))
 
     # ---- parameters: specimen A/B/C is the base, explicit values override it ----
 
-    def params(self) -> IPMCParams:
+    def params(self) -> parameters.IPMCParams:
         if self._initialized:
             return self._active
         values = {**self._defaults, **self._overrides}
@@ -145,8 +143,8 @@ class IPMC(Fmi2Slave):
 
     # ---- life cycle ----
 
-    def _initialise(self, p: IPMCParams) -> None:
-        self._stepper = PlantStepper(p)
+    def _initialise(self, p: parameters.IPMCParams) -> None:
+        self._stepper = stepper.PlantStepper(p)
         self._variant = None
         var = self._param_getter("variant")()
         if var:  # a literature / chapter-4 tip model instead of the physics tip law (docs/models.md)
@@ -155,7 +153,7 @@ class IPMC(Fmi2Slave):
             here = os.path.join(self.resources, "models") if self.resources else None
             params = [] if name == "chapter4" else load_fitted(SPECIMENS[self._param_getter("specimen")() - 1],
                                                                here)[name]["params"]
-            self._variant = VariantStepper(name, params, p.L)
+            self._variant = variants.VariantStepper(name, params, p.L)
         self._V_applied, self._overvoltage = self._limit(self.V)
         self._refresh()
 

@@ -1,12 +1,12 @@
 """FMI 2.0 co-simulation slave of the laser displacement sensor: maps FMI variables to models.laser_sensor."""
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
-from guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
+# classes only through their modules: pythonfmu re-executes this file per instance (guarded_slave._DefinedOnce)
+import guarded_slave
 
-from pythonfmu import Fmi2Causality, Fmi2Variability
-from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.variables import Boolean, Real
+from pythonfmu import default_experiment, enums, variables
 
-from models.laser_sensor import SENSOR_INTEGERS, SENSOR_PARAMETERS, LaserSensor as SensorModel, SensorParams
+from models import laser_sensor
+from models.laser_sensor import SENSOR_INTEGERS, SENSOR_PARAMETERS
 
 VARIABLES = {
     "y": ("m", "true deflection at the measuring spot (input)"),
@@ -15,14 +15,14 @@ VARIABLES = {
 }
 
 
-class LaserSensor(Fmi2Slave):
+class LaserSensor(guarded_slave.GuardedSlave):
     """OMRON Z4M-W40 laser displacement sensor (thesis 5.2)."""
 
     author = "ipmc-fmu"
     description = "Laser displacement sensor OMRON Z4M-W40: response time, resolution, range, noise"
     version = "0.1.0"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-4)
-    PARAM_CLASS = SensorParams
+    default_experiment = default_experiment.DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-4)
+    PARAM_CLASS = laser_sensor.SensorParams
     PARAM_SPECS = SENSOR_PARAMETERS
     INTEGER_PARAMS = SENSOR_INTEGERS
     VARIABLES = VARIABLES
@@ -30,23 +30,23 @@ class LaserSensor(Fmi2Slave):
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(defaults=defaults, **kwargs)
         self.y = 0.0
-        self._model = SensorModel(SensorParams())
+        self._model = laser_sensor.LaserSensor(laser_sensor.SensorParams())
         self._reading = self._model.reading()
-        cont = Fmi2Variability.continuous
-        self.register_variable(Real("y", causality=Fmi2Causality.input, variability=cont,
+        cont = enums.Fmi2Variability.continuous
+        self.register_variable(variables.Real("y", causality=enums.Fmi2Causality.input, variability=cont,
                                     description=VARIABLES["y"][1]))
-        self.register_variable(Real("y_meas", causality=Fmi2Causality.output, variability=cont,
+        self.register_variable(variables.Real("y_meas", causality=enums.Fmi2Causality.output, variability=cont,
                                     description=VARIABLES["y_meas"][1], getter=lambda: self._reading[0]))
-        self.register_variable(Real("v_out", causality=Fmi2Causality.output, variability=cont,
+        self.register_variable(variables.Real("v_out", causality=enums.Fmi2Causality.output, variability=cont,
                                     description=VARIABLES["v_out"][1], getter=lambda: self._reading[1]))
-        self.register_variable(Boolean("in_range", causality=Fmi2Causality.output,
-                                       variability=Fmi2Variability.discrete,
+        self.register_variable(variables.Boolean("in_range", causality=enums.Fmi2Causality.output,
+                                       variability=enums.Fmi2Variability.discrete,
                                        description="false while the deflection is outside the measuring range",
                                        getter=lambda: self._reading[2]))
         self.register_parameters()
 
-    def _initialise(self, p: SensorParams) -> None:
-        self._model = SensorModel(p)
+    def _initialise(self, p: laser_sensor.SensorParams) -> None:
+        self._model = laser_sensor.LaserSensor(p)
         self._reading = self._model.reading()
 
     def _advance(self, t: float, dt: float) -> None:

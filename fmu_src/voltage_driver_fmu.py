@@ -1,12 +1,12 @@
 """FMI 2.0 co-simulation slave of the voltage driver (DAQ analog output / function generator)."""
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
-from guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
+# classes only through their modules: pythonfmu re-executes this file per instance (guarded_slave._DefinedOnce)
+import guarded_slave
 
-from pythonfmu import Fmi2Causality, Fmi2Variability
-from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.variables import Real
+from pythonfmu import default_experiment, enums, variables
 
-from models.voltage_driver import DRIVER_INTEGERS, DRIVER_PARAMETERS, DriverParams, VoltageDriver as DriverModel
+from models import voltage_driver
+from models.voltage_driver import DRIVER_INTEGERS, DRIVER_PARAMETERS
 
 VARIABLES = {
     "V_cmd": ("V", "commanded voltage (input; ignored in waveform modes)"),
@@ -14,14 +14,14 @@ VARIABLES = {
 }
 
 
-class VoltageDriver(Fmi2Slave):
+class VoltageDriver(guarded_slave.GuardedSlave):
     """NI PCI-6014 analog output with built-in step / sine / square waveforms (thesis 5.4-5.5)."""
 
     author = "ipmc-fmu"
     description = "Voltage driver: DAC update rate, resolution, saturation, slew rate; step/sine/square waveforms"
     version = "0.1.0"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
-    PARAM_CLASS = DriverParams
+    default_experiment = default_experiment.DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+    PARAM_CLASS = voltage_driver.DriverParams
     PARAM_SPECS = DRIVER_PARAMETERS
     INTEGER_PARAMS = DRIVER_INTEGERS
     VARIABLES = VARIABLES
@@ -29,16 +29,16 @@ class VoltageDriver(Fmi2Slave):
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(defaults=defaults, **kwargs)
         self.V_cmd = 0.0
-        self._model = DriverModel(DriverParams())
-        cont = Fmi2Variability.continuous
-        self.register_variable(Real("V_cmd", causality=Fmi2Causality.input, variability=cont,
+        self._model = voltage_driver.VoltageDriver(voltage_driver.DriverParams())
+        cont = enums.Fmi2Variability.continuous
+        self.register_variable(variables.Real("V_cmd", causality=enums.Fmi2Causality.input, variability=cont,
                                     description=VARIABLES["V_cmd"][1]))
-        self.register_variable(Real("V", causality=Fmi2Causality.output, variability=cont,
+        self.register_variable(variables.Real("V", causality=enums.Fmi2Causality.output, variability=cont,
                                     description=VARIABLES["V"][1], getter=lambda: self._model.V))
         self.register_parameters()
 
-    def _initialise(self, p: DriverParams) -> None:
-        self._model = DriverModel(p)
+    def _initialise(self, p: voltage_driver.DriverParams) -> None:
+        self._model = voltage_driver.VoltageDriver(p)
 
     def _advance(self, t: float, dt: float) -> None:
         before = self._model.get_state()

@@ -33,7 +33,7 @@ def c_host(tmp_path: Path) -> Path:
 
 def host_rows(stdout: str) -> np.ndarray:
     """The host's printed rows (t, outputs...) without its timing line."""
-    return np.array([[float(v) for v in ln.split()] for ln in stdout.splitlines() if not ln.startswith("ns_")])
+    return np.array([[float(v) for v in ln.split()] for ln in stdout.splitlines() if not ln.startswith(("ns_", "rss_"))])
 
 
 def run_c_host(exe: Path, fmu_dir: Path, ident: str, guid: str, vr_in: str, value: float, dt: float, steps: int,

@@ -3,7 +3,8 @@
  * instantiates, steps and prints outputs.
  * usage: host FMU_DIR ID GUID VR_IN VALUE DT STEPS VR_OUT [VR_OUT...]
  * prints one line per 1/10 of the run: t out1 out2 ..., then "ns_per_step N".
- * HOST_READ_EVERY_STEP=1 in the environment reads the outputs after every step (recording cost). */
+ * HOST_READ_EVERY_STEP=1 in the environment reads the outputs after every step (recording cost).
+ * HOST_CYCLES=N first runs N instantiate .. free cycles and prints the RSS growth after the first 50. */
 #define _GNU_SOURCE
 #include <stdarg.h>
 #include <stdio.h>
@@ -33,6 +34,18 @@ static double now_ns(void)
     return t.tv_sec * 1e9 + t.tv_nsec;
 }
 #endif
+
+static long rss_kb(void) /* resident set size, from /proc (0 where there is none) */
+{
+    long kb = 0;
+    FILE* f = fopen("/proc/self/status", "r");
+    if (!f) return 0;
+    char line[256];
+    while (fgets(line, sizeof line, f))
+        if (strncmp(line, "VmRSS:", 6) == 0) kb = atol(line + 6);
+    fclose(f);
+    return kb;
+}
 
 typedef void* fmi2Component;
 typedef int fmi2Status;
@@ -88,6 +101,24 @@ int main(int argc, char** argv)
     LOAD(fmi2ExitInitializationMode) LOAD(fmi2SetReal) LOAD(fmi2GetReal) LOAD(fmi2DoStep)
     LOAD(fmi2Terminate) LOAD(fmi2FreeInstance)
     callbacks_t cb = {logger, calloc, free, NULL, NULL};
+    const char* cycles_env = getenv("HOST_CYCLES"); /* instantiate/initialise/step/terminate/free N times */
+    long cycles = cycles_env ? atol(cycles_env) : 0;
+    long rss_after_warmup = 0;
+    for (long n = 0; n < cycles; ++n) {
+        fmi2Component k = fmi2Instantiate("cycle", 1, argv[3], uri, &cb, 0, 0);
+        if (!k) { fprintf(stderr, "instantiate failed in cycle %ld\n", n); return 4; }
+        if (fmi2SetupExperiment(k, 0, 0.0, 0.0, 0, 0.0) > 1 || fmi2EnterInitializationMode(k) > 1 ||
+            fmi2ExitInitializationMode(k) > 1 || fmi2DoStep(k, 0.0, 1e-3, 1) > 1 || fmi2Terminate(k) > 1) {
+            fprintf(stderr, "cycle %ld failed\n", n);
+            return 5;
+        }
+        fmi2FreeInstance(k);
+        if (n == 49 || n == cycles - 1) {
+            long rss = rss_kb();
+            if (n == 49) rss_after_warmup = rss;
+            else printf("rss_kb_growth %ld over %ld cycles\n", rss - rss_after_warmup, cycles - 50);
+        }
+    }
     fmi2Component c = fmi2Instantiate("chost", 1, argv[3], uri, &cb, 0, 0);
     if (!c) { fprintf(stderr, "instantiate failed\n"); return 4; }
     unsigned vr_in = (unsigned)atoi(argv[4]);
