@@ -26,9 +26,12 @@
  *   SHIM_PYTHONHOME  sys.base_prefix of the building interpreter
  */
 #define _GNU_SOURCE
+#include <dirent.h>
 #include <dlfcn.h>
 #include <math.h>
+#include <unistd.h>
 #include <sys/stat.h>
+#include <errno.h>
 #include <stdarg.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -339,6 +342,56 @@ static int resource_folder(const char* uri, char* path, size_t size, char* why, 
     return 1;
 }
 
+/* A folder whose path is not ASCII reaches Python as an ASCII alias: an embedded interpreter in a host left in
+ * the C locale cannot encode such a path (its file-system encoding is ASCII), and imports from it fail.  The
+ * alias is a symbolic link in a private folder (mkdtemp) made once per process and removed at exit. */
+static char alias_root[4096] = "";
+static int alias_count = 0;
+
+static int is_ascii(const char* p)
+{
+    for (; *p; ++p)
+        if ((unsigned char)*p >= 128) return 0;
+    return 1;
+}
+
+static void remove_aliases(void)
+{
+    DIR* d = opendir(alias_root);
+    if (d == NULL) return;
+    char path[4400];
+    for (struct dirent* e = readdir(d); e != NULL; e = readdir(d)) {
+        if (e->d_name[0] == '.') continue;
+        snprintf(path, sizeof path, "%s/%s", alias_root, e->d_name);
+        unlink(path);
+    }
+    closedir(d);
+    rmdir(alias_root);
+}
+
+static int ascii_alias(const char* folder, char* alias, size_t size, char* why, size_t why_size)
+{
+    if (alias_root[0] == '\0') {
+        const char* tmp = getenv("TMPDIR");
+        if (tmp == NULL || tmp[0] == '\0' || !is_ascii(tmp)) tmp = "/tmp";
+        snprintf(alias_root, sizeof alias_root, "%s/ipmc-fmu-XXXXXX", tmp);
+        if (mkdtemp(alias_root) == NULL) {
+            snprintf(why, why_size, "fmi2Instantiate: the FMU's path '%.900s' is not ASCII and no ASCII alias could be "
+                     "made in %s (%s)", folder, tmp, strerror(errno));
+            alias_root[0] = '\0';
+            return 0;
+        }
+        atexit(remove_aliases);
+    }
+    snprintf(alias, size, "%s/resources-%d", alias_root, alias_count++);
+    if (symlink(folder, alias) != 0) {
+        snprintf(why, why_size, "fmi2Instantiate: the FMU's path '%.900s' is not ASCII and the alias %.900s could not "
+                 "be made (%s)", folder, alias, strerror(errno));
+        return 0;
+    }
+    return 1;
+}
+
 /* The GUID in <folder>/../modelDescription.xml against the host's; a file that cannot be read is not checked. */
 static int guid_matches(const char* folder, const char* guid, char* why, size_t why_size)
 {
@@ -391,6 +444,14 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         host_log(cb, name, ERROR, why);
         return NULL;
     }
+    if (!is_ascii(folder)) {
+        char alias[4096];
+        if (!ascii_alias(folder, alias, sizeof alias, why, sizeof why)) {
+            host_log(cb, name, ERROR, why);
+            return NULL;
+        }
+        snprintf(folder, sizeof folder, "%s", alias);
+    }
     snprintf(uri, sizeof uri, "file://%s", folder); /* pythonfmu takes the path after file:// as it is */
     if (!load_impl()) {
         host_log(cb, name, FATAL, load_error);
@@ -405,11 +466,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     s->inner = p_fmi2Instantiate(name, type, guid, uri, &s->cb, visible, logging);
     if (s->inner == NULL) {
         char msg[4600];
-        int ascii = 1;
-        for (const char* p = folder; *p; ++p) ascii &= ((unsigned char)*p < 128);
-        snprintf(msg, sizeof msg, "fmi2Instantiate: the Python FMU could not be created from '%.3000s'%s", folder,
-                 ascii ? "" : "; its path is not ASCII, which the embedded pythonfmu handles only in a UTF-8 locale "
-                               "(start the host with LANG=C.UTF-8, or extract the FMU under an ASCII path)");
+        snprintf(msg, sizeof msg, "fmi2Instantiate: the Python FMU could not be created from '%.3000s'", folder);
         host_log(cb, name, ERROR, msg);
         free(s->name);
         free(s);

@@ -1,6 +1,6 @@
 """Where hosts put the FMU: '%' and spaces in paths (percent-encoded URIs) work; a bad resourceLocation, a
 missing resources/ folder or a wrong GUID give NULL with a logged message; a NULL logger is tolerated.
-(A non-ASCII path in a host in the C locale still fails inside pythonfmu: NULL with the reason, no crash.)
+Non-ASCII paths work in a host left in the C locale too (an ASCII alias made by the shim).
 Each case runs in a child process (the C host, or ctypes), so that a crash fails one test."""
 from __future__ import annotations
 
@@ -35,11 +35,16 @@ def test_non_ascii_and_percent_paths_work_bad_locations_give_null(fmu_dir, tmp_p
         uri = "file://" + urllib.parse.quote(str(folder / "resources"))  # as RFC 3986 hosts (fmpy) spell it
         r = _host(exe, folder, kind, guid, vrs, uri)
         assert r.returncode == 0, (folder_name, r.returncode, r.stderr[-2000:])
-    # a non-ASCII folder in a host left in the C locale: not yet loadable (pythonfmu), but NULL with the reason
-    folder = tmp_path / "répertoire" / "fmu"
-    guid, vrs = unpack(fmu_dir / f"{kind}.fmu", folder)
-    r = _host(exe, folder, kind, guid, vrs, "file://" + urllib.parse.quote(str(folder / "resources")))
-    assert r.returncode in (0, 4) and (r.returncode == 0 or "not ASCII" in r.stderr), r.stderr[-2000:]
+    # non-ASCII folders in a host left in the C locale (no LANG: the embedded Python's file system encoding is
+    # ASCII): the shim hands Python an ASCII alias; the numbers are those of a plain folder
+    rows = {}
+    for folder_name in ("répertoire", "100%done é", "plain-ascii"):
+        folder = tmp_path / folder_name / "fmu"
+        guid, vrs = unpack(fmu_dir / f"{kind}.fmu", folder)
+        r = _host(exe, folder, kind, guid, vrs, "file://" + urllib.parse.quote(str(folder / "resources")))
+        assert r.returncode == 0, (folder_name, r.returncode, r.stderr[-2000:])
+        rows[folder_name] = [ln for ln in r.stdout.splitlines() if not ln.startswith("ns_")]
+    assert rows["répertoire"] == rows["plain-ascii"] == rows["100%done é"]
     folder = tmp_path / "plain" / "fmu"
     guid, vrs = unpack(fmu_dir / f"{kind}.fmu", folder)
     bad = {"empty": "", "not a file URI": "http://example.invalid/resources",
