@@ -26,12 +26,14 @@ import sys
 
 
 def ensure_numpy_path() -> None:
-    """Let an interpreter started by a C host find numpy (directories recorded at build time)."""
+    """Let an interpreter started by a C host find numpy: the build's directories, unless IPMC_PYTHON names one."""
     try:
         import numpy  # noqa: F401
         return
     except ImportError:
         pass
+    if os.environ.get("IPMC_PYTHON"):  # the user's choice of Python: its own paths only (the shim says what fails)
+        return
     here = os.path.dirname(os.path.abspath(__file__))
     try:
         with open(os.path.join(here, "python_paths.txt"), encoding="utf-8") as fh:

@@ -24,6 +24,7 @@
  *   SHIM_LIBPYTHON   colon-separated libpython candidates (absolute paths, then sonames)
  *   SHIM_ERROR_VR    value reference of the error flag (Integer), or -1 for none
  *   SHIM_PYTHONHOME  sys.base_prefix of the building interpreter
+ *   SHIM_PY_VERSION  its "major.minor"
  */
 #define _GNU_SOURCE
 #include <dirent.h>
@@ -189,9 +190,90 @@ static void set_home(void* py)
     }
 }
 
+/* IPMC_PYTHON names the Python to embed: an interpreter (.../bin/python3) or a prefix (a venv or an
+ * installation).  Its libpython is loaded and the interpreter is told its program name, so that it finds its
+ * own prefix, venv (pyvenv.cfg) and site-packages, as that interpreter would.  The build's Python is the
+ * fallback when the variable is not set. */
+static char chosen[4096] = ""; /* the interpreter in use, for messages */
+
+static void set_program_name(void* py, const char* exe)
+{
+    static wchar_t* name = NULL;
+    void (*set_name)(const wchar_t*) = (void (*)(const wchar_t*))dlsym(py, "Py_SetProgramName");
+    wchar_t* (*decode)(const char*, size_t*) = (wchar_t * (*)(const char*, size_t*)) dlsym(py, "Py_DecodeLocale");
+    if (set_name == NULL || decode == NULL) return;
+    if (name == NULL) name = decode(exe, NULL);
+    if (name != NULL) set_name(name);
+}
+
+static void parent_dir(char* path) /* in place: /a/b/c -> /a/b */
+{
+    char* slash = strrchr(path, '/');
+    if (slash != NULL && slash != path) *slash = '\0';
+}
+
+/* 1: loaded; 0: IPMC_PYTHON is set but unusable (load_error says why); -1: not set */
+static int load_named_python(void)
+{
+    const char* v = getenv("IPMC_PYTHON");
+    if (v == NULL || v[0] == '\0') return -1;
+    struct stat st;
+    char exe[4096], prefix[4096], base[4096], lib[4400];
+    if (stat(v, &st) != 0) {
+        snprintf(load_error, sizeof load_error, "IPMC_PYTHON=%s: no such file or folder; name a Python %s interpreter "
+                 "(.../bin/python3) or its prefix", v, SHIM_PY_VERSION);
+        return 0;
+    }
+    if (S_ISDIR(st.st_mode)) {
+        snprintf(prefix, sizeof prefix, "%s", v);
+        snprintf(exe, sizeof exe, "%s/bin/python%s", v, SHIM_PY_VERSION);
+        if (stat(exe, &st) != 0) snprintf(exe, sizeof exe, "%s/bin/python3", v);
+    } else {
+        snprintf(exe, sizeof exe, "%s", v);
+        snprintf(prefix, sizeof prefix, "%s", v);
+        parent_dir(prefix);
+        parent_dir(prefix);
+    }
+    snprintf(base, sizeof base, "%s", prefix);
+    snprintf(lib, sizeof lib, "%s/pyvenv.cfg", prefix); /* a venv: its base installation holds libpython */
+    FILE* cfg = fopen(lib, "r");
+    if (cfg != NULL) {
+        char line[4200];
+        while (fgets(line, sizeof line, cfg)) {
+            char* eq = strchr(line, '=');
+            if (strncmp(line, "home", 4) != 0 || eq == NULL) continue;
+            char* h = eq + 1;
+            while (*h == ' ') ++h;
+            h[strcspn(h, "\r\n")] = '\0';
+            snprintf(base, sizeof base, "%s", h);
+            parent_dir(base); /* home is the base's bin/ */
+        }
+        fclose(cfg);
+    }
+    static const char* forms[] = {"%s/lib/libpython%s.so.1.0", "%s/lib/libpython%s.so",
+                                  "%s/lib/x86_64-linux-gnu/libpython%s.so.1.0", "%s/lib/aarch64-linux-gnu/libpython%s.so.1.0"};
+    for (size_t k = 0; k < sizeof forms / sizeof forms[0]; ++k) {
+        snprintf(lib, sizeof lib, forms[k], base, SHIM_PY_VERSION);
+        void* py = dlopen(lib, RTLD_NOW | RTLD_GLOBAL);
+        if (py == NULL) continue;
+        set_program_name(py, exe);
+        snprintf(chosen, sizeof chosen, "%s (IPMC_PYTHON)", exe);
+        return 1;
+    }
+    snprintf(load_error, sizeof load_error, "IPMC_PYTHON=%s: no libpython%s.so in %s/lib; this FMU embeds Python %s "
+             "and needs that Python built as a shared library (Debian/Ubuntu: apt install libpython%s)", v,
+             SHIM_PY_VERSION, base, SHIM_PY_VERSION, SHIM_PY_VERSION);
+    return 0;
+}
+
 static int load_python(void)
 {
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) return 1; /* Python host: use its runtime */
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) { /* Python host: use its runtime */
+        snprintf(chosen, sizeof chosen, "the host's own Python");
+        return 1;
+    }
+    int named = load_named_python();
+    if (named >= 0) return named;
     char candidates[] = SHIM_LIBPYTHON;
     for (char* tok = strtok(candidates, ":"); tok != NULL; tok = strtok(NULL, ":")) {
         void* py = dlopen(tok, RTLD_NOW | RTLD_GLOBAL);
@@ -199,10 +281,71 @@ static int load_python(void)
         /* The interpreter derives its home from "python3" on PATH, which may be another
          * installation; the build's own libpython gets the build's home (its stdlib). */
         if (strncmp(tok, SHIM_PYTHONHOME "/", strlen(SHIM_PYTHONHOME) + 1) == 0) set_home(py);
+        snprintf(chosen, sizeof chosen, "%s (the build's)", tok);
         return 1;
     }
-    snprintf(load_error, sizeof load_error, "cannot load a Python runtime; tried %s (%s)", SHIM_LIBPYTHON, dlerror());
+    snprintf(load_error, sizeof load_error, "cannot load a Python %s runtime; tried %s (%s); set IPMC_PYTHON to a "
+             "Python %s interpreter with numpy (.../bin/python3) or its prefix", SHIM_PY_VERSION, SHIM_LIBPYTHON,
+             dlerror(), SHIM_PY_VERSION);
     return 0;
+}
+
+/* Why pythonfmu could not create the slave (it says nothing): what the embedded Python lacks, which Python it
+ * is and where it looked, asked of that Python itself. */
+static const char* DIAGNOSIS =
+    "import sys, os, importlib\n"
+    "lacks = []\n"
+    "try:\n"
+    "    import numpy\n"
+    "except BaseException as e:\n"
+    "    lacks.append('numpy cannot be imported (%s: %s)' % (type(e).__name__, e))\n"
+    "if not lacks:\n"
+    "    try:\n"
+    "        sys.path.insert(0, folder)\n"
+    "        with open(os.path.join(folder, 'slavemodule.txt')) as f:\n"
+    "            importlib.import_module(f.readline().strip())\n"
+    "    except BaseException as e:\n"
+    "        lacks.append('the slave module cannot be imported (%s: %s)' % (type(e).__name__, e))\n"
+    "    finally:\n"
+    "        sys.path.remove(folder)\n"
+    "report = '; '.join(lacks) or 'pythonfmu could not create the slave'\n"
+    "report += '; Python %s, prefix %s; sys.path = %s' % (sys.version.split()[0], sys.prefix, sys.path)\n";
+
+static void diagnose(const char* folder, char* out, size_t size)
+{
+    int (*ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    void (*release)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    void* (*dict_new)(void) = (void* (*)(void))dlsym(RTLD_DEFAULT, "PyDict_New");
+    void* (*builtins)(void) = (void* (*)(void))dlsym(RTLD_DEFAULT, "PyEval_GetBuiltins");
+    int (*set_item)(void*, const char*, void*) = (int (*)(void*, const char*, void*))dlsym(RTLD_DEFAULT, "PyDict_SetItemString");
+    void* (*get_item)(void*, const char*) = (void* (*)(void*, const char*))dlsym(RTLD_DEFAULT, "PyDict_GetItemString");
+    void* (*from_str)(const char*) = (void* (*)(const char*))dlsym(RTLD_DEFAULT, "PyUnicode_FromString");
+    const char* (*as_utf8)(void*) = (const char* (*)(void*))dlsym(RTLD_DEFAULT, "PyUnicode_AsUTF8");
+    void* (*run)(const char*, int, void*, void*, void*) =
+        (void* (*)(const char*, int, void*, void*, void*))dlsym(RTLD_DEFAULT, "PyRun_StringFlags");
+    void (*decref)(void*) = (void (*)(void*))dlsym(RTLD_DEFAULT, "Py_DecRef");
+    void (*clear)(void) = (void (*)(void))dlsym(RTLD_DEFAULT, "PyErr_Clear");
+    int (*is_init)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    snprintf(out, size, "the embedded Python did not start");
+    if (!ensure || !release || !dict_new || !builtins || !set_item || !get_item || !from_str || !as_utf8 || !run ||
+        !decref || !clear || !is_init || !is_init())
+        return;
+    int gil = ensure();
+    void* g = dict_new();
+    void* f = from_str(folder);
+    if (g != NULL && f != NULL) {
+        set_item(g, "__builtins__", builtins());
+        set_item(g, "folder", f);
+        void* r = run(DIAGNOSIS, 257 /* Py_file_input */, g, g, NULL);
+        void* rep = get_item(g, "report");
+        const char* text = rep ? as_utf8(rep) : NULL;
+        snprintf(out, size, "%s", text ? text : "the diagnosis itself failed");
+        if (r) decref(r);
+        clear();
+    }
+    if (f) decref(f);
+    if (g) decref(g);
+    release(gil);
 }
 
 static int load_impl(void)
@@ -253,7 +396,7 @@ static void escape_percent(const char* in, char* out, size_t size)
 
 static void host_log(const fmi2CallbackFunctions* cb, fmi2String name, fmi2Status status, const char* msg)
 {
-    char escaped[2100];
+    char escaped[16400];
     if (cb == NULL || cb->logger == NULL) return;
     escape_percent(msg, escaped, sizeof escaped);
     cb->logger(cb->componentEnvironment, name, status, status >= ERROR ? "logStatusError" : "logAll", escaped);
@@ -465,8 +608,11 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     s->name = strdup(name ? name : "");
     s->inner = p_fmi2Instantiate(name, type, guid, uri, &s->cb, visible, logging);
     if (s->inner == NULL) {
-        char msg[4600];
-        snprintf(msg, sizeof msg, "fmi2Instantiate: the Python FMU could not be created from '%.3000s'", folder);
+        char msg[8200], report[6000];
+        diagnose(folder, report, sizeof report);
+        snprintf(msg, sizeof msg, "fmi2Instantiate: the Python FMU could not be created from '%.1000s' with %.600s: "
+                 "%.5000s. Install numpy for that Python, or set IPMC_PYTHON to a Python %s interpreter with numpy "
+                 "(.../bin/python3) or its prefix", folder, chosen, report, SHIM_PY_VERSION);
         host_log(cb, name, ERROR, msg);
         free(s->name);
         free(s);

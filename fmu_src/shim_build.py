@@ -87,7 +87,7 @@ def compile_shim(dest: Path, impl_name: str, error_vr: int, model_description: b
     cmd = [
         cc, "-shared", "-fPIC", "-O2", "-fvisibility=default", f"-I{gen}", "-o", str(dest), *sources, "-ldl", "-lm",
         f'-DSHIM_IMPL="{impl_name}"', f'-DSHIM_LIBPYTHON="{libpython_candidates()}"', f"-DSHIM_ERROR_VR={error_vr}",
-        f'-DSHIM_PYTHONHOME="{sys.base_prefix}"', '-DCASADI_SYMBOL_EXPORT=__attribute__((visibility("hidden")))',
+        f'-DSHIM_PYTHONHOME="{sys.base_prefix}"', f'-DSHIM_PY_VERSION="{sys.version_info.major}.{sys.version_info.minor}"', '-DCASADI_SYMBOL_EXPORT=__attribute__((visibility("hidden")))',
     ]
     try:
         subprocess.run(cmd, check=True, capture_output=True, text=True)

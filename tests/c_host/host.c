@@ -4,6 +4,7 @@
  * usage: host FMU_DIR ID GUID VR_IN VALUE DT STEPS VR_OUT [VR_OUT...]
  * prints one line per 1/10 of the run: t out1 out2 ..., then "ns_per_step N".
  * HOST_READ_EVERY_STEP=1 in the environment reads the outputs after every step (recording cost).
+ * HOST_PRINT_MAPS=name prints (stderr) the mapped files whose path contains name, at the end.
  * HOST_CYCLES=N first runs N instantiate .. free cycles and prints the RSS growth after the first 50. */
 #define _GNU_SOURCE
 #include <stdarg.h>
@@ -150,6 +151,14 @@ int main(int argc, char** argv)
     }
     double ns = (now_ns() - t0) / (double)steps;
     printf("ns_per_step %.1f\n", ns);
+    const char* maps_of = getenv("HOST_PRINT_MAPS"); /* which files of that name the process has mapped */
+    FILE* maps = maps_of ? fopen("/proc/self/maps", "r") : NULL;
+    if (maps) {
+        char line[4600];
+        while (fgets(line, sizeof line, maps))
+            if (strstr(line, maps_of)) fprintf(stderr, "mapped %s", strchr(line, '/') ? strchr(line, '/') : line);
+        fclose(maps);
+    }
     fmi2Terminate(c);
     fmi2FreeInstance(c);
     return 0;
