@@ -1,8 +1,9 @@
-"""Build every FMU of the project and the open-loop bench SSP: IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu,
-LaserSensor.fmu, OpenLoopBench.ssp (`python build_fmu.py`, `ipmc build`)."""
+"""Build every FMU of the project and the open-loop bench SSPs: IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu,
+LaserSensor.fmu, OpenLoopBench.ssp (step) and OpenLoopBench_sine.ssp (`python build_fmu.py`, `ipmc build`)."""
 from __future__ import annotations
 
 import html
+import tempfile
 import zipfile
 from pathlib import Path
 from typing import Callable, Dict, List, Optional
@@ -11,7 +12,7 @@ from models.params_file import read_params
 
 from . import documentation as doc
 from .packaging import HERE, package_fmu
-from .ssp import build_ssp
+from .ssp import SSP_FILES, driver_defaults, write_ssps
 
 PYTHON_DEFAULTS = "specimen A, Table 1 of the thesis, R_p = 351 Ohm"
 
@@ -46,12 +47,14 @@ def build_native(dest_dir: Path, ipmc_fmu: Path, params_file: Optional[Path] = N
     return native_build.build(ipmc_fmu, dest_dir, html_doc, values, log=log)
 
 
-def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: str, dest_dir: Path) -> Path:
+def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: str, dest_dir: Path,
+               defaults: Optional[dict] = None) -> Path:
     import importlib
 
     model_doc = importlib.import_module(model_module).__doc__
     return package_fmu(HERE / script, ident, lambda meta: doc.model_documentation(title, html.escape(summary),
-                                                                                   model_doc, meta), dest_dir)
+                                                                                   model_doc, meta), dest_dir,
+                       newargs={"defaults": defaults} if defaults else None)
 
 
 def build_sensor(dest_dir: Path) -> Path:
@@ -61,11 +64,18 @@ def build_sensor(dest_dir: Path) -> Path:
                       "models.laser_sensor", dest_dir)
 
 
-def build_driver(dest_dir: Path) -> Path:
-    """VoltageDriver.fmu (DAQ analog output / function generator)."""
+def build_driver(dest_dir: Path, defaults: Optional[dict] = None) -> Path:
+    """VoltageDriver.fmu (DAQ analog output / function generator); defaults: other start values of its parameters."""
     return _bench_fmu("voltage_driver_fmu.py", "VoltageDriver", "VoltageDriver.fmu: DAQ analog output / function generator",
                       "Input: the commanded voltage V_cmd (external mode). Output: the voltage V applied to the strip.",
-                      "models.voltage_driver", dest_dir)
+                      "models.voltage_driver", dest_dir, defaults)
+
+
+def build_ssps(dest_dir: Path) -> List[Path]:
+    """The open-loop bench SSPs, one per thesis experiment, each with a driver starting in its waveform."""
+    with tempfile.TemporaryDirectory(prefix="ipmc_ssp_") as tmp:
+        drivers = {e: build_driver(Path(tmp) / e, driver_defaults(e)) for e in SSP_FILES}
+        return write_ssps(dest_dir, drivers)
 
 
 def build_all(dest_dir: Optional[Path] = None, params_file: Optional[Path] = None, log: Callable = print) -> List[Path]:
@@ -75,6 +85,6 @@ def build_all(dest_dir: Optional[Path] = None, params_file: Optional[Path] = Non
     ipmc = build_ipmc(dest_dir, params_file)
     log("build: IPMC_native.fmu (casadi C code, cc, MinGW-w64; about 20 s) ...")
     native = build_native(dest_dir, ipmc, params_file, log)
-    log("build: VoltageDriver.fmu, LaserSensor.fmu, OpenLoopBench.ssp ...")
+    log(f"build: VoltageDriver.fmu, LaserSensor.fmu, {', '.join(SSP_FILES.values())} ...")
     fmus = [ipmc, native, build_driver(dest_dir), build_sensor(dest_dir)]
-    return fmus + [build_ssp(dest_dir)]
+    return fmus + build_ssps(dest_dir)

@@ -1,51 +1,70 @@
-"""The open-loop bench of thesis chapter 5 as an SSP, written at build time: driver -> IPMC -> laser sensor.
+"""The open-loop bench of thesis chapter 5 as SSPs, written at build time: driver -> IPMC -> laser sensor.
 
-`build_ssp` writes dist/OpenLoopBench.ssp (SSP 1.0: SystemStructure.ssd, the three FMUs
-and one parameter set per thesis experiment in resources/).  Running it is
-`controller.experiments.open_loop`.
+One SSP per thesis experiment (`SSP_FILES`): OpenLoopBench.ssp runs the 171.4 mV step,
+OpenLoopBench_sine.ssp the 0.6 Hz sine.  Each runs as shipped, in any SSP host: its
+VoltageDriver.fmu is built with the experiment's waveform as start values, so a host that
+applies no parameter binding (fmpy.ssp, which ignores them) runs the experiment too.  The same
+values are also declared the SSP way: parameter connectors on the driver, bound at component
+level to resources/driver_<experiment>.ssv (names relative to the driver), for hosts that read
+bindings (libcosim, Ecos).  Running one is `controller.experiments.open_loop`.
 """
 from __future__ import annotations
 
 import zipfile
 from pathlib import Path
-from typing import Dict, Tuple
+from typing import Dict, List, Tuple
 from xml.sax.saxutils import quoteattr
 
 from models.experiments import EXPERIMENTS
 
-SSP_NAME = "OpenLoopBench.ssp"
-# component -> (FMU file, [(connector, kind)])
+SSP_FILES = {"step": "OpenLoopBench.ssp", "sine": "OpenLoopBench_sine.ssp"}
+SSP_NAME = SSP_FILES["step"]
+# component -> (FMU file, [(connector, kind, type)])
 COMPONENTS: Dict[str, Tuple[str, list]] = {
-    "driver": ("VoltageDriver.fmu", [("V", "output")]),  # V_cmd unconnected: waveform mode
-    "ipmc": ("IPMC.fmu", [("V", "input"), ("i", "output"), ("y_tip", "output"), ("v_shunt", "output")]),
-    "sensor": ("LaserSensor.fmu", [("y", "input"), ("y_meas", "output"), ("v_out", "output"),
-                                   ("in_range", "output")]),
+    "driver": ("VoltageDriver.fmu", [("V", "output", "Real")]),  # V_cmd unconnected: waveform mode
+    "ipmc": ("IPMC.fmu", [("V", "input", "Real"), ("i", "output", "Real"), ("y_tip", "output", "Real"),
+                          ("v_shunt", "output", "Real")]),
+    "sensor": ("LaserSensor.fmu", [("y", "input", "Real"), ("y_meas", "output", "Real"), ("v_out", "output", "Real"),
+                                   ("in_range", "output", "Boolean")]),
 }
 CONNECTIONS = [("driver", "V", "ipmc", "V"), ("ipmc", "y_tip", "sensor", "y")]
 
 
-def _ssd(default: str) -> str:
-    comps = []
-    for name, (fmu, connectors) in COMPONENTS.items():
-        conns = "\n".join(
-            f'          <ssd:Connector name="{c}" kind="{k}"><ssc:{"Boolean" if c == "in_range" else "Real"}/>'
-            f"</ssd:Connector>" for c, k in connectors)
-        comps.append(f'      <ssd:Component name="{name}" type="application/x-fmu-sharedlibrary" '
-                     f'source="resources/{fmu}">\n        <ssd:Connectors>\n{conns}\n        </ssd:Connectors>\n'
-                     f"      </ssd:Component>")
+def driver_start(experiment: str) -> Dict[str, Tuple[str, float]]:
+    """The driver's parameters of a thesis experiment: name -> (SSP type, value)."""
+    return {name.split(".", 1)[1]: tv for name, tv in EXPERIMENTS[experiment]["parameters"].items()
+            if name.startswith("driver.")}
+
+
+def driver_defaults(experiment: str) -> Dict[str, float]:
+    """The same as start values of the VoltageDriver.fmu inside the experiment's SSP."""
+    return {name: (int(v) if t == "Integer" else float(v)) for name, (t, v) in driver_start(experiment).items()}
+
+
+def _component(name: str, experiment: str) -> str:
+    fmu, connectors = COMPONENTS[name]
+    if name == "driver":
+        connectors = connectors + [(p, "parameter", t) for p, (t, _) in driver_start(experiment).items()]
+    conns = "\n".join(f'          <ssd:Connector name="{c}" kind="{k}"><ssc:{t}/></ssd:Connector>'
+                      for c, k, t in connectors)
+    binding = (f'\n        <ssd:ParameterBindings>\n          <ssd:ParameterBinding '
+               f'source="resources/driver_{experiment}.ssv"/>\n        </ssd:ParameterBindings>' if name == "driver" else "")
+    return (f'      <ssd:Component name="{name}" type="application/x-fmu-sharedlibrary" source="resources/{fmu}">\n'
+            f"        <ssd:Connectors>\n{conns}\n        </ssd:Connectors>{binding}\n      </ssd:Component>")
+
+
+def _ssd(experiment: str) -> str:
+    comps = "\n".join(_component(name, experiment) for name in COMPONENTS)
     links = "\n".join(f'      <ssd:Connection startElement="{a}" startConnector="{b}" endElement="{c}" '
                       f'endConnector="{d}"/>' for a, b, c, d in CONNECTIONS)
-    stop = EXPERIMENTS[default]["stop_time"]
+    stop = EXPERIMENTS[experiment]["stop_time"]
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
     xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" version="1.0" name="OpenLoopBench"
     generationTool="ipmc-fmu">
-  <ssd:System name="OpenLoopBench" description="DAQ analog output -> IPMC strip -> laser displacement sensor">
-    <ssd:ParameterBindings>
-      <ssd:ParameterBinding source="resources/{default}.ssv"/>
-    </ssd:ParameterBindings>
+  <ssd:System name="OpenLoopBench" description="DAQ analog output -> IPMC strip -> laser displacement sensor ({experiment})">
     <ssd:Elements>
-{chr(10).join(comps)}
+{comps}
     </ssd:Elements>
     <ssd:Connections>
 {links}
@@ -56,12 +75,12 @@ def _ssd(default: str) -> str:
 """
 
 
-def _ssv(name: str) -> str:
+def _ssv(experiment: str) -> str:
     params = "\n".join(f'    <ssv:Parameter name={quoteattr(p)}><ssv:{t} value="{v}"/></ssv:Parameter>'
-                       for p, (t, v) in EXPERIMENTS[name]["parameters"].items())
+                       for p, (t, v) in driver_start(experiment).items())
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0"
-    name="{name}">
+    name="driver_{experiment}">
   <ssv:Parameters>
 {params}
   </ssv:Parameters>
@@ -69,16 +88,18 @@ def _ssv(name: str) -> str:
 """
 
 
-def build_ssp(dist: Path) -> Path:
-    """Write dist/OpenLoopBench.ssp from the FMUs already in dist."""
+def write_ssps(dist: Path, drivers: Dict[str, Path]) -> List[Path]:
+    """Write dist/<SSP_FILES[e]> for each experiment e from the FMUs in dist and drivers[e] (its driver FMU)."""
     dist = Path(dist)
-    out = dist / SSP_NAME
-    partial = out.with_name(out.name + ".partial")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", _ssd("step"))
-        for name in EXPERIMENTS:
-            z.writestr(f"resources/{name}.ssv", _ssv(name))
-        for fmu, _ in COMPONENTS.values():
-            z.write(dist / fmu, f"resources/{fmu}")
-    partial.replace(out)
+    out = []
+    for experiment, ssp_name in SSP_FILES.items():
+        path = dist / ssp_name
+        partial = path.with_name(path.name + ".partial")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("SystemStructure.ssd", _ssd(experiment))
+            z.writestr(f"resources/driver_{experiment}.ssv", _ssv(experiment))
+            for name, (fmu, _) in COMPONENTS.items():
+                z.write(drivers[experiment] if name == "driver" else dist / fmu, f"resources/{fmu}")
+        partial.replace(path)  # never leave a half-written SSP behind
+        out.append(path)
     return out

@@ -1,7 +1,11 @@
 """LaserSensor.fmu, VoltageDriver.fmu and the open-loop bench SSP."""
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
+import textwrap
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -186,7 +190,7 @@ def test_ssp_runs_both_thesis_experiments(fmu_dir):
     assert step["time"][-1] >= 40.0 - 1e-3 - 1e-9  # fmpy steps while t < stop_time
     assert step["sensor.y_meas"][-1] == pytest.approx(4.5e-3, abs=20e-6)  # the sensor reads about 4.5 mm
     assert step["driver.V"][-1] == pytest.approx(0.1714, abs=20.0 / 2**16)
-    sine = simulate(ssp, "sine")
+    sine = simulate(fmu_dir / "OpenLoopBench_sine.ssp", "sine")
     late = sine["time"] > 10
     V = sine["driver.V"][late]
     assert (V.max() - V.min()) / 2 == pytest.approx(0.150, abs=1e-3)
@@ -270,3 +274,64 @@ def test_a_huge_driver_step_ends_in_bounded_time_with_the_same_output(fmu_dir, m
     last = math.ceil((t_end - 1e-12 * t_end) * p.update_rate) - 1
     lsb = 2 * p.dac_range / 2**p.bits
     assert huge == pytest.approx(round(waveform(p, last / p.update_rate, 0.0) / lsb) * lsb, abs=1e-12)
+
+
+SSP_HOSTS = textwrap.dedent("""
+    import json, sys
+    ssp, host, T = sys.argv[1], sys.argv[2], 2.0
+    if host == "fmpy":  # as shipped: no parameter_set argument
+        from fmpy.ssp.simulation import simulate_ssp
+        r = simulate_ssp(ssp, stop_time=T, step_size=1e-3)
+        out = [float(r["driver.V"][-1]), float(r["ipmc.y_tip"][-1]), float(r["sensor.y_meas"][-1])]
+    elif host == "ecospy":
+        from ecospy import EcosSimulation
+        with EcosSimulation(step_size=1e-3, ssp_path=ssp) as sim:
+            sim.init()
+            sim.step_until(T)
+            out = [sim.get_real("driver::V"), sim.get_real("ipmc::y_tip"), sim.get_real("sensor::y_meas")]
+    else:
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimObserver import CosimObserver
+        ex = CosimExecution.from_ssp_file(ssp_path=ssp, step_size=int(1e6))
+        obs = CosimObserver.create_last_value()
+        ex.add_observer(obs)
+        ex.simulate_until(target_time=int(T * 1e9))
+        idx = {s.name.decode(): s.index for s in ex.slave_infos()}
+        def last(comp, name):
+            ref = {v.name.decode(): v.reference for v in ex.slave_variables(idx[comp])}[name]
+            return obs.last_real_values(idx[comp], [ref])[0]
+        out = [last("driver", "V"), last("ipmc", "y_tip"), last("sensor", "y_meas")]
+    print("RESULT", json.dumps(out))
+""")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("experiment", ["step", "sine"])
+def test_the_shipped_ssps_run_their_experiment_unchanged_in_fmpy_libcosim_and_ecos(fmu_dir, experiment):
+    """No host is told a parameter: each SSP's driver starts in its experiment (fmpy.ssp ignores bindings)."""
+    import importlib.util
+
+    from fmu_src.ssp import SSP_FILES
+    from models.experiments import EXPERIMENTS
+
+    ssp = fmu_dir / SSP_FILES[experiment]
+    results = {}
+    for host, module in (("fmpy", "fmpy"), ("libcosimpy", "libcosimpy"), ("ecospy", "ecospy")):
+        if importlib.util.find_spec(module) is None:
+            print(f"SKIPPED host {host}: the Python package {module} is not installed")  # .ci/run installs it
+            continue
+        r = subprocess.run([sys.executable, "-c", SSP_HOSTS, str(ssp), host], capture_output=True, text=True,
+                           timeout=600)
+        assert r.returncode == 0, (host, r.stderr[-3000:])
+        results[host] = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])
+    assert "fmpy" in results and len(results) >= 2, results
+    if {"libcosimpy", "ecospy"} <= set(results):  # the two C++ masters step alike
+        assert results["libcosimpy"] == pytest.approx(results["ecospy"], rel=1e-9)
+    p = {k.split(".", 1)[1]: v for k, (_, v) in EXPERIMENTS[experiment]["parameters"].items()}
+    want_V = p["amplitude"] * (1.0 if experiment == "step" else math.sin(2 * math.pi * p["frequency"] * 2.0))
+    for host, (V, y_tip, y_meas) in results.items():
+        assert V == pytest.approx(want_V, abs=2e-3), (host, V)  # the DAC's 16-bit steps and a 1 ms lag
+        assert abs(y_tip) > (1e-3 if experiment == "step" else 1e-4), (host, y_tip)  # not the zeros of before
+        # fmpy.ssp steps Jacobi-style and records at the step's start: a few ms of lag (<= 3 ms x |dy/dt|)
+        assert y_tip == pytest.approx(results["fmpy"][1], abs=4e-6), (host, results)
+        assert y_meas == pytest.approx(y_tip, abs=20e-6), (host, y_meas)

@@ -7,7 +7,8 @@ from pathlib import Path
 
 from models.parameters import IPMCParams
 
-FMU_FILES = ("IPMC.fmu", "IPMC_native.fmu", "VoltageDriver.fmu", "LaserSensor.fmu", "OpenLoopBench.ssp")
+FMU_FILES = ("IPMC.fmu", "IPMC_native.fmu", "VoltageDriver.fmu", "LaserSensor.fmu", "OpenLoopBench.ssp",
+             "OpenLoopBench_sine.ssp")
 
 
 def ensure_built(dist: Path) -> None:
@@ -34,7 +35,7 @@ def cmd_simulate(args) -> int:
     from controller.experiments.closed_loop import MAX_DURATION
     from controller.experiments.open_loop import run_bench
     from controller.reporting.results import check_output_dir
-    from fmu_src.ssp import SSP_NAME
+    from fmu_src.ssp import SSP_FILES
 
     d = args.duration
     if d is not None and not (math.isfinite(d) and 0 < d <= MAX_DURATION):
@@ -42,7 +43,7 @@ def cmd_simulate(args) -> int:
     check_output_dir(Path(args.out))
     dist = Path(args.dist)
     ensure_built(dist)
-    for path in run_bench(dist / SSP_NAME, args.bench, Path(args.out), args.duration).values():
+    for path in run_bench(dist / SSP_FILES[args.bench], args.bench, Path(args.out), args.duration).values():
         print(f"wrote {path}")
     return 0
 

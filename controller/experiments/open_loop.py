@@ -1,4 +1,4 @@
-"""The open-loop bench of thesis chapter 5: run OpenLoopBench.ssp (written by fmu_src/ssp.py) with fmpy.
+"""The open-loop bench of thesis chapter 5: run its SSPs (written by fmu_src/ssp.py) with fmpy.
 
 `run_bench` runs a thesis experiment with fmpy's SSP simulator and writes results.csv and a plot.
 """
@@ -13,21 +13,14 @@ from controller.reporting.results import write_csv
 from models.experiments import EXPERIMENTS, STEP_SIZE
 
 
-def parameter_set(ssp: Path, experiment: str):
-    """The fmpy ParameterSet of a thesis experiment shipped inside the SSP."""
-    from fmpy.ssp.ssd import read_ssv
+def simulate(ssp: Path, experiment: str, stop_time: float = None, step_size: float = STEP_SIZE) -> Dict[str, np.ndarray]:
+    """Run a thesis experiment's SSP (its driver starts in the waveform) with fmpy.ssp.simulate_ssp, as shipped."""
+    from fmpy.ssp.simulation import simulate_ssp
 
     if experiment not in EXPERIMENTS:
         raise ValueError(f"experiment {experiment!r} is unknown; choose one of {', '.join(EXPERIMENTS)}")
-    return read_ssv(str(ssp), resource=f"resources/{experiment}.ssv")
-
-
-def simulate(ssp: Path, experiment: str, stop_time: float = None, step_size: float = STEP_SIZE) -> Dict[str, np.ndarray]:
-    """Run a thesis experiment on the SSP with fmpy.ssp.simulate_ssp; return columns by connector path."""
-    from fmpy.ssp.simulation import simulate_ssp
-
     stop = EXPERIMENTS[experiment]["stop_time"] if stop_time is None else stop_time
-    res = simulate_ssp(str(ssp), stop_time=stop, step_size=step_size, parameter_set=parameter_set(ssp, experiment))
+    res = simulate_ssp(str(ssp), stop_time=stop, step_size=step_size)
     return {n: np.asarray(res[n], dtype=float) for n in res.dtype.names}
 
 
