@@ -15,7 +15,7 @@ import build_fmu
 
 DIST = Path("dist")
 if not (DIST / "IPMC_native.fmu").is_file():
-    build_fmu.build_all(DIST)  # IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu, LaserSensor.fmu, OpenLoopBench.ssp
+    build_fmu.build_all(DIST)  # IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu, LaserSensor.fmu, the two bench SSPs
 IPMC = str(DIST / "IPMC.fmu")
 
 # %% [markdown]

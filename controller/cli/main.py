@@ -27,7 +27,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _build_and_bench(sub) -> None:
-    b = sub.add_parser("build", help="build IPMC.fmu, VoltageDriver.fmu, LaserSensor.fmu and OpenLoopBench.ssp")
+    b = sub.add_parser("build", help="build IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu, LaserSensor.fmu and the bench SSPs")
     b.add_argument("--params", type=Path, help="params.json (e.g. from `ipmc identify`) as IPMC.fmu defaults")
     b.set_defaults(func=cmd_build)
 
