@@ -660,11 +660,15 @@ static fmi2Status checked(Shim* s, fmi2Status st, const char* what)
     } while (0)
 #define INNER(c) (SHIM(c)->inner)
 
-/* Without the error cell (a Python without ctypes), the flag is polled after the calls that reset it. */
-static fmi2Status error_flag(Shim* s, fmi2Status st)
+/* The status of a call into the slave, with what the slave flagged: the error cell, or (a Python without
+ * ctypes) the fmu_error variable, polled only after the calls that reset it.  Every call that moves the
+ * shim's state machine checks this first, so that a failed call leaves the state as it was. */
+static fmi2Status error_flag(Shim* s, fmi2Status st, int poll)
 {
+    (void)poll;
+    if (st <= WARNING && s->flag_attached) return s->flag ? ERROR : st;
 #if SHIM_ERROR_VR >= 0
-    if (st <= WARNING && !s->flag_attached) {
+    if (st <= WARNING && poll) {
         fmi2ValueReference vr = SHIM_ERROR_VR;
         fmi2Integer flag = 0;
         if (p_fmi2GetInteger(s->inner, &vr, 1, &flag) <= WARNING && flag != 0) return ERROR;
@@ -693,7 +697,7 @@ static fmi2Status setup(Shim* s, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2
         shim_log(s, ERROR, "fmi2SetupExperiment: start time %g s is not finite", t0);
         return ERROR;
     }
-    fmi2Status st = p_fmi2SetupExperiment(s->inner, td, tol, t0, sd, t1);
+    fmi2Status st = error_flag(s, p_fmi2SetupExperiment(s->inner, td, tol, t0, sd, t1), 0);
     if (st <= WARNING) s->t_start = t0;
     return st;
 }
@@ -707,7 +711,7 @@ static fmi2Status enter_init(Shim* s)
 {
     if (order(s, s->mode == S_INSTANTIATED, "fmi2EnterInitializationMode", "called twice or after initialisation"))
         return ERROR;
-    fmi2Status st = p_fmi2EnterInitializationMode(s->inner);
+    fmi2Status st = error_flag(s, p_fmi2EnterInitializationMode(s->inner), 0);
     if (st <= WARNING) s->mode = S_INIT;
     return st;
 }
@@ -721,7 +725,7 @@ static fmi2Status exit_init(Shim* s)
 {
     if (order(s, s->mode == S_INIT, "fmi2ExitInitializationMode", "without fmi2EnterInitializationMode, or twice"))
         return ERROR;
-    fmi2Status st = error_flag(s, p_fmi2ExitInitializationMode(s->inner));
+    fmi2Status st = error_flag(s, p_fmi2ExitInitializationMode(s->inner), 1);
     if (st <= WARNING) { /* a failed initialisation stays in initialisation mode: fix the parameters, retry */
         s->mode = S_STEP;
         s->t_next = s->t_start;
@@ -738,7 +742,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 static fmi2Status terminate(Shim* s)
 {
     if (order(s, s->mode == S_STEP, "fmi2Terminate", "allowed only after initialisation")) return ERROR;
-    fmi2Status st = p_fmi2Terminate(s->inner);
+    fmi2Status st = error_flag(s, p_fmi2Terminate(s->inner), 0);
     if (st <= WARNING) s->mode = S_TERMINATED;
     return st;
 }
@@ -747,7 +751,7 @@ fmi2Status fmi2Terminate(fmi2Component c) { CALL(c, "fmi2Terminate", terminate(S
 
 static fmi2Status reset(Shim* s)
 {
-    fmi2Status st = p_fmi2Reset(s->inner);
+    fmi2Status st = error_flag(s, p_fmi2Reset(s->inner), 0);
     if (st <= WARNING) {
         s->mode = S_INSTANTIATED;
         s->t_start = 0.0;
@@ -774,7 +778,7 @@ static fmi2Status do_step(Shim* s, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
                  "previous step, %.17g s (restore an FMU state to go back in time)", t, s->t_next);
         return ERROR;
     }
-    fmi2Status st = p_fmi2DoStep(s->inner, t, h, no_prior);
+    fmi2Status st = error_flag(s, p_fmi2DoStep(s->inner, t, h, no_prior), 1);
     if (st <= WARNING) {
         s->t_next = t + h;
         s->t_free = 0;
@@ -960,7 +964,7 @@ static fmi2Status set_state(Shim* s, fmi2FMUstate state)
         shim_log(s, ERROR, "fmi2SetFMUstate: the state is NULL; the instance is unchanged");
         return ERROR;
     }
-    fmi2Status st = error_flag(s, p_fmi2SetFMUstate(s->inner, state));
+    fmi2Status st = error_flag(s, p_fmi2SetFMUstate(s->inner, state), 1);
     if (st <= WARNING) {
         s->mode = S_STEP; /* the restored state's own mode is the slave's business; stepping may go on */
         s->t_free = 1;

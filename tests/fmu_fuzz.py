@@ -1,9 +1,10 @@
 """Property-based driving of IPMC.fmu (run in a child process by test_fmu_fuzz.py).
 
 Random sequences of inputs (finite or not), step sizes (valid or not), parameter
-sets (valid or not), resets and state save/restore.  Properties: every call
-either succeeds with finite outputs or returns an FMI error status; the process
-never crashes (the parent checks the exit status).
+sets (valid or not), resets, state save/restore, calls out of FMI order and gets/sets
+of any value reference.  Properties: every status is an FMI code other than fmi2Fatal,
+outputs stay finite, what must fail fails (a step after terminate, an unknown reference,
+a set of an output), and the process never crashes (the parent checks the exit status).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, pr
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from controller.cosim.fmu_instance import FMUError, FMUInstance  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
 
 FMU = os.environ["IPMC_FMU"]
 KIND = os.environ.get("IPMC_FUZZ_KIND", "IPMC")
@@ -25,6 +27,10 @@ OUTPUTS = {"IPMC": ["i", "y_tip", "slope_tip", "v_shunt", "V_applied", "v_C", "R
            + [f"y_profile[{k}]" for k in range(1, 11)],
            "LaserSensor": ["y_meas", "v_out"], "VoltageDriver": ["V"]}[KIND]
 SLAVE = FMUInstance(FMU, "fuzz")
+SLAVE_REALS = {v.valueReference for v in SLAVE.md.modelVariables if v.type == "Real"}
+SLAVE_PARAMS = {v.valueReference for v in SLAVE.md.modelVariables if v.type == "Real" and v.causality == "parameter"}
+SLAVE_SETTABLE_REALS = SLAVE_PARAMS | {v.valueReference for v in SLAVE.md.modelVariables
+                                       if v.type == "Real" and v.causality == "input"}
 TRACE = bool(os.environ.get("IPMC_FUZZ_TRACE"))
 if TRACE:  # print every FMI call, so that a crash shows the sequence that led to it
     _plain_call = FMUInstance._call
@@ -73,6 +79,7 @@ class FMUMachine(RuleBasedStateMachine):
         super().__init__()
         self.ready = False
         self.saved = None
+        self.terminated = False
 
     def _try(self, fn, *args):
         try:
@@ -85,6 +92,7 @@ class FMUMachine(RuleBasedStateMachine):
     @initialize(params=param_sets(), ints=st.data())
     def start(self, params, ints):
         SLAVE.reset()
+        self.terminated = False
         values = dict(params, **{n: ints.draw(st.integers(*r)) for n, r in INTEGERS.items()})
         self.ready = self._try(SLAVE.initialize, 0.0, None, values)
         self.saved = None
@@ -92,13 +100,13 @@ class FMUMachine(RuleBasedStateMachine):
     @rule(V=anything)
     def set_input(self, V):
         ok = self._try(SLAVE.set, {INPUT: V})
-        assert ok == math.isfinite(V)
+        assert ok == (math.isfinite(V) and not self.terminated)
 
     @rule(h=st.one_of(st.floats(1e-6, 1.0 if KIND != "VoltageDriver" else 0.05),
                       st.sampled_from([0.0, -1e-3, float("nan"), float("inf")])))
     def step(self, h):
         ok = self._try(SLAVE.step, h)  # a failed step leaves the master's clock where it was
-        if not (h > 0 and math.isfinite(h)) or not self.ready:
+        if not (h > 0 and math.isfinite(h)) or self.ready is False:
             assert not ok
 
     @precondition(lambda self: self.ready)
@@ -124,10 +132,44 @@ class FMUMachine(RuleBasedStateMachine):
         assert SLAVE.get(OUTPUTS) == before  # ... and nothing changed
         SLAVE.free_state(state)
 
+    def _raw(self, fn, *args):
+        """A call straight to the FMU: any FMI status but fmi2Fatal (fmpy raises for Discard and Error)."""
+        try:
+            fn(*args)
+            return True
+        except FMICallException as err:
+            assert err.status in (2, 3), err
+            return False
+
+    @rule(call=st.sampled_from(["setup", "enter", "exit", "terminate"]))
+    def out_of_order(self, call):
+        f = SLAVE.fmu
+        ok = self._raw({"setup": lambda: f.setupExperiment(None, 0.0), "enter": f.enterInitializationMode,
+                        "exit": f.exitInitializationMode, "terminate": f.terminate}[call])
+        if ok and call == "terminate":
+            self.ready, self.terminated = False, True  # no step or set after fmi2Terminate, until fmi2Reset
+        elif ok:
+            self.ready = None  # legal in some order; whether the FMU is initialised now is not tracked
+        self.saved = None if call == "terminate" and ok else self.saved
+
+    @rule(vr=st.integers(0, 2**32 - 1), value=anything, kind=st.sampled_from(["getReal", "setReal", "getInteger",
+                                                                                "setInteger", "getBoolean"]))
+    def any_reference(self, vr, value, kind):
+        f, real = SLAVE.fmu, vr in SLAVE_REALS
+        call = {"getReal": lambda: f.getReal([vr]), "setReal": lambda: f.setReal([vr], [value]),
+                "getInteger": lambda: f.getInteger([vr]), "setInteger": lambda: f.setInteger([vr], [0]),
+                "getBoolean": lambda: f.getBoolean([vr])}[kind]
+        ok = self._raw(call)
+        if kind == "getReal" and not real or kind == "setReal" and vr not in SLAVE_SETTABLE_REALS:
+            assert not ok, (kind, vr)  # an unknown reference, another type, or an output: fmi2Error
+        if ok and kind == "setReal" and vr in SLAVE_PARAMS:
+            self.ready = None if self.ready is not True else self.ready
+
     @rule(params=param_sets())
     def reset_and_init(self, params):
         self.saved = None
         SLAVE.reset()
+        self.terminated = False
         self.ready = self._try(SLAVE.initialize, 0.0, None, params)
 
     @invariant()
