@@ -136,9 +136,16 @@ def main() -> int:
 
         fm = {name: fmpy_cost(f, N, R) for name, f in (("plain", plain), ("shim", empty), ("IPMC", ipmc),
                                                        ("native", native))}
-        fm_all = {name: fmpy_cost(f, N, R, ALL_OUTPUTS) for name, f in (("IPMC", ipmc), ("native", native))}
         ch = {name: c(name) for name in ("plain", "shim", "IPMC", "native", "minimal")}
-        ch_all = {name: c(name, ALL_OUTPUTS) for name in ("IPMC", "native")}
+        # recording: the two readings alternate, one repeat each, and the ratio is the median of the pairs'
+        # ratios (the machine's speed drifts between runs made minutes apart)
+        rec = {}
+        for host, cost in (("fmpy", lambda name, outs: fmpy_cost({"IPMC": ipmc, "native": native}[name], N, 1, outs)),
+                           ("C host", lambda name, outs: c_cost(*units[name], N, 1, exe, outs))):
+            for name in ("IPMC", "native"):
+                pairs = [(cost(name, ("i", "y_tip")), cost(name, ALL_OUTPUTS)) for _ in range(R)]
+                rec[host, name] = (statistics.median(p[0] for p in pairs), statistics.median(p[1] for p in pairs),
+                                   statistics.median(p[1] / p[0] for p in pairs))
     us = 1e6
     print(f"per-step cost, median of {R} x {N} steps at h = 1 ms (fmpy: setReal + doStep + getReal; C host:"
           f" doStep + getReal), in us; ratios from this run")
@@ -151,11 +158,10 @@ def main() -> int:
               f"{(cc['native'] / mini) if mini else float('nan'):14.2f}")
     print("steps per second (C host, reading i and y_tip): "
           f"IPMC.fmu {1 / ch['IPMC']:,.0f}, IPMC_native.fmu {1 / ch['native']:,.0f}")
-    print(f"recording every output ({len(ALL_OUTPUTS)} values) vs i and y_tip only, per step:")
-    for host, two, every in (("fmpy", fm, fm_all), ("C host", ch, ch_all)):
-        for name in ("IPMC", "native"):
-            print(f"  {host:7s} {name:7s} {two[name] * us:8.3f} -> {every[name] * us:8.3f} us  "
-                  f"(x{every[name] / two[name]:.2f})")
+    print(f"recording every output ({len(ALL_OUTPUTS)} values) vs i and y_tip only, per step (medians of {R} "
+          "alternating pairs):")
+    for (host, name), (two, every, ratio) in rec.items():
+        print(f"  {host:7s} {name:7s} {two * us:8.3f} -> {every * us:8.3f} us  (x{ratio:.2f})")
     return 0
 
 
