@@ -1,4 +1,4 @@
-"""IPMC.fmu chooses its Python: built in one venv that is then deleted, it runs in a C host against a second venv
+"""The Python FMUs (IPMC, LaserSensor, VoltageDriver) choose their Python: built in one venv that is then deleted, it runs in a C host against a second venv
 named by IPMC_PYTHON (numpy loaded from there); a venv without numpy, a missing path or a Python without libpython
 give NULL with a message naming what is missing, the interpreter and the paths it tried."""
 from __future__ import annotations
@@ -10,11 +10,13 @@ import sysconfig
 from pathlib import Path
 
 import numpy
+import numpy as np
 import pytest
 
 from hosts import c_host, host_rows, unpack
 
 ROOT = Path(__file__).resolve().parent.parent
+KINDS = {"IPMC": ("V", "0.1714", "y_tip"), "LaserSensor": ("y", "0.001", "y_meas"), "VoltageDriver": ("V_cmd", "0.5", "V")}
 
 
 def _venv(path: Path, *flags: str) -> Path:
@@ -36,46 +38,46 @@ def test_ipmc_python_selects_the_interpreter_and_missing_pieces_are_named(tmp_pa
     dist = tmp_path / "dist"
     subprocess.run([str(build_venv / "bin" / "python"), "-c",
                     f"import sys; sys.path.insert(0, {str(ROOT)!r}); from pathlib import Path; "
-                    f"from fmu_src.build import build_ipmc; build_ipmc(Path({str(dist)!r}))"],
+                    f"from fmu_src import build; d = Path({str(dist)!r}); build.build_ipmc(d); build.build_sensor(d); "
+                    f"build.build_driver(d)"],
                    check=True, capture_output=True, timeout=600)
     shutil.rmtree(build_venv)  # the build's own venv is gone
-    folder = tmp_path / "fmu"
-    guid, vrs = unpack(dist / "IPMC.fmu", folder)
     exe = c_host(tmp_path)
-
-    def host(python: str):
-        env = {"PATH": "/usr/bin:/bin", "HOST_PRINT_MAPS": "multiarray", **({"IPMC_PYTHON": python} if python else {})}
-        return subprocess.run([str(exe), str(folder), "IPMC", guid, vrs["V"], "0.1714", "0.001", "200", vrs["y_tip"]],
-                              capture_output=True, text=True, env=env, timeout=300)
-
-    reference = host("")
-    assert reference.returncode == 0, reference.stderr[-3000:]
-
     with_numpy = _venv(tmp_path / "venv-with-numpy")
     np_dir = Path(numpy.__file__).parent
     for d in (np_dir, np_dir.parent / "numpy.libs"):
         if d.exists():
             shutil.copytree(d, _site(with_numpy) / d.name, symlinks=True)
-    r = host(str(with_numpy / "bin" / "python"))
-    assert r.returncode == 0, r.stderr[-3000:]
-    np.testing.assert_array_equal(host_rows(r.stdout), host_rows(reference.stdout))
-    mapped = [ln for ln in r.stderr.splitlines() if ln.startswith("mapped")]
-    assert mapped and all(str(with_numpy) in ln for ln in mapped), mapped  # numpy from the named venv
-    assert host(str(with_numpy)).returncode == 0  # its prefix works as well as its interpreter
-
     bare = _venv(tmp_path / "venv-bare")
-    r = host(str(bare / "bin" / "python"))
-    assert r.returncode == 4 and "instantiate failed" in r.stderr
-    assert "numpy cannot be imported" in r.stderr and str(bare) in r.stderr and "sys.path" in r.stderr, r.stderr
-    assert "IPMC_PYTHON" in r.stderr
-
-    r = host(str(tmp_path / "no-such-python"))
-    assert r.returncode == 4 and "no such file or folder" in r.stderr, r.stderr
     fake = tmp_path / "fake-prefix"
     (fake / "bin").mkdir(parents=True)
     (fake / "bin" / "python3").write_text("")
-    r = host(str(fake))
-    assert r.returncode == 4 and "no libpython" in r.stderr, r.stderr
 
+    for kind, (inp, value, out) in KINDS.items():
+        folder = tmp_path / kind
+        guid, vrs = unpack(dist / f"{kind}.fmu", folder)
 
-np = numpy
+        def host(python: str):
+            env = {"PATH": "/usr/bin:/bin", "HOST_PRINT_MAPS": "multiarray", **({"IPMC_PYTHON": python} if python else {})}
+            return subprocess.run([str(exe), str(folder), kind, guid, vrs[inp], value, "0.001", "200", vrs[out]],
+                                  capture_output=True, text=True, env=env, timeout=300)
+
+        reference = host("")
+        assert reference.returncode == 0, (kind, reference.stderr[-3000:])
+        r = host(str(with_numpy / "bin" / "python"))
+        assert r.returncode == 0, (kind, r.stderr[-3000:])
+        np.testing.assert_array_equal(host_rows(r.stdout), host_rows(reference.stdout))
+        mapped = [ln for ln in r.stderr.splitlines() if ln.startswith("mapped")]
+        assert mapped and all(str(with_numpy) in ln for ln in mapped), (kind, mapped)  # numpy from the named venv
+        assert host(str(with_numpy)).returncode == 0  # its prefix works as well as its interpreter
+
+        r = host(str(bare / "bin" / "python"))
+        assert r.returncode == 4 and "instantiate failed" in r.stderr, (kind, r.stderr[-3000:])
+        assert "numpy cannot be imported" in r.stderr and str(bare) in r.stderr and "sys.path" in r.stderr, r.stderr
+        assert "IPMC_PYTHON" in r.stderr
+
+        r = host(str(tmp_path / "no-such-python"))
+        assert r.returncode == 4 and "no such file or folder" in r.stderr, (kind, r.stderr)
+        r = host(str(fake))
+        assert r.returncode == 4 and "no libpython" in r.stderr, (kind, r.stderr)
+
