@@ -14,6 +14,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
@@ -48,13 +50,19 @@ def main() -> int:
         head = (f"{'case':38s} {'rms um':>8s} {'max um':>8s} {'settle s':>8s} {'oversh %':>8s} {'V_peak':>7s} "
                 f"{'med ms':>7s} {'p95 ms':>7s} {'p99 ms':>7s} {'max ms':>7s} {'fails':>5s} {'x real':>7s}")
         print(head)
+        ys = {}
         for label, kw in cases:
-            s = run(dist, controller="mpc", **kw).summary
+            r = run(dist, controller="mpc", **kw)
+            s = r.summary
+            ys[label] = r.columns["y_tip"]
             settle = f"{s['settling_time_s']:8.3f}" if "settling_time_s" in s else f"{'-':>8s}"
             over = f"{100 * s['overshoot_frac']:8.2f}" if "overshoot_frac" in s else f"{'-':>8s}"
             print(f"{label:38s} {s['rms_error_m'] * 1e6:8.2f} {s['max_abs_error_m'] * 1e6:8.2f} {settle} {over} "
                   f"{s['V_peak']:7.3f} {s['solve_ms_median']:7.3f} {s['solve_ms_p95']:7.3f} {s['solve_ms_p99']:7.3f} "
                   f"{s['solve_ms_max']:7.3f} {s['solver_failures']:5d} {s['realtime_factor']:7.1f}")
+        a, b = ys["sine, nominal"], ys["sine, nominal, native plant"]
+        print(f"\nnominal sine, IPMC.fmu against IPMC_native.fmu under MPC: max |y_tip difference| "
+              f"{np.max(np.abs(a - b)) * 1e6:.2e} um (ideal instruments; docs/model.md N5)")
         s_py = run(dist, controller="pid", scenario="sine", duration=T).summary
         s_c = run(dist, controller="pid", scenario="sine", duration=T, plant="native").summary
         print(f"\nplant FMU in the loop (PID, a continuous control law): IPMC.fmu x{s_py['realtime_factor']:.1f} real time,"

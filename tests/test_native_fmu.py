@@ -469,7 +469,19 @@ def test_closed_loop_on_the_native_plant(fmu_dir):
     py, c = closed_loop.run(fmu_dir, controller="pid", **kw), closed_loop.run(fmu_dir, controller="pid", plant="native", **kw)
     assert c.summary["plant"] == "native" and c.summary["completed"]
     assert _rel(c.columns["y_tip"][:, None], py.columns["y_tip"][:, None]) < TOL
-    # the MPC loop (switching QP paths, adaptive EKF) amplifies 1-ulp differences between the two plants'
-    # arithmetic, so it is compared by its tracking target, not sample by sample (docs/model.md, N1)
     mpc = closed_loop.run(fmu_dir, controller="mpc", plant="native", **kw)
     assert mpc.summary["completed"] and mpc.summary["rms_error_m"] < 6e-6
+
+
+@pytest.mark.slow
+def test_the_nominal_sine_under_mpc_tracks_the_same_on_both_plants(fmu_dir):
+    """The 20 s nominal sine (ideal instruments, docs/model.md N5): the MPC loops on IPMC.fmu and IPMC_native.fmu
+    agree to 0.1 um in RMS error and sample by sample; the realistic bench's 16-bit DAC is what would split them."""
+    from controller.experiments import closed_loop
+
+    runs = [closed_loop.run(fmu_dir, controller="mpc", scenario="sine", duration=20.0, plant=plant, progress=False)
+            for plant in ("python", "native")]
+    py, c = (r.summary for r in runs)
+    assert py["completed"] and c["completed"] and py["rms_error_m"] < 6e-6
+    assert abs(py["rms_error_m"] - c["rms_error_m"]) < 0.1e-6, (py["rms_error_m"], c["rms_error_m"])
+    assert np.max(np.abs(runs[0].columns["y_tip"] - runs[1].columns["y_tip"])) < 0.1e-6

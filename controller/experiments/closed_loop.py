@@ -26,19 +26,22 @@ CSV_COLUMNS = ["time", "y_ref", "y_tip", "y_meas", "V_cmd", "V", "i", "solve_ms"
 
 
 PLANT_FMUS = {"python": "IPMC.fmu", "native": "IPMC_native.fmu"}  # the same plant and interface
+IDEAL_DAC_BITS = 32  # the driver's finest DAC: 4.7 nV steps over +-10 V
 
 
 def bench_system(realistic: bool = False, seed: int = 1, plant: str = "python") -> SystemDescription:
     """Driver -> IPMC (with the 10 Ohm shunt) -> laser sensor, the controller closing the loop."""
     if plant not in PLANT_FMUS:
         raise ValueError(f"plant {plant!r} is unknown; choose one of {', '.join(PLANT_FMUS)}")
-    # nominal: an ideal sensor; realistic: the Z4M-W40's 2 ms lag, 10 um resolution, plus 5 um noise
+    # nominal: ideal instruments; realistic: the Z4M-W40's 2 ms lag, 10 um resolution, plus 5 um noise, and the
+    # PCI-6014's 16-bit DAC (a quantiser makes the loop sensitive to the last bit: docs/model.md Note N4)
     sensor = {"noise_sigma": NOISE_SIGMA, "seed": int(seed)} if realistic else {"response_time": 0.0,
                                                                                  "resolution": 0.0}
+    driver = {"mode": 0, "V_sat": IPMCParams().V_max, **({} if realistic else {"bits": IDEAL_DAC_BITS})}
     return SystemDescription.from_dict({
         "step_size": COMM_STEP,
         "components": [
-            {"name": "driver", "fmu": "VoltageDriver.fmu", "start": {"mode": 0, "V_sat": IPMCParams().V_max}},
+            {"name": "driver", "fmu": "VoltageDriver.fmu", "start": driver},
             {"name": "ipmc", "fmu": PLANT_FMUS[plant], "start": {"R_series": R_SHUNT}},
             {"name": "sensor", "fmu": "LaserSensor.fmu", "start": sensor},
         ],
