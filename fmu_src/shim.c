@@ -412,6 +412,14 @@ static void shim_log(Shim* s, fmi2Status status, const char* fmt, ...)
     host_log(&s->cb, s->name, status, msg);
 }
 
+/* A call refused with its reason (what these FMUs do not provide, their model descriptions say so, or a bad
+ * pointer): fmi2Error whatever logging the host switched on (pythonfmu's own messages are dropped unless it did). */
+static fmi2Status unsupported(Shim* s, const char* what)
+{
+    shim_log(s, ERROR, "%s", what);
+    return ERROR;
+}
+
 /* pythonfmu drops every message unless its category is switched on; errors must
  * reach the host whatever it asked for, so their categories stay on. */
 static fmi2Status set_logging(fmi2Component inner, fmi2Boolean on, size_t n, const fmi2String cat[], int warnings)
@@ -761,7 +769,14 @@ static fmi2Status reset(Shim* s)
 }
 
 fmi2Status fmi2Reset(fmi2Component c) { CALL(c, "fmi2Reset", reset(SHIM(c))); }
-fmi2Status fmi2CancelStep(fmi2Component c) { CALL(c, "fmi2CancelStep", p_fmi2CancelStep(INNER(c))); }
+static fmi2Status cancel_step(Shim* s)
+{
+    shim_log(s, ERROR, "fmi2CancelStep: this FMU steps synchronously (canRunAsynchronuously = false); there is no "
+             "step to cancel");
+    return ERROR;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) { CALL(c, "fmi2CancelStep", cancel_step(SHIM(c))); }
 
 static fmi2Status do_step(Shim* s, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
 {
@@ -957,7 +972,13 @@ CHECKED_ARRAY(fmi2SetBoolean, const fmi2Boolean, 'B', 1)
 NO_STRINGS(fmi2GetString, fmi2String)
 NO_STRINGS(fmi2SetString, const fmi2String)
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2GetFMUstate", p_fmi2GetFMUstate(INNER(c), s)); }
+static fmi2Status get_state(Shim* s, fmi2FMUstate* state)
+{
+    if (state == NULL) return unsupported(s, "fmi2GetFMUstate: NULL pointer for the state");
+    return p_fmi2GetFMUstate(s->inner, state);
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2GetFMUstate", get_state(SHIM(c), s)); }
 static fmi2Status set_state(Shim* s, fmi2FMUstate state)
 {
     if (state == NULL) {
@@ -973,42 +994,99 @@ static fmi2Status set_state(Shim* s, fmi2FMUstate state)
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { CALL(c, "fmi2SetFMUstate", set_state(SHIM(c), s)); }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2FreeFMUstate", p_fmi2FreeFMUstate(INNER(c), s)); }
+/* Pointer and size checks pythonfmu lacks (a NULL state is a fatal Python error there, a short buffer an
+ * overflow): fmi2Error with the reason, the instance unchanged. */
+static fmi2Status free_state(Shim* s, fmi2FMUstate* state)
+{
+    if (state == NULL) return unsupported(s, "fmi2FreeFMUstate: NULL pointer for the state");
+    if (*state == NULL) return OK; /* nothing to free */
+    return p_fmi2FreeFMUstate(s->inner, state);
+}
+
+static fmi2Status state_size(Shim* s, fmi2FMUstate state, size_t* n)
+{
+    if (state == NULL || n == NULL) return unsupported(s, "fmi2SerializedFMUstateSize: NULL state or size pointer");
+    return p_fmi2SerializedFMUstateSize(s->inner, state, n);
+}
+
+static fmi2Status serialize(Shim* s, fmi2FMUstate state, fmi2Byte b[], size_t n)
+{
+    size_t need = 0;
+    if (state == NULL || b == NULL) return unsupported(s, "fmi2SerializeFMUstate: NULL state or buffer");
+    fmi2Status st = p_fmi2SerializedFMUstateSize(s->inner, state, &need);
+    if (st > WARNING) return st;
+    if (n < need) {
+        shim_log(s, ERROR, "fmi2SerializeFMUstate: the buffer holds %zu bytes, the state needs %zu "
+                 "(fmi2SerializedFMUstateSize)", n, need);
+        return ERROR;
+    }
+    return p_fmi2SerializeFMUstate(s->inner, state, b, n);
+}
+
+static fmi2Status deserialize(Shim* s, const fmi2Byte b[], size_t n, fmi2FMUstate* state)
+{
+    if (state == NULL || (b == NULL && n > 0))
+        return unsupported(s, "fmi2DeSerializeFMUstate: NULL bytes or state pointer");
+    return p_fmi2DeSerializeFMUstate(s->inner, b ? b : "", n, state);
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2FreeFMUstate", free_state(SHIM(c), s)); }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t* n)
 {
-    CALL(c, "fmi2SerializedFMUstateSize", p_fmi2SerializedFMUstateSize(INNER(c), s, n));
+    CALL(c, "fmi2SerializedFMUstateSize", state_size(SHIM(c), s, n));
 }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
 {
-    CALL(c, "fmi2SerializeFMUstate", p_fmi2SerializeFMUstate(INNER(c), s, b, n));
+    CALL(c, "fmi2SerializeFMUstate", serialize(SHIM(c), s, b, n));
 }
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate* s)
 {
-    CALL(c, "fmi2DeSerializeFMUstate", p_fmi2DeSerializeFMUstate(INNER(c), b, n, s));
+    CALL(c, "fmi2DeSerializeFMUstate", deserialize(SHIM(c), b, n, s));
 }
+
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[])
 {
-    CALL(c, "fmi2GetDirectionalDerivative", p_fmi2GetDirectionalDerivative(INNER(c), u, nu, z, nz, dv, dz));
+    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
+    CALL(c, "fmi2GetDirectionalDerivative", unsupported(SHIM(c), "fmi2GetDirectionalDerivative is not provided "
+                                                                  "(providesDirectionalDerivative = false)"));
 }
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                        const fmi2Integer o[], const fmi2Real v[])
 {
-    CALL(c, "fmi2SetRealInputDerivatives", p_fmi2SetRealInputDerivatives(INNER(c), vr, n, o, v));
+    (void)vr; (void)n; (void)o; (void)v;
+    CALL(c, "fmi2SetRealInputDerivatives", unsupported(SHIM(c), "fmi2SetRealInputDerivatives is not supported "
+                                                                 "(canInterpolateInputs = false)"));
 }
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                         const fmi2Integer o[], fmi2Real v[])
 {
-    CALL(c, "fmi2GetRealOutputDerivatives", p_fmi2GetRealOutputDerivatives(INNER(c), vr, n, o, v));
+    (void)vr; (void)n; (void)o; (void)v;
+    CALL(c, "fmi2GetRealOutputDerivatives", unsupported(SHIM(c), "fmi2GetRealOutputDerivatives is not supported "
+                                                                  "(maxOutputDerivativeOrder = 0)"));
 }
 
-#define FORWARD_STATUS(name, T)                                                  \
-    fmi2Status name(fmi2Component c, const fmi2StatusKind k, T* v)               \
-    {                                                                            \
-        CALL(c, #name, p_##name(INNER(c), k, v));                                \
+static fmi2Status real_status(Shim* s, const fmi2StatusKind k, fmi2Real* v)
+{
+    if (v == NULL) return unsupported(s, "fmi2GetRealStatus: NULL value pointer");
+    fmi2Status st = p_fmi2GetRealStatus(s->inner, k, v);
+    if (st > WARNING) shim_log(s, ERROR, "fmi2GetRealStatus: status kind %d is not available (steps are synchronous; "
+                               "fmi2LastSuccessfulTime is)", (int)k);
+    return st;
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real* v)
+{
+    CALL(c, "fmi2GetRealStatus", real_status(SHIM(c), k, v));
+}
+
+#define NO_STATUS(name, T)                                                                                   \
+    fmi2Status name(fmi2Component c, const fmi2StatusKind k, T* v)                                           \
+    {                                                                                                        \
+        (void)k; (void)v;                                                                                    \
+        CALL(c, #name, unsupported(SHIM(c), #name ": steps are synchronous; there is no pending status to query")); \
     }
-FORWARD_STATUS(fmi2GetStatus, fmi2Status)
-FORWARD_STATUS(fmi2GetRealStatus, fmi2Real)
-FORWARD_STATUS(fmi2GetIntegerStatus, fmi2Integer)
-FORWARD_STATUS(fmi2GetBooleanStatus, fmi2Boolean)
-FORWARD_STATUS(fmi2GetStringStatus, fmi2String)
+NO_STATUS(fmi2GetStatus, fmi2Status)
+NO_STATUS(fmi2GetIntegerStatus, fmi2Integer)
+NO_STATUS(fmi2GetBooleanStatus, fmi2Boolean)
+NO_STATUS(fmi2GetStringStatus, fmi2String)

@@ -102,6 +102,33 @@ REFS_CHILD = textwrap.dedent("""
     status("set_fixed_after_init", f.setReal, [fixed.valueReference], [float(fixed.start or 1.0)])
     if calc is not None:
         status("set_calculated", f.setReal, [calc.valueReference], [1.0])
+    import ctypes
+    one, d, k = (ctypes.c_uint * 1)(0), (ctypes.c_double * 1)(0.0), (ctypes.c_int * 1)(1)
+    st = ctypes.c_int(0)
+    for name, args in (("fmi2CancelStep", ()), ("fmi2GetStatus", (0, ctypes.byref(st))),
+                       ("fmi2GetDirectionalDerivative", (one, ctypes.c_size_t(1), one, ctypes.c_size_t(1), d, d)),
+                       ("fmi2SetRealInputDerivatives", (one, ctypes.c_size_t(1), k, d)),
+                       ("fmi2GetRealOutputDerivatives", (one, ctypes.c_size_t(1), k, d))):
+        fn = getattr(f.dll, name)
+        fn.restype = ctypes.c_int
+        start = len(s.log)
+        code = fn(f.component, *args)
+        out["unsupported_" + name] = [code, " | ".join(m for lv, _, m in s.log[start:] if lv >= 1)]
+    state = ctypes.c_void_p(None)
+    f.dll.fmi2GetFMUstate(f.component, ctypes.byref(state))
+    size = ctypes.c_size_t(0)
+    short = ctypes.create_string_buffer(8)
+    for key, name, args in (("null_state_size", "fmi2SerializedFMUstateSize", (None, ctypes.byref(size))),
+                            ("null_state_serialize", "fmi2SerializeFMUstate", (None, short, ctypes.c_size_t(8))),
+                            ("short_buffer", "fmi2SerializeFMUstate", (state, short, ctypes.c_size_t(8))),
+                            ("null_state_get", "fmi2GetFMUstate", (None,)),
+                            ("null_state_free", "fmi2FreeFMUstate", (None,))):
+        fn = getattr(f.dll, name)
+        fn.restype = ctypes.c_int
+        start = len(s.log)
+        code = fn(f.component, *args)
+        out["unsupported_" + key] = [code, " | ".join(m for lv, _, m in s.log[start:] if lv >= 1)]
+    f.dll.fmi2FreeFMUstate(f.component, ctypes.byref(state))
     out["unchanged"] = f.getReal([out_real.valueReference]) == before
     status("step_after", f.doStep, 1e-3, 1e-3)
     status("get_after", f.getReal, [out_real.valueReference])
@@ -110,13 +137,13 @@ REFS_CHILD = textwrap.dedent("""
 
 
 @pytest.mark.parametrize("kind", ["IPMC", "IPMC_native", "LaserSensor", "VoltageDriver"])
-def test_unknown_references_wrong_types_and_sets_of_outputs_are_errors(fmu_dir, kind):
+def test_unknown_references_wrong_types_sets_of_outputs_and_unsupported_calls_are_errors(fmu_dir, kind):
     code = REFS_CHILD.format(root=str(ROOT), fmu=str(fmu_dir / f"{kind}.fmu"))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])
-    bad = [k for k in out if k.startswith(("get_", "set_")) and k != "get_after"]
-    assert len(bad) >= 8
+    bad = [k for k in out if k.startswith(("get_", "set_", "unsupported_")) and k != "get_after"]
+    assert len(bad) >= 18
     for key in bad:
         assert out[key][0] == 3 and out[key][1], (kind, key, out[key])  # fmi2Error with a message
     assert "987654" in out["get_unknown"][1] and "fixed" in out["set_fixed_after_init"][1]
