@@ -47,7 +47,7 @@ def test_non_ascii_and_percent_paths_work_bad_locations_give_null(fmu_dir, tmp_p
     assert rows["répertoire"] == rows["plain-ascii"] == rows["100%done é"]
     folder = tmp_path / "plain" / "fmu"
     guid, vrs = unpack(fmu_dir / f"{kind}.fmu", folder)
-    bad = {"empty": "", "not a file URI": "http://example.invalid/resources",
+    bad = {"NULL": "NULL", "empty": "", "not a file URI": "http://example.invalid/resources",
            "missing folder": "file:///nonexistent-ipmc-folder/resources"}
     for what, uri in bad.items():
         r = _host(exe, folder, kind, guid, vrs, uri)

@@ -120,7 +120,9 @@ int main(int argc, char** argv)
             else printf("rss_kb_growth %ld over %ld cycles\n", rss - rss_after_warmup, cycles - 50);
         }
     }
-    fmi2Component c = fmi2Instantiate("chost", 1, argv[3], uri, &cb, 0, 0);
+    /* HOST_RESOURCE_URI=NULL passes a NULL resourceLocation */
+    fmi2Component c = fmi2Instantiate("chost", 1, argv[3], (given_uri && strcmp(given_uri, "NULL") == 0) ? NULL : uri,
+                                      &cb, 0, 0);
     if (!c) { fprintf(stderr, "instantiate failed\n"); return 4; }
     unsigned vr_in = (unsigned)atoi(argv[4]);
     double value = atof(argv[5]), dt = atof(argv[6]);
