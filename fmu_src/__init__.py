@@ -4,5 +4,6 @@ Slaves (they travel inside the FMUs' resources/ and import each other as top-lev
 `guarded_slave.py` (FMI error semantics, self-describing model description), `ipmc_fmu.py`,
 `laser_sensor_fmu.py`, `voltage_driver_fmu.py`.  Tooling: `build.py` (orchestration), `packaging.py`
 (pythonfmu + shim), `shim_build.py` + `shim.c` (the loader for C hosts), `documentation.py`,
-`ssp.py` (the open-loop bench SSP), `native_codegen.py` + `native_build.py` + `native/` (IPMC_native.fmu).
+`model_description.py` (reading a finished modelDescription.xml),
+`ssp.py` (the open-loop bench SSPs), `native_codegen.py` + `native_build.py` + `native/` (IPMC_native.fmu).
 """

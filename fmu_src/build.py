@@ -33,7 +33,7 @@ def build_ipmc(dest_dir: Path, params_file: Optional[Path] = None) -> Path:
     values = read_params(params_file) if params_file is not None else {}
     source = _source(values, params_file)
     return package_fmu(HERE / "ipmc_fmu.py", "IPMC", lambda meta: doc.ipmc_documentation(meta, source), dest_dir,
-                       newargs={"defaults": values} if values else None, profile_in_c=True)
+                       defaults=values, profile_in_c=True)
 
 
 def build_native(dest_dir: Path, ipmc_fmu: Path, params_file: Optional[Path] = None, log: Callable = print) -> Path:
@@ -54,7 +54,7 @@ def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: 
     model_doc = importlib.import_module(model_module).__doc__
     return package_fmu(HERE / script, ident, lambda meta: doc.model_documentation(title, html.escape(summary),
                                                                                    model_doc, meta), dest_dir,
-                       newargs={"defaults": defaults} if defaults else None)
+                       defaults=defaults)
 
 
 def build_sensor(dest_dir: Path) -> Path:

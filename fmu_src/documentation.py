@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 import html
-import xml.etree.ElementTree as ET
 from typing import Dict, Iterable, Optional, Tuple
+
+from .model_description import scalar_variables
 
 VarMeta = Dict[str, Tuple[str, Optional[float], Optional[float], str]]  # name -> (unit, min, max, description)
 
@@ -11,8 +12,7 @@ VarMeta = Dict[str, Tuple[str, Optional[float], Optional[float], str]]  # name -
 def variables_of(model_description: bytes) -> VarMeta:
     """name -> (unit, min, max, description) of every variable of a model description."""
     meta: VarMeta = {}
-    for sv in ET.fromstring(model_description).iter("ScalarVariable"):
-        typ = next(ch for ch in sv if ch.tag in ("Real", "Integer", "Boolean", "String", "Enumeration"))
+    for sv, typ in scalar_variables(model_description):
         lo, hi = typ.get("min"), typ.get("max")
         meta[sv.get("name")] = (typ.get("unit", ""), None if lo is None else float(lo),
                                 None if hi is None else float(hi), sv.get("description", ""))

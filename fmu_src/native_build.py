@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from . import native_codegen as cg
+from .model_description import scalar_variables
 from models.mechanical import N_PROFILE
 from models.parameters import PARAMETERS, allowed_range
 from models.specimens import TABLE_2, specimen
@@ -67,9 +68,8 @@ def _kind(name: str) -> tuple:
 
 def _variable_rows(model_description: bytes) -> List[str]:
     rows: Dict[int, str] = {}
-    for sv in ET.fromstring(model_description).iter("ScalarVariable"):
-        vr, name = int(sv.get("valueReference")), sv.get("name")
-        typ = next(ch.tag for ch in sv if ch.tag in ("Real", "Integer", "Boolean", "String"))[0]
+    for sv, typ_el in scalar_variables(model_description):
+        vr, name, typ = int(sv.get("valueReference")), sv.get("name"), typ_el.tag[0]
         kind, index = _kind(name)
         rows[vr] = f'    {{"{name}", \'{typ}\', {kind}, {index}}},'
     if sorted(rows) != list(range(len(rows))):

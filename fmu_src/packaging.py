@@ -12,12 +12,12 @@ import hashlib
 import os
 import shutil
 import tempfile
-import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 from typing import Callable, Optional
 
 from .documentation import VarMeta, variables_of
+from .model_description import value_references
 from .shim_build import compile_shim, python_paths
 
 HERE = Path(__file__).resolve().parent
@@ -31,9 +31,10 @@ def models_dir() -> Path:
 
 
 def package_fmu(script: Path, model_identifier: str, documentation: Callable[[VarMeta], str], dest_dir: Path,
-                newargs: Optional[dict] = None, profile_in_c: bool = False) -> Path:
+                defaults: Optional[dict] = None, profile_in_c: bool = False) -> Path:
     """Build dest_dir/<model_identifier>.fmu from a slave script; documentation(meta) gives its index.html.
 
+    defaults: parameter values the slave starts from (its `defaults` argument; the model description's starts).
     profile_in_c: the shim answers y_profile[k] and slope_tip from y_tip and L with the casadi-generated
     `models.mechanical.fixed_point_profile` (a host recording every output then pays ~nothing for them).
     """
@@ -41,6 +42,7 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
 
     dest_dir = Path(dest_dir)
     dest_dir.mkdir(parents=True, exist_ok=True)
+    newargs = {"defaults": defaults} if defaults else None
     with tempfile.TemporaryDirectory(prefix="ipmc_build_") as tmp:
         tmp = Path(tmp)
         paths_file = tmp / "python_paths.txt"
@@ -61,7 +63,7 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
         )
         with zipfile.ZipFile(raw) as zin:
             xml = zin.read("modelDescription.xml")
-            vrs = {sv.get("name"): int(sv.get("valueReference")) for sv in ET.fromstring(xml).iter("ScalarVariable")}
+            vrs = value_references(xml)
             impl_name = f"{model_identifier}_pythonfmu.so"
             shim = tmp / f"{model_identifier}.so"
             compile_shim(shim, impl_name, vrs.get("fmu_error", -1), xml, profile_in_c)
