@@ -643,31 +643,6 @@ void fmi2FreeInstance(fmi2Component c)
 }
 
 
-/* Every call but fmi2FreeInstance goes through CALL: a dead instance answers
- * fmi2Error instead of crashing, and fmi2Fatal from the inner FMU marks it dead. */
-static fmi2Status checked(Shim* s, fmi2Status st, const char* what)
-{
-    if (st == FATAL) {
-        s->dead = 1;
-        shim_log(s, ERROR, "%s returned fmi2Fatal; the instance can only be freed now", what);
-    }
-    if (st <= WARNING && s->flag_attached && s->flag != 0) return ERROR; /* the slave logged why */
-    return st;
-}
-
-#define SHIM(c) ((Shim*)(c))
-#define CALL(c, what, expr)                                                                     \
-    do {                                                                                        \
-        if ((c) == NULL || SHIM(c)->magic != SHIM_LIVE) return ERROR;                           \
-        if (SHIM(c)->dead) {                                                                    \
-            shim_log(SHIM(c), ERROR, "%s: the instance failed fatally before; free it", what);  \
-            return ERROR;                                                                       \
-        }                                                                                       \
-        SHIM(c)->flag = 0;                                                                      \
-        return checked(SHIM(c), (expr), what);                                                  \
-    } while (0)
-#define INNER(c) (SHIM(c)->inner)
-
 /* The status of a call into the slave, with what the slave flagged: the error cell, or (a Python without
  * ctypes) the fmu_error variable, polled only after the calls that reset it.  Every call that moves the
  * shim's state machine checks this first, so that a failed call leaves the state as it was. */
@@ -684,6 +659,31 @@ static fmi2Status error_flag(Shim* s, fmi2Status st, int poll)
 #endif
     return st;
 }
+
+/* Every call but fmi2FreeInstance goes through CALL: a dead instance answers
+ * fmi2Error instead of crashing, fmi2Fatal from the inner FMU marks it dead, and a failure the slave
+ * flagged in the error cell (it logged why) is fmi2Error. */
+static fmi2Status checked(Shim* s, fmi2Status st, const char* what)
+{
+    if (st == FATAL) {
+        s->dead = 1;
+        shim_log(s, ERROR, "%s returned fmi2Fatal; the instance can only be freed now", what);
+    }
+    return error_flag(s, st, 0);
+}
+
+#define SHIM(c) ((Shim*)(c))
+#define CALL(c, what, expr)                                                                     \
+    do {                                                                                        \
+        if ((c) == NULL || SHIM(c)->magic != SHIM_LIVE) return ERROR;                           \
+        if (SHIM(c)->dead) {                                                                    \
+            shim_log(SHIM(c), ERROR, "%s: the instance failed fatally before; free it", what);  \
+            return ERROR;                                                                       \
+        }                                                                                       \
+        SHIM(c)->flag = 0;                                                                      \
+        return checked(SHIM(c), (expr), what);                                                  \
+    } while (0)
+#define INNER(c) (SHIM(c)->inner)
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
 {
@@ -769,14 +769,11 @@ static fmi2Status reset(Shim* s)
 }
 
 fmi2Status fmi2Reset(fmi2Component c) { CALL(c, "fmi2Reset", reset(SHIM(c))); }
-static fmi2Status cancel_step(Shim* s)
+fmi2Status fmi2CancelStep(fmi2Component c)
 {
-    shim_log(s, ERROR, "fmi2CancelStep: this FMU steps synchronously (canRunAsynchronuously = false); there is no "
-             "step to cancel");
-    return ERROR;
+    CALL(c, "fmi2CancelStep", unsupported(SHIM(c), "fmi2CancelStep: this FMU steps synchronously "
+                                                   "(canRunAsynchronuously = false); there is no step to cancel"));
 }
-
-fmi2Status fmi2CancelStep(fmi2Component c) { CALL(c, "fmi2CancelStep", cancel_step(SHIM(c))); }
 
 static fmi2Status do_step(Shim* s, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
 {
@@ -981,10 +978,7 @@ static fmi2Status get_state(Shim* s, fmi2FMUstate* state)
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2GetFMUstate", get_state(SHIM(c), s)); }
 static fmi2Status set_state(Shim* s, fmi2FMUstate state)
 {
-    if (state == NULL) {
-        shim_log(s, ERROR, "fmi2SetFMUstate: the state is NULL; the instance is unchanged");
-        return ERROR;
-    }
+    if (state == NULL) return unsupported(s, "fmi2SetFMUstate: the state is NULL; the instance is unchanged");
     fmi2Status st = error_flag(s, p_fmi2SetFMUstate(s->inner, state), 1);
     if (st <= WARNING) {
         s->mode = S_STEP; /* the restored state's own mode is the slave's business; stepping may go on */
