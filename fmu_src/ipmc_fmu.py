@@ -73,28 +73,24 @@ class IPMC(guarded_slave.GuardedSlave):
         self._refresh()
 
         cont, fixed = enums.Fmi2Variability.continuous, enums.Fmi2Variability.fixed
-        self._real("V", enums.Fmi2Causality.input, cont, setter=self._set_V)
+        causality, calculated = enums.Fmi2Causality, enums.Fmi2Initial.calculated
+        self._real("V", causality.input, cont, setter=self._set_V)
         for name in ("i", "y_tip", "slope_tip", "v_shunt", "V_applied"):
             getter = (lambda: self._profile()[1]) if name == "slope_tip" else self._out(name)
-            self._real(name, enums.Fmi2Causality.output, cont, getter=getter)
+            self._real(name, causality.output, cont, getter=getter)
         for k in range(N_PROFILE):
-            self._real(f"y_profile[{k + 1}]", enums.Fmi2Causality.output, cont, getter=lambda k=k: self._profile()[0][k])
-        self.register_variable(variables.Boolean("overvoltage", causality=enums.Fmi2Causality.output,
-                                       variability=enums.Fmi2Variability.discrete,
-                                       description="true while |V| > V_max and V_max is applied instead",
-                                       getter=lambda: self._overvoltage))
+            self._real(f"y_profile[{k + 1}]", causality.output, cont, getter=lambda k=k: self._profile()[0][k])
+        self.register_variable(variables.Boolean("overvoltage", causality=causality.output,
+                                                 variability=enums.Fmi2Variability.discrete,
+                                                 description="true while |V| > V_max and V_max is applied instead",
+                                                 getter=lambda: self._overvoltage))
         for name in ("v_C", "R_s", "C", "V_s", "y_qs"):
-            self._real(name, enums.Fmi2Causality.local, cont, getter=self._out(name))
+            self._real(name, causality.local, cont, getter=self._out(name))
         self.register_parameters()
         for k in range(N_PROFILE):
-            self._real(f"x_profile[{k + 1}]", enums.Fmi2Causality.calculatedParameter, fixed, initial=enums.Fmi2Initial.calculated,
+            self._real(f"x_profile[{k + 1}]", causality.calculatedParameter, fixed, initial=calculated,
                        getter=lambda k=k: self.params().L * (k + 1) / N_PROFILE)
-        self._real("f_mode", enums.Fmi2Causality.calculatedParameter, fixed, initial=enums.Fmi2Initial.calculated,
-                   getter=self._f_mode)
-
-    def _real(self, name, causality, variability, **kw):
-        self.register_variable(variables.Real(name, causality=causality, variability=variability,
-                                    description=VARIABLES[name][1], **kw))
+        self._real("f_mode", causality.calculatedParameter, fixed, initial=calculated, getter=self._f_mode)
 
     # ---- parameters: specimen A/B/C is the base, explicit values override it ----
 
@@ -131,7 +127,8 @@ class IPMC(guarded_slave.GuardedSlave):
 
     def _profile(self):
         if self._profile_cache is None:
-            self._profile_cache = fixed_point_profile(float(self._outputs.y_tip), float(self._stepper.p.L))
+            y, slope = fixed_point_profile(float(self._outputs.y_tip), self._stepper.p.L)
+            self._profile_cache = (y.tolist(), float(slope))
         return self._profile_cache
 
     def _limit(self, V: float):

@@ -176,16 +176,8 @@ def fixed_point_profile(y_tip: Any, L: Any) -> Tuple[Any, Any]:
         # Chebyshev series on [-1, 1] cost at most ~3 of the 16 digits)
         vals = [_estrin(np.polynomial.chebyshev.cheb2poly(row), u) for row in table]
         return [L * tau * vals[k] for k in range(N_PROFILE)], tau * vals[N_PROFILE]
-    u = o.clip(u, -1.0, 1.0)
-    if o.name == "math":  # floats in, a list of floats out: the FMU's every-step path
-        # T_{k+1} = 2 u T_k - T_{k-1} on floats and one dot: ~3.5 us against ~7 for numpy's cos on 13 values
-        basis, two_u = [1.0, u], 2.0 * u
-        for _ in range(PROFILE_DEGREE - 1):
-            basis.append(two_u * basis[-1] - basis[-2])
-        vals = table.dot(basis).tolist()
-        scale = L * tau
-        return [scale * v for v in vals[:N_PROFILE]], tau * vals[N_PROFILE]
-    vals = table @ np.cos(_DEGREES * np.arccos(u))  # T_k(u) = cos(k arccos u), |u| <= 1 after the clip
+    # T_k(u) = cos(k arccos u): the same basis in two numpy calls (|u| <= 1 after the clip)
+    vals = table @ np.cos(_DEGREES * math.acos(o.clip(u, -1.0, 1.0)))
     return L * tau * vals[:N_PROFILE], tau * vals[N_PROFILE]
 
 
