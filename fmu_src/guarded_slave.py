@@ -320,6 +320,11 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
 
     # ---- guarded FMI accessors ----
 
+    def _real(self, name, causality, variability, **kw):
+        """Register the Real variable `name`, described by its VARIABLES entry."""
+        self.register_variable(Real(name, causality=causality, variability=variability,
+                                    description=self.VARIABLES[name][1], **kw))
+
     def register_variable(self, var, nested: bool = True):
         self.__dict__.pop("_real_getters", None)  # rebuilt on the next read
         return super().register_variable(var, nested)

@@ -32,17 +32,14 @@ class LaserSensor(guarded_slave.GuardedSlave):
         self.y = 0.0
         self._model = laser_sensor.LaserSensor(laser_sensor.SensorParams())
         self._reading = self._model.reading()
-        cont = enums.Fmi2Variability.continuous
-        self.register_variable(variables.Real("y", causality=enums.Fmi2Causality.input, variability=cont,
-                                    description=VARIABLES["y"][1]))
-        self.register_variable(variables.Real("y_meas", causality=enums.Fmi2Causality.output, variability=cont,
-                                    description=VARIABLES["y_meas"][1], getter=lambda: self._reading[0]))
-        self.register_variable(variables.Real("v_out", causality=enums.Fmi2Causality.output, variability=cont,
-                                    description=VARIABLES["v_out"][1], getter=lambda: self._reading[1]))
-        self.register_variable(variables.Boolean("in_range", causality=enums.Fmi2Causality.output,
-                                       variability=enums.Fmi2Variability.discrete,
-                                       description="false while the deflection is outside the measuring range",
-                                       getter=lambda: self._reading[2]))
+        cont, causality = enums.Fmi2Variability.continuous, enums.Fmi2Causality
+        self._real("y", causality.input, cont)
+        self._real("y_meas", causality.output, cont, getter=lambda: self._reading[0])
+        self._real("v_out", causality.output, cont, getter=lambda: self._reading[1])
+        self.register_variable(variables.Boolean("in_range", causality=causality.output,
+                                                 variability=enums.Fmi2Variability.discrete,
+                                                 description="false while the deflection is outside the measuring range",
+                                                 getter=lambda: self._reading[2]))
         self.register_parameters()
 
     def _initialise(self, p: laser_sensor.SensorParams) -> None:

@@ -3,7 +3,7 @@
 # classes only through their modules: pythonfmu re-executes this file per instance (guarded_slave._DefinedOnce)
 import guarded_slave
 
-from pythonfmu import default_experiment, enums, variables
+from pythonfmu import default_experiment, enums
 
 from models import voltage_driver
 from models.voltage_driver import DRIVER_INTEGERS, DRIVER_PARAMETERS
@@ -30,11 +30,9 @@ class VoltageDriver(guarded_slave.GuardedSlave):
         super().__init__(defaults=defaults, **kwargs)
         self.V_cmd = 0.0
         self._model = voltage_driver.VoltageDriver(voltage_driver.DriverParams())
-        cont = enums.Fmi2Variability.continuous
-        self.register_variable(variables.Real("V_cmd", causality=enums.Fmi2Causality.input, variability=cont,
-                                    description=VARIABLES["V_cmd"][1]))
-        self.register_variable(variables.Real("V", causality=enums.Fmi2Causality.output, variability=cont,
-                                    description=VARIABLES["V"][1], getter=lambda: self._model.V))
+        cont, causality = enums.Fmi2Variability.continuous, enums.Fmi2Causality
+        self._real("V_cmd", causality.input, cont)
+        self._real("V", causality.output, cont, getter=lambda: self._model.V)
         self.register_parameters()
 
     def _initialise(self, p: voltage_driver.DriverParams) -> None:
