@@ -18,7 +18,6 @@ from xml.sax.saxutils import quoteattr
 from models.experiments import EXPERIMENTS
 
 SSP_FILES = {"step": "OpenLoopBench.ssp", "sine": "OpenLoopBench_sine.ssp"}
-SSP_NAME = SSP_FILES["step"]
 # component -> (FMU file, [(connector, kind, type)])
 COMPONENTS: Dict[str, Tuple[str, list]] = {
     "driver": ("VoltageDriver.fmu", [("V", "output", "Real")]),  # V_cmd unconnected: waveform mode

@@ -28,9 +28,8 @@ OUTPUTS = {"IPMC": ["i", "y_tip", "slope_tip", "v_shunt", "V_applied", "v_C", "R
            "LaserSensor": ["y_meas", "v_out"], "VoltageDriver": ["V"]}[KIND]
 SLAVE = FMUInstance(FMU, "fuzz")
 SLAVE_REALS = {v.valueReference for v in SLAVE.md.modelVariables if v.type == "Real"}
-SLAVE_PARAMS = {v.valueReference for v in SLAVE.md.modelVariables if v.type == "Real" and v.causality == "parameter"}
-SLAVE_SETTABLE_REALS = SLAVE_PARAMS | {v.valueReference for v in SLAVE.md.modelVariables
-                                       if v.type == "Real" and v.causality == "input"}
+SLAVE_SETTABLE_REALS = {v.valueReference for v in SLAVE.md.modelVariables
+                        if v.type == "Real" and v.causality in ("parameter", "input")}
 TRACE = bool(os.environ.get("IPMC_FUZZ_TRACE"))
 if TRACE:  # print every FMI call, so that a crash shows the sequence that led to it
     _plain_call = FMUInstance._call
@@ -146,11 +145,10 @@ class FMUMachine(RuleBasedStateMachine):
         f = SLAVE.fmu
         ok = self._raw({"setup": lambda: f.setupExperiment(None, 0.0), "enter": f.enterInitializationMode,
                         "exit": f.exitInitializationMode, "terminate": f.terminate}[call])
-        if ok and call == "terminate":
-            self.ready, self.terminated = False, True  # no step or set after fmi2Terminate, until fmi2Reset
+        if ok and call == "terminate":  # no step, set or restore after fmi2Terminate, until fmi2Reset
+            self.ready, self.terminated, self.saved = False, True, None
         elif ok:
             self.ready = None  # legal in some order; whether the FMU is initialised now is not tracked
-        self.saved = None if call == "terminate" and ok else self.saved
 
     @rule(vr=st.integers(0, 2**32 - 1), value=anything, kind=st.sampled_from(["getReal", "setReal", "getInteger",
                                                                                 "setInteger", "getBoolean"]))
@@ -162,8 +160,6 @@ class FMUMachine(RuleBasedStateMachine):
         ok = self._raw(call)
         if kind == "getReal" and not real or kind == "setReal" and vr not in SLAVE_SETTABLE_REALS:
             assert not ok, (kind, vr)  # an unknown reference, another type, or an output: fmi2Error
-        if ok and kind == "setReal" and vr in SLAVE_PARAMS:
-            self.ready = None if self.ready is not True else self.ready
 
     @rule(params=param_sets())
     def reset_and_init(self, params):

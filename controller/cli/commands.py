@@ -5,10 +5,10 @@ import math
 import sys
 from pathlib import Path
 
+from fmu_src.ssp import SSP_FILES
 from models.parameters import IPMCParams
 
-FMU_FILES = ("IPMC.fmu", "IPMC_native.fmu", "VoltageDriver.fmu", "LaserSensor.fmu", "OpenLoopBench.ssp",
-             "OpenLoopBench_sine.ssp")
+FMU_FILES = ("IPMC.fmu", "IPMC_native.fmu", "VoltageDriver.fmu", "LaserSensor.fmu", *SSP_FILES.values())
 
 
 def ensure_built(dist: Path) -> None:
@@ -35,7 +35,6 @@ def cmd_simulate(args) -> int:
     from controller.experiments.closed_loop import MAX_DURATION
     from controller.experiments.open_loop import run_bench
     from controller.reporting.results import check_output_dir
-    from fmu_src.ssp import SSP_FILES
 
     d = args.duration
     if d is not None and not (math.isfinite(d) and 0 < d <= MAX_DURATION):

@@ -34,7 +34,7 @@ def bench_system(realistic: bool = False, seed: int = 1, plant: str = "python") 
     if plant not in PLANT_FMUS:
         raise ValueError(f"plant {plant!r} is unknown; choose one of {', '.join(PLANT_FMUS)}")
     # nominal: ideal instruments; realistic: the Z4M-W40's 2 ms lag, 10 um resolution, plus 5 um noise, and the
-    # PCI-6014's 16-bit DAC (a quantiser makes the loop sensitive to the last bit: docs/model.md Note N4)
+    # PCI-6014's 16-bit DAC (a quantiser makes the loop sensitive to the last bit: docs/model.md N4/N5)
     sensor = {"noise_sigma": NOISE_SIGMA, "seed": int(seed)} if realistic else {"response_time": 0.0,
                                                                                  "resolution": 0.0}
     driver = {"mode": 0, "V_sat": IPMCParams().V_max, **({} if realistic else {"bits": IDEAL_DAC_BITS})}
