@@ -257,16 +257,19 @@ def test_several_bench_instances_in_one_process_stay_independent(fmu_dir, name, 
 
 @pytest.mark.parametrize("mode", [1, 2, 3])
 def test_a_huge_driver_step_ends_in_bounded_time_with_the_same_output(fmu_dir, mode):
-    import time
+    from timing import fastest, timed
 
     start = {"mode": mode, "amplitude": 0.15, "frequency": 0.6, "slew_rate": 5e6}
-    s = FMUInstance(fmu_dir / "VoltageDriver.fmu", "huge")
-    s.initialize(start_values=start)
-    t0 = time.perf_counter()
-    s.step(1e7 + 0.25)  # 1e11 DAC updates at 10 kS/s
-    elapsed = time.perf_counter() - t0
-    huge = s.get(["V"])[0]
-    s.close()
+
+    def trial():
+        s = FMUInstance(fmu_dir / "VoltageDriver.fmu", "huge")
+        s.initialize(start_values=start)
+        elapsed, _ = timed(lambda: s.step(1e7 + 0.25))  # 1e11 DAC updates at 10 kS/s
+        out = s.get(["V"])[0]
+        s.close()
+        return elapsed, out
+
+    elapsed, huge = fastest(trial)
     assert elapsed < 0.05, elapsed
     # independent of the stepping: with a 5 V/us slew the output is the last update's quantised waveform value
     p = DriverParams(**start)

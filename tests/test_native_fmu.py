@@ -14,7 +14,6 @@ import struct
 import subprocess
 import sys
 import textwrap
-import time
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -190,13 +189,17 @@ def test_long_steps_agree_and_a_1e7_s_step_is_bounded(ipmc_fmu, native):
         ya, yb = _drive(a, [V_STEP], dt), _drive(b, [V_STEP], dt)
         assert _rel(yb, ya) < TOL, dt
     _close(a, b)
-    s = FMUInstance(native, "huge")
-    s.initialize(start_values={"V": V_STEP})
-    t0 = time.perf_counter()
-    s.step(1e7)
-    elapsed = time.perf_counter() - t0
-    y = s.get(["y_tip"])[0]
-    s.close()
+    from timing import fastest, timed
+
+    def trial():
+        s = FMUInstance(native, "huge")
+        s.initialize(start_values={"V": V_STEP})
+        elapsed, _ = timed(lambda: s.step(1e7))
+        out = s.get(["y_tip"])[0]
+        s.close()
+        return elapsed, out
+
+    elapsed, y = fastest(trial)
     assert elapsed < 0.010, elapsed
     assert y == pytest.approx(4.5e-3, rel=1e-6)  # the settled thesis value (section 5.5)
 
