@@ -636,7 +636,7 @@ void fmi2FreeInstance(fmi2Component c)
 {
     if (c == NULL || ((Shim*)c)->magic != SHIM_LIVE) return; /* NULL, or freed before */
     Shim* s = (Shim*)c;
-    s->magic = SHIM_FREED;
+    *(volatile unsigned*)&s->magic = SHIM_FREED; /* volatile: not a dead store before free() */
     if (!s->dead) p_fmi2FreeInstance(s->inner); /* a dead pythonfmu instance crashes when freed: leak it */
     free(s->name);
     free(s);

@@ -226,7 +226,9 @@ void fmi2FreeInstance(fmi2Component comp)
 {
     Instance* c = live(comp);
     if (!c) return; /* NULL, or freed before: ignored */
-    c->magic = MAGIC_DEAD;
+    /* volatile: a plain store to memory about to be freed is a dead store the compiler removes (it did, and a
+     * second fmi2FreeInstance then passed the check and freed the work arrays twice) */
+    *(volatile uint32_t*)&c->magic = MAGIC_DEAD;
     free(c->iw);
     free(c->w);
     free(c);
@@ -727,7 +729,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate* state)
     State* s = (State*)(*state);
     if (s) {
         if (s->magic != MAGIC_STATE) return fail(c, "fmi2FreeFMUstate: not a state of this FMU");
-        s->magic = 0;
+        *(volatile uint32_t*)&s->magic = 0; /* volatile: not a dead store before free() */
         free(s);
     }
     *state = NULL;
