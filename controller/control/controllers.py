@@ -40,9 +40,10 @@ class MPCController:
 
     def __call__(self, t: float, meas: Dict[str, float]) -> float:
         if self.started:
-            self.ekf.predict(self.u)
+            self.ekf.predict_update(self.u, meas["y_meas"], self.current(meas))
+        else:
+            self.ekf.update(meas["y_meas"], self.current(meas), self.u)
         self.started = True
-        self.ekf.update(meas["y_meas"], self.current(meas), self.u)
         Ts, N = self.cfg.Ts, self.cfg.N
         ref = [self.reference(t + (k + 1) * Ts) for k in range(N)]
         self.u = self.mpc.control(self.ekf.x, self.ekf.a, self.ekf.d, ref, self.u)

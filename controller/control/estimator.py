@@ -10,8 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
+from controller.control.compiled_functions import compile_functions
 from controller.control.prediction import PredictionModel, augmented
 
 
@@ -32,11 +34,37 @@ class EKFConfig:
     a_limit: float = 0.7  # |log-factor| bound: the estimate stays within a factor 2 of nominal
 
 
+def _filter_functions(model: PredictionModel, Q: np.ndarray, R: np.ndarray, a_limit: float) -> dict:
+    """The filter's predict, update and predict-then-update as casadi functions of (z, P, u, y, i)."""
+    fz, hz = augmented(model)
+    n, nx, na = len(Q), model.n_x, model.n_a
+    z, P = ca.SX.sym("z", n), ca.SX.sym("P", n, n)
+    u, y, i = ca.SX.sym("u"), ca.SX.sym("y"), ca.SX.sym("i")
+
+    def predict(z, P):  # time update with the input held over one sample
+        z_next, A = fz(z, u)
+        return z_next, A @ P @ A.T + Q
+
+    def update(z, P):  # measurement update with the sensor reading and the shunt current
+        h, H = hz(z, u)
+        S = H @ P @ H.T + R
+        K = ca.solve(S, H @ P).T
+        z = z + K @ (ca.vertcat(y, i) - h)
+        a = z[nx:nx + na]
+        z = ca.vertcat(z[:nx], ca.fmin(ca.fmax(a, -a_limit), a_limit), z[nx + na:])  # keep the parameters physical
+        I_KH = ca.DM.eye(n) - K @ H
+        return z, I_KH @ P @ I_KH.T + K @ R @ K.T  # Joseph form: stays symmetric positive
+
+    ins = [z, P, u, y, i]
+    return {"ekf_predict": ca.Function("ekf_predict", ins, list(predict(z, P))),
+            "ekf_update": ca.Function("ekf_update", ins, list(update(z, P))),
+            "ekf_step": ca.Function("ekf_step", ins, list(update(*predict(z, P))))}
+
+
 class EKF:
     """Discrete EKF at the controller's sample time."""
 
     def __init__(self, model: PredictionModel, cfg: EKFConfig = EKFConfig()) -> None:
-        self.f, self.h = augmented(model)
         self.cfg = cfg
         self.n_a = na = model.n_a
         self.n_x = nx = model.n_x
@@ -48,26 +76,20 @@ class EKF:
         self.Q = np.diag(np.square(np.r_[cfg.q_charge, cfg.q_state, cfg.q_state, cfg.q_w, q_tip,
                                          np.full(na, cfg.q_a), cfg.q_d]))
         self.R = np.diag(np.square([cfg.sigma_y, cfg.sigma_i]))
+        # one generated C library per filter (compiled once into the user cache), casadi without a compiler
+        self._fn = compile_functions(_filter_functions(model, self.Q, self.R, cfg.a_limit), "ekf")
 
     def predict(self, u: float) -> None:
         """Time update with the input held over one sample."""
-        z, A = self.f(self.z, u)
-        self.z = np.asarray(z).ravel()
-        A = np.asarray(A)
-        self.P = A @ self.P @ A.T + self.Q
+        self.z, self.P = self._fn["ekf_predict"](self.z, self.P, u, 0.0, 0.0)
 
     def update(self, y_meas: float, i_meas: float, u: float) -> None:
         """Measurement update with the sensor reading and the shunt current."""
-        h, H = self.h(self.z, u)
-        h = np.asarray(h).ravel()
-        H = np.asarray(H)
-        S = H @ self.P @ H.T + self.R
-        K = np.linalg.solve(S, H @ self.P).T
-        self.z = self.z + K @ (np.array([y_meas, i_meas]) - h)
-        a = slice(self.n_x, self.n_x + self.n_a)
-        self.z[a] = np.clip(self.z[a], -self.cfg.a_limit, self.cfg.a_limit)  # keep the parameters physical
-        I_KH = np.eye(len(self.z)) - K @ H
-        self.P = I_KH @ self.P @ I_KH.T + K @ self.R @ K.T  # Joseph form: stays symmetric positive
+        self.z, self.P = self._fn["ekf_update"](self.z, self.P, u, y_meas, i_meas)
+
+    def predict_update(self, u: float, y_meas: float, i_meas: float) -> None:
+        """predict(u), then update(y_meas, i_meas, u), in one call."""
+        self.z, self.P = self._fn["ekf_step"](self.z, self.P, u, y_meas, i_meas)
 
     @property
     def x(self) -> np.ndarray:

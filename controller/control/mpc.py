@@ -31,6 +31,7 @@ from typing import Dict
 import casadi as ca
 import numpy as np
 
+from controller.control.compiled_functions import compile_functions
 from controller.control.prediction import DEFAULT_ADAPTED, PredictionModel, prediction
 from models.parameters import IPMCParams
 
@@ -83,6 +84,55 @@ class MPCStats:
     solve_s: list = field(default_factory=list)
 
 
+def _spd_solve(H, b):
+    """x with H x = b for a symmetric positive definite H (symbolic Cholesky: a third of a QR's operations)."""
+    n = H.shape[0]
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        L[j][j] = ca.sqrt(H[j, j] - sum(L[j][k] ** 2 for k in range(j)))
+        for i in range(j + 1, n):
+            L[i][j] = (H[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    y = []
+    for i in range(n):
+        y.append((b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i])
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    return ca.vertcat(*x)
+
+
+def _iteration(model: PredictionModel, c: "MPCConfig", W: np.ndarray, D: np.ndarray) -> ca.Function:
+    """(x0, U_prev, a, d, y_ref, u_prev) -> (U0, U, Y, J, H, g, rate0, excess): a Gauss-Newton step.
+
+    U0 is the shifted previous plan (the warm start), Y the nonlinear prediction from it and J its
+    sensitivities (both in Y_SCALE units), H and g the QP in the moves delta = U - U0, rate0 the input
+    changes of U0, U the unconstrained minimiser and excess how far it exceeds the three constraints
+    (|U| <= V_max, |rate| <= du_max, |Y| <= y_max; <= 0 where it holds).
+    """
+    N = c.N
+    G = prediction(model, N)
+    x0, Up, a = ca.SX.sym("x0", model.n_x), ca.SX.sym("U", N), ca.SX.sym("a", model.n_a)
+    d, ref, u_prev = ca.SX.sym("d"), ca.SX.sym("y_ref", N), ca.SX.sym("u_prev")
+    U0 = ca.vertcat(Up[1:], Up[N - 1])
+    Y, h = G(x0, U0, a, d)
+    Y = Y / Y_SCALE
+    J = ca.SX.zeros(N, N)
+    for k in range(N):
+        for j in range(k + 1):
+            J[k, j] = h[k - j] / Y_SCALE  # dY_k/dU_j ~ h_(k-j)
+    e0 = ca.DM.zeros(N)
+    e0[0] = 1.0
+    rate0 = D @ U0 - e0 * u_prev
+    JW = J.T @ W
+    H = JW @ J + c.r_u * ca.DM.eye(N) + c.r_du * (D.T @ D)
+    g = JW @ (Y - ref / Y_SCALE) + c.r_u * U0 + c.r_du * (D.T @ rate0)
+    delta = -_spd_solve(H, g)
+    U = U0 + delta
+    excess = ca.vertcat(ca.mmax(ca.fabs(U)) - c.V_max, ca.mmax(ca.fabs(rate0 + D @ delta)) - c.du_max,
+                        ca.mmax(ca.fabs(Y + J @ delta)) * Y_SCALE - c.y_max)
+    return ca.Function("mpc_iteration", [x0, Up, a, d, ref, u_prev], [U0, U, Y, J, H, g, rate0, excess])
+
+
 class MPC:
     """Warm-started nonlinear MPC on the model library's equations."""
 
@@ -92,15 +142,13 @@ class MPC:
             raise ValueError(f"MPC horizon N = {cfg.N!r} must be >= 1 and Ts = {cfg.Ts!r} s > 0")
         self.cfg = cfg
         self.model = PredictionModel.build(p, cfg.Ts, adapted, variant, variant_params)
-        self.G = prediction(self.model, cfg.N)
         N = cfg.N
-        lag = np.subtract.outer(np.arange(N), np.arange(N))
-        self._toeplitz = (np.clip(lag, 0, N - 1), lag >= 0)  # J[k, j] = h[k - j] for j <= k
         self.D = np.eye(N) - np.eye(N, k=-1)  # u_k - u_{k-1}
         self.Dy = (np.eye(N) - np.eye(N, k=-1))[1:]  # e_k - e_{k-1} along the horizon
         self.W = cfg.q * np.eye(N) + cfg.q_v * (self.Dy.T @ self.Dy)  # weight of the tracking error
-        self.e0 = np.zeros(N)
-        self.e0[0] = 1.0
+        # one real-time iteration up to the unconstrained step, generated C when a compiler is at hand
+        self.iteration = compile_functions({"mpc_iteration": _iteration(self.model, cfg, self.W, self.D)},
+                                           "mpc")["mpc_iteration"]
         self.U = np.zeros(N)
         self.stats = MPCStats()
         self._qp = {}
@@ -128,24 +176,11 @@ class MPC:
 
     def _solve_fast(self, x0, a, d, y_ref, u_prev):
         c = self.cfg
-        U0 = np.concatenate([self.U[1:], self.U[-1:]])  # shifted previous plan
-        Y, h = self.G(x0, U0, a, d)
-        Y = np.asarray(Y).ravel() / Y_SCALE
-        idx, lower = self._toeplitz
-        J = np.where(lower, np.asarray(h).ravel()[idx], 0.0) / Y_SCALE
-        ref = np.asarray(y_ref) / Y_SCALE
-        D, e0 = self.D, self.e0
-        rate0 = D @ U0 - e0 * u_prev
-        JW = J.T @ self.W
-        H = JW @ J + c.r_u * np.eye(c.N) + c.r_du * (D.T @ D)
-        g = JW @ (Y - ref) + c.r_u * U0 + c.r_du * (D.T @ rate0)
-        delta = np.linalg.solve(H, -g)
-        U = U0 + delta
-        tol = 1e-9
-        ok = (np.max(np.abs(U)) <= c.V_max + tol and np.max(np.abs(rate0 + D @ delta)) <= c.du_max + tol
-              and np.max(np.abs(Y + J @ delta)) * Y_SCALE <= c.y_max + tol)
-        if ok:
+        U0, U, Y, J, H, g, rate0, excess = self.iteration(x0, self.U, a, d, y_ref, u_prev)
+        if np.all(excess <= 1e-9):  # no constraint binds: the unconstrained step is the solution
             return U, True
+        delta = U - U0
+        D, tol = self.D, 1e-9
         self.stats.constrained += 1
         lo, hi = -c.V_max - U0, c.V_max - U0
         ymax = c.y_max / Y_SCALE

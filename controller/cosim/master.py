@@ -27,6 +27,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
+from controller.cosim.fast_loop import compiled_loop
 from controller.cosim.fmu_instance import FMUError, FMUInstance
 
 
@@ -163,18 +164,28 @@ class Master:
         h = self.system.step_size
         n = int(round(stop_time / h))
         plan = self._plan(controller is not None)
-        cols = {"time": np.zeros(n)}
-        for k in list(self.system.record) + ["y_ref", "V_cmd", "solve_ms"]:
+        names = list(self.system.record)
+        rec = np.full((len(names), n), np.nan)  # one block: the C loop writes the recorded columns
+        cols = {"time": np.zeros(n), **{k: rec[j] for j, k in enumerate(names)}}
+        for k in ["y_ref", "V_cmd", "solve_ms"]:
             cols[k] = np.full(n, np.nan)
         error, done = None, 0
         t0 = time.perf_counter()
         try:
             self._initialize(plan, stop_time)
-            every = max(1, int(round((sample_time or h) / h))) if controller else 0
-            loop = _Loop(plan, cols, controller, every, reference, self.slaves, progress)
-            for k in range(n):
-                loop.step(k, h)
-                done = k + 1
+            every = max(1, int(round((sample_time or h) / h))) if controller else SEGMENT
+            loop = _Loop(plan, cols, rec, controller, self.slaves)
+            while done < n:
+                if controller:
+                    loop.sample(done * h)
+                end = min(n, done + every)
+                reached, failure = loop.advance(done, end, h)
+                loop.fill(done, reached, h, reference)
+                done = reached
+                if failure is not None:
+                    raise failure
+                if progress and done // PROGRESS_EVERY != (done - every) // PROGRESS_EVERY:
+                    progress(done, n)
                 if INTERRUPT.is_set():
                     raise KeyboardInterrupt
         except FMUError as err:
@@ -210,7 +221,7 @@ class Master:
                           [slot[(sc, svr)] for _, sc, svr in links], s.real_io(read[c]) if read[c] else None,
                           [slot[(c, vr)] for vr in read[c]]))
         out_ref = self._ref(ctrl["output"]) if with_controller else None
-        return _Plan([0.0] * len(slot), steps, rec_names, [slot[r] for r in rec_refs], in_names,
+        return _Plan(np.zeros(len(slot)), steps, rec_names, [slot[r] for r in rec_refs], in_names,
                      [slot[r] for r in in_refs], out_ref)
 
     def _initialize(self, plan: "_Plan", stop_time: float) -> None:
@@ -226,7 +237,7 @@ class Master:
 class _Plan:
     """The hot path's data: one value table and flat index lists into it."""
 
-    values: List[float]
+    values: np.ndarray
     steps: list  # per component: (instance, input setter, source slots, output getter, output slots)
     rec_names: List[str]
     rec_slots: List[int]
@@ -235,27 +246,48 @@ class _Plan:
     out_ref: Optional[Tuple[str, int]]
 
 
+SEGMENT = 100  # communication steps per call of the loop when no controller samples
+PROGRESS_EVERY = 500  # steps between progress reports
+
+
 class _Loop:
-    """One communication step of the Gauss-Seidel master: controller (every `every` steps), then each FMU."""
+    """Communication steps of the Gauss-Seidel master: the controller at each sample, then each FMU per step.
 
-    def __init__(self, plan: _Plan, cols: Dict[str, np.ndarray], controller, every: int, reference, slaves,
-                 progress) -> None:
-        self.plan, self.controller, self.every, self.reference, self.progress = plan, controller, every, reference, progress
+    The steps between samples run in C (controller.cosim.fast_loop) when it can be compiled, else here in
+    Python: the same FMI calls in the same order on the same value table.
+    """
+
+    def __init__(self, plan: _Plan, cols: Dict[str, np.ndarray], rec: np.ndarray, controller, slaves) -> None:
+        self.plan, self.controller = plan, controller
         self.out_io = slaves[plan.out_ref[0]].real_io([plan.out_ref[1]]) if controller else None
-        self.time_col, self.rec_cols = cols["time"], [cols[name] for name in plan.rec_names]
-        self.ref_col, self.cmd_col, self.solve_col = cols["y_ref"], cols["V_cmd"], cols["solve_ms"]
-        self.command, self.solve_ms, self.n = 0.0, 0.0, len(cols["time"])
+        self.time_col, self.rec, self.cols = cols["time"], rec, cols
+        self.command, self.solve_ms = 0.0, 0.0
+        self.fast = compiled_loop(plan.steps, plan.values, plan.rec_slots, rec, self.time_col)
 
-    def step(self, k: int, h: float) -> None:
+    def sample(self, t: float) -> None:
+        """Call the controller on the measured inputs and set its command."""
+        plan, values = self.plan, self.plan.values
+        meas = {name: float(values[j]) for name, j in zip(plan.in_names, plan.in_slots)}
+        tc = time.perf_counter()
+        self.command = float(self.controller(t, meas))
+        # the controller's own solve time if it reports one (MPC), else the whole call
+        self.solve_ms = getattr(self.controller, "last_solve_ms", (time.perf_counter() - tc) * 1e3)
+        self.out_io.set([self.command])
+
+    def advance(self, k0: int, k1: int, h: float) -> Tuple[int, Optional[FMUError]]:
+        """Steps k0 .. k1-1: (the first step not done, the error that stopped them or None)."""
+        if self.fast is not None:
+            return self.fast.advance(k0, k1, h)
+        for k in range(k0, k1):
+            try:
+                self._step(k, h)
+            except FMUError as err:
+                return k, err
+        return k1, None
+
+    def _step(self, k: int, h: float) -> None:
         """Step k: from k h to (k + 1) h (communication points free of accumulated rounding)."""
         plan, values, t = self.plan, self.plan.values, k * h
-        if self.controller and k % self.every == 0:
-            meas = {name: values[j] for name, j in zip(plan.in_names, plan.in_slots)}
-            tc = time.perf_counter()
-            self.command = float(self.controller(t, meas))
-            # the controller's own solve time if it reports one (MPC), else the whole call
-            self.solve_ms = getattr(self.controller, "last_solve_ms", (time.perf_counter() - tc) * 1e3)
-            self.out_io.set([self.command])
         for s, setter, src, getter, out_slots in plan.steps:
             if setter:
                 setter.set([values[j] for j in src])
@@ -264,10 +296,12 @@ class _Loop:
                 for j, v in zip(out_slots, getter.get()):
                     values[j] = v
         self.time_col[k] = t + h
-        for col, j in zip(self.rec_cols, plan.rec_slots):
-            col[k] = values[j]
-        self.ref_col[k] = self.reference(t + h) if self.reference else np.nan
-        self.cmd_col[k] = self.command
-        self.solve_col[k] = self.solve_ms
-        if self.progress and k % 500 == 0:
-            self.progress(k + 1, self.n)
+        for r, j in enumerate(plan.rec_slots):
+            self.rec[r, k] = values[j]
+
+    def fill(self, k0: int, k1: int, h: float, reference) -> None:
+        """The reference, command and solve-time columns of steps k0 .. k1-1."""
+        c = self.cols
+        c["y_ref"][k0:k1] = [reference(k * h + h) for k in range(k0, k1)] if reference else np.nan
+        c["V_cmd"][k0:k1] = self.command
+        c["solve_ms"][k0:k1] = self.solve_ms

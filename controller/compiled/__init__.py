@@ -1,0 +1,1 @@
+"""C hot paths of the controller, compiled into the user cache (controller.compiled.cache)."""

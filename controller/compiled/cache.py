@@ -1,0 +1,77 @@
+"""C sources compiled once into shared libraries in the user's cache, found again by content hash.
+
+The controller's hot paths (the co-simulation loop, the estimator's and the MPC's casadi functions) run
+as C when a compiler is at hand and as Python otherwise, with the same numbers.  Nothing here is part of
+an FMU: it is this process's own speed-up, so a library lives in the cache, never in dist/.
+
+IPMC_COMPILE=0 turns every compiled path off (the Python paths run instead).
+Where: $IPMC_CACHE_DIR, else $XDG_CACHE_HOME/ipmc-fmu, else ~/.cache/ipmc-fmu.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Dict, Optional, Sequence
+
+FLAGS = ("-O2", "-fPIC", "-shared", "-std=c99")
+_NOTES: Dict[str, str] = {}  # why a library could not be had, once per reason
+
+
+def enabled() -> bool:
+    """False when IPMC_COMPILE=0 asks for the Python paths."""
+    return os.environ.get("IPMC_COMPILE", "1").strip() not in ("0", "no", "false", "off")
+
+
+def cache_dir() -> Path:
+    """The folder of the compiled libraries."""
+    if os.environ.get("IPMC_CACHE_DIR"):
+        return Path(os.environ["IPMC_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "ipmc-fmu"
+
+
+def compiler() -> Optional[str]:
+    """The C compiler: $CC, else cc or gcc on PATH, else None."""
+    for name in (os.environ.get("CC"), "cc", "gcc"):
+        if name and shutil.which(name):
+            return name
+    return None
+
+
+def shared_library(source: str, tag: str, extra_flags: Sequence[str] = ()) -> Optional[Path]:
+    """The library compiled from this C source (compiled on first use); None, with a note once, if it cannot be."""
+    if not enabled():
+        return None
+    cc = compiler()
+    if cc is None:
+        return _note("no C compiler (cc, gcc or $CC) found: the Python paths run instead, with the same numbers")
+    flags = (*FLAGS, *extra_flags)
+    key = hashlib.sha256("\0".join([source, cc, *flags, sys.platform]).encode()).hexdigest()[:20]
+    out = cache_dir() / f"{tag}-{key}.so"
+    if out.is_file():
+        return out
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{tag}-") as tmp:
+            src = Path(tmp) / f"{tag}.c"
+            src.write_text(source, encoding="utf-8")
+            lib = Path(tmp) / out.name
+            subprocess.run([cc, *flags, "-o", str(lib), str(src), "-lm"], check=True, capture_output=True,
+                           text=True, timeout=300)
+            os.replace(lib, out)  # atomic: a concurrent process sees no half-written library
+    except (OSError, subprocess.SubprocessError) as err:
+        detail = getattr(err, "stderr", "") or str(err)
+        return _note(f"compiling {tag} with {cc} failed ({detail.strip()[-300:]}): the Python path runs instead")
+    return out
+
+
+def _note(message: str) -> None:
+    if message not in _NOTES:
+        _NOTES[message] = message
+        print(f"ipmc: note: {message}", file=sys.stderr)
+    return None
