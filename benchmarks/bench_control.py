@@ -24,6 +24,21 @@ from controller.experiments.closed_loop import R_SHUNT, parse_mismatch, run  # n
 from models import IPMCParams  # noqa: E402
 
 
+def realtime_median(dist: Path, T: float, plant: str, compile_flag: str, repeats: int = 3) -> float:
+    """Median real-time factor of the nominal sine under MPC with IPMC_COMPILE set to compile_flag."""
+    from controller.cosim import fast_loop
+
+    saved = os.environ.get("IPMC_COMPILE")
+    os.environ["IPMC_COMPILE"] = compile_flag
+    fast_loop._LIB.clear()  # the loop library is looked up again under this setting
+    try:
+        return float(np.median([run(dist, controller="mpc", scenario="sine", duration=T, plant=plant)
+                                .summary["realtime_factor"] for _ in range(repeats)]))
+    finally:
+        os.environ.pop("IPMC_COMPILE") if saved is None else os.environ.__setitem__("IPMC_COMPILE", saved)
+        fast_loop._LIB.clear()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="shorter runs")
@@ -63,6 +78,12 @@ def main() -> int:
         a, b = ys["sine, nominal"], ys["sine, nominal, native plant"]
         print(f"\nnominal sine, IPMC.fmu against IPMC_native.fmu under MPC: max |y_tip difference| "
               f"{np.max(np.abs(a - b)) * 1e6:.2e} um (ideal instruments; docs/model.md N5)")
+        print("\nspeed of the nominal sine under MPC (1 ms communication step, 10 ms samples), median of 3 runs:")
+        for label, env in (("compiled hot paths (C master loop, generated EKF + MPC)", "1"),
+                           ("Python paths (IPMC_COMPILE=0: Python master loop, casadi-interpreted functions)", "0")):
+            factors = {plant: realtime_median(dist, T, plant, env) for plant in ("python", "native")}
+            print(f"  {label}:\n    IPMC.fmu x{factors['python']:.1f} real time, IPMC_native.fmu "
+                  f"x{factors['native']:.1f} (ratio {factors['native'] / factors['python']:.2f})")
         s_py = run(dist, controller="pid", scenario="sine", duration=T).summary
         s_c = run(dist, controller="pid", scenario="sine", duration=T, plant="native").summary
         print(f"\nplant FMU in the loop (PID, a continuous control law): IPMC.fmu x{s_py['realtime_factor']:.1f} real time,"

@@ -9,6 +9,7 @@ Where: $IPMC_CACHE_DIR, else $XDG_CACHE_HOME/ipmc-fmu, else ~/.cache/ipmc-fmu.
 """
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import shutil
@@ -68,6 +69,21 @@ def shared_library(source: str, tag: str, extra_flags: Sequence[str] = ()) -> Op
         detail = getattr(err, "stderr", "") or str(err)
         return _note(f"compiling {tag} with {cc} failed ({detail.strip()[-300:]}): the Python path runs instead")
     return out
+
+
+def load_library(source: str, tag: str) -> Optional[ctypes.CDLL]:
+    """The compiled library of this source, loaded; a cached file that does not load is compiled afresh once."""
+    for attempt in range(2):
+        path = shared_library(source, tag)
+        if path is None:
+            return None
+        try:
+            return ctypes.CDLL(str(path))
+        except OSError as err:  # e.g. a file cut short when its disk filled: drop it and compile again
+            path.unlink(missing_ok=True)
+            if attempt:
+                return _note(f"the compiled {tag} does not load ({err}): the Python path runs instead")
+    return None
 
 
 def _note(message: str) -> None:

@@ -14,7 +14,7 @@ from typing import Dict, Tuple
 import casadi as ca
 import numpy as np
 
-from controller.compiled.cache import shared_library
+from controller.compiled.cache import load_library
 
 PREFIX = "ipmcctl_"  # generated symbols never meet a libc name (a bare `step` collides with glibc's step())
 
@@ -92,8 +92,7 @@ def compile_functions(functions: Dict[str, ca.Function], tag: str) -> Dict[str, 
     gen = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "prefix": PREFIX})
     for f in named.values():
         gen.add(f)
-    path = shared_library(gen.dump(), tag)
-    if path is None:
+    lib = load_library(gen.dump(), tag)
+    if lib is None:
         return {name: InterpretedFunction(f) for name, f in named.items()}
-    lib = ctypes.CDLL(str(path))
     return {name: CompiledFunction(lib, f) for name, f in named.items()}

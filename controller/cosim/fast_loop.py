@@ -14,7 +14,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from controller.compiled.cache import shared_library
+from controller.compiled.cache import load_library
 from controller.cosim.fmu_instance import FMUError
 
 CALLS = {1: "fmi2SetReal", 2: "fmi2DoStep", 3: "fmi2GetReal"}
@@ -34,10 +34,8 @@ _LIB: List[Optional[ctypes.CDLL]] = []
 def _library() -> Optional[ctypes.CDLL]:
     """The compiled loop (compiled on first use), or None."""
     if not _LIB:
-        path = shared_library((Path(__file__).with_name("fast_loop.c")).read_text(encoding="utf-8"), "fast_loop")
-        lib = None
-        if path is not None:
-            lib = ctypes.CDLL(str(path))
+        lib = load_library(Path(__file__).with_name("fast_loop.c").read_text(encoding="utf-8"), "fast_loop")
+        if lib is not None:
             lib.ipmcloop_run.restype = c_long
             lib.ipmcloop_run.argtypes = [c_void_p, c_int, c_void_p, c_long, c_long, c_double, c_int, c_void_p,
                                          c_void_p, c_long, c_void_p, POINTER(c_int), POINTER(c_int), POINTER(c_int)]

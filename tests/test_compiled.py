@@ -1,0 +1,162 @@
+"""The compiled hot paths (C master loop, generated EKF and MPC iteration) against their Python paths."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.compiled import cache
+from controller.control import scenarios
+from controller.control.compiled_functions import CompiledFunction, InterpretedFunction, compile_functions
+from controller.control.estimator import EKF
+from controller.control.mpc import MPC, MPCConfig, Y_SCALE, _spd_solve
+from controller.control.prediction import augmented, prediction
+from controller.cosim import fast_loop
+from controller.experiments.closed_loop import R_SHUNT, run
+from models.parameters import IPMCParams
+
+needs_cc = pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: only the Python paths exist here")
+P = IPMCParams(R_series=R_SHUNT)
+
+
+@pytest.fixture
+def python_paths(monkeypatch):
+    """IPMC_COMPILE=0 for what is built inside the test (the loop library is looked up again)."""
+    monkeypatch.setenv("IPMC_COMPILE", "0")
+    monkeypatch.setattr(fast_loop, "_LIB", [])
+    yield
+    monkeypatch.setattr(fast_loop, "_LIB", [])
+
+
+@needs_cc
+def test_a_compiler_gives_the_compiled_paths_and_ipmc_compile_0_the_python_ones(monkeypatch):
+    mpc = MPC(P, MPCConfig(V_max=P.V_max))
+    assert isinstance(mpc.iteration, CompiledFunction)
+    assert isinstance(EKF(mpc.model)._fn["ekf_step"], CompiledFunction)
+    monkeypatch.setenv("IPMC_COMPILE", "0")
+    assert isinstance(MPC(P, MPCConfig(V_max=P.V_max)).iteration, InterpretedFunction)
+    assert cache.shared_library("int f(void) { return 1; }", "probe") is None
+
+
+def test_the_symbolic_cholesky_solves_a_positive_definite_system():
+    import casadi as ca
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(12, 12))
+    H = A @ A.T + 12 * np.eye(12)
+    b = rng.normal(size=12)
+    Hs, bs = ca.SX.sym("H", 12, 12), ca.SX.sym("b", 12)
+    x = np.asarray(ca.Function("s", [Hs, bs], [_spd_solve(Hs, bs)])(H, b)).ravel()
+    assert np.allclose(x, np.linalg.solve(H, b), rtol=1e-12, atol=1e-14)
+
+
+def test_the_mpc_iteration_is_the_gauss_newton_step_of_its_prediction():
+    """Y and J from the prediction's own (Y, h); U - U0 solves H delta = -g (numpy); excess as defined."""
+    cfg = MPCConfig(V_max=P.V_max)
+    mpc = MPC(P, cfg)
+    rng = np.random.default_rng(1)
+    N = cfg.N
+    x0 = np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3])
+    U_prev, a, d = rng.uniform(-1, 1, N), np.array([0.1, -0.2, 0.05]), 2e-5
+    ref, u_prev = rng.uniform(-2e-3, 2e-3, N), 0.3
+    U0, U, Y, J, H, g, rate0, excess = mpc.iteration(x0, U_prev, a, d, ref, u_prev)
+    assert np.array_equal(U0, np.r_[U_prev[1:], U_prev[-1]])
+    Yp, hp = (np.asarray(v).ravel() for v in prediction(mpc.model, N)(x0, U0, a, d))
+    assert np.allclose(Y, Yp / Y_SCALE, rtol=1e-12, atol=0)
+    lag = np.subtract.outer(np.arange(N), np.arange(N))
+    assert np.allclose(J, np.where(lag >= 0, hp[np.clip(lag, 0, N - 1)], 0.0) / Y_SCALE, rtol=1e-12, atol=0)
+    D = np.eye(N) - np.eye(N, k=-1)
+    assert np.allclose(rate0, D @ U0 - np.eye(N)[0] * u_prev, rtol=0, atol=1e-15)
+    Hn = J.T @ mpc.W @ J + cfg.r_u * np.eye(N) + cfg.r_du * D.T @ D
+    gn = J.T @ mpc.W @ (Y - ref / Y_SCALE) + cfg.r_u * U0 + cfg.r_du * D.T @ rate0
+    assert np.allclose(H, Hn, rtol=1e-12) and np.allclose(g, gn, rtol=1e-12)
+    assert np.allclose(U - U0, np.linalg.solve(Hn, -gn), rtol=1e-9, atol=1e-12)
+    delta = U - U0
+    assert np.allclose(excess, [np.max(np.abs(U)) - cfg.V_max, np.max(np.abs(rate0 + D @ delta)) - cfg.du_max,
+                                np.max(np.abs(Y + J @ delta)) * Y_SCALE - cfg.y_max], rtol=1e-12, atol=1e-15)
+
+
+def test_the_filter_step_is_the_extended_kalman_filter_written_out():
+    """predict_update against the EKF equations in numpy on the model's (f, A) and (h, H)."""
+    mpc = MPC(P, MPCConfig(V_max=P.V_max))
+    ekf = EKF(mpc.model)
+    f, h = augmented(mpc.model)
+    rng = np.random.default_rng(7)
+    ekf.z = z = np.r_[2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3, 0.6, -0.1, 0.2, 1e-5]
+    A0 = rng.normal(size=(10, 10)) * 1e-4
+    ekf.P = Pm = np.diag(np.diag(ekf.P)) + A0 @ A0.T
+    u, y, i = 0.4, 3e-4, 2e-3
+    ekf.predict_update(u, y, i)
+    zf, A = (np.asarray(v) for v in f(z, u))
+    zf, Pf = zf.ravel(), A @ Pm @ A.T + ekf.Q
+    hv, H = (np.asarray(v) for v in h(zf, u))
+    S = H @ Pf @ H.T + ekf.R
+    K = np.linalg.solve(S, H @ Pf).T
+    zu = zf + K @ (np.array([y, i]) - hv.ravel())
+    zu[6:9] = np.clip(zu[6:9], -ekf.cfg.a_limit, ekf.cfg.a_limit)
+    IKH = np.eye(10) - K @ H
+    Pu = IKH @ Pf @ IKH.T + K @ ekf.R @ K.T
+    assert zu[6] == ekf.cfg.a_limit  # the clip acted
+    assert np.allclose(ekf.z, zu, rtol=1e-10, atol=1e-18)
+    assert np.allclose(ekf.P, Pu, rtol=1e-8, atol=1e-22)
+
+
+@needs_cc
+def test_compiled_and_interpreted_functions_agree_to_the_last_bits():
+    mpc = MPC(P, MPCConfig(V_max=P.V_max))
+    G = prediction(mpc.model, 20)
+    fns = compile_functions({"g": G}, "test_g")
+    assert isinstance(fns["g"], CompiledFunction)
+    slow = InterpretedFunction(G)
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        args = (rng.normal(size=6) * [1e-4, 0.3, 0.3, 1e-5, 1e-3, 1e-2], rng.uniform(-4, 4, 20),
+                rng.uniform(-0.5, 0.5, 3), rng.normal() * 1e-5)
+        for c, s in zip(fns["g"](*args), slow(*args)):
+            assert np.allclose(c, s, rtol=1e-14, atol=0)
+
+
+@needs_cc
+@pytest.mark.parametrize("plant", ["native", "python"])
+def test_the_compiled_closed_loop_records_what_the_python_loop_records(fmu_dir, monkeypatch, plant):
+    """The MPC on the sine through the bench: C loop + generated controller against the Python paths."""
+    fast = run(fmu_dir, controller="mpc", scenario="sine", duration=1.5, plant=plant)
+    monkeypatch.setenv("IPMC_COMPILE", "0")
+    monkeypatch.setattr(fast_loop, "_LIB", [])
+    try:
+        slow = run(fmu_dir, controller="mpc", scenario="sine", duration=1.5, plant=plant)
+    finally:
+        monkeypatch.setattr(fast_loop, "_LIB", [])
+    for name in ("time", "y_ref", "y_tip", "y_meas", "V_cmd", "V", "i"):
+        assert np.allclose(fast.columns[name], slow.columns[name], rtol=1e-12, atol=1e-18), name
+    assert fast.summary["realtime_factor"] > slow.summary["realtime_factor"]
+
+
+def test_the_python_master_loop_runs_without_a_compiler(fmu_dir, python_paths):
+    r = run(fmu_dir, controller="pid", scenario="sine", duration=1.0, plant="native")
+    assert fast_loop._LIB == [None] and r.summary["completed"]
+    ref = np.array([scenarios.make("sine", None).reference(t) for t in r.columns["time"]])
+    assert np.array_equal(r.columns["y_ref"], ref) and len(r.columns["time"]) == 1000
+
+
+@needs_cc
+def test_a_cached_library_that_does_not_load_is_compiled_again(tmp_path, monkeypatch):
+    monkeypatch.setenv("IPMC_CACHE_DIR", str(tmp_path))
+    src = "int ipmc_probe_value(void) { return 42; }\n"
+    path = cache.shared_library(src, "probe")
+    assert path.parent == tmp_path and path.is_file()
+    path.write_bytes(b"\x7fELF cut short")  # a file cut short, e.g. when the disk filled
+    lib = cache.load_library(src, "probe")
+    assert lib.ipmc_probe_value() == 42
+    assert not any(p.name.startswith(".probe-") for p in tmp_path.iterdir())  # no temporary folder left
+
+
+def test_a_failing_compiler_leaves_the_python_path_with_a_note(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("IPMC_CACHE_DIR", str(tmp_path))
+    fake = tmp_path / "cc"
+    fake.write_text("#!/bin/sh\necho 'cc: out of licences' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("CC", str(fake))
+    assert cache.shared_library("int x;", "probe_fail") is None
+    assert "out of licences" in capsys.readouterr().err
+    fns = compile_functions({"g": prediction(MPC(P, MPCConfig(V_max=P.V_max)).model, 3)}, "probe_fail_g")
+    assert isinstance(fns["g"], InterpretedFunction)
