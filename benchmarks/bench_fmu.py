@@ -7,7 +7,9 @@ Prints medians over R repeats of N steps (1 ms communication step) and ratios wi
   'shim' packaged like IPMC.fmu) and a minimal native FMU (one state, one output: a casadi-generated
   step and a minimal wrapper, compiled like IPMC_native);
 * recording: the cost of reading i and y_tip after every step against reading every output
-  (i, y_tip, slope_tip, y_profile[1..10], v_shunt, V_applied).
+  (i, y_tip, slope_tip, y_profile[1..10], v_shunt, V_applied): in one process and one instance, blocks of
+  1000 steps alternate between the two readings (the machine's speed drifts even within seconds, so two
+  separate runs measure the drift as much as the reading), 10 N steps per repeat for the native FMU.
 """
 from __future__ import annotations
 
@@ -54,6 +56,42 @@ def fmpy_cost(fmu: Path, steps: int, repeats: int, outputs=("i", "y_tip")) -> fl
         samples.append((time.perf_counter() - t0) / steps)
     s.close()
     return statistics.median(samples)
+
+
+BLOCK = 1000  # steps per block of one reading when the two alternate
+
+
+def fmpy_alternating(fmu: Path, steps: int) -> tuple:
+    """(seconds per step reading i and y_tip, reading every output): alternating blocks on one instance."""
+    s = FMUInstance(fmu, "bench")
+    s.initialize()
+    vin = s.vr(["V"])
+    reads = [s.vr([n for n in names if n in s.vars]) for names in (("i", "y_tip"), ALL_OUTPUTS)]
+    setr, getr, step = s.fmu.setReal, s.fmu.getReal, s.fmu.doStep
+    spent, done, t = [0.0, 0.0], [0, 0], 0.0
+    for b in range(max(2, steps // BLOCK)):
+        vout = reads[b % 2]
+        t0 = time.perf_counter()
+        for _k in range(BLOCK):
+            setr(vin, [0.1714])
+            step(t, 1e-3)
+            getr(vout)
+            t += 1e-3
+        spent[b % 2] += time.perf_counter() - t0
+        done[b % 2] += BLOCK
+    s.close()
+    return spent[0] / done[0], spent[1] / done[1]
+
+
+def c_alternating(fmu_dir: Path, ident: str, guid: str, vrs: dict, steps: int, exe: Path) -> tuple:
+    """(seconds per step reading i and y_tip, reading every output) in the C host, alternating blocks."""
+    out_vrs = [vrs[n] for n in ALL_OUTPUTS if n in vrs]
+    env = {"PATH": os.environ["PATH"], "HOST_ALTERNATE": "2"}
+    r = subprocess.run([str(exe), str(fmu_dir), ident, guid, vrs["V"], "0.1714", "0.001", str(steps), *out_vrs],
+                       capture_output=True, text=True, check=True, env=env)
+    first = float(r.stdout.split("ns_per_step_first")[1].split()[0]) * 1e-9
+    every = float(r.stdout.split("ns_per_step_all")[1].split()[0]) * 1e-9
+    return first, every
 
 
 def unpack(fmu: Path, dest: Path) -> tuple:
@@ -137,13 +175,14 @@ def main() -> int:
         fm = {name: fmpy_cost(f, N, R) for name, f in (("plain", plain), ("shim", empty), ("IPMC", ipmc),
                                                        ("native", native))}
         ch = {name: c(name) for name in ("plain", "shim", "IPMC", "native", "minimal")}
-        # recording: the two readings alternate, one repeat each, and the ratio is the median of the pairs'
-        # ratios (the machine's speed drifts between runs made minutes apart)
+        # recording: both readings on one instance, in alternating blocks; the ratio is the median over repeats
         rec = {}
-        for host, cost in (("fmpy", lambda name, outs: fmpy_cost({"IPMC": ipmc, "native": native}[name], N, 1, outs)),
-                           ("C host", lambda name, outs: c_cost(*units[name], N, 1, exe, outs))):
+        fmus = {"IPMC": ipmc, "native": native}
+        for host, cost in (("fmpy", lambda name, n: fmpy_alternating(fmus[name], n)),
+                           ("C host", lambda name, n: c_alternating(*units[name][:4], n, exe))):
             for name in ("IPMC", "native"):
-                pairs = [(cost(name, ("i", "y_tip")), cost(name, ALL_OUTPUTS)) for _ in range(R)]
+                n = 10 * N if name == "native" else N
+                pairs = [cost(name, n) for _ in range(R)]
                 rec[host, name] = (statistics.median(p[0] for p in pairs), statistics.median(p[1] for p in pairs),
                                    statistics.median(p[1] / p[0] for p in pairs))
     us = 1e6
@@ -159,7 +198,7 @@ def main() -> int:
     print("steps per second (C host, reading i and y_tip): "
           f"IPMC.fmu {1 / ch['IPMC']:,.0f}, IPMC_native.fmu {1 / ch['native']:,.0f}")
     print(f"recording every output ({len(ALL_OUTPUTS)} values) vs i and y_tip only, per step (medians of {R} "
-          "alternating pairs):")
+          "repeats, each alternating blocks of the two readings on one instance):")
     for (host, name), (two, every, ratio) in rec.items():
         print(f"  {host:7s} {name:7s} {two * us:8.3f} -> {every * us:8.3f} us  (x{ratio:.2f})")
     return 0

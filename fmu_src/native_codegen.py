@@ -64,6 +64,20 @@ def profile_function(prefix: str) -> ca.Function:
     return ca.Function(prefix + "profile", [y_tip, L], [ca.vertcat(*ys, slope)])
 
 
+RESULT_GUARD = "if (res[0]!=0) res[0]["
+
+
+def unguard_first_result(path: Path) -> None:
+    """Drop casadi's NULL test before each store into the first result of the generated functions in path.
+
+    Every caller passes that buffer (the native wrapper's call sites and the shim's profile call), and the
+    tests split straight-line code into one basic block per stored value, which keeps GCC from pairing
+    independent operations into SSE2 instructions: the profile's eleven polynomials run ~20 % faster without.
+    """
+    text = path.read_text(encoding="utf-8")
+    path.write_text(text.replace(RESULT_GUARD, "res[0]["), encoding="utf-8")
+
+
 def generate_profile(dest: Path, prefix: str) -> Path:
     """Write <prefix>profile.c/.h into dest (IPMC.fmu's shim evaluates the profile outputs with it)."""
     dest = Path(dest)
@@ -71,6 +85,7 @@ def generate_profile(dest: Path, prefix: str) -> Path:
     gen = ca.CodeGenerator(f"{prefix}profile.c", {"with_header": True})
     gen.add(profile_function(prefix))
     gen.generate(str(dest) + "/")
+    unguard_first_result(dest / f"{prefix}profile.c")
     return dest / f"{prefix}profile.c"
 
 
@@ -121,4 +136,5 @@ def generate(dest: Path) -> Dict[str, Path]:
     for stem, gen in gens.items():
         gen.generate(str(dest) + "/")
         out[stem] = dest / f"{stem}.c"
+    unguard_first_result(out["ipmcn_model"])  # the per-step functions
     return out

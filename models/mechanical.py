@@ -161,6 +161,10 @@ def profile_table() -> np.ndarray:
         T = np.polynomial.chebyshev.chebvander(u, PROFILE_DEGREE)  # (n, n): T_k(u_j)
         coeffs = F @ T * (2.0 / n)
         coeffs[:, 0] *= 0.5
+        # the last fixed point is the tip: y(L) / (L tau) = 1 by definition, so that row is exact rather than
+        # fitted (the fit's other coefficients are rounding, ~1e-16), and costs no arithmetic
+        coeffs[N_PROFILE - 1] = 0.0
+        coeffs[N_PROFILE - 1, 0] = 1.0
         _PROFILE_TABLE = coeffs
     return _PROFILE_TABLE
 

@@ -138,12 +138,28 @@ int main(int argc, char** argv)
     }
     const char* every_step = getenv("HOST_READ_EVERY_STEP");
     int read_all = every_step && every_step[0] == '1';
+    /* HOST_ALTERNATE=K: blocks of 1000 steps alternate between reading the first K outputs and reading all of
+       them; ns_per_step_first / ns_per_step_all compare the two in one process, on one trajectory */
+    const char* alt_env = getenv("HOST_ALTERNATE");
+    int alt_k = alt_env ? atoi(alt_env) : 0;
+    double block_ns[2] = {0.0, 0.0}, block_t0 = 0.0;
+    long block_steps[2] = {0, 0};
     double t0 = now_ns();
     long every = steps / 10 > 0 ? steps / 10 : 1;
     for (long n = 0; n < steps; ++n) {
+        int block = (int)((n / 1000) % 2);
+        size_t n_read = (alt_k > 0 && block == 0) ? (size_t)alt_k : (size_t)nout;
+        if (alt_k > 0 && n % 1000 == 0) block_t0 = now_ns();
         fmi2Status st = fmi2DoStep(c, n * dt, dt, 1);
         if (st > 1) { fprintf(stderr, "fmi2DoStep returned %d at step %ld\n", st, n); return 6; }
-        if (read_all && fmi2GetReal(c, vr_out, nout, out) > 1) { fprintf(stderr, "fmi2GetReal failed\n"); return 7; }
+        if ((read_all || alt_k > 0) && fmi2GetReal(c, vr_out, n_read, out) > 1) {
+            fprintf(stderr, "fmi2GetReal failed\n");
+            return 7;
+        }
+        if (alt_k > 0 && (n % 1000 == 999 || n == steps - 1)) {
+            block_ns[block] += now_ns() - block_t0;
+            block_steps[block] += n % 1000 + 1;
+        }
         if ((n + 1) % every == 0) {
             fmi2GetReal(c, vr_out, nout, out);
             printf("%.17g", (n + 1) * dt);
@@ -153,6 +169,8 @@ int main(int argc, char** argv)
     }
     double ns = (now_ns() - t0) / (double)steps;
     printf("ns_per_step %.1f\n", ns);
+    if (alt_k > 0 && block_steps[0] > 0 && block_steps[1] > 0)
+        printf("ns_per_step_first %.2f\nns_per_step_all %.2f\n", block_ns[0] / block_steps[0], block_ns[1] / block_steps[1]);
     const char* maps_of = getenv("HOST_PRINT_MAPS"); /* which files of that name the process has mapped */
     FILE* maps = maps_of ? fopen("/proc/self/maps", "r") : NULL;
     if (maps) {
