@@ -160,3 +160,17 @@ def test_a_failing_compiler_leaves_the_python_path_with_a_note(tmp_path, monkeyp
     assert "out of licences" in capsys.readouterr().err
     fns = compile_functions({"g": prediction(MPC(P, MPCConfig(V_max=P.V_max)).model, 3)}, "probe_fail_g")
     assert isinstance(fns["g"], InterpretedFunction)
+
+
+@needs_cc
+def test_two_controllers_of_different_configurations_in_one_process_keep_their_own_code():
+    """Their libraries export the same names; each call must reach its own library's function."""
+    a = MPC(P, MPCConfig(V_max=P.V_max, N=20))
+    b = MPC(P.replace(R_p=200.0), MPCConfig(V_max=3.0, N=12, blocks=(1,) * 12))
+    for mpc in (a, b):
+        N = mpc.cfg.N
+        args = (np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3]), np.linspace(-1, 1, N), np.zeros(3), 0.0,
+                np.full(N, 1e-3), 0.1)
+        ref = InterpretedFunction(mpc.iteration_function)(*args)
+        for c, s in zip(mpc.iteration(*args), ref):
+            assert c.shape == s.shape and np.allclose(c, s, rtol=1e-12, atol=1e-300)

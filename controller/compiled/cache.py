@@ -17,9 +17,9 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Dict, Optional, Sequence
+from typing import Dict, Optional
 
-FLAGS = ("-O2", "-fPIC", "-shared", "-std=c99")
+FLAGS = ("-fPIC", "-shared", "-std=c99")  # -std=c99: no contraction into FMA, the same numbers as Python
 _NOTES: Dict[str, str] = {}  # why a library could not be had, once per reason
 
 
@@ -44,18 +44,19 @@ def compiler() -> Optional[str]:
     return None
 
 
-def shared_library(source: str, tag: str, extra_flags: Sequence[str] = ()) -> Optional[Path]:
+def shared_library(source: str, tag: str, level: str = "-O2") -> Optional[Path]:
     """The library compiled from this C source (compiled on first use); None, with a note once, if it cannot be."""
     if not enabled():
         return None
     cc = compiler()
     if cc is None:
         return _note("no C compiler (cc, gcc or $CC) found: the Python paths run instead, with the same numbers")
-    flags = (*FLAGS, *extra_flags)
+    flags = (level, *FLAGS)
     key = hashlib.sha256("\0".join([source, cc, *flags, sys.platform]).encode()).hexdigest()[:20]
     out = cache_dir() / f"{tag}-{key}.so"
     if out.is_file():
         return out
+    print(f"ipmc: compiling {tag} (first use; kept in {out.parent})", file=sys.stderr, flush=True)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{tag}-") as tmp:
@@ -71,10 +72,10 @@ def shared_library(source: str, tag: str, extra_flags: Sequence[str] = ()) -> Op
     return out
 
 
-def load_library(source: str, tag: str) -> Optional[ctypes.CDLL]:
+def load_library(source: str, tag: str, level: str = "-O2") -> Optional[ctypes.CDLL]:
     """The compiled library of this source, loaded; a cached file that does not load is compiled afresh once."""
     for attempt in range(2):
-        path = shared_library(source, tag)
+        path = shared_library(source, tag, level)
         if path is None:
             return None
         try:

@@ -147,8 +147,8 @@ class MPC:
         self.Dy = (np.eye(N) - np.eye(N, k=-1))[1:]  # e_k - e_{k-1} along the horizon
         self.W = cfg.q * np.eye(N) + cfg.q_v * (self.Dy.T @ self.Dy)  # weight of the tracking error
         # one real-time iteration up to the unconstrained step, generated C when a compiler is at hand
-        self.iteration = compile_functions({"mpc_iteration": _iteration(self.model, cfg, self.W, self.D)},
-                                           "mpc")["mpc_iteration"]
+        self.iteration_function = _iteration(self.model, cfg, self.W, self.D)
+        self.iteration = compile_functions({"mpc_iteration": self.iteration_function}, "mpc")["mpc_iteration"]
         self.U = np.zeros(N)
         self.stats = MPCStats()
         self._qp = {}

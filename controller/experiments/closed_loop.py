@@ -180,9 +180,14 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
     scen = check_settings(st)
     duration = scen.duration if st.duration is None else float(st.duration)
     nominal = IPMCParams(R_series=R_SHUNT)
-    ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model)
     system = st.system or bench_system(st.realistic, st.seed, st.plant)
+    # the FMUs first: a wrong file is reported before the controller is built (and compiled on first use)
     master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(st.mismatch)})
+    try:
+        ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model)
+    except BaseException:
+        master.close()
+        raise
     res = master.run(duration, ctrl, ctrl.sample_time, scen.reference,
                      Progress(f"{st.controller} {st.scenario}", st.progress))
     return ControlRun(res.columns, _summary(st, ctrl, res))
