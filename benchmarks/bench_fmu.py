@@ -61,13 +61,9 @@ def fmpy_cost(fmu: Path, steps: int, repeats: int, outputs=("i", "y_tip")) -> fl
 BLOCK = 1000  # steps per block of one reading when the two alternate
 
 
-def fmpy_alternating(fmu: Path, steps: int) -> tuple:
-    """(seconds per step reading i and y_tip, reading every output): alternating blocks on one instance."""
-    s = FMUInstance(fmu, "bench")
-    s.initialize()
-    vin = s.vr(["V"])
-    reads = [s.vr([n for n in names if n in s.vars]) for names in (("i", "y_tip"), ALL_OUTPUTS)]
-    setr, getr, step = s.fmu.setReal, s.fmu.getReal, s.fmu.doStep
+def _alternate(fmu, vin: list, reads: list, steps: int) -> tuple:
+    """(seconds per step with reads[0], with reads[1]): setReal V, doStep, getReal, in alternating blocks."""
+    setr, getr, step = fmu.setReal, fmu.getReal, fmu.doStep
     spent, done, t = [0.0, 0.0], [0, 0], 0.0
     for b in range(max(2, steps // BLOCK)):
         vout = reads[b % 2]
@@ -79,8 +75,35 @@ def fmpy_alternating(fmu: Path, steps: int) -> tuple:
             t += 1e-3
         spent[b % 2] += time.perf_counter() - t0
         done[b % 2] += BLOCK
-    s.close()
     return spent[0] / done[0], spent[1] / done[1]
+
+
+def fmpy_alternating(fmu: Path, steps: int) -> tuple:
+    """(seconds per step reading i and y_tip, reading every output): alternating blocks on one instance."""
+    s = FMUInstance(fmu, "bench")
+    s.initialize()
+    try:
+        return _alternate(s.fmu, s.vr(["V"]), [s.vr([n for n in names if n in s.vars])
+                                               for names in (("i", "y_tip"), ALL_OUTPUTS)], steps)
+    finally:
+        s.close()
+
+
+def fmpy_floor(minimal_dir: Path, steps: int) -> tuple:
+    """The same on the minimal native FMU, its one output read 2 and 15 times: fmpy's own per-value cost."""
+    from fmpy.fmi2 import FMU2Slave
+
+    fmu = FMU2Slave(guid="{minimal}", unzipDirectory=str(minimal_dir), modelIdentifier="Minimal",
+                    instanceName="floor")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    try:
+        return _alternate(fmu, [0], [[1, 1], [1] * len(ALL_OUTPUTS)], steps)
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
 
 
 def c_alternating(fmu_dir: Path, ident: str, guid: str, vrs: dict, steps: int, exe: Path) -> tuple:
@@ -185,6 +208,9 @@ def main() -> int:
                 pairs = [cost(name, n) for _ in range(R)]
                 rec[host, name] = (statistics.median(p[0] for p in pairs), statistics.median(p[1] for p in pairs),
                                    statistics.median(p[1] / p[0] for p in pairs))
+        pairs = [fmpy_floor(minimal, 10 * N) for _ in range(R)]
+        floor = (statistics.median(p[0] for p in pairs), statistics.median(p[1] for p in pairs))
+        fm["minimal"] = floor[0]  # setReal + doStep + getReal of two values, as for the others
     us = 1e6
     print(f"per-step cost, median of {R} x {N} steps at h = 1 ms (fmpy: setReal + doStep + getReal; C host:"
           f" doStep + getReal), in us; ratios from this run")
@@ -201,6 +227,10 @@ def main() -> int:
           "repeats, each alternating blocks of the two readings on one instance):")
     for (host, name), (two, every, ratio) in rec.items():
         print(f"  {host:7s} {name:7s} {two * us:8.3f} -> {every * us:8.3f} us  (x{ratio:.2f})")
+    extra_fmpy = floor[1] - floor[0]
+    print(f"  fmpy's own cost of the 13 extra values (the minimal native FMU's one output read 2 and 15 times): "
+          f"{floor[0] * us:.3f} -> {floor[1] * us:.3f} us, +{extra_fmpy * us:.3f} us; IPMC_native.fmu's own share of "
+          f"its extra in fmpy: {(rec['fmpy', 'native'][1] - rec['fmpy', 'native'][0] - extra_fmpy) * us:.3f} us")
     return 0
 
 
