@@ -7,9 +7,11 @@ Prints medians over R repeats of N steps (1 ms communication step) and ratios wi
   'shim' packaged like IPMC.fmu) and a minimal native FMU (one state, one output: a casadi-generated
   step and a minimal wrapper, compiled like IPMC_native);
 * recording: the cost of reading i and y_tip after every step against reading every output
-  (i, y_tip, slope_tip, y_profile[1..10], v_shunt, V_applied): in one process and one instance, blocks of
-  1000 steps alternate between the two readings (the machine's speed drifts even within seconds, so two
-  separate runs measure the drift as much as the reading), 10 N steps per repeat for the native FMU.
+  (i, y_tip, slope_tip, y_profile[1..10], v_shunt, V_applied) in fmpy (FMU2Slave's calls), through the
+  master's preallocated calls (controller.cosim RealIO) and in the C host; in one process and one
+  instance, blocks of 1000 steps alternate between the two readings (the machine's speed drifts even
+  within seconds, so two separate runs measure the drift as much as the reading), 10 N steps per
+  repeat for the native FMU; and fmpy's own cost of the extra values, on the minimal native FMU.
 """
 from __future__ import annotations
 
@@ -85,6 +87,29 @@ def fmpy_alternating(fmu: Path, steps: int) -> tuple:
     try:
         return _alternate(s.fmu, s.vr(["V"]), [s.vr([n for n in names if n in s.vars])
                                                for names in (("i", "y_tip"), ALL_OUTPUTS)], steps)
+    finally:
+        s.close()
+
+
+def master_alternating(fmu: Path, steps: int) -> tuple:
+    """The same through controller.cosim's preallocated calls (RealIO, fast_step): how the master reads."""
+    s = FMUInstance(fmu, "bench")
+    s.initialize()
+    try:
+        vin = s.real_io(s.vr(["V"]))
+        reads = [s.real_io(s.vr([n for n in names if n in s.vars])) for names in (("i", "y_tip"), ALL_OUTPUTS)]
+        spent, done, t = [0.0, 0.0], [0, 0], 0.0
+        for b in range(max(2, steps // BLOCK)):
+            get = reads[b % 2].get
+            t0 = time.perf_counter()
+            for _k in range(BLOCK):
+                vin.set([0.1714])
+                s.fast_step(t, 1e-3)
+                get()
+                t += 1e-3
+            spent[b % 2] += time.perf_counter() - t0
+            done[b % 2] += BLOCK
+        return spent[0] / done[0], spent[1] / done[1]
     finally:
         s.close()
 
@@ -202,6 +227,7 @@ def main() -> int:
         rec = {}
         fmus = {"IPMC": ipmc, "native": native}
         for host, cost in (("fmpy", lambda name, n: fmpy_alternating(fmus[name], n)),
+                           ("master", lambda name, n: master_alternating(fmus[name], n)),
                            ("C host", lambda name, n: c_alternating(*units[name][:4], n, exe))):
             for name in ("IPMC", "native"):
                 n = 10 * N if name == "native" else N
