@@ -82,6 +82,13 @@ class VoltageDriver:
     def __init__(self, p: DriverParams) -> None:
         self.p = p.validated()
         self.lsb = 2.0 * p.dac_range / (2 ** int(p.bits))
+        # per-instance constants of the step (the step runs every communication step of every bench)
+        self._limit = min(p.V_sat, p.dac_range)
+        self._period = 1.0 / p.update_rate
+        # updates the output needs to follow a latched value: the full-range slew time, plus two
+        self._settle = int(math.ceil(2.0 * self._limit / p.slew_rate / self._period)) + 2
+        self._external = p.mode == EXTERNAL
+        self._slew_rate = p.slew_rate
         self.reset()
 
     def reset(self) -> None:
@@ -92,8 +99,7 @@ class VoltageDriver:
         self.n_updates = 0
 
     def _latch(self, cmd: float) -> float:
-        p = self.p
-        limit = min(p.V_sat, p.dac_range)
+        limit = self._limit
         v = min(max(cmd, -limit), limit)
         code = round(v / self.lsb)
         if abs(code * self.lsb) > limit:  # the nearest code lies outside: take the one inside
@@ -101,7 +107,7 @@ class VoltageDriver:
         return code * self.lsb
 
     def _slew(self, span: float) -> None:
-        limit = self.p.slew_rate * span
+        limit = self._slew_rate * span
         self.V += min(max(self.held - self.V, -limit), limit)
 
     def step(self, V_cmd: float, dt: float) -> float:
@@ -109,9 +115,9 @@ class VoltageDriver:
         if not (math.isfinite(V_cmd) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"driver input V_cmd = {V_cmd!r} V over dt = {dt!r} s: both must be finite, dt > 0")
         t_end = self.t + dt
-        period = 1.0 / self.p.update_rate
+        period = self._period
         eps = 1e-12 * max(1.0, t_end)
-        external = self.p.mode == EXTERNAL
+        external = self._external
         self._skip_to_last_updates(t_end, period, eps)
         while True:  # every DAC update in [t, t_end), on the grid n / update_rate
             t_next = self.n_updates * period
@@ -119,7 +125,7 @@ class VoltageDriver:
                 break
             self._slew(max(t_next - self.t, 0.0))
             self.t = max(self.t, t_next)
-            self.held = self._latch(waveform(self.p, t_next, V_cmd))
+            self.held = self._latch(V_cmd if external else waveform(self.p, t_next, V_cmd))
             self.n_updates += 1
             if external:  # the command is held over the step: later updates latch the same code
                 self.n_updates = max(self.n_updates, int(math.ceil((t_end - eps) / period)))
@@ -135,7 +141,7 @@ class VoltageDriver:
         update with the default 5 V/us); the updates before those leave no trace in the result.
         """
         last = int(math.ceil((t_end - eps) / period)) - 1  # index of the last update in this step
-        settle = int(math.ceil(2.0 * min(self.p.V_sat, self.p.dac_range) / self.p.slew_rate / period)) + 2
+        settle = self._settle
         if last - self.n_updates <= max(MAX_UPDATES, settle):
             return
         first = last - min(settle, MAX_UPDATES) + 1
