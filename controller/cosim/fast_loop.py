@@ -48,7 +48,7 @@ def _address(fmu, name: str) -> int:
 
 
 class CompiledLoop:
-    """Runs communication steps k0..k1 of a plan in C; raises the FMUError the Python loop would raise."""
+    """Runs communication steps k0..k1 of a plan in C; reports the FMUError the Python loop would raise."""
 
     def __init__(self, lib: ctypes.CDLL, steps: Sequence[tuple], values: np.ndarray, rec_slots: Sequence[int],
                  rec: np.ndarray, time_col: np.ndarray) -> None:
@@ -81,8 +81,9 @@ class CompiledLoop:
         done = self.lib.ipmcloop_run(self.comps, len(self.comps), self.values.ctypes.data, k0, k1, h, self.n_rec,
                                      self.rec_slots, self.rec.ctypes.data, self.n_rows, self.time_col.ctypes.data,
                                      ctypes.byref(self._failed), ctypes.byref(self._call), ctypes.byref(self._status))
-        for s in self.slaves:
-            s.time = done * h
+        if done > k0:
+            for s in self.slaves:
+                s.time = (done - 1) * h + h  # where the last step ended, as FMUInstance.fast_step records it
         if done < k1:
             s = self.slaves[self._failed.value]
             messages = [m for st, _, m in s.log[marks[self._failed.value]:] if st >= 1]
