@@ -4,7 +4,8 @@ State z = [x (6 plant states), a (log-factors on the adapted parameters), d];
 measurements: the sensor reading y_meas = y_tip(x; a) + d and the shunt current
 i(x, u; a).  a and d are random walks: the filter re-identifies the hydration-
 dependent parameters while it runs, and d keeps tracking offset-free for what
-the model cannot explain.
+the model cannot explain.  The filter's equations are casadi functions of (z, P), run as
+generated C when a compiler is at hand (controller.control.compiled_functions).
 """
 from __future__ import annotations
 

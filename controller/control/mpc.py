@@ -8,11 +8,13 @@ Problem, over N samples of length Ts with the input held (zero-order hold):
 
 Solver: real-time iteration.  One Gauss-Newton step of the single-
   shooting problem per sample from the shifted previous plan (the warm start):
-  casadi evaluates the nonlinear prediction Y(U) and the impulse response of the
-  model linearised at the current estimate in one call (controller.control.prediction);
-  numpy solves the dense N x N QP in closed form when no constraint binds; else
-  qpOASES (shipped with casadi) solves it with move blocking (all moves free early
-  in the horizon, fewer later), which keeps the constrained solves well under 1 ms.
+  one casadi function (`_iteration`, generated C when a compiler is at hand:
+  controller.control.compiled_functions) evaluates the nonlinear prediction Y(U), the
+  impulse response of the model linearised at the current estimate
+  (controller.control.prediction), the dense N x N QP and its unconstrained minimiser
+  (Cholesky); when a constraint binds, qpOASES (shipped with casadi) solves the QP with
+  move blocking (all moves free early in the horizon, fewer later), which keeps the
+  constrained solves well under 1 ms.
 (An IPOPT path over the full nonlinear program existed; with this horizon it tracked the sine
 worse, at 65-80 um against 2.5 um, at ~10 ms per solve, and was removed rather than kept as a
 reference that does not serve as one.)
