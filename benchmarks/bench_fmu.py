@@ -26,6 +26,7 @@ import tempfile
 import time
 import xml.etree.ElementTree as ET
 import zipfile
+from functools import partial
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,37 +46,35 @@ def fmpy_cost(fmu: Path, steps: int, repeats: int, outputs=("i", "y_tip")) -> fl
     s.initialize()
     names = [n for n in outputs if n in s.vars]
     vin, vout = s.vr(["V"]), s.vr(names)
-    setr, getr, step = s.fmu.setReal, s.fmu.getReal, s.fmu.doStep
-    samples = []
-    t = 0.0
+    set_v, step, get = partial(s.fmu.setReal, vin, [0.1714]), s.fmu.doStep, partial(s.fmu.getReal, vout)
+    samples, t = [], 0.0
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _k in range(steps):
-            setr(vin, [0.1714])
-            step(t, 1e-3)
-            getr(vout)
-            t += 1e-3
-        samples.append((time.perf_counter() - t0) / steps)
+        spent, t = _timed_steps(set_v, step, get, t, steps)
+        samples.append(spent / steps)
     s.close()
     return statistics.median(samples)
+
+
+def _timed_steps(set_v, step, get, t: float, steps: int) -> tuple:
+    """(seconds, end time) of `steps` times set V, doStep(t, 1 ms), get the outputs."""
+    t0 = time.perf_counter()
+    for _k in range(steps):
+        set_v()
+        step(t, 1e-3)
+        get()
+        t += 1e-3
+    return time.perf_counter() - t0, t
 
 
 BLOCK = 1000  # steps per block of one reading when the two alternate
 
 
-def _alternate(fmu, vin: list, reads: list, steps: int) -> tuple:
-    """(seconds per step with reads[0], with reads[1]): setReal V, doStep, getReal, in alternating blocks."""
-    setr, getr, step = fmu.setReal, fmu.getReal, fmu.doStep
+def _alternate(set_v, step, gets: list, steps: int) -> tuple:
+    """(seconds per step with gets[0], with gets[1]): set V, doStep, get, in alternating blocks of BLOCK steps."""
     spent, done, t = [0.0, 0.0], [0, 0], 0.0
     for b in range(max(2, steps // BLOCK)):
-        vout = reads[b % 2]
-        t0 = time.perf_counter()
-        for _k in range(BLOCK):
-            setr(vin, [0.1714])
-            step(t, 1e-3)
-            getr(vout)
-            t += 1e-3
-        spent[b % 2] += time.perf_counter() - t0
+        seconds, t = _timed_steps(set_v, step, gets[b % 2], t, BLOCK)
+        spent[b % 2] += seconds
         done[b % 2] += BLOCK
     return spent[0] / done[0], spent[1] / done[1]
 
@@ -85,8 +84,9 @@ def fmpy_alternating(fmu: Path, steps: int) -> tuple:
     s = FMUInstance(fmu, "bench")
     s.initialize()
     try:
-        return _alternate(s.fmu, s.vr(["V"]), [s.vr([n for n in names if n in s.vars])
-                                               for names in (("i", "y_tip"), ALL_OUTPUTS)], steps)
+        reads = [s.vr([n for n in names if n in s.vars]) for names in (("i", "y_tip"), ALL_OUTPUTS)]
+        return _alternate(partial(s.fmu.setReal, s.vr(["V"]), [0.1714]), s.fmu.doStep,
+                          [partial(s.fmu.getReal, vr) for vr in reads], steps)
     finally:
         s.close()
 
@@ -98,18 +98,7 @@ def master_alternating(fmu: Path, steps: int) -> tuple:
     try:
         vin = s.real_io(s.vr(["V"]))
         reads = [s.real_io(s.vr([n for n in names if n in s.vars])) for names in (("i", "y_tip"), ALL_OUTPUTS)]
-        spent, done, t = [0.0, 0.0], [0, 0], 0.0
-        for b in range(max(2, steps // BLOCK)):
-            get = reads[b % 2].get
-            t0 = time.perf_counter()
-            for _k in range(BLOCK):
-                vin.set([0.1714])
-                s.fast_step(t, 1e-3)
-                get()
-                t += 1e-3
-            spent[b % 2] += time.perf_counter() - t0
-            done[b % 2] += BLOCK
-        return spent[0] / done[0], spent[1] / done[1]
+        return _alternate(partial(vin.set, [0.1714]), s.fast_step, [r.get for r in reads], steps)
     finally:
         s.close()
 
@@ -125,7 +114,8 @@ def fmpy_floor(minimal_dir: Path, steps: int) -> tuple:
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
     try:
-        return _alternate(fmu, [0], [[1, 1], [1] * len(ALL_OUTPUTS)], steps)
+        return _alternate(partial(fmu.setReal, [0], [0.1714]), fmu.doStep,
+                          [partial(fmu.getReal, vr) for vr in ([1, 1], [1] * len(ALL_OUTPUTS))], steps)
     finally:
         fmu.terminate()
         fmu.freeInstance()

@@ -146,7 +146,7 @@ class VoltageDriver:
             return
         first = last - min(settle, MAX_UPDATES) + 1
         self.t = max(self.t, (first - 1) * period)
-        self.held = self._latch(waveform(self.p, (first - 1) * period, 0.0)) if self.p.mode != EXTERNAL else self.held
+        self.held = self.held if self._external else self._latch(waveform(self.p, (first - 1) * period, 0.0))
         self.V = self.held
         self.n_updates = first
 

@@ -17,10 +17,10 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Optional, Set
 
 FLAGS = ("-fPIC", "-shared", "-std=c99")  # -std=c99: no contraction into FMA, the same numbers as Python
-_NOTES: Dict[str, str] = {}  # why a library could not be had, once per reason
+_NOTES: Set[str] = set()  # why a library could not be had, each said once
 
 
 def enabled() -> bool:
@@ -89,6 +89,6 @@ def load_library(source: str, tag: str, level: str = "-O2") -> Optional[ctypes.C
 
 def _note(message: str) -> None:
     if message not in _NOTES:
-        _NOTES[message] = message
+        _NOTES.add(message)
         print(f"ipmc: note: {message}", file=sys.stderr)
     return None

@@ -178,11 +178,11 @@ class MPC:
 
     def _solve_fast(self, x0, a, d, y_ref, u_prev):
         c = self.cfg
+        tol = 1e-9
         U0, U, Y, J, H, g, rate0, excess = self.iteration(x0, self.U, a, d, y_ref, u_prev)
-        if np.all(excess <= 1e-9):  # no constraint binds: the unconstrained step is the solution
+        if np.all(excess <= tol):  # no constraint binds: the unconstrained step is the solution
             return U, True
-        delta = U - U0
-        D, tol = self.D, 1e-9
+        delta, D = U - U0, self.D
         self.stats.constrained += 1
         lo, hi = -c.V_max - U0, c.V_max - U0
         ymax = c.y_max / Y_SCALE

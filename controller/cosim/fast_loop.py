@@ -93,11 +93,6 @@ class CompiledLoop:
 
 def compiled_loop(steps: Sequence[tuple], values: np.ndarray, rec_slots: Sequence[int], rec: np.ndarray,
                   time_col: np.ndarray) -> Optional[CompiledLoop]:
-    """The C loop over these steps, or None (no compiler, IPMC_COMPILE=0, or an FMU without the FMI symbols)."""
+    """The C loop over these steps, or None (no C compiler, or IPMC_COMPILE=0)."""
     lib = _library()
-    if lib is None:
-        return None
-    try:
-        return CompiledLoop(lib, steps, values, rec_slots, rec, time_col)
-    except (AttributeError, TypeError):
-        return None
+    return None if lib is None else CompiledLoop(lib, steps, values, rec_slots, rec, time_col)
