@@ -1,7 +1,14 @@
-"""Time to fit the 7 electrical parameters from a 40 000-sample record (and the full 10-parameter fit).
+"""Time to identify all 10 parameters (electrical + mechanical) jointly, from Table 1 as the initial guess.
 
-usage: python benchmarks/bench_identify.py [--repeats R]
-The record: 40 s at 1 kHz, voltage steps every 0.05-0.5 s within +-1 V, 1 % noise; initial guess 50 % off.
+usage: python benchmarks/bench_identify.py [--repeats R] [--quick]
+
+Cases (records from models.trajectory, the FMU's own discretisation, with 1 % white noise on i and y_tip;
+the truth differs from Table 1 by 20-50 % in every parameter):
+  two 40 s records at 1 kHz           (the issue's target: <= 3 s on a calm 2-core machine)
+  50 separate 10 s experiments        (<= 20 s)
+  one record of 1e6 samples (1000 s)  (<= 30 s)
+Printed per case: the median wall time of R repeats (and the fastest), the model evaluations (the same on
+every run: no limit depends on the clock) and the largest relative error of an estimate.
 """
 from __future__ import annotations
 
@@ -19,36 +26,43 @@ from controller.identification.fit import Record, fit, step_sequence  # noqa: E4
 from models import IPMCParams  # noqa: E402
 from models.trajectory import simulate_record  # noqa: E402
 
+TRUTH = IPMCParams().replace(R_p=480.0, r_0=125.0, r_1=0.15, beta_r=0.6, C_0=0.03, c_1=0.15, beta_c=0.45,
+                             k_y=3.4, E=330e6, zeta=0.07)
+FITTED = ("R_p", "r_0", "r_1", "beta_r", "C_0", "c_1", "beta_c", "k_y", "E", "zeta")
 
-def record(seed: int, with_y: bool) -> Record:
-    """A synthetic record from the model library."""
+
+def record(seed: int, duration: float, dt: float = 1e-3) -> Record:
+    """A synthetic record of TRUTH: voltage steps held 0.05-0.5 s within +-1 V, 1 % noise (seeded)."""
     rng = np.random.default_rng(seed + 1000)
-    n, dt = 40000, 1e-3
-    V = step_sequence(seed, n * dt, dt)
-    sim = simulate_record(V, dt, IPMCParams())
+    V = step_sequence(seed, duration, dt)
+    n = len(V)
+    sim = simulate_record(V, dt, TRUTH)
     noisy = {c: sim[c] + rng.normal(0, 0.01 * np.sqrt(np.mean(sim[c] ** 2)), n) for c in ("i", "y_tip")}
-    return Record(Path(f"synthetic{seed}"), np.arange(1, n + 1) * dt, V, noisy["i"],
-                  noisy["y_tip"] if with_y else None, dt)
+    return Record(Path(f"synthetic{seed}"), np.arange(1, n + 1) * dt, V, noisy["i"], noisy["y_tip"], dt)
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="the first case only")
     args = ap.parse_args()
-    p = IPMCParams()
-    guess = p.replace(R_p=p.R_p * 1.5, r_0=p.r_0 * 0.5, r_1=p.r_1 * 1.5, beta_r=p.beta_r * 0.5, C_0=p.C_0 * 1.5,
-                      c_1=p.c_1 * 0.5, beta_c=p.beta_c * 1.5, k_y=p.k_y * 0.5, zeta=0.15)
-    for label, with_y in (("7 electrical parameters (current only)", False),
-                          ("10 parameters (current + deflection)", True)):
-        times, errs = [], []
-        for seed in range(args.repeats):
-            rec = record(seed, with_y)
+    cases = [("two 40 s records at 1 kHz", lambda: [record(1, 40.0), record(2, 40.0)], 3.0),
+             ("50 separate 10 s experiments", lambda: [record(100 + k, 10.0) for k in range(50)], 20.0),
+             ("one record of 1e6 samples", lambda: [record(7, 1000.0)], 30.0)]
+    for label, make, target in cases[:1] if args.quick else cases:
+        records = make()
+        times, evaluations, worst = [], set(), 0.0
+        for _ in range(args.repeats):
             t0 = time.perf_counter()
-            res = fit([rec], guess)
+            res = fit(records)
             times.append(time.perf_counter() - t0)
-            errs.append(max(abs(res.estimates[n].value / getattr(p, n) - 1) for n in res.estimates))
-        print(f"{label:42s} median {statistics.median(times):6.2f} s (max {max(times):.2f} s) over "
-              f"{args.repeats} records of 40 000 samples; worst parameter error {100 * max(errs):.2f} %")
+            evaluations.add(res.evaluations)
+            worst = max(abs(res.estimates[n].value / getattr(TRUTH, n) - 1) for n in FITTED)
+            if not res.converged:
+                print(f"  {label}: did not converge: {res.warnings[0]}")
+        print(f"{label:32s} median {statistics.median(times):6.2f} s (fastest {min(times):.2f} s, target <= "
+              f"{target:g} s), {sorted(evaluations)} model evaluations, worst parameter error {100 * worst:.2f} %",
+              flush=True)
     return 0
 
 

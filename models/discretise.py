@@ -74,12 +74,32 @@ def zoh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any) -> Tuple[Any, Any]
     return [[E[r, c] for c in range(n)] for r in range(n)], [E[r, n] for r in range(n)]
 
 
-def foh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any) -> Tuple[Any, Any, Any]:
-    """(Phi, G0, G1) with z(h) = Phi z(0) + G0 u(0) + G1 (u(h) - u(0)) for u linear over [0, h]."""
-    n = len(B)
+def _foh_rows(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, coupling: float = 1.0) -> list:
     # augmented state [z, u, u'], u' = (u(h) - u(0)) / h carried as a constant
-    rows = ([[A[r][c] * h for c in range(n)] + [B[r] * h, 0.0] for r in range(n)]
-            + [[0.0] * n + [0.0, 1.0], [0.0] * (n + 2)])
-    E = expm(matrix(rows))
+    n = len(B)
+    return ([[A[r][c] * h for c in range(n)] + [B[r] * h, 0.0] for r in range(n)]
+            + [[0.0] * n + [0.0, coupling], [0.0] * (n + 2)])
+
+
+def _foh_blocks(E: Any, n: int) -> Tuple[Any, Any, Any]:
     return ([[E[r, c] for c in range(n)] for r in range(n)], [E[r, n] for r in range(n)],
             [E[r, n + 1] for r in range(n)])
+
+
+def foh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any) -> Tuple[Any, Any, Any]:
+    """(Phi, G0, G1) with z(h) = Phi z(0) + G0 u(0) + G1 (u(h) - u(0)) for u linear over [0, h]."""
+    return _foh_blocks(expm(matrix(_foh_rows(A, B, h))), len(B))
+
+
+def foh_derivative(A: Sequence[Sequence[float]], B: Sequence[float], dA: Sequence[Sequence[float]],
+                   dB: Sequence[float], h: float) -> Tuple[Any, Any, Any]:
+    """Derivatives (dPhi, dG0, dG1) of `foh(A, B, h)` along (dA, dB), exact (numpy).
+
+    The derivative of expm(M) along dM is the upper right block of expm([[M, dM], [0, M]])
+    (Van Loan, 1978): the same `expm`, no finite difference.
+    """
+    M = np.array(_foh_rows(A, B, h), dtype=float)
+    dM = np.array(_foh_rows(dA, dB, h, coupling=0.0), dtype=float)
+    m = M.shape[0]
+    big = np.block([[M, dM], [np.zeros((m, m)), M]])
+    return _foh_blocks(expm(big)[:m, m:], len(B))

@@ -72,9 +72,11 @@ def test_intervals_cover_the_truth_in_most_seeds(ipmc_fmu, tmp_path):
     assert sum(covered.values()) >= 0.8 * len(FITTED) * len(seeds), covered
 
 
-def test_short_record_warns_that_beta_c_is_not_identifiable(ipmc_fmu, tmp_path):
+def test_short_record_of_the_current_warns_that_beta_c_is_not_identifiable(ipmc_fmu, tmp_path):
+    import dataclasses
+
     rec = load_record(make_record(ipmc_fmu, TABLE_1, 5, tmp_path / "short.csv", T=2.0))
-    res = fit([rec], IPMCParams())
+    res = fit([dataclasses.replace(rec, y=None)], IPMCParams())  # the current alone (the thesis's way)
     assert any(w.startswith("beta_c is not identifiable") for w in res.warnings)
 
 
@@ -139,9 +141,7 @@ def test_identify_cli_reports_bad_files_without_a_traceback(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_fifty_joined_experiments_are_reported_within_20_s_as_not_one_trajectory(tmp_path):
-    import time
-
+def test_fifty_joined_experiments_are_reported_as_not_one_trajectory(tmp_path):
     from controller.identification.fit import Record, fit
     from models.trajectory import simulate_record
 
@@ -152,8 +152,150 @@ def test_fifty_joined_experiments_are_reported_within_20_s_as_not_one_trajectory
     i = i + 0.01 * np.max(i) * rng.normal(size=i.size)
     rec = Record(tmp_path / "joined.csv", np.arange(1, i.size + 1) * dt, np.full(i.size, 0.1714), i,
                  np.tile(one["y_tip"], 50), dt)
-    t0 = time.perf_counter()
     result = fit([rec])
-    assert time.perf_counter() - t0 < 20
     broken = [w for w in result.warnings if "does not follow one trajectory" in w]
     assert broken and "breaks near t = 4" in broken[0] and "its own file" in broken[0], result.warnings
+
+
+# ---- the fit's machinery: exact Jacobian, the same discretisation as the FMU, determinism, honest intervals ----
+
+def _coordinates_of(p: IPMCParams, omega: float) -> np.ndarray:
+    from models.trajectory import JACOBIAN_COORDINATES
+
+    return np.array([p.k_y if n == "k_y" else np.log(omega if n == "omega" else getattr(p, n))
+                     for n in JACOBIAN_COORDINATES])
+
+
+def test_record_jacobian_matches_central_differences_of_the_simulation():
+    from models.mechanical import mode_frequency
+    from models.trajectory import JACOBIAN_COORDINATES, beam_response, simulate_record, simulate_record_jacobian
+
+    p = IPMCParams().replace(r_1=0.3, c_1=0.2, zeta=0.08)
+    dt, V = 1e-3, step_sequence(3, 4.0, 1e-3)
+    om = float(mode_frequency(p.E, p.rho, p.L, p.h))
+    out, Ji, Jy = simulate_record_jacobian(V, dt, p, om)
+    ref = simulate_record(V, dt, p)
+    assert np.array_equal(out["i"], ref["i"]) and np.array_equal(out["y_tip"], ref["y_tip"])
+
+    def sim(theta):
+        vals = {n: (v if n == "k_y" else float(np.exp(v))) for n, v in zip(JACOBIAN_COORDINATES, theta)}
+        omega = vals.pop("omega")
+        q = p.replace(**vals)
+        e = simulate_record(V, dt, q.replace(beam=False))
+        return e["i"], beam_response(e["y_qs"], dt, q, omega=omega)
+
+    theta = _coordinates_of(p, om)
+    for j, name in enumerate(JACOBIAN_COORDINATES):
+        h = 1e-6 * max(1.0, abs(theta[j]))
+        up, down = theta.copy(), theta.copy()
+        up[j] += h
+        down[j] -= h
+        (i1, y1), (i0, y0) = sim(up), sim(down)
+        for analytic, numeric in ((Ji[j], (i1 - i0) / (2 * h)), (Jy[j], (y1 - y0) / (2 * h))):
+            scale = max(float(np.max(np.abs(numeric))), 1e-30)
+            assert np.max(np.abs(analytic - numeric)) <= 1e-5 * scale, name
+
+
+def test_the_fmu_steps_exactly_what_the_fit_simulates(ipmc_fmu):
+    from models.trajectory import simulate_record
+
+    V = step_sequence(4, 3.0, 1e-3)
+    s = FMUInstance(ipmc_fmu, "same")
+    s.initialize(start_values={**SET_3, "V": V[0]})
+    vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
+    got = []
+    for v in V:
+        s.set_real_vr(vin, [v])
+        s.step(1e-3)
+        got.append(s.get_real_vr(vout))
+    s.close()
+    got = np.array(got)
+    ref = simulate_record(V, 1e-3, IPMCParams().replace(**SET_3))
+    for col, name in ((0, "i"), (1, "y_tip")):
+        assert np.max(np.abs(got[:, col] - ref[name])) <= 1e-12 * np.max(np.abs(ref[name])), name
+
+
+def _fit_in_child(path: str, queue) -> None:
+    from controller.identification.fit import fit, load_record
+
+    res = fit([load_record(Path(path))])
+    queue.put({n: e.value for n, e in res.estimates.items()} | {"evaluations": res.evaluations})
+
+
+@pytest.mark.slow
+def test_identical_estimates_on_an_idle_and_a_busy_machine(ipmc_fmu, tmp_path):
+    """The fit counts model evaluations, never seconds: CPU hogs beside it change nothing, to the last bit."""
+    import multiprocessing as mp
+
+    data = make_record(ipmc_fmu, SET_2, 31, tmp_path / "lab.csv", T=10.0)
+    ctx = mp.get_context("spawn")
+
+    def run() -> dict:
+        q = ctx.Queue()
+        child = ctx.Process(target=_fit_in_child, args=(str(data), q))
+        child.start()
+        out = q.get(timeout=600)
+        child.join()
+        return out
+
+    idle = run()
+    hogs = [ctx.Process(target=_hog) for _ in range(3)]
+    for h in hogs:
+        h.start()
+    try:
+        busy = run()
+    finally:
+        for h in hogs:
+            h.terminate()
+            h.join()
+    assert busy == idle  # floats compared exactly
+
+
+def _hog() -> None:
+    while True:
+        pass
+
+
+def test_a_fit_that_does_not_converge_says_so_and_writes_nothing(ipmc_fmu, tmp_path, capsys):
+    from controller.cli.main import main
+
+    data = make_record(ipmc_fmu, SET_2, 41, tmp_path / "lab.csv", T=2.0)
+    out = tmp_path / "params.json"
+    assert main(["identify", str(data), "--out", str(out), "--max-evaluations", "3"]) == 1
+    assert "did not converge within 3 model evaluations" in capsys.readouterr().err and not out.exists()
+    assert main(["identify", str(data), "--out", str(out), "--max-evaluations", "3", "--keep-partial"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["converged"] is False and doc["model_evaluations"] <= 3 * 3
+    assert any("did not converge" in w for w in doc["warnings"])
+
+
+# The range within which identification is tested (docs/model.md, "Identification"): each parameter of a truth
+# drawn log-uniformly within 0.5x-2x of Table 1 (R_p, r_0, C_0, beta_r, beta_c, k_y, E), r_1 and c_1 uniformly
+# in [0.05, 0.5], zeta in [0.03, 0.3]; Table 1 is the initial guess.
+def draw_truth(rng: np.random.Generator) -> dict:
+    """A random strip within the tested ranges."""
+    p0 = IPMCParams()
+    lu = {n: getattr(p0, n) * float(np.exp(rng.uniform(np.log(0.5), np.log(2.0))))
+          for n in ("R_p", "r_0", "C_0", "beta_r", "beta_c", "k_y", "E")}
+    return {**lu, "r_1": float(rng.uniform(0.05, 0.5)), "c_1": float(rng.uniform(0.05, 0.5)),
+            "zeta": float(rng.uniform(0.03, 0.3))}
+
+
+@pytest.mark.slow
+def test_intervals_hold_the_truth_in_at_least_88_percent_of_40_random_strips(ipmc_fmu, tmp_path):
+    """40 seeded strips, each a 20 s record through IPMC.fmu with 1 % white noise: coverage and no bias."""
+    from controller.identification.fit import fit
+
+    covered = {n: 0 for n in FITTED}
+    z = {n: [] for n in FITTED}
+    for j in range(40):
+        truth = draw_truth(np.random.default_rng(500 + j))
+        res = fit([load_record(make_record(ipmc_fmu, truth, 700 + j, tmp_path / f"r{j}.csv", T=20.0))])
+        assert res.converged, (j, res.warnings)
+        for n in FITTED:
+            e = res.estimates[n]
+            covered[n] += e.ci95[0] <= truth[n] <= e.ci95[1]
+            z[n].append(np.log(e.value / truth[n]) / (np.log(e.ci95[1] / e.ci95[0]) / (2 * 1.96)))
+    assert all(c >= 36 for c in covered.values()), covered  # 88 % of 40 is 35.2
+    # the errors scatter around zero in units of their own reported standard deviation
+    assert all(abs(np.mean(v)) < 0.5 for v in z.values()), {n: np.mean(v) for n, v in z.items()}

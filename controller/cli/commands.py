@@ -115,28 +115,32 @@ def cmd_demo(args) -> int:
 
 def cmd_identify(args) -> int:
     """ipmc identify DATA.csv ... --out params.json [--plot fit.png]."""
-    from controller.identification.fit import FIT_BUDGET_S, fit, load_record, plot_fit
-    from controller.reporting.results import write_json
+    from controller.identification.fit import fit, load_record, plot_fit
+    from controller.reporting.results import check_output_file, write_json
     from models.params_file import read_params
-
-    from controller.reporting.results import check_output_file
 
     check_output_file(Path(args.out))
     if args.plot:
         check_output_file(Path(args.plot))
+    if not 1 <= args.max_evaluations <= 100000:
+        raise ValueError(f"--max-evaluations = {args.max_evaluations!r} is outside the allowed range [1, 100000]")
     guess = IPMCParams().replace(**read_params(args.guess)) if args.guess else None
     records = [load_record(p) for p in args.data]
-    print(f"identify: fitting {sum(len(r.i) for r in records)} samples of {len(records)} record(s) "
-          f"(at most {FIT_BUDGET_S:g} s)", file=sys.stderr)
-    result = fit(records, guess, log=lambda m: print(m, file=sys.stderr))
-    write_json(Path(args.out), result.to_json(args.data))
+    print(f"identify: fitting {sum(len(r.i) for r in records)} samples of {len(records)} record(s)", file=sys.stderr)
+    result = fit(records, guess, max_evaluations=args.max_evaluations, log=lambda m: print(m, file=sys.stderr))
     for name, e in result.estimates.items():
         print(f"{name:8s} {e.value:12.6g}   95 % [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]")
     for k, v in result.residual_rms.items():
         print(f"residual RMS {k}: {v:.4g}")
     for w in result.warnings:
         print(f"warning: {w}")
-    print(f"fitted in {result.seconds:.2f} s; wrote {args.out}")
+    if not result.converged and not args.keep_partial:
+        print(f"ipmc: error: the fit did not converge within {args.max_evaluations} model evaluations per stage; "
+              f"nothing written (raise --max-evaluations, or --keep-partial to write the best point reached)",
+              file=sys.stderr)
+        return 1
+    write_json(Path(args.out), result.to_json(args.data))
+    print(f"fitted in {result.evaluations} model evaluations ({result.seconds:.2f} s); wrote {args.out}")
     if args.plot:
         print(f"wrote {plot_fit(records, result, Path(args.plot))}")
     return 0

@@ -9,6 +9,8 @@ from typing import List, Optional
 
 from models.variants import VARIANT_IDS
 
+from controller.identification.fit import MAX_EVALUATIONS
+
 from controller.cosim.master import INTERRUPT
 from controller.cli.commands import cmd_build, cmd_control, cmd_demo, cmd_identify, cmd_simulate, cmd_sweep
 
@@ -46,6 +48,10 @@ def _identify(sub) -> None:
     i.add_argument("--out", required=True, help="params.json to write (FMU parameter names)")
     i.add_argument("--plot", help="PNG of data, fitted model and residuals")
     i.add_argument("--guess", type=Path, help="params.json with initial guesses (default: Table 1)")
+    i.add_argument("--max-evaluations", type=int, default=MAX_EVALUATIONS,
+                   help="model evaluations per stage of the fit (default: %(default)s)")
+    i.add_argument("--keep-partial", action="store_true",
+                   help="write the best point reached even if the fit did not converge (exit status 0)")
     i.set_defaults(func=cmd_identify)
 
 

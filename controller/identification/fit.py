@@ -10,13 +10,21 @@ each, sampled uniformly.  Fitted jointly:
   current; differentiating 1 % noise at 1 kHz makes that equation-error fit biased and poorly
   conditioned, and it holds for a single step from rest only.  The output-error fit uses any
   voltage history and weights the data as measured.
-* mechanical: k_y, the mode frequency and its damping from the deflection, with the
-  electrical parameters fixed.  The frequency is written as E (rho kept at its default, since
-  only E/rho is observable from a tip record).
+* mechanical: k_y, the mode frequency and its damping from the deflection.  The frequency is
+  written as E (rho kept at its default, since only E/rho is observable from a tip record).
+
+Stages: the electrical parameters on the current; a grid over the mode's frequency and damping
+(the deflection is multimodal in the frequency) with k_y in closed form; then all parameters on
+current and deflection jointly, each channel of each record weighted by its noise, estimated
+once from the data and once more from the residuals.  Jacobians are the exact forward
+sensitivities of the model's own recurrences (`models.trajectory.simulate_record_jacobian`).
+Limits count model evaluations (`MAX_EVALUATIONS` per stage), never seconds: the same files
+give the same estimates on any machine, however busy.
 
 Reported: estimates with 95 % intervals (linearised, from the Jacobian at the optimum), the
-residual RMS, the correlation of the estimates, and warnings for parameters the data do not
-determine.  Log-parameters keep every estimate positive; the bounds are the physical ranges.
+residual RMS, the correlation of the estimates, whether every stage converged, and warnings for
+parameters the data do not determine.  Log-parameters keep every estimate positive; the bounds
+are the physical ranges.
 """
 from __future__ import annotations
 
@@ -25,15 +33,15 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from models.mechanical import BETA1_L, mode_frequency
 from models.parameters import IPMCParams
 from models.params_file import params_document
-from models.trajectory import beam_response, simulate_record
+from models.trajectory import JACOBIAN_COORDINATES, beam_response, simulate_record, \
+    simulate_record_jacobian
 
 ELECTRICAL = ("R_p", "r_0", "r_1", "beta_r", "C_0", "c_1", "beta_c")
 LOG_BOUNDS = {"R_p": (1e-2, 1e7), "r_0": (1e-2, 1e7), "r_1": (1e-6, 1e3), "beta_r": (1e-4, 1e3),
@@ -129,14 +137,17 @@ class FitResult:
     residual_rms: Dict[str, float]
     warnings: List[str] = field(default_factory=list)
     derived: Dict[str, float] = field(default_factory=dict)
-    seconds: float = 0.0
+    converged: bool = True
+    evaluations: int = 0
+    seconds: float = 0.0  # reported on the console only: params.json holds nothing that depends on the clock
 
     def to_json(self, sources: Sequence[Path]) -> dict:
         """params.json layout (FMU parameter names)."""
         return params_document({k: e.value for k, e in self.estimates.items()},
                                {k: e.ci95 for k, e in self.estimates.items()}, derived=self.derived,
                                residual_rms=self.residual_rms, correlation=self.correlation, warnings=self.warnings,
-                               sources=[str(s) for s in sources], fit_seconds=self.seconds)
+                               converged=self.converged, model_evaluations=self.evaluations,
+                               sources=[str(s) for s in sources])
 
 
 def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid: np.ndarray, transforms,
@@ -170,81 +181,247 @@ def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid:
     return est, corr, warn
 
 
-FIT_BUDGET_S = 15.0  # s: a fit that has not converged by then reports what it has, with a warning
+MAX_EVALUATIONS = 300  # model evaluations per stage of the fit: a count, never a time
+K_Y = JACOBIAN_COORDINATES.index("k_y")
+ELECTRICAL_COLUMNS = list(range(len(ELECTRICAL)))
+ALL_COLUMNS = list(range(len(JACOBIAN_COORDINATES)))
+# bounds of the fitted coordinates: logarithms of the physical ranges, k_y itself
+COORDINATE_BOUNDS = ([math.log(LOG_BOUNDS[n][0]) for n in ELECTRICAL] + [-1e4, math.log(2 * math.pi * 0.01),
+                                                                          math.log(1e-4)],
+                     [math.log(LOG_BOUNDS[n][1]) for n in ELECTRICAL] + [1e4, math.log(2 * math.pi * 1e5),
+                                                                         math.log(10.0)])
 
 
-class _OutOfTime(Exception):
-    pass
+def noise_level(x: np.ndarray) -> float:
+    """The standard deviation of white noise on a smooth signal, from its sample-to-sample differences."""
+    scale = float(np.max(np.abs(x))) if x.size else 0.0
+    # median |x_{k+1} - x_k| of N(0, 2 s^2) is 0.954 s; steps of the signal are too rare to move the median
+    return max(float(np.median(np.abs(np.diff(x)))) / 0.954, 1e-9 * scale, 1e-300)
 
 
-def _budgeted(residual, deadline: float, log=None):
-    """residual(theta), raising _OutOfTime past the deadline; remembers the best theta seen."""
-    best = {"cost": math.inf, "theta": None, "calls": 0}
+@dataclass
+class _Solution:
+    """The end point of a fit: coordinates, weighted residuals, their Jacobian, and whether it converged."""
 
-    def wrapped(theta):
-        if time.perf_counter() > deadline:
-            raise _OutOfTime
-        r = residual(theta)
-        best["calls"] += 1
-        cost = float(r @ r)
-        if cost < best["cost"]:
-            best["cost"], best["theta"] = cost, np.array(theta, dtype=float)
-        if log and best["calls"] % 25 == 0:
-            log(f"identify: {best['calls']} model evaluations, cost {best['cost']:.4g}")
-        return r
-    return wrapped, best
+    x: np.ndarray
+    fun: np.ndarray
+    jac: np.ndarray
+    converged: bool
 
 
-def _least_squares(residual, theta0, deadline: float, log=None, **kw):
-    """scipy's least_squares within a time budget: past it, the best point so far (sol.jac from there)."""
-    from types import SimpleNamespace
+class _Problem:
+    """Weighted residuals of the records and their exact Jacobian, over a subset of the 10 coordinates."""
+
+    def __init__(self, records: Sequence[Record], base: IPMCParams, theta: np.ndarray, free: Sequence[int],
+                 sigma: Dict[str, List[float]]) -> None:
+        self.records, self.base, self.theta, self.free, self.sigma = records, base, np.array(theta), list(free), sigma
+        self.channels = [c for c in ("i", "y") if c in sigma]
+        self.evaluations = 0
+
+    def params(self, theta: np.ndarray) -> Tuple[IPMCParams, float]:
+        """(parameters, mode frequency omega) of a full coordinate vector."""
+        vals = {n: float(np.exp(v)) for n, v in zip(ELECTRICAL, theta[:K_Y])}
+        return dataclasses.replace(self.base, **vals, k_y=float(theta[K_Y]), zeta=float(np.exp(theta[9])),
+                                   beam="y" in self.sigma), float(np.exp(theta[8]))
+
+    def full(self, x: np.ndarray) -> np.ndarray:
+        """The full coordinate vector with the free ones set to x."""
+        th = self.theta.copy()
+        th[self.free] = x
+        return th
+
+    def residual(self, x: np.ndarray, with_jacobian: bool = False):
+        """Weighted residuals at x (and their Jacobian in the free coordinates)."""
+        p, om = self.params(self.full(np.asarray(x, dtype=float)))
+        res, jac = [], []
+        for k, r in enumerate(self.records):
+            if with_jacobian:
+                out, Ji, Jy = simulate_record_jacobian(r.V, r.dt, p, om)
+            else:
+                out = simulate_record(r.V, r.dt, p.replace(beam=False))
+                if "y" in self.channels:
+                    out["y_tip"] = beam_response(out["y_qs"], r.dt, p, omega=om)
+            for c in self.channels:
+                s = self.sigma[c][k]
+                sim, meas = (out["i"], r.i) if c == "i" else (out["y_tip"], r.y)
+                res.append((sim - meas) / s)
+                if with_jacobian:
+                    jac.append((Ji if c == "i" else Jy)[self.free] / s)
+        self.evaluations += 1
+        return (np.concatenate(res), np.hstack(jac)) if with_jacobian else np.concatenate(res)
+
+    def solve(self, max_evaluations: int) -> "_Solution":
+        """Levenberg-Marquardt within the bounds from the current coordinates (limits count evaluations)."""
+        lo, hi = (np.array(b)[self.free] for b in COORDINATE_BOUNDS)
+        x = np.clip(self.theta[self.free], lo + 1e-9, hi - 1e-9)
+        r, J = self.residual(x, True)
+        cost, lam, converged = float(r @ r), None, False
+        while self.evaluations < max_evaluations:
+            A, g = J @ J.T, J @ r  # J: a row per free coordinate
+            D = np.full(len(x), max(float(np.max(np.diag(A))), 1e-300))  # the log coordinates share one scale
+            lam = 1e-3 if lam is None else lam
+            try:
+                step = np.linalg.solve(A + lam * np.diag(D), -g)
+            except np.linalg.LinAlgError:
+                step = np.full_like(x, np.nan)
+            xn = np.clip(x + step, lo, hi)
+            d = xn - x
+            rn = self.residual(xn) if np.all(np.isfinite(d)) else np.full_like(r, np.inf)
+            cn = float(rn @ rn) if np.all(np.isfinite(rn)) else math.inf
+            if cn < cost:
+                small = cost - cn <= 1e-12 * cost or np.max(np.abs(d)) <= 1e-10 * (1.0 + np.max(np.abs(x)))
+                x, cost = xn, cn
+                r, J = self.residual(x, True)
+                lam = max(lam / 3.0, 1e-12)
+                if small:
+                    converged = True
+                    break
+            else:
+                lam *= 4.0
+                if lam > 1e12:  # no step of any length lowers the cost: a minimum (within the bounds)
+                    converged = True
+                    break
+        self.theta = self.full(x)
+        return _Solution(x, r, J, converged)
+
+    def channel_rms(self, residual: np.ndarray) -> Dict[str, List[float]]:
+        """Per channel and record, the RMS of the unweighted residuals."""
+        out = {c: [] for c in self.channels}
+        pos = 0
+        for k, r in enumerate(self.records):
+            for c in self.channels:
+                out[c].append(float(np.sqrt(np.mean(residual[pos:pos + len(r.i)] ** 2))) * self.sigma[c][k])
+                pos += len(r.i)
+        return out
 
 
-    wrapped, best = _budgeted(residual, deadline, log)
-    try:
-        return least_squares(wrapped, theta0, **kw), False
-    except _OutOfTime:
-        th = best["theta"] if best["theta"] is not None else np.asarray(theta0, dtype=float)
-        f0 = residual(th)
-        h = 1e-6 * np.maximum(1.0, np.abs(th))
-        jac = np.column_stack([(residual(th + np.eye(len(th))[k] * h[k]) - f0) / h[k] for k in range(len(th))])
-        return SimpleNamespace(x=th, fun=f0, jac=jac, cost=0.5 * float(f0 @ f0)), True
+def _coordinates(p: IPMCParams) -> np.ndarray:
+    omega = float(mode_frequency(p.E, p.rho, p.L, p.h))
+    return np.r_[np.log([getattr(p, n) for n in ELECTRICAL]), p.k_y, math.log(omega), math.log(max(p.zeta, 1e-4))]
+
+
+WARM_SAMPLES = 200_000  # records longer than this in all are first fitted on their first samples (a warm start)
 
 
 def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mechanics: bool = True,
-        budget_s: float = FIT_BUDGET_S, log=None) -> FitResult:
+        max_evaluations: int = MAX_EVALUATIONS, log=None) -> FitResult:
     """Fit the electrical (and, with y_tip, the mechanical) parameters to the records jointly."""
     t0 = time.perf_counter()
-    deadline = t0 + budget_s
     base = (guess or IPMCParams()).replace(R_series=0.0)
-    scales = [max(float(np.max(np.abs(r.i))), 1e-30) for r in records]
+    total = sum(len(r.i) for r in records)
+    keep = WARM_SAMPLES // len(records)
+    if total > WARM_SAMPLES and keep >= MIN_SAMPLES:  # the same fit on the records' beginnings: a start
+        warm = fit([dataclasses.replace(r, t=r.t[:keep], V=r.V[:keep], i=r.i[:keep],
+                                        y=None if r.y is None else r.y[:keep]) for r in records],
+                   guess, fit_mechanics, max_evaluations, log)
+        if warm.converged and not warn_broken(warm.warnings):
+            return _fit(records, warm.params.replace(R_series=0.0), fit_mechanics, max_evaluations, log, t0, base,
+                        warm.evaluations, warm_start=True)
+    return _fit(records, base, fit_mechanics, max_evaluations, log, t0, base, 0, warm_start=False)
 
-    def params_of(theta):
-        return dataclasses.replace(base, **{n: float(np.exp(v)) for n, v in zip(ELECTRICAL, theta)}, beam=False)
 
-    def residual(theta):
-        p = params_of(theta)
-        return np.concatenate([(simulate_record(r.V, r.dt, p)["i"] - r.i) / s for r, s in zip(records, scales)])
+def _fit(records, start: IPMCParams, fit_mechanics, max_evaluations, log, t0, base, evaluations,
+         warm_start: bool) -> FitResult:
+    """The stages of `fit` from start (a warm start goes straight to the joint fit)."""
+    sigma = {"i": [noise_level(r.i) for r in records]}
+    # stage 1: the electrical parameters on the current
+    elec = _Problem(records, start, _coordinates(start), ELECTRICAL_COLUMNS, sigma)
+    with_y = fit_mechanics and all(r.y is not None for r in records)
+    sol = elec.solve(max_evaluations if not (warm_start and with_y) else 1)
+    converged = sol.converged or (warm_start and with_y)
+    evaluations += elec.evaluations
+    if log:
+        log(f"identify: electrical parameters after {evaluations} model evaluations")
+    warn = _trajectory_warnings(records, sigma["i"], sol.fun)
+    with_y = with_y and not warn_broken(warn)
+    if not with_y:
+        est, corr, stat_warn = _statistics(ELECTRICAL, sol.x, sol.jac.T, sol.fun, [np.exp] * len(ELECTRICAL))
+        rms = {"i_A": _rms(sol.fun, records, sigma["i"])}
+        fitted = elec.params(elec.theta)[0].replace(beam=base.beam)
+        return _result(fitted, est, corr, rms, warn + stat_warn, {}, converged, evaluations, t0, max_evaluations)
+    # stage 2: the bending mode's frequency and damping on a grid, k_y in closed form (or the warm start's)
+    theta, sigma_y = (_coordinates(start), _mode_rms(records, start)) if warm_start else _mode_grid(records, elec)
+    theta[:K_Y] = elec.theta[:K_Y]
+    # stage 3: everything on both channels, each weighted by the residual RMS of its stage
+    joint = _Problem(records, base, theta, ALL_COLUMNS, {"i": elec.channel_rms(sol.fun)["i"], "y": sigma_y})
+    sol = joint.solve(max_evaluations)
+    converged, evaluations, theta = converged and sol.converged, evaluations + joint.evaluations, joint.theta
+    if log:
+        log(f"identify: all parameters after {evaluations} model evaluations")
+    # the intervals with each channel's noise as the joint fit leaves it
+    sigma = joint.channel_rms(sol.fun)
+    weights = np.concatenate([np.full(len(r.i), joint.sigma[c][k] / sigma[c][k])
+                              for k, r in enumerate(records) for c in joint.channels])
+    sol = _Solution(sol.x, sol.fun * weights, sol.jac * weights, sol.converged)
+    names = list(ELECTRICAL) + ["k_y", "f_mode", "zeta"]
+    transforms = [np.exp] * 7 + [lambda v: v, lambda v: np.exp(v) / (2 * math.pi), np.exp]
+    est, corr, stat_warn = _statistics(names, sol.x, sol.jac.T, sol.fun, transforms,
+                                       relative_to=[1.0] * 7 + [max(abs(sol.x[K_Y]), 1e-30), 1.0, 1.0])
+    p, om = joint.params(theta)
+    E = _modulus(om, base)
+    E_ci = sorted(_modulus(2 * math.pi * f, base) for f in est["f_mode"].ci95)
+    derived = {"f_mode_Hz": est.pop("f_mode").value, "rho_assumed": base.rho}
+    est["E"] = Estimate(float(E), [float(v) for v in E_ci])
+    rms = {"i_A": float(np.sqrt(np.mean(np.square(sigma["i"])))),
+           "y_tip_m": float(np.sqrt(np.mean(np.square(sigma["y"]))))}
+    return _result(p.replace(E=float(E)), est, corr, rms, warn + stat_warn, derived, converged, evaluations, t0,
+                   max_evaluations)
 
-    lo = np.log([LOG_BOUNDS[n][0] for n in ELECTRICAL])
-    hi = np.log([LOG_BOUNDS[n][1] for n in ELECTRICAL])
-    theta0 = np.clip(np.log([getattr(base, n) for n in ELECTRICAL]), lo + 1e-9, hi - 1e-9)
-    sol, late = _least_squares(residual, theta0, deadline, log, bounds=(lo, hi), method="trf", x_scale=1.0,
-                               diff_step=1e-6, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
-    est, corr, warn = _statistics(ELECTRICAL, sol.x, sol.jac, sol.fun, [np.exp] * len(ELECTRICAL))
-    warn += _trajectory_warnings(records, scales, sol.fun, late, budget_s)
-    fitted = params_of(sol.x)
-    unscaled = sol.fun * np.concatenate([np.full(len(r.i), s) for r, s in zip(records, scales)])
-    rms = {"i_A": float(np.sqrt(np.mean(unscaled**2)))}  # the residuals at the optimum, in A
-    derived: Dict[str, float] = {}
-    result_params = fitted.replace(beam=base.beam)
-    if fit_mechanics and all(r.y is not None for r in records) and not late and not warn_broken(warn):
-        joint = _fit_joint(records, _fit_mechanics(records, fitted, base), base, t0, deadline, log)
-        if joint is not None:
-            return joint
-        warn.append(f"the joint fit of the deflection did not finish within {budget_s:g} s; only the electrical "
-                    f"parameters were fitted")
-    return FitResult(result_params, est, corr, rms, warn, derived, time.perf_counter() - t0)
+
+def _result(p, est, corr, rms, warn, derived, converged, evaluations, t0, max_evaluations) -> FitResult:
+    if not converged:
+        warn = [f"the fit did not converge within {max_evaluations} model evaluations per stage; the estimates "
+                f"are the best point reached"] + warn
+    return FitResult(p, est, corr, rms, warn, derived, converged, evaluations, time.perf_counter() - t0)
+
+
+def _modulus(omega: float, base: IPMCParams) -> float:
+    """E of the first mode at omega, with base's rho, L, h (only E / rho is observable)."""
+    return base.rho * 12.0 / base.h**2 * (omega * base.L**2 / BETA1_L**2) ** 2
+
+
+def _rms(weighted: np.ndarray, records, sigma) -> float:
+    pos, acc = 0, []
+    for r, s in zip(records, sigma):
+        acc.append(weighted[pos:pos + len(r.i)] * s)
+        pos += len(r.i)
+    return float(np.sqrt(np.mean(np.concatenate(acc) ** 2)))
+
+
+GRID_OCTAVES = 3.0  # the mode's frequency is searched within 2^-3 .. 2^3 of the guess
+DAMPING_GRID = (0.01, 0.03, 0.1, 0.3, 1.0)
+
+
+def _mode_grid(records, elec: _Problem) -> Tuple[np.ndarray, List[float]]:
+    """Coordinates with the best (k_y, omega, zeta) of a coarse-to-fine grid, k_y by linear least squares; the
+    deflection's residual RMS per record there."""
+    p, _ = elec.params(elec.theta)
+    unit = [simulate_record(r.V, r.dt, p.replace(k_y=1.0, beam=False))["y_qs"] for r in records]
+    weight = [1.0 / noise_level(r.y) ** 2 for r in records]
+
+    def cost(log_om: float, zeta: float) -> Tuple[float, float, float, float]:
+        q = p.replace(zeta=zeta, beam=True)
+        resp = [beam_response(u, r.dt, q, omega=math.exp(log_om)) for u, r in zip(unit, records)]
+        num = sum(float(f @ r.y) * w for f, r, w in zip(resp, records, weight))
+        den = sum(float(f @ f) * w for f, w in zip(resp, weight))
+        k = num / den if den > 0 else 0.0
+        return sum(float(np.sum((k * f - r.y) ** 2)) * w for f, r, w in zip(resp, records, weight)), k, log_om, zeta
+
+    theta = elec.theta.copy()
+    centre, step = theta[8], math.log(2.0) / 8
+    best = min(cost(centre + j * step, z) for j in range(-int(8 * GRID_OCTAVES), int(8 * GRID_OCTAVES) + 1)
+               for z in DAMPING_GRID)
+    fine = min(cost(best[2] + j * step / 8, best[3] * f) for j in range(-8, 9) for f in (0.6, 0.8, 1.0, 1.25, 1.6))
+    lo, hi = COORDINATE_BOUNDS
+    theta[K_Y], theta[8], theta[9] = fine[1], float(np.clip(fine[2], lo[8], hi[8])), math.log(fine[3])
+    return theta, _mode_rms(records, p.replace(k_y=fine[1], zeta=fine[3], E=_modulus(math.exp(fine[2]), p)))
+
+
+def _mode_rms(records, p: IPMCParams) -> List[float]:
+    """Per record, the RMS of the deflection's residual for the parameters p."""
+    rms = [float(np.sqrt(np.mean((simulate_record(r.V, r.dt, p.replace(beam=True))["y_tip"] - r.y) ** 2)))
+           for r in records]
+    return [max(v, 1e-300) for v in rms]
 
 
 BROKEN = "does not follow one trajectory"
@@ -255,15 +432,13 @@ def warn_broken(warnings: List[str]) -> bool:
     return any(BROKEN in w for w in warnings)
 
 
-def _trajectory_warnings(records, scales, scaled_residual, late: bool, budget_s: float) -> List[str]:
+def _trajectory_warnings(records, sigma, weighted_residual) -> List[str]:
     """Warnings when the best fit leaves a residual far above the records' noise, with where it starts."""
     out, pos = [], 0
-    if late:
-        out.append(f"the fit did not converge within {budget_s:g} s; the estimates are the best point so far")
-    for r, s in zip(records, scales):
-        res = scaled_residual[pos:pos + len(r.i)] * s
+    for r, s in zip(records, sigma):
+        res = weighted_residual[pos:pos + len(r.i)] * s
         pos += len(r.i)
-        noise = float(np.median(np.abs(np.diff(r.i)))) / 0.954 + 1e-3 * s  # ~sigma of white noise, or 0.1 %
+        noise = s + 1e-3 * float(np.max(np.abs(r.i)))  # the white noise seen in the data, or 0.1 %
         rms = float(np.sqrt(np.mean(res**2)))
         if rms > 5 * noise:
             # at a constant voltage the model's current is continuous: a jump there is where the record breaks
@@ -279,87 +454,6 @@ def _trajectory_warnings(records, scales, scaled_residual, late: bool, budget_s:
                        f"{noise:.2g} A; {where}. A file that joins separate experiments (each from rest) is not one "
                        f"record: give each experiment its own file")
     return out
-
-
-
-
-def _fit_joint(records, start: IPMCParams, base: IPMCParams, t0: float, deadline: float, log=None):
-    """All parameters on current and deflection together, from the staged estimates."""
-    si = [max(float(np.max(np.abs(r.i))), 1e-30) for r in records]
-    sy = [max(float(np.max(np.abs(r.y))), 1e-30) for r in records]
-
-    def unpack(th):
-        vals = {n: float(np.exp(v)) for n, v in zip(ELECTRICAL, th[:7])}
-        return dataclasses.replace(start, **vals, k_y=float(th[7]), zeta=float(np.exp(th[9])), beam=True), \
-            float(np.exp(th[8]))
-
-    def residual(th):
-        p, om = unpack(th)
-        out = []
-        for r, a, b in zip(records, si, sy):
-            sim = simulate_record(r.V, r.dt, p.replace(beam=False))
-            out += [(sim["i"] - r.i) / a, (beam_response(sim["y_qs"], r.dt, p, omega=om) - r.y) / b]
-        return np.concatenate(out)
-
-    omega0 = float(mode_frequency(start.E, start.rho, start.L, start.h))
-    th0 = np.r_[np.log([getattr(start, n) for n in ELECTRICAL]), start.k_y, math.log(omega0), math.log(start.zeta)]
-    lo = np.r_[np.log([LOG_BOUNDS[n][0] for n in ELECTRICAL]), -1e4, math.log(2 * math.pi * 0.01), math.log(1e-4)]
-    hi = np.r_[np.log([LOG_BOUNDS[n][1] for n in ELECTRICAL]), 1e4, math.log(2 * math.pi * 1e5), math.log(10.0)]
-    sol, late = _least_squares(residual, np.clip(th0, lo + 1e-9, hi - 1e-9), deadline, log, bounds=(lo, hi),
-                               method="trf", diff_step=1e-7, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100)
-    if late:
-        return None
-
-    names = list(ELECTRICAL) + ["k_y", "f_mode", "zeta"]
-    transforms = [np.exp] * 7 + [lambda v: v, lambda v: np.exp(v) / (2 * math.pi), np.exp]
-    est, corr, warn = _statistics(names, sol.x, sol.jac, sol.fun, transforms,
-                                  relative_to=[1.0] * 7 + [max(abs(sol.x[7]), 1e-30), 1.0, 1.0])
-    p, om = unpack(sol.x)
-    E = base.rho * 12.0 / base.h**2 * (om * base.L**2 / BETA1_L**2) ** 2
-    E_ci = sorted(base.rho * 12.0 / base.h**2 * (2 * math.pi * f * base.L**2 / BETA1_L**2) ** 2
-                  for f in est["f_mode"].ci95)
-    derived = {"f_mode_Hz": est.pop("f_mode").value, "rho_assumed": base.rho}
-    est["E"] = Estimate(float(E), [float(v) for v in E_ci])
-    p = p.replace(E=float(E))
-    i_res, y_res, pos = [], [], 0
-    res = sol.fun  # the scaled residuals at the optimum
-    for r, a, b in zip(records, si, sy):  # residuals are [i, y] per record, each scaled
-        n_r = len(r.i)
-        i_res.append(res[pos:pos + n_r] * a)
-        y_res.append(res[pos + n_r:pos + 2 * n_r] * b)
-        pos += 2 * n_r
-    rms = {"i_A": float(np.sqrt(np.mean(np.concatenate(i_res) ** 2))),
-           "y_tip_m": float(np.sqrt(np.mean(np.concatenate(y_res) ** 2)))}
-    return FitResult(p, est, corr, rms, warn, derived, time.perf_counter() - t0)
-
-
-def _fit_mechanics(records, fitted: IPMCParams, base: IPMCParams) -> IPMCParams:
-    """Starting values for the joint fit: k_y, omega, zeta with the electrical parameters fixed."""
-    # y_qs is linear in k_y: compute the unit response once, then fit k_y, omega, zeta on the beam filter
-    unit = [simulate_record(r.V, r.dt, fitted.replace(k_y=1.0, beam=False))["y_qs"] for r in records]
-    scales = [max(float(np.max(np.abs(r.y))), 1e-30) for r in records]
-    omega0 = float(mode_frequency(base.E, base.rho, base.L, base.h))
-
-    def model(th, k):
-        ky, om, ze = th[0], math.exp(th[1]), math.exp(th[2])
-        return beam_response(ky * unit[k], records[k].dt, fitted.replace(zeta=ze, beam=True), omega=om)
-
-    def residual(th):
-        return np.concatenate([(model(th, k) - r.y) / s for k, (r, s) in enumerate(zip(records, scales))])
-
-    th0 = np.array([base.k_y, math.log(omega0), math.log(max(base.zeta, 1e-3))])
-    lo = np.array([-1e4, math.log(2 * math.pi * 0.01), math.log(1e-4)])
-    hi = np.array([1e4, math.log(2 * math.pi * 1e5), math.log(10.0)])
-    best = None
-    for start in (th0, th0 + [0, math.log(0.5), 0], th0 + [0, math.log(2.0), 0]):  # the frequency is multimodal
-        s = least_squares(residual, np.clip(start, lo + 1e-9, hi - 1e-9), bounds=(lo, hi), method="trf",
-                          diff_step=1e-7, xtol=1e-12, ftol=1e-12, max_nfev=200)
-        if best is None or s.cost < best.cost:
-            best = s
-
-    omega = math.exp(best.x[1])
-    E = base.rho * 12.0 / base.h**2 * (omega * base.L**2 / BETA1_L**2) ** 2  # omega -> E at the default rho
-    return fitted.replace(k_y=float(best.x[0]), zeta=float(math.exp(best.x[2])), E=float(E), beam=True)
 
 
 def plot_fit(records: Sequence[Record], result: FitResult, path: Path) -> Path:
