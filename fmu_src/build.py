@@ -6,13 +6,19 @@ import html
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import Callable, Dict, List, Optional
+from typing import Callable, Dict, List, Optional, Union
 
-from models.params_file import read_params
+from models.params_file import ParameterSet, parameter_set
 
 from . import documentation as doc
+from .manifest import beside, manifest_parameters, stale_files, write_manifest
 from .packaging import HERE, package_fmu
 from .ssp import SSP_FILES, driver_defaults, write_ssps
+
+Params = Union[ParameterSet, Path, str, None]  # a parameter set, a params.json, or None for Table 1
+PLANT_FILES = ("IPMC.fmu", "IPMC_native.fmu")
+BENCH_FILES = ("VoltageDriver.fmu", "LaserSensor.fmu")
+ALL_FILES = PLANT_FILES + BENCH_FILES + tuple(SSP_FILES.values())
 
 PYTHON_DEFAULTS = "specimen A, Table 1 of the thesis, R_p = 351 Ohm"
 
@@ -22,29 +28,40 @@ def default_dist() -> Path:
     return Path.cwd() / "dist"
 
 
-def _source(values: Dict[str, float], params_file: Optional[Path]) -> str:
+def as_parameter_set(params: Params) -> ParameterSet:
+    """A ParameterSet from any of the accepted forms."""
+    return params if isinstance(params, ParameterSet) else parameter_set(Path(params) if params else None)
+
+
+def _defaults(params: ParameterSet) -> Dict[str, float]:
+    """The values of params that differ from Table 1: the FMU's defaults where they are not the built-in ones."""
+    table = as_parameter_set(None).values
+    return {k: v for k, v in params.values.items() if v != table[k]}
+
+
+def _source(params: ParameterSet) -> str:
+    values = _defaults(params)
     if not values:
         return PYTHON_DEFAULTS
-    return f"fitted values from {Path(params_file).name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in values.items())
+    return f"values from {Path(params.source).name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in values.items())
 
 
-def build_ipmc(dest_dir: Path, params_file: Optional[Path] = None) -> Path:
-    """IPMC.fmu (defaults: specimen A, Table 1, or the values of params_file)."""
-    values = read_params(params_file) if params_file is not None else {}
-    source = _source(values, params_file)
-    return package_fmu(HERE / "ipmc_fmu.py", "IPMC", lambda meta: doc.ipmc_documentation(meta, source), dest_dir,
-                       defaults=values, profile_in_c=True)
+def build_ipmc(dest_dir: Path, params: Params = None) -> Path:
+    """IPMC.fmu (defaults: specimen A, Table 1, or the values of params)."""
+    params = as_parameter_set(params)
+    return package_fmu(HERE / "ipmc_fmu.py", "IPMC", lambda meta: doc.ipmc_documentation(meta, _source(params)),
+                       dest_dir, defaults=_defaults(params), profile_in_c=True)
 
 
-def build_native(dest_dir: Path, ipmc_fmu: Path, params_file: Optional[Path] = None, log: Callable = print) -> Path:
+def build_native(dest_dir: Path, ipmc_fmu: Path, params: Params = None, log: Callable = print) -> Path:
     """IPMC_native.fmu: the plant and interface of ipmc_fmu, in C generated from models/."""
     from . import native_build
 
-    values = read_params(params_file) if params_file is not None else {}
+    params = as_parameter_set(params)
     with zipfile.ZipFile(ipmc_fmu) as z:
         meta = doc.variables_of(z.read("modelDescription.xml"))
-    html_doc = doc.ipmc_documentation(meta, _source(values, params_file), native=True)
-    return native_build.build(ipmc_fmu, dest_dir, html_doc, values, log=log)
+    html_doc = doc.ipmc_documentation(meta, _source(params), native=True)
+    return native_build.build(ipmc_fmu, dest_dir, html_doc, _defaults(params), log=log)
 
 
 def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: str, dest_dir: Path,
@@ -78,13 +95,57 @@ def build_ssps(dest_dir: Path) -> List[Path]:
         return write_ssps(dest_dir, drivers)
 
 
-def build_all(dest_dir: Optional[Path] = None, params_file: Optional[Path] = None, log: Callable = print) -> List[Path]:
-    """Every FMU of the project and the open-loop bench SSP, into dest_dir (default ./dist); their paths."""
+def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Callable = print,
+              only: Optional[List[str]] = None) -> List[Path]:
+    """Every FMU of the project and the bench SSPs into dest_dir (default ./dist), with its manifest; their paths.
+
+    only: the files to build (what `ensure_built` found missing or stale); the others are left as they are.
+    """
     dest_dir = Path(dest_dir) if dest_dir is not None else default_dist()
-    log(f"build: IPMC.fmu (pythonfmu) into {dest_dir} ...")
-    ipmc = build_ipmc(dest_dir, params_file)
-    log("build: IPMC_native.fmu (casadi C code, cc, MinGW-w64; about 20 s) ...")
-    native = build_native(dest_dir, ipmc, params_file, log)
-    log(f"build: VoltageDriver.fmu, LaserSensor.fmu, {', '.join(SSP_FILES.values())} ...")
-    fmus = [ipmc, native, build_driver(dest_dir), build_sensor(dest_dir)]
-    return fmus + build_ssps(dest_dir)
+    params = as_parameter_set(params)
+    todo = set(ALL_FILES if only is None else only)
+    if "IPMC.fmu" in todo:
+        todo |= {"IPMC_native.fmu"}
+    if todo & {"IPMC.fmu", *BENCH_FILES}:
+        todo |= set(SSP_FILES.values())  # the SSPs carry copies of the three FMUs
+    built = []
+    if "IPMC.fmu" in todo:
+        log(f"build: IPMC.fmu (pythonfmu) into {dest_dir} ...")
+        built.append(build_ipmc(dest_dir, params))
+    if "IPMC_native.fmu" in todo:
+        log("build: IPMC_native.fmu (casadi C code, cc, MinGW-w64; about 20 s) ...")
+        built.append(build_native(dest_dir, dest_dir / "IPMC.fmu", params, log))
+    if todo - set(PLANT_FILES):
+        log(f"build: {', '.join(n for n in ALL_FILES if n in todo and n not in PLANT_FILES)} ...")
+    if "VoltageDriver.fmu" in todo:
+        built.append(build_driver(dest_dir))
+    if "LaserSensor.fmu" in todo:
+        built.append(build_sensor(dest_dir))
+    if todo & set(SSP_FILES.values()):
+        built += build_ssps(dest_dir)
+    write_manifest(dest_dir, params, built)
+    return built
+
+
+def ensure_built(dist: Path, params: Params = None, log: Callable = print) -> Path:
+    """The folder holding FMUs built from this source for params: dist, or beside it if dist holds another set.
+
+    Builds only what is missing or stale there; never replaces FMUs built for other parameters.
+    """
+    params = as_parameter_set(params)
+    folder = Path(dist)
+    todo = stale_files(folder, params, list(ALL_FILES))
+    if todo is None:
+        other = manifest_parameters(folder)
+        folder = beside(folder, params)
+        todo = stale_files(folder, params, list(ALL_FILES))
+        if todo is None:
+            raise ValueError(f"{folder} holds FMUs of {manifest_parameters(folder)}, not of {params.label()}; "
+                             f"remove it or use another --dist")
+        if todo:
+            log(f"ipmc: {dist} holds the FMUs of {other}; building those of {params.label()} beside them in "
+                f"{folder}")
+    if todo:
+        log(f"building {', '.join(todo)} into {folder}")
+        build_all(folder, params, log, only=todo)
+    return folder

@@ -14,7 +14,7 @@ import shutil
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, List, Optional
 
 from .documentation import VarMeta, variables_of
 from .model_description import value_references
@@ -30,6 +30,35 @@ def models_dir() -> Path:
     return Path(models.__file__).resolve().parent
 
 
+_BUILD_RAW = """
+import json, sys
+from pathlib import Path
+from pythonfmu.builder import FmuBuilder
+a = json.loads(sys.argv[1])
+print(FmuBuilder.build_FMU(Path(a["script"]), dest=Path(a["dest"]), project_files=[Path(f) for f in a["files"]],
+                           newargs=a["newargs"], needsExecutionTool=False, canGetAndSetFMUstate=True,
+                           canSerializeFMUstate=True))
+"""
+
+
+def _build_raw(script: Path, dest: Path, project_files: List[Path], newargs: Optional[dict]) -> Path:
+    """pythonfmu's FMU of the slave script, built in a fresh interpreter.
+
+    A Python FMU run in this process puts its resources/ first on sys.path, and its own copies of pythonfmu and
+    the slave's modules (without the builder's binaries) would stand in for the installed ones here.
+    """
+    import json
+    import subprocess
+    import sys
+
+    args = json.dumps({"script": str(script), "dest": str(dest), "files": [str(f) for f in project_files],
+                       "newargs": newargs})
+    r = subprocess.run([sys.executable, "-c", _BUILD_RAW, args], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"pythonfmu could not build {script.name}: {r.stderr.strip().splitlines()[-1:]}")
+    return Path(r.stdout.strip().splitlines()[-1])
+
+
 def package_fmu(script: Path, model_identifier: str, documentation: Callable[[VarMeta], str], dest_dir: Path,
                 defaults: Optional[dict] = None, profile_in_c: bool = False) -> Path:
     """Build dest_dir/<model_identifier>.fmu from a slave script; documentation(meta) gives its index.html.
@@ -38,8 +67,6 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
     profile_in_c: the shim answers y_profile[k] and slope_tip from y_tip and L with the casadi-generated
     `models.mechanical.fixed_point_profile` (a host recording every output then pays ~nothing for them).
     """
-    from pythonfmu.builder import FmuBuilder
-
     dest_dir = Path(dest_dir)
     dest_dir.mkdir(parents=True, exist_ok=True)
     newargs = {"defaults": defaults} if defaults else None
@@ -57,10 +84,7 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
         shutil.copy2(HERE / "guarded_slave.py", src / "guarded_slave.py")  # pythonfmu imports the slave from src/
         models_copy = tmp / "models"  # without __pycache__
         shutil.copytree(models_dir(), models_copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        raw = FmuBuilder.build_FMU(
-            unique, dest=tmp / "raw", project_files=[models_copy, HERE / "guarded_slave.py", paths_file],
-            newargs=newargs, needsExecutionTool=False, canGetAndSetFMUstate=True, canSerializeFMUstate=True,
-        )
+        raw = _build_raw(unique, tmp / "raw", [models_copy, HERE / "guarded_slave.py", paths_file], newargs)
         with zipfile.ZipFile(raw) as zin:
             xml = zin.read("modelDescription.xml")
             vrs = value_references(xml)

@@ -1,15 +1,17 @@
-"""params.json: a parameter set by FMU parameter names, the one format `ipmc identify` writes and `ipmc build` reads.
+"""params.json: a parameter set by FMU parameter names, the one format `ipmc identify` writes and every command reads.
 
 Layout: {"parameters": {NAME: {"value": v, "ci95": [lo, hi]} or NAME: v, ...}, ...anything else}.
 A plain object {NAME: v, ...} is read too.  Every value is checked against models.parameters.
 """
 from __future__ import annotations
 
+import hashlib
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence
 
-from .parameters import PARAMETERS, check_parameter
+from .parameters import PARAMETERS, IPMCParams, check_parameter
 
 
 def read_params(path: Path) -> Dict[str, float]:
@@ -43,3 +45,41 @@ def params_document(values: Dict[str, float], ci95: Optional[Dict[str, Sequence[
     params = {k: ({"value": float(v), "ci95": [float(c) for c in ci95[k]]} if k in ci95 else float(v))
               for k, v in values.items()}
     return {"parameters": params, **info}
+
+
+TABLE_1_SOURCE = "Table 1 (specimen A)"
+
+
+@dataclass(frozen=True)
+class ParameterSet:
+    """A strip's full parameter set (every FMU parameter), where it came from, and its SHA-256."""
+
+    values: Dict[str, float]
+    source: str = TABLE_1_SOURCE
+
+    @property
+    def sha256(self) -> str:
+        """Hash of the values (names sorted, floats exact): the identity of the strip in manifests and summaries."""
+        text = json.dumps({k: float(v).hex() for k, v in sorted(self.values.items())}, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def params(self) -> IPMCParams:
+        """The values as model parameters."""
+        return IPMCParams().replace(**self.values)
+
+    def record(self) -> dict:
+        """What a summary.json, campaign.json or manifest.json says of it."""
+        return {"source": self.source, "sha256": self.sha256, "values": dict(sorted(self.values.items()))}
+
+    def label(self) -> str:
+        """One-line name for messages: source and the hash's first 12 digits."""
+        return f"{self.source} (parameters {self.sha256[:12]})"
+
+
+def parameter_set(path: Optional[Path] = None) -> ParameterSet:
+    """The strip of a params.json (the values it gives over Table 1), or Table 1 itself without a file."""
+    defaults = IPMCParams()
+    given = read_params(path) if path is not None else {}
+    values = {name: float(given.get(name, getattr(defaults, name))) for name in PARAMETERS}
+    IPMCParams().replace(**values)  # a set that the model accepts as a whole
+    return ParameterSet(values, str(path) if path is not None else TABLE_1_SOURCE)

@@ -8,24 +8,32 @@ from pathlib import Path
 from fmu_src.ssp import SSP_FILES
 from models.parameters import IPMCParams
 
-FMU_FILES = ("IPMC.fmu", "IPMC_native.fmu", "VoltageDriver.fmu", "LaserSensor.fmu", *SSP_FILES.values())
+def fmus_for(args, params) -> Path:
+    """The folder of FMUs built for params (dist, or beside it), building what is missing or stale."""
+    from fmu_src.build import ensure_built
+
+    return ensure_built(Path(args.dist), params, log=lambda m: print(m, file=sys.stderr))
 
 
-def ensure_built(dist: Path) -> None:
-    """Build the FMUs into dist if any is missing."""
-    missing = [n for n in FMU_FILES if not (dist / n).is_file()]
-    if missing:
-        from fmu_src.build import build_all
+def strip_of(args):
+    """The parameter set a command runs with: --params, or Table 1."""
+    from models.params_file import parameter_set
 
-        print(f"building {', '.join(missing)} into {dist}", file=sys.stderr)
-        build_all(dist, log=lambda m: print(m, file=sys.stderr))
+    return parameter_set(getattr(args, "params", None))
 
 
 def cmd_build(args) -> int:
     """ipmc build [--params params.json]."""
     from fmu_src.build import build_all
+    from fmu_src.manifest import manifest_parameters, read_manifest
 
-    for path in build_all(Path(args.dist), args.params):
+    params = strip_of(args)
+    dist = Path(args.dist)
+    old = read_manifest(dist)
+    if old is not None and old.get("parameters", {}).get("sha256") != params.sha256:
+        print(f"ipmc: replacing the FMUs of {manifest_parameters(dist)} in {dist} with those of {params.label()}",
+              file=sys.stderr)
+    for path in build_all(dist, params):
         print(f"built {path}")
     return 0
 
@@ -40,9 +48,10 @@ def cmd_simulate(args) -> int:
     if d is not None and not (math.isfinite(d) and 0 < d <= MAX_DURATION):
         raise ValueError(f"--duration = {d!r} s is outside the allowed range (0, {MAX_DURATION:g}] s")
     check_output_dir(Path(args.out))
-    dist = Path(args.dist)
-    ensure_built(dist)
-    for path in run_bench(dist / SSP_FILES[args.bench], args.bench, Path(args.out), args.duration).values():
+    params = strip_of(args)
+    folder = fmus_for(args, params)
+    for path in run_bench(folder / SSP_FILES[args.bench], args.bench, Path(args.out), args.duration,
+                          params.record()).values():
         print(f"wrote {path}")
     return 0
 
@@ -51,16 +60,17 @@ def run_settings(args):
     """The RunSettings of an `ipmc control` / `ipmc demo` command line."""
     from controller.control.mpc import MPCConfig
     from controller.cosim.master import SystemDescription
-    from controller.experiments.closed_loop import R_SHUNT, RunSettings, parse_mismatch
+    from controller.experiments.closed_loop import RunSettings, parse_mismatch
 
-    nominal = IPMCParams(R_series=R_SHUNT)
+    strip = strip_of(args)
     Ts = MPCConfig.Ts if args.sample_time is None else args.sample_time
-    cfg = MPCConfig(N=args.horizon, Ts=Ts, V_max=nominal.V_max)
+    cfg = MPCConfig(N=args.horizon, Ts=Ts, V_max=strip.params().V_max)
     return RunSettings(scenario=args.scenario, controller=args.controller, duration=args.duration,
-                       realistic=args.realistic, mismatch=parse_mismatch(args.mismatch, nominal), mpc=cfg,
+                       realistic=args.realistic, mismatch=parse_mismatch(args.mismatch, strip.params()), mpc=cfg,
                        reference_file=getattr(args, "reference", None),
                        system=SystemDescription.load(args.system) if args.system else None, seed=args.seed,
-                       progress=not args.no_progress, prediction_model=args.prediction_model, plant=args.plant)
+                       progress=not args.no_progress, prediction_model=args.prediction_model, plant=args.plant,
+                       params=strip)
 
 
 def _um(v) -> str:
@@ -72,11 +82,10 @@ def cmd_control(args) -> int:
     from controller.experiments.closed_loop import check_settings, compare, run, write_run
     from controller.reporting.results import check_output_dir
 
-    fmu_dir = Path(args.dist)
     settings = run_settings(args)
     check_settings(settings)  # every mistake is reported before the build and the run
     check_output_dir(Path(args.out))
-    ensure_built(fmu_dir)
+    fmu_dir = fmus_for(args, settings.params)
     if getattr(args, "compare", False):
         table = compare(fmu_dir, Path(args.out), settings)
         print(table.read_text())
@@ -104,11 +113,7 @@ def cmd_control(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    """The README's main job: build the FMUs, run the MPC on the sine scenario."""
-    from fmu_src.build import build_all
-
-    for path in build_all(Path(args.dist)):
-        print(f"built {path}")
+    """The README's main job: build the FMUs (what is missing or stale), run the MPC on the sine scenario."""
     args.scenario, args.controller, args.compare = "sine", "mpc", False
     return cmd_control(args)
 
@@ -152,14 +157,14 @@ def cmd_sweep(args) -> int:
 
     from controller.experiments.closed_loop import RunSettings, check_settings
 
+    strip = strip_of(args)
     campaign = CampaignSettings(samples=args.samples, spread=parse_spread(args.spread), seed=args.seed,
                                 scenario=args.scenario, controller=args.controller, duration=args.duration,
-                                realistic=args.realistic)
+                                realistic=args.realistic, params=strip)
     check_settings(RunSettings(scenario=campaign.scenario, controller=campaign.controller, duration=campaign.duration))
     cluster = ClusterSettings(scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress,
                               restart=args.restart)
-    ensure_built(Path(args.dist))
-    summary = sweep(Path(args.dist), Path(args.out), campaign, cluster)
+    summary = sweep(fmus_for(args, strip), Path(args.out), campaign, cluster)
     p = summary["percentiles"].get("rms_error_m", {})
     print(f"{summary['ok']}/{summary['samples']} samples ok, {summary['failures']} failed; RMS error p50 "
           f"{p.get('p50', float('nan')) * 1e6:.2f} um, p95 {p.get('p95', float('nan')) * 1e6:.2f} um")

@@ -15,6 +15,9 @@ from controller.cosim.master import INTERRUPT
 from controller.cli.commands import cmd_build, cmd_control, cmd_demo, cmd_identify, cmd_simulate, cmd_sweep
 
 
+PARAMS_HELP = "params.json (from `ipmc identify`): the strip of the plant FMU, the MPC and the EKF (default: Table 1)"
+
+
 def parser() -> argparse.ArgumentParser:
     """The argument parser of `ipmc`."""
     ap = argparse.ArgumentParser(prog="ipmc", description="IPMC actuator FMUs and model-predictive control")
@@ -37,6 +40,8 @@ def _build_and_bench(sub) -> None:
     s.add_argument("--bench", choices=["step", "sine"], required=True)
     s.add_argument("--out", required=True, help="output directory for results.csv and bench.png")
     s.add_argument("--duration", type=float, default=None, help="stop time in s (default: the thesis's)")
+    s.add_argument("--params", type=Path, help="params.json (from `ipmc identify`): the strip of the bench's plant "
+                                               "FMU (default: Table 1)")
     s.set_defaults(func=cmd_simulate)
 
 
@@ -63,6 +68,8 @@ def _sweep(sub) -> None:
     w.add_argument("--spread", nargs="+", action="extend", required=True, metavar="NAME=REL",
                    help="plant parameter NAME drawn uniformly within +-REL of nominal")
     w.add_argument("--seed", type=int, default=1)
+    w.add_argument("--params", type=Path, help="params.json (from `ipmc identify`): the strip, nominal for the MPC and "
+                                               "the EKF, and the centre of --spread (default: Table 1)")
     w.add_argument("--duration", type=float, default=None, help="run length per sample in s")
     w.add_argument("--realistic", action="store_true")
     w.add_argument("--scheduler", help="address of an existing dask scheduler (default: a LocalCluster)")
@@ -83,8 +90,9 @@ def _control(sub) -> None:
             c.add_argument("--reference", type=Path, help="CSV with columns time, y_ref (m) for --scenario file")
             c.add_argument("--compare", action="store_true", help="run mpc, pid and open-loop; write a table")
         c.add_argument("--realistic", action="store_true", help="sensor lag, quantisation and noise (5 um, seeded)")
+        c.add_argument("--params", type=Path, help=PARAMS_HELP)
         c.add_argument("--mismatch", nargs="+", action="extend", default=[], metavar="NAME=FACTOR",
-                       help="scale plant FMU parameters; the controller keeps its nominal model")
+                       help="scale plant FMU parameters of the strip; the controller keeps the strip's model")
         c.add_argument("--duration", type=float, default=None, help="run length in s")
         c.add_argument("--horizon", type=int, default=20, help="MPC horizon (samples)")
         c.add_argument("--sample-time", type=float, default=None, help="controller sample time in s")

@@ -143,6 +143,13 @@ class Master:
             dc, dv = _split(dst)
             self.links[dc].append((self.slaves[dc].vr([dv])[0], sc, self.slaves[sc].vr([sv])[0]))
 
+    def fmus(self) -> Dict[str, dict]:
+        """Per component: the FMU file, its SHA-256 and its GUID (what a result records of the FMUs that ran)."""
+        import hashlib
+
+        return {name: {"file": s.path.name, "sha256": hashlib.sha256(s.path.read_bytes()).hexdigest(),
+                       "guid": s.md.guid} for name, s in self.slaves.items()}
+
     def _ref(self, ref: str) -> Tuple[str, int]:
         comp, var = _split(ref)
         if comp not in self.slaves:

@@ -18,6 +18,7 @@ from controller.control.mpc import MPCConfig
 from controller.reporting.plots import plot_control, plot_overlay
 from controller.reporting.results import write_csv, write_json
 from models.parameters import IPMCParams, check_parameter, parse_assignments
+from models.params_file import ParameterSet, parameter_set
 
 COMM_STEP = 1e-3
 R_SHUNT = 10.0  # Ohm, the current-measuring resistor of thesis 5.3
@@ -52,7 +53,7 @@ def bench_system(realistic: bool = False, seed: int = 1, plant: str = "python") 
 
 
 def parse_mismatch(items: List[str], nominal: IPMCParams) -> Dict[str, float]:
-    """'r_0=1.2' -> plant start value r_0 = 1.2 * nominal r_0 (validated)."""
+    """'r_0=1.2' -> plant start value r_0 = 1.2 * the strip's r_0 (validated)."""
     out = {}
     for name, factor in parse_assignments(items, "--mismatch", "FACTOR").items():
         out[name] = getattr(nominal, name) * factor
@@ -145,6 +146,11 @@ class RunSettings:
     progress: bool = False  # a progress bar on stderr
     prediction_model: str = "physics"  # the MPC's tip model (models.variants)
     plant: str = "python"  # python (IPMC.fmu) or native (IPMC_native.fmu), for the default bench
+    params: Optional[ParameterSet] = None  # the strip (plant FMUs built for it, MPC, EKF); None: Table 1
+
+    def strip(self) -> ParameterSet:
+        """The parameter set of the run."""
+        return self.params if self.params is not None else parameter_set()
 
 
 MAX_DURATION = 3600.0  # s of simulated time per run: 3.6 million communication steps
@@ -179,29 +185,31 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
     st = dataclasses.replace(settings or RunSettings(), **changes)
     scen = check_settings(st)
     duration = scen.duration if st.duration is None else float(st.duration)
-    nominal = IPMCParams(R_series=R_SHUNT)
+    nominal = st.strip().params().replace(R_series=R_SHUNT)  # the controller's model of the strip on the bench
     system = st.system or bench_system(st.realistic, st.seed, st.plant)
     # the FMUs first: a wrong file is reported before the controller is built (and compiled on first use)
     master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(st.mismatch)})
     try:
+        fmus = master.fmus()
         ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model)
     except BaseException:
         master.close()
         raise
     res = master.run(duration, ctrl, ctrl.sample_time, scen.reference,
                      Progress(f"{st.controller} {st.scenario}", st.progress))
-    return ControlRun(res.columns, _summary(st, ctrl, res))
+    return ControlRun(res.columns, _summary(st, ctrl, res, nominal, fmus))
 
 
-def _summary(st: RunSettings, ctrl, res) -> dict:
+def _summary(st: RunSettings, ctrl, res, nominal: IPMCParams, fmus: Dict[str, dict]) -> dict:
     summary = {"scenario": st.scenario, "controller": st.controller, "realistic": st.realistic,
                "mismatch": dict(st.mismatch), "sample_time_s": ctrl.sample_time, "horizon": st.mpc.N,
                "prediction_model": st.prediction_model, "plant": st.plant,
                "completed": res.error is None, "error": res.error,
-               **metrics(res.columns, st.scenario, res.wall_s, st.mpc.V_max), **ctrl.summary()}
+               **metrics(res.columns, st.scenario, res.wall_s, st.mpc.V_max), **ctrl.summary(),
+               "parameters": st.strip().record(), "fmus": fmus}
     ref = res.columns["y_ref"]
     # the settled tip at V_max, within the sensor's range that the MPC keeps the output in
-    summary["reach_m"] = min(reach(IPMCParams(R_series=R_SHUNT).replace(V_max=st.mpc.V_max)), st.mpc.y_max)
+    summary["reach_m"] = min(reach(nominal.replace(V_max=st.mpc.V_max)), st.mpc.y_max)
     summary["reachable"] = bool(not np.any(np.abs(ref[np.isfinite(ref)]) > summary["reach_m"]))
     if st.controller != "mpc":  # the solve time column holds the controller's own computing time
         s = res.columns["solve_ms"][~np.isnan(res.columns["solve_ms"])]

@@ -24,9 +24,28 @@ def simulate(ssp: Path, experiment: str, stop_time: float = None, step_size: flo
     return {n: np.asarray(res[n], dtype=float) for n in res.dtype.names}
 
 
-def run_bench(ssp: Path, experiment: str, out_dir: Path, stop_time: float = None) -> Dict[str, Path]:
-    """Simulate a thesis experiment and write results.csv and bench.png (thesis Figs. 25/27 layout)."""
+def ssp_contents(ssp: Path) -> Dict[str, dict]:
+    """The SSP's SHA-256 and, per FMU inside it, its SHA-256 and GUID: what ran."""
+    import hashlib
+    import io
+    import re
+    import zipfile
+
+    out = {Path(ssp).name: {"sha256": hashlib.sha256(Path(ssp).read_bytes()).hexdigest(), "guid": None}}
+    with zipfile.ZipFile(ssp) as z:
+        for name in sorted(n for n in z.namelist() if n.endswith(".fmu")):
+            data = z.read(name)
+            with zipfile.ZipFile(io.BytesIO(data)) as fmu:
+                guid = re.search(r'guid="([^"]*)"', fmu.read("modelDescription.xml").decode("utf-8", "replace"))
+            out[name] = {"sha256": hashlib.sha256(data).hexdigest(), "guid": guid.group(1) if guid else None}
+    return out
+
+
+def run_bench(ssp: Path, experiment: str, out_dir: Path, stop_time: float = None,
+              parameters: dict = None) -> Dict[str, Path]:
+    """Simulate a thesis experiment; write results.csv, summary.json and bench.png (thesis Figs. 25/27 layout)."""
     from controller.reporting.plots import plot_bench
+    from controller.reporting.results import write_json
 
     res = simulate(ssp, experiment, stop_time)
     # simulate_ssp stores the values at the start of each step; shift to the end-of-step times
@@ -34,5 +53,10 @@ def run_bench(ssp: Path, experiment: str, out_dir: Path, stop_time: float = None
             "y_meas": res["sensor.y_meas"], "v_out": res["sensor.v_out"], "in_range": res["sensor.in_range"]}
     out_dir = Path(out_dir)
     csv = write_csv(out_dir / "results.csv", cols)
+    summary = write_json(out_dir / "summary.json", {
+        "experiment": experiment, "stop_time_s": float(cols["time"][-1]) if len(cols["time"]) else 0.0,
+        "y_tip_final_m": float(cols["y_tip"][-1]) if len(cols["time"]) else None,
+        "y_tip_peak_to_peak_m": float(np.ptp(cols["y_tip"])) if len(cols["time"]) else None,
+        "parameters": parameters, "fmus": ssp_contents(ssp)})
     png = plot_bench(cols, out_dir / "bench.png", title=f"Open-loop bench: {experiment} (thesis section 5.5)")
-    return {"csv": csv, "png": png}
+    return {"csv": csv, "summary": summary, "png": png}

@@ -29,6 +29,7 @@ import numpy as np
 
 from controller.reporting.results import project_version, write_csv, write_json
 from models.parameters import IPMCParams, check_parameter, parse_assignments
+from models.params_file import ParameterSet, parameter_set
 
 METRICS = ("rms_error_m", "max_abs_error_m", "V_peak", "solver_failures")
 
@@ -70,6 +71,11 @@ class CampaignSettings:
     controller: str = "mpc"
     duration: Optional[float] = None  # s per run; None: the scenario's
     realistic: bool = False
+    params: Optional[ParameterSet] = None  # the strip the spread is drawn around (and the controller's); Table 1
+
+    def strip(self) -> ParameterSet:
+        """The campaign's nominal parameter set."""
+        return self.params if self.params is not None else parameter_set()
 
     def __post_init__(self) -> None:
         if not (isinstance(self.samples, int) and 1 <= self.samples <= MAX_SAMPLES):
@@ -81,7 +87,7 @@ class CampaignSettings:
         """What makes two campaigns the same one (all but the sample count), with the project version."""
         return {"seed": self.seed, "spread": dict(sorted(self.spread.items())), "scenario": self.scenario,
                 "controller": self.controller, "duration": self.duration, "realistic": self.realistic,
-                "version": project_version()}
+                "version": project_version(), "parameters": self.strip().record()}
 
 
 @dataclass(frozen=True)
@@ -140,7 +146,7 @@ def run_sample(index: int, params: Dict[str, float], fmus, campaign: CampaignSet
         try:
             r = run(fmu_dir, scenario=campaign.scenario, controller=campaign.controller,
                     duration=campaign.duration, realistic=campaign.realistic, mismatch=params,
-                    seed=campaign.seed + index)
+                    seed=campaign.seed + index, params=campaign.strip())
             s = r.summary
             status = "ok" if s["completed"] else "failed"
             row = {"sample": index, **params, **{m: s.get(m) for m in METRICS}, "wall_s": time.perf_counter() - t0,
@@ -193,8 +199,8 @@ def sweep(fmu_dir: Path, out: Path, campaign: CampaignSettings, cluster: Cluster
           log=lambda message: print(message, file=sys.stderr)) -> dict:
     """Run (or resume) a campaign; return the summary."""
     out = Path(out)
-    done = _resume(out, campaign, cluster.restart, log)
-    params = draw(campaign.seed, campaign.samples, campaign.spread, IPMCParams())
+    done = _resume(out, campaign, fmu_hashes(fmu_dir), cluster.restart, log)
+    params = draw(campaign.seed, campaign.samples, campaign.spread, campaign.strip().params())
     todo = [j for j in range(campaign.samples) if j not in done]
     if cluster.limit is not None:
         todo = todo[:cluster.limit]
@@ -205,8 +211,15 @@ def sweep(fmu_dir: Path, out: Path, campaign: CampaignSettings, cluster: Cluster
     return finish(out, done, campaign, len(todo), wall)
 
 
-def _resume(out: Path, campaign: CampaignSettings, restart: bool, log) -> Dict[int, dict]:
-    """The samples already done by this same campaign; refuse another campaign's folder unless restart."""
+def fmu_hashes(fmu_dir: Path) -> Dict[str, str]:
+    """SHA-256 of every FMU of the folder: a campaign resumes only on the very FMUs it ran on."""
+    import hashlib
+
+    return {name: hashlib.sha256(data).hexdigest() for name, data in fmu_bundle(fmu_dir).items()}
+
+
+def _resume(out: Path, campaign: CampaignSettings, fmus: Dict[str, str], restart: bool, log) -> Dict[int, dict]:
+    """The samples already done by this same campaign on the same FMUs; refuse anything else unless restart."""
     import shutil
 
     from controller.reporting.results import check_output_dir
@@ -216,12 +229,14 @@ def _resume(out: Path, campaign: CampaignSettings, restart: bool, log) -> Dict[i
     stored = json.loads(stored_file.read_text()) if stored_file.is_file() else None
     if stored is None and any((out / "samples").glob("*.json")):
         stored = {"unknown": "an earlier version's campaign"}
-    identity = campaign.identity()
+    identity = {**campaign.identity(), "fmus": fmus}
     if stored is not None and stored != identity:
         if not restart:
             diff = sorted(k for k in set(stored) | set(identity) if stored.get(k) != identity.get(k))
             raise ValueError(f"{out} holds another campaign (different {', '.join(diff)}: stored "
-                             f"{ {k: stored.get(k) for k in diff} }); use another --out, or --restart to discard it")
+                             f"{ {k: _brief(k, stored.get(k)) for k in diff} }, now "
+                             f"{ {k: _brief(k, identity.get(k)) for k in diff} }); use another --out, or --restart "
+                             f"to discard it")
         log(f"ipmc: --restart: discarding the earlier campaign in {out}")
         shutil.rmtree(out / "samples", ignore_errors=True)
     (out / "samples").mkdir(parents=True, exist_ok=True)
@@ -233,6 +248,15 @@ def _resume(out: Path, campaign: CampaignSettings, restart: bool, log) -> Dict[i
             f"not reported; raise --samples to include them")
         done = {j: r for j, r in done.items() if j < campaign.samples}
     return done
+
+
+def _brief(key: str, value):
+    """A campaign setting as an error message shows it: parameter sets and FMUs by their hashes' first digits."""
+    if key == "parameters" and isinstance(value, dict):
+        return f"{value.get('source')} ({str(value.get('sha256'))[:12]})"
+    if key == "fmus" and isinstance(value, dict):
+        return {name: str(h)[:12] for name, h in value.items()}
+    return value
 
 
 def _run_on_cluster(fmu_dir, out: Path, campaign: CampaignSettings, cluster: ClusterSettings, params, todo,
@@ -296,7 +320,9 @@ def finish(out: Path, done: Dict[int, dict], campaign: CampaignSettings, ran: in
         vals = np.array([r[m] for r in ok if r[m] is not None], dtype=float)
         pct[m] = ({f"p{q}": float(np.percentile(vals, q)) for q in (5, 50, 95, 99)} | {"max": float(vals.max())}
                   if vals.size else {})
-    summary = {"samples": campaign.samples, "completed": len(rows), "ok": len(ok), "failures": len(rows) - len(ok),
+    stored = json.loads((out / CAMPAIGN_FILE).read_text())
+    summary = {"parameters": stored["parameters"], "fmus": stored["fmus"],
+               "samples": campaign.samples, "completed": len(rows), "ok": len(ok), "failures": len(rows) - len(ok),
                "seed": campaign.seed, "spread": dict(campaign.spread), "distribution": "uniform factor in [1 - REL, 1 + REL] on the nominal",
                "ran_this_call": ran, "wall_s_this_call": wall,
                "samples_per_s_this_call": ran / wall if wall > 0 and ran else None, "percentiles": pct,
