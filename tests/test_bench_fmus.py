@@ -319,9 +319,14 @@ def test_the_shipped_ssps_run_their_experiment_unchanged_in_fmpy_libcosim_and_ec
 
     ssp = fmu_dir / SSP_FILES[experiment]
     results = {}
-    for host, module in (("fmpy", "fmpy"), ("libcosimpy", "libcosimpy"), ("ecospy", "ecospy")):
-        if importlib.util.find_spec(module) is None:
+    for host, module in (("fmpy", "fmpy"), ("libcosimpy", "libcosimpy.CosimExecution"), ("ecospy", "ecospy")):
+        if importlib.util.find_spec(module.split(".")[0]) is None:
             print(f"SKIPPED host {host}: the Python package {module} is not installed")  # .ci/run installs it
+            continue
+        probe = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120)
+        if probe.returncode != 0:  # e.g. ecospy without the system's libtbb12 (apt-get install libtbb12)
+            reason = (probe.stderr.strip().splitlines() or ["?"])[-1]
+            print(f"SKIPPED host {host}: {module} cannot be imported here: {reason}")
             continue
         r = subprocess.run([sys.executable, "-c", SSP_HOSTS, str(ssp), host], capture_output=True, text=True,
                            timeout=600)

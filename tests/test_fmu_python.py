@@ -34,7 +34,10 @@ def _site(venv: Path) -> Path:
 def test_ipmc_python_selects_the_interpreter_and_missing_pieces_are_named(tmp_path):
     if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
         pytest.skip("this Python has no libpython shared library; the C host cannot embed it")
-    build_venv = _venv(tmp_path / "build-venv", "--system-site-packages")
+    build_venv = _venv(tmp_path / "build-venv")
+    # the build venv sees this environment's packages (pythonfmu, casadi, ...), whether it is a venv or the base
+    outer = [p for p in sys.path if p and Path(p).is_dir() and Path(p).resolve() != ROOT]
+    (_site(build_venv) / "outer_environment.pth").write_text("\n".join(outer) + "\n")
     dist = tmp_path / "dist"
     subprocess.run([str(build_venv / "bin" / "python"), "-c",
                     f"import sys; sys.path.insert(0, {str(ROOT)!r}); from pathlib import Path; "

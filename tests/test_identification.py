@@ -130,6 +130,14 @@ def test_bad_data_names_the_file_and_row(tmp_path, text, message):
     assert message in str(err.value) and str(path) in str(err.value)
 
 
+def test_a_csv_with_a_byte_order_mark_is_read(tmp_path):
+    path = tmp_path / "excel.csv"
+    rows = "".join(f"{k * 1e-3},0.1,{0.001 + 1e-6 * k}\n" for k in range(60))
+    path.write_bytes(b"\xef\xbb\xbf" + f"time,V,i\n{rows}".encode())  # Excel's "CSV UTF-8"
+    rec = load_record(path)
+    assert rec.dt == pytest.approx(1e-3) and rec.i[0] == pytest.approx(0.001001)
+
+
 def test_identify_cli_reports_bad_files_without_a_traceback(tmp_path, capsys):
     from controller.cli.main import main
 

@@ -72,7 +72,7 @@ def read_csv(path: Path) -> Dict[str, np.ndarray]:
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{path} is a folder, not a CSV file")
-    with open(path, encoding="utf-8", errors="replace") as fh:
+    with open(path, encoding="utf-8-sig", errors="replace") as fh:  # -sig: Excel's "CSV UTF-8" starts with a BOM
         header = fh.readline()
     names = [n.strip().strip('"') for n in header.strip().split(",")] if header.strip() else []
     if not names or not any(names):
