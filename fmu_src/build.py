@@ -11,7 +11,7 @@ from typing import Callable, Dict, List, Optional, Union
 from models.params_file import ParameterSet, parameter_set
 
 from . import documentation as doc
-from .manifest import beside, manifest_parameters, stale_files, write_manifest
+from .manifest import beside, manifest_parameters, read_manifest, stale_files, write_manifest
 from .packaging import HERE, package_fmu
 from .ssp import SSP_FILES, driver_defaults, write_ssps
 
@@ -125,6 +125,14 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
         built += build_ssps(dest_dir)
     write_manifest(dest_dir, params, built)
     return built
+
+
+def replaced_parameters(dist: Path, params: Params = None) -> Optional[str]:
+    """The parameter set whose FMUs `build_all(dist, params)` would replace, if it is another; else None."""
+    old = read_manifest(Path(dist))
+    if old is None or old.get("parameters", {}).get("sha256") == as_parameter_set(params).sha256:
+        return None
+    return manifest_parameters(Path(dist))
 
 
 def ensure_built(dist: Path, params: Params = None, log: Callable = print) -> Path:

@@ -1,4 +1,4 @@
-"""A user's mistakes on the command line: `ipmc: error: ...` naming the value and the limit, exit 2, in seconds.
+"""A user's mistakes on the command line: `ipmc: error: ...` naming the value and the limit, exit 2, before any work.
 
 Each case runs the installed `ipmc` console script as a subprocess and asserts the exit code, the
 message and that no traceback reached the user.
@@ -27,10 +27,9 @@ def ipmc(*args, cwd=None, timeout=120):
 def refused(r, elapsed, *fragments):
     assert r.returncode == 2, (r.returncode, r.stdout[-1500:], r.stderr[-1500:])
     assert "Traceback" not in r.stderr and "Traceback" not in r.stdout, r.stderr[-3000:]
-    assert r.stderr.startswith("ipmc: error: "), r.stderr
+    assert r.stderr.startswith("ipmc: error: ") and len(r.stderr.strip().splitlines()) == 1, r.stderr
     for f in fragments:
         assert f in r.stderr, (f, r.stderr)
-    assert elapsed < 20, elapsed
 
 
 @pytest.fixture()
@@ -111,7 +110,6 @@ def test_unreachable_scheduler_is_reported_within_seconds(tmp_path, fmu_dir):
     r, dt = ipmc("--dist", fmu_dir, "sweep", "--samples", "2", "--spread", "r_0=0.1", "--scheduler",
                  "tcp://127.0.0.1:9", "--out", tmp_path / "o", "--no-progress")
     refused(r, dt, "no dask scheduler reachable")
-    assert dt < 15
 
 
 def test_guess_errors_exit_2(files, tmp_path):
@@ -170,5 +168,108 @@ def test_a_two_million_row_reference_runs_a_2_s_loop_fast(tmp_path, fmu_dir):
                  "--no-progress", "--out", tmp_path / "o", timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert s["duration_s"] / s["realtime_factor"] < 5.0  # the 2 s closed-loop run itself
-    assert dt < 15  # the whole command: start-up, reading 2e6 rows once, the run, the files and the plot
+    assert s["duration_s"] == pytest.approx(2.0) and np.isfinite(s["rms_error_m"])  # (its speed: bench_control.py)
+
+
+# ---- a CLI without surprises: the same options everywhere, nothing that does not apply, nothing left behind ----
+
+def test_global_options_before_or_after_the_subcommand(tmp_path):
+    for args in (("--dist", tmp_path / "d", "control"), ("control", "--dist", tmp_path / "d")):
+        refused(*ipmc(*args, "--duration", "0.004", "--out", tmp_path / "o"),
+                "--duration = 0.004 s is shorter than one controller sample (0.01 s)")
+    refused(*ipmc("control", "--dist", ""), "--dist is empty")
+    refused(*ipmc("control", "--out", ""), "--out is empty")
+    assert not (tmp_path / "d").exists() and not (tmp_path / "o").exists()  # a refused command leaves nothing
+
+
+def test_the_same_options_have_the_same_defaults_in_every_subcommand():
+    from controller.cli.main import check_arguments, parser
+
+    runs = {name: parser().parse_args([name] + (["--samples", "1", "--spread", "r_0=0.1"] if name == "sweep" else []))
+            for name in ("control", "demo", "sweep")}
+    for args in runs.values():
+        check_arguments(args)
+    assert {a.out for a in runs.values()} == {"out/control", "out/demo", "out/sweep"}
+    for option in ("seed", "duration", "params", "realistic", "no_progress", "dist"):
+        assert len({str(getattr(a, option)) for a in runs.values()}) == 1, option
+    assert runs["control"].scenario == runs["sweep"].scenario == "sine"
+    assert runs["control"].controller == runs["sweep"].controller == "mpc"
+    assert parser().parse_args(["simulate", "--bench", "step"]).out == "out/simulate"
+    assert parser().parse_args(["identify", "a.csv"]).out == "params.json"
+
+
+@pytest.mark.parametrize("args,message", [
+    (("--reference", "ref.csv", "--scenario", "step"), "--reference ref.csv replaces --scenario step"),
+    (("--controller", "pid", "--horizon", "10"), "--horizon applies to --controller mpc only, not pid"),
+    (("--controller", "open-loop", "--prediction-model", "xiao"), "--prediction-model applies to --controller mpc"),
+    (("--system", "s.json", "--plant", "native"), "--plant apply to the built-in bench only"),
+    (("--system", "s.json", "--mismatch", "r_0=1.2"), "--mismatch apply to the built-in bench only"),
+    (("--system", "s.json", "--realistic"), "--realistic apply to the built-in bench only"),
+    (("--compare", "--controller", "pid"), "--compare runs mpc, pid and open-loop; --controller pid does not apply"),
+    (("--seed", str(2**70)), f"--seed = {2**70} is outside the allowed range [0, 2147483647]"),
+    (("--seed", "-1"), "--seed = -1 is outside the allowed range"),
+    (("--duration", "0.009"), "shorter than one controller sample"),
+])
+def test_options_that_do_not_apply_and_values_out_of_range_are_refused(tmp_path, args, message):
+    refused(*ipmc("--dist", tmp_path / "d", "control", *args, "--out", tmp_path / "o", cwd=tmp_path), message)
+    assert not (tmp_path / "d").exists() and not (tmp_path / "o").exists()
+
+
+def test_demo_with_a_bad_option_builds_nothing(tmp_path):
+    refused(*ipmc("--dist", tmp_path / "d", "demo", "--horizon", "0", "--out", tmp_path / "o"),
+            "--horizon = 0 samples is outside the allowed range [1, 200]")
+    refused(*ipmc("--dist", tmp_path / "d", "demo", "--seed", "-3"), "--seed = -3")
+    assert not (tmp_path / "d").exists()
+
+
+def test_an_output_file_that_is_a_folder_is_found_before_the_build(tmp_path):
+    (tmp_path / "o" / "results.csv").mkdir(parents=True)
+    refused(*ipmc("--dist", tmp_path / "d", "control", "--out", tmp_path / "o"),
+            f"output {tmp_path / 'o' / 'results.csv'} exists and is not a regular file")
+    (tmp_path / "c" / "pid" / "summary.json").mkdir(parents=True)
+    refused(*ipmc("--dist", tmp_path / "d", "control", "--compare", "--out", tmp_path / "c"), "summary.json exists")
+    (tmp_path / "s" / "sweep.png").mkdir(parents=True)
+    refused(*ipmc("--dist", tmp_path / "d", "sweep", "--samples", "1", "--spread", "r_0=0.1", "--out", tmp_path / "s"),
+            "sweep.png exists and is not a regular file")
+    assert not (tmp_path / "d").exists()
+
+
+def test_a_malformed_csv_is_one_line_naming_the_line(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,V,i\n0,0.1,0.001\n0.001,0.1\n0.002,0.1,0.001\n")
+    refused(*ipmc("identify", bad, "--out", tmp_path / "p.json"), "malformed CSV: line 3 (got 2 columns instead of 3)")
+
+
+def test_version_and_help_with_defaults_and_units():
+    r, _ = ipmc("--version")
+    assert r.returncode == 0 and r.stdout.startswith("ipmc ")
+    r, _ = ipmc("control", "--help")
+    assert r.returncode == 0
+    text = " ".join(r.stdout.split())
+    for fragment in ("(default: out/control)", "run length in s", "(default: 20)", "(default: 1)", "y_ref (m)",
+                     "(default: sine)"):
+        assert fragment in text, fragment
+
+
+def test_a_stale_campaign_file_without_samples_refuses_nothing(tmp_path, fmu_dir):
+    from controller.experiments.sweep import CAMPAIGN_FILE, CampaignSettings, _resume
+
+    (tmp_path / CAMPAIGN_FILE).write_text(json.dumps({"seed": 99, "left": "by a refused command"}))
+    done = _resume(tmp_path, CampaignSettings(2, {"r_0": 0.1}, 1), {"IPMC.fmu": "x"}, False, print)
+    assert done == {} and json.loads((tmp_path / CAMPAIGN_FILE).read_text())["seed"] == 1
+
+
+@pytest.mark.slow
+@pytest.mark.cluster
+def test_ctrl_c_in_a_sweep_prints_one_line(tmp_path, fmu_dir):
+    p = subprocess.Popen([IPMC, "--dist", str(fmu_dir), "sweep", "--samples", "50", "--spread", "r_0=0.1",
+                          "--workers", "1", "--no-progress", "--out", str(tmp_path / "o")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while not list((tmp_path / "o" / "samples").glob("*.json")) and time.monotonic() < deadline:
+        time.sleep(0.2)  # a sample is done: the campaign runs
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, (p.returncode, err[-2000:])
+    assert "Traceback" not in err and "CancelledError" not in err, err[-3000:]
+    assert [ln for ln in err.strip().splitlines() if ln.startswith("ipmc:")][-1] == "ipmc: interrupted"

@@ -8,6 +8,12 @@ from pathlib import Path
 from fmu_src.ssp import SSP_FILES
 from models.parameters import IPMCParams
 
+HORIZON_NOTE = 40  # longer horizons are said to cost more (controller.control.mpc.SYMBOLIC_QP_MAX)
+RUN_FILES = ("results.csv", "summary.json", "control.png")  # what a closed-loop run writes
+COMPARED = ("mpc", "pid", "open-loop")
+COMPARE_FILES = ("comparison.md", "compare.png")
+
+
 def fmus_for(args, params) -> Path:
     """The folder of FMUs built for params (dist, or beside it), building what is missing or stale."""
     from fmu_src.build import ensure_built
@@ -24,15 +30,13 @@ def strip_of(args):
 
 def cmd_build(args) -> int:
     """ipmc build [--params params.json]."""
-    from fmu_src.build import build_all
-    from fmu_src.manifest import manifest_parameters, read_manifest
+    from fmu_src.build import build_all, replaced_parameters
 
     params = strip_of(args)
     dist = Path(args.dist)
-    old = read_manifest(dist)
-    if old is not None and old.get("parameters", {}).get("sha256") != params.sha256:
-        print(f"ipmc: replacing the FMUs of {manifest_parameters(dist)} in {dist} with those of {params.label()}",
-              file=sys.stderr)
+    other = replaced_parameters(dist, params)
+    if other:
+        print(f"ipmc: replacing the FMUs of {other} in {dist} with those of {params.label()}", file=sys.stderr)
     for path in build_all(dist, params):
         print(f"built {path}")
     return 0
@@ -47,7 +51,7 @@ def cmd_simulate(args) -> int:
     d = args.duration
     if d is not None and not (math.isfinite(d) and 0 < d <= MAX_DURATION):
         raise ValueError(f"--duration = {d!r} s is outside the allowed range (0, {MAX_DURATION:g}] s")
-    check_output_dir(Path(args.out))
+    check_output_dir(Path(args.out), ("results.csv", "summary.json", "bench.png"))
     params = strip_of(args)
     folder = fmus_for(args, params)
     for path in run_bench(folder / SSP_FILES[args.bench], args.bench, Path(args.out), args.duration,
@@ -84,7 +88,18 @@ def cmd_control(args) -> int:
 
     settings = run_settings(args)
     check_settings(settings)  # every mistake is reported before the build and the run
-    check_output_dir(Path(args.out))
+    out = Path(args.out)
+    if getattr(args, "compare", False):
+        check_output_dir(out, COMPARE_FILES)
+        for kind in COMPARED:
+            check_output_dir(out / kind, RUN_FILES)
+    else:
+        check_output_dir(out, RUN_FILES)
+    if settings.controller == "mpc" and settings.mpc.N > HORIZON_NOTE:
+        N = settings.mpc.N
+        print(f"ipmc: note: --horizon {N}: each MPC sample solves a {N} x {N} QP in numpy (milliseconds; the "
+              f"default horizon of 20 takes about 0.05 ms) and the first use compiles a longer prediction",
+              file=sys.stderr)
     fmu_dir = fmus_for(args, settings.params)
     if getattr(args, "compare", False):
         table = compare(fmu_dir, Path(args.out), settings)
@@ -114,7 +129,7 @@ def cmd_control(args) -> int:
 
 def cmd_demo(args) -> int:
     """The README's main job: build the FMUs (what is missing or stale), run the MPC on the sine scenario."""
-    args.scenario, args.controller, args.compare = "sine", "mpc", False
+    args.scenario, args.controller, args.compare, args.reference = "sine", "mpc", False, None
     return cmd_control(args)
 
 
@@ -164,6 +179,10 @@ def cmd_sweep(args) -> int:
     check_settings(RunSettings(scenario=campaign.scenario, controller=campaign.controller, duration=campaign.duration))
     cluster = ClusterSettings(scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress,
                               restart=args.restart)
+    from controller.experiments.sweep import SWEEP_FILES
+    from controller.reporting.results import check_output_dir
+
+    check_output_dir(Path(args.out), SWEEP_FILES)
     summary = sweep(fmus_for(args, strip), Path(args.out), campaign, cluster)
     p = summary["percentiles"].get("rms_error_m", {})
     print(f"{summary['ok']}/{summary['samples']} samples ok, {summary['failures']} failed; RMS error p50 "

@@ -16,13 +16,37 @@ from controller.cli.commands import cmd_build, cmd_control, cmd_demo, cmd_identi
 
 
 PARAMS_HELP = "params.json (from `ipmc identify`): the strip of the plant FMU, the MPC and the EKF (default: Table 1)"
+DIST_HELP = "folder of the FMUs (built there when missing or stale)"
+SEED_MAX = 2**31 - 1  # the LaserSensor's seed is an FMI Integer (32-bit)
+
+
+class _Help(argparse.HelpFormatter):
+    """--help shows every default (units are in the help texts)."""
+
+    def _get_help_string(self, action) -> str:
+        text = action.help or ""
+        if "default:" not in text and action.default not in (None, False, argparse.SUPPRESS) \
+                and action.option_strings:
+            text += " (default: %(default)s)"
+        return text
+
+
+def _sub(sub, name: str, helptext: str) -> argparse.ArgumentParser:
+    """A subcommand that also takes the global --dist (before or after its name)."""
+    p = sub.add_parser(name, help=helptext, description=helptext, formatter_class=_Help)
+    p.add_argument("--dist", default=argparse.SUPPRESS, help=DIST_HELP + " (default: ./dist)")
+    return p
 
 
 def parser() -> argparse.ArgumentParser:
     """The argument parser of `ipmc`."""
-    ap = argparse.ArgumentParser(prog="ipmc", description="IPMC actuator FMUs and model-predictive control")
-    ap.add_argument("--dist", default="dist", help="where the FMUs are (default: ./dist of the working directory)")
-    sub = ap.add_subparsers(dest="command", required=True)
+    from controller.reporting.results import project_version
+
+    ap = argparse.ArgumentParser(prog="ipmc", description="IPMC actuator FMUs and model-predictive control",
+                                 formatter_class=_Help)
+    ap.add_argument("--version", action="version", version=f"ipmc {project_version()}")
+    ap.add_argument("--dist", default="dist", help=DIST_HELP)
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     _build_and_bench(sub)
     _identify(sub)
@@ -31,90 +55,147 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _run_options(c: argparse.ArgumentParser, out: str) -> None:
+    """The options every closed-loop command shares, with the same defaults."""
+    c.add_argument("--scenario", choices=["step", "sine", "file"], default=None,
+                   help="reference to track: the 4.5 mm step, the 3 mm / 0.6 Hz sine, or --reference's file "
+                        "(default: sine)")
+    c.add_argument("--controller", choices=["mpc", "pid", "open-loop"], default=None,
+                   help="controller (default: mpc)")
+    c.add_argument("--params", type=Path, help=PARAMS_HELP)
+    c.add_argument("--duration", type=float, default=None,
+                   help="run length in s (default: the scenario's, 20 s sine, 3 s step)")
+    c.add_argument("--realistic", action="store_true",
+                   help="the bench's real instruments: sensor lag 2 ms, 10 um resolution, 5 um noise (seeded), "
+                        "16-bit DAC")
+    c.add_argument("--seed", type=int, default=1, help=f"seed of the sensor noise, 0 .. {SEED_MAX}")
+    c.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    c.add_argument("--out", default=out, help="output folder")
+
+
 def _build_and_bench(sub) -> None:
-    b = sub.add_parser("build", help="build IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu, LaserSensor.fmu and the bench SSPs")
-    b.add_argument("--params", type=Path, help="params.json (e.g. from `ipmc identify`) as IPMC.fmu defaults")
+    b = _sub(sub, "build", "build IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu, LaserSensor.fmu and the bench SSPs")
+    b.add_argument("--params", type=Path, help="params.json (e.g. from `ipmc identify`): the FMUs' defaults "
+                                               "(default: Table 1)")
     b.set_defaults(func=cmd_build)
 
-    s = sub.add_parser("simulate", help="run a thesis open-loop experiment on the bench SSP (fmpy)")
-    s.add_argument("--bench", choices=["step", "sine"], required=True)
-    s.add_argument("--out", required=True, help="output directory for results.csv and bench.png")
-    s.add_argument("--duration", type=float, default=None, help="stop time in s (default: the thesis's)")
+    s = _sub(sub, "simulate", "run a thesis open-loop experiment on the bench SSP (fmpy)")
+    s.add_argument("--bench", choices=["step", "sine"], required=True,
+                   help="the 171.4 mV step (Fig. 25) or the 150 mV / 0.6 Hz sine (Figs. 26-27)")
     s.add_argument("--params", type=Path, help="params.json (from `ipmc identify`): the strip of the bench's plant "
                                                "FMU (default: Table 1)")
+    s.add_argument("--duration", type=float, default=None, help="stop time in s (default: the thesis's, 20 s)")
+    s.add_argument("--out", default="out/simulate", help="output folder for results.csv, summary.json, bench.png")
     s.set_defaults(func=cmd_simulate)
 
 
 def _identify(sub) -> None:
-    i = sub.add_parser("identify", help="fit the model to lab records (CSV: time, V, i[, y_tip])")
+    i = _sub(sub, "identify", "fit the model to lab records (CSV: time (s), V (V), i (A)[, y_tip (m)])")
     i.add_argument("data", nargs="+", type=Path,
                    help="one CSV per experiment, fitted jointly; separate experiments (each starting from rest) go in "
                         "separate files, not joined end to end in one")
-    i.add_argument("--out", required=True, help="params.json to write (FMU parameter names)")
+    i.add_argument("--out", default="params.json", help="params.json to write (FMU parameter names)")
     i.add_argument("--plot", help="PNG of data, fitted model and residuals")
     i.add_argument("--guess", type=Path, help="params.json with initial guesses (default: Table 1)")
     i.add_argument("--max-evaluations", type=int, default=MAX_EVALUATIONS,
-                   help="model evaluations per stage of the fit (default: %(default)s)")
+                   help="model evaluations per stage of the fit, 1 .. 100000")
     i.add_argument("--keep-partial", action="store_true",
                    help="write the best point reached even if the fit did not converge (exit status 0)")
     i.set_defaults(func=cmd_identify)
 
 
 def _sweep(sub) -> None:
-    w = sub.add_parser("sweep", help="Monte Carlo closed-loop runs over parameter spread (dask)")
-    w.add_argument("--scenario", choices=["step", "sine"], default="sine")
-    w.add_argument("--controller", choices=["mpc", "pid", "open-loop"], default="mpc")
-    w.add_argument("--samples", type=int, required=True)
+    w = _sub(sub, "sweep", "Monte Carlo closed-loop runs over parameter spread (dask)")
+    _run_options(w, "out/sweep")
+    w.add_argument("--samples", type=int, required=True, help="parameter draws, 1 .. 100000")
     w.add_argument("--spread", nargs="+", action="extend", required=True, metavar="NAME=REL",
-                   help="plant parameter NAME drawn uniformly within +-REL of nominal")
-    w.add_argument("--seed", type=int, default=1)
-    w.add_argument("--params", type=Path, help="params.json (from `ipmc identify`): the strip, nominal for the MPC and "
-                                               "the EKF, and the centre of --spread (default: Table 1)")
-    w.add_argument("--duration", type=float, default=None, help="run length per sample in s")
-    w.add_argument("--realistic", action="store_true")
+                   help="plant parameter NAME drawn uniformly within +-REL of the strip's value (0 <= REL < 1)")
     w.add_argument("--scheduler", help="address of an existing dask scheduler (default: a LocalCluster)")
-    w.add_argument("--workers", type=int, help="LocalCluster workers (default: one per core)")
-    w.add_argument("--no-progress", action="store_true")
+    w.add_argument("--workers", type=int, help="LocalCluster workers, 1 .. 256 (default: one per core)")
     w.add_argument("--restart", action="store_true", help="discard an earlier, different campaign in --out")
-    w.add_argument("--out", required=True)
     w.set_defaults(func=cmd_sweep)
 
 
 def _control(sub) -> None:
     for name, helptext in (("control", "closed-loop control of the FMUs"),
-                           ("demo", "build the FMUs and run the MPC on the sine scenario")):
-        c = sub.add_parser(name, help=helptext)
+                           ("demo", "build the FMUs (what is missing) and run the MPC on the sine scenario")):
+        c = _sub(sub, name, helptext)
         if name == "control":
-            c.add_argument("--scenario", choices=["step", "sine", "file"], default="sine")
-            c.add_argument("--controller", choices=["mpc", "pid", "open-loop"], default="mpc")
-            c.add_argument("--reference", type=Path, help="CSV with columns time, y_ref (m) for --scenario file")
-            c.add_argument("--compare", action="store_true", help="run mpc, pid and open-loop; write a table")
-        c.add_argument("--realistic", action="store_true", help="sensor lag, quantisation and noise (5 um, seeded)")
-        c.add_argument("--params", type=Path, help=PARAMS_HELP)
-        c.add_argument("--mismatch", nargs="+", action="extend", default=[], metavar="NAME=FACTOR",
-                       help="scale plant FMU parameters of the strip; the controller keeps the strip's model")
-        c.add_argument("--duration", type=float, default=None, help="run length in s")
-        c.add_argument("--horizon", type=int, default=20, help="MPC horizon (samples)")
-        c.add_argument("--sample-time", type=float, default=None, help="controller sample time in s")
-        c.add_argument("--prediction-model", default="physics",
-                       choices=list(VARIANT_IDS),
-                       help="the MPC's prediction model (the plant stays the physics FMU); docs/models.md")
-        c.add_argument("--system", type=Path, help="system description JSON (default: the bench)")
-        c.add_argument("--plant", choices=["python", "native"], default="python",
-                       help="plant FMU of the bench: IPMC.fmu (python) or IPMC_native.fmu (native C)")
-        c.add_argument("--seed", type=int, default=1)
-        c.add_argument("--no-progress", action="store_true")
-        c.add_argument("--out", default="out/demo" if name == "demo" else None, required=name == "control")
+            _run_options(c, "out/control")
+            c.add_argument("--reference", type=Path,
+                           help="CSV with columns time (s), y_ref (m): the reference instead of --scenario")
+            c.add_argument("--compare", action="store_true",
+                           help="run mpc, pid and open-loop; write comparison.md (um) and compare.png")
+        else:
+            c.add_argument("--params", type=Path, help=PARAMS_HELP)
+            c.add_argument("--duration", type=float, default=None, help="run length in s (default: 20 s)")
+            c.add_argument("--realistic", action="store_true", help="the bench's real instruments (as control)")
+            c.add_argument("--seed", type=int, default=1, help=f"seed of the sensor noise, 0 .. {SEED_MAX}")
+            c.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+            c.add_argument("--out", default="out/demo", help="output folder")
+        c.add_argument("--mismatch", nargs="+", action="extend", default=None, metavar="NAME=FACTOR",
+                       help="scale the bench plant's parameters from the strip's; the controller keeps the strip's "
+                            "model")
+        c.add_argument("--horizon", type=int, default=None, help="MPC horizon in samples, 1 .. 200 (default: 20)")
+        c.add_argument("--sample-time", type=float, default=None,
+                       help="controller sample time in s, a multiple of 1 ms up to 1 s (default: 0.01)")
+        c.add_argument("--prediction-model", default=None, choices=list(VARIANT_IDS),
+                       help="the MPC's prediction model (the plant stays the physics FMU; default: physics); "
+                            "docs/models.md")
+        c.add_argument("--system", type=Path, help="system description JSON of your own FMUs (default: the bench)")
+        c.add_argument("--plant", choices=["python", "native"], default=None,
+                       help="plant FMU of the bench: IPMC.fmu (python) or IPMC_native.fmu (native C) "
+                            "(default: python)")
         c.set_defaults(func=cmd_control if name == "control" else cmd_demo)
+
+
+def check_arguments(args) -> None:
+    """Options that do not apply to the chosen mode, and values out of range: ValueError before any work."""
+    for option in ("dist", "out"):
+        if getattr(args, option, None) is not None and str(getattr(args, option)).strip() == "":
+            raise ValueError(f"--{option} is empty; give a folder (e.g. --{option} {option})")
+    seed = getattr(args, "seed", None)
+    if seed is not None and not 0 <= seed <= SEED_MAX:
+        raise ValueError(f"--seed = {seed} is outside the allowed range [0, {SEED_MAX}]")
+    if getattr(args, "reference", None) is not None:
+        if args.scenario not in (None, "file"):
+            raise ValueError(f"--reference {args.reference} replaces --scenario {args.scenario}; give one of them")
+        args.scenario = "file"
+    if hasattr(args, "scenario"):
+        args.scenario = args.scenario or "sine"
+    if getattr(args, "compare", False) and args.controller is not None:
+        raise ValueError(f"--compare runs mpc, pid and open-loop; --controller {args.controller} does not apply")
+    if hasattr(args, "controller"):
+        args.controller = args.controller or "mpc"
+    if args.command not in ("control", "demo"):
+        return
+    mpc_only = {"--horizon": args.horizon, "--prediction-model": args.prediction_model}
+    if getattr(args, "controller", "mpc") != "mpc":
+        given = [k for k, v in mpc_only.items() if v is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} applies to --controller mpc only, not {args.controller}")
+    if args.system is not None:
+        given = [k for k, v in (("--plant", args.plant), ("--mismatch", args.mismatch or None),
+                                ("--realistic", args.realistic or None)) if v is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} apply to the built-in bench only; with --system {args.system} "
+                             f"set the plant and its start values in the system description")
+    args.mismatch = args.mismatch or []
+    args.horizon = 20 if args.horizon is None else args.horizon
+    args.prediction_model = args.prediction_model or "physics"
+    args.plant = args.plant or "python"
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point of the `ipmc` console script."""
-    args = parser().parse_args(argv)
+    import asyncio
+
     previous = signal.signal(signal.SIGINT, _on_interrupt)
     try:
+        args = parser().parse_args(argv)
+        check_arguments(args)
         return args.func(args)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, asyncio.CancelledError):  # dask's client cancels with the latter
         print("ipmc: interrupted", file=sys.stderr)
         return 130
     except (ValueError, KeyError) as err:

@@ -103,6 +103,53 @@ def _spd_solve(H, b):
     return ca.vertcat(*x)
 
 
+SYMBOLIC_QP_MAX = 40  # horizons up to this have the QP and its solve as generated C; beyond, numpy (see _Iteration)
+
+
+def _predict(model: PredictionModel, N: int, D: np.ndarray, x0, Up, a, d, u_prev):
+    """The warm start U0, the prediction Y, its sensitivities J (in Y_SCALE units) and U0's input changes."""
+    G = prediction(model, N)
+    U0 = ca.vertcat(Up[1:], Up[N - 1])
+    Y, h = G(x0, U0, a, d)
+    e0 = ca.DM.zeros(N)
+    e0[0] = 1.0
+    return U0, Y / Y_SCALE, h / Y_SCALE, D @ U0 - e0 * u_prev
+
+
+def _prediction_function(model: PredictionModel, c: "MPCConfig", D: np.ndarray) -> ca.Function:
+    """(x0, U_prev, a, d, u_prev) -> (U0, Y, h, rate0): the part of an iteration that is O(N) in symbols."""
+    x0, Up, a = ca.SX.sym("x0", model.n_x), ca.SX.sym("U", c.N), ca.SX.sym("a", model.n_a)
+    d, u_prev = ca.SX.sym("d"), ca.SX.sym("u_prev")
+    return ca.Function("mpc_prediction", [x0, Up, a, d, u_prev], list(_predict(model, c.N, D, x0, Up, a, d, u_prev)))
+
+
+class _Iteration:
+    """The Gauss-Newton step of `_iteration` for long horizons: the prediction as generated C, the QP in numpy.
+
+    J' W J and the Cholesky solve are O(N^3) operations: as symbols they make the generated code and its compile
+    explode with N (7.8 GB of compiler memory at N = 200), in numpy they cost milliseconds.
+    """
+
+    def __init__(self, predict, c: "MPCConfig", W: np.ndarray, D: np.ndarray) -> None:
+        self.predict, self.c, self.W, self.D = predict, c, W, D
+        self.R = c.r_u * np.eye(c.N) + c.r_du * (D.T @ D)
+
+    def __call__(self, x0, Up, a, d, ref, u_prev):
+        c, W, D = self.c, self.W, self.D
+        U0, Y, h, rate0 = self.predict(x0, Up, a, d, u_prev)
+        N = c.N
+        idx = np.subtract.outer(np.arange(N), np.arange(N))
+        J = np.where(idx >= 0, h[np.clip(idx, 0, N - 1)], 0.0)  # dY_k/dU_j ~ h_(k-j)
+        JW = J.T @ W
+        H = JW @ J + self.R
+        g = JW @ (Y - ref / Y_SCALE) + c.r_u * U0 + c.r_du * (D.T @ rate0)
+        delta = -np.linalg.solve(H, g)
+        U = U0 + delta
+        excess = np.array([np.max(np.abs(U)) - c.V_max, np.max(np.abs(rate0 + D @ delta)) - c.du_max,
+                           np.max(np.abs(Y + J @ delta)) * Y_SCALE - c.y_max])
+        return U0, U, Y, J, H, g, rate0, excess
+
+
 def _iteration(model: PredictionModel, c: "MPCConfig", W: np.ndarray, D: np.ndarray) -> ca.Function:
     """(x0, U_prev, a, d, y_ref, u_prev) -> (U0, U, Y, J, H, g, rate0, excess): a Gauss-Newton step.
 
@@ -112,19 +159,13 @@ def _iteration(model: PredictionModel, c: "MPCConfig", W: np.ndarray, D: np.ndar
     (|U| <= V_max, |rate| <= du_max, |Y| <= y_max; <= 0 where it holds).
     """
     N = c.N
-    G = prediction(model, N)
     x0, Up, a = ca.SX.sym("x0", model.n_x), ca.SX.sym("U", N), ca.SX.sym("a", model.n_a)
     d, ref, u_prev = ca.SX.sym("d"), ca.SX.sym("y_ref", N), ca.SX.sym("u_prev")
-    U0 = ca.vertcat(Up[1:], Up[N - 1])
-    Y, h = G(x0, U0, a, d)
-    Y = Y / Y_SCALE
+    U0, Y, h, rate0 = _predict(model, N, D, x0, Up, a, d, u_prev)
     J = ca.SX.zeros(N, N)
     for k in range(N):
         for j in range(k + 1):
-            J[k, j] = h[k - j] / Y_SCALE  # dY_k/dU_j ~ h_(k-j)
-    e0 = ca.DM.zeros(N)
-    e0[0] = 1.0
-    rate0 = D @ U0 - e0 * u_prev
+            J[k, j] = h[k - j]  # dY_k/dU_j ~ h_(k-j)
     JW = J.T @ W
     H = JW @ J + c.r_u * ca.DM.eye(N) + c.r_du * (D.T @ D)
     g = JW @ (Y - ref / Y_SCALE) + c.r_u * U0 + c.r_du * (D.T @ rate0)
@@ -138,6 +179,8 @@ def _iteration(model: PredictionModel, c: "MPCConfig", W: np.ndarray, D: np.ndar
 class MPC:
     """Warm-started nonlinear MPC on the model library's equations."""
 
+    symbolic_qp_max = SYMBOLIC_QP_MAX
+
     def __init__(self, p: IPMCParams, cfg: MPCConfig, adapted=DEFAULT_ADAPTED, variant: str = "physics",
                  variant_params=()) -> None:
         if cfg.N < 1 or not cfg.Ts > 0:
@@ -149,8 +192,13 @@ class MPC:
         self.Dy = (np.eye(N) - np.eye(N, k=-1))[1:]  # e_k - e_{k-1} along the horizon
         self.W = cfg.q * np.eye(N) + cfg.q_v * (self.Dy.T @ self.Dy)  # weight of the tracking error
         # one real-time iteration up to the unconstrained step, generated C when a compiler is at hand
-        self.iteration_function = _iteration(self.model, cfg, self.W, self.D)
-        self.iteration = compile_functions({"mpc_iteration": self.iteration_function}, "mpc")["mpc_iteration"]
+        if N <= self.symbolic_qp_max:
+            self.iteration_function = _iteration(self.model, cfg, self.W, self.D)
+            self.iteration = compile_functions({"mpc_iteration": self.iteration_function}, "mpc")["mpc_iteration"]
+        else:
+            predict = _prediction_function(self.model, cfg, self.D)
+            self.iteration = _Iteration(compile_functions({"mpc_prediction": predict}, "mpc")["mpc_prediction"],
+                                        cfg, self.W, self.D)
         self.U = np.zeros(N)
         self.stats = MPCStats()
         self._qp = {}

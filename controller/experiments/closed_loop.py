@@ -170,6 +170,9 @@ def check_settings(st: RunSettings) -> scenarios.Scenario:
             and Ts <= 1.0):
         raise ValueError(f"--sample-time = {Ts!r} s must be a multiple of the communication step {COMM_STEP:g} s "
                          f"in [{COMM_STEP:g}, 1] s")
+    if duration < Ts - 1e-12:
+        what = "--duration" if st.duration is not None else f"the {st.scenario} scenario's length"
+        raise ValueError(f"{what} = {duration!r} s is shorter than one controller sample ({Ts:g} s)")
     if not (isinstance(N, int) and 1 <= N <= MAX_HORIZON):
         raise ValueError(f"--horizon = {N!r} samples is outside the allowed range [1, {MAX_HORIZON}]")
     if st.plant not in PLANT_FMUS:
@@ -239,10 +242,16 @@ def compare(fmu_dir: Path, out: Path, settings: RunSettings) -> Path:
             "realtime_factor"]
     if settings.scenario == "step":
         keys[2:2] = ["settling_time_s", "overshoot_frac"]
-    lines = ["| controller | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    def heading(k: str) -> str:  # lengths in um, the unit of the tracking errors
+        return k[:-2] + " (um)" if k.endswith("_m") else k
+
+    def cell(k: str, v) -> str:
+        return "-" if v is None else (f"{v * 1e6:.3g}" if k.endswith("_m") else f"{v:.4g}")
+
+    lines = ["| controller | " + " | ".join(heading(k) for k in keys) + " |", "|---" * (len(keys) + 1) + "|"]
     for kind, r in runs.items():
-        vals = [r.summary.get(k) for k in keys]
-        lines.append(f"| {kind} | " + " | ".join("-" if v is None else f"{v:.4g}" for v in vals) + " |")
+        lines.append(f"| {kind} | " + " | ".join(cell(k, r.summary.get(k)) for k in keys) + " |")
+    lines.append(f"\nPlot: compare.png (the three runs overlaid). Each run's files: {', '.join(runs)}/.")
     table = Path(out) / "comparison.md"
     table.write_text("\n".join(lines) + "\n", encoding="utf-8")
     plot_overlay({k: r.columns for k, r in runs.items()}, Path(out) / "compare.png",

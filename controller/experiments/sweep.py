@@ -108,6 +108,7 @@ class ClusterSettings:
 
 MAX_SAMPLES = 100_000
 CAMPAIGN_FILE = "campaign.json"
+SWEEP_FILES = (CAMPAIGN_FILE, "results.csv", "summary.json", "sweep.png")
 
 
 def fmu_bundle(fmu_dir: Path) -> Dict[str, bytes]:
@@ -224,11 +225,12 @@ def _resume(out: Path, campaign: CampaignSettings, fmus: Dict[str, str], restart
 
     from controller.reporting.results import check_output_dir
 
-    check_output_dir(out)
+    check_output_dir(out, SWEEP_FILES)
     stored_file = out / CAMPAIGN_FILE
-    stored = json.loads(stored_file.read_text()) if stored_file.is_file() else None
-    if stored is None and any((out / "samples").glob("*.json")):
-        stored = {"unknown": "an earlier version's campaign"}
+    has_samples = any((out / "samples").glob("*.json"))
+    stored = json.loads(stored_file.read_text()) if stored_file.is_file() and has_samples else None
+    if stored is None and has_samples:
+        stored = {"unknown": "an earlier version's campaign"}  # (a campaign.json without samples holds nothing)
     identity = {**campaign.identity(), "fmus": fmus}
     if stored is not None and stored != identity:
         if not restart:

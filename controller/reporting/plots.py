@@ -23,6 +23,7 @@ def save_figure(plt, fig, path: Path) -> Path:
     from controller.reporting.results import check_output_file
 
     path = check_output_file(Path(path))
+    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     tmp = path.with_name(path.stem + ".partial.png")
     fig.savefig(tmp, dpi=110)

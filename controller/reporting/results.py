@@ -30,23 +30,25 @@ def check_output_file(path: Path) -> Path:
     return path
 
 
-def check_output_dir(path: Path) -> Path:
-    """Create the output folder if needed and make sure it can be written; ValueError otherwise."""
+def check_output_dir(path: Path, files: Sequence[str] = ()) -> Path:
+    """Refuse an output folder that is not a folder or cannot be written, and a file of `files` in it that is not a
+    regular file (ValueError naming it); creates nothing, so that a refused command leaves nothing behind."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ValueError(f"output folder {path} exists and is not a folder")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".ipmc-write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as err:
-        raise ValueError(f"output folder {path} cannot be written: {err.strerror or err}") from None
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f"output folder {path} cannot be written ({existing} is not a writable folder)")
+    for name in files:
+        check_output_file(path / name)
     return path
 
 
 def _atomic_write(path: Path, text: str) -> None:
     path = check_output_file(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
@@ -82,7 +84,12 @@ def read_csv(path: Path) -> Dict[str, np.ndarray]:
             warnings.simplefilter("ignore")  # "input contained no data": reported below
             data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
     except ValueError:
-        gen = np.genfromtxt(path, delimiter=",", names=True)
+        try:
+            gen = np.genfromtxt(path, delimiter=",", names=True, encoding="utf-8-sig")
+        except ValueError as err:  # numpy lists every bad line: the first one is the message
+            lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
+            first = next((ln for ln in lines if ln.startswith("Line #")), lines[-1] if lines else "unreadable")
+            raise ValueError(f"{path}: malformed CSV: {first.replace('Line #', 'line ')}") from None
         data = np.column_stack([np.atleast_1d(gen[n]) for n in gen.dtype.names]) if gen.size else np.empty((0, 0))
     if data.size == 0 or data.shape[0] == 0:
         raise ValueError(f"{path} has a header but no data rows")
