@@ -174,3 +174,23 @@ def test_two_controllers_of_different_configurations_in_one_process_keep_their_o
         ref = InterpretedFunction(mpc.iteration_function)(*args)
         for c, s in zip(mpc.iteration(*args), ref):
             assert c.shape == s.shape and np.allclose(c, s, rtol=1e-12, atol=1e-300)
+
+
+def test_a_long_horizon_iteration_in_numpy_matches_the_generated_one(monkeypatch):
+    """Beyond SYMBOLIC_QP_MAX the QP is built and solved in numpy: the same Gauss-Newton step as the symbols give."""
+    from controller.control.mpc import MPC, MPCConfig
+    from models import IPMCParams
+
+    p, N = IPMCParams(R_series=10.0), 24
+    rng = np.random.default_rng(5)
+    monkeypatch.setattr(MPC, "symbolic_qp_max", 100)
+    symbolic = MPC(p, MPCConfig(N=N))
+    monkeypatch.setattr(MPC, "symbolic_qp_max", 10)
+    numeric = MPC(p, MPCConfig(N=N))
+    assert type(numeric.iteration).__name__ == "_Iteration" and type(symbolic.iteration).__name__ != "_Iteration"
+    x0 = np.zeros(symbolic.model.n_x)
+    a = np.ones(symbolic.model.n_a)
+    for _ in range(3):
+        args = (x0, rng.normal(0, 0.5, N), a, 1e-5, 1e-3 * np.sin(np.arange(N) * 0.05), 0.2)
+        for s, n in zip(symbolic.iteration(*args), numeric.iteration(*args)):
+            np.testing.assert_allclose(n, s, rtol=1e-9, atol=1e-12)

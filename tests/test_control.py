@@ -162,7 +162,8 @@ def test_ipmc_control_compare_writes_a_table(fmu_dir, tmp_path):
     assert main(["--dist", str(fmu_dir), "control", "--scenario", "sine", "--compare", "--duration", "1.5",
                  "--out", str(tmp_path), "--no-progress"]) == 0
     table = (tmp_path / "comparison.md").read_text().splitlines()
-    assert [row.split("|")[1].strip() for row in table[2:]] == ["mpc", "pid", "open-loop"]
+    assert [row.split("|")[1].strip() for row in table[2:] if row.startswith("|")] == ["mpc", "pid", "open-loop"]
+    assert "rms_error (um)" in table[0] and "compare.png" in table[-1]  # the errors in um, the plot named
     assert (tmp_path / "compare.png").is_file()
 
 

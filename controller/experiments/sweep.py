@@ -274,8 +274,12 @@ def _run_on_cluster(fmu_dir, out: Path, campaign: CampaignSettings, cluster: Clu
             raise ValueError(f"--scheduler {cluster.scheduler}: no dask scheduler reachable within "
                              f"{cluster.connect_timeout:g} s ({type(err).__name__})") from None
     else:
+        import logging
+
+        # the workers' own logs stay quiet (a Ctrl-C would print their shutdown tracebacks): every failure of a
+        # sample is recorded in its row, a lost worker's tasks are rerun
         local = LocalCluster(n_workers=cluster.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                             dashboard_address=None)
+                             dashboard_address=None, silence_logs=logging.CRITICAL)
         client = Client(local)
     t0 = time.perf_counter()  # the campaign's rate, not the cluster's start-up
     try:
