@@ -396,10 +396,11 @@ def test_expm_and_zoh_agree_with_scipy_on_numpy_and_casadi():
 
 
 def test_any_finite_step_ends_in_bounded_time_at_the_settled_value():
-    from timing import fastest, timed
+    from models.stepper import N_FINE, substep_plan
 
     for dt in (1e3, 1e5, 1e7):
-        elapsed, a = fastest(lambda: timed(lambda: PlantStepper(P).advance(V_STEP, dt)))
-        assert elapsed < 0.05, (dt, elapsed)
+        substeps = sum(n for n, _ in substep_plan(dt))  # the work of the step, counted
+        assert substeps <= N_FINE + 64, (dt, substeps)
+        a = PlantStepper(P).advance(V_STEP, dt)
         assert a.y_tip == pytest.approx(4.5e-3, rel=1e-6)  # section 5.5's settled tip
         assert a.i == pytest.approx(V_STEP / P.R_p, rel=1e-9)  # the capacitor charged: only R_p conducts (3.12)

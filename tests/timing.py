@@ -1,4 +1,4 @@
-"""Bounded-time checks that a busy machine does not fail: the fastest of a few identical trials."""
+"""Bounded-cost checks that a busy machine does not fail: CPU seconds of this process, not the wall clock."""
 from __future__ import annotations
 
 import time
@@ -6,13 +6,12 @@ from typing import Any, Callable, Tuple
 
 
 def timed(fn: Callable[[], Any]) -> Tuple[float, Any]:
-    """(wall seconds, result) of one call."""
-    t0 = time.perf_counter()
+    """(CPU seconds of this process, result) of one call: another process on the core does not count."""
+    t0 = time.process_time()
     out = fn()
-    return time.perf_counter() - t0, out
+    return time.process_time() - t0, out
 
 
 def fastest(trial: Callable[[], Tuple[float, Any]], repeats: int = 3) -> Tuple[float, Any]:
-    """The (seconds, result) of the fastest of `repeats` trials, each on fresh state: the cost of the work,
-    without the scheduling pauses of a shared machine (two test suites on two cores stretched one 10 ms step to 56)."""
+    """The (seconds, result) of the cheapest of `repeats` trials, each on fresh state (cache and page-fault noise)."""
     return min((trial() for _ in range(repeats)), key=lambda r: r[0])
