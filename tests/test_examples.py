@@ -35,3 +35,49 @@ def test_quickstart_script_runs_without_jupyter(workdir):
                        cwd=workdir, timeout=600, env={"PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"})
     assert r.returncode == 0, r.stderr[-3000:]
     assert "C_0: 0.05" in r.stdout and (workdir / "quickstart_1.png").is_file()
+
+
+def test_the_readme_interface_table_is_the_fmus_model_description(fmu_dir):
+    import zipfile
+
+    from fmu_src.documentation import README_BEGIN, README_END, interface_markdown
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    shown = text.split(README_BEGIN, 1)[1].split(README_END, 1)[0].strip()
+    for fmu in ("IPMC.fmu", "IPMC_native.fmu"):  # one interface (regenerate: python -m fmu_src.documentation)
+        with zipfile.ZipFile(fmu_dir / fmu) as z:
+            assert shown == interface_markdown(z.read("modelDescription.xml")), fmu
+
+
+def test_the_readme_fmpy_lines_write_a_result(fmu_dir, tmp_path):
+    fmpy = Path(sys.executable).parent / "fmpy"
+    if not fmpy.exists():
+        print(f"SKIP reason: no fmpy console script beside {sys.executable}")
+        pytest.skip("the fmpy console script is not installed beside this Python")
+    out = tmp_path / "step.csv"
+    r = subprocess.run([str(fmpy), "simulate", str(fmu_dir / "IPMC.fmu"), "--start-values", "V", "0.1714",
+                        "--output-file", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = out.read_text().splitlines()
+    assert rows[0].startswith('"time","i","y_tip"') and len(rows) > 100
+    assert float(rows[-1].split(",")[2]) > 3e-3  # the 171.4 mV step bends the tip by millimetres within 10 s
+
+
+@pytest.mark.slow
+def test_the_example_files_of_the_readme_run(fmu_dir, tmp_path):
+    import json
+
+    from controller.cli.main import main
+
+    examples = ROOT / "examples"
+    assert main(["identify", str(examples / "lab_record.csv"), "--out", str(tmp_path / "p.json")]) == 0
+    fitted = json.loads((tmp_path / "p.json").read_text())["parameters"]
+    lo, hi = fitted["r_0"]["ci95"]
+    assert lo <= 105.0 <= hi and json.loads((tmp_path / "p.json").read_text())["converged"]  # the record's strip
+    for extra in (["--system", str(examples / "system.json")], ["--reference", str(examples / "reference.csv")]):
+        out = tmp_path / extra[0].strip("-")
+        assert main(["--dist", str(fmu_dir), "control", *extra, "--duration", "1", "--no-progress",
+                     "--out", str(out)]) == 0
+        s = json.loads((out / "summary.json").read_text())
+        assert s["completed"] and s["rms_error_m"] < 20e-6, s["rms_error_m"]
+    assert json.loads((tmp_path / "system" / "summary.json").read_text())["fmus"]["ipmc"]["file"] == "IPMC_native.fmu"
