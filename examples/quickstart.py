@@ -87,6 +87,23 @@ ax[1].set_xlabel("t (s)")
 print(f"RMS tracking error {loop.summary['rms_error_m'] * 1e6:.2f} um, "
       f"x{loop.summary['realtime_factor']:.1f} real time")
 
+# %% [markdown]
+# ## Your strip: the identified parameters drive the FMU, the MPC and the EKF
+# `ipmc identify` writes this params.json; `ipmc control --params params.json` does what this cell does: the FMUs
+# are built for the strip (beside those of Table 1) and the controller uses the same parameters.
+
+# %%
+from controller.reporting.results import write_json
+from fmu_src.build import ensure_built
+from models.params_file import parameter_set
+
+write_json(Path("params.json"), result.to_json([record.path]))
+strip = parameter_set(Path("params.json"))
+mine = run(ensure_built(DIST, strip), RunSettings(scenario="sine", controller="mpc", duration=5.0, params=strip))
+print(f"your strip: RMS tracking error {mine.summary['rms_error_m'] * 1e6:.2f} um with parameters "
+      f"{mine.summary['parameters']['sha256'][:12]} on {mine.summary['fmus']['ipmc']['file']} "
+      f"{mine.summary['fmus']['ipmc']['sha256'][:12]}")
+
 # %%
 if __name__ == "__main__" and "ipykernel" not in __import__("sys").modules:
     for k in plt.get_fignums():

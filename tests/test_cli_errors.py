@@ -255,7 +255,8 @@ def test_a_stale_campaign_file_without_samples_refuses_nothing(tmp_path, fmu_dir
     from controller.experiments.sweep import CAMPAIGN_FILE, CampaignSettings, _resume
 
     (tmp_path / CAMPAIGN_FILE).write_text(json.dumps({"seed": 99, "left": "by a refused command"}))
-    done = _resume(tmp_path, CampaignSettings(2, {"r_0": 0.1}, 1), {"IPMC.fmu": "x"}, False, print)
+    done = _resume(tmp_path, CampaignSettings(2, {"r_0": 0.1}, 1), {"IPMC.fmu": {"sha256": "x", "guid": "g"}},
+                   False, print)
     assert done == {} and json.loads((tmp_path / CAMPAIGN_FILE).read_text())["seed"] == 1
 
 

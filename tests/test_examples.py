@@ -25,6 +25,7 @@ def test_quickstart_notebook_executes(workdir):
     nbclient.NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(workdir)}}).execute()
     text = "\n".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert "tip after 20 s: 4.4" in text and "r_0: 1" in text and "RMS tracking error" in text
+    assert "your strip: RMS tracking error" in text
     images = sum("image/png" in o.get("data", {}) for c in nb.cells for o in c.get("outputs", []))
     assert images >= 3  # the plots are inline
 
@@ -35,6 +36,7 @@ def test_quickstart_script_runs_without_jupyter(workdir):
                        cwd=workdir, timeout=600, env={"PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"})
     assert r.returncode == 0, r.stderr[-3000:]
     assert "C_0: 0.05" in r.stdout and (workdir / "quickstart_1.png").is_file()
+    assert "your strip: RMS tracking error" in r.stdout
 
 
 def test_the_readme_interface_table_is_the_fmus_model_description(fmu_dir):

@@ -142,7 +142,7 @@ def test_a_sweep_refuses_to_resume_on_other_fmus_or_parameters(strip_dist, strip
     assert main(["--dist", str(strip_dist), *args, "--params", str(strip_params)]) == 0
     stored = json.loads((tmp_path / "sw" / "campaign.json").read_text())
     assert stored["parameters"]["sha256"] == parameter_set(strip_params).sha256
-    assert stored["fmus"]["IPMC.fmu"] == file_sha256(strip_dist / "IPMC.fmu")
+    assert stored["fmus"]["IPMC.fmu"] == read_manifest(strip_dist)["files"]["IPMC.fmu"]  # SHA-256 and GUID
     rows = [json.loads(f.read_text()) for f in sorted((tmp_path / "sw" / "samples").glob("*.json"))]
     assert all(abs(r["r_0"] / 118.0 - 1) <= 0.1 for r in rows)  # the spread is around the strip
     assert main(["--dist", str(fmu_dir), *args[:4], "4", *args[5:]]) == 2  # Table 1 FMUs and parameters: refused

@@ -212,14 +212,22 @@ def sweep(fmu_dir: Path, out: Path, campaign: CampaignSettings, cluster: Cluster
     return finish(out, done, campaign, len(todo), wall)
 
 
-def fmu_hashes(fmu_dir: Path) -> Dict[str, str]:
-    """SHA-256 of every FMU of the folder: a campaign resumes only on the very FMUs it ran on."""
+def fmu_hashes(fmu_dir: Path) -> Dict[str, dict]:
+    """SHA-256 and GUID of every FMU of the folder: a campaign resumes only on the very FMUs it ran on."""
     import hashlib
+    import io
+    import re
+    import zipfile
 
-    return {name: hashlib.sha256(data).hexdigest() for name, data in fmu_bundle(fmu_dir).items()}
+    out = {}
+    for name, data in fmu_bundle(fmu_dir).items():
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            guid = re.search(r'guid="([^"]*)"', z.read("modelDescription.xml").decode("utf-8", "replace"))
+        out[name] = {"sha256": hashlib.sha256(data).hexdigest(), "guid": guid.group(1) if guid else None}
+    return out
 
 
-def _resume(out: Path, campaign: CampaignSettings, fmus: Dict[str, str], restart: bool, log) -> Dict[int, dict]:
+def _resume(out: Path, campaign: CampaignSettings, fmus: Dict[str, dict], restart: bool, log) -> Dict[int, dict]:
     """The samples already done by this same campaign on the same FMUs; refuse anything else unless restart."""
     import shutil
 
@@ -257,7 +265,7 @@ def _brief(key: str, value):
     if key == "parameters" and isinstance(value, dict):
         return f"{value.get('source')} ({str(value.get('sha256'))[:12]})"
     if key == "fmus" and isinstance(value, dict):
-        return {name: str(h)[:12] for name, h in value.items()}
+        return {name: str(h.get("sha256") if isinstance(h, dict) else h)[:12] for name, h in value.items()}
     return value
 
 
