@@ -251,7 +251,7 @@ def test_version_and_help_with_defaults_and_units():
         assert fragment in text, fragment
 
 
-def test_a_stale_campaign_file_without_samples_refuses_nothing(tmp_path, fmu_dir):
+def test_a_stale_campaign_file_without_samples_refuses_nothing(tmp_path):
     from controller.experiments.sweep import CAMPAIGN_FILE, CampaignSettings, _resume
 
     (tmp_path / CAMPAIGN_FILE).write_text(json.dumps({"seed": 99, "left": "by a refused command"}))
