@@ -55,13 +55,10 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _run_options(c: argparse.ArgumentParser, out: str) -> None:
-    """The options every closed-loop command shares, with the same defaults."""
-    c.add_argument("--scenario", choices=["step", "sine", "file"], default=None,
-                   help="reference to track: the 4.5 mm step, the 3 mm / 0.6 Hz sine, or --reference's file "
-                        "(default: sine)")
-    c.add_argument("--controller", choices=["mpc", "pid", "open-loop"], default=None,
-                   help="controller (default: mpc)")
+def _run_options(c: argparse.ArgumentParser, out: str, choose: bool = True) -> None:
+    """The options every closed-loop command shares, with the same defaults (choose: scenario and controller)."""
+    if choose:
+        _choices(c)
     c.add_argument("--params", type=Path, help=PARAMS_HELP)
     c.add_argument("--duration", type=float, default=None,
                    help="run length in s (default: the scenario's, 20 s sine, 3 s step)")
@@ -71,6 +68,14 @@ def _run_options(c: argparse.ArgumentParser, out: str) -> None:
     c.add_argument("--seed", type=int, default=1, help=f"seed of the sensor noise, 0 .. {SEED_MAX}")
     c.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     c.add_argument("--out", default=out, help="output folder")
+
+
+def _choices(c: argparse.ArgumentParser) -> None:
+    c.add_argument("--scenario", choices=["step", "sine", "file"], default=None,
+                   help="reference to track: the 4.5 mm step, the 3 mm / 0.6 Hz sine, or --reference's file "
+                        "(default: sine)")
+    c.add_argument("--controller", choices=["mpc", "pid", "open-loop"], default=None,
+                   help="controller (default: mpc)")
 
 
 def _build_and_bench(sub) -> None:
@@ -127,12 +132,7 @@ def _control(sub) -> None:
             c.add_argument("--compare", action="store_true",
                            help="run mpc, pid and open-loop; write comparison.md (um) and compare.png")
         else:
-            c.add_argument("--params", type=Path, help=PARAMS_HELP)
-            c.add_argument("--duration", type=float, default=None, help="run length in s (default: 20 s)")
-            c.add_argument("--realistic", action="store_true", help="the bench's real instruments (as control)")
-            c.add_argument("--seed", type=int, default=1, help=f"seed of the sensor noise, 0 .. {SEED_MAX}")
-            c.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-            c.add_argument("--out", default="out/demo", help="output folder")
+            _run_options(c, "out/demo", choose=False)  # the sine under MPC
         c.add_argument("--mismatch", nargs="+", action="extend", default=None, metavar="NAME=FACTOR",
                        help="scale the bench plant's parameters from the strip's; the controller keeps the strip's "
                             "model")
