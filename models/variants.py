@@ -50,6 +50,21 @@ def chapter4_power_law(t: Any) -> Any:
     return (q["c"] + q["a"] * t ** q["b"]) * 1e-3
 
 
+def chapter4_unit_step(t: np.ndarray) -> np.ndarray:
+    """The chapter-4 tip per volt (m/V) t s after a voltage step: (4.8) scaled by the 171.4 mV it was fitted at.
+
+    The power law is the thesis's control-oriented model of the tip (4.3), (4.8); read as the step response of
+    a linear system (docs/model.md section 9), it gives the voltage of the thesis's open-loop method. Zero
+    until the law turns positive (t <= 0.16 s).
+    """
+    from .parameters import V_STEP_THESIS
+
+    t = np.asarray(t, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        y = np.where(t > 0, chapter4_power_law(np.maximum(t, 1e-300)), 0.0)
+    return np.maximum(y, 0.0) / V_STEP_THESIS
+
+
 def chapter4_tip(t: np.ndarray) -> np.ndarray:
     """Tip deflection (m) of the chapter 4 power law (4.8) after the 171.4 mV step; NaN where t <= 0."""
     t = np.asarray(t, dtype=float)

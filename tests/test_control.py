@@ -67,12 +67,35 @@ def test_mpc_is_offset_free_under_mismatch_and_realistic_sensor(fmu_dir, factor)
     assert s["V_peak"] <= NOMINAL.V_max
 
 
-def test_open_loop_baseline_fails_under_mismatch_where_mpc_does_not(fmu_dir):
-    mm = parse_mismatch(["r_0=1.2", "C_0=1.2", "k_y=1.2"], NOMINAL)
-    ol = run(fmu_dir, scenario="sine", controller="open-loop", duration=4.0, mismatch=mm).summary
-    nominal_ol = run(fmu_dir, scenario="sine", controller="open-loop", duration=4.0).summary
-    assert nominal_ol["rms_error_m"] < 10e-6  # the thesis's precomputed voltage works on the nominal strip ...
-    assert ol["rms_error_m"] > 100e-6  # ... and not on a different one
+def test_open_loop_baseline_is_the_voltage_of_the_chapter4_model(fmu_dir):
+    """The thesis's method: the voltage computed in advance from its control-oriented model (chapter 4) makes that
+    model's own prediction track; on the strip (the physics FMU) it does not, where the MPC does."""
+    from controller.control import scenarios
+    from controller.control.controllers import chapter4_open_loop_voltage
+    from models.variants import chapter4_unit_step
+
+    scen, Ts = scenarios.sine(), 0.01
+    V = chapter4_open_loop_voltage(scen.reference, Ts, 12.0, NOMINAL.V_max)
+    n = len(V)
+    s = chapter4_unit_step((np.arange(n) + 1) * Ts)
+    steps = np.diff(np.r_[0.0, V])
+    predicted = np.array([float(np.dot(steps[:k + 1], s[k::-1])) for k in range(n)])  # superposed step responses
+    ref = np.array([scen.reference((k + 1) * Ts) for k in range(n)])
+    after = (np.arange(n) + 1) * Ts >= 1.0
+    assert np.sqrt(np.mean((predicted - ref)[after] ** 2)) < 0.2e-3  # its own model follows the 3 mm sine
+    ol = run(fmu_dir, scenario="sine", controller="open-loop", duration=4.0).summary
+    mpc = run(fmu_dir, scenario="sine", controller="mpc", duration=4.0).summary
+    assert ol["rms_error_m"] > 0.5e-3 and ol["rms_error_m"] > 100 * mpc["rms_error_m"], (ol["rms_error_m"],
+                                                                                          mpc["rms_error_m"])
+
+
+@pytest.mark.slow
+def test_the_tuned_pid_gives_the_figures_its_tuning_documents(fmu_dir):
+    """PIDGains (benchmarks/tune_pid.py, on models.stepper) through the FMUs: 356 um on the sine, 41 % overshoot."""
+    sine = run(fmu_dir, scenario="sine", controller="pid").summary
+    step = run(fmu_dir, scenario="step", controller="pid").summary
+    assert sine["rms_error_m"] == pytest.approx(355.8e-6, rel=0.02)
+    assert step["overshoot_frac"] == pytest.approx(0.41, abs=0.02)
 
 
 def test_pid_baseline_runs(fmu_dir):

@@ -1,4 +1,4 @@
-"""The controllers a run can use: MPC (with EKF), PID, and the thesis's open-loop voltage."""
+"""The controllers a run can use: MPC (with EKF), PID, and the thesis's open-loop voltage (chapter 4)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -9,7 +9,6 @@ import numpy as np
 from controller.control.estimator import EKF, EKFConfig
 from controller.control.mpc import MPC, MPCConfig
 from models.parameters import IPMCParams
-from models.stepper import PlantStepper
 
 
 class MPCController:
@@ -59,16 +58,17 @@ class MPCController:
 class PIDGains:
     """PID gains on the tip error in m (V/m, V/(m s), V s/m) and the derivative filter.
 
-    Tuned by grid search (kp 100-8000, ki 0-1e5, kd 0-30) on the nominal model at
-    Ts = 10 ms for the least RMS error over the 20 s sine scenario; higher kp
-    destabilises the lightly damped bending mode.  The same gains overshoot the step
-    by ~40 %: one fixed PID cannot serve both, which is the point of the comparison.
+    Tuned by optimisation on the nominal model (`benchmarks/tune_pid.py`, which states the rule): the least
+    sum of the sine's and the step's RMS errors, plus 10 um per percent of step overshoot above 2 %, by
+    Nelder-Mead in log coordinates. Result: 356 um RMS on the 3 mm / 0.6 Hz sine, 41 % overshoot on the 4.5 mm
+    step: higher gains destabilise the lightly damped bending mode, and one fixed PID cannot follow the sine
+    without overshooting the step, which is the point of the comparison.
     """
 
-    kp: float = 600.0
-    ki: float = 3.0e4
-    kd: float = 0.0
-    tf: float = 0.01  # s, derivative filter time constant
+    kp: float = 919.7
+    ki: float = 2.898e4
+    kd: float = 1.0
+    tf: float = 0.01084  # s, derivative filter time constant
 
 
 class PIDController:
@@ -98,23 +98,51 @@ class PIDController:
         return {"solver_failures": 0}
 
 
+OPEN_LOOP_WINDOW = 1000  # samples solved at once (10 s at 10 ms); later windows see the earlier steps' responses
+OPEN_LOOP_SMOOTHING = 1e-5  # weight of the voltage steps, relative to the model's mean gain
+
+
+def chapter4_open_loop_voltage(reference: Callable[[float], float], Ts: float, duration: float,
+                               V_max: float) -> np.ndarray:
+    """The voltage held over each sample, computed in advance from the chapter-4 model (the thesis's method).
+
+    The thesis computed its open-loop voltage by dynamic optimisation on its control-oriented model (chapter 4):
+    here the least squares fit of the model's predicted tip to the reference at the end of each sample, with the
+    tip a superposition of the power law's step responses (`models.variants.chapter4_unit_step`) to the
+    voltage's steps, and a small weight on those steps (the law's 0.16 s dead time makes the bare inverse
+    ill-posed); solved window by window, clipped to V_max.
+    """
+    from scipy.linalg import cho_factor, cho_solve
+    from scipy.signal import fftconvolve
+
+    from models.variants import chapter4_unit_step
+
+    n = int(round(duration / Ts)) + 1
+    r = np.array([reference((k + 1) * Ts) for k in range(n)])
+    s = chapter4_unit_step((np.arange(n) + 1) * Ts)  # tip at the end of sample k + m per volt stepped at sample k
+    w = min(OPEN_LOOP_WINDOW, n)
+    lag = np.subtract.outer(np.arange(w), np.arange(w))
+    S = np.where(lag >= 0, s[np.clip(lag, 0, w - 1)], 0.0)
+    A = S.T @ S
+    A += OPEN_LOOP_SMOOTHING * float(np.mean(np.diag(A))) * np.eye(w)
+    factor = cho_factor(A)
+    steps = np.zeros(n)
+    for start in range(0, n, w):
+        m = min(w, n - start)
+        earlier = fftconvolve(steps[:start], s)[start:start + m] if start else 0.0
+        rhs = S[:m, :m].T @ (r[start:start + m] - earlier)
+        steps[start:start + m] = cho_solve(factor, rhs) if m == w else np.linalg.solve(A[:m, :m], rhs)
+    return np.clip(np.cumsum(steps), -V_max, V_max)
+
+
 class OpenLoopController:
-    """The thesis's approach (5.5): the voltage computed in advance from the model, applied open-loop."""
+    """The thesis's approach (4.16), (5.5): the voltage computed in advance from its control-oriented model."""
 
     def __init__(self, p: IPMCParams, reference: Callable[[float], float], cfg: MPCConfig, duration: float,
                  comm_step: float = 1e-3) -> None:
         self.sample_time = cfg.Ts
-        planner = MPCController(p, reference, cfg)
-        plant = PlantStepper(p)  # the nominal model stands in for the strip while planning
-        n = int(round(duration / cfg.Ts)) + 1
-        self.plan = np.zeros(n)
-        per = max(1, int(round(cfg.Ts / comm_step)))
-        a = plant.outputs(0.0)
-        for k in range(n):
-            u = planner(k * cfg.Ts, {"y_meas": a.y_tip, "i": a.i, "v_shunt": a.i * p.R_series})
-            self.plan[k] = u
-            for _ in range(per):
-                a = plant.advance(u, comm_step)
+        # the chapter-4 model has the thesis's published coefficients (specimen A): it knows no other strip
+        self.plan = chapter4_open_loop_voltage(reference, cfg.Ts, duration, cfg.V_max)
 
     def __call__(self, t: float, meas: Dict[str, float]) -> float:
         k = min(int(round(t / self.sample_time)), len(self.plan) - 1)
