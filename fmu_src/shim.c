@@ -582,11 +582,36 @@ static void attach_flag(Shim* s)
 #endif
 }
 
+/* The instance name as pythonfmu gets it: "" for NULL (std::string(NULL) throws), invalid UTF-8 bytes as '?'
+ * (Python decodes the name); a copy of at most size - 1 bytes. */
+static void python_name(const char* name, char* out, size_t size)
+{
+    size_t n = 0;
+    const unsigned char* b = (const unsigned char*)(name ? name : "");
+    while (*b && n + 1 < size) {
+        int len = *b < 0x80 ? 1 : (*b >> 5) == 0x6 ? 2 : (*b >> 4) == 0xe ? 3 : (*b >> 3) == 0x1e ? 4 : 0;
+        int ok = len > 0 && n + (size_t)len < size;
+        for (int k = 1; ok && k < len; ++k) ok = (b[k] & 0xc0) == 0x80;
+        if (ok && len == 2 && *b < 0xc2) ok = 0; /* overlong */
+        if (!ok) { out[n++] = '?'; b++; continue; }
+        for (int k = 0; k < len; ++k) out[n++] = (char)b[k];
+        b += len;
+    }
+    out[n] = 0;
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions* cb, fmi2Boolean visible, fmi2Boolean logging)
 {
     if (cb == NULL) return NULL;
-    char folder[4096], why[2048], uri[4200];
+    char folder[4096], why[2048], uri[4200], pyname[1024];
+    python_name(name, pyname, sizeof pyname);
+    name = pyname;
+    if (type != 1) { /* fmi2CoSimulation: the FMU has no Model Exchange interface */
+        snprintf(why, sizeof why, "fmi2Instantiate: this FMU supports co-simulation only (fmuType = %d)", (int)type);
+        host_log(cb, name, ERROR, why);
+        return NULL;
+    }
     if (!resource_folder(resources, folder, sizeof folder, why, sizeof why)) {
         host_log(cb, name, ERROR, why);
         return NULL;
@@ -994,7 +1019,9 @@ static fmi2Status free_state(Shim* s, fmi2FMUstate* state)
 {
     if (state == NULL) return unsupported(s, "fmi2FreeFMUstate: NULL pointer for the state");
     if (*state == NULL) return OK; /* nothing to free */
-    return p_fmi2FreeFMUstate(s->inner, state);
+    fmi2Status st = p_fmi2FreeFMUstate(s->inner, state);
+    if (st <= WARNING) *state = NULL; /* FMI: the pointer is set to NULL (pythonfmu leaves it) */
+    return st;
 }
 
 static fmi2Status state_size(Shim* s, fmi2FMUstate state, size_t* n)

@@ -100,3 +100,52 @@ def test_a_null_logger_is_tolerated(fmu_dir, kind):
     assert r.returncode == 0, (r.returncode, r.stderr[-3000:])
     out = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])
     assert out == {"instance": True, "enter": 0, "exit": 0, "step": 0, "nan": 3, "step_again": 0, "after_free": 3}, out
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS) + ["IPMC_native"])
+def test_model_exchange_is_refused_and_any_instance_name_works(fmu_dir, tmp_path, kind):
+    """fmuType Model Exchange (or any other value): NULL with a message; a NULL or non-UTF-8 instanceName: the
+    FMU runs (pythonfmu threw std::logic_error on NULL, a SIGABRT of the host)."""
+    exe = c_host(tmp_path)
+    ident = "IPMC_native" if kind == "IPMC_native" else kind
+    folder = tmp_path / "fmu"
+    guid, vrs = unpack(fmu_dir / f"{ident}.fmu", folder)
+    inp, value, out = KINDS["IPMC" if kind == "IPMC_native" else kind]
+
+    def host(**env):
+        return subprocess.run([str(exe), str(folder), ident, guid, vrs[inp], value, "0.001", "20", vrs[out]],
+                              capture_output=True, text=True, errors="replace", timeout=120,
+                              env={"PATH": "/usr/bin:/bin", **env})
+
+    reference = host()
+    assert reference.returncode == 0, reference.stderr[-2000:]
+    for fmu_type in ("0", "7"):
+        r = host(HOST_FMU_TYPE=fmu_type)
+        assert r.returncode == 4 and "instantiate failed" in r.stderr, (fmu_type, r.returncode, r.stderr[-2000:])
+        assert f"co-simulation only (fmuType = {fmu_type})" in r.stderr, r.stderr[-2000:]
+    for name in ("NULL", "BAD"):
+        r = host(HOST_INSTANCE_NAME=name)
+        assert r.returncode == 0, (name, r.returncode, r.stderr[-2000:])
+        assert r.stdout == reference.stdout or [ln for ln in r.stdout.splitlines() if not ln.startswith("ns_")] == \
+            [ln for ln in reference.stdout.splitlines() if not ln.startswith("ns_")]
+
+
+FREE_STATE = textwrap.dedent("""
+    import sys
+    from controller.cosim.fmu_instance import FMUInstance
+    s = FMUInstance(sys.argv[1], "state")
+    s.initialize()
+    state = s.get_state()
+    s.free_state(state)
+    print("RESULT", state[0].value is None)  # (the ctypes pointer, the master-side time)
+    s.close()
+""")
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS) + ["IPMC_native"])
+def test_free_fmu_state_sets_the_pointer_to_null(fmu_dir, kind):
+    ident = "IPMC_native" if kind == "IPMC_native" else kind
+    r = subprocess.run([sys.executable, "-c", FREE_STATE, str(fmu_dir / f"{ident}.fmu")], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "RESULT True" in r.stdout, r.stdout

@@ -5,7 +5,8 @@
  * prints one line per 1/10 of the run: t out1 out2 ..., then "ns_per_step N".
  * HOST_READ_EVERY_STEP=1 in the environment reads the outputs after every step (recording cost).
  * HOST_PRINT_MAPS=name prints (stderr) the mapped files whose path contains name, at the end.
- * HOST_CYCLES=N first runs N instantiate .. free cycles and prints the RSS growth after the first 50. */
+ * HOST_CYCLES=N first runs N instantiate .. free cycles and prints the RSS growth after the first 50.
+ * HOST_FMU_TYPE, HOST_INSTANCE_NAME: see the main fmi2Instantiate below. */
 #define _GNU_SOURCE
 #include <stdarg.h>
 #include <stdio.h>
@@ -120,9 +121,14 @@ int main(int argc, char** argv)
             else printf("rss_kb_growth %ld over %ld cycles\n", rss - rss_after_warmup, cycles - 50);
         }
     }
-    /* HOST_RESOURCE_URI=NULL passes a NULL resourceLocation */
-    fmi2Component c = fmi2Instantiate("chost", 1, argv[3], (given_uri && strcmp(given_uri, "NULL") == 0) ? NULL : uri,
-                                      &cb, 0, 0);
+    /* HOST_RESOURCE_URI=NULL passes a NULL resourceLocation; HOST_FMU_TYPE=N another fmuType (0: Model
+     * Exchange); HOST_INSTANCE_NAME=NULL a NULL instanceName, =BAD one that is not UTF-8 */
+    const char* type_env = getenv("HOST_FMU_TYPE");
+    const char* name_env = getenv("HOST_INSTANCE_NAME");
+    const char* name = !name_env ? "chost" : strcmp(name_env, "NULL") == 0 ? NULL
+                     : strcmp(name_env, "BAD") == 0 ? "bad\xff\xfe\xc0name" : name_env;
+    fmi2Component c = fmi2Instantiate(name, type_env ? atoi(type_env) : 1, argv[3],
+                                      (given_uri && strcmp(given_uri, "NULL") == 0) ? NULL : uri, &cb, 0, 0);
     if (!c) { fprintf(stderr, "instantiate failed\n"); return 4; }
     unsigned vr_in = (unsigned)atoi(argv[4]);
     double value = atof(argv[5]), dt = atof(argv[6]);
