@@ -266,8 +266,8 @@ def test_ctrl_c_in_a_sweep_prints_one_line(tmp_path, fmu_dir):
     p = subprocess.Popen([IPMC, "--dist", str(fmu_dir), "sweep", "--samples", "50", "--spread", "r_0=0.1",
                           "--workers", "1", "--no-progress", "--out", str(tmp_path / "o")],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 300
-    while not list((tmp_path / "o" / "samples").glob("*.json")) and time.monotonic() < deadline:
+    give_up_at = time.monotonic() + 300  # a wait for the campaign to start, not a bound on a result
+    while not list((tmp_path / "o" / "samples").glob("*.json")) and time.monotonic() < give_up_at:
         time.sleep(0.2)  # a sample is done: the campaign runs
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)

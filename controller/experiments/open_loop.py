@@ -26,18 +26,14 @@ def simulate(ssp: Path, experiment: str, stop_time: float = None, step_size: flo
 
 def ssp_contents(ssp: Path) -> Dict[str, dict]:
     """The SSP's SHA-256 and, per FMU inside it, its SHA-256 and GUID: what ran."""
-    import hashlib
-    import io
-    import re
     import zipfile
 
-    out = {Path(ssp).name: {"sha256": hashlib.sha256(Path(ssp).read_bytes()).hexdigest(), "guid": None}}
+    from controller.reporting.provenance import fmu_record
+
+    out = {Path(ssp).name: fmu_record(Path(ssp).read_bytes())}
     with zipfile.ZipFile(ssp) as z:
         for name in sorted(n for n in z.namelist() if n.endswith(".fmu")):
-            data = z.read(name)
-            with zipfile.ZipFile(io.BytesIO(data)) as fmu:
-                guid = re.search(r'guid="([^"]*)"', fmu.read("modelDescription.xml").decode("utf-8", "replace"))
-            out[name] = {"sha256": hashlib.sha256(data).hexdigest(), "guid": guid.group(1) if guid else None}
+            out[name] = fmu_record(z.read(name))
     return out
 
 

@@ -214,17 +214,9 @@ def sweep(fmu_dir: Path, out: Path, campaign: CampaignSettings, cluster: Cluster
 
 def fmu_hashes(fmu_dir: Path) -> Dict[str, dict]:
     """SHA-256 and GUID of every FMU of the folder: a campaign resumes only on the very FMUs it ran on."""
-    import hashlib
-    import io
-    import re
-    import zipfile
+    from controller.reporting.provenance import fmu_record
 
-    out = {}
-    for name, data in fmu_bundle(fmu_dir).items():
-        with zipfile.ZipFile(io.BytesIO(data)) as z:
-            guid = re.search(r'guid="([^"]*)"', z.read("modelDescription.xml").decode("utf-8", "replace"))
-        out[name] = {"sha256": hashlib.sha256(data).hexdigest(), "guid": guid.group(1) if guid else None}
-    return out
+    return {name: fmu_record(data) for name, data in fmu_bundle(fmu_dir).items()}
 
 
 def _resume(out: Path, campaign: CampaignSettings, fmus: Dict[str, dict], restart: bool, log) -> Dict[int, dict]:
