@@ -294,6 +294,12 @@ class _Problem:
                 pos += len(r.i)
         return out
 
+    def pooled_rms(self, residual: np.ndarray) -> Dict[str, float]:
+        """Per channel, the RMS of the unweighted residuals over all samples of all records."""
+        n = sum(len(r.i) for r in self.records)
+        return {c: float(np.sqrt(sum(len(r.i) * v**2 for r, v in zip(self.records, per)) / n))
+                for c, per in self.channel_rms(residual).items()}
+
 
 def _coordinates(p: IPMCParams) -> np.ndarray:
     omega = float(mode_frequency(p.E, p.rho, p.L, p.h))
@@ -336,7 +342,7 @@ def _fit(records, start: IPMCParams, fit_mechanics, max_evaluations, log, t0, ba
     with_y = with_y and not warn_broken(warn)
     if not with_y:
         est, corr, stat_warn = _statistics(ELECTRICAL, sol.x, sol.jac.T, sol.fun, [np.exp] * len(ELECTRICAL))
-        rms = {"i_A": _rms(sol.fun, records, sigma["i"])}
+        rms = {"i_A": elec.pooled_rms(sol.fun)["i"]}
         fitted = elec.params(elec.theta)[0].replace(beam=base.beam)
         return _result(fitted, est, corr, rms, warn + stat_warn, {}, converged, evaluations, t0, max_evaluations)
     # stage 2: the bending mode's frequency and damping on a grid, k_y in closed form (or the warm start's)
@@ -349,7 +355,7 @@ def _fit(records, start: IPMCParams, fit_mechanics, max_evaluations, log, t0, ba
     if log:
         log(f"identify: all parameters after {evaluations} model evaluations")
     # the intervals with each channel's noise as the joint fit leaves it
-    sigma = joint.channel_rms(sol.fun)
+    sigma, pooled = joint.channel_rms(sol.fun), joint.pooled_rms(sol.fun)
     weights = np.concatenate([np.full(len(r.i), joint.sigma[c][k] / sigma[c][k])
                               for k, r in enumerate(records) for c in joint.channels])
     sol = _Solution(sol.x, sol.fun * weights, sol.jac * weights, sol.converged)
@@ -362,8 +368,7 @@ def _fit(records, start: IPMCParams, fit_mechanics, max_evaluations, log, t0, ba
     E_ci = sorted(_modulus(2 * math.pi * f, base) for f in est["f_mode"].ci95)
     derived = {"f_mode_Hz": est.pop("f_mode").value, "rho_assumed": base.rho}
     est["E"] = Estimate(float(E), [float(v) for v in E_ci])
-    rms = {"i_A": float(np.sqrt(np.mean(np.square(sigma["i"])))),
-           "y_tip_m": float(np.sqrt(np.mean(np.square(sigma["y"]))))}
+    rms = {"i_A": pooled["i"], "y_tip_m": pooled["y"]}
     return _result(p.replace(E=float(E)), est, corr, rms, warn + stat_warn, derived, converged, evaluations, t0,
                    max_evaluations)
 
@@ -378,14 +383,6 @@ def _result(p, est, corr, rms, warn, derived, converged, evaluations, t0, max_ev
 def _modulus(omega: float, base: IPMCParams) -> float:
     """E of the first mode at omega, with base's rho, L, h (only E / rho is observable)."""
     return base.rho * 12.0 / base.h**2 * (omega * base.L**2 / BETA1_L**2) ** 2
-
-
-def _rms(weighted: np.ndarray, records, sigma) -> float:
-    pos, acc = 0, []
-    for r, s in zip(records, sigma):
-        acc.append(weighted[pos:pos + len(r.i)] * s)
-        pos += len(r.i)
-    return float(np.sqrt(np.mean(np.concatenate(acc) ** 2)))
 
 
 GRID_OCTAVES = 3.0  # the mode's frequency is searched within 2^-3 .. 2^3 of the guess
