@@ -22,7 +22,9 @@ def main(argv: Optional[list] = None) -> int:
     ap.add_argument("--dest", type=Path, default=None, help="output directory (default ./dist)")
     args = ap.parse_args(argv)
     try:
-        for path in build_all(args.dest or default_dist(), args.params):
+        from controller.experiments.closed_loop import controller_sources  # composition: the controller's C
+
+        for path in build_all(args.dest or default_dist(), args.params, controller=controller_sources):
             print(f"built {path}")
     except (ValueError, RuntimeError) as err:
         print(f"build_fmu: error: {err}", file=sys.stderr)

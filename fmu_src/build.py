@@ -16,9 +16,19 @@ from .packaging import HERE, package_fmu
 from .ssp import SSP_FILES, driver_defaults, write_ssps
 
 Params = Union[ParameterSet, Path, str, None]  # a parameter set, a params.json, or None for Table 1
+# the controller's C sources for a parameter set (name -> text), handed in by the composition root: the FMU side
+# never imports the controller (docs/architecture.md)
+ControllerSources = Callable[[ParameterSet], Dict[str, str]]
 PLANT_FILES = ("IPMC.fmu", "IPMC_native.fmu")
 BENCH_FILES = ("VoltageDriver.fmu", "LaserSensor.fmu")
+CONTROLLER_FMU = "IPMC_MPC.fmu"
+CONTROLLER_LIBRARY = "ipmc_controller"  # dist/ipmc_controller/: the controller as C sources
 ALL_FILES = PLANT_FILES + BENCH_FILES + tuple(SSP_FILES.values())
+
+
+def files_to_build(controller: Optional[ControllerSources]) -> List[str]:
+    """What a complete build holds: the FMUs and SSPs, and the controller's FMU when its sources are given."""
+    return list(ALL_FILES) + ([CONTROLLER_FMU] if controller is not None else [])
 
 PYTHON_DEFAULTS = "specimen A, Table 1 of the thesis, R_p = 351 Ohm"
 
@@ -95,15 +105,27 @@ def build_ssps(dest_dir: Path) -> List[Path]:
         return write_ssps(dest_dir, drivers)
 
 
+def build_controller(dest_dir: Path, files: Dict[str, str]) -> Path:
+    """dist/IPMC_MPC.fmu and dist/ipmc_controller/ (the same C sources) from the controller's sources."""
+    from . import mpc_fmu
+
+    lib = Path(dest_dir) / CONTROLLER_LIBRARY
+    lib.mkdir(parents=True, exist_ok=True)
+    for name, text in files.items():
+        (lib / name).write_text(text, encoding="utf-8")
+    return mpc_fmu.build({k: v for k, v in files.items() if k.endswith((".c", ".h"))}, Path(dest_dir))
+
+
 def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Callable = print,
-              only: Optional[List[str]] = None) -> List[Path]:
+              only: Optional[List[str]] = None, controller: Optional[ControllerSources] = None) -> List[Path]:
     """Every FMU of the project and the bench SSPs into dest_dir (default ./dist), with its manifest; their paths.
 
     only: the files to build (what `ensure_built` found missing or stale); the others are left as they are.
+    controller: the controller's C sources for a parameter set; given, IPMC_MPC.fmu and ipmc_controller/ too.
     """
     dest_dir = Path(dest_dir) if dest_dir is not None else default_dist()
     params = as_parameter_set(params)
-    todo = set(ALL_FILES if only is None else only)
+    todo = set(files_to_build(controller) if only is None else only)
     if "IPMC.fmu" in todo:
         todo |= {"IPMC_native.fmu"}
     if todo & {"IPMC.fmu", *BENCH_FILES}:
@@ -123,6 +145,9 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
         built.append(build_sensor(dest_dir))
     if todo & set(SSP_FILES.values()):
         built += build_ssps(dest_dir)
+    if controller is not None and CONTROLLER_FMU in todo:
+        log(f"build: {CONTROLLER_FMU} and {CONTROLLER_LIBRARY}/ (the controller as C; about 15 s) ...")
+        built.append(build_controller(dest_dir, controller(params)))
     write_manifest(dest_dir, params, built)
     return built
 
@@ -135,25 +160,29 @@ def replaced_parameters(dist: Path, params: Params = None) -> Optional[str]:
     return manifest_parameters(Path(dist))
 
 
-def ensure_built(dist: Path, params: Params = None, log: Callable = print) -> Path:
+def ensure_built(dist: Path, params: Params = None, log: Callable = print,
+                 controller: Optional[ControllerSources] = None) -> Path:
     """The folder holding FMUs built from this source for params: dist, or beside it if dist holds another set.
 
     Builds only what is missing or stale there; never replaces FMUs built for other parameters.
     """
     params = as_parameter_set(params)
     folder = Path(dist)
-    todo = stale_files(folder, params, list(ALL_FILES))
+    names = files_to_build(controller)
+    todo = stale_files(folder, params, names)
     if todo is None:
         other = manifest_parameters(folder)
         folder = beside(folder, params)
-        todo = stale_files(folder, params, list(ALL_FILES))
+        todo = stale_files(folder, params, names)
         if todo is None:
             raise ValueError(f"{folder} holds FMUs of {manifest_parameters(folder)}, not of {params.label()}; "
                              f"remove it or use another --dist")
         if todo:
             log(f"ipmc: {dist} holds the FMUs of {other}; building those of {params.label()} beside them in "
                 f"{folder}")
+    if controller is not None and CONTROLLER_FMU not in todo and not (folder / CONTROLLER_LIBRARY).is_dir():
+        todo.append(CONTROLLER_FMU)  # the library folder goes with the FMU
     if todo:
         log(f"building {', '.join(todo)} into {folder}")
-        build_all(folder, params, log, only=todo)
+        build_all(folder, params, log, only=todo, controller=controller)
     return folder

@@ -3,7 +3,7 @@
     {"parameters": {"source": ..., "sha256": ..., "values": {...}}, "source_sha256": ...,
      "files": {"IPMC.fmu": {"sha256": ..., "guid": ...}, ...}}
 
-`source_sha256` hashes the files that go into the FMUs (models/, fmu_src/) and the versions of the packages
+`source_sha256` hashes the files that go into the FMUs (models/, fmu_src/, controller/control/) and the versions of the packages
 that build them; a folder built from other source is stale and rebuilt.  A folder built for other parameters is
 never replaced by a command that merely needs FMUs: it builds beside it (`beside`).
 """
@@ -54,7 +54,7 @@ def source_sha256() -> str:
     from importlib import metadata
 
     digest = hashlib.sha256()
-    roots = [_HERE.parent / "models", _HERE]
+    roots = [_HERE.parent / "models", _HERE, _HERE.parent / "controller" / "control"]  # the last: IPMC_MPC.fmu
     for root in roots:
         for f in sorted(root.rglob("*")):
             if f.is_file() and f.suffix in (".py", ".c", ".h", ".json") and "__pycache__" not in f.parts:

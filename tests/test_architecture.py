@@ -13,7 +13,7 @@ ALLOWED = {
     "models": ("models",),
     "fmu_src/slaves": ("models", "guarded_slave"),
     "fmu_src": ("models", "fmu_src"),
-    "build_fmu": ("fmu_src",),
+    "build_fmu": ("fmu_src", "controller.experiments.closed_loop"),  # composition: the controller's C sources
     "controller.reporting": ("controller.reporting",),
     "controller.compiled": ("controller.compiled",),
     "controller.cosim": ("controller.cosim", "controller.compiled"),

@@ -58,7 +58,7 @@ def test_the_mpc_iteration_is_the_gauss_newton_step_of_its_prediction():
     x0 = np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3])
     U_prev, a, d = rng.uniform(-1, 1, N), np.array([0.1, -0.2, 0.05]), 2e-5
     ref, u_prev = rng.uniform(-2e-3, 2e-3, N), 0.3
-    U0, U, Y, J, H, g, rate0, excess = mpc.iteration(x0, U_prev, a, d, ref, u_prev)
+    U0, U, Y, J, H, g, rate0, excess = mpc.iteration(x0, U_prev, a, d, ref, u_prev, [cfg.V_max, cfg.du_max, cfg.y_max])
     assert np.array_equal(U0, np.r_[U_prev[1:], U_prev[-1]])
     Yp, hp = (np.asarray(v).ravel() for v in prediction(mpc.model, N)(x0, U0, a, d))
     assert np.allclose(Y, Yp / Y_SCALE, rtol=1e-12, atol=0)
@@ -118,7 +118,12 @@ def test_compiled_and_interpreted_functions_agree_to_the_last_bits():
 @needs_cc
 @pytest.mark.parametrize("plant", ["native", "python"])
 def test_the_compiled_closed_loop_records_what_the_python_loop_records(fmu_dir, monkeypatch, plant):
-    """The MPC on the sine through the bench: C loop + generated controller against the Python paths."""
+    """The MPC on the sine through the bench: C loop + C controller library against the Python paths.
+
+    The Python path's controller is the same algorithm with qpOASES for the constrained QP and numpy for its
+    blocking: their QP solutions agree to 1e-14 V, but a rounding-level difference can take the other branch at
+    the 1e-9 constraint-excess tolerance, and the loop carries that on: they agree to 10 nm and 0.1 mV.
+    """
     fast = run(fmu_dir, controller="mpc", scenario="sine", duration=1.5, plant=plant)
     monkeypatch.setenv("IPMC_COMPILE", "0")
     monkeypatch.setattr(fast_loop, "_LIB", [])
@@ -126,8 +131,10 @@ def test_the_compiled_closed_loop_records_what_the_python_loop_records(fmu_dir, 
         slow = run(fmu_dir, controller="mpc", scenario="sine", duration=1.5, plant=plant)
     finally:
         monkeypatch.setattr(fast_loop, "_LIB", [])
-    for name in ("time", "y_ref", "y_tip", "y_meas", "V_cmd", "V", "i"):
-        assert np.allclose(fast.columns[name], slow.columns[name], rtol=1e-12, atol=1e-18), name
+    for name in ("time", "y_ref"):
+        assert np.array_equal(fast.columns[name], slow.columns[name]), name
+    for name, tol in (("y_tip", 1e-8), ("y_meas", 1e-8), ("V_cmd", 1e-4), ("V", 1e-4), ("i", 1e-7)):
+        assert np.max(np.abs(fast.columns[name] - slow.columns[name])) < tol, name
     assert fast.summary["realtime_factor"] > slow.summary["realtime_factor"]
 
 
@@ -170,7 +177,7 @@ def test_two_controllers_of_different_configurations_in_one_process_keep_their_o
     for mpc in (a, b):
         N = mpc.cfg.N
         args = (np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3]), np.linspace(-1, 1, N), np.zeros(3), 0.0,
-                np.full(N, 1e-3), 0.1)
+                np.full(N, 1e-3), 0.1, np.array([mpc.cfg.V_max, mpc.cfg.du_max, mpc.cfg.y_max]))
         ref = InterpretedFunction(mpc.iteration_function)(*args)
         for c, s in zip(mpc.iteration(*args), ref):
             assert c.shape == s.shape and np.allclose(c, s, rtol=1e-12, atol=1e-300)
@@ -191,6 +198,6 @@ def test_a_long_horizon_iteration_in_numpy_matches_the_generated_one(monkeypatch
     x0 = np.zeros(symbolic.model.n_x)
     a = np.ones(symbolic.model.n_a)
     for _ in range(3):
-        args = (x0, rng.normal(0, 0.5, N), a, 1e-5, 1e-3 * np.sin(np.arange(N) * 0.05), 0.2)
+        args = (x0, rng.normal(0, 0.5, N), a, 1e-5, 1e-3 * np.sin(np.arange(N) * 0.05), 0.2, np.array([4.0, 0.5, 1e-2]))
         for s, n in zip(symbolic.iteration(*args), numeric.iteration(*args)):
             np.testing.assert_allclose(n, s, rtol=1e-9, atol=1e-12)

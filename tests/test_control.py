@@ -104,6 +104,10 @@ def test_pid_baseline_runs(fmu_dir):
 
 
 def test_solver_failure_falls_back_to_the_shifted_plan(fmu_dir, monkeypatch):
+    """The Python path (no compiler): an injected failure every fifth solve."""
+    import controller.control.controllers as controllers
+
+    monkeypatch.setattr(controllers, "SYMBOLIC_QP_MAX", 0)  # the Python classes, not the C library
     calls = {"n": 0}
     real = MPC._solve_fast
 
@@ -118,6 +122,16 @@ def test_solver_failure_falls_back_to_the_shifted_plan(fmu_dir, monkeypatch):
     assert s["completed"]
     assert s["solver_failures"] == calls["n"] // 5 > 0
     assert s["rms_error_m"] < 50e-6  # the shifted plan bridges the missing solves
+
+
+def test_the_c_controller_counts_an_infeasible_qp_and_applies_the_shifted_plan(fmu_dir):
+    """An output limit of 0.2 mm against the 3 mm sine, with slow moves: some QPs are infeasible, the loop goes on."""
+    from controller.control.mpc import MPCConfig
+
+    s = run(fmu_dir, scenario="sine", controller="mpc", duration=2.0, plant="native",
+            mpc=MPCConfig(V_max=IPMCParams().V_max, y_max=0.2e-3, du_max=0.05)).summary
+    assert s["completed"] and s["solver_failures"] > 5 and s["constrained_solves"] >= s["solver_failures"]
+    assert np.isfinite(s["rms_error_m"]) and s["V_peak"] <= IPMCParams().V_max
 
 
 def _system_with_filter(fmu_dir: Path, tmp_path: Path, filter_start: dict) -> Path:

@@ -16,9 +16,10 @@ COMPARE_FILES = ("comparison.md", "compare.png")
 
 def fmus_for(args, params) -> Path:
     """The folder of FMUs built for params (dist, or beside it), building what is missing or stale."""
+    from controller.experiments.closed_loop import controller_sources
     from fmu_src.build import ensure_built
 
-    return ensure_built(Path(args.dist), params, log=lambda m: print(m, file=sys.stderr))
+    return ensure_built(Path(args.dist), params, log=lambda m: print(m, file=sys.stderr), controller=controller_sources)
 
 
 def strip_of(args):
@@ -30,6 +31,7 @@ def strip_of(args):
 
 def cmd_build(args) -> int:
     """ipmc build [--params params.json]."""
+    from controller.experiments.closed_loop import controller_sources
     from fmu_src.build import build_all, replaced_parameters
 
     params = strip_of(args)
@@ -37,7 +39,7 @@ def cmd_build(args) -> int:
     other = replaced_parameters(dist, params)
     if other:
         print(f"ipmc: replacing the FMUs of {other} in {dist} with those of {params.label()}", file=sys.stderr)
-    for path in build_all(dist, params):
+    for path in build_all(dist, params, controller=controller_sources):
         print(f"built {path}")
     return 0
 

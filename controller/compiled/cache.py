@@ -17,7 +17,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Optional, Set
+from typing import Dict, Optional, Set
 
 FLAGS = ("-fPIC", "-shared", "-std=c99")  # -std=c99: no contraction into FMA, the same numbers as Python
 _NOTES: Set[str] = set()  # why a library could not be had, each said once
@@ -44,15 +44,19 @@ def compiler() -> Optional[str]:
     return None
 
 
-def shared_library(source: str, tag: str, level: str = "-O2") -> Optional[Path]:
-    """The library compiled from this C source (compiled on first use); None, with a note once, if it cannot be."""
+def shared_library(source: str, tag: str, level: str = "-O2", files: Optional[Dict[str, str]] = None) -> Optional[Path]:
+    """The library compiled from this C source (compiled on first use); None, with a note once, if it cannot be.
+
+    files: further sources and headers by name, written beside the source (it may #include them).
+    """
     if not enabled():
         return None
     cc = compiler()
     if cc is None:
         return _note("no C compiler (cc, gcc or $CC) found: the Python paths run instead, with the same numbers")
     flags = (level, *FLAGS)
-    key = hashlib.sha256("\0".join([source, cc, *flags, sys.platform]).encode()).hexdigest()[:20]
+    extra = [f"{name}\0{text}" for name, text in sorted((files or {}).items())]
+    key = hashlib.sha256("\0".join([source, *extra, cc, *flags, sys.platform]).encode()).hexdigest()[:20]
     out = cache_dir() / f"{tag}-{key}.so"
     if out.is_file():
         return out
@@ -62,6 +66,8 @@ def shared_library(source: str, tag: str, level: str = "-O2") -> Optional[Path]:
         with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{tag}-") as tmp:
             src = Path(tmp) / f"{tag}.c"
             src.write_text(source, encoding="utf-8")
+            for name, text in (files or {}).items():
+                (Path(tmp) / name).write_text(text, encoding="utf-8")
             lib = Path(tmp) / out.name
             subprocess.run([cc, *flags, "-o", str(lib), str(src), "-lm"], check=True, capture_output=True,
                            text=True, timeout=300)
@@ -72,10 +78,11 @@ def shared_library(source: str, tag: str, level: str = "-O2") -> Optional[Path]:
     return out
 
 
-def load_library(source: str, tag: str, level: str = "-O2") -> Optional[ctypes.CDLL]:
+def load_library(source: str, tag: str, level: str = "-O2", files: Optional[Dict[str, str]] = None
+                 ) -> Optional[ctypes.CDLL]:
     """The compiled library of this source, loaded; a cached file that does not load is compiled afresh once."""
     for attempt in range(2):
-        path = shared_library(source, tag, level)
+        path = shared_library(source, tag, level, files)
         if path is None:
             return None
         try:

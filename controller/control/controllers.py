@@ -1,18 +1,26 @@
 """The controllers a run can use: MPC (with EKF), PID, and the thesis's open-loop voltage (chapter 4)."""
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Callable, Dict, Optional
 
 import numpy as np
 
+from controller.compiled.cache import enabled
+from controller.control import c_controller
 from controller.control.estimator import EKF, EKFConfig
-from controller.control.mpc import MPC, MPCConfig
+from controller.control.mpc import MPC, MPCConfig, SYMBOLIC_QP_MAX, solve_time_summary
 from models.parameters import IPMCParams
 
 
 class MPCController:
-    """EKF + MPC: measures the sensor reading and the shunt current, commands the driver."""
+    """EKF + MPC: measures the sensor reading and the shunt current, commands the driver.
+
+    With a C compiler (and N <= 40) the whole sample runs in the C controller library
+    (controller.control.c_controller), the same C as dist/ipmc_controller/ and IPMC_MPC.fmu; without one the
+    Python classes EKF and MPC run the same steps (casadi functions, qpOASES for the constrained QP).
+    """
 
     def __init__(self, p: IPMCParams, reference: Callable[[float], float], cfg: MPCConfig,
                  ekf_cfg: EKFConfig = EKFConfig(), prediction_model: str = "physics") -> None:
@@ -25,11 +33,18 @@ class MPCController:
                 raise ValueError(f"prediction model {prediction_model!r} is unknown; choose physics, "
                                  f"{', '.join(VARIANTS)} (chapter4 cannot control)")
             vparams = load_fitted("A")[prediction_model]["params"]  # fitted to the nominal specimen
-        self.mpc = MPC(p, cfg, variant=prediction_model, variant_params=vparams)
-        self.ekf = EKF(self.mpc.model, ekf_cfg)
+        self.c = None
+        if cfg.N <= SYMBOLIC_QP_MAX and cfg.N >= 1 and cfg.Ts > 0 and enabled():
+            lib = c_controller.load(c_controller.generate_sources(p, cfg, ekf_cfg, prediction_model, vparams))
+            self.c = c_controller.CController(lib, cfg) if lib is not None else None
+        if self.c is None:
+            self.mpc = MPC(p, cfg, variant=prediction_model, variant_params=vparams)
+            self.ekf = EKF(self.mpc.model, ekf_cfg)
         self.sample_time = cfg.Ts
         self.u = 0.0
         self.started = False
+        self.solve_s: list = []
+        self.bad_inputs = 0
 
     def current(self, meas: Dict[str, float]) -> float:
         """The measured current: shunt voltage / R_series, or the ammeter reading."""
@@ -38,20 +53,34 @@ class MPCController:
         return meas["i"]
 
     def __call__(self, t: float, meas: Dict[str, float]) -> float:
+        Ts, N = self.cfg.Ts, self.cfg.N
+        ref = [self.reference(t + (k + 1) * Ts) for k in range(N)]
+        if self.c is not None:
+            t0 = time.perf_counter()
+            u, status = self.c.step(meas["y_meas"], self.current(meas), ref)
+            self.solve_s.append(time.perf_counter() - t0)
+            self.last_solve_ms = self.solve_s[-1] * 1e3
+            if status == c_controller.BAD_INPUT:  # a non-finite reading: the command is held, counted
+                self.bad_inputs += 1
+                return self.u
+            self.u = u
+            return u
         if self.started:
             self.ekf.predict_update(self.u, meas["y_meas"], self.current(meas))
         else:
             self.ekf.update(meas["y_meas"], self.current(meas), self.u)
         self.started = True
-        Ts, N = self.cfg.Ts, self.cfg.N
-        ref = [self.reference(t + (k + 1) * Ts) for k in range(N)]
         self.u = self.mpc.control(self.ekf.x, self.ekf.a, self.ekf.d, ref, self.u)
         self.last_solve_ms = self.mpc.stats.solve_s[-1] * 1e3
         return self.u
 
     def summary(self) -> dict:
         """Solver statistics."""
-        return self.mpc.summary()
+        if self.c is None:
+            return self.mpc.summary()
+        n = self.c.counters()
+        return {**solve_time_summary(self.solve_s), "solver_failures": n["failures"] + self.bad_inputs,
+                "constrained_solves": n["constrained"]}
 
 
 @dataclass

@@ -65,7 +65,7 @@ def _filter_functions(model: PredictionModel, Q: np.ndarray, R: np.ndarray, a_li
 class EKF:
     """Discrete EKF at the controller's sample time."""
 
-    def __init__(self, model: PredictionModel, cfg: EKFConfig = EKFConfig()) -> None:
+    def __init__(self, model: PredictionModel, cfg: EKFConfig = EKFConfig(), compile_code: bool = True) -> None:
         self.cfg = cfg
         self.n_a = na = model.n_a
         self.n_x = nx = model.n_x
@@ -77,8 +77,10 @@ class EKF:
         self.Q = np.diag(np.square(np.r_[cfg.q_charge, cfg.q_state, cfg.q_state, cfg.q_w, q_tip,
                                          np.full(na, cfg.q_a), cfg.q_d]))
         self.R = np.diag(np.square([cfg.sigma_y, cfg.sigma_i]))
+        self.functions = _filter_functions(model, self.Q, self.R, cfg.a_limit)
         # one generated C library per filter (compiled once into the user cache), casadi without a compiler
-        self._fn = compile_functions(_filter_functions(model, self.Q, self.R, cfg.a_limit), "ekf")
+        if compile_code:
+            self._fn = compile_functions(self.functions, "ekf")
 
     def predict(self, u: float) -> None:
         """Time update with the input held over one sample."""

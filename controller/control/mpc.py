@@ -134,7 +134,7 @@ class _Iteration:
         self.predict, self.c, self.W, self.D = predict, c, W, D
         self.R = c.r_u * np.eye(c.N) + c.r_du * (D.T @ D)
 
-    def __call__(self, x0, Up, a, d, ref, u_prev):
+    def __call__(self, x0, Up, a, d, ref, u_prev, lim):
         c, W, D = self.c, self.W, self.D
         U0, Y, h, rate0 = self.predict(x0, Up, a, d, u_prev)
         N = c.N
@@ -145,22 +145,24 @@ class _Iteration:
         g = JW @ (Y - ref / Y_SCALE) + c.r_u * U0 + c.r_du * (D.T @ rate0)
         delta = -np.linalg.solve(H, g)
         U = U0 + delta
-        excess = np.array([np.max(np.abs(U)) - c.V_max, np.max(np.abs(rate0 + D @ delta)) - c.du_max,
-                           np.max(np.abs(Y + J @ delta)) * Y_SCALE - c.y_max])
+        excess = np.array([np.max(np.abs(U)) - lim[0], np.max(np.abs(rate0 + D @ delta)) - lim[1],
+                           np.max(np.abs(Y + J @ delta)) * Y_SCALE - lim[2]])
         return U0, U, Y, J, H, g, rate0, excess
 
 
 def _iteration(model: PredictionModel, c: "MPCConfig", W: np.ndarray, D: np.ndarray) -> ca.Function:
-    """(x0, U_prev, a, d, y_ref, u_prev) -> (U0, U, Y, J, H, g, rate0, excess): a Gauss-Newton step.
+    """(x0, U_prev, a, d, y_ref, u_prev, limits) -> (U0, U, Y, J, H, g, rate0, excess): a Gauss-Newton step.
 
     U0 is the shifted previous plan (the warm start), Y the nonlinear prediction from it and J its
     sensitivities (both in Y_SCALE units), H and g the QP in the moves delta = U - U0, rate0 the input
     changes of U0, U the unconstrained minimiser and excess how far it exceeds the three constraints
-    (|U| <= V_max, |rate| <= du_max, |Y| <= y_max; <= 0 where it holds).
+    (|U| <= V_max, |rate| <= du_max, |Y| <= y_max, limits = [V_max, du_max, y_max]; <= 0 where it holds).
+    The limits are an input, so that the C controller (controller.control.c_controller) can change them at run
+    time; the weights, horizon and sample time are structure of the generated code.
     """
     N = c.N
     x0, Up, a = ca.SX.sym("x0", model.n_x), ca.SX.sym("U", N), ca.SX.sym("a", model.n_a)
-    d, ref, u_prev = ca.SX.sym("d"), ca.SX.sym("y_ref", N), ca.SX.sym("u_prev")
+    d, ref, u_prev, lim = ca.SX.sym("d"), ca.SX.sym("y_ref", N), ca.SX.sym("u_prev"), ca.SX.sym("limits", 3)
     U0, Y, h, rate0 = _predict(model, N, D, x0, Up, a, d, u_prev)
     J = ca.SX.zeros(N, N)
     for k in range(N):
@@ -171,9 +173,9 @@ def _iteration(model: PredictionModel, c: "MPCConfig", W: np.ndarray, D: np.ndar
     g = JW @ (Y - ref / Y_SCALE) + c.r_u * U0 + c.r_du * (D.T @ rate0)
     delta = -_spd_solve(H, g)
     U = U0 + delta
-    excess = ca.vertcat(ca.mmax(ca.fabs(U)) - c.V_max, ca.mmax(ca.fabs(rate0 + D @ delta)) - c.du_max,
-                        ca.mmax(ca.fabs(Y + J @ delta)) * Y_SCALE - c.y_max)
-    return ca.Function("mpc_iteration", [x0, Up, a, d, ref, u_prev], [U0, U, Y, J, H, g, rate0, excess])
+    excess = ca.vertcat(ca.mmax(ca.fabs(U)) - lim[0], ca.mmax(ca.fabs(rate0 + D @ delta)) - lim[1],
+                        ca.mmax(ca.fabs(Y + J @ delta)) * Y_SCALE - lim[2])
+    return ca.Function("mpc_iteration", [x0, Up, a, d, ref, u_prev, lim], [U0, U, Y, J, H, g, rate0, excess])
 
 
 class MPC:
@@ -182,7 +184,7 @@ class MPC:
     symbolic_qp_max = SYMBOLIC_QP_MAX
 
     def __init__(self, p: IPMCParams, cfg: MPCConfig, adapted=DEFAULT_ADAPTED, variant: str = "physics",
-                 variant_params=()) -> None:
+                 variant_params=(), compile_code: bool = True) -> None:
         if cfg.N < 1 or not cfg.Ts > 0:
             raise ValueError(f"MPC horizon N = {cfg.N!r} must be >= 1 and Ts = {cfg.Ts!r} s > 0")
         self.cfg = cfg
@@ -194,8 +196,9 @@ class MPC:
         # one real-time iteration up to the unconstrained step, generated C when a compiler is at hand
         if N <= self.symbolic_qp_max:
             self.iteration_function = _iteration(self.model, cfg, self.W, self.D)
-            self.iteration = compile_functions({"mpc_iteration": self.iteration_function}, "mpc")["mpc_iteration"]
-        else:
+            if compile_code:
+                self.iteration = compile_functions({"mpc_iteration": self.iteration_function}, "mpc")["mpc_iteration"]
+        elif compile_code:
             predict = _prediction_function(self.model, cfg, self.D)
             self.iteration = _Iteration(compile_functions({"mpc_prediction": predict}, "mpc")["mpc_prediction"],
                                         cfg, self.W, self.D)
@@ -218,7 +221,8 @@ class MPC:
             rows = 2 * self.cfg.N if key else self.cfg.N
             with quiet_stdout():  # qpOASES prints its licence banner on first use
                 qp = ca.conic(f"mpc_qp{rows}", "qpoases", {"h": ca.Sparsity.dense(N, N), "a": ca.Sparsity.dense(rows, N)},
-                              {"printLevel": "none", "sparse": False, "error_on_fail": False})
+                              {"printLevel": "none", "sparse": False, "error_on_fail": False,
+                               "terminationTolerance": 1e-13, "boundTolerance": 1e-13})
                 qp(h=np.eye(N), g=np.zeros(N), a=np.zeros((rows, N)), lbx=-np.ones(N), ubx=np.ones(N),
                    lba=-np.ones(rows), uba=np.ones(rows))
             self._qp[key] = qp
@@ -227,7 +231,8 @@ class MPC:
     def _solve_fast(self, x0, a, d, y_ref, u_prev):
         c = self.cfg
         tol = 1e-9
-        U0, U, Y, J, H, g, rate0, excess = self.iteration(x0, self.U, a, d, y_ref, u_prev)
+        U0, U, Y, J, H, g, rate0, excess = self.iteration(x0, self.U, a, d, y_ref, u_prev,
+                                                          np.array([c.V_max, c.du_max, c.y_max]))
         if np.all(excess <= tol):  # no constraint binds: the unconstrained step is the solution
             return U, True
         delta, D = U - U0, self.D
@@ -279,9 +284,14 @@ class MPC:
 
     def summary(self) -> Dict[str, float]:
         """Solve-time percentiles (ms) and counters."""
-        s = np.asarray(self.stats.solve_s) * 1e3
-        if s.size == 0:
-            s = np.zeros(1)
-        return {"solve_ms_median": float(np.median(s)), "solve_ms_p95": float(np.percentile(s, 95)),
-                "solve_ms_p99": float(np.percentile(s, 99)), "solve_ms_max": float(np.max(s)),
-                "solver_failures": int(self.stats.failures), "constrained_solves": int(self.stats.constrained)}
+        return {**solve_time_summary(self.stats.solve_s), "solver_failures": int(self.stats.failures),
+                "constrained_solves": int(self.stats.constrained)}
+
+
+def solve_time_summary(solve_s) -> Dict[str, float]:
+    """Median, p95, p99 and max of the solve times, in ms."""
+    s = np.asarray(solve_s, dtype=float) * 1e3
+    if s.size == 0:
+        s = np.zeros(1)
+    return {"solve_ms_median": float(np.median(s)), "solve_ms_p95": float(np.percentile(s, 95)),
+            "solve_ms_p99": float(np.percentile(s, 99)), "solve_ms_max": float(np.max(s))}

@@ -183,6 +183,14 @@ def check_settings(st: RunSettings) -> scenarios.Scenario:
 MAX_HORIZON = 200  # samples: the dense QP is N x N; 200 keeps one solve in milliseconds
 
 
+def controller_sources(params: ParameterSet) -> Dict[str, str]:
+    """The C controller (dist/ipmc_controller/, IPMC_MPC.fmu) of `run`'s MPC for this strip on the bench."""
+    from controller.control.c_controller import LIBRARY_README, generate_sources
+
+    files = generate_sources(params.params().replace(R_series=R_SHUNT), RunSettings().mpc)
+    return {**files, "README.txt": LIBRARY_README}
+
+
 def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> ControlRun:
     """One closed-loop run through the FMUs; keyword arguments change fields of the settings."""
     st = dataclasses.replace(settings or RunSettings(), **changes)

@@ -1,0 +1,41 @@
+/* The IPMC tip-deflection controller as a C library: the extended Kalman filter and the real-time-iteration MPC
+ * of ipmc-fmu (controller/control/estimator.py, mpc.py), plain C99 with libc and libm only.
+ *
+ * One sample:  ipmcctl_step(c, y_meas, i_meas, ref, &u)
+ *   y_meas  the sensor reading of the tip deflection (m), i_meas the strip's current (A),
+ *   ref     the reference over the horizon: ref[k] = y_ref(t + (k + 1) Ts), k = 0 .. ipmcctl_horizon() - 1 (m),
+ *   u       the voltage to apply now and hold for one sample time (V).
+ * Horizon, sample time, weights and the model's parameters are fixed when the sources are generated
+ * (`ipmc build`, from the parameter set it was given); the limits can be changed between samples.
+ * Generated sources: ipmcctl_generated.c/.h (casadi, from the models/ equations), ipmcctl_config.h.
+ */
+#ifndef IPMC_CONTROLLER_H
+#define IPMC_CONTROLLER_H
+
+#include <stddef.h>
+
+#define IPMCCTL_OK 0
+#define IPMCCTL_SOLVER_FAILED 1 /* the shifted previous plan was applied (counted); the loop goes on */
+#define IPMCCTL_BAD_INPUT 2     /* a non-finite measurement or reference: nothing changed, u not written */
+#define IPMCCTL_BAD_LIMITS 3
+
+typedef struct ipmcctl ipmcctl;
+
+size_t ipmcctl_size(void);                 /* bytes of a controller (plain values: memcpy copies its state) */
+void ipmcctl_init(ipmcctl* c);             /* the filter's prior, a zero plan, the built-in limits */
+int ipmcctl_set_limits(ipmcctl* c, double V_max, double du_max, double y_max); /* V, V per sample, m */
+int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, double* u);
+
+int ipmcctl_horizon(void);                 /* N samples */
+double ipmcctl_sample_time(void);          /* Ts (s) */
+double ipmcctl_series_resistance(void);    /* R_series (Ohm) of the model: i = v_shunt / R_series */
+int ipmcctl_state_size(void);              /* length of the filter's state z = [x, a, d] */
+const double* ipmcctl_state(const ipmcctl* c);  /* the filter's estimate z */
+const double* ipmcctl_plan(const ipmcctl* c);   /* the current plan U (horizon samples, V) */
+void ipmcctl_counters(const ipmcctl* c, long* solves, long* constrained, long* failures, long* qp_iterations);
+
+/* the built-in references: 1 = step of height a at t >= 0, 2 = sine a sin(2 pi f t) (thesis section 5.5) */
+double ipmcctl_reference(int scenario, double a, double f, double t);
+void ipmcctl_preview(int scenario, double a, double f, double t, double* ref); /* ref[k] at t + (k + 1) Ts */
+
+#endif

@@ -1,0 +1,173 @@
+/* Goldfarb-Idnani dual active-set QP (D. Goldfarb, A. Idnani, Math. Programming 27, 1983), dense, small.
+ *
+ * Starts from the unconstrained minimiser -H^-1 g and adds the most violated constraint one at a time,
+ * dropping active ones whose multiplier would turn negative; every iterate is optimal for the constraints
+ * active so far, so it ends on the true active set.  The step directions are solved afresh from the active
+ * normals each iteration (n <= 40: a few microseconds), not updated by Givens rotations: simpler to get right,
+ * and exact to rounding.  All work arrays are on the stack; no allocation.
+ */
+#include "ipmcctl_qp.h"
+
+#include <math.h>
+#include <string.h>
+
+#define MAXN IPMCCTL_QP_MAX_N
+
+/* L L' = M (n x n column-major, lower triangle used); 0 if M is not positive definite */
+static int cholesky(int n, const double* M, double* L)
+{
+    for (int j = 0; j < n; ++j) {
+        double d = M[j + j * n];
+        for (int k = 0; k < j; ++k) d -= L[j + k * n] * L[j + k * n];
+        if (!(d > 0.0) || !isfinite(d)) return 0;
+        d = sqrt(d);
+        L[j + j * n] = d;
+        for (int i = j + 1; i < n; ++i) {
+            double s = M[i + j * n];
+            for (int k = 0; k < j; ++k) s -= L[i + k * n] * L[j + k * n];
+            L[i + j * n] = s / d;
+        }
+        for (int i = 0; i < j; ++i) L[i + j * n] = 0.0;
+    }
+    return 1;
+}
+
+/* x = (L L')^-1 b */
+static void chol_solve(int n, const double* L, const double* b, double* x)
+{
+    for (int i = 0; i < n; ++i) {
+        double s = b[i];
+        for (int k = 0; k < i; ++k) s -= L[i + k * n] * x[k];
+        x[i] = s / L[i + i * n];
+    }
+    for (int i = n - 1; i >= 0; --i) {
+        double s = x[i];
+        for (int k = i + 1; k < n; ++k) s -= L[k + i * n] * x[k];
+        x[i] = s / L[i + i * n];
+    }
+}
+
+typedef struct {
+    int n, m;
+    const double *A, *lb, *ub, *lbA, *ubA;
+} Problem;
+
+/* constraint j as n_j' z >= b_j: rows 0..n-1 lower bounds, n..2n-1 upper bounds (negated), then the general
+ * rows' lower sides and their upper sides (negated).  Returns 0 where the side is absent (an infinite bound). */
+static int constraint(const Problem* P, int j, double* normal, double* b)
+{
+    int n = P->n, m = P->m;
+    double sign = 1.0, bound;
+    memset(normal, 0, sizeof(double) * (size_t)n);
+    if (j < 2 * n) {
+        int i = j % n;
+        sign = j < n ? 1.0 : -1.0;
+        bound = j < n ? P->lb[i] : P->ub[i];
+        normal[i] = sign;
+    } else {
+        int r = (j - 2 * n) % m;
+        sign = j < 2 * n + m ? 1.0 : -1.0;
+        bound = j < 2 * n + m ? P->lbA[r] : P->ubA[r];
+        for (int i = 0; i < n; ++i) normal[i] = sign * P->A[r + i * m];
+    }
+    if (isinf(bound) && sign * bound < 0) return 0;
+    *b = sign * bound;
+    return 1;
+}
+
+static double dot(int n, const double* a, const double* b)
+{
+    double s = 0.0;
+    for (int i = 0; i < n; ++i) s += a[i] * b[i];
+    return s;
+}
+
+int ipmcctl_qp_solve(int n, int m, const double* H, const double* g, const double* A, const double* lb,
+                     const double* ub, const double* lbA, const double* ubA, int max_iter, double* z,
+                     int* iterations)
+{
+    double L[MAXN * MAXN], Hinv[MAXN * MAXN], e[MAXN];
+    double NA[MAXN][MAXN], HN[MAXN][MAXN], u[MAXN];  /* active normals, H^-1 times them, multipliers */
+    int act[MAXN], q = 0, it = 0;
+    double np[MAXN], v[MAXN], dz[MAXN], r[MAXN], M[MAXN * MAXN], LM[MAXN * MAXN], rhs[MAXN], bp = 0.0;
+    Problem P = {n, m, A, lb, ub, lbA, ubA};
+    *iterations = 0;
+    if (n < 1 || n > MAXN || m < 0 || m > IPMCCTL_QP_MAX_M) return IPMCCTL_QP_TOO_LARGE;
+    for (int i = 0; i < n; ++i)
+        if (lb[i] > ub[i]) return IPMCCTL_QP_INFEASIBLE;
+    for (int r0 = 0; r0 < m; ++r0)
+        if (lbA[r0] > ubA[r0]) return IPMCCTL_QP_INFEASIBLE;
+    if (!cholesky(n, H, L)) return IPMCCTL_QP_NOT_CONVEX;
+    for (int j = 0; j < n; ++j) {
+        memset(e, 0, sizeof e);
+        e[j] = 1.0;
+        chol_solve(n, L, e, Hinv + j * n);
+    }
+    chol_solve(n, L, g, z);
+    for (int i = 0; i < n; ++i) z[i] = -z[i];
+    int total = 2 * (n + m);
+    for (;;) {
+        /* the most violated inactive constraint */
+        int p = -1;
+        double worst = 0.0;
+        for (int j = 0; j < total; ++j) {
+            int active = 0;
+            for (int a = 0; a < q; ++a) active |= act[a] == j;
+            double b;
+            if (active || !constraint(&P, j, np, &b)) continue;
+            double s = dot(n, np, z) - b;
+            if (s < -1e-10 * (1.0 + fabs(b)) && s < worst) { worst = s; p = j; }
+        }
+        if (p < 0) break;
+        constraint(&P, p, np, &bp);
+        for (int i = 0; i < n; ++i) v[i] = dot(n, Hinv + i * n, np); /* Hinv symmetric: row i = column i */
+        double full = dot(n, np, v), up = 0.0;
+        for (;;) {
+            if (++it > max_iter) { *iterations = it; return IPMCCTL_QP_MAX_ITER; }
+            /* r = (N' H^-1 N)^-1 N' H^-1 n_p, dz = H^-1 n_p - H^-1 N r */
+            for (int a = 0; a < q; ++a) {
+                rhs[a] = dot(n, NA[a], v);
+                for (int b2 = 0; b2 < q; ++b2) M[a + b2 * q] = dot(n, NA[a], HN[b2]);
+            }
+            if (q > 0) {
+                if (!cholesky(q, M, LM)) { *iterations = it; return IPMCCTL_QP_INFEASIBLE; }
+                chol_solve(q, LM, rhs, r);
+            }
+            memcpy(dz, v, sizeof(double) * (size_t)n);
+            for (int a = 0; a < q; ++a)
+                for (int i = 0; i < n; ++i) dz[i] -= HN[a][i] * r[a];
+            double t1 = HUGE_VAL, t2 = HUGE_VAL;
+            int l = -1;
+            for (int a = 0; a < q; ++a)
+                if (r[a] > 0.0 && u[a] / r[a] < t1) { t1 = u[a] / r[a]; l = a; }
+            double zn = dot(n, dz, np);
+            if (zn > 1e-14 * full) t2 = -(dot(n, np, z) - bp) / zn;
+            if (isinf(t1) && isinf(t2)) { *iterations = it; return IPMCCTL_QP_INFEASIBLE; }
+            double t = t2 < t1 ? t2 : t1;
+            if (!isinf(t2))
+                for (int i = 0; i < n; ++i) z[i] += t * dz[i];
+            for (int a = 0; a < q; ++a) u[a] -= t * r[a];
+            up += t;
+            if (t2 <= t1) { /* full step: p joins the active set */
+                act[q] = p;
+                u[q] = up;
+                memcpy(NA[q], np, sizeof(double) * (size_t)n);
+                memcpy(HN[q], v, sizeof(double) * (size_t)n);
+                ++q;
+                break;
+            }
+            /* partial step: constraint l leaves the active set, p is tried again */
+            for (int a = l; a + 1 < q; ++a) {
+                act[a] = act[a + 1];
+                u[a] = u[a + 1];
+                memcpy(NA[a], NA[a + 1], sizeof(double) * (size_t)n);
+                memcpy(HN[a], HN[a + 1], sizeof(double) * (size_t)n);
+            }
+            --q;
+        }
+    }
+    *iterations = it;
+    for (int i = 0; i < n; ++i)
+        if (!isfinite(z[i])) return IPMCCTL_QP_INFEASIBLE;
+    return IPMCCTL_QP_OK;
+}
