@@ -70,6 +70,7 @@ def variables(config: Dict[str, float], start: Dict[str, float]) -> List[Var]:
             "series resistor of the bench; > 0: the current is measured by v_shunt"),
         Var("Ts", "Real", "local", "constant", "s", config["Ts"], "sample time (fixed at build time)"),
         Var("N", "Integer", "local", "constant", "", config["N"], "prediction horizon in samples (fixed at build time)"),
+        Var("t_sample", "Real", "output", "discrete", "s", None, "time of the last sample (0 before the first)"),
         Var("solves", "Integer", "output", "discrete", "", None, "samples computed so far"),
         Var("solver_failures", "Integer", "output", "discrete", "", None,
             "samples whose QP failed (the shifted previous plan was applied)"),

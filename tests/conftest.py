@@ -15,9 +15,10 @@ if str(ROOT) not in sys.path:
 def fmu_dir(tmp_path_factory) -> Path:
     """Directory holding freshly built FMUs of this checkout."""
     import build_fmu
+    from controller.experiments.closed_loop import controller_sources
 
     out = tmp_path_factory.mktemp("dist")
-    build_fmu.build_all(out)
+    build_fmu.build_all(out, controller=controller_sources)
     return out
 
 

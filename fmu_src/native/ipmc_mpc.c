@@ -189,6 +189,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
         return FAIL(c, "initialisation failed: the limits V_max = %g V, du_max = %g V, y_max = %g m must be finite "
                     "and > 0", s->v[VR_V_MAX], s->v[VR_DU_MAX], s->v[VR_Y_MAX]);
     s->v[VR_V_CMD] = s->v[VR_SOLVES] = s->v[VR_SOLVER_FAILURES] = 0.0;
+    s->v[VR_T_SAMPLE] = 0.0; /* before the first sample */
     s->t = s->t_start;
     s->k_next = 0;
     s->mode = M_STEP;
@@ -227,6 +228,7 @@ static fmi2Status sample(Instance* c, double t)
     long solves, failures;
     ipmcctl_counters((const ipmcctl*)s->ctl, &solves, NULL, &failures, NULL);
     s->v[VR_V_CMD] = u;
+    s->v[VR_T_SAMPLE] = t;
     s->v[VR_SOLVES] = (double)solves;
     s->v[VR_SOLVER_FAILURES] = (double)failures;
     return fmi2OK;

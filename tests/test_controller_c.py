@@ -1,0 +1,177 @@
+"""The controller as C: its QP solver against qpOASES, IPMC_MPC.fmu against the Python master, the library's example."""
+from __future__ import annotations
+
+import ctypes
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.compiled import cache
+from controller.control.c_controller import CSRC
+from controller.cosim.master import Master, SystemDescription
+from controller.experiments.closed_loop import bench_system, run
+
+needs_cc = pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
+SCENARIOS = {"sine": ({"scenario": 2, "amplitude": 3e-3, "frequency": 0.6}, 20.0),
+             "step": ({"scenario": 1, "amplitude": 4.5e-3}, 5.0)}
+
+
+def _qp_library():
+    lib = cache.load_library('#include "ipmcctl_qp.c"\n', "test_qp", "-O2",
+                             {n: (CSRC / n).read_text() for n in ("ipmcctl_qp.c", "ipmcctl_qp.h")})
+    if lib is None:
+        pytest.skip("the QP solver could not be compiled")
+    return lib
+
+
+def _solve(lib, H, g, A, lb, ub, lba, uba):
+    P = ctypes.POINTER(ctypes.c_double)
+    n, m = len(g), len(lba)
+    arrs = [np.asfortranarray(x, dtype=float) for x in (H, g, A if m else np.zeros((1, n)), lb, ub,
+                                                         lba if m else np.zeros(1), uba if m else np.zeros(1))]
+    z, it = np.zeros(n), ctypes.c_int()
+    rc = lib.ipmcctl_qp_solve(n, m, *[a.ctypes.data_as(P) for a in arrs], 1000, z.ctypes.data_as(P), ctypes.byref(it))
+    return rc, z
+
+
+@needs_cc
+def test_the_qp_solver_finds_what_qpoases_finds_on_random_problems():
+    import casadi as ca
+
+    lib, rng = _qp_library(), np.random.default_rng(11)
+    for _ in range(200):
+        n, m = int(rng.integers(1, 13)), int(rng.integers(0, 41))
+        B = rng.normal(size=(n, n))
+        H, g = B @ B.T + 0.05 * np.eye(n), rng.normal(size=n) * 5
+        A = rng.normal(size=(m, n))
+        lb, ub = -rng.uniform(0.1, 1, n), rng.uniform(0.1, 1, n)
+        lba, uba = -rng.uniform(0.1, 1, m), rng.uniform(0.1, 1, m)
+        lb[rng.random(n) < 0.2] = -np.inf  # absent sides
+        rc, z = _solve(lib, H, g, A, lb, ub, lba, uba)
+        qp = ca.conic("q", "qpoases", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(m, n)},
+                      {"printLevel": "none"})
+        ref = np.asarray(qp(h=H, g=g, a=A, lbx=lb, ubx=ub, lba=lba, uba=uba)["x"]).ravel()
+        assert rc == 0
+        assert np.max(np.abs(z - ref)) < 1e-9
+
+
+@needs_cc
+def test_the_qp_solver_reports_an_infeasible_problem_and_a_non_convex_one():
+    lib = _qp_library()
+    H, g = np.eye(2), np.zeros(2)
+    A = np.array([[1.0, 0.0]])
+    assert _solve(lib, H, g, A, [-1, -1], [1, 1], [2.0], [3.0])[0] == 1  # x0 >= 2 against x0 <= 1
+    assert _solve(lib, -np.eye(2), g, A, [-1, -1], [1, 1], [-1.0], [1.0])[0] == 3
+
+
+def _closed_loop_with_the_fmu(fmu_dir: Path, start: dict, stop: float, step: float = 1e-3) -> dict:
+    """The nominal bench with IPMC_MPC.fmu stepped first in place of the master's controller."""
+    d = bench_system(False, 1, "native").to_dict()
+    d["step_size"] = step
+    d["components"].insert(0, {"name": "mpc", "fmu": "IPMC_MPC.fmu", "start": start})
+    d["connections"] += [["mpc.V_cmd", "driver.V_cmd"], ["sensor.y_meas", "mpc.y_meas"],
+                         ["ipmc.v_shunt", "mpc.v_shunt"]]
+    d["controller"] = None
+    d["record"].update({"V_mpc": "mpc.V_cmd", "t_sample": "mpc.t_sample"})
+    res = Master(SystemDescription.from_dict(d, fmu_dir), fmu_dir).run(stop)
+    assert res.error is None, res.error
+    return res.columns
+
+
+@needs_cc
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+def test_the_mpc_fmu_gives_the_python_masters_voltages(fmu_dir, scenario):
+    """The same voltage sequence within 1e-9 V on the nominal bench with ideal instruments (the same C inside)."""
+    start, stop = SCENARIOS[scenario]
+    python = run(fmu_dir, scenario=scenario, controller="mpc", plant="native", duration=stop)
+    fmu = _closed_loop_with_the_fmu(fmu_dir, start, stop)
+    assert len(fmu["V_mpc"]) == len(python.columns["V_cmd"]) == int(stop * 1000)
+    assert np.max(np.abs(fmu["V_mpc"] - python.columns["V_cmd"])) <= 1e-9
+    assert np.max(np.abs(fmu["y_tip"] - python.columns["y_tip"])) <= 1e-12
+    assert np.unique(fmu["t_sample"]).size == round(stop / 0.01)  # one sample per 10 ms
+
+
+@needs_cc
+@pytest.mark.parametrize("step", [2e-3, 5e-3, 3e-3])
+def test_the_mpc_fmu_samples_at_its_sample_time_whatever_the_communication_step(fmu_dir, step):
+    cols = _closed_loop_with_the_fmu(fmu_dir, SCENARIOS["sine"][0], 1.0, step)
+    # each step's sample time: the first communication point at or after the last multiple of 10 ms
+    t0 = np.r_[0.0, cols["time"][:-1]]
+    instants = np.ceil(np.arange(0.0, 1.0, 0.01) / step - 1e-9) * step  # where each sample falls
+    expected = instants[np.searchsorted(instants, t0 + 1e-12, side="right") - 1]
+    assert np.allclose(cols["t_sample"], expected, rtol=0, atol=1e-12)
+
+
+def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
+    """Every refusal is fmi2Error with a message that names the value; the host process lives on."""
+    script = textwrap.dedent(f"""
+        from fmpy import read_model_description, extract
+        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi1 import FMICallException
+        md = read_model_description({str(fmu_dir / "IPMC_MPC.fmu")!r})
+        vr = {{v.name: v.valueReference for v in md.modelVariables}}
+        where = extract({str(fmu_dir / "IPMC_MPC.fmu")!r})
+        for case in ("scenario", "limits", "nan"):
+            s = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier="IPMC_MPC", instanceName="x")
+            s.instantiate(loggingOn=True)
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+            if case == "scenario":
+                s.setInteger([vr["scenario"]], [7])
+            if case == "limits":
+                s.setReal([vr["du_max"]], [-1.0])
+            try:
+                s.exitInitializationMode()
+                if case == "nan":
+                    s.setReal([vr["y_meas"]], [float("nan")])
+                print("NOT REFUSED", case)
+            except FMICallException:
+                print("REFUSED", case, flush=True)
+            s.freeInstance()
+        print("ALIVE")
+    """)
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = r.stdout  # fmpy's default logger prints the FMU's messages
+    assert "REFUSED scenario" in out and "parameter scenario = 7 is not 0" in out
+    assert "REFUSED limits" in out and "du_max = -1 V" in out
+    assert "REFUSED nan" in out and "y_meas = nan is not finite" in out
+    assert "NOT REFUSED" not in r.stdout and r.stdout.strip().endswith("ALIVE")
+
+
+def test_the_mpc_fmu_validates_and_declares_its_units(fmu_dir):
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(fmu_dir / "IPMC_MPC.fmu")) == []
+    md = read_model_description(str(fmu_dir / "IPMC_MPC.fmu"))
+    units = {v.name: v.unit for v in md.modelVariables}
+    assert units["y_meas"] == "m" and units["V_cmd"] == "V" and units["v_shunt"] == "V" and units["Ts"] == "s"
+    assert "samples at Ts whatever the communication step" in md.description
+
+
+@needs_cc
+def test_the_library_example_closes_the_loop_with_cc_alone(fmu_dir, tmp_path):
+    """dist/ipmc_controller/ and the native plant's sources: the README's one cc line builds it; it tracks the sine."""
+    import zipfile
+
+    lib = fmu_dir / "ipmc_controller"
+    with zipfile.ZipFile(fmu_dir / "IPMC_native.fmu") as z:
+        for name in z.namelist():
+            if name.startswith("sources/"):
+                z.extract(name, tmp_path / "plant")
+    src = [str(lib / n) for n in ("example_closed_loop.c", "ipmc_controller.c", "ipmcctl_qp.c", "ipmcctl_generated.c")]
+    plant = tmp_path / "plant" / "sources"
+    exe = tmp_path / "example"
+    subprocess.run([cache.compiler(), "-O2", "-std=c99", "-DCASADI_SYMBOL_EXPORT=", f"-I{lib}", f"-I{plant}", "-o",
+                    str(exe), *src, str(plant / "ipmcn_model.c"), str(plant / "ipmcn_setup.c"), "-lm"], check=True)
+    out = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120, env={}).stdout.split()
+    rms = float(out[out.index("rms_um") + 1])
+    python = run(fmu_dir, scenario="sine", controller="mpc", plant="native").summary["rms_error_m"] * 1e6
+    # the same controller on the same plant code; the bench adds the DAC's 24-bit quantiser
+    assert rms < 5.0 and abs(rms - python) < 0.2 * python
+    assert out[out.index("failures") + 1] == "0"
