@@ -59,8 +59,9 @@ def _ssd(experiment: str) -> str:
     stop = EXPERIMENTS[experiment]["stop_time"]
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
-    xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" version="1.0" name="OpenLoopBench"
-    generationTool="ipmc-fmu">
+    xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+    xmlns:oms="https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd" version="1.0"
+    name="OpenLoopBench" generationTool="ipmc-fmu">
   <ssd:System name="OpenLoopBench" description="DAQ analog output -> IPMC strip -> laser displacement sensor ({experiment})">
     <ssd:Elements>
 {comps}
@@ -68,10 +69,36 @@ def _ssd(experiment: str) -> str:
     <ssd:Connections>
 {links}
     </ssd:Connections>
+{OMS_MASTER}
   </ssd:System>
-  <ssd:DefaultExperiment startTime="0.0" stopTime="{stop}"/>
+  <ssd:DefaultExperiment startTime="0.0" stopTime="{stop}">
+{OMS_EXPERIMENT}
+  </ssd:DefaultExperiment>
 </ssd:SystemStructureDescription>
 """
+
+
+COMM_STEP = 1e-3  # s, the communication step of the benches
+# OMSimulator reads its master algorithm and result settings from these annotations and refuses an SSD whose root
+# system has none ("[NewSystem] internal error"); other hosts ignore them (SSP 1.0, section 5.3 annotations)
+OMS_MASTER = f"""    <ssd:Annotations>
+      <ssc:Annotation type="org.openmodelica">
+        <oms:Annotations>
+          <oms:SimulationInformation>
+            <oms:FixedStepMaster description="oms-ma" stepSize="{COMM_STEP}" absoluteTolerance="1e-06"
+                relativeTolerance="1e-06"/>
+          </oms:SimulationInformation>
+        </oms:Annotations>
+      </ssc:Annotation>
+    </ssd:Annotations>"""
+OMS_EXPERIMENT = """    <ssd:Annotations>
+      <ssc:Annotation type="org.openmodelica">
+        <oms:Annotations>
+          <oms:SimulationInformation resultFile="OpenLoopBench_res.csv" loggingInterval="0" bufferSize="10"
+              signalFilter=".*"/>
+        </oms:Annotations>
+      </ssc:Annotation>
+    </ssd:Annotations>"""
 
 
 def _ssv(experiment: str) -> str:
