@@ -16,7 +16,6 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
-import subprocess
 import tempfile
 import uuid
 import zipfile
@@ -24,7 +23,7 @@ from pathlib import Path
 from typing import Dict, List, NamedTuple, Optional
 from xml.sax.saxutils import quoteattr
 
-from .native_build import MINGW, fmi_header_dir, have_mingw
+from .native_build import MINGW, compile_library, fmi_header_dir, have_mingw
 
 HERE = Path(__file__).resolve().parent
 WRAPPER = HERE / "native" / "ipmc_mpc.c"
@@ -161,22 +160,7 @@ def config_of(files: Dict[str, str]) -> Dict[str, float]:
             "y_max": out["Y_MAX"], "R_series": out["R_SERIES"]}
 
 
-def _compile(src: Path, out: Path, compiler: str, windows: bool) -> None:
-    flags = ["-std=c99", "-DCASADI_SYMBOL_EXPORT=", f"-I{src}"] + ([] if windows else ["-fPIC", "-fvisibility=hidden"])
-    objects = []
-    try:
-        for name in C_FILES:
-            obj = out.parent / f"{out.stem}_{Path(name).stem}.o"
-            level = "-O1" if name == "ipmcctl_generated.c" else "-O2"
-            subprocess.run([compiler, "-c", level, *flags, "-o", str(obj), str(src / name)], check=True,
-                           capture_output=True, text=True)
-            objects.append(str(obj))
-        link = [compiler, "-shared", "-o", str(out), *objects] + (["-static-libgcc"] if windows else ["-lm"])
-        subprocess.run(link, check=True, capture_output=True, text=True)
-    except FileNotFoundError:
-        raise RuntimeError(f"no C compiler '{compiler}' found") from None
-    except subprocess.CalledProcessError as err:
-        raise RuntimeError(f"compiling {out.name} failed:\n{err.stderr[-4000:]}") from None
+LEVELS = {Path(n).stem: ("-O1" if n == "ipmcctl_generated.c" else "-O2") for n in C_FILES}  # generated: -O1
 
 
 def build(files: Dict[str, str], dest_dir: Path, start: Optional[Dict[str, float]] = None, log=print,
@@ -199,11 +183,11 @@ def build(files: Dict[str, str], dest_dir: Path, start: Optional[Dict[str, float
         guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"
         (src / "ipmc_mpc_vars.h").write_text(variables_header(vars_, guid), encoding="utf-8")
         so = Path(tmp) / f"{IDENT}.so"
-        _compile(src, so, os.environ.get("CC", "cc"), windows=False)
+        compile_library(src, so, os.environ.get("CC", "cc"), False, LEVELS)
         dll = None
         if have_mingw():
             dll = Path(tmp) / f"{IDENT}.dll"
-            _compile(src, dll, MINGW, windows=True)
+            compile_library(src, dll, MINGW, True, LEVELS)
         else:
             log(f"note: {MINGW} not found: {name} has no win64 binary")
         out = Path(dest_dir) / name

@@ -206,11 +206,15 @@ def generate_sources(dest: Path, model_description: bytes, build_defaults: Dict[
     return guid
 
 
-def compile_library(src: Path, out: Path, compiler: str, windows: bool = False) -> None:
-    """Compile the wrapper and the generated model into one shared library exporting only fmi2*."""
+def compile_library(src: Path, out: Path, compiler: str, windows: bool = False,
+                    levels: Optional[Dict[str, str]] = None) -> None:
+    """Compile the wrapper and the generated code into one shared library exporting only fmi2*.
+
+    levels: source stem -> optimisation level (default: IPMC_native's wrapper and generated model).
+    """
     flags = ["-std=c99", "-DCASADI_SYMBOL_EXPORT=", f"-I{src}"] + ([] if windows else ["-fPIC", "-fvisibility=hidden"])
     objects = []
-    levels = {"ipmc_native": "-O2", **cg.GENERATED}
+    levels = levels or {"ipmc_native": "-O2", **cg.GENERATED}
     try:
         for stem, level in levels.items():
             obj = out.parent / f"{out.stem}_{stem}.o"
