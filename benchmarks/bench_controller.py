@@ -14,8 +14,6 @@ import argparse
 import subprocess
 import sys
 import tempfile
-import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -23,14 +21,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench_fmu import unpack  # noqa: E402  (benchmarks/ is this script's folder)
 from fmu_src.native_build import fmi_header_dir  # noqa: E402
-
-
-def _unpack(fmu: Path, dest: Path):
-    with zipfile.ZipFile(fmu) as z:
-        z.extractall(dest)
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    return root.get("guid"), {v.get("name"): v.get("valueReference") for v in root.iter("ScalarVariable")}
 
 
 def main() -> int:
@@ -41,8 +33,8 @@ def main() -> int:
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        gp, vp = _unpack(a.dist / "IPMC_native.fmu", tmp / "plant")
-        gm, vm = _unpack(a.dist / "IPMC_MPC.fmu", tmp / "mpc")
+        gp, vp = unpack(a.dist / "IPMC_native.fmu", tmp / "plant")
+        gm, vm = unpack(a.dist / "IPMC_MPC.fmu", tmp / "mpc")
         exe = tmp / "host"
         subprocess.run(["cc", "-O2", "-std=c99", f"-I{fmi_header_dir()}", "-o", str(exe),
                         str(ROOT / "benchmarks" / "c" / "closed_loop_host.c"), "-ldl"], check=True)

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Dict, List, NamedTuple, Optional
 from xml.sax.saxutils import quoteattr
 
-from .native_build import MINGW, compile_library, fmi_header_dir, have_mingw
+from .native_build import FRONT, MINGW, compile_library, fmi_header_dir, have_mingw
 
 HERE = Path(__file__).resolve().parent
 WRAPPER = HERE / "native" / "ipmc_mpc.c"
@@ -43,13 +43,13 @@ class Var(NamedTuple):
 
 
 SCENARIOS = {"input": 0, "step": 1, "sine": 2}
-# defaults of the FMU in dist/; the closed-loop SSPs carry copies with their scenario's values
-DEFAULT_START = {"scenario": 0, "amplitude": 3e-3, "frequency": 0.6}
 
 
 def variables(config: Dict[str, float], start: Dict[str, float]) -> List[Var]:
     """The FMU's variables in value-reference order (config: the controller build's constants and limits)."""
-    s = {**DEFAULT_START, **start}
+    # defaults: the input reference, and the sine scenario's amplitude and frequency for scenario 2
+    s = {"scenario": SCENARIOS["input"], "amplitude": config["sine_amplitude"], "frequency": config["sine_frequency"],
+         **start}
     return [
         Var("y_meas", "Real", "input", "continuous", "m", 0.0, "sensor reading of the tip deflection"),
         Var("v_shunt", "Real", "input", "continuous", "V", 0.0,
@@ -157,7 +157,8 @@ def config_of(files: Dict[str, str]) -> Dict[str, float]:
             except ValueError:
                 pass
     return {"N": int(out["N"]), "Ts": out["TS"], "V_max": out["V_MAX"], "du_max": out["DU_MAX"],
-            "y_max": out["Y_MAX"], "R_series": out["R_SERIES"]}
+            "y_max": out["Y_MAX"], "R_series": out["R_SERIES"], "sine_amplitude": out["SINE_AMPLITUDE"],
+            "sine_frequency": out["SINE_FREQUENCY"]}
 
 
 LEVELS = {Path(n).stem: ("-O1" if n == "ipmcctl_generated.c" else "-O2") for n in C_FILES}  # generated: -O1
@@ -176,8 +177,9 @@ def build(files: Dict[str, str], dest_dir: Path, start: Optional[Dict[str, float
         for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
             shutil.copy2(fmi_header_dir() / h, src / h)
         shutil.copy2(WRAPPER, src / "ipmc_mpc.c")
+        shutil.copy2(FRONT, src / FRONT.name)
         digest = hashlib.sha256()
-        for fname in sorted(files) + ["ipmc_mpc.c"]:
+        for fname in sorted(files) + ["ipmc_mpc.c", FRONT.name]:
             digest.update((src / fname).read_bytes())
         digest.update(repr(vars_).encode())
         guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"

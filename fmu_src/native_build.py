@@ -31,6 +31,7 @@ from models.variants import VARIANT_IDS, VARIANT_STATES, VARIANTS, load_fitted
 
 HERE = Path(__file__).resolve().parent
 WRAPPER = HERE / "native" / "ipmc_native.c"
+FRONT = HERE / "native" / "fmi2_front.h"  # what the native wrappers share
 IDENT = "IPMC_native"
 MINGW = "x86_64-w64-mingw32-gcc"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
@@ -195,9 +196,11 @@ def generate_sources(dest: Path, model_description: bytes, build_defaults: Dict[
     for h in FMI_HEADERS:
         shutil.copy2(fmi_header_dir() / h, dest / h)
     shutil.copy2(WRAPPER, dest / "ipmc_native.c")
+    shutil.copy2(FRONT, dest / FRONT.name)
     digest = hashlib.sha256()
     for name in SOURCES:
         digest.update((dest / name).read_bytes())
+    digest.update((dest / FRONT.name).read_bytes())
     digest.update(model_description)
     digest.update(json.dumps(build_defaults, sort_keys=True).encode())
     guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"

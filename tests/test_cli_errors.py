@@ -19,12 +19,10 @@ IPMC = str(Path(sys.executable).parent / "ipmc")
 
 
 def ipmc(*args, cwd=None, timeout=120):
-    t0 = time.perf_counter()
-    r = subprocess.run([IPMC, *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=timeout)
-    return r, time.perf_counter() - t0
+    return subprocess.run([IPMC, *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=timeout)
 
 
-def refused(r, elapsed, *fragments):
+def refused(r, *fragments):
     assert r.returncode == 2, (r.returncode, r.stdout[-1500:], r.stderr[-1500:])
     assert "Traceback" not in r.stderr and "Traceback" not in r.stdout, r.stderr[-3000:]
     assert r.stderr.startswith("ipmc: error: ") and len(r.stderr.strip().splitlines()) == 1, r.stderr
@@ -57,77 +55,77 @@ def files(tmp_path):
 
 @pytest.mark.parametrize("value", ["inf", "1e9", "-1", "0", "nan"])
 def test_simulate_duration_out_of_range(tmp_path, value):
-    refused(*ipmc("simulate", "--bench", "step", "--duration", value, "--out", tmp_path / "o"),
+    refused(ipmc("simulate", "--bench", "step", "--duration", value, "--out", tmp_path / "o"),
             f"--duration = {float(value)!r} s is outside the allowed range (0, 3600] s")
 
 
 @pytest.mark.parametrize("value", ["-2", "0"])
 def test_sweep_workers_must_be_positive(tmp_path, value):
-    refused(*ipmc("sweep", "--samples", "2", "--spread", "r_0=0.1", "--workers", value, "--out", tmp_path / "o"),
+    refused(ipmc("sweep", "--samples", "2", "--spread", "r_0=0.1", "--workers", value, "--out", tmp_path / "o"),
             f"--workers = {value} is outside the allowed range [1, 256]")
 
 
 @pytest.mark.parametrize("value", ["0", "0.0005", "0.0015", "nan"])
 def test_sample_time_must_be_a_multiple_of_the_communication_step(tmp_path, value):
-    refused(*ipmc("control", "--sample-time", value, "--out", tmp_path / "o"), "--sample-time", "0.001 s")
+    refused(ipmc("control", "--sample-time", value, "--out", tmp_path / "o"), "--sample-time", "0.001 s")
 
 
 def test_horizon_is_limited_before_any_allocation(tmp_path):
-    refused(*ipmc("control", "--horizon", "100000", "--out", tmp_path / "o"),
+    refused(ipmc("control", "--horizon", "100000", "--out", tmp_path / "o"),
             "--horizon = 100000 samples is outside the allowed range [1, 200]")
 
 
 def test_empty_reference_and_identify_files(files, tmp_path):
-    refused(*ipmc("control", "--scenario", "file", "--reference", files["empty"], "--out", tmp_path / "o"), "is empty")
-    refused(*ipmc("identify", files["empty"], "--out", tmp_path / "p.json"), "is empty")
-    refused(*ipmc("identify", files["header"], "--out", tmp_path / "p.json"), "no data rows")
+    refused(ipmc("control", "--scenario", "file", "--reference", files["empty"], "--out", tmp_path / "o"), "is empty")
+    refused(ipmc("identify", files["empty"], "--out", tmp_path / "p.json"), "is empty")
+    refused(ipmc("identify", files["header"], "--out", tmp_path / "p.json"), "no data rows")
 
 
 def test_reference_too_long_and_reference_folder(files, tmp_path):
-    refused(*ipmc("control", "--scenario", "file", "--reference", files["far"], "--out", tmp_path / "o"),
+    refused(ipmc("control", "--scenario", "file", "--reference", files["far"], "--out", tmp_path / "o"),
             "scenario's length = 1000000000.0 s is outside the allowed range (0, 3600] s")
-    refused(*ipmc("control", "--scenario", "file", "--reference", files["dir"], "--out", tmp_path / "o"),
+    refused(ipmc("control", "--scenario", "file", "--reference", files["dir"], "--out", tmp_path / "o"),
             "is a folder")
 
 
 def test_out_that_cannot_be_written_is_refused_before_the_run(files, tmp_path):
-    refused(*ipmc("control", "--out", files["file"]), "exists and is not a folder")
+    refused(ipmc("control", "--out", files["file"]), "exists and is not a folder")
     rec = tmp_path / "rec.csv"
     rec.write_text("time,V,i\n0.001,0.1,0.001\n0.002,0.1,0.001\n")
-    r, dt = ipmc("identify", rec, "--out", "/dev/full")
-    refused(r, dt, "/dev/full exists and is not a regular file")
+    r = ipmc("identify", rec, "--out", "/dev/full")
+    refused(r, "/dev/full exists and is not a regular file")
     assert Path("/dev/full").is_char_device()  # not replaced
 
 
 def test_system_description_with_wrong_shapes(files, tmp_path, fmu_dir):
-    refused(*ipmc("control", "--system", files["bad_shape"], "--out", tmp_path / "o"), "'components' list")
-    refused(*ipmc("--dist", fmu_dir, "control", "--system", files["bad_fmu"], "--out", tmp_path / "o"),
+    refused(ipmc("control", "--system", files["bad_shape"], "--out", tmp_path / "o"), "'components' list")
+    refused(ipmc("--dist", fmu_dir, "control", "--system", files["bad_fmu"], "--out", tmp_path / "o"),
             "is not an FMU (not a zip archive)")
 
 
 @pytest.mark.slow
 def test_unreachable_scheduler_is_reported_within_seconds(tmp_path, fmu_dir):
-    r, dt = ipmc("--dist", fmu_dir, "sweep", "--samples", "2", "--spread", "r_0=0.1", "--scheduler",
+    r = ipmc("--dist", fmu_dir, "sweep", "--samples", "2", "--spread", "r_0=0.1", "--scheduler",
                  "tcp://127.0.0.1:9", "--out", tmp_path / "o", "--no-progress")
-    refused(r, dt, "no dask scheduler reachable")
+    refused(r, "no dask scheduler reachable")
 
 
 def test_guess_errors_exit_2(files, tmp_path):
     rec = tmp_path / "rec.csv"
     rec.write_text("time,V,i\n0.001,0.1,0.001\n0.002,0.1,0.001\n")
-    refused(*ipmc("identify", rec, "--guess", files["guess"], "--out", tmp_path / "p.json"),
+    refused(ipmc("identify", rec, "--guess", files["guess"], "--out", tmp_path / "p.json"),
             "r_0 = -5.0 Ohm is outside the allowed range")
 
 
 def test_repeated_flags_are_kept_and_a_name_twice_is_refused(tmp_path, fmu_dir):
-    r, _ = ipmc("--dist", fmu_dir, "control", "--controller", "pid", "--duration", "0.2", "--no-progress",
+    r = ipmc("--dist", fmu_dir, "control", "--controller", "pid", "--duration", "0.2", "--no-progress",
                 "--mismatch", "r_0=1.2", "--mismatch", "C_0=1.1", "--out", tmp_path / "o")
     assert r.returncode == 0, r.stderr
     mismatch = json.loads((tmp_path / "o" / "summary.json").read_text())["mismatch"]
     assert set(mismatch) == {"r_0", "C_0"}
-    refused(*ipmc("control", "--mismatch", "r_0=1.2", "--mismatch", "r_0=1.3", "--out", tmp_path / "p"),
+    refused(ipmc("control", "--mismatch", "r_0=1.2", "--mismatch", "r_0=1.3", "--out", tmp_path / "p"),
             "r_0 is given twice")
-    refused(*ipmc("sweep", "--samples", "2", "--spread", "r_0=0.1", "--spread", "r_0=0.2", "--out", tmp_path / "q"),
+    refused(ipmc("sweep", "--samples", "2", "--spread", "r_0=0.1", "--spread", "r_0=0.2", "--out", tmp_path / "q"),
             "r_0 is given twice")
 
 
@@ -135,12 +133,12 @@ def test_repeated_flags_are_kept_and_a_name_twice_is_refused(tmp_path, fmu_dir):
 def test_an_unreachable_reference_is_flagged_and_short_runs_have_metrics(tmp_path, fmu_dir):
     ref = tmp_path / "big.csv"
     ref.write_text("time,y_ref\n0,0.05\n2,0.05\n")  # 50 mm: beyond what 4 V can bend the strip
-    r, _ = ipmc("--dist", fmu_dir, "control", "--scenario", "file", "--reference", ref, "--no-progress",
+    r = ipmc("--dist", fmu_dir, "control", "--scenario", "file", "--reference", ref, "--no-progress",
                 "--out", tmp_path / "big")
     assert r.returncode == 0 and "out of reach" in r.stderr, r.stderr
     s = json.loads((tmp_path / "big" / "summary.json").read_text())
     assert s["reachable"] is False and "solver_failures" in s
-    r, _ = ipmc("--dist", fmu_dir, "control", "--duration", "0.5", "--no-progress", "--out", tmp_path / "short")
+    r = ipmc("--dist", fmu_dir, "control", "--duration", "0.5", "--no-progress", "--out", tmp_path / "short")
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "short" / "summary.json").read_text())
     assert s["rms_error_m"] is not None and np.isfinite(s["rms_error_m"]) and s["metrics_from_s"] == 0.25
@@ -164,7 +162,7 @@ def test_a_two_million_row_reference_runs_a_2_s_loop_fast(tmp_path, fmu_dir):
     ref = tmp_path / "long.csv"
     np.savetxt(ref, np.column_stack([t, 1e-3 * np.sin(2 * np.pi * 0.6 * t)]), delimiter=",", header="time,y_ref",
                comments="")
-    r, dt = ipmc("--dist", fmu_dir, "control", "--controller", "pid", "--scenario", "file", "--reference", ref,
+    r = ipmc("--dist", fmu_dir, "control", "--controller", "pid", "--scenario", "file", "--reference", ref,
                  "--no-progress", "--out", tmp_path / "o", timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
@@ -175,10 +173,10 @@ def test_a_two_million_row_reference_runs_a_2_s_loop_fast(tmp_path, fmu_dir):
 
 def test_global_options_before_or_after_the_subcommand(tmp_path):
     for args in (("--dist", tmp_path / "d", "control"), ("control", "--dist", tmp_path / "d")):
-        refused(*ipmc(*args, "--duration", "0.004", "--out", tmp_path / "o"),
+        refused(ipmc(*args, "--duration", "0.004", "--out", tmp_path / "o"),
                 "--duration = 0.004 s is shorter than one controller sample (0.01 s)")
-    refused(*ipmc("control", "--dist", ""), "--dist is empty")
-    refused(*ipmc("control", "--out", ""), "--out is empty")
+    refused(ipmc("control", "--dist", ""), "--dist is empty")
+    refused(ipmc("control", "--out", ""), "--out is empty")
     assert not (tmp_path / "d").exists() and not (tmp_path / "o").exists()  # a refused command leaves nothing
 
 
@@ -211,25 +209,25 @@ def test_the_same_options_have_the_same_defaults_in_every_subcommand():
     (("--duration", "0.009"), "shorter than one controller sample"),
 ])
 def test_options_that_do_not_apply_and_values_out_of_range_are_refused(tmp_path, args, message):
-    refused(*ipmc("--dist", tmp_path / "d", "control", *args, "--out", tmp_path / "o", cwd=tmp_path), message)
+    refused(ipmc("--dist", tmp_path / "d", "control", *args, "--out", tmp_path / "o", cwd=tmp_path), message)
     assert not (tmp_path / "d").exists() and not (tmp_path / "o").exists()
 
 
 def test_demo_with_a_bad_option_builds_nothing(tmp_path):
-    refused(*ipmc("--dist", tmp_path / "d", "demo", "--horizon", "0", "--out", tmp_path / "o"),
+    refused(ipmc("--dist", tmp_path / "d", "demo", "--horizon", "0", "--out", tmp_path / "o"),
             "--horizon = 0 samples is outside the allowed range [1, 200]")
-    refused(*ipmc("--dist", tmp_path / "d", "demo", "--seed", "-3"), "--seed = -3")
+    refused(ipmc("--dist", tmp_path / "d", "demo", "--seed", "-3"), "--seed = -3")
     assert not (tmp_path / "d").exists()
 
 
 def test_an_output_file_that_is_a_folder_is_found_before_the_build(tmp_path):
     (tmp_path / "o" / "results.csv").mkdir(parents=True)
-    refused(*ipmc("--dist", tmp_path / "d", "control", "--out", tmp_path / "o"),
+    refused(ipmc("--dist", tmp_path / "d", "control", "--out", tmp_path / "o"),
             f"output {tmp_path / 'o' / 'results.csv'} exists and is not a regular file")
     (tmp_path / "c" / "pid" / "summary.json").mkdir(parents=True)
-    refused(*ipmc("--dist", tmp_path / "d", "control", "--compare", "--out", tmp_path / "c"), "summary.json exists")
+    refused(ipmc("--dist", tmp_path / "d", "control", "--compare", "--out", tmp_path / "c"), "summary.json exists")
     (tmp_path / "s" / "sweep.png").mkdir(parents=True)
-    refused(*ipmc("--dist", tmp_path / "d", "sweep", "--samples", "1", "--spread", "r_0=0.1", "--out", tmp_path / "s"),
+    refused(ipmc("--dist", tmp_path / "d", "sweep", "--samples", "1", "--spread", "r_0=0.1", "--out", tmp_path / "s"),
             "sweep.png exists and is not a regular file")
     assert not (tmp_path / "d").exists()
 
@@ -237,13 +235,13 @@ def test_an_output_file_that_is_a_folder_is_found_before_the_build(tmp_path):
 def test_a_malformed_csv_is_one_line_naming_the_line(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("time,V,i\n0,0.1,0.001\n0.001,0.1\n0.002,0.1,0.001\n")
-    refused(*ipmc("identify", bad, "--out", tmp_path / "p.json"), "malformed CSV: line 3 (got 2 columns instead of 3)")
+    refused(ipmc("identify", bad, "--out", tmp_path / "p.json"), "malformed CSV: line 3 (got 2 columns instead of 3)")
 
 
 def test_version_and_help_with_defaults_and_units():
-    r, _ = ipmc("--version")
+    r = ipmc("--version")
     assert r.returncode == 0 and r.stdout.startswith("ipmc ")
-    r, _ = ipmc("control", "--help")
+    r = ipmc("control", "--help")
     assert r.returncode == 0
     text = " ".join(r.stdout.split())
     for fragment in ("(default: out/control)", "run length in s", "(default: 20)", "(default: 1)", "y_ref (m)",
@@ -266,9 +264,9 @@ def test_ctrl_c_in_a_sweep_prints_one_line(tmp_path, fmu_dir):
     p = subprocess.Popen([IPMC, "--dist", str(fmu_dir), "sweep", "--samples", "50", "--spread", "r_0=0.1",
                           "--workers", "1", "--no-progress", "--out", str(tmp_path / "o")],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    give_up_at = time.monotonic() + 300  # a wait for the campaign to start, not a bound on a result
-    while not list((tmp_path / "o" / "samples").glob("*.json")) and time.monotonic() < give_up_at:
-        time.sleep(0.2)  # a sample is done: the campaign runs
+    # until a sample is done (the campaign runs) or the command ended on its own: no clock decides
+    while not list((tmp_path / "o" / "samples").glob("*.json")) and p.poll() is None:
+        time.sleep(0.2)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 130, (p.returncode, err[-2000:])

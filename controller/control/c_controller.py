@@ -21,7 +21,8 @@ import numpy as np
 from controller.compiled.cache import load_library
 from controller.control.compiled_functions import PREFIX, _dense_named
 from controller.control.estimator import EKF, EKFConfig
-from controller.control.mpc import MPC, MPCConfig, SYMBOLIC_QP_MAX, Y_SCALE
+from controller.control import scenarios
+from controller.control.mpc import EXCESS_TOL, MPC, MPCConfig, OUTPUT_BIND_FRACTION, SYMBOLIC_QP_MAX, Y_SCALE
 from models.parameters import IPMCParams
 
 CSRC = Path(__file__).resolve().parent / "csrc"
@@ -55,6 +56,10 @@ def _config_header(mpc: MPC, ekf: EKF, p: IPMCParams, functions: Dict[str, ca.Fu
         f"#define IPMCCTL_NB {len(c.blocks)}", f"#define IPMCCTL_BLOCKS {{{', '.join(str(b) for b in c.blocks)}}}",
         f"#define IPMCCTL_V_MAX {_c(c.V_max)}", f"#define IPMCCTL_DU_MAX {_c(c.du_max)}",
         f"#define IPMCCTL_Y_MAX {_c(c.y_max)}", f"#define IPMCCTL_Y_SCALE {_c(Y_SCALE)}",
+        f"#define IPMCCTL_EXCESS_TOL {_c(EXCESS_TOL)}", f"#define IPMCCTL_OUTPUT_BIND_FRACTION {_c(OUTPUT_BIND_FRACTION)}",
+        "/* the sine scenario of controller/control/scenarios.py */",
+        f"#define IPMCCTL_SINE_AMPLITUDE "
+        f"{_c(scenarios.SINE_AMPLITUDE)}", f"#define IPMCCTL_SINE_FREQUENCY {_c(scenarios.SINE_FREQUENCY)}",
         f"#define IPMCCTL_R_SERIES {_c(p.R_series)}",
         f"#define IPMCCTL_IW_SIZE {max(sizes[0])}", f"#define IPMCCTL_W_SIZE {max(sizes[1])}",
         f"#define IPMCCTL_ARG_SIZE {args}", f"#define IPMCCTL_RES_SIZE {res}",
@@ -145,16 +150,6 @@ class CController:
         vals = [ctypes.c_long() for _ in range(4)]
         self._lib.ipmcctl_counters(self._mem, *[ctypes.byref(v) for v in vals])
         return dict(zip(("solves", "constrained", "failures", "qp_iterations"), (v.value for v in vals)))
-
-
-def write_library(dest: Path, files: Dict[str, str]) -> Path:
-    """dist/ipmc_controller/: the sources, and a README with the one cc line that builds the example."""
-    dest = Path(dest)
-    dest.mkdir(parents=True, exist_ok=True)
-    for name, text in files.items():
-        (dest / name).write_text(text, encoding="utf-8")
-    (dest / "README.txt").write_text(LIBRARY_README, encoding="utf-8")
-    return dest
 
 
 LIBRARY_README = """ipmc_controller: the IPMC tip-deflection controller (EKF + MPC) of ipmc-fmu as plain C99 (libc, libm).

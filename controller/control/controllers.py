@@ -34,7 +34,7 @@ class MPCController:
                                  f"{', '.join(VARIANTS)} (chapter4 cannot control)")
             vparams = load_fitted("A")[prediction_model]["params"]  # fitted to the nominal specimen
         self.c = None
-        if cfg.N <= SYMBOLIC_QP_MAX and cfg.N >= 1 and cfg.Ts > 0 and enabled():
+        if cfg.N <= SYMBOLIC_QP_MAX and enabled():  # an invalid configuration raises in generate_sources
             lib = c_controller.load(c_controller.generate_sources(p, cfg, ekf_cfg, prediction_model, vparams))
             self.c = c_controller.CController(lib, cfg) if lib is not None else None
         if self.c is None:

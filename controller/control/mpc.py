@@ -38,6 +38,9 @@ from controller.control.prediction import DEFAULT_ADAPTED, PredictionModel, pred
 from models.parameters import IPMCParams
 
 Y_SCALE = 1e-3  # tracking error is weighted in mm
+EXCESS_TOL = 1e-9  # an unconstrained step exceeding no limit by more than this is the solution
+OUTPUT_BIND_FRACTION = 0.9  # the output rows join the QP at once when the step comes this near y_max
+# (both also in the C controller, through its generated ipmcctl_config.h)
 
 
 @contextlib.contextmanager
@@ -203,6 +206,7 @@ class MPC:
             self.iteration = _Iteration(compile_functions({"mpc_prediction": predict}, "mpc")["mpc_prediction"],
                                         cfg, self.W, self.D)
         self.U = np.zeros(N)
+        self.limits = np.array([cfg.V_max, cfg.du_max, cfg.y_max])  # the iteration's limits input
         self.stats = MPCStats()
         self._qp = {}
         if sum(cfg.blocks) != N:
@@ -230,9 +234,8 @@ class MPC:
 
     def _solve_fast(self, x0, a, d, y_ref, u_prev):
         c = self.cfg
-        tol = 1e-9
-        U0, U, Y, J, H, g, rate0, excess = self.iteration(x0, self.U, a, d, y_ref, u_prev,
-                                                          np.array([c.V_max, c.du_max, c.y_max]))
+        tol = EXCESS_TOL
+        U0, U, Y, J, H, g, rate0, excess = self.iteration(x0, self.U, a, d, y_ref, u_prev, self.limits)
         if np.all(excess <= tol):  # no constraint binds: the unconstrained step is the solution
             return U, True
         delta, D = U - U0, self.D
@@ -243,7 +246,7 @@ class MPC:
         Hz, gz = T.T @ H @ T, T.T @ g
         lz = np.array([lo[T[:, j] > 0].max() for j in range(T.shape[1])])
         uz = np.array([hi[T[:, j] > 0].min() for j in range(T.shape[1])])
-        outputs_bind = np.max(np.abs(Y + J @ delta)) > 0.9 * ymax
+        outputs_bind = np.max(np.abs(Y + J @ delta)) > OUTPUT_BIND_FRACTION * ymax
         DT, JT = D @ T, J @ T
         for with_outputs in ((True,) if outputs_bind else (False, True)):
             qp = self._qp_solver(with_outputs)

@@ -15,6 +15,8 @@
 #include "ipmc_controller.h"
 #include "ipmc_mpc_vars.h"
 
+#define FRONT_NAME "IPMC_MPC"
+#define FRONT_LAST_TIME(c) ((c)->s->t)
 #define MAGIC_LIVE 0x4d504321u /* "MPC!" */
 #define MAGIC_DEAD 0xdeadbeefu
 #define MAGIC_STATE 0x4d505354u
@@ -42,41 +44,9 @@ typedef struct {
 
 static size_t state_size(void) { return sizeof(State) + ipmcctl_size(); }
 
-static void logmsg(Instance* c, fmi2Status st, const char* category, const char* fmt, ...)
-{
-    if (!c || !c->cb.logger) return;
-    if (st == fmi2Warning && !c->log_warnings) return;
-    if (st == fmi2OK && !c->log_all) return;
-    char buf[1024], esc[2048];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    size_t j = 0; /* '%' doubled: hosts that treat the message as a format print it right, as do the others */
-    for (const char* p = buf; *p && j + 2 < sizeof esc; ++p) {
-        if (*p == '%') esc[j++] = '%';
-        esc[j++] = *p;
-    }
-    esc[j] = 0;
-    c->cb.logger(c->cb.componentEnvironment, c->name, st, category, esc);
-}
-
-#define FAIL(c, ...) (logmsg(c, fmi2Error, "logStatusError", __VA_ARGS__), fmi2Error)
-
-static Instance* live(fmi2Component comp)
-{
-    Instance* c = (Instance*)comp;
-    return (c && c->magic == MAGIC_LIVE) ? c : NULL;
-}
-
-#define ENTER(fname)                 \
-    Instance* c = live(comp);        \
-    const char* fn = fname;          \
-    (void)fn;                        \
-    if (!c) return fmi2Error;
-
-const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char* fmi2GetVersion(void) { return fmi2Version; }
+#define FRONT_ON_ENTER(c) ((void)(c))
+#define FRONT_ON_FAIL(c) ((void)(c))
+#include "fmi2_front.h"
 
 static void defaults(State* s)
 {
@@ -138,14 +108,14 @@ fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean on, size_t n, con
     ENTER("fmi2SetDebugLogging");
     if (!on) { c->log_warnings = c->log_all = 0; return fmi2OK; }
     if (n == 0) { c->log_warnings = c->log_all = 1; return fmi2OK; }
-    if (!cats) return FAIL(c, "fmi2SetDebugLogging: %zu categories but a NULL list", n);
+    if (!cats) return fail(c, "fmi2SetDebugLogging: %zu categories but a NULL list", n);
     int warn = 0, all = 0;
     for (size_t k = 0; k < n; ++k) {
-        if (!cats[k]) return FAIL(c, "fmi2SetDebugLogging: category %zu is NULL", k);
+        if (!cats[k]) return fail(c, "fmi2SetDebugLogging: category %zu is NULL", k);
         if (!strcmp(cats[k], "logStatusWarning")) warn = 1;
         else if (!strcmp(cats[k], "logAll")) warn = all = 1;
         else if (strcmp(cats[k], "logStatusError") && strcmp(cats[k], "logStatusFatal"))
-            return FAIL(c, "fmi2SetDebugLogging: unknown log category '%s'", cats[k]);
+            return fail(c, "fmi2SetDebugLogging: unknown log category '%s'", cats[k]);
     }
     c->log_warnings = warn;
     c->log_all = all;
@@ -157,8 +127,8 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean tolDefined, fmi2R
 {
     ENTER("fmi2SetupExperiment");
     (void)tolDefined; (void)tol; (void)stopDefined; (void)t1;
-    if (c->s->mode != M_INSTANTIATED) return FAIL(c, "fmi2SetupExperiment is allowed only after fmi2Instantiate");
-    if (!isfinite(t0)) return FAIL(c, "fmi2SetupExperiment: start time %g s is not finite", t0);
+    if (c->s->mode != M_INSTANTIATED) return fail(c, "fmi2SetupExperiment is allowed only after fmi2Instantiate");
+    if (!isfinite(t0)) return fail(c, "fmi2SetupExperiment: start time %g s is not finite", t0);
     c->s->t_start = t0;
     return fmi2OK;
 }
@@ -166,7 +136,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean tolDefined, fmi2R
 fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
 {
     ENTER("fmi2EnterInitializationMode");
-    if (c->s->mode != M_INSTANTIATED) return FAIL(c, "fmi2EnterInitializationMode called twice or after initialisation");
+    if (c->s->mode != M_INSTANTIATED) return fail(c, "fmi2EnterInitializationMode called twice or after initialisation");
     c->s->mode = M_INIT;
     return fmi2OK;
 }
@@ -175,18 +145,18 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
 {
     ENTER("fmi2ExitInitializationMode");
     State* s = c->s;
-    if (s->mode != M_INIT) return FAIL(c, "fmi2ExitInitializationMode without fmi2EnterInitializationMode");
+    if (s->mode != M_INIT) return fail(c, "fmi2ExitInitializationMode without fmi2EnterInitializationMode");
     double sc = s->v[VR_SCENARIO];
     if (sc != 0 && sc != 1 && sc != 2)
-        return FAIL(c, "initialisation failed: parameter scenario = %g is not 0 (input y_ref), 1 (step) or 2 (sine)", sc);
+        return fail(c, "initialisation failed: parameter scenario = %g is not 0 (input y_ref), 1 (step) or 2 (sine)", sc);
     if (!isfinite(s->v[VR_AMPLITUDE]) || !(s->v[VR_FREQUENCY] >= 0.0) || !isfinite(s->v[VR_FREQUENCY]))
-        return FAIL(c, "initialisation failed: amplitude = %g m must be finite and frequency = %g Hz finite and >= 0",
+        return fail(c, "initialisation failed: amplitude = %g m must be finite and frequency = %g Hz finite and >= 0",
                     s->v[VR_AMPLITUDE], s->v[VR_FREQUENCY]);
     if (!(s->v[VR_R_SERIES] >= 0.0) || !isfinite(s->v[VR_R_SERIES]))
-        return FAIL(c, "initialisation failed: R_series = %g Ohm must be finite and >= 0", s->v[VR_R_SERIES]);
+        return fail(c, "initialisation failed: R_series = %g Ohm must be finite and >= 0", s->v[VR_R_SERIES]);
     ipmcctl_init((ipmcctl*)s->ctl);
     if (ipmcctl_set_limits((ipmcctl*)s->ctl, s->v[VR_V_MAX], s->v[VR_DU_MAX], s->v[VR_Y_MAX]) != IPMCCTL_OK)
-        return FAIL(c, "initialisation failed: the limits V_max = %g V, du_max = %g V, y_max = %g m must be finite "
+        return fail(c, "initialisation failed: the limits V_max = %g V, du_max = %g V, y_max = %g m must be finite "
                     "and > 0", s->v[VR_V_MAX], s->v[VR_DU_MAX], s->v[VR_Y_MAX]);
     s->v[VR_V_CMD] = s->v[VR_SOLVES] = s->v[VR_SOLVER_FAILURES] = 0.0;
     s->v[VR_T_SAMPLE] = 0.0; /* before the first sample */
@@ -199,7 +169,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
 fmi2Status fmi2Terminate(fmi2Component comp)
 {
     ENTER("fmi2Terminate");
-    if (c->s->mode != M_STEP) return FAIL(c, "fmi2Terminate is allowed only after initialisation");
+    if (c->s->mode != M_STEP) return fail(c, "fmi2Terminate is allowed only after initialisation");
     c->s->mode = M_TERMINATED;
     return fmi2OK;
 }
@@ -223,7 +193,7 @@ static fmi2Status sample(Instance* c, double t)
         ipmcctl_preview(sc, s->v[VR_AMPLITUDE], s->v[VR_FREQUENCY], t - s->t_start, c->ref);
     int rc = ipmcctl_step((ipmcctl*)s->ctl, s->v[VR_Y_MEAS], i, c->ref, &u);
     if (rc == IPMCCTL_BAD_INPUT)
-        return FAIL(c, "fmi2DoStep: a non-finite measurement (y_meas = %g m, current = %g A) or reference",
+        return fail(c, "fmi2DoStep: a non-finite measurement (y_meas = %g m, current = %g A) or reference",
                     s->v[VR_Y_MEAS], i);
     long solves, failures;
     ipmcctl_counters((const ipmcctl*)s->ctl, &solves, NULL, &failures, NULL);
@@ -239,12 +209,12 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
     ENTER("fmi2DoStep");
     (void)noSetPrior;
     State* s = c->s;
-    if (s->mode == M_TERMINATED) return FAIL(c, "fmi2DoStep called after fmi2Terminate");
-    if (s->mode != M_STEP) return FAIL(c, "fmi2DoStep called before the FMU was initialised successfully");
-    if (!(h > 0.0) || !isfinite(h)) return FAIL(c, "fmi2DoStep: step size %g s must be finite and > 0", h);
-    if (!isfinite(t)) return FAIL(c, "fmi2DoStep: communication point t = %g s is not finite", t);
+    if (s->mode == M_TERMINATED) return fail(c, "fmi2DoStep called after fmi2Terminate");
+    if (s->mode != M_STEP) return fail(c, "fmi2DoStep called before the FMU was initialised successfully");
+    if (!(h > 0.0) || !isfinite(h)) return fail(c, "fmi2DoStep: step size %g s must be finite and > 0", h);
+    if (!isfinite(t)) return fail(c, "fmi2DoStep: communication point t = %g s is not finite", t);
     if (!s->t_free && fabs(t - s->t) > 1e-9 * fmax(1.0, fabs(s->t)))
-        return FAIL(c, "fmi2DoStep: communication point t = %.17g s does not continue from the end of the previous "
+        return fail(c, "fmi2DoStep: communication point t = %.17g s does not continue from the end of the previous "
                     "step, %.17g s", t, s->t);
     double Ts = ipmcctl_sample_time(), eps = 1e-9 * Ts;
     if (t >= s->t_start + (double)s->k_next * Ts - eps) {
@@ -263,21 +233,15 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
     return fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component comp)
-{
-    ENTER("fmi2CancelStep");
-    return FAIL(c, "fmi2CancelStep: IPMC_MPC steps synchronously; there is no step to cancel");
-}
-
 /* ---------------- get / set ---------------- */
 
 static int check_vr(Instance* c, const fmi2ValueReference* vr, size_t n, const void* v, char type, const char* fn)
 {
-    if (n > 0 && (!vr || !v)) { FAIL(c, "%s: NULL array for %zu values", fn, n); return 0; }
+    if (n > 0 && (!vr || !v)) { fail(c, "%s: NULL array for %zu values", fn, n); return 0; }
     for (size_t k = 0; k < n; ++k) {
-        if (vr[k] >= N_VARS) { FAIL(c, "%s: unknown value reference %u", fn, (unsigned)vr[k]); return 0; }
+        if (vr[k] >= N_VARS) { fail(c, "%s: unknown value reference %u", fn, (unsigned)vr[k]); return 0; }
         if (VAR_TYPES[vr[k]] != type) {
-            FAIL(c, "%s: value reference %u is %s, not of this type", fn, (unsigned)vr[k], VAR_NAMES[vr[k]]);
+            fail(c, "%s: value reference %u is %s, not of this type", fn, (unsigned)vr[k], VAR_NAMES[vr[k]]);
             return 0;
         }
     }
@@ -287,16 +251,16 @@ static int check_vr(Instance* c, const fmi2ValueReference* vr, size_t n, const v
 fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
 {
     ENTER("fmi2GetReal");
-    if (!check_vr(c, vr, n, value, 'R', fn)) return fmi2Error;
-    for (size_t k = 0; k < n; ++k) value[k] = vr[k] == VR_TS ? ipmcctl_sample_time() : c->s->v[vr[k]];
+    if (!check_vr(c, vr, n, value, 'R', fn_name)) return fmi2Error;
+    for (size_t k = 0; k < n; ++k) value[k] = c->s->v[vr[k]]; /* Ts and N: their start values, the build's */
     return fmi2OK;
 }
 
 fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Integer value[])
 {
     ENTER("fmi2GetInteger");
-    if (!check_vr(c, vr, n, value, 'I', fn)) return fmi2Error;
-    for (size_t k = 0; k < n; ++k) value[k] = vr[k] == VR_N ? ipmcctl_horizon() : (fmi2Integer)c->s->v[vr[k]];
+    if (!check_vr(c, vr, n, value, 'I', fn_name)) return fmi2Error;
+    for (size_t k = 0; k < n; ++k) value[k] = (fmi2Integer)c->s->v[vr[k]];
     return fmi2OK;
 }
 
@@ -304,25 +268,25 @@ static fmi2Status settable(Instance* c, fmi2ValueReference vr, const char* fn)
 {
     char cause = VAR_CAUSALITY[vr];
     if (cause == 'i') {
-        if (c->s->mode == M_TERMINATED) return FAIL(c, "%s: %s cannot be set after fmi2Terminate", fn, VAR_NAMES[vr]);
+        if (c->s->mode == M_TERMINATED) return fail(c, "%s: %s cannot be set after fmi2Terminate", fn, VAR_NAMES[vr]);
         return fmi2OK;
     }
     if (cause == 'p') {
         if (c->s->mode != M_INSTANTIATED && c->s->mode != M_INIT)
-            return FAIL(c, "%s: parameter %s is fixed after initialisation", fn, VAR_NAMES[vr]);
+            return fail(c, "%s: parameter %s is fixed after initialisation", fn, VAR_NAMES[vr]);
         return fmi2OK;
     }
-    return FAIL(c, "%s: %s is not an input or a parameter; it cannot be set", fn, VAR_NAMES[vr]);
+    return fail(c, "%s: %s is not an input or a parameter; it cannot be set", fn, VAR_NAMES[vr]);
 }
 
 fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
 {
     ENTER("fmi2SetReal");
-    if (!check_vr(c, vr, n, value, 'R', fn)) return fmi2Error;
+    if (!check_vr(c, vr, n, value, 'R', fn_name)) return fmi2Error;
     for (size_t k = 0; k < n; ++k) { /* all checked before any is changed */
-        if (settable(c, vr[k], fn) != fmi2OK) return fmi2Error;
+        if (settable(c, vr[k], fn_name) != fmi2OK) return fmi2Error;
         if (!isfinite(value[k]))
-            return FAIL(c, "fmi2SetReal: %s = %g is not finite", VAR_NAMES[vr[k]], value[k]);
+            return fail(c, "fmi2SetReal: %s = %g is not finite", VAR_NAMES[vr[k]], value[k]);
     }
     for (size_t k = 0; k < n; ++k) c->s->v[vr[k]] = value[k];
     return fmi2OK;
@@ -331,9 +295,9 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[])
 {
     ENTER("fmi2SetInteger");
-    if (!check_vr(c, vr, n, value, 'I', fn)) return fmi2Error;
+    if (!check_vr(c, vr, n, value, 'I', fn_name)) return fmi2Error;
     for (size_t k = 0; k < n; ++k)
-        if (settable(c, vr[k], fn) != fmi2OK) return fmi2Error;
+        if (settable(c, vr[k], fn_name) != fmi2OK) return fmi2Error;
     for (size_t k = 0; k < n; ++k) c->s->v[vr[k]] = (double)value[k];
     return fmi2OK;
 }
@@ -341,28 +305,28 @@ fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
 fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[])
 {
     ENTER("fmi2GetBoolean");
-    if (!check_vr(c, vr, n, value, 'B', fn)) return fmi2Error;
+    if (!check_vr(c, vr, n, value, 'B', fn_name)) return fmi2Error;
     return fmi2OK;
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[])
 {
     ENTER("fmi2SetBoolean");
-    if (!check_vr(c, vr, n, value, 'B', fn)) return fmi2Error;
+    if (!check_vr(c, vr, n, value, 'B', fn_name)) return fmi2Error;
     return fmi2OK;
 }
 
 fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2String value[])
 {
     ENTER("fmi2GetString");
-    if (!check_vr(c, vr, n, value, 'S', fn)) return fmi2Error;
+    if (!check_vr(c, vr, n, value, 'S', fn_name)) return fmi2Error;
     return fmi2OK;
 }
 
 fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2String value[])
 {
     ENTER("fmi2SetString");
-    if (!check_vr(c, vr, n, value, 'S', fn)) return fmi2Error;
+    if (!check_vr(c, vr, n, value, 'S', fn_name)) return fmi2Error;
     return fmi2OK;
 }
 
@@ -371,24 +335,15 @@ fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size
 fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate* out)
 {
     ENTER("fmi2GetFMUstate");
-    if (!out) return FAIL(c, "fmi2GetFMUstate: NULL pointer for the state");
-    State* s = (State*)(*out);
-    if (!s) {
-        s = (State*)malloc(state_size());
-        if (!s) return FAIL(c, "fmi2GetFMUstate: out of memory");
-    } else if (s->magic != MAGIC_STATE) {
-        return FAIL(c, "fmi2GetFMUstate: *FMUstate is not NULL and not a state of this FMU");
-    }
-    memcpy(s, c->s, state_size());
-    *out = s;
-    return fmi2OK;
+    const char* err = front_copy_state(out, c->s, state_size(), MAGIC_STATE);
+    return err ? fail(c, "fmi2GetFMUstate: %s", err) : fmi2OK;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
 {
     ENTER("fmi2SetFMUstate");
     const State* s = (const State*)state;
-    if (!s || s->magic != MAGIC_STATE) return FAIL(c, "fmi2SetFMUstate: not a state of this FMU; nothing changed");
+    if (!s || s->magic != MAGIC_STATE) return fail(c, "fmi2SetFMUstate: not a state of this FMU; nothing changed");
     memcpy(c->s, s, state_size());
     c->s->t_free = 1; /* a restored state may continue from any communication point */
     return fmi2OK;
@@ -397,95 +352,30 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
 fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate* state)
 {
     ENTER("fmi2FreeFMUstate");
-    if (!state) return FAIL(c, "fmi2FreeFMUstate: NULL pointer for the state");
-    State* s = (State*)(*state);
-    if (s) {
-        if (s->magic != MAGIC_STATE) return FAIL(c, "fmi2FreeFMUstate: not a state of this FMU");
-        *(volatile uint32_t*)&s->magic = 0;
-        free(s);
-    }
-    *state = NULL;
-    return fmi2OK;
+    const char* err = front_free_state(state, MAGIC_STATE);
+    return err ? fail(c, "fmi2FreeFMUstate: %s", err) : fmi2OK;
 }
 
-#define UNSUPPORTED(fname, why) return FAIL(c, "%s: %s", fname, why)
+#define UNSUPPORTED(fname, why) return fail(c, "%s: %s", fname, why)
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate state, size_t* size)
 {
     ENTER("fmi2SerializedFMUstateSize");
     (void)state; (void)size;
-    UNSUPPORTED(fn, "not supported (canSerializeFMUstate = false)");
+    UNSUPPORTED(fn_name, "not supported (canSerializeFMUstate = false)");
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
 {
     ENTER("fmi2SerializeFMUstate");
     (void)state; (void)bytes; (void)size;
-    UNSUPPORTED(fn, "not supported (canSerializeFMUstate = false)");
+    UNSUPPORTED(fn_name, "not supported (canSerializeFMUstate = false)");
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], size_t size, fmi2FMUstate* out)
 {
     ENTER("fmi2DeSerializeFMUstate");
     (void)bytes; (void)size; (void)out;
-    UNSUPPORTED(fn, "not supported (canSerializeFMUstate = false)");
+    UNSUPPORTED(fn_name, "not supported (canSerializeFMUstate = false)");
 }
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[])
-{
-    ENTER("fmi2GetDirectionalDerivative");
-    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
-    UNSUPPORTED(fn, "not provided (providesDirectionalDerivative = false)");
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
-                                       const fmi2Integer order[], const fmi2Real value[])
-{
-    ENTER("fmi2SetRealInputDerivatives");
-    (void)vr; (void)n; (void)order; (void)value;
-    UNSUPPORTED(fn, "not supported (canInterpolateInputs = false)");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
-                                        const fmi2Integer order[], fmi2Real value[])
-{
-    ENTER("fmi2GetRealOutputDerivatives");
-    (void)vr; (void)n; (void)order; (void)value;
-    UNSUPPORTED(fn, "not supported (maxOutputDerivativeOrder = 0)");
-}
-
-fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind k, fmi2Status* value)
-{
-    ENTER("fmi2GetStatus");
-    (void)k; (void)value;
-    UNSUPPORTED(fn, "steps are synchronous; no status to query");
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind k, fmi2Real* value)
-{
-    ENTER("fmi2GetRealStatus");
-    if (k == fmi2LastSuccessfulTime && value) { *value = c->s->t; return fmi2OK; }
-    UNSUPPORTED(fn, "only fmi2LastSuccessfulTime is available");
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind k, fmi2Integer* value)
-{
-    ENTER("fmi2GetIntegerStatus");
-    (void)k; (void)value;
-    UNSUPPORTED(fn, "no integer status");
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind k, fmi2Boolean* value)
-{
-    ENTER("fmi2GetBooleanStatus");
-    (void)k; (void)value;
-    UNSUPPORTED(fn, "no boolean status");
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind k, fmi2String* value)
-{
-    ENTER("fmi2GetStringStatus");
-    (void)k; (void)value;
-    UNSUPPORTED(fn, "no string status");
-}

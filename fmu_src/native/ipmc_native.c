@@ -36,6 +36,8 @@ typedef int (*casadi_work_fn)(casadi_int*, casadi_int*, casadi_int*, casadi_int*
 
 #include "ipmcn_vars.h"
 
+#define FRONT_NAME "IPMC_native"
+#define FRONT_LAST_TIME(c) ((c)->s.t)
 #define MAGIC_LIVE 0x49504d43u  /* "IPMC" */
 #define MAGIC_DEAD 0xdeadbeefu
 #define MAGIC_STATE 0x53544154u /* "STAT" */
@@ -80,41 +82,9 @@ typedef struct {
     casadi_real* w;
 } Instance;
 
-/* ---------------- logging ---------------- */
-
-static void logmsg(Instance* c, fmi2Status st, const char* category, const char* fmt, ...)
-{
-    if (!c || !c->cb.logger) return;
-    if (st == fmi2Warning && !c->log_warnings) return;
-    if (st == fmi2OK && !c->log_all) return;
-    char buf[1024];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    /* The logger is printf-like, but many hosts print the format as it is: pass the text as the
-     * format with every '%' doubled, so that both kinds of host show it right. */
-    char esc[2 * sizeof buf];
-    size_t j = 0;
-    for (const char* p = buf; *p && j + 2 < sizeof esc; ++p) {
-        if (*p == '%') esc[j++] = '%';
-        esc[j++] = *p;
-    }
-    esc[j] = 0;
-    c->cb.logger(c->cb.componentEnvironment, c->name, st, category, esc);
-}
-
-static fmi2Status fail(Instance* c, const char* fmt, ...)
-{
-    char buf[1024];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    c->fmu_error = 1;
-    logmsg(c, fmi2Error, "logStatusError", "%s", buf);
-    return fmi2Error;
-}
+#define FRONT_ON_ENTER(c) ((c)->fmu_error = 0)
+#define FRONT_ON_FAIL(c) ((c)->fmu_error = 1) /* the fmu_error output */
+#include "fmi2_front.h"
 
 /* shortest decimal that reads back as the same double (Python's repr) */
 static void repr(double v, char* out, size_t n)
@@ -146,22 +116,6 @@ static int all_finite(const double* v, int n)
 }
 
 /* ---------------- instance life cycle ---------------- */
-
-static Instance* live(fmi2Component comp)
-{
-    Instance* c = (Instance*)comp;
-    return (c && c->magic == MAGIC_LIVE) ? c : NULL;
-}
-
-#define ENTER(name)                                                           \
-    Instance* c = live(comp);                                                 \
-    if (!c) return fmi2Error; /* NULL or freed instance: nothing to log to */ \
-    c->fmu_error = 0;                                                         \
-    const char* fn_name = name;                                               \
-    (void)fn_name;
-
-const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char* fmi2GetVersion(void) { return fmi2Version; }
 
 static void defaults(Instance* c)
 {
@@ -481,12 +435,6 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
     return fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component comp)
-{
-    ENTER("fmi2CancelStep");
-    return fail(c, "fmi2CancelStep: IPMC_native steps synchronously; there is no step to cancel");
-}
-
 /* ---------------- get / set ---------------- */
 
 static const VarInfo* var(Instance* c, fmi2ValueReference vr, char type, const char* fn)
@@ -687,17 +635,8 @@ static int state_valid(const State* s)
 fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate* out)
 {
     ENTER("fmi2GetFMUstate");
-    if (!out) return fail(c, "fmi2GetFMUstate: NULL pointer for the state");
-    State* s = (State*)(*out);
-    if (!s) {
-        s = (State*)malloc(sizeof(State));
-        if (!s) return fail(c, "fmi2GetFMUstate: out of memory");
-    } else if (s->magic != MAGIC_STATE) {
-        return fail(c, "fmi2GetFMUstate: *FMUstate is not NULL and not a state of this FMU");
-    }
-    *s = c->s;
-    *out = s;
-    return fmi2OK;
+    const char* err = front_copy_state(out, &c->s, sizeof(State), MAGIC_STATE);
+    return err ? fail(c, "fmi2GetFMUstate: %s", err) : fmi2OK;
 }
 
 static void apply_state(Instance* c, const State* s)
@@ -725,15 +664,8 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
 fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate* state)
 {
     ENTER("fmi2FreeFMUstate");
-    if (!state) return fail(c, "fmi2FreeFMUstate: NULL pointer for the state");
-    State* s = (State*)(*state);
-    if (s) {
-        if (s->magic != MAGIC_STATE) return fail(c, "fmi2FreeFMUstate: not a state of this FMU");
-        *(volatile uint32_t*)&s->magic = 0; /* volatile: not a dead store before free() */
-        free(s);
-    }
-    *state = NULL;
-    return fmi2OK;
+    const char* err = front_free_state(state, MAGIC_STATE);
+    return err ? fail(c, "fmi2FreeFMUstate: %s", err) : fmi2OK;
 }
 
 /* serialised layout: "IPMCNST" + version byte, u32 payload size, State bytes, u64 FNV-1a of all before */
@@ -798,52 +730,5 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], s
     return fmi2OK;
 }
 
-/* ---------------- not supported in co-simulation of this FMU ---------------- */
+/* the calls not supported in co-simulation of this FMU: fmi2_front.h */
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[])
-{
-    ENTER("fmi2GetDirectionalDerivative");
-    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
-    return fail(c, "fmi2GetDirectionalDerivative is not provided (providesDirectionalDerivative = false)");
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
-                                       const fmi2Integer order[], const fmi2Real value[])
-{
-    ENTER("fmi2SetRealInputDerivatives");
-    (void)vr; (void)n; (void)order; (void)value;
-    return fail(c, "fmi2SetRealInputDerivatives is not supported (canInterpolateInputs = false)");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
-                                        const fmi2Integer order[], fmi2Real value[])
-{
-    ENTER("fmi2GetRealOutputDerivatives");
-    (void)vr; (void)n; (void)order; (void)value;
-    return fail(c, "fmi2GetRealOutputDerivatives is not supported (maxOutputDerivativeOrder = 0)");
-}
-
-/* status queries: steps are synchronous, so only fmi2LastSuccessfulTime (below) has an answer */
-#define NO_STATUS(name, T, why)                                              \
-    fmi2Status name(fmi2Component comp, const fmi2StatusKind s, T* value)    \
-    {                                                                        \
-        ENTER(#name);                                                        \
-        (void)s; (void)value;                                                \
-        return fail(c, "%s: %s", fn_name, why);                              \
-    }
-
-NO_STATUS(fmi2GetStatus, fmi2Status, "steps are synchronous; no status to query")
-
-fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real* value)
-{
-    ENTER("fmi2GetRealStatus");
-    if (s == fmi2LastSuccessfulTime && value) { *value = c->s.t; return fmi2OK; }
-    return fail(c, "fmi2GetRealStatus: only fmi2LastSuccessfulTime is available");
-}
-
-NO_STATUS(fmi2GetIntegerStatus, fmi2Integer, "no integer status")
-
-NO_STATUS(fmi2GetBooleanStatus, fmi2Boolean, "no boolean status")
-
-NO_STATUS(fmi2GetStringStatus, fmi2String, "no string status")

@@ -27,7 +27,7 @@ int main(void)
         casadi_real* ro[1] = {out};
         ipmcn_outputs(ao, ro, 0, 0, 0); /* out[0] = i, out[1] = y_tip */
         if (k % every == 0) {
-            ipmcctl_preview(2, 3e-3, 0.6, t, ref);
+            ipmcctl_preview(2, IPMCCTL_SINE_AMPLITUDE, IPMCCTL_SINE_FREQUENCY, t, ref);
             ipmcctl_step(c, out[1], out[0], ref, &V);
         }
         const casadi_real* as[6] = {x, &yqs, &V, p, coeff, &h};
@@ -35,9 +35,10 @@ int main(void)
         ipmcn_substep(as, rs, 0, 0, 0);
         for (int j = 0; j < 6; ++j) x[j] = xn[j];
         ipmcn_outputs(ao, ro, 0, 0, 0);
-        double e = out[1] - ipmcctl_reference(2, 3e-3, 0.6, t + H);
+        double r_end = ipmcctl_reference(2, IPMCCTL_SINE_AMPLITUDE, IPMCCTL_SINE_FREQUENCY, t + H);
+        double e = out[1] - r_end;
         if (t + H > 1.0) { sq += e * e; ++counted; }
-        if ((k + 1) % 500 == 0) printf("%.3f %.6e %.6e %.6f\n", t + H, ipmcctl_reference(2, 3e-3, 0.6, t + H), out[1], V);
+        if ((k + 1) % 500 == 0) printf("%.3f %.6e %.6e %.6f\n", t + H, r_end, out[1], V);
     }
     long solves, constrained, failures, iters;
     ipmcctl_counters(c, &solves, &constrained, &failures, &iters);

@@ -15,7 +15,7 @@
 #define N IPMCCTL_N
 #define NZ IPMCCTL_NZ
 #define NB IPMCCTL_NB
-#define TOL 1e-9 /* of the unconstrained step's constraint excess, as mpc.py */
+#define TOL IPMCCTL_EXCESS_TOL
 #define PI 3.14159265358979323846 /* math.pi */
 
 struct ipmcctl {
@@ -132,7 +132,7 @@ static int constrained_step(ipmcctl* c, double* delta)
         }
     }
     double ymax = c->y_max / IPMCCTL_Y_SCALE;
-    int outputs_bind = predicted_peak(c, delta) > 0.9 * ymax;
+    int outputs_bind = predicted_peak(c, delta) > IPMCCTL_OUTPUT_BIND_FRACTION * ymax;
     for (int pass = outputs_bind ? 1 : 0; pass < 2; ++pass) {
         int with_outputs = pass == 1, m = with_outputs ? 2 * N : N;
         for (int r = 0; r < N; ++r) { /* rows of D T: the input changes u_r - u_(r-1) */
