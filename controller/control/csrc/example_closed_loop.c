@@ -8,6 +8,7 @@
 #include "ipmc_controller.h"
 #include "ipmcctl_config.h"
 #include "ipmcn_model.h"
+#include "ipmcn_setup.h" /* ipmcn_coeffs */
 
 #define H 1e-3 /* plant step (s) */
 
