@@ -167,7 +167,8 @@ def test_the_library_example_closes_the_loop_with_cc_alone(fmu_dir, tmp_path):
     src = [str(lib / n) for n in ("example_closed_loop.c", "ipmc_controller.c", "ipmcctl_qp.c", "ipmcctl_generated.c")]
     plant = tmp_path / "plant" / "sources"
     exe = tmp_path / "example"
-    subprocess.run([cache.compiler(), "-O2", "-std=c99", "-DCASADI_SYMBOL_EXPORT=", f"-I{lib}", f"-I{plant}", "-o",
+    subprocess.run([cache.compiler(), "-O2", "-std=c99", "-Werror=implicit-function-declaration",
+                    "-DCASADI_SYMBOL_EXPORT=", f"-I{lib}", f"-I{plant}", "-o",
                     str(exe), *src, str(plant / "ipmcn_model.c"), str(plant / "ipmcn_setup.c"), "-lm"], check=True)
     out = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120, env={}).stdout.split()
     rms = float(out[out.index("rms_um") + 1])
