@@ -20,8 +20,8 @@ import numpy as np
 
 from controller.compiled.cache import load_library
 from controller.control.compiled_functions import PREFIX, _dense_named
-from controller.control.estimator import EKF, EKFConfig
 from controller.control import scenarios
+from controller.control.estimator import EKF, EKFConfig
 from controller.control.mpc import EXCESS_TOL, MPC, MPCConfig, OUTPUT_BIND_FRACTION, SYMBOLIC_QP_MAX, Y_SCALE
 from models.parameters import IPMCParams
 
@@ -44,7 +44,8 @@ def _config_header(mpc: MPC, ekf: EKF, p: IPMCParams, functions: Dict[str, ca.Fu
     c = mpc.cfg
     m = mpc.model
     plant = [float(getattr(p, f.name)) for f in dataclasses.fields(IPMCParams)]
-    sizes = [f.sz_iw() for f in functions.values()], [f.sz_w() for f in functions.values()]
+    iw = max(f.sz_iw() for f in functions.values())
+    w = max(f.sz_w() for f in functions.values())
     args = max(max(f.sz_arg(), f.n_in()) for f in functions.values())
     res = max(max(f.sz_res(), f.n_out()) for f in functions.values())
     lines = [
@@ -58,10 +59,10 @@ def _config_header(mpc: MPC, ekf: EKF, p: IPMCParams, functions: Dict[str, ca.Fu
         f"#define IPMCCTL_Y_MAX {_c(c.y_max)}", f"#define IPMCCTL_Y_SCALE {_c(Y_SCALE)}",
         f"#define IPMCCTL_EXCESS_TOL {_c(EXCESS_TOL)}", f"#define IPMCCTL_OUTPUT_BIND_FRACTION {_c(OUTPUT_BIND_FRACTION)}",
         "/* the sine scenario of controller/control/scenarios.py */",
-        f"#define IPMCCTL_SINE_AMPLITUDE "
-        f"{_c(scenarios.SINE_AMPLITUDE)}", f"#define IPMCCTL_SINE_FREQUENCY {_c(scenarios.SINE_FREQUENCY)}",
+        f"#define IPMCCTL_SINE_AMPLITUDE {_c(scenarios.SINE_AMPLITUDE)}",
+        f"#define IPMCCTL_SINE_FREQUENCY {_c(scenarios.SINE_FREQUENCY)}",
         f"#define IPMCCTL_R_SERIES {_c(p.R_series)}",
-        f"#define IPMCCTL_IW_SIZE {max(sizes[0])}", f"#define IPMCCTL_W_SIZE {max(sizes[1])}",
+        f"#define IPMCCTL_IW_SIZE {iw}", f"#define IPMCCTL_W_SIZE {w}",
         f"#define IPMCCTL_ARG_SIZE {args}", f"#define IPMCCTL_RES_SIZE {res}",
         f"static const double IPMCCTL_Z0[{len(ekf.z)}] = {_array(ekf.z)};",
         f"static const double IPMCCTL_P0[{ekf.P.size}] = {_array(ekf.P)};",
