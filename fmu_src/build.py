@@ -1,5 +1,6 @@
-"""Build every FMU of the project and the open-loop bench SSPs: IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu,
-LaserSensor.fmu, OpenLoopBench.ssp (step) and OpenLoopBench_sine.ssp (`python build_fmu.py`, `ipmc build`)."""
+"""Build every FMU of the project and the bench SSPs: IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu,
+LaserSensor.fmu, OpenLoopBench.ssp (step) and OpenLoopBench_sine.ssp, and, given the controller's sources,
+IPMC_MPC.fmu, ipmc_controller/, ClosedLoop_step.ssp and ClosedLoop_sine.ssp (`python build_fmu.py`, `ipmc build`)."""
 from __future__ import annotations
 
 import html
@@ -13,7 +14,8 @@ from models.params_file import ParameterSet, parameter_set
 from . import documentation as doc
 from .manifest import beside, manifest_parameters, read_manifest, stale_files, write_manifest
 from .packaging import HERE, package_fmu
-from .ssp import SSP_FILES, driver_defaults, write_ssps
+from .ssp import (CLOSED_LOOP_FILES, SSP_FILES, closed_loop_bench, driver_defaults, start_values, write_ssp,
+                  write_ssps)
 
 Params = Union[ParameterSet, Path, str, None]  # a parameter set, a params.json, or None for Table 1
 # the controller's C sources for a parameter set (name -> text), handed in by the composition root: the FMU side
@@ -26,9 +28,12 @@ CONTROLLER_LIBRARY = "ipmc_controller"  # dist/ipmc_controller/: the controller 
 ALL_FILES = PLANT_FILES + BENCH_FILES + tuple(SSP_FILES.values())
 
 
+CONTROLLER_FILES = (CONTROLLER_FMU,) + tuple(CLOSED_LOOP_FILES.values())
+
+
 def files_to_build(controller: Optional[ControllerSources]) -> List[str]:
-    """What a complete build holds: the FMUs and SSPs, and the controller's FMU when its sources are given."""
-    return list(ALL_FILES) + ([CONTROLLER_FMU] if controller is not None else [])
+    """What a complete build holds: the FMUs and SSPs, and the controller's FMU and SSPs when its sources are given."""
+    return list(ALL_FILES) + (list(CONTROLLER_FILES) if controller is not None else [])
 
 PYTHON_DEFAULTS = "specimen A, Table 1 of the thesis, R_p = 351 Ohm"
 
@@ -56,22 +61,23 @@ def _source(params: ParameterSet) -> str:
     return f"values from {Path(params.source).name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in values.items())
 
 
-def build_ipmc(dest_dir: Path, params: Params = None) -> Path:
-    """IPMC.fmu (defaults: specimen A, Table 1, or the values of params)."""
+def build_ipmc(dest_dir: Path, params: Params = None, start: Optional[Dict[str, float]] = None) -> Path:
+    """IPMC.fmu (defaults: specimen A, Table 1, or the values of params; start: other start values)."""
     params = as_parameter_set(params)
     return package_fmu(HERE / "ipmc_fmu.py", "IPMC", lambda meta: doc.ipmc_documentation(meta, _source(params)),
-                       dest_dir, defaults=_defaults(params), profile_in_c=True)
+                       dest_dir, defaults={**_defaults(params), **(start or {})}, profile_in_c=True)
 
 
-def build_native(dest_dir: Path, ipmc_fmu: Path, params: Params = None, log: Callable = print) -> Path:
-    """IPMC_native.fmu: the plant and interface of ipmc_fmu, in C generated from models/."""
+def build_native(dest_dir: Path, ipmc_fmu: Path, params: Params = None, log: Callable = print,
+                 start: Optional[Dict[str, float]] = None) -> Path:
+    """IPMC_native.fmu: the plant and interface of ipmc_fmu (built with the same start), in C generated from models/."""
     from . import native_build
 
     params = as_parameter_set(params)
     with zipfile.ZipFile(ipmc_fmu) as z:
         meta = doc.variables_of(z.read("modelDescription.xml"))
     html_doc = doc.ipmc_documentation(meta, _source(params), native=True)
-    return native_build.build(ipmc_fmu, dest_dir, html_doc, _defaults(params), log=log)
+    return native_build.build(ipmc_fmu, dest_dir, html_doc, {**_defaults(params), **(start or {})}, log=log)
 
 
 def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: str, dest_dir: Path,
@@ -84,11 +90,11 @@ def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: 
                        defaults=defaults)
 
 
-def build_sensor(dest_dir: Path) -> Path:
-    """LaserSensor.fmu (OMRON Z4M-W40)."""
+def build_sensor(dest_dir: Path, defaults: Optional[dict] = None) -> Path:
+    """LaserSensor.fmu (OMRON Z4M-W40); defaults: other start values of its parameters."""
     return _bench_fmu("laser_sensor_fmu.py", "LaserSensor", "LaserSensor.fmu: OMRON Z4M-W40 laser displacement sensor",
                       "Input: the true deflection y. Output: the reading y_meas, the analog voltage v_out and in_range.",
-                      "models.laser_sensor", dest_dir)
+                      "models.laser_sensor", dest_dir, defaults)
 
 
 def build_driver(dest_dir: Path, defaults: Optional[dict] = None) -> Path:
@@ -114,6 +120,32 @@ def build_controller(dest_dir: Path, files: Dict[str, str]) -> Path:
     for name, text in files.items():
         (lib / name).write_text(text, encoding="utf-8")
     return mpc_fmu.build({k: v for k, v in files.items() if k.endswith((".c", ".h"))}, Path(dest_dir))
+
+
+def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str], log: Callable = print) -> List[Path]:
+    """ClosedLoop_step.ssp and ClosedLoop_sine.ssp: the nominal bench, IPMC_MPC.fmu closing the loop.
+
+    The FMUs inside are copies built with the bench's start values (models.experiments.NOMINAL_BENCH) and, for
+    IPMC_MPC, the scenario's reference generator.
+    """
+    from . import mpc_fmu
+
+    params = as_parameter_set(params)
+    c_files = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
+    with tempfile.TemporaryDirectory(prefix="ipmc_closed_loop_") as tmp:
+        tmp = Path(tmp)
+        bench = closed_loop_bench("sine")  # the instruments and the plant are those of every scenario
+        plant_start = start_values(bench, "ipmc")
+        ipmc = build_ipmc(tmp / "python", params, plant_start)
+        fmus = {"ipmc": build_native(tmp, ipmc, params, log, plant_start),
+                "driver": build_driver(tmp / "driver", start_values(bench, "driver")),
+                "sensor": build_sensor(tmp / "sensor", start_values(bench, "sensor"))}
+        out = []
+        for scenario, ssp_name in CLOSED_LOOP_FILES.items():
+            bench = closed_loop_bench(scenario)
+            fmus["mpc"] = mpc_fmu.build(c_files, tmp / scenario, start_values(bench, "mpc"), log)
+            out.append(write_ssp(Path(dest_dir) / ssp_name, bench, scenario, fmus))
+        return out
 
 
 def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Callable = print,
@@ -145,9 +177,14 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
         built.append(build_sensor(dest_dir))
     if todo & set(SSP_FILES.values()):
         built += build_ssps(dest_dir)
-    if controller is not None and CONTROLLER_FMU in todo:
+    if controller is not None and todo & {"IPMC.fmu", *BENCH_FILES, *CONTROLLER_FILES}:
+        todo |= set(CONTROLLER_FILES)  # the closed-loop SSPs carry copies of every FMU
+        files = controller(params)
         log(f"build: {CONTROLLER_FMU} and {CONTROLLER_LIBRARY}/ (the controller as C; about 15 s) ...")
-        built.append(build_controller(dest_dir, controller(params)))
+        built.append(build_controller(dest_dir, files))
+        log(f"build: {', '.join(CLOSED_LOOP_FILES.values())} (copies of the FMUs with the bench's start values; "
+            f"about 40 s) ...")
+        built += build_closed_loop_ssps(dest_dir, params, files, log)
     write_manifest(dest_dir, params, built)
     return built
 

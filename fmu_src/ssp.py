@@ -1,68 +1,122 @@
-"""The open-loop bench of thesis chapter 5 as SSPs, written at build time: driver -> IPMC -> laser sensor.
+"""The thesis's benches as SSPs, written at build time.
 
-One SSP per thesis experiment (`SSP_FILES`): OpenLoopBench.ssp runs the 171.4 mV step,
-OpenLoopBench_sine.ssp the 0.6 Hz sine.  Each runs as shipped, in any SSP host: its
-VoltageDriver.fmu is built with the experiment's waveform as start values, so a host that
-applies no parameter binding (fmpy.ssp, which ignores them) runs the experiment too.  The same
-values are also declared the SSP way: parameter connectors on the driver, bound at component
-level to resources/driver_<experiment>.ssv (names relative to the driver), for hosts that read
-bindings (libcosim, Ecos).  Running one is `controller.experiments.open_loop`.
+Open loop, one SSP per thesis experiment (`SSP_FILES`): driver -> IPMC -> laser sensor; OpenLoopBench.ssp
+runs the 171.4 mV step, OpenLoopBench_sine.ssp the 0.6 Hz sine.  Closed loop (`CLOSED_LOOP_FILES`):
+driver -> IPMC_native -> sensor -> IPMC_MPC -> driver, on the nominal bench of models.experiments, tracking
+the 4.5 mm step or the 3 mm, 0.6 Hz sine.
+
+Each SSP runs as shipped, in any SSP host: the FMU copies inside it are built with the bench's values as start
+values, so a host that applies no parameter binding (fmpy.ssp, which ignores them) runs the experiment too.
+The same values are also declared the SSP way: parameter connectors on the component, bound at component level
+to resources/<component>_<experiment>.ssv (names relative to the component), for hosts that read bindings
+(libcosim, Ecos, OMSimulator).  Running the open-loop ones is `controller.experiments.open_loop`.
 """
 from __future__ import annotations
 
 import zipfile
 from pathlib import Path
-from typing import Dict, List, Tuple
+from typing import Dict, List, NamedTuple, Tuple
 from xml.sax.saxutils import quoteattr
 
-from models.experiments import EXPERIMENTS
+from models.experiments import CLOSED_LOOP, EXPERIMENTS, NOMINAL_BENCH
 
 SSP_FILES = {"step": "OpenLoopBench.ssp", "sine": "OpenLoopBench_sine.ssp"}
-# component -> (FMU file, [(connector, kind, type)])
-COMPONENTS: Dict[str, Tuple[str, list]] = {
-    "driver": ("VoltageDriver.fmu", [("V", "output", "Real")]),  # V_cmd unconnected: waveform mode
-    "ipmc": ("IPMC.fmu", [("V", "input", "Real"), ("i", "output", "Real"), ("y_tip", "output", "Real"),
-                          ("v_shunt", "output", "Real")]),
-    "sensor": ("LaserSensor.fmu", [("y", "input", "Real"), ("y_meas", "output", "Real"), ("v_out", "output", "Real"),
-                                   ("in_range", "output", "Boolean")]),
-}
-CONNECTIONS = [("driver", "V", "ipmc", "V"), ("ipmc", "y_tip", "sensor", "y")]
+CLOSED_LOOP_FILES = {"step": "ClosedLoop_step.ssp", "sine": "ClosedLoop_sine.ssp"}
+Connector = Tuple[str, str, str]  # name, kind, SSP type
+Values = Dict[str, Tuple[str, float]]  # parameter name -> (SSP type, value)
+
+DRIVER = ("VoltageDriver.fmu", [("V_cmd", "input", "Real"), ("V", "output", "Real")])
+PLANT = [("V", "input", "Real"), ("i", "output", "Real"), ("y_tip", "output", "Real"),
+         ("v_shunt", "output", "Real")]
+SENSOR = ("LaserSensor.fmu", [("y", "input", "Real"), ("y_meas", "output", "Real"), ("v_out", "output", "Real"),
+                              ("in_range", "output", "Boolean")])
+MPC = ("IPMC_MPC.fmu", [("y_meas", "input", "Real"), ("v_shunt", "input", "Real"), ("V_cmd", "output", "Real"),
+                        ("t_sample", "output", "Real"), ("solves", "output", "Integer"),
+                        ("solver_failures", "output", "Integer")])
+OPEN_LOOP_COMPONENTS = {"driver": (DRIVER[0], DRIVER[1][1:]),  # V_cmd unconnected: waveform mode
+                        "ipmc": ("IPMC.fmu", PLANT), "sensor": SENSOR}
+OPEN_LOOP_CONNECTIONS = [("driver", "V", "ipmc", "V"), ("ipmc", "y_tip", "sensor", "y")]
+CLOSED_LOOP_COMPONENTS = {"driver": DRIVER, "ipmc": ("IPMC_native.fmu", PLANT), "sensor": SENSOR, "mpc": MPC}
+CLOSED_LOOP_CONNECTIONS = [("mpc", "V_cmd", "driver", "V_cmd"), ("driver", "V", "ipmc", "V"),
+                           ("ipmc", "y_tip", "sensor", "y"), ("sensor", "y_meas", "mpc", "y_meas"),
+                           ("ipmc", "v_shunt", "mpc", "v_shunt")]
+MPC_SCENARIOS = {"step": 1, "sine": 2}  # IPMC_MPC.fmu's `scenario` (fmu_src/mpc_fmu.py SCENARIOS)
 
 
-def driver_start(experiment: str) -> Dict[str, Tuple[str, float]]:
-    """The driver's parameters of a thesis experiment: name -> (SSP type, value)."""
-    return {name.split(".", 1)[1]: tv for name, tv in EXPERIMENTS[experiment]["parameters"].items()
-            if name.startswith("driver.")}
+class Bench(NamedTuple):
+    """One SSP: its name, components (name -> FMU file, connectors), connections, stop time, bound values."""
+
+    name: str
+    description: str
+    components: Dict[str, Tuple[str, List[Connector]]]
+    connections: List[Tuple[str, str, str, str]]
+    stop_time: float
+    values: Dict[str, Values]  # component -> its parameter values (start values of its FMU copy too)
+
+
+def _typed(start: Dict[str, float]) -> Values:
+    return {k: ("Integer" if isinstance(v, int) and not isinstance(v, bool) else "Real", v) for k, v in start.items()}
+
+
+def open_loop_bench(experiment: str) -> Bench:
+    """Driver (in the experiment's waveform) -> IPMC -> laser sensor."""
+    driver = {name.split(".", 1)[1]: tv for name, tv in EXPERIMENTS[experiment]["parameters"].items()
+              if name.startswith("driver.")}
+    return Bench("OpenLoopBench", f"DAQ analog output -> IPMC strip -> laser displacement sensor ({experiment})",
+                 OPEN_LOOP_COMPONENTS, OPEN_LOOP_CONNECTIONS, EXPERIMENTS[experiment]["stop_time"], {"driver": driver})
+
+
+def mpc_start(scenario: str) -> Dict[str, float]:
+    """IPMC_MPC.fmu's start values that generate a closed-loop scenario's reference inside it."""
+    kind, amplitude, frequency = CLOSED_LOOP[scenario]["reference"]
+    return {"scenario": MPC_SCENARIOS[kind], "amplitude": amplitude,
+            **({"frequency": frequency} if kind == "sine" else {})}
+
+
+def closed_loop_bench(scenario: str) -> Bench:
+    """The nominal bench with IPMC_MPC.fmu closing the loop on the scenario."""
+    values = {name: _typed(start) for name, start in NOMINAL_BENCH.items()}
+    values["mpc"] = _typed(mpc_start(scenario))
+    return Bench("ClosedLoop", f"IPMC_MPC -> DAQ analog output -> IPMC strip -> laser sensor -> IPMC_MPC ({scenario})",
+                 CLOSED_LOOP_COMPONENTS, CLOSED_LOOP_CONNECTIONS, CLOSED_LOOP[scenario]["stop_time"], values)
+
+
+def start_values(bench: Bench, component: str) -> Dict[str, float]:
+    """A component's bound values as start values of its FMU copy."""
+    return {name: (int(v) if t == "Integer" else float(v)) for name, (t, v) in bench.values.get(component, {}).items()}
 
 
 def driver_defaults(experiment: str) -> Dict[str, float]:
-    """The same as start values of the VoltageDriver.fmu inside the experiment's SSP."""
-    return {name: (int(v) if t == "Integer" else float(v)) for name, (t, v) in driver_start(experiment).items()}
+    """The start values of the VoltageDriver.fmu inside the experiment's open-loop SSP."""
+    return start_values(open_loop_bench(experiment), "driver")
 
 
-def _component(name: str, experiment: str) -> str:
-    fmu, connectors = COMPONENTS[name]
-    if name == "driver":
-        connectors = connectors + [(p, "parameter", t) for p, (t, _) in driver_start(experiment).items()]
+def _ssv_name(component: str, experiment: str) -> str:
+    return f"resources/{component}_{experiment}.ssv"
+
+
+def _component(bench: Bench, name: str, experiment: str) -> str:
+    fmu, connectors = bench.components[name]
+    values = bench.values.get(name, {})
+    connectors = connectors + [(p, "parameter", t) for p, (t, _) in values.items()]
     conns = "\n".join(f'          <ssd:Connector name="{c}" kind="{k}"><ssc:{t}/></ssd:Connector>'
                       for c, k, t in connectors)
     binding = (f'\n        <ssd:ParameterBindings>\n          <ssd:ParameterBinding '
-               f'source="resources/driver_{experiment}.ssv"/>\n        </ssd:ParameterBindings>' if name == "driver" else "")
+               f'source="{_ssv_name(name, experiment)}"/>\n        </ssd:ParameterBindings>' if values else "")
     return (f'      <ssd:Component name="{name}" type="application/x-fmu-sharedlibrary" source="resources/{fmu}">\n'
             f"        <ssd:Connectors>\n{conns}\n        </ssd:Connectors>{binding}\n      </ssd:Component>")
 
 
-def _ssd(experiment: str) -> str:
-    comps = "\n".join(_component(name, experiment) for name in COMPONENTS)
+def _ssd(bench: Bench, experiment: str) -> str:
+    comps = "\n".join(_component(bench, name, experiment) for name in bench.components)
     links = "\n".join(f'      <ssd:Connection startElement="{a}" startConnector="{b}" endElement="{c}" '
-                      f'endConnector="{d}"/>' for a, b, c, d in CONNECTIONS)
-    stop = EXPERIMENTS[experiment]["stop_time"]
+                      f'endConnector="{d}"/>' for a, b, c, d in bench.connections)
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
     xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
     xmlns:oms="https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd" version="1.0"
-    name="OpenLoopBench" generationTool="ipmc-fmu">
-  <ssd:System name="OpenLoopBench" description="DAQ analog output -> IPMC strip -> laser displacement sensor ({experiment})">
+    name="{bench.name}" generationTool="ipmc-fmu">
+  <ssd:System name="{bench.name}" description={quoteattr(bench.description)}>
     <ssd:Elements>
 {comps}
     </ssd:Elements>
@@ -71,8 +125,8 @@ def _ssd(experiment: str) -> str:
     </ssd:Connections>
 {OMS_MASTER}
   </ssd:System>
-  <ssd:DefaultExperiment startTime="0.0" stopTime="{stop}">
-{OMS_EXPERIMENT}
+  <ssd:DefaultExperiment startTime="0.0" stopTime="{bench.stop_time}">
+{OMS_EXPERIMENT.format(name=bench.name)}
   </ssd:DefaultExperiment>
 </ssd:SystemStructureDescription>
 """
@@ -94,19 +148,19 @@ OMS_MASTER = f"""    <ssd:Annotations>
 OMS_EXPERIMENT = """    <ssd:Annotations>
       <ssc:Annotation type="org.openmodelica">
         <oms:Annotations>
-          <oms:SimulationInformation resultFile="OpenLoopBench_res.csv" loggingInterval="0" bufferSize="10"
+          <oms:SimulationInformation resultFile="{name}_res.csv" loggingInterval="0" bufferSize="10"
               signalFilter=".*"/>
         </oms:Annotations>
       </ssc:Annotation>
     </ssd:Annotations>"""
 
 
-def _ssv(experiment: str) -> str:
+def _ssv(name: str, values: Values) -> str:
     params = "\n".join(f'    <ssv:Parameter name={quoteattr(p)}><ssv:{t} value="{v}"/></ssv:Parameter>'
-                       for p, (t, v) in driver_start(experiment).items())
+                       for p, (t, v) in values.items())
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0"
-    name="driver_{experiment}">
+    name="{name}">
   <ssv:Parameters>
 {params}
   </ssv:Parameters>
@@ -114,18 +168,26 @@ def _ssv(experiment: str) -> str:
 """
 
 
+def write_ssp(path: Path, bench: Bench, experiment: str, fmus: Dict[str, Path]) -> Path:
+    """Write one SSP of bench at path; fmus: the FMU file of each component (copies with the bench's values)."""
+    partial = path.with_name(path.name + ".partial")
+    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", _ssd(bench, experiment))
+        for name, values in bench.values.items():
+            z.writestr(_ssv_name(name, experiment), _ssv(f"{name}_{experiment}", values))
+        for name, (fmu, _) in bench.components.items():
+            z.write(fmus[name], f"resources/{fmu}")
+    partial.replace(path)  # never leave a half-written SSP behind
+    return path
+
+
 def write_ssps(dist: Path, drivers: Dict[str, Path]) -> List[Path]:
     """Write dist/<SSP_FILES[e]> for each experiment e from the FMUs in dist and drivers[e] (its driver FMU)."""
     dist = Path(dist)
     out = []
     for experiment, ssp_name in SSP_FILES.items():
-        path = dist / ssp_name
-        partial = path.with_name(path.name + ".partial")
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("SystemStructure.ssd", _ssd(experiment))
-            z.writestr(f"resources/driver_{experiment}.ssv", _ssv(experiment))
-            for name, (fmu, _) in COMPONENTS.items():
-                z.write(drivers[experiment] if name == "driver" else dist / fmu, f"resources/{fmu}")
-        partial.replace(path)  # never leave a half-written SSP behind
-        out.append(path)
+        bench = open_loop_bench(experiment)
+        fmus = {name: drivers[experiment] if name == "driver" else dist / fmu
+                for name, (fmu, _) in bench.components.items()}
+        out.append(write_ssp(dist / ssp_name, bench, experiment, fmus))
     return out

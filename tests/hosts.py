@@ -1,6 +1,7 @@
 """Drive an FMU in hosts other than fmpy, for the tests: the C host of tests/c_host and libcosim (in a child)."""
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import textwrap
@@ -64,3 +65,94 @@ def libcosim_last(fmu: Path, vr_in: str, value: float, vr_outs: Sequence[str], s
     assert r.returncode == 0, r.stderr[-2000:]
     line = next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))
     return [float(v) for v in line.split()[1:]]
+
+
+SSP_TRAJECTORY = textwrap.dedent("""
+    import json, sys
+    ssp, host, T, comp, var = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4], sys.argv[5]
+    h, n = 1e-3, int(round(float(sys.argv[3]) / 1e-3))
+    ys = []
+    if host == "fmpy":  # as shipped: no parameter_set argument; it records after each step at the step's start
+        from fmpy.ssp.simulation import simulate_ssp
+        ys = [float(v) for v in simulate_ssp(ssp, stop_time=T, step_size=h)[comp + "." + var]]
+    elif host == "ecospy":
+        from ecospy import EcosSimulation
+        with EcosSimulation(step_size=h, ssp_path=ssp) as sim:
+            sim.init()
+            for _ in range(n):
+                sim.step(1)
+                ys.append(sim.get_real(comp + "::" + var))
+    else:
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimObserver import CosimObserver
+        ex = CosimExecution.from_ssp_file(ssp_path=ssp, step_size=int(round(h * 1e9)))
+        obs = CosimObserver.create_last_value()
+        ex.add_observer(obs)
+        idx = {s.name.decode(): s.index for s in ex.slave_infos()}[comp]
+        ref = {v.name.decode(): v.reference for v in ex.slave_variables(idx)}[var]
+        for _ in range(n):
+            assert ex.step()
+            ys.append(obs.last_real_values(idx, [ref])[0])
+    print("RESULT", json.dumps(ys))
+""")
+SSP_HOSTS = {"fmpy": "fmpy", "libcosimpy": "libcosimpy.CosimExecution", "ecospy": "ecospy"}
+
+
+def ssp_host_missing(host: str) -> str:
+    """Why an SSP host cannot run here ('' if it can): its package is absent or does not import."""
+    import importlib.util
+
+    module = SSP_HOSTS[host]
+    if importlib.util.find_spec(module.split(".")[0]) is None:
+        return f"the Python package {module} is not installed"
+    probe = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120)
+    if probe.returncode != 0:  # e.g. ecospy without the system's libtbb12 (apt-get install libtbb12)
+        return f"{module} cannot be imported here: {(probe.stderr.strip().splitlines() or ['?'])[-1]}"
+    return ""
+
+
+def ssp_trajectory(ssp: Path, host: str, stop: float, comp: str, var: str) -> np.ndarray:
+    """comp.var after each 1 ms communication step of the SSP, as shipped, in host (a child process)."""
+    r = subprocess.run([sys.executable, "-c", SSP_TRAJECTORY, str(ssp), host, str(stop), comp, var],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, (host, r.stderr[-3000:])
+    return np.array(json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:]))
+
+
+def omsimulator() -> str:
+    """OMSimulator 2.1.3's executable: $IPMC_OMSIMULATOR, on PATH, or where its source build installs it ('' if none)."""
+    import os
+    import shutil
+
+    for cand in (os.environ.get("IPMC_OMSIMULATOR"), shutil.which("OMSimulator"), "/opt/omsimulator/bin/OMSimulator"):
+        if cand and Path(cand).is_file():
+            return cand
+    return ""
+
+
+OMS_SCRIPT = """oms_setCommandLineOption("--suppressPath=true")
+model = oms_importFile("{ssp}")
+oms_setResultFile(model, "{csv}", 100)
+oms_instantiate(model)
+oms_initialize(model)
+oms_simulate(model)
+oms_terminate(model)
+oms_delete(model)
+"""
+
+
+def omsimulator_run(exe: str, ssp: Path, work: Path) -> Tuple[List[str], np.ndarray]:
+    """The SSP imported as it is into OMSimulator and simulated (a Lua script sets no parameter, no time).
+
+    Returns the result file's column names (without the model prefix) and its rows.
+    """
+    import csv
+
+    out = work / "r.csv"
+    (work / "run.lua").write_text(OMS_SCRIPT.format(ssp=ssp, csv=out), encoding="utf-8")
+    r = subprocess.run([exe, "run.lua"], cwd=work, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0 and "error" not in r.stdout.lower(), r.stdout[-3000:] + r.stderr[-2000:]
+    rows = list(csv.reader(out.open()))
+    head = [h.strip() for h in rows[0]]
+    head = [h if h == "time" else ".".join(h.split(".")[-2:]) for h in head]  # "Model.System.comp.var"
+    return head, np.array([[float(v) for v in row] for row in rows[1:]])

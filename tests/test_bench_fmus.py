@@ -9,12 +9,11 @@ import textwrap
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import pytest
 
-from hosts import c_host, libcosim_last, run_c_host, unpack
+from hosts import c_host, libcosim_last, omsimulator, omsimulator_run, run_c_host, unpack
 
 from controller.cosim.fmu_instance import FMUError, FMUInstance
 from models.laser_sensor import LaserSensor, SensorParams
@@ -346,52 +345,22 @@ def test_the_shipped_ssps_run_their_experiment_unchanged_in_fmpy_libcosim_and_ec
         assert y_meas == pytest.approx(y_tip, abs=20e-6), (host, y_meas)
 
 
-def _omsimulator() -> Optional[str]:
-    """OMSimulator 2.1.3's executable: $IPMC_OMSIMULATOR, on PATH, or where its source build installs it."""
-    import os
-    import shutil
-
-    for cand in (os.environ.get("IPMC_OMSIMULATOR"), shutil.which("OMSimulator"), "/opt/omsimulator/bin/OMSimulator"):
-        if cand and Path(cand).is_file():
-            return cand
-    return None
-
-
-OMS_SCRIPT = """oms_setCommandLineOption("--suppressPath=true")
-model = oms_importFile("{ssp}")
-oms_setResultFile(model, "{csv}", 100)
-oms_instantiate(model)
-oms_initialize(model)
-oms_simulate(model)
-oms_terminate(model)
-oms_delete(model)
-"""
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("experiment", ["step", "sine"])
 def test_the_shipped_ssps_run_as_shipped_in_omsimulator_to_their_stop_time(fmu_dir, experiment, tmp_path):
     """OpenModelica's co-simulation engine: the SSP imported as it is (a Lua script sets no parameter, no time)."""
-    import csv
-
     from fmu_src.ssp import SSP_FILES
     from models.experiments import EXPERIMENTS
 
-    exe = _omsimulator()
-    if exe is None:
+    exe = omsimulator()
+    if not exe:
         pytest.skip("OMSimulator is not installed (build v2.1.3 from source, or set IPMC_OMSIMULATOR)")
-    ssp, out = fmu_dir / SSP_FILES[experiment], tmp_path / "r.csv"
-    (tmp_path / "run.lua").write_text(OMS_SCRIPT.format(ssp=ssp, csv=out), encoding="utf-8")
-    r = subprocess.run([exe, "run.lua"], cwd=tmp_path, capture_output=True, text=True, timeout=900)
-    assert r.returncode == 0 and "error" not in r.stdout.lower(), r.stdout[-3000:] + r.stderr[-2000:]
-    rows = list(csv.reader(out.open()))
-    head = [h.strip() for h in rows[0]]
-    col = {name: head.index(next(h for h in head if h.endswith(name))) for name in ("ipmc.y_tip", "driver.V")}
-    table = np.array([[float(v) for v in row] for row in rows[1:]])
+    head, table = omsimulator_run(exe, fmu_dir / SSP_FILES[experiment], tmp_path)
+    col = {name: head.index(name) for name in ("ipmc.y_tip", "driver.V")}
     assert table[-1, 0] == pytest.approx(EXPERIMENTS[experiment]["stop_time"], abs=1e-9)  # the SSD's stop time
     at2 = table[np.argmin(np.abs(table[:, 0] - 2.0))]
-    fmpy_run = subprocess.run([sys.executable, "-c", SSP_HOSTS, str(ssp), "fmpy"], capture_output=True, text=True,
-                              timeout=600)
+    fmpy_run = subprocess.run([sys.executable, "-c", SSP_HOSTS, str(fmu_dir / SSP_FILES[experiment]), "fmpy"],
+                              capture_output=True, text=True, timeout=600)
     V, y_tip, _ = json.loads(next(ln for ln in fmpy_run.stdout.splitlines() if ln.startswith("RESULT"))[7:])
     assert at2[col["driver.V"]] == pytest.approx(V, abs=2e-3)
     assert at2[col["ipmc.y_tip"]] == pytest.approx(y_tip, abs=4e-6)  # as the other hosts (Jacobi lag)

@@ -201,3 +201,53 @@ def test_a_long_horizon_iteration_in_numpy_matches_the_generated_one(monkeypatch
         args = (x0, rng.normal(0, 0.5, N), a, 1e-5, 1e-3 * np.sin(np.arange(N) * 0.05), 0.2, np.array([4.0, 0.5, 1e-2]))
         for s, n in zip(symbolic.iteration(*args), numeric.iteration(*args)):
             np.testing.assert_allclose(n, s, rtol=1e-9, atol=1e-12)
+
+
+def _open_loop_bench(coupling: str):
+    from controller.cosim.master import SystemDescription
+    from models.experiments import NOMINAL_BENCH
+
+    return SystemDescription.from_dict({
+        "step_size": 1e-3, "coupling": coupling,
+        "components": [{"name": "driver", "fmu": "VoltageDriver.fmu", "start": {"mode": 1, "amplitude": 0.1714}},
+                       {"name": "ipmc", "fmu": "IPMC_native.fmu", "start": NOMINAL_BENCH["ipmc"]},
+                       {"name": "sensor", "fmu": "LaserSensor.fmu", "start": NOMINAL_BENCH["sensor"]}],
+        "connections": [["driver.V", "ipmc.V"], ["ipmc.y_tip", "sensor.y"]],
+        "record": {"V": "driver.V", "y_tip": "ipmc.y_tip", "y_meas": "sensor.y_meas"}})
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_jacobi_coupling_delays_each_connection_by_exactly_one_step(fmu_dir, monkeypatch, compiled):
+    """Driver -> plant -> ideal sensor: the plant's record is Gauss-Seidel's one step later, the sensor's two."""
+    from controller.cosim.master import Master
+
+    if not compiled:
+        monkeypatch.setenv("IPMC_COMPILE", "0")
+    monkeypatch.setattr(fast_loop, "_LIB", [])
+    try:
+        gs, jac = [Master(_open_loop_bench(c), fmu_dir).run(0.5).columns for c in ("gauss-seidel", "jacobi")]
+        used = list(fast_loop._LIB)
+    finally:
+        monkeypatch.setattr(fast_loop, "_LIB", [])
+    assert (used[0] is not None) == (compiled and cache.compiler() is not None)
+    assert np.array_equal(jac["V"], gs["V"])  # no input: the driver is the same
+    assert np.array_equal(jac["y_tip"][1:], gs["y_tip"][:-1]) and jac["y_tip"][0] == 0.0
+    assert np.array_equal(jac["y_meas"][2:], gs["y_tip"][:-2]) and gs["y_tip"][100] > 1e-5
+
+
+def test_a_jacobi_controller_reaches_its_output_one_step_later(fmu_dir):
+    """The command of a sample at t is the driver's input from t + h on, as an FMU controller's output would be."""
+    from controller.cosim.master import Master, SystemDescription
+
+    d = _open_loop_bench("jacobi").to_dict()
+    d["components"][0]["start"] = {"mode": 0, "bits": 32}
+    d["controller"] = {"inputs": {}, "output": "driver.V_cmd"}
+    res = Master(SystemDescription.from_dict(d), fmu_dir).run(0.05, lambda t, m: 0.1 + t, 0.01)
+    # step j (from j h) of a Jacobi master: the driver holds the command of the sample before step j - 1
+    j = np.arange(len(res.columns["time"]))
+    expected = np.where(j >= 1, 0.1 + np.floor((j - 1) / 10) * 0.01, 0.0)
+    lsb = 20.0 / 2**32  # the 32-bit DAC's code step over +-10 V: the output is within half of one
+    assert np.allclose(res.columns["V"], expected, rtol=0, atol=lsb / 2)
+    gs = Master(SystemDescription.from_dict({**d, "coupling": "gauss-seidel"}), fmu_dir).run(0.05, lambda t, m: 0.1 + t,
+                                                                                              0.01)
+    assert np.allclose(gs.columns["V"], 0.1 + np.floor(j / 10) * 0.01, rtol=0, atol=lsb / 2)  # at once

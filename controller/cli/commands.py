@@ -76,7 +76,7 @@ def run_settings(args):
                        reference_file=getattr(args, "reference", None),
                        system=SystemDescription.load(args.system) if args.system else None, seed=args.seed,
                        progress=not args.no_progress, prediction_model=args.prediction_model, plant=args.plant,
-                       params=strip)
+                       params=strip, coupling=args.coupling)
 
 
 def _um(v) -> str:

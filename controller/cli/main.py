@@ -146,6 +146,9 @@ def _control(sub) -> None:
         c.add_argument("--plant", choices=["python", "native"], default=None,
                        help="plant FMU of the bench: IPMC.fmu (python) or IPMC_native.fmu (native C) "
                             "(default: python)")
+        c.add_argument("--coupling", choices=["gauss-seidel", "jacobi"], default=None,
+                       help="how the master steps the bench: gauss-seidel (no delay inside the loop, default) or "
+                            "jacobi (one communication step per connection, as the SSP hosts step)")
         c.set_defaults(func=cmd_control if name == "control" else cmd_demo)
 
 
@@ -176,7 +179,8 @@ def check_arguments(args) -> None:
             raise ValueError(f"{', '.join(given)} applies to --controller mpc only, not {args.controller}")
     if args.system is not None:
         given = [k for k, v in (("--plant", args.plant), ("--mismatch", args.mismatch or None),
-                                ("--realistic", args.realistic or None)) if v is not None]
+                                ("--realistic", args.realistic or None), ("--coupling", args.coupling))
+                 if v is not None]
         if given:
             raise ValueError(f"{', '.join(given)} apply to the built-in bench only; with --system {args.system} "
                              f"set the plant and its start values in the system description")
@@ -184,6 +188,7 @@ def check_arguments(args) -> None:
     args.horizon = 20 if args.horizon is None else args.horizon
     args.prediction_model = args.prediction_model or "physics"
     args.plant = args.plant or "python"
+    args.coupling = args.coupling or "gauss-seidel"
 
 
 def main(argv: Optional[List[str]] = None) -> int:

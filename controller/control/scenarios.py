@@ -8,9 +8,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-STEP_HEIGHT = 4.5e-3  # m, Fig. 25
-SINE_AMPLITUDE = 3e-3  # m, Figs. 26-27
-SINE_FREQUENCY = 0.6  # Hz
+from models.experiments import CLOSED_LOOP, SINE_AMPLITUDE, SINE_FREQUENCY, STEP_HEIGHT  # noqa: F401 (re-exported)
 
 
 @dataclass
@@ -24,12 +22,13 @@ class Scenario:
 
 def step() -> Scenario:
     """4.5 mm step at t = 0."""
-    return Scenario("step", lambda t: STEP_HEIGHT if t >= 0.0 else 0.0, 5.0)
+    return Scenario("step", lambda t: STEP_HEIGHT if t >= 0.0 else 0.0, CLOSED_LOOP["step"]["stop_time"])
 
 
 def sine() -> Scenario:
     """3 mm, 0.6 Hz sine for 20 s."""
-    return Scenario("sine", lambda t: SINE_AMPLITUDE * math.sin(2 * math.pi * SINE_FREQUENCY * t), 20.0)
+    return Scenario("sine", lambda t: SINE_AMPLITUDE * math.sin(2 * math.pi * SINE_FREQUENCY * t),
+                    CLOSED_LOOP["sine"]["stop_time"])
 
 
 _FILES: dict = {}  # (path, size, mtime) -> Scenario: a large reference is read once per process

@@ -1,8 +1,9 @@
 /* The master's communication steps between two controller samples, in C (controller/cosim/fast_loop.py).
  *
- * The same Gauss-Seidel step as controller/cosim/master.py's _Loop.step: for each component in order, set
+ * The same step as controller/cosim/master.py's _Loop.step.  Gauss-Seidel: for each component in order, set
  * its connected inputs from the value table, fmi2DoStep(t, h), read its outputs into the value table; then
- * record.  It calls the FMI functions of the libraries fmpy loaded, through their addresses: it speaks FMI
+ * record.  Jacobi: first every component's inputs from the table as it was at t, then every step, then every
+ * component's outputs.  It calls the FMI functions of the libraries fmpy loaded, through their addresses: it speaks FMI
  * and nothing else.  Compiled once into the user cache; without a compiler the Python loop runs instead.
  */
 #include <stddef.h>
@@ -28,27 +29,41 @@ typedef struct {
 
 enum { CALL_SET = 1, CALL_STEP = 2, CALL_GET = 3 };
 
+static int set_inputs(const ipmcloop_component *p, const double *values) {
+    if (!p->n_in) return 0;
+    for (size_t j = 0; j < p->n_in; j++) p->in_buf[j] = values[p->in_src[j]];
+    return p->set_real(p->component, p->in_vr, p->n_in, p->in_buf);
+}
+
+static int get_outputs(const ipmcloop_component *p, double *values) {
+    if (!p->n_out) return 0;
+    int st = p->get_real(p->component, p->out_vr, p->n_out, p->out_buf);
+    if (st <= 1)
+        for (size_t j = 0; j < p->n_out; j++) values[p->out_slot[j]] = p->out_buf[j];
+    return st;
+}
+
+/* the call's status once; above fmi2Warning: report the component and the call, stop at step k */
+#define CHECK(expr, c_, what) do { int st_ = (expr); \
+    if (st_ > 1) { *failed = (c_); *call = (what); *status = st_; return k; } } while (0)
+
 /* Steps k0 .. k1-1 of length h.  Returns k1, or the step that failed (then *failed = component index,
- * *call = CALL_*, *status = the FMI status above fmi2Warning).  rec: n_rec columns of n_rows each. */
+ * *call = CALL_*, *status = the FMI status above fmi2Warning).  rec: n_rec columns of n_rows each.
+ * jacobi: 0 Gauss-Seidel in the order of comps, 1 Jacobi. */
 long ipmcloop_run(const ipmcloop_component *comps, int n_comps, double *values, long k0, long k1, double h,
                   int n_rec, const int *rec_slots, double *rec, long n_rows, double *time_col,
-                  int *failed, int *call, int *status) {
+                  int *failed, int *call, int *status, int jacobi) {
     for (long k = k0; k < k1; k++) {
         const double t = (double)k * h;
-        for (int c = 0; c < n_comps; c++) {
-            const ipmcloop_component *p = &comps[c];
-            int st;
-            if (p->n_in) {
-                for (size_t j = 0; j < p->n_in; j++) p->in_buf[j] = values[p->in_src[j]];
-                st = p->set_real(p->component, p->in_vr, p->n_in, p->in_buf);
-                if (st > 1) { *failed = c; *call = CALL_SET; *status = st; return k; }
-            }
-            st = p->do_step(p->component, t, h, 1);
-            if (st > 1) { *failed = c; *call = CALL_STEP; *status = st; return k; }
-            if (p->n_out) {
-                st = p->get_real(p->component, p->out_vr, p->n_out, p->out_buf);
-                if (st > 1) { *failed = c; *call = CALL_GET; *status = st; return k; }
-                for (size_t j = 0; j < p->n_out; j++) values[p->out_slot[j]] = p->out_buf[j];
+        if (jacobi) {
+            for (int c = 0; c < n_comps; c++) CHECK(set_inputs(&comps[c], values), c, CALL_SET);
+            for (int c = 0; c < n_comps; c++) CHECK(comps[c].do_step(comps[c].component, t, h, 1), c, CALL_STEP);
+            for (int c = 0; c < n_comps; c++) CHECK(get_outputs(&comps[c], values), c, CALL_GET);
+        } else {
+            for (int c = 0; c < n_comps; c++) {
+                CHECK(set_inputs(&comps[c], values), c, CALL_SET);
+                CHECK(comps[c].do_step(comps[c].component, t, h, 1), c, CALL_STEP);
+                CHECK(get_outputs(&comps[c], values), c, CALL_GET);
             }
         }
         time_col[k] = t + h;

@@ -38,7 +38,7 @@ def _library() -> Optional[ctypes.CDLL]:
         if lib is not None:
             lib.ipmcloop_run.restype = c_long
             lib.ipmcloop_run.argtypes = [c_void_p, c_int, c_void_p, c_long, c_long, c_double, c_int, c_void_p,
-                                         c_void_p, c_long, c_void_p, POINTER(c_int), POINTER(c_int), POINTER(c_int)]
+                                         c_void_p, c_long, c_void_p, POINTER(c_int), POINTER(c_int), POINTER(c_int), c_int]
         _LIB.append(lib)
     return _LIB[0]
 
@@ -51,8 +51,9 @@ class CompiledLoop:
     """Runs communication steps k0..k1 of a plan in C; reports the FMUError the Python loop would raise."""
 
     def __init__(self, lib: ctypes.CDLL, steps: Sequence[tuple], values: np.ndarray, rec_slots: Sequence[int],
-                 rec: np.ndarray, time_col: np.ndarray) -> None:
+                 rec: np.ndarray, time_col: np.ndarray, jacobi: bool = False) -> None:
         self.lib, self.values, self.rec, self.time_col = lib, values, rec, time_col
+        self.jacobi = int(bool(jacobi))
         self.slaves = [s for s, *_ in steps]
         self._keep = []  # the arrays the C structures point into
         comps = (_Component * len(steps))()
@@ -80,7 +81,8 @@ class CompiledLoop:
         marks = [len(s.log) for s in self.slaves]
         done = self.lib.ipmcloop_run(self.comps, len(self.comps), self.values.ctypes.data, k0, k1, h, self.n_rec,
                                      self.rec_slots, self.rec.ctypes.data, self.n_rows, self.time_col.ctypes.data,
-                                     ctypes.byref(self._failed), ctypes.byref(self._call), ctypes.byref(self._status))
+                                     ctypes.byref(self._failed), ctypes.byref(self._call), ctypes.byref(self._status),
+                                     self.jacobi)
         if done > k0:
             for s in self.slaves:
                 s.time = (done - 1) * h + h  # where the last step ended, as FMUInstance.fast_step records it
@@ -92,7 +94,7 @@ class CompiledLoop:
 
 
 def compiled_loop(steps: Sequence[tuple], values: np.ndarray, rec_slots: Sequence[int], rec: np.ndarray,
-                  time_col: np.ndarray) -> Optional[CompiledLoop]:
+                  time_col: np.ndarray, jacobi: bool = False) -> Optional[CompiledLoop]:
     """The C loop over these steps, or None (no C compiler, or IPMC_COMPILE=0)."""
     lib = _library()
-    return None if lib is None else CompiledLoop(lib, steps, values, rec_slots, rec, time_col)
+    return None if lib is None else CompiledLoop(lib, steps, values, rec_slots, rec, time_col, jacobi)

@@ -11,8 +11,11 @@ System description (JSON; paths relative to the file, or to `fmu_dir` when given
       "record": {"y_tip": "ipmc.y_tip", "V": "driver.V", "i": "ipmc.i", "y_meas": "sensor.y_meas"}
     }
 
-Stepping is Gauss-Seidel in the order of "components": before a component steps,
-its connected inputs take the newest values of their sources.  Any FMI 2.0 CS FMU
+Stepping ("coupling") is Gauss-Seidel by default, in the order of "components": before a component steps,
+its connected inputs take the newest values of their sources.  "coupling": "jacobi" steps as fmpy.ssp,
+libcosim, Ecos and OMSimulator do: every input takes its source's value at the start of the step, so each
+connection adds one communication step of delay, and so does the controller (its command reaches its
+input at the next step, as an FMU's output would).  Any FMI 2.0 CS FMU
 can be inserted by editing the description.  The master speaks FMI only.
 """
 from __future__ import annotations
@@ -36,6 +39,9 @@ from controller.cosim.fmu_instance import FMUError, FMUInstance
 INTERRUPT = threading.Event()
 
 
+COUPLINGS = ("gauss-seidel", "jacobi")
+
+
 def _split(ref: str) -> Tuple[str, str]:
     comp, _, var = ref.partition(".")
     if not comp or not var:
@@ -53,6 +59,7 @@ class SystemDescription:
     controller: Optional[dict] = None
     record: Dict[str, str] = field(default_factory=dict)
     base: Path = Path(".")
+    coupling: str = "gauss-seidel"
 
     @classmethod
     def load(cls, path: Path) -> "SystemDescription":
@@ -100,13 +107,16 @@ class SystemDescription:
             raise ValueError(f"step_size = {data.get('step_size')!r} is not a number of seconds") from None
         if not (h > 0 and math.isfinite(h)):
             raise ValueError(f"step_size = {h!r} s must be finite and > 0")
-        return cls(comps, conns, h, ctrl, dict(record), Path(base))
+        coupling = data.get("coupling", "gauss-seidel")
+        if coupling not in COUPLINGS:
+            raise ValueError(f"coupling = {coupling!r} is unknown; choose one of {', '.join(COUPLINGS)}")
+        return cls(comps, conns, h, ctrl, dict(record), Path(base), coupling)
 
     def to_dict(self) -> dict:
         """The JSON layout."""
         return {"step_size": self.step_size, "components": self.components,
                 "connections": [list(c) for c in self.connections], "controller": self.controller,
-                "record": self.record}
+                "record": self.record, "coupling": self.coupling}
 
 
 @dataclass
@@ -181,12 +191,21 @@ class Master:
         try:
             self._initialize(plan, stop_time)
             every = max(1, int(round((sample_time or h) / h))) if controller else SEGMENT
-            loop = _Loop(plan, cols, rec, controller, self.slaves)
+            loop = _Loop(plan, cols, rec, controller, self.slaves, self.system.coupling == "jacobi")
             while done < n:
+                end = min(n, done + every)
                 if controller:
                     loop.sample(done * h)
-                end = min(n, done + every)
-                reached, failure = loop.advance(done, end, h)
+                    if loop.jacobi:  # the command reaches the driver one step later, as an FMU's output would
+                        reached, failure = loop.advance(done, done + 1, h)
+                        if failure is None:
+                            loop.apply()
+                            reached, failure = loop.advance(reached, end, h)
+                    else:
+                        loop.apply()
+                        reached, failure = loop.advance(done, end, h)
+                else:
+                    reached, failure = loop.advance(done, end, h)
                 loop.fill(done, reached, h, reference)
                 done = reached
                 if failure is not None:
@@ -258,27 +277,31 @@ PROGRESS_EVERY = 500  # steps between progress reports
 
 
 class _Loop:
-    """Communication steps of the Gauss-Seidel master: the controller at each sample, then each FMU per step.
+    """Communication steps of the master: the controller at each sample, then each FMU per step.
 
     The steps between samples run in C (controller.cosim.fast_loop) when it can be compiled, else here in
     Python: the same FMI calls in the same order on the same value table.
     """
 
-    def __init__(self, plan: _Plan, cols: Dict[str, np.ndarray], rec: np.ndarray, controller, slaves) -> None:
-        self.plan, self.controller = plan, controller
+    def __init__(self, plan: _Plan, cols: Dict[str, np.ndarray], rec: np.ndarray, controller, slaves,
+                 jacobi: bool = False) -> None:
+        self.plan, self.controller, self.jacobi = plan, controller, jacobi
         self.out_io = slaves[plan.out_ref[0]].real_io([plan.out_ref[1]]) if controller else None
         self.time_col, self.rec, self.cols = cols["time"], rec, cols
         self.command, self.solve_ms = 0.0, 0.0
-        self.fast = compiled_loop(plan.steps, plan.values, plan.rec_slots, rec, self.time_col)
+        self.fast = compiled_loop(plan.steps, plan.values, plan.rec_slots, rec, self.time_col, jacobi)
 
     def sample(self, t: float) -> None:
-        """Call the controller on the measured inputs and set its command."""
+        """Call the controller on the measured inputs (`apply` sets its command)."""
         plan, values = self.plan, self.plan.values
         meas = {name: float(values[j]) for name, j in zip(plan.in_names, plan.in_slots)}
         tc = time.perf_counter()
         self.command = float(self.controller(t, meas))
         # the controller's own solve time if it reports one (MPC), else the whole call
         self.solve_ms = getattr(self.controller, "last_solve_ms", (time.perf_counter() - tc) * 1e3)
+
+    def apply(self) -> None:
+        """Set the controller's last command on its output variable."""
         self.out_io.set([self.command])
 
     def advance(self, k0: int, k1: int, h: float) -> Tuple[int, Optional[FMUError]]:
@@ -295,13 +318,24 @@ class _Loop:
     def _step(self, k: int, h: float) -> None:
         """Step k: from k h to (k + 1) h (communication points free of accumulated rounding)."""
         plan, values, t = self.plan, self.plan.values, k * h
-        for s, setter, src, getter, out_slots in plan.steps:
-            if setter:
-                setter.set([values[j] for j in src])
-            s.fast_step(t, h)
-            if getter:
-                for j, v in zip(out_slots, getter.get()):
-                    values[j] = v
+        if self.jacobi:  # every input from the values at t, then every step, then every output
+            for s, setter, src, _, _ in plan.steps:
+                if setter:
+                    setter.set([values[j] for j in src])
+            for s, *_ in plan.steps:
+                s.fast_step(t, h)
+            for s, _, _, getter, out_slots in plan.steps:
+                if getter:
+                    for j, v in zip(out_slots, getter.get()):
+                        values[j] = v
+        else:
+            for s, setter, src, getter, out_slots in plan.steps:
+                if setter:
+                    setter.set([values[j] for j in src])
+                s.fast_step(t, h)
+                if getter:
+                    for j, v in zip(out_slots, getter.get()):
+                        values[j] = v
         self.time_col[k] = t + h
         for r, j in enumerate(plan.rec_slots):
             self.rec[r, k] = values[j]

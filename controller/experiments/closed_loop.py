@@ -13,37 +13,38 @@ import numpy as np
 
 from controller.control import scenarios
 from controller.control.controllers import MPCController, OpenLoopController, PIDController
-from controller.cosim.master import Master, SystemDescription
+from controller.cosim.master import COUPLINGS, Master, SystemDescription
 from controller.control.mpc import MPCConfig
 from controller.reporting.plots import plot_control, plot_overlay
 from controller.reporting.results import write_csv, write_json
+from models.experiments import NOMINAL_BENCH, R_SHUNT  # noqa: F401 (R_SHUNT re-exported)
 from models.parameters import IPMCParams, check_parameter, parse_assignments
 from models.params_file import ParameterSet, parameter_set
 
 COMM_STEP = 1e-3
-R_SHUNT = 10.0  # Ohm, the current-measuring resistor of thesis 5.3
 NOISE_SIGMA = 5e-6
 CSV_COLUMNS = ["time", "y_ref", "y_tip", "y_meas", "V_cmd", "V", "i", "solve_ms"]
 
 
 PLANT_FMUS = {"python": "IPMC.fmu", "native": "IPMC_native.fmu"}  # the same plant and interface
-IDEAL_DAC_BITS = 32  # the driver's finest DAC: 4.7 nV steps over +-10 V
 
 
-def bench_system(realistic: bool = False, seed: int = 1, plant: str = "python") -> SystemDescription:
+def bench_system(realistic: bool = False, seed: int = 1, plant: str = "python",
+                 coupling: str = "gauss-seidel") -> SystemDescription:
     """Driver -> IPMC (with the 10 Ohm shunt) -> laser sensor, the controller closing the loop."""
     if plant not in PLANT_FMUS:
         raise ValueError(f"plant {plant!r} is unknown; choose one of {', '.join(PLANT_FMUS)}")
     # nominal: ideal instruments; realistic: the Z4M-W40's 2 ms lag, 10 um resolution, plus 5 um noise, and the
     # PCI-6014's 16-bit DAC (a quantiser makes the loop sensitive to the last bit: docs/model.md N4/N5)
-    sensor = {"noise_sigma": NOISE_SIGMA, "seed": int(seed)} if realistic else {"response_time": 0.0,
-                                                                                 "resolution": 0.0}
-    driver = {"mode": 0, "V_sat": IPMCParams().V_max, **({} if realistic else {"bits": IDEAL_DAC_BITS})}
+    nominal = NOMINAL_BENCH
+    sensor = {"noise_sigma": NOISE_SIGMA, "seed": int(seed)} if realistic else dict(nominal["sensor"])
+    driver = {k: v for k, v in nominal["driver"].items() if not (realistic and k == "bits")}
     return SystemDescription.from_dict({
         "step_size": COMM_STEP,
+        "coupling": coupling,
         "components": [
             {"name": "driver", "fmu": "VoltageDriver.fmu", "start": driver},
-            {"name": "ipmc", "fmu": PLANT_FMUS[plant], "start": {"R_series": R_SHUNT}},
+            {"name": "ipmc", "fmu": PLANT_FMUS[plant], "start": dict(nominal["ipmc"])},
             {"name": "sensor", "fmu": "LaserSensor.fmu", "start": sensor},
         ],
         "connections": [["driver.V", "ipmc.V"], ["ipmc.y_tip", "sensor.y"]],
@@ -147,6 +148,9 @@ class RunSettings:
     prediction_model: str = "physics"  # the MPC's tip model (models.variants)
     plant: str = "python"  # python (IPMC.fmu) or native (IPMC_native.fmu), for the default bench
     params: Optional[ParameterSet] = None  # the strip (plant FMUs built for it, MPC, EKF); None: Table 1
+    # gauss-seidel: no delay inside the loop; jacobi: one step per connection, as fmpy.ssp, libcosim, Ecos and
+    # OMSimulator step (the closed-loop SSPs)
+    coupling: str = "gauss-seidel"
 
     def strip(self) -> ParameterSet:
         """The parameter set of the run."""
@@ -177,6 +181,8 @@ def check_settings(st: RunSettings) -> scenarios.Scenario:
         raise ValueError(f"--horizon = {N!r} samples is outside the allowed range [1, {MAX_HORIZON}]")
     if st.plant not in PLANT_FMUS:
         raise ValueError(f"plant {st.plant!r} is unknown; choose one of {', '.join(PLANT_FMUS)}")
+    if st.coupling not in COUPLINGS:
+        raise ValueError(f"coupling {st.coupling!r} is unknown; choose one of {', '.join(COUPLINGS)}")
     return scen
 
 
@@ -197,7 +203,7 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
     scen = check_settings(st)
     duration = scen.duration if st.duration is None else float(st.duration)
     nominal = st.strip().params().replace(R_series=R_SHUNT)  # the controller's model of the strip on the bench
-    system = st.system or bench_system(st.realistic, st.seed, st.plant)
+    system = st.system or bench_system(st.realistic, st.seed, st.plant, st.coupling)
     # the FMUs first: a wrong file is reported before the controller is built (and compiled on first use)
     master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(st.mismatch)})
     try:
@@ -215,6 +221,7 @@ def _summary(st: RunSettings, ctrl, res, nominal: IPMCParams, fmus: Dict[str, di
     summary = {"scenario": st.scenario, "controller": st.controller, "realistic": st.realistic,
                "mismatch": dict(st.mismatch), "sample_time_s": ctrl.sample_time, "horizon": st.mpc.N,
                "prediction_model": st.prediction_model, "plant": st.plant,
+               "coupling": (st.system.coupling if st.system else st.coupling),
                "completed": res.error is None, "error": res.error,
                **metrics(res.columns, st.scenario, res.wall_s, st.mpc.V_max), **ctrl.summary(),
                "parameters": st.strip().record(), "fmus": fmus}
