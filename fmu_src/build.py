@@ -23,9 +23,10 @@ Params = Union[ParameterSet, Path, str, None]  # a parameter set, a params.json,
 ControllerSources = Callable[[ParameterSet], Dict[str, str]]
 PLANT_FILES = ("IPMC.fmu", "IPMC_native.fmu")
 BENCH_FILES = ("VoltageDriver.fmu", "LaserSensor.fmu")
+NATIVE_BENCH_FILES = ("VoltageDriver_native.fmu", "LaserSensor_native.fmu")  # the same instruments in C
 CONTROLLER_FMU = "IPMC_MPC.fmu"
 CONTROLLER_LIBRARY = "ipmc_controller"  # dist/ipmc_controller/: the controller as C sources
-ALL_FILES = PLANT_FILES + BENCH_FILES + tuple(SSP_FILES.values())
+ALL_FILES = PLANT_FILES + BENCH_FILES + NATIVE_BENCH_FILES + tuple(SSP_FILES.values())
 
 
 CONTROLLER_FILES = (CONTROLLER_FMU,) + tuple(CLOSED_LOOP_FILES.values())
@@ -125,10 +126,11 @@ def build_controller(dest_dir: Path, files: Dict[str, str]) -> Path:
 def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str], log: Callable = print) -> List[Path]:
     """ClosedLoop_step.ssp and ClosedLoop_sine.ssp: the nominal bench, IPMC_MPC.fmu closing the loop.
 
-    The FMUs inside are copies built with the bench's start values (models.experiments.NOMINAL_BENCH) and, for
-    IPMC_MPC, the scenario's reference generator.
+    Every FMU inside is native (no Python needed to run them): copies built with the bench's start values
+    (models.experiments.NOMINAL_BENCH) and, for IPMC_MPC, the scenario's reference generator.
     """
     from . import mpc_fmu
+    from .bench_native import build_driver_native, build_sensor_native
 
     params = as_parameter_set(params)
     c_files = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
@@ -138,8 +140,8 @@ def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str]
         plant_start = start_values(bench, "ipmc")
         ipmc = build_ipmc(tmp / "python", params, plant_start)
         fmus = {"ipmc": build_native(tmp, ipmc, params, log, plant_start),
-                "driver": build_driver(tmp / "driver", start_values(bench, "driver")),
-                "sensor": build_sensor(tmp / "sensor", start_values(bench, "sensor"))}
+                "driver": build_driver_native(tmp, start_values(bench, "driver"), log),
+                "sensor": build_sensor_native(tmp, start_values(bench, "sensor"), log)}
         out = []
         for scenario, ssp_name in CLOSED_LOOP_FILES.items():
             bench = closed_loop_bench(scenario)
@@ -175,9 +177,13 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
         built.append(build_driver(dest_dir))
     if "LaserSensor.fmu" in todo:
         built.append(build_sensor(dest_dir))
+    if todo & set(NATIVE_BENCH_FILES):
+        from .bench_native import build_driver_native, build_sensor_native
+
+        built += [build_driver_native(dest_dir, log=log), build_sensor_native(dest_dir, log=log)]
     if todo & set(SSP_FILES.values()):
         built += build_ssps(dest_dir)
-    if controller is not None and todo & {"IPMC.fmu", *BENCH_FILES, *CONTROLLER_FILES}:
+    if controller is not None and todo & {"IPMC.fmu", *NATIVE_BENCH_FILES, *CONTROLLER_FILES}:
         todo |= set(CONTROLLER_FILES)  # the closed-loop SSPs carry copies of every FMU
         files = controller(params)
         log(f"build: {CONTROLLER_FMU} and {CONTROLLER_LIBRARY}/ (the controller as C; about 15 s) ...")

@@ -8,11 +8,7 @@ from pythonfmu import default_experiment, enums, variables
 from models import laser_sensor
 from models.laser_sensor import SENSOR_INTEGERS, SENSOR_PARAMETERS
 
-VARIABLES = {
-    "y": ("m", "true deflection at the measuring spot (input)"),
-    "y_meas": ("m", "measured deflection: response, noise, saturation, quantisation"),
-    "v_out": ("V", "analog output voltage, -v_full..+v_full over -range..+range"),
-}
+VARIABLES = laser_sensor.SENSOR_IO
 
 
 class LaserSensor(guarded_slave.GuardedSlave):

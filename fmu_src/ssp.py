@@ -1,9 +1,9 @@
 """The thesis's benches as SSPs, written at build time.
 
 Open loop, one SSP per thesis experiment (`SSP_FILES`): driver -> IPMC -> laser sensor; OpenLoopBench.ssp
-runs the 171.4 mV step, OpenLoopBench_sine.ssp the 0.6 Hz sine.  Closed loop (`CLOSED_LOOP_FILES`):
-driver -> IPMC_native -> sensor -> IPMC_MPC -> driver, on the nominal bench of models.experiments, tracking
-the 4.5 mm step or the 3 mm, 0.6 Hz sine.
+runs the 171.4 mV step, OpenLoopBench_sine.ssp the 0.6 Hz sine.  Closed loop (`CLOSED_LOOP_FILES`), every FMU
+native: VoltageDriver_native -> IPMC_native -> LaserSensor_native -> IPMC_MPC -> driver, on the nominal bench of
+models.experiments, tracking the 4.5 mm step or the 3 mm, 0.6 Hz sine.
 
 Each SSP runs as shipped, in any SSP host: the FMU copies inside it are built with the bench's values as start
 values, so a host that applies no parameter binding (fmpy.ssp, which ignores them) runs the experiment too.
@@ -36,7 +36,9 @@ MPC = ("IPMC_MPC.fmu", [("y_meas", "input", "Real"), ("v_shunt", "input", "Real"
 OPEN_LOOP_COMPONENTS = {"driver": (DRIVER[0], DRIVER[1][1:]),  # V_cmd unconnected: waveform mode
                         "ipmc": ("IPMC.fmu", PLANT), "sensor": SENSOR}
 OPEN_LOOP_CONNECTIONS = [("driver", "V", "ipmc", "V"), ("ipmc", "y_tip", "sensor", "y")]
-CLOSED_LOOP_COMPONENTS = {"driver": DRIVER, "ipmc": ("IPMC_native.fmu", PLANT), "sensor": SENSOR, "mpc": MPC}
+# every FMU of the closed loop native: the SSP runs where no Python is
+CLOSED_LOOP_COMPONENTS = {"driver": ("VoltageDriver_native.fmu", DRIVER[1]), "ipmc": ("IPMC_native.fmu", PLANT),
+                          "sensor": ("LaserSensor_native.fmu", SENSOR[1]), "mpc": MPC}
 CLOSED_LOOP_CONNECTIONS = [("mpc", "V_cmd", "driver", "V_cmd"), ("driver", "V", "ipmc", "V"),
                            ("ipmc", "y_tip", "sensor", "y"), ("sensor", "y_meas", "mpc", "y_meas"),
                            ("ipmc", "v_shunt", "mpc", "v_shunt")]

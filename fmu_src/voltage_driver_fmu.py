@@ -8,10 +8,7 @@ from pythonfmu import default_experiment, enums
 from models import voltage_driver
 from models.voltage_driver import DRIVER_INTEGERS, DRIVER_PARAMETERS
 
-VARIABLES = {
-    "V_cmd": ("V", "commanded voltage (input; ignored in waveform modes)"),
-    "V": ("V", "voltage applied to the strip"),
-}
+VARIABLES = voltage_driver.DRIVER_IO
 
 
 class VoltageDriver(guarded_slave.GuardedSlave):

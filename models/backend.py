@@ -35,6 +35,8 @@ MATH = SimpleNamespace(
     sign=_sign_float,
     fmax=max,
     where=lambda c, a, b: a if c else b,
+    sin=math.sin,
+    floor=lambda x: float(math.floor(x)),
 )
 
 NUMPY = SimpleNamespace(
@@ -47,6 +49,8 @@ NUMPY = SimpleNamespace(
     sign=np.sign,
     fmax=np.maximum,
     where=np.where,
+    sin=np.sin,
+    floor=np.floor,
 )
 
 _CASADI: SimpleNamespace | None = None
@@ -59,9 +63,15 @@ def _casadi_ops() -> SimpleNamespace:
 
         _CASADI = SimpleNamespace(
             name="casadi", exp=ca.exp, tanh=ca.tanh, sqrt=ca.sqrt, fabs=ca.fabs, sign=ca.sign,
-            clip=lambda x, lo, hi: ca.fmin(ca.fmax(x, lo), hi), fmax=ca.fmax, where=ca.if_else,
+            clip=lambda x, lo, hi: ca.fmin(ca.fmax(x, lo), hi), fmax=ca.fmax, where=ca.if_else, sin=ca.sin,
+            floor=ca.floor,
         )
     return _CASADI
+
+
+def nearest(o: SimpleNamespace, x: Any) -> Any:
+    """x rounded to the nearest integer, halves upwards: floor(x + 1/2), the same bits in every back-end."""
+    return o.floor(x + 0.5)
 
 
 def is_symbolic(x: Any) -> bool:

@@ -21,6 +21,7 @@ from typing import Any, Dict, Tuple
 
 import numpy as np
 
+from .backend import nearest, ops
 from .parameters import IntegerSpec, ParamSpec, check_integer, check_parameter
 
 LAG, DEAD_TIME = 1, 2
@@ -37,6 +38,37 @@ SENSOR_INTEGERS: Dict[str, IntegerSpec] = {
     "response_model": IntegerSpec(LAG, DEAD_TIME, "1 = first-order lag (90 % of a step after response_time), 2 = dead time"),
     "seed": IntegerSpec(0, 2**31 - 1, "seed of the noise generator (same seed, same noise)"),
 }
+
+
+SENSOR_IO = {
+    "y": ("m", "true deflection at the measuring spot (input)"),
+    "y_meas": ("m", "measured deflection: response, noise, saturation, quantisation"),
+    "v_out": ("V", "analog output voltage, -v_full..+v_full over -range..+range"),
+}
+LN10 = math.log(10.0)
+TIME_TOL = 1e-12  # s: an input this close to the dead time's horizon is seen
+EXACT_STEPS = 2.0**52  # a reading of more resolution steps than this is not quantised (float spacing)
+
+
+# The formulas of the sensor, written once for floats and casadi symbols (LaserSensor_native.fmu's C is generated
+# from them, fmu_src/bench_native.py): the lag over one step and the reading of the internal state.
+
+def lag(z, y, dt, response_time):
+    """The first-order lag after dt with y held (exact; 90 % of a step after response_time; none at 0)."""
+    o = ops(z, y, dt, response_time)
+    tau = o.where(response_time > 0.0, response_time, 1.0) / LN10
+    return o.where(response_time > 0.0, y + (z - y) * o.exp(-dt / tau), y)
+
+
+def read(z, noise, range_, resolution, v_full):
+    """(y_meas, v_out, in_range) of the internal state z plus noise: saturated to +-range, quantised."""
+    o = ops(z, noise, range_, resolution, v_full)
+    clipped = o.clip(z + noise, -range_, range_)
+    steps = clipped / o.where(resolution > 0.0, resolution, 1.0)
+    # a resolution below the float spacing of the reading (e.g. 5e-324 m) does not quantise
+    y_meas = o.where(resolution > 0.0, o.where(o.fabs(steps) < EXACT_STEPS, nearest(o, steps) * resolution, clipped),
+                     clipped)
+    return y_meas, y_meas * v_full / range_, o.where(o.fabs(z) <= range_, 1.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -81,17 +113,13 @@ class LaserSensor:
             raise ValueError(f"sensor input y = {y!r} m over dt = {dt!r} s: both must be finite, dt > 0")
         p = self.p
         if p.response_model == LAG:
-            if p.response_time > 0:
-                tau = p.response_time / math.log(10.0)  # 90 % of a step after response_time
-                self.z = y + (self.z - y) * math.exp(-dt / tau)  # exact for y held over dt
-            else:
-                self.z = y
+            self.z = lag(self.z, y, dt, p.response_time)
         else:
             self.history.append((self.t, y))
             t_seen = self.t + dt - p.response_time
-            while len(self.history) > 1 and self.history[1][0] <= t_seen + 1e-12:
+            while len(self.history) > 1 and self.history[1][0] <= t_seen + TIME_TOL:
                 self.history.popleft()
-            self.z = self.history[0][1] if self.history[0][0] <= t_seen + 1e-12 else 0.0
+            self.z = self.history[0][1] if self.history[0][0] <= t_seen + TIME_TOL else 0.0
         self.t += dt
         self.noise = float(self.rng.normal(0.0, p.noise_sigma)) if p.noise_sigma > 0 else 0.0
         return self.reading()
@@ -99,13 +127,8 @@ class LaserSensor:
     def reading(self) -> Tuple[float, float, bool]:
         """(y_meas, v_out, in_range) for the current internal state."""
         p = self.p
-        raw = self.z + self.noise
-        in_range = abs(self.z) <= p.range
-        clipped = min(max(raw, -p.range), p.range)
-        steps = clipped / p.resolution if p.resolution > 0 else math.inf
-        # a resolution below the float spacing of the reading (e.g. 5e-324 m) does not quantise
-        y_meas = round(steps) * p.resolution if abs(steps) < 2.0**52 else clipped
-        return y_meas, y_meas * p.v_full / p.range, in_range
+        y_meas, v_out, in_range = read(self.z, self.noise, p.range, p.resolution, p.v_full)
+        return y_meas, v_out, bool(in_range)
 
     def get_state(self) -> Dict[str, Any]:
         """Everything needed to continue bit-exactly (JSON-serialisable)."""

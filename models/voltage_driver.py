@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Dict
 
+from .backend import nearest, ops
 from .parameters import IntegerSpec, ParamSpec, check_integer, check_parameter
 
 EXTERNAL, STEP, SINE, SQUARE = 0, 1, 2, 3
@@ -59,21 +60,45 @@ class DriverParams:
         return self
 
 
+DRIVER_IO = {
+    "V_cmd": ("V", "commanded voltage (input; ignored in waveform modes)"),
+    "V": ("V", "voltage applied to the strip"),
+}
+
+
+# The formulas of the driver, written once for floats and casadi symbols (VoltageDriver_native.fmu's C is generated
+# from them, fmu_src/bench_native.py): the waveform, one DAC update's code, the slew between updates.
+
+def waveform_value(mode, amplitude, frequency, offset, start_time, t, V_cmd):
+    """The command at time t: the input (external mode) or the built-in waveform (step, sine, square)."""
+    o = ops(mode, amplitude, frequency, offset, start_time, t, V_cmd)
+    s = o.sin(2.0 * math.pi * frequency * (t - start_time))
+    wave = o.where(mode == STEP, offset + amplitude,
+                   o.where(mode == SINE, offset + amplitude * s, offset + o.where(s >= 0.0, amplitude, -amplitude)))
+    return o.where(mode == EXTERNAL, V_cmd, o.where(t < start_time, 0.0, wave))
+
+
+def latch(cmd, limit, lsb):
+    """The DAC's output for a command: saturated to +-limit, on the nearest code that lies inside it."""
+    o = ops(cmd, limit, lsb)
+    code = nearest(o, o.clip(cmd, -limit, limit) / lsb)
+    return o.where(o.fabs(code * lsb) > limit, code - o.sign(code), code) * lsb
+
+
+def slew(V, held, rate, span):
+    """The analog output after `span` seconds following the latched value at most at `rate`."""
+    o = ops(V, held, rate, span)
+    limit = rate * span
+    return V + o.clip(held - V, -limit, limit)
+
+
 def waveform(p: DriverParams, t: float, V_cmd: float) -> float:
-    """The command at time t: the input (external mode) or the built-in waveform."""
-    if p.mode == EXTERNAL:
-        return V_cmd
-    if t < p.start_time:
-        return 0.0
-    phase = 2.0 * math.pi * p.frequency * (t - p.start_time)
-    if p.mode == STEP:
-        return p.offset + p.amplitude
-    if p.mode == SINE:
-        return p.offset + p.amplitude * math.sin(phase)
-    return p.offset + (p.amplitude if math.sin(phase) >= 0.0 else -p.amplitude)  # SQUARE
+    """The command at time t of a driver with parameters p."""
+    return waveform_value(float(p.mode), p.amplitude, p.frequency, p.offset, p.start_time, t, V_cmd)
 
 
 MAX_UPDATES = 20_000  # DAC updates stepped through per communication step at most (bounded time)
+TIME_TOL = 1e-12  # relative: an update this close to a step's end belongs to the next step
 
 
 class VoltageDriver:
@@ -99,16 +124,10 @@ class VoltageDriver:
         self.n_updates = 0
 
     def _latch(self, cmd: float) -> float:
-        limit = self._limit
-        v = min(max(cmd, -limit), limit)
-        code = round(v / self.lsb)
-        if abs(code * self.lsb) > limit:  # the nearest code lies outside: take the one inside
-            code -= 1 if code > 0 else -1
-        return code * self.lsb
+        return latch(cmd, self._limit, self.lsb)
 
     def _slew(self, span: float) -> None:
-        limit = self._slew_rate * span
-        self.V += min(max(self.held - self.V, -limit), limit)
+        self.V = slew(self.V, self.held, self._slew_rate, span)
 
     def step(self, V_cmd: float, dt: float) -> float:
         """Advance by dt with V_cmd held; return the output voltage at the end."""
@@ -116,7 +135,7 @@ class VoltageDriver:
             raise ValueError(f"driver input V_cmd = {V_cmd!r} V over dt = {dt!r} s: both must be finite, dt > 0")
         t_end = self.t + dt
         period = self._period
-        eps = 1e-12 * max(1.0, t_end)
+        eps = TIME_TOL * max(1.0, t_end)
         external = self._external
         self._skip_to_last_updates(t_end, period, eps)
         while True:  # every DAC update in [t, t_end), on the grid n / update_rate

@@ -137,7 +137,7 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     out = r.stdout  # fmpy's default logger prints the FMU's messages
-    assert "REFUSED scenario" in out and "parameter scenario = 7 is not 0" in out
+    assert "REFUSED scenario" in out and "parameter scenario = 7 is outside the allowed range [0, 2]" in out
     assert "REFUSED limits" in out and "du_max = -1 V" in out
     assert "REFUSED nan" in out and "y_meas = nan is not finite" in out
     assert "NOT REFUSED" not in r.stdout and r.stdout.strip().endswith("ALIVE")

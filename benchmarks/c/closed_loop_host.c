@@ -1,8 +1,12 @@
-/* A C master for benchmarks/bench_controller.py: IPMC_native.fmu and IPMC_MPC.fmu in one loop, plant steps of
- * 1 ms, the controller every 10 ms (its own sample time), ideal instruments (y_meas = y_tip, v_shunt).
- * Prints the per-sample time of the MPC FMU's fmi2DoStep (ns, one line per sample) after the loop, then the totals.
- * usage: closed_loop_host <plant dir> <plant guid> <mpc dir> <mpc guid> <seconds> <vr V> <vr y_tip> <vr v_shunt>
- *        <vr R_series> <vr y_meas> <vr mpc v_shunt> <vr V_cmd> <vr scenario> */
+/* A C master for benchmarks/bench_controller.py: FMI 2.0 co-simulation FMUs stepped Gauss-Seidel at 1 ms, in the
+ * order given, each one's connected inputs set from the newest outputs before it steps (the master of
+ * `ipmc control`).  For the bench: IPMC_MPC, VoltageDriver_native, IPMC_native, LaserSensor_native.
+ *
+ * usage: closed_loop_host SECONDS SAMPLE_STEPS N_FMUS {DIR IDENT GUID N_STARTS {VR R|I VALUE}...}...
+ *                         N_LINKS {SRC VR DST VR}... TIMED REC REC_VR
+ * Prints per controller sample (every SAMPLE_STEPS steps) "sample <ns of TIMED's sampling fmi2DoStep> <ns of the
+ * whole sample's steps>", per step "y <REC's REC_VR>", and at the end "total_s <wall> simulated_s <s>".
+ */
 #define _POSIX_C_SOURCE 199309L
 #include <dlfcn.h>
 #include <stdio.h>
@@ -12,12 +16,10 @@
 
 #include "fmi2Functions.h"
 
+#define MAX_FMUS 8
+#define MAX_LINKS 16
+
 typedef struct {
-    void* h;
-    fmi2InstantiateTYPE* instantiate;
-    fmi2SetupExperimentTYPE* setup;
-    fmi2EnterInitializationModeTYPE* enter;
-    fmi2ExitInitializationModeTYPE* exit_;
     fmi2DoStepTYPE* step;
     fmi2GetRealTYPE* get;
     fmi2SetRealTYPE* set;
@@ -32,27 +34,11 @@ static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2S
     fprintf(stderr, "[%s %d] %s\n", n, (int)s, m);
 }
 
-static F load(const char* dir, const char* ident, const char* guid)
+static void* sym(void* h, const char* name)
 {
-    char path[4096];
-    F f;
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, ident);
-    f.h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!f.h) { fprintf(stderr, "%s\n", dlerror()); exit(2); }
-    f.instantiate = (fmi2InstantiateTYPE*)dlsym(f.h, "fmi2Instantiate");
-    f.setup = (fmi2SetupExperimentTYPE*)dlsym(f.h, "fmi2SetupExperiment");
-    f.enter = (fmi2EnterInitializationModeTYPE*)dlsym(f.h, "fmi2EnterInitializationMode");
-    f.exit_ = (fmi2ExitInitializationModeTYPE*)dlsym(f.h, "fmi2ExitInitializationMode");
-    f.step = (fmi2DoStepTYPE*)dlsym(f.h, "fmi2DoStep");
-    f.get = (fmi2GetRealTYPE*)dlsym(f.h, "fmi2GetReal");
-    f.set = (fmi2SetRealTYPE*)dlsym(f.h, "fmi2SetReal");
-    f.seti = (fmi2SetIntegerTYPE*)dlsym(f.h, "fmi2SetInteger");
-    f.free_ = (fmi2FreeInstanceTYPE*)dlsym(f.h, "fmi2FreeInstance");
-    static fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    snprintf(path, sizeof path, "file://%s/resources", dir);
-    f.c = f.instantiate(ident, fmi2CoSimulation, guid, path, &cb, fmi2False, fmi2False);
-    if (!f.c) { fprintf(stderr, "instantiate %s failed\n", ident); exit(2); }
-    return f;
+    void* p = dlsym(h, name);
+    if (!p) { fprintf(stderr, "missing %s\n", name); exit(2); }
+    return p;
 }
 
 static double now(void)
@@ -64,45 +50,78 @@ static double now(void)
 
 int main(int argc, char** argv)
 {
-    if (argc != 14) { fprintf(stderr, "usage: see the header of closed_loop_host.c\n"); return 2; }
-    F plant = load(argv[1], "IPMC_native", argv[2]), mpc = load(argv[3], "IPMC_MPC", argv[4]);
-    double stop = atof(argv[5]), h = 1e-3;
-    fmi2ValueReference vV = atoi(argv[6]), vY = atoi(argv[7]), vS = atoi(argv[8]), vR = atoi(argv[9]);
-    fmi2ValueReference mY = atoi(argv[10]), mS = atoi(argv[11]), mU = atoi(argv[12]), mSc = atoi(argv[13]);
-    double R = 10.0;
-    fmi2Integer sine = 2;
-    plant.setup(plant.c, fmi2False, 0.0, 0.0, fmi2True, stop);
-    plant.enter(plant.c);
-    plant.set(plant.c, &vR, 1, &R);
-    plant.exit_(plant.c);
-    mpc.setup(mpc.c, fmi2False, 0.0, 0.0, fmi2True, stop);
-    mpc.enter(mpc.c);
-    mpc.seti(mpc.c, &mSc, 1, &sine);
-    mpc.exit_(mpc.c);
-    long n = (long)(stop / h + 0.5), samples = 0;
-    double* dt = malloc(sizeof(double) * (size_t)(n / 10 + 1));
-    double y = 0.0, vs = 0.0, u = 0.0, t0 = now();
+    int a = 1;
+#define NEXT() (a < argc ? argv[a++] : (fprintf(stderr, "usage: see closed_loop_host.c\n"), exit(2), ""))
+    double stop = atof(NEXT()), h = 1e-3;
+    int every = atoi(NEXT()), n_fmus = atoi(NEXT());
+    if (n_fmus < 1 || n_fmus > MAX_FMUS || every < 1) return 2;
+    static fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    F f[MAX_FMUS];
+    for (int j = 0; j < n_fmus; ++j) {
+        const char *dir = NEXT(), *ident = NEXT(), *guid = NEXT();
+        char path[4096];
+        snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, ident);
+        void* lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+        if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 2; }
+        fmi2InstantiateTYPE* inst = (fmi2InstantiateTYPE*)sym(lib, "fmi2Instantiate");
+        f[j].step = (fmi2DoStepTYPE*)sym(lib, "fmi2DoStep");
+        f[j].get = (fmi2GetRealTYPE*)sym(lib, "fmi2GetReal");
+        f[j].set = (fmi2SetRealTYPE*)sym(lib, "fmi2SetReal");
+        f[j].seti = (fmi2SetIntegerTYPE*)sym(lib, "fmi2SetInteger");
+        f[j].free_ = (fmi2FreeInstanceTYPE*)sym(lib, "fmi2FreeInstance");
+        snprintf(path, sizeof path, "file://%s/resources", dir);
+        f[j].c = inst(ident, fmi2CoSimulation, guid, path, &cb, fmi2False, fmi2False);
+        if (!f[j].c) { fprintf(stderr, "instantiate %s failed\n", ident); return 2; }
+        ((fmi2SetupExperimentTYPE*)sym(lib, "fmi2SetupExperiment"))(f[j].c, fmi2False, 0.0, 0.0, fmi2True, stop);
+        ((fmi2EnterInitializationModeTYPE*)sym(lib, "fmi2EnterInitializationMode"))(f[j].c);
+        for (int s = atoi(NEXT()); s > 0; --s) {
+            fmi2ValueReference vr = (fmi2ValueReference)atoi(NEXT());
+            const char* type = NEXT();
+            double value = atof(NEXT());
+            fmi2Integer iv = (fmi2Integer)value;
+            fmi2Status st = type[0] == 'I' ? f[j].seti(f[j].c, &vr, 1, &iv) : f[j].set(f[j].c, &vr, 1, &value);
+            if (st != fmi2OK) return 3;
+        }
+        if (((fmi2ExitInitializationModeTYPE*)sym(lib, "fmi2ExitInitializationMode"))(f[j].c) != fmi2OK) return 3;
+    }
+    int n_links = atoi(NEXT());
+    if (n_links < 0 || n_links > MAX_LINKS) return 2;
+    int src[MAX_LINKS], dst[MAX_LINKS];
+    fmi2ValueReference svr[MAX_LINKS], dvr[MAX_LINKS];
+    for (int l = 0; l < n_links; ++l) {
+        src[l] = atoi(NEXT()); svr[l] = (fmi2ValueReference)atoi(NEXT());
+        dst[l] = atoi(NEXT()); dvr[l] = (fmi2ValueReference)atoi(NEXT());
+    }
+    int timed = atoi(NEXT()), rec = atoi(NEXT());
+    fmi2ValueReference rec_vr = (fmi2ValueReference)atoi(NEXT());
+    long n = (long)(stop / h + 0.5), n_samples = (n + every - 1) / every;
+    double *ctl_s = malloc(sizeof(double) * (size_t)n_samples), *loop_s = malloc(sizeof(double) * (size_t)n_samples);
+    double* ys = malloc(sizeof(double) * (size_t)n);
+    double t0 = now(), block = t0;
     for (long k = 0; k < n; ++k) {
         double t = k * h;
-        if (k % 10 == 0) { /* the controller's sample: measure its step alone */
-            mpc.set(mpc.c, &mY, 1, &y);
-            mpc.set(mpc.c, &mS, 1, &vs);
-            double a = now();
-            if (mpc.step(mpc.c, t, h, fmi2True) != fmi2OK) return 3;
-            dt[samples++] = now() - a;
-            mpc.get(mpc.c, &mU, 1, &u);
-        } else if (mpc.step(mpc.c, t, h, fmi2True) != fmi2OK) {
-            return 3;
+        for (int j = 0; j < n_fmus; ++j) {
+            for (int l = 0; l < n_links; ++l)
+                if (dst[l] == j) {
+                    double x;
+                    f[src[l]].get(f[src[l]].c, &svr[l], 1, &x);
+                    f[j].set(f[j].c, &dvr[l], 1, &x);
+                }
+            double a0 = now();
+            if (f[j].step(f[j].c, t, h, fmi2True) != fmi2OK) return 3;
+            if (j == timed && k % every == 0) ctl_s[k / every] = now() - a0;
         }
-        plant.set(plant.c, &vV, 1, &u);
-        if (plant.step(plant.c, t, h, fmi2True) != fmi2OK) return 3;
-        plant.get(plant.c, &vY, 1, &y);
-        plant.get(plant.c, &vS, 1, &vs);
+        f[rec].get(f[rec].c, &rec_vr, 1, &ys[k]);
+        if ((k + 1) % every == 0 || k + 1 == n) {
+            double e = now();
+            loop_s[k / every] = e - block;
+            block = e;
+        }
     }
     double wall = now() - t0;
-    for (long k = 0; k < samples; ++k) printf("%.0f\n", dt[k] * 1e9);
-    printf("total_s %.6f simulated_s %.3f samples %ld y_end %.9e\n", wall, stop, samples, y);
-    mpc.free_(mpc.c);
-    plant.free_(plant.c);
+    for (long s = 0; s < n_samples; ++s) printf("sample %.0f %.0f\n", ctl_s[s] * 1e9, loop_s[s] * 1e9);
+    for (long k = 0; k < n; ++k) printf("y %.17g\n", ys[k]);
+    printf("total_s %.6f simulated_s %.3f\n", wall, stop);
+    for (int j = 0; j < n_fmus; ++j) f[j].free_(f[j].c);
     return 0;
 }

@@ -1,8 +1,10 @@
-/* IPMC_MPC: the FMI 2.0 co-simulation wrapper of the controller library (ipmc_controller.h), no Python needed.
+/* The FMI 2.0 co-simulation front of IPMC_MPC.fmu, VoltageDriver_native.fmu and LaserSensor_native.fmu.
  *
- * The wrapper only maps variables and the call sequence to the library: ipmcctl_step runs at each sample
- * instant t_start + k Ts, in the first fmi2DoStep that starts at or after it; V_cmd holds between samples.
- * Every failed call returns fmi2Error with a logged message and leaves the instance usable.
+ * One table-driven front (fmi2_cs_vars.h, written from the FMU's variable list by fmu_src/native_fmu.py) with a
+ * back end per FMU (fmi2_cs_backend.h).  Every argument is checked here before a back end sees it: the call
+ * sequence, value references, types and causalities, NaN and infinity, every parameter against its range at the
+ * end of initialisation.  Every failed call returns fmi2Error with a logged message and leaves the instance
+ * usable; a refused set changes nothing.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -12,25 +14,22 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
-#include "ipmc_controller.h"
-#include "ipmc_mpc_vars.h"
+#include "fmi2_cs_backend.h"
+#include "fmi2_cs_vars.h"
 
-#define FRONT_NAME "IPMC_MPC"
 #define FRONT_LAST_TIME(c) ((c)->s->t)
-#define MAGIC_LIVE 0x4d504321u /* "MPC!" */
+#define MAGIC_LIVE 0x43534654u /* "CSFT" */
 #define MAGIC_DEAD 0xdeadbeefu
-#define MAGIC_STATE 0x4d505354u
+#define MAGIC_STATE 0x43535354u
 
 typedef enum { M_INSTANTIATED, M_INIT, M_STEP, M_TERMINATED } Mode;
 
 typedef struct {
     uint32_t magic;
-    int32_t mode, warned_long_step;
-    double v[N_VARS]; /* inputs, parameters and outputs by value reference */
+    int32_t mode, t_free;
+    double v[N_VARS]; /* every variable by value reference */
     double t_start, t;
-    long k_next;      /* index of the next sample instant */
-    int t_free;
-    unsigned char ctl[]; /* the controller's bytes (ipmcctl_size()) */
+    double backend[]; /* the back end's bytes (backend_size()), double-aligned */
 } State;
 
 typedef struct {
@@ -39,10 +38,9 @@ typedef struct {
     char name[128];
     int log_warnings, log_all;
     State* s;
-    double ref[256];
 } Instance;
 
-static size_t state_size(void) { return sizeof(State) + ipmcctl_size(); }
+static size_t state_size(void) { return sizeof(State) + backend_size(); }
 
 #define FRONT_ON_ENTER(c) ((void)(c))
 #define FRONT_ON_FAIL(c) ((void)(c))
@@ -54,7 +52,6 @@ static void defaults(State* s)
     s->magic = MAGIC_STATE;
     s->mode = M_INSTANTIATED;
     memcpy(s->v, VAR_START, sizeof s->v);
-    ipmcctl_init((ipmcctl*)s->ctl);
 }
 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
@@ -64,19 +61,21 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Instance tmp;
     memset(&tmp, 0, sizeof tmp);
     if (cb) tmp.cb = *cb;
-    snprintf(tmp.name, sizeof tmp.name, "%s", name ? name : "IPMC_MPC");
+    snprintf(tmp.name, sizeof tmp.name, "%s", name ? name : FRONT_NAME);
     tmp.log_warnings = 1;
     if (type != fmi2CoSimulation) {
-        logmsg(&tmp, fmi2Error, "logStatusError", "IPMC_MPC supports co-simulation only (fmuType = %d)", (int)type);
+        logmsg(&tmp, fmi2Error, "logStatusError", "%s supports co-simulation only (fmuType = %d)", FRONT_NAME,
+               (int)type);
         return NULL;
     }
-    if (!guid || strcmp(guid, MPC_GUID) != 0) {
+    if (!guid || strcmp(guid, FRONT_GUID) != 0) {
         logmsg(&tmp, fmi2Error, "logStatusError", "GUID %s does not match this FMU's %s", guid ? guid : "(null)",
-               MPC_GUID);
+               FRONT_GUID);
         return NULL;
     }
-    if (ipmcctl_horizon() > (int)(sizeof tmp.ref / sizeof tmp.ref[0])) {
-        logmsg(&tmp, fmi2Error, "logStatusError", "horizon %d is longer than the wrapper's buffer", ipmcctl_horizon());
+    const char* why = backend_check();
+    if (why) {
+        logmsg(&tmp, fmi2Error, "logStatusError", "%s", why);
         return NULL;
     }
     Instance* c = (Instance*)calloc(1, sizeof(Instance));
@@ -141,29 +140,43 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
     return fmi2OK;
 }
 
+/* every parameter against its range (fmi2_cs_vars.h): 1, or 0 after logging the first one outside */
+static int check_parameters(Instance* c)
+{
+    for (int vr = 0; vr < N_VARS; ++vr) {
+        double x = c->s->v[vr];
+        if (VAR_CAUSALITY[vr] != 'p' || VAR_TYPES[vr] == 'B') continue;
+        int below = VAR_LO_OPEN[vr] ? !(x > VAR_LO[vr]) : !(x >= VAR_LO[vr]);
+        if (below || !(x <= VAR_HI[vr]) || !isfinite(x)) {
+            char hi[32];
+            if (isinf(VAR_HI[vr])) snprintf(hi, sizeof hi, "inf)"); else snprintf(hi, sizeof hi, "%g]", VAR_HI[vr]);
+            fail(c, "initialisation failed: parameter %s = %g%s%s is outside the allowed range %c%g, %s", VAR_NAMES[vr],
+                 x, VAR_UNITS[vr][0] ? " " : "", VAR_UNITS[vr], VAR_LO_OPEN[vr] ? '(' : '[', VAR_LO[vr], hi);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static fmi2Status backend_result(Instance* c, int rc, const char* msg)
+{
+    if (rc == BACKEND_ERROR) return fail(c, "%s", msg);
+    if (rc == BACKEND_WARNING) logmsg(c, fmi2Warning, "logStatusWarning", "%s", msg);
+    return fmi2OK;
+}
+
 fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
 {
     ENTER("fmi2ExitInitializationMode");
     State* s = c->s;
     if (s->mode != M_INIT) return fail(c, "fmi2ExitInitializationMode without fmi2EnterInitializationMode");
-    double sc = s->v[VR_SCENARIO];
-    if (sc != 0 && sc != 1 && sc != 2)
-        return fail(c, "initialisation failed: parameter scenario = %g is not 0 (input y_ref), 1 (step) or 2 (sine)", sc);
-    if (!isfinite(s->v[VR_AMPLITUDE]) || !(s->v[VR_FREQUENCY] >= 0.0) || !isfinite(s->v[VR_FREQUENCY]))
-        return fail(c, "initialisation failed: amplitude = %g m must be finite and frequency = %g Hz finite and >= 0",
-                    s->v[VR_AMPLITUDE], s->v[VR_FREQUENCY]);
-    if (!(s->v[VR_R_SERIES] >= 0.0) || !isfinite(s->v[VR_R_SERIES]))
-        return fail(c, "initialisation failed: R_series = %g Ohm must be finite and >= 0", s->v[VR_R_SERIES]);
-    ipmcctl_init((ipmcctl*)s->ctl);
-    if (ipmcctl_set_limits((ipmcctl*)s->ctl, s->v[VR_V_MAX], s->v[VR_DU_MAX], s->v[VR_Y_MAX]) != IPMCCTL_OK)
-        return fail(c, "initialisation failed: the limits V_max = %g V, du_max = %g V, y_max = %g m must be finite "
-                    "and > 0", s->v[VR_V_MAX], s->v[VR_DU_MAX], s->v[VR_Y_MAX]);
-    s->v[VR_V_CMD] = s->v[VR_SOLVES] = s->v[VR_SOLVER_FAILURES] = 0.0;
-    s->v[VR_T_SAMPLE] = 0.0; /* before the first sample */
+    if (!check_parameters(c)) return fmi2Error;
+    char msg[512] = "";
+    int rc = backend_init(s->backend, s->v, s->t_start, msg, sizeof msg);
+    if (rc == BACKEND_ERROR) return fail(c, "initialisation failed: %s", msg);
     s->t = s->t_start;
-    s->k_next = 0;
     s->mode = M_STEP;
-    return fmi2OK;
+    return backend_result(c, rc, msg);
 }
 
 fmi2Status fmi2Terminate(fmi2Component comp)
@@ -181,29 +194,6 @@ fmi2Status fmi2Reset(fmi2Component comp)
     return fmi2OK;
 }
 
-/* one sample at communication point t: read the inputs, compute and hold the command */
-static fmi2Status sample(Instance* c, double t)
-{
-    State* s = c->s;
-    int N = ipmcctl_horizon(), sc = (int)s->v[VR_SCENARIO];
-    double R = s->v[VR_R_SERIES], i = R > 0.0 ? s->v[VR_V_SHUNT] / R : s->v[VR_I], u = s->v[VR_V_CMD];
-    if (sc == 0)
-        for (int k = 0; k < N; ++k) c->ref[k] = s->v[VR_Y_REF];
-    else
-        ipmcctl_preview(sc, s->v[VR_AMPLITUDE], s->v[VR_FREQUENCY], t - s->t_start, c->ref);
-    int rc = ipmcctl_step((ipmcctl*)s->ctl, s->v[VR_Y_MEAS], i, c->ref, &u);
-    if (rc == IPMCCTL_BAD_INPUT)
-        return fail(c, "fmi2DoStep: a non-finite measurement (y_meas = %g m, current = %g A) or reference",
-                    s->v[VR_Y_MEAS], i);
-    long solves, failures;
-    ipmcctl_counters((const ipmcctl*)s->ctl, &solves, NULL, &failures, NULL);
-    s->v[VR_V_CMD] = u;
-    s->v[VR_T_SAMPLE] = t;
-    s->v[VR_SOLVES] = (double)solves;
-    s->v[VR_SOLVER_FAILURES] = (double)failures;
-    return fmi2OK;
-}
-
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
 {
     ENTER("fmi2DoStep");
@@ -216,21 +206,12 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
     if (!s->t_free && fabs(t - s->t) > 1e-9 * fmax(1.0, fabs(s->t)))
         return fail(c, "fmi2DoStep: communication point t = %.17g s does not continue from the end of the previous "
                     "step, %.17g s", t, s->t);
-    double Ts = ipmcctl_sample_time(), eps = 1e-9 * Ts;
-    if (t >= s->t_start + (double)s->k_next * Ts - eps) {
-        fmi2Status st = sample(c, t);
-        if (st != fmi2OK) return st;
-        long k = (long)floor((t - s->t_start + eps) / Ts) + 1; /* the next instant after t */
-        s->k_next = k > s->k_next + 1 ? k : s->k_next + 1;
-    }
-    if (h > Ts + eps && !s->warned_long_step) {
-        s->warned_long_step = 1;
-        logmsg(c, fmi2Warning, "logStatusWarning", "communication step %g s is longer than the sample time %g s: the "
-               "controller samples once per step", h, Ts);
-    }
+    char msg[512] = "";
+    int rc = backend_step(s->backend, s->v, t, h, msg, sizeof msg);
+    if (rc == BACKEND_ERROR) return fail(c, "fmi2DoStep at t = %g s: %s", t, msg);
     s->t = t + h;
     s->t_free = 0;
-    return fmi2OK;
+    return backend_result(c, rc, msg);
 }
 
 /* ---------------- get / set ---------------- */
@@ -248,22 +229,6 @@ static int check_vr(Instance* c, const fmi2ValueReference* vr, size_t n, const v
     return 1;
 }
 
-fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
-{
-    ENTER("fmi2GetReal");
-    if (!check_vr(c, vr, n, value, 'R', fn_name)) return fmi2Error;
-    for (size_t k = 0; k < n; ++k) value[k] = c->s->v[vr[k]]; /* Ts and N: their start values, the build's */
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Integer value[])
-{
-    ENTER("fmi2GetInteger");
-    if (!check_vr(c, vr, n, value, 'I', fn_name)) return fmi2Error;
-    for (size_t k = 0; k < n; ++k) value[k] = (fmi2Integer)c->s->v[vr[k]];
-    return fmi2OK;
-}
-
 static fmi2Status settable(Instance* c, fmi2ValueReference vr, const char* fn)
 {
     char cause = VAR_CAUSALITY[vr];
@@ -277,6 +242,30 @@ static fmi2Status settable(Instance* c, fmi2ValueReference vr, const char* fn)
         return fmi2OK;
     }
     return fail(c, "%s: %s is not an input or a parameter; it cannot be set", fn, VAR_NAMES[vr]);
+}
+
+fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
+{
+    ENTER("fmi2GetReal");
+    if (!check_vr(c, vr, n, value, 'R', fn_name)) return fmi2Error;
+    for (size_t k = 0; k < n; ++k) value[k] = c->s->v[vr[k]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Integer value[])
+{
+    ENTER("fmi2GetInteger");
+    if (!check_vr(c, vr, n, value, 'I', fn_name)) return fmi2Error;
+    for (size_t k = 0; k < n; ++k) value[k] = (fmi2Integer)c->s->v[vr[k]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[])
+{
+    ENTER("fmi2GetBoolean");
+    if (!check_vr(c, vr, n, value, 'B', fn_name)) return fmi2Error;
+    for (size_t k = 0; k < n; ++k) value[k] = c->s->v[vr[k]] != 0.0 ? fmi2True : fmi2False;
+    return fmi2OK;
 }
 
 fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
@@ -302,17 +291,13 @@ fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
     return fmi2OK;
 }
 
-fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[])
-{
-    ENTER("fmi2GetBoolean");
-    if (!check_vr(c, vr, n, value, 'B', fn_name)) return fmi2Error;
-    return fmi2OK;
-}
-
 fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[])
 {
     ENTER("fmi2SetBoolean");
     if (!check_vr(c, vr, n, value, 'B', fn_name)) return fmi2Error;
+    for (size_t k = 0; k < n; ++k)
+        if (settable(c, vr[k], fn_name) != fmi2OK) return fmi2Error;
+    for (size_t k = 0; k < n; ++k) c->s->v[vr[k]] = value[k] ? 1.0 : 0.0;
     return fmi2OK;
 }
 
@@ -330,7 +315,7 @@ fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size
     return fmi2OK;
 }
 
-/* ---------------- FMU state (plain bytes: the controller's state is a plain struct) ---------------- */
+/* ---------------- FMU state (plain bytes: the back end's state has no pointers) ---------------- */
 
 fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate* out)
 {
@@ -378,4 +363,3 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], s
     (void)bytes; (void)size; (void)out;
     UNSUPPORTED(fn_name, "not supported (canSerializeFMUstate = false)");
 }
-

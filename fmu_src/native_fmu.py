@@ -1,0 +1,208 @@
+"""Native FMI 2.0 co-simulation FMUs on the one table-driven front, fmu_src/native/fmi2_cs_front.c.
+
+An FMU of this kind is a list of variables (`Var`, in value-reference order) and a back end: C that implements
+fmu_src/native/fmi2_cs_backend.h (size of its state, initialisation, one communication step) on the front's
+value array.  From the one list this module writes both modelDescription.xml and the front's tables
+(`fmi2_cs_vars.h`: names, types, causalities, start values, parameter ranges, GUID), compiles front and back
+end into one library for linux64 (and win64 with MinGW-w64) that needs libc and libm only, and packs the FMU.
+IPMC_MPC.fmu (the controller), VoltageDriver_native.fmu and LaserSensor_native.fmu are built this way.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import shutil
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from typing import Dict, List, NamedTuple, Optional, Sequence
+from xml.sax.saxutils import quoteattr
+
+from .native_build import FRONT, MINGW, compile_library, fmi_header_dir, have_mingw
+
+HERE = Path(__file__).resolve().parent
+CS_FRONT = HERE / "native" / "fmi2_cs_front.c"
+CS_BACKEND_H = HERE / "native" / "fmi2_cs_backend.h"
+VARS_HEADER = "fmi2_cs_vars.h"
+
+
+class Var(NamedTuple):
+    """One variable: name, type (Real/Integer/Boolean), causality, variability, unit, start, description, range.
+
+    lo / hi bound a parameter (None: unbounded); lo_open: the value must be > lo rather than >= lo.
+    """
+
+    name: str
+    type: str
+    causality: str
+    variability: str
+    unit: str
+    start: Optional[float]
+    description: str
+    lo: Optional[float] = None
+    hi: Optional[float] = None
+    lo_open: bool = False
+
+
+class NativeFMU(NamedTuple):
+    """What the front needs besides the back end: identifier, variables, description, default experiment."""
+
+    ident: str
+    variables: List[Var]
+    description: str
+    stop_time: float
+    step_size: float
+
+
+def _number(x: float) -> str:
+    return repr(float(x))
+
+
+def _start_attr(v: Var) -> str:
+    if v.start is None:
+        return ""
+    if v.type == "Boolean":
+        return f' start="{"true" if v.start else "false"}"'
+    return f' start="{int(v.start)}"' if v.type == "Integer" else f' start="{_number(v.start)}"'
+
+
+def _range_attrs(v: Var) -> str:
+    out = ""  # FMI's min is inclusive: an open bound (> lo) is declared in the description and checked in C
+    if v.lo is not None and math.isfinite(v.lo) and not v.lo_open and v.type in ("Real", "Integer"):
+        out += f' min="{int(v.lo)}"' if v.type == "Integer" else f' min="{_number(v.lo)}"'
+    if v.hi is not None and math.isfinite(v.hi) and v.type in ("Real", "Integer"):
+        out += f' max="{int(v.hi)}"' if v.type == "Integer" else f' max="{_number(v.hi)}"'
+    return out
+
+
+def _described(v: Var) -> str:
+    return f"{v.description} (> {v.lo:g})" if v.lo_open and v.lo is not None else v.description
+
+
+def model_description(fmu: NativeFMU, guid: str, c_files: Sequence[str]) -> str:
+    """modelDescription.xml: the variables, their units, and outputs that change only in fmi2DoStep."""
+    vars_ = fmu.variables
+    units = sorted({v.unit for v in vars_ if v.unit})
+    rows = []
+    for vr, v in enumerate(vars_):
+        initial = ' initial="exact"' if v.causality in ("parameter", "local") and v.start is not None else (
+            ' initial="calculated"' if v.causality == "output" else "")
+        unit = f' unit="{v.unit}"' if v.unit and v.type == "Real" else ""
+        rows.append(f'    <ScalarVariable name="{v.name}" valueReference="{vr}" causality="{v.causality}" '
+                    f'variability="{v.variability}"{initial} description={quoteattr(_described(v))}>\n'
+                    f'      <{v.type}{unit}{_start_attr(v)}{_range_attrs(v)}/>\n    </ScalarVariable>')
+    # no direct feedthrough: an output changes only in fmi2DoStep, so a loop through the FMU is never algebraic
+    outputs = [vr for vr, v in enumerate(vars_) if v.causality == "output"]
+    unknowns = "\n".join(f'      <Unknown index="{vr + 1}" dependencies=""/>' for vr in outputs)
+    unit_defs = "\n".join(f'    <Unit name="{u}"/>' for u in units)
+    files = "\n".join(f'      <File name="{n}"/>' for n in c_files)
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="{fmu.ident}" guid="{guid}" description={quoteattr(fmu.description)}
+    generationTool="ipmc-fmu" variableNamingConvention="flat" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="{fmu.ident}" canHandleVariableCommunicationStepSize="true"
+      canGetAndSetFMUstate="true" canSerializeFMUstate="false" canNotUseMemoryManagementFunctions="true"
+      needsExecutionTool="false">
+    <SourceFiles>
+{files}
+    </SourceFiles>
+  </CoSimulation>
+  <UnitDefinitions>
+{unit_defs}
+  </UnitDefinitions>
+  <DefaultExperiment startTime="0.0" stopTime="{fmu.stop_time}" stepSize="{fmu.step_size}"/>
+  <ModelVariables>
+{chr(10).join(rows)}
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs>
+{unknowns}
+    </Outputs>
+    <InitialUnknowns>
+{unknowns}
+    </InitialUnknowns>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def _c_double(x: float) -> str:
+    return ("HUGE_VAL" if x > 0 else "-HUGE_VAL") if math.isinf(x) else _number(x)
+
+
+def variables_header(fmu: NativeFMU, guid: str) -> str:
+    """fmi2_cs_vars.h: the front's tables (GUID, value references, types, starts, parameter ranges)."""
+    vars_ = fmu.variables
+
+    def table(ctype: str, name: str, items: List[str]) -> str:
+        return f"static const {ctype} {name}[N_VARS] = {{" + ", ".join(items) + "};"
+
+    lines = ["/* generated by fmu_src/native_fmu.py: do not edit */", f'#define FRONT_GUID "{guid}"',
+             f'#define FRONT_NAME "{fmu.ident}"', f"#define N_VARS {len(vars_)}"]
+    lines += [f"#define VR_{v.name.upper()} {vr}" for vr, v in enumerate(vars_)]
+    lines += [table("char* const", "VAR_NAMES", [f'"{v.name}"' for v in vars_]),
+              table("char* const", "VAR_UNITS", [f'"{v.unit}"' for v in vars_]),
+              table("char", "VAR_TYPES", [f"'{v.type[0]}'" for v in vars_]),
+              table("char", "VAR_CAUSALITY", [f"'{v.causality[0]}'" for v in vars_]),
+              table("double", "VAR_START", [_number(v.start) if v.start is not None else "0.0" for v in vars_]),
+              table("double", "VAR_LO", [_c_double(-math.inf if v.lo is None else v.lo) for v in vars_]),
+              table("double", "VAR_HI", [_c_double(math.inf if v.hi is None else v.hi) for v in vars_]),
+              table("char", "VAR_LO_OPEN", ["1" if v.lo_open else "0" for v in vars_])]
+    return "\n".join(lines) + "\n"
+
+
+def build(fmu: NativeFMU, sources: Dict[str, str], levels: Dict[str, str], dest_dir: Path, doc_html: str,
+          name: Optional[str] = None, log=print) -> Path:
+    """Write dest_dir/<name or ident.fmu>: the front and the back end's sources (name -> text), compiled.
+
+    levels: the stem of every C file to compile -> its optimisation level (the front is added at -O2).
+    """
+    name = name or f"{fmu.ident}.fmu"
+    levels = {"fmi2_cs_front": "-O2", **levels}
+    with tempfile.TemporaryDirectory(prefix=f"{fmu.ident}_") as tmp:
+        src = Path(tmp) / "sources"
+        src.mkdir()
+        for fname, text in sources.items():
+            (src / fname).write_text(text, encoding="utf-8")
+        for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
+            shutil.copy2(fmi_header_dir() / h, src / h)
+        for f in (CS_FRONT, CS_BACKEND_H, FRONT):
+            shutil.copy2(f, src / f.name)
+        digest = hashlib.sha256()
+        for f in sorted(src.iterdir()):
+            digest.update(f.name.encode() + f.read_bytes())
+        digest.update(repr(fmu).encode())
+        guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"
+        (src / VARS_HEADER).write_text(variables_header(fmu, guid), encoding="utf-8")
+        so = Path(tmp) / f"{fmu.ident}.so"
+        compile_library(src, so, os.environ.get("CC", "cc"), False, levels)
+        dll = None
+        if have_mingw():
+            dll = Path(tmp) / f"{fmu.ident}.dll"
+            compile_library(src, dll, MINGW, True, levels)
+        else:
+            log(f"note: {MINGW} not found: {name} has no win64 binary")
+        out = Path(dest_dir) / name
+        out.parent.mkdir(parents=True, exist_ok=True)
+        partial = out.with_name(out.name + ".partial")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", model_description(fmu, guid, [f"{stem}.c" for stem in levels]))
+            z.write(so, f"binaries/linux64/{fmu.ident}.so")
+            if dll is not None:
+                z.write(dll, f"binaries/win64/{fmu.ident}.dll")
+            for f in sorted(src.iterdir()):
+                z.write(f, f"sources/{f.name}")
+            z.writestr("documentation/index.html", doc_html)
+        os.replace(partial, out)
+    return out
+
+
+def documentation(fmu: NativeFMU, summary_html: str) -> str:
+    """documentation/index.html: the summary and the table of variables."""
+    import html
+
+    rows = "\n".join(f"<tr><td>{v.name}</td><td>{v.causality}</td><td>{html.escape(v.unit)}</td>"
+                     f"<td>{html.escape(v.description)}</td></tr>" for v in fmu.variables)
+    return (f"<html><body><h1>{fmu.ident}.fmu</h1>{summary_html}<table><tr><th>name</th><th>causality</th>"
+            f"<th>unit</th><th>description</th></tr>{rows}</table></body></html>")

@@ -1,0 +1,149 @@
+"""VoltageDriver_native.fmu and LaserSensor_native.fmu against the Python bench FMUs, and an all-native bench."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+from controller.cosim.master import SystemDescription
+from controller.experiments.closed_loop import bench_system, run
+
+RNG = np.random.default_rng(7)
+N = 2500
+STEPS = RNG.choice([1e-3, 2.5e-4, 3.3e-3, 1e-4, 7e-5], N)  # variable communication steps, off the DAC's grid
+
+
+def _drive(path, start: dict, inp: str, outs, values, steps) -> np.ndarray:
+    md = read_model_description(str(path))
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="x")
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    for k, v in start.items():
+        (s.setInteger if isinstance(v, int) else s.setReal)([vr[k]], [v])
+    s.exitInitializationMode()
+    rows, t = [], 0.0
+    for x, h in zip(values, steps):
+        s.setReal([vr[inp]], [x])
+        s.doStep(t, h)
+        t += h
+        rows.append(s.getReal([vr[o] for o in outs]) + [float(s.getBoolean([vr[o]])[0]) for o in outs[len(outs):]])
+    s.terminate()
+    s.freeInstance()
+    return np.array(rows)
+
+
+DRIVER_CASES = [{}, {"bits": 32}, {"slew_rate": 1e3}, {"mode": 1, "amplitude": 0.1714},
+                {"mode": 2, "amplitude": 0.15, "frequency": 0.6, "start_time": 0.1},
+                {"mode": 3, "amplitude": 1.0, "frequency": 37.0, "offset": 0.2, "slew_rate": 2e4, "update_rate": 3e3},
+                {"V_sat": 4.0, "bits": 8, "update_rate": 1234.5}]
+SENSOR_CASES = [{}, {"response_time": 0.0, "resolution": 0.0}, {"response_model": 2},
+                {"response_model": 2, "response_time": 0.0123}, {"range": 2e-3}, {"resolution": 1e-7}]
+
+
+@pytest.mark.parametrize("start", DRIVER_CASES)
+def test_the_native_driver_gives_the_python_drivers_voltages_bit_for_bit(fmu_dir, start):
+    cmd = RNG.uniform(-12, 12, N)
+    py = _drive(fmu_dir / "VoltageDriver.fmu", start, "V_cmd", ["V"], cmd, STEPS)
+    c = _drive(fmu_dir / "VoltageDriver_native.fmu", start, "V_cmd", ["V"], cmd, STEPS)
+    assert np.array_equal(py, c) and np.max(np.abs(c)) > 0.1  # not the zeros of a driver that did nothing
+
+
+@pytest.mark.parametrize("start", SENSOR_CASES)
+def test_the_native_sensor_gives_the_python_sensors_readings_bit_for_bit(fmu_dir, start):
+    y = np.cumsum(RNG.normal(0, 4e-4, N))  # a random walk over several ranges
+    py = _drive(fmu_dir / "LaserSensor.fmu", start, "y", ["y_meas", "v_out"], y, STEPS)
+    c = _drive(fmu_dir / "LaserSensor_native.fmu", start, "y", ["y_meas", "v_out"], y, STEPS)
+    assert np.array_equal(py, c) and np.ptp(c[:, 0]) > 1e-4
+
+
+def test_the_native_bench_fmus_validate_and_declare_the_python_ones_variables(fmu_dir):
+    from fmpy.validation import validate_fmu
+
+    for name in ("VoltageDriver", "LaserSensor"):
+        assert validate_fmu(str(fmu_dir / f"{name}_native.fmu")) == []
+        py, c = (read_model_description(str(fmu_dir / f)) for f in (f"{name}.fmu", f"{name}_native.fmu"))
+        def table(md) -> dict:
+            return {v.name: (v.causality, v.type, v.unit, None if v.start is None else float(v.start), v.min, v.max)
+                    for v in md.modelVariables if v.name != "fmu_error"}  # the Python FMUs' guard flag
+
+        assert table(c) == table(py), name
+
+
+def test_an_all_native_bench_runs_the_closed_loop_as_the_python_bench(fmu_dir):
+    """`ipmc control --plant native` with the driver and the sensor native: the same record, bit for bit."""
+    d = bench_system(False, 1, "native").to_dict()
+    for c in d["components"]:
+        c["fmu"] = c["fmu"].replace("VoltageDriver.fmu", "VoltageDriver_native.fmu").replace(
+            "LaserSensor.fmu", "LaserSensor_native.fmu")
+    native = run(fmu_dir, scenario="sine", controller="mpc", duration=3.0, system=SystemDescription.from_dict(d))
+    python = run(fmu_dir, scenario="sine", controller="mpc", duration=3.0, plant="native")
+    for name in ("y_tip", "y_meas", "V", "V_cmd", "i"):
+        assert np.array_equal(native.columns[name], python.columns[name]), name
+
+
+FAULTS = textwrap.dedent("""
+    import sys
+    from fmpy import read_model_description, extract
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi1 import FMICallException
+    path, ident = sys.argv[1], sys.argv[2]
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    where = extract(path)
+    cases = {"VoltageDriver_native": [("bits", 0), ("update_rate", -1.0), ("mode", 9), ("nan", "V_cmd"),
+                                      ("step_before_init", None), ("V_sat", float("inf"))],
+             "LaserSensor_native": [("noise_sigma", 1e-6), ("range", 0.0), ("response_model", 0), ("nan", "y"),
+                                    ("history", None)]}[ident]
+    for name, value in cases:
+        s = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier=ident, instanceName="x")
+        s.instantiate(loggingOn=True)
+        try:
+            if name == "step_before_init":
+                s.doStep(0.0, 1e-3)
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+            if name == "history":
+                s.setInteger([vr["response_model"]], [2])
+                s.setReal([vr["response_time"]], [1.0])
+            elif name not in ("nan", "step_before_init"):
+                (s.setInteger if isinstance(value, int) else s.setReal)([vr[name]], [value])
+            s.exitInitializationMode()
+            if name == "nan":
+                s.setReal([vr[value]], [float("nan")])
+            for k in range(100000 if name == "history" else 1):
+                s.doStep(k * 1e-5, 1e-5)
+            print("NOT REFUSED", name, flush=True)
+        except FMICallException:
+            print("REFUSED", name, flush=True)
+        s.freeInstance()
+    print("ALIVE")
+""")
+
+
+@pytest.mark.parametrize("ident,expected", [
+    ("VoltageDriver_native", ["parameter bits = 0 is outside the allowed range [1, 32]",
+                              "parameter update_rate = -1 Hz is outside the allowed range (0, 1e+09]",
+                              "parameter mode = 9 is outside the allowed range [0, 3]", "V_cmd = nan is not finite",
+                              "fmi2DoStep called before the FMU was initialised", "V_sat = inf"]),
+    ("LaserSensor_native", ["noise_sigma = 1e-06 m: LaserSensor_native has no noise generator",
+                            "parameter range = 0 m is outside the allowed range (0, 1]",
+                            "parameter response_model = 0 is outside the allowed range [1, 2]", "y = nan is not finite",
+                            "the dead time of 1 s needs more than 8192 stored inputs at steps of 1e-05 s"]),
+])
+def test_the_native_bench_fmus_refuse_bad_input_with_a_message_in_a_child(fmu_dir, ident, expected):
+    """Every refusal is fmi2Error with a message naming the value and its limit; the host process lives on."""
+    r = subprocess.run([sys.executable, "-c", FAULTS, str(fmu_dir / f"{ident}.fmu"), ident], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "NOT REFUSED" not in r.stdout and r.stdout.strip().endswith("ALIVE"), r.stdout[-3000:]
+    assert r.stdout.count("REFUSED") == len(expected)
+    for text in expected:
+        assert text in r.stdout, (text, r.stdout[-3000:])
