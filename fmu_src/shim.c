@@ -35,6 +35,7 @@
 #include <errno.h>
 #include <stdarg.h>
 #include <stdint.h>
+#include <ctype.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -565,6 +566,32 @@ static int guid_matches(const char* folder, const char* guid, char* why, size_t 
     return 0;
 }
 
+/* resources/slavemodule.txt names the slave's module (pythonfmu imports it; a missing file crashes it): 1 if it
+ * names a module whose .py file is there, else 0 with why */
+static int slave_module_ok(const char* folder, char* why, size_t why_size)
+{
+    char path[4200], name[256] = "";
+    snprintf(path, sizeof path, "%s/slavemodule.txt", folder);
+    FILE* f = fopen(path, "rb");
+    size_t n = f ? fread(name, 1, sizeof name - 1, f) : 0;
+    if (f) fclose(f);
+    name[n] = 0;
+    while (n > 0 && (name[n - 1] == '\n' || name[n - 1] == '\r' || name[n - 1] == ' ')) name[--n] = 0;
+    int ok = n > 0 && (isalpha((unsigned char)name[0]) || name[0] == '_');
+    for (size_t k = 0; ok && k < n; ++k) ok = isalnum((unsigned char)name[k]) || name[k] == '_';
+    if (ok) {
+        snprintf(path, sizeof path, "%s/%s.py", folder, name);
+        f = fopen(path, "rb");
+        ok = f != NULL;
+        if (f) fclose(f);
+    }
+    if (!ok)
+        snprintf(why, why_size, "fmi2Instantiate: %s/slavemodule.txt is missing or does not name the slave's module "
+                 "(a .py file beside it): the FMU's resources are incomplete or damaged; extract the FMU again",
+                 folder);
+    return ok;
+}
+
 /* Hand the slave the address of this instance's error cell (two 32-bit halves through the fmu_error
  * setter): a failure inside any call is then seen without one more call into Python. */
 static void attach_flag(Shim* s)
@@ -616,7 +643,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         host_log(cb, name, ERROR, why);
         return NULL;
     }
-    if (!guid_matches(folder, guid, why, sizeof why)) {
+    if (!guid_matches(folder, guid, why, sizeof why) || !slave_module_ok(folder, why, sizeof why)) {
         host_log(cb, name, ERROR, why);
         return NULL;
     }
@@ -710,9 +737,24 @@ static fmi2Status checked(Shim* s, fmi2Status st, const char* what)
     } while (0)
 #define INNER(c) (SHIM(c)->inner)
 
+/* the categories a host passes, checked before pythonfmu (std::string of a NULL entry aborts the process) */
+static fmi2Status logging_call(Shim* s, fmi2Boolean on, size_t n, const fmi2String cat[])
+{
+    if (n > 0 && cat == NULL) {
+        shim_log(s, ERROR, "fmi2SetDebugLogging: %zu categories but a NULL list", n);
+        return ERROR;
+    }
+    for (size_t k = 0; k < n; ++k)
+        if (cat[k] == NULL) {
+            shim_log(s, ERROR, "fmi2SetDebugLogging: category %zu is NULL", k);
+            return ERROR;
+        }
+    return set_logging(s->inner, on, n, cat, on);
+}
+
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
 {
-    CALL(c, "fmi2SetDebugLogging", set_logging(INNER(c), on, n, cat, on));
+    CALL(c, "fmi2SetDebugLogging", logging_call(SHIM(c), on, n, cat));
 }
 
 static fmi2Status order(Shim* s, int ok, const char* what, const char* rule)

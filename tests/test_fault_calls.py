@@ -1,5 +1,6 @@
-"""Calls out of FMI order, or of a kind the FMUs do not have, on all four FMUs: fmi2Error with a message, never
-fmi2OK or fmi2Fatal, and the instance stays usable.  Each FMU is driven in a child process."""
+"""Calls out of FMI order, or of a kind the FMUs do not have, and arguments that crashed hosts before, on every FMU:
+fmi2Error with a message, never fmi2OK or fmi2Fatal, and the instance stays usable.  Each FMU is driven in a child
+process."""
 from __future__ import annotations
 
 import json
@@ -11,7 +12,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-INPUT = {"IPMC": "V", "IPMC_native": "V", "LaserSensor": "y", "VoltageDriver": "V_cmd"}
+INPUT = {"IPMC": "V", "IPMC_native": "V", "LaserSensor": "y", "VoltageDriver": "V_cmd", "VoltageDriver_native": "V_cmd",
+         "LaserSensor_native": "y", "IPMC_MPC": "y_meas"}
+KINDS = list(INPUT)  # every FMU of the build
 
 # Every child starts with this: the instance `s` (fmpy handle `f`), and `status(key, fn, *args)` / `raw(key, name,
 # *args)` recording [FMI status, the messages logged during the call] in `out` (raw: a C call by ctypes, for the
@@ -77,7 +80,7 @@ ORDER_CHILD = """
 """
 
 
-@pytest.mark.parametrize("kind", ["IPMC", "IPMC_native", "LaserSensor", "VoltageDriver"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_out_of_order_and_unknown_kind_calls_are_errors_and_the_instance_stays_usable(fmu_dir, kind):
     out = run_child(fmu_dir / f"{kind}.fmu", ORDER_CHILD, inp=INPUT[kind])
     for key in ("exit_without_enter", "enter_twice", "exit_twice", "get_string", "set_fmu_state_null", "time_gap",
@@ -100,10 +103,12 @@ REFS_CHILD = """
     status("get_unknown", f.getReal, [987654])
     status("set_unknown", f.setReal, [987654], [1.0])
     status("get_integer_of_real", f.getInteger, [out_real.valueReference])
-    status("get_real_of_integer", f.getReal, [local_int.valueReference])
+    if local_int is not None:
+        status("get_real_of_integer", f.getReal, [local_int.valueReference])
     status("get_boolean_of_real", f.getBoolean, [out_real.valueReference])
     status("set_output", f.setReal, [out_real.valueReference], [0.5])
-    status("set_local_integer", f.setInteger, [local_int.valueReference], [7])
+    if local_int is not None:
+        status("set_local_integer", f.setInteger, [local_int.valueReference], [7])
     status("set_fixed_after_init", f.setReal, [fixed.valueReference], [float(fixed.start or 1.0)])
     if calc is not None:
         status("set_calculated", f.setReal, [calc.valueReference], [1.0])
@@ -129,11 +134,11 @@ REFS_CHILD = """
 """
 
 
-@pytest.mark.parametrize("kind", ["IPMC", "IPMC_native", "LaserSensor", "VoltageDriver"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_unknown_references_wrong_types_sets_of_outputs_and_unsupported_calls_are_errors(fmu_dir, kind):
     out = run_child(fmu_dir / f"{kind}.fmu", REFS_CHILD)
     bad = [k for k in out if k.startswith(("get_", "set_", "unsupported_")) and k != "get_after"]
-    assert len(bad) >= 18
+    assert len(bad) >= 16
     for key in bad:
         assert out[key][0] == 3 and out[key][1], (kind, key, out[key])  # fmi2Error with a message
     assert "987654" in out["get_unknown"][1] and "fixed" in out["set_fixed_after_init"][1]
@@ -157,3 +162,58 @@ def test_a_failure_only_the_python_slave_detects_is_fmi2error_for_that_call_only
     assert out["set_refused"][0] == 3 and "outside the filter's range" in out["set_refused"][1], out
     assert out["get_after"][0] == 0 and out["u"] == 0.0  # the next call is fine; nothing was set
     assert out["set_ok"][0] == 0 and out["step"][0] == 0
+
+
+LOGGING_CHILD = """
+    categories = (ctypes.c_char_p * 2)(b"logAll", None)
+    raw("null_list", "fmi2SetDebugLogging", 1, ctypes.c_size_t(2), None)
+    raw("null_entry", "fmi2SetDebugLogging", 1, ctypes.c_size_t(2), categories)
+    raw("unknown_category", "fmi2SetDebugLogging", 1, ctypes.c_size_t(1), (ctypes.c_char_p * 1)(b"logNothing"))
+    raw("all_on", "fmi2SetDebugLogging", 1, ctypes.c_size_t(0), None)
+    s.initialize()
+    status("step_after", f.doStep, 0.0, 1e-3)
+"""
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_debug_logging_with_a_null_category_list_or_entry_is_an_error_not_a_crash(fmu_dir, kind):
+    out = run_child(fmu_dir / f"{kind}.fmu", LOGGING_CHILD)
+    assert out["null_list"][0] == 3 and "NULL list" in out["null_list"][1], out
+    assert out["null_entry"][0] == 3 and "category 1 is NULL" in out["null_entry"][1], out
+    assert out["all_on"][0] == 0 and out["step_after"][0] == 0, out
+    if kind not in ("IPMC", "LaserSensor", "VoltageDriver"):  # pythonfmu ignores a category it does not know
+        assert out["unknown_category"][0] == 3 and "logNothing" in out["unknown_category"][1], out
+
+
+DAMAGED_CHILD = textwrap.dedent("""
+    import sys
+    from pathlib import Path
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    fmu, damage = sys.argv[1], sys.argv[2]
+    md = read_model_description(fmu)
+    where = Path(extract(fmu))
+    module = where / "resources" / "slavemodule.txt"
+    if damage == "missing":
+        module.unlink()
+    else:
+        module.write_bytes(b"\\x00\\xff no module")
+    s = FMU2Slave(guid=md.guid, unzipDirectory=str(where), modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="x")
+    try:
+        s.instantiate()
+        print("INSTANTIATED")
+    except Exception:
+        print("REFUSED")
+    print("ALIVE")
+""")
+
+
+@pytest.mark.parametrize("kind", ["IPMC", "LaserSensor", "VoltageDriver"])
+@pytest.mark.parametrize("damage", ["missing", "damaged"])
+def test_a_python_fmu_with_a_missing_or_damaged_slave_module_is_refused_with_a_message(fmu_dir, kind, damage):
+    r = subprocess.run([sys.executable, "-c", DAMAGED_CHILD, str(fmu_dir / f"{kind}.fmu"), damage],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.split()[-2:] == ["REFUSED", "ALIVE"], r.stdout
+    assert "slavemodule.txt is missing or does not name the slave's module" in r.stdout, r.stdout[-2000:]
