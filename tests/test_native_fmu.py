@@ -23,6 +23,7 @@ import pytest
 
 from controller.cosim.fmu_instance import FMUError, FMUInstance
 from hosts import c_host, host_rows, libcosim_last, run_c_host, unpack
+from models.parameters import IPMCParams
 
 ROOT = Path(__file__).resolve().parent.parent
 V_STEP = 0.1714
@@ -240,12 +241,26 @@ def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(native)
     payload = bytearray(good[12:-8])
     for k in range(56, len(payload) - 7, 8):  # past the integer header: parameters, states, times
         payload[k:k + 8] = struct.pack("<d", float("nan"))
-    resealed = good[:12] + bytes(payload)
-    resealed += struct.pack("<Q", _fnv1a(resealed))  # a correct checksum over NaNs: the value check must catch it
+    def reseal(body: bytes) -> bytes:  # a correct checksum over wrong values: the value checks must catch them
+        head = good[:12] + body
+        return head + struct.pack("<Q", _fnv1a(head))
+
+    resealed = reseal(bytes(payload))
+    from fmu_src.native_codegen import PARAM_NAMES
+
+    n = len(PARAM_NAMES)
+    p_at = (32 + n + 7) // 8 * 8 + 8 * n  # State: 8 int32, the n set-flags, then pset[n], p[n], x[6]
+    x_at = p_at + 8 * n
+    huge, negative = bytearray(good[12:-8]), bytearray(good[12:-8])
+    huge[x_at:x_at + 8] = struct.pack("<d", 1e300)  # the charge q
+    r_p = p_at + 8 * PARAM_NAMES.index("R_p")
+    assert struct.unpack("<d", negative[r_p:r_p + 8])[0] == pytest.approx(IPMCParams().R_p)  # the layout is right
+    negative[r_p:r_p + 8] = struct.pack("<d", -5.0)
     flipped = bytearray(good)
     flipped[20] ^= 0x01
     bad = {"short": good[:-1], "long": good + b"\0", "tag": b"XPMCNST" + good[7:], "version": good[:7] + b"\x02" + good[8:],
-           "checksum": bytes(flipped), "nan": resealed}
+           "checksum": bytes(flipped), "nan": resealed, "state 1e300": reseal(bytes(huge)),
+           "R_p < 0": reseal(bytes(negative))}
     for what, blob in bad.items():
         with pytest.raises(FMUError) as err:
             s.deserialize(blob, 0.1)

@@ -238,6 +238,11 @@ static void effective_params(const Instance* c, double* p)
     }
 }
 
+static int param_in_range(int k, double x)
+{
+    return isfinite(x) && x <= P_HI[k] && (P_LO_OPEN[k] ? x > P_LO[k] : x >= P_LO[k]);
+}
+
 static fmi2Status check_params(Instance* c, const double* p)
 {
     char v[40];
@@ -250,8 +255,7 @@ static fmi2Status check_params(Instance* c, const double* p)
     for (int k = 0; k < N_PARAMS; ++k) {
         if (!P_CHECKED[k]) continue;
         double x = p[k];
-        int bad = !isfinite(x) || x > P_HI[k] || (P_LO_OPEN[k] ? x <= P_LO[k] : x < P_LO[k]);
-        if (bad) {
+        if (!param_in_range(k, x)) {
             repr(x, v, sizeof v);
             return fail(c, "initialisation failed: parameter %s = %s %s is outside the allowed range %s",
                         PARAM_NAMES[k], v, P_UNIT[k], P_RANGE[k]);
@@ -618,6 +622,17 @@ fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size
 
 /* ---------------- FMU state ---------------- */
 
+/* |x| of any state of this model in SI units is far below this (charges in C, migration states ~1, the
+ * conductance change in V/Ohm, m, m/s): a larger value is not a state of the plant, whatever its checksum */
+#define STATE_BOUND 1e30
+
+static int bounded(const double* x, int n)
+{
+    for (int k = 0; k < n; ++k)
+        if (!(fabs(x[k]) <= STATE_BOUND)) return 0;
+    return 1;
+}
+
 static int state_valid(const State* s)
 {
     if (s->magic != MAGIC_STATE) return 0;
@@ -629,6 +644,13 @@ static int state_valid(const State* s)
     if (!isfinite(s->t) || !isfinite(s->t_start)) return 0;
     for (int k = 0; k < N_PARAMS; ++k)
         if (s->pset_flag[k] > 1 || (s->pset_flag[k] && isnan(s->pset[k]))) return 0;
+    if (s->mode == M_STEP || s->mode == M_TERMINATED) { /* initialised: its parameters passed check_params */
+        for (int k = 0; k < N_PARAMS; ++k)
+            if (P_CHECKED[k] && !param_in_range(k, s->p[k])) return 0;
+        if (!bounded(s->x, N_X) || !bounded(s->vx, MAX_VARIANT_STATES) || !(fabs(s->yqs) <= STATE_BOUND) ||
+            !(fabs(s->vy) <= STATE_BOUND))
+            return 0;
+    }
     return 1;
 }
 
@@ -657,6 +679,13 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
     const State* s = (const State*)state;
     if (!s) return fail(c, "fmi2SetFMUstate: the state is NULL");
     if (!state_valid(s)) return fail(c, "fmi2SetFMUstate: not a valid state of this FMU; the instance is unchanged");
+    if (s->mode == M_STEP || s->mode == M_TERMINATED) {
+        double out[N_OUTPUTS];
+        call(c, ipmcn_outputs, s->x, &s->V_applied, s->p, 0, 0, 0, out, 0);
+        if (!all_finite(out, N_OUTPUTS))
+            return fail(c, "fmi2SetFMUstate: the state's outputs are not finite (its states lie outside the model's "
+                        "range); the instance is unchanged");
+    }
     apply_state(c, s);
     return fmi2OK;
 }
@@ -722,7 +751,9 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], s
     if (h != expect) return fail(c, "fmi2DeSerializeFMUstate: checksum mismatch (the bytes were altered)");
     State tmp;
     memcpy(&tmp, b + SER_HEADER, sizeof(State));
-    if (!state_valid(&tmp)) return fail(c, "fmi2DeSerializeFMUstate: the state holds invalid values");
+    if (!state_valid(&tmp))
+        return fail(c, "fmi2DeSerializeFMUstate: the state holds invalid values (a mode, specimen or variant out of "
+                    "range, a non-finite value, a parameter outside its range or a state beyond %g)", STATE_BOUND);
     State* s = (State*)malloc(sizeof(State));
     if (!s) return fail(c, "fmi2DeSerializeFMUstate: out of memory");
     *s = tmp;
