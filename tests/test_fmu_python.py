@@ -39,11 +39,12 @@ def test_ipmc_python_selects_the_interpreter_and_missing_pieces_are_named(tmp_pa
     outer = [p for p in sys.path if p and Path(p).is_dir() and Path(p).resolve() != ROOT]
     (_site(build_venv) / "outer_environment.pth").write_text("\n".join(outer) + "\n")
     dist = tmp_path / "dist"
-    subprocess.run([str(build_venv / "bin" / "python"), "-c",
-                    f"import sys; sys.path.insert(0, {str(ROOT)!r}); from pathlib import Path; "
-                    f"from fmu_src import build; d = Path({str(dist)!r}); build.build_ipmc(d); build.build_sensor(d); "
-                    f"build.build_driver(d)"],
-                   check=True, capture_output=True, timeout=600)
+    built = subprocess.run([str(build_venv / "bin" / "python"), "-c",
+                            f"import sys; sys.path.insert(0, {str(ROOT)!r}); from pathlib import Path; "
+                            f"from fmu_src import build; d = Path({str(dist)!r}); build.build_ipmc(d); "
+                            f"build.build_sensor(d); build.build_driver(d)"],
+                           capture_output=True, text=True, timeout=600)
+    assert built.returncode == 0, built.stdout[-2000:] + built.stderr[-4000:]
     shutil.rmtree(build_venv)  # the build's own venv is gone
     exe = c_host(tmp_path)
     with_numpy = _venv(tmp_path / "venv-with-numpy")
