@@ -1,7 +1,8 @@
-"""Build the FMUs of this project into dist/: python build_fmu.py [--params params.json] [--dest DIR].
+"""Build the FMUs of this project into dist/: python build_fmu.py [--params params.json] [--dest DIR] [--platforms].
 
-IPMC.fmu (pythonfmu), IPMC_native.fmu (C generated from models/), VoltageDriver.fmu, LaserSensor.fmu and the
-open-loop bench OpenLoopBench.ssp.  The work is done by `fmu_src.build`; `ipmc build` calls the same.
+IPMC.fmu (pythonfmu), IPMC_native.fmu (C generated from models/), VoltageDriver.fmu, LaserSensor.fmu and their
+native twins, IPMC_MPC.fmu and ipmc_controller/, the open-loop and closed-loop SSPs.  The work is done by
+`fmu_src.build`; `ipmc build` calls the same.
 """
 from __future__ import annotations
 
@@ -20,11 +21,14 @@ def main(argv: Optional[list] = None) -> int:
     ap = argparse.ArgumentParser(description="Build the ipmc-fmu FMUs into dist/")
     ap.add_argument("--params", type=Path, help="params.json whose values become IPMC.fmu's defaults")
     ap.add_argument("--dest", type=Path, default=None, help="output directory (default ./dist)")
+    ap.add_argument("--platforms", choices=["host", "all"], default="host",
+                    help="native binaries for this machine, or for every platform (zig; fmu_src/platforms.py)")
     args = ap.parse_args(argv)
     try:
         from controller.experiments.closed_loop import controller_sources  # composition: the controller's C
 
-        for path in build_all(args.dest or default_dist(), args.params, controller=controller_sources):
+        for path in build_all(args.dest or default_dist(), args.params, controller=controller_sources,
+                              platforms=args.platforms):
             print(f"built {path}")
     except (ValueError, RuntimeError) as err:
         print(f"build_fmu: error: {err}", file=sys.stderr)

@@ -96,7 +96,7 @@ def sensor_fmu(start: Optional[Dict[str, float]] = None) -> NativeFMU:
 
 
 def build_driver_native(dest_dir: Path, start: Optional[Dict[str, float]] = None, log: Callable = print,
-                        name: Optional[str] = None) -> Path:
+                        name: Optional[str] = None, platforms: str = "host") -> Path:
     """dest_dir/VoltageDriver_native.fmu (start: other start values of its parameters)."""
     fmu = driver_fmu(start)
     sources = _generated("ipmcd_model", _driver_functions(),
@@ -104,11 +104,11 @@ def build_driver_native(dest_dir: Path, start: Optional[Dict[str, float]] = None
                           "IPMCD_EXTERNAL": voltage_driver.EXTERNAL})
     sources.update(_backend("driver_backend.c"))
     doc = documentation(fmu, f"<p>{voltage_driver.__doc__.splitlines()[0]}</p><p>Native C, no Python.</p>")
-    return build(fmu, sources, {"driver_backend": "-O2", "ipmcd_model": "-O2"}, dest_dir, doc, name, log)
+    return build(fmu, sources, {"driver_backend": "-O2", "ipmcd_model": "-O2"}, dest_dir, doc, name, log, platforms)
 
 
 def build_sensor_native(dest_dir: Path, start: Optional[Dict[str, float]] = None, log: Callable = print,
-                        name: Optional[str] = None) -> Path:
+                        name: Optional[str] = None, platforms: str = "host") -> Path:
     """dest_dir/LaserSensor_native.fmu (start: other start values of its parameters)."""
     fmu = sensor_fmu(start)
     sources = _generated("ipmcs_model", _sensor_functions(),
@@ -116,4 +116,4 @@ def build_sensor_native(dest_dir: Path, start: Optional[Dict[str, float]] = None
                           "IPMCS_HISTORY": SENSOR_HISTORY})
     sources.update(_backend("sensor_backend.c"))
     doc = documentation(fmu, f"<p>{laser_sensor.__doc__.splitlines()[0]}</p><p>Native C, no Python; no noise.</p>")
-    return build(fmu, sources, {"sensor_backend": "-O2", "ipmcs_model": "-O2"}, dest_dir, doc, name, log)
+    return build(fmu, sources, {"sensor_backend": "-O2", "ipmcs_model": "-O2"}, dest_dir, doc, name, log, platforms)

@@ -70,7 +70,7 @@ def build_ipmc(dest_dir: Path, params: Params = None, start: Optional[Dict[str, 
 
 
 def build_native(dest_dir: Path, ipmc_fmu: Path, params: Params = None, log: Callable = print,
-                 start: Optional[Dict[str, float]] = None) -> Path:
+                 start: Optional[Dict[str, float]] = None, platforms: str = "host") -> Path:
     """IPMC_native.fmu: the plant and interface of ipmc_fmu (built with the same start), in C generated from models/."""
     from . import native_build
 
@@ -78,7 +78,8 @@ def build_native(dest_dir: Path, ipmc_fmu: Path, params: Params = None, log: Cal
     with zipfile.ZipFile(ipmc_fmu) as z:
         meta = doc.variables_of(z.read("modelDescription.xml"))
     html_doc = doc.ipmc_documentation(meta, _source(params), native=True)
-    return native_build.build(ipmc_fmu, dest_dir, html_doc, {**_defaults(params), **(start or {})}, log=log)
+    return native_build.build(ipmc_fmu, dest_dir, html_doc, {**_defaults(params), **(start or {})}, log=log,
+                              platforms=platforms)
 
 
 def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: str, dest_dir: Path,
@@ -112,7 +113,7 @@ def build_ssps(dest_dir: Path) -> List[Path]:
         return write_ssps(dest_dir, drivers)
 
 
-def build_controller(dest_dir: Path, files: Dict[str, str]) -> Path:
+def build_controller(dest_dir: Path, files: Dict[str, str], platforms: str = "host") -> Path:
     """dist/IPMC_MPC.fmu and dist/ipmc_controller/ (the same C sources) from the controller's sources."""
     from . import mpc_fmu
 
@@ -120,10 +121,12 @@ def build_controller(dest_dir: Path, files: Dict[str, str]) -> Path:
     lib.mkdir(parents=True, exist_ok=True)
     for name, text in files.items():
         (lib / name).write_text(text, encoding="utf-8")
-    return mpc_fmu.build({k: v for k, v in files.items() if k.endswith((".c", ".h"))}, Path(dest_dir))
+    return mpc_fmu.build({k: v for k, v in files.items() if k.endswith((".c", ".h"))}, Path(dest_dir),
+                         platforms=platforms)
 
 
-def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str], log: Callable = print) -> List[Path]:
+def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str], log: Callable = print,
+                           platforms: str = "host") -> List[Path]:
     """ClosedLoop_step.ssp and ClosedLoop_sine.ssp: the nominal bench, IPMC_MPC.fmu closing the loop.
 
     Every FMU inside is native (no Python needed to run them): copies built with the bench's start values
@@ -139,23 +142,26 @@ def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str]
         bench = closed_loop_bench("sine")  # the instruments and the plant are those of every scenario
         plant_start = start_values(bench, "ipmc")
         ipmc = build_ipmc(tmp / "python", params, plant_start)
-        fmus = {"ipmc": build_native(tmp, ipmc, params, log, plant_start),
-                "driver": build_driver_native(tmp, start_values(bench, "driver"), log),
-                "sensor": build_sensor_native(tmp, start_values(bench, "sensor"), log)}
+        fmus = {"ipmc": build_native(tmp, ipmc, params, log, plant_start, platforms),
+                "driver": build_driver_native(tmp, start_values(bench, "driver"), log, platforms=platforms),
+                "sensor": build_sensor_native(tmp, start_values(bench, "sensor"), log, platforms=platforms)}
         out = []
         for scenario, ssp_name in CLOSED_LOOP_FILES.items():
             bench = closed_loop_bench(scenario)
-            fmus["mpc"] = mpc_fmu.build(c_files, tmp / scenario, start_values(bench, "mpc"), log)
+            fmus["mpc"] = mpc_fmu.build(c_files, tmp / scenario, start_values(bench, "mpc"), log, platforms=platforms)
             out.append(write_ssp(Path(dest_dir) / ssp_name, bench, scenario, fmus))
         return out
 
 
 def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Callable = print,
-              only: Optional[List[str]] = None, controller: Optional[ControllerSources] = None) -> List[Path]:
+              only: Optional[List[str]] = None, controller: Optional[ControllerSources] = None,
+              platforms: str = "host") -> List[Path]:
     """Every FMU of the project and the bench SSPs into dest_dir (default ./dist), with its manifest; their paths.
 
     only: the files to build (what `ensure_built` found missing or stale); the others are left as they are.
     controller: the controller's C sources for a parameter set; given, IPMC_MPC.fmu and ipmc_controller/ too.
+    platforms: the native FMUs' binaries, "host" (this machine, and win64 with MinGW-w64) or "all"
+    (fmu_src.platforms: Linux x86-64 and aarch64 for glibc >= 2.17, Windows, macOS universal).
     """
     dest_dir = Path(dest_dir) if dest_dir is not None else default_dist()
     params = as_parameter_set(params)
@@ -170,7 +176,7 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
         built.append(build_ipmc(dest_dir, params))
     if "IPMC_native.fmu" in todo:
         log("build: IPMC_native.fmu (casadi C code, cc, MinGW-w64; about 20 s) ...")
-        built.append(build_native(dest_dir, dest_dir / "IPMC.fmu", params, log))
+        built.append(build_native(dest_dir, dest_dir / "IPMC.fmu", params, log, platforms=platforms))
     if todo - set(PLANT_FILES):
         log(f"build: {', '.join(n for n in ALL_FILES if n in todo and n not in PLANT_FILES)} ...")
     if "VoltageDriver.fmu" in todo:
@@ -180,17 +186,18 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
     if todo & set(NATIVE_BENCH_FILES):
         from .bench_native import build_driver_native, build_sensor_native
 
-        built += [build_driver_native(dest_dir, log=log), build_sensor_native(dest_dir, log=log)]
+        built += [build_driver_native(dest_dir, log=log, platforms=platforms),
+                  build_sensor_native(dest_dir, log=log, platforms=platforms)]
     if todo & set(SSP_FILES.values()):
         built += build_ssps(dest_dir)
     if controller is not None and todo & {"IPMC.fmu", *NATIVE_BENCH_FILES, *CONTROLLER_FILES}:
         todo |= set(CONTROLLER_FILES)  # the closed-loop SSPs carry copies of every FMU
         files = controller(params)
         log(f"build: {CONTROLLER_FMU} and {CONTROLLER_LIBRARY}/ (the controller as C; about 15 s) ...")
-        built.append(build_controller(dest_dir, files))
+        built.append(build_controller(dest_dir, files, platforms))
         log(f"build: {', '.join(CLOSED_LOOP_FILES.values())} (copies of the FMUs with the bench's start values; "
             f"about 40 s) ...")
-        built += build_closed_loop_ssps(dest_dir, params, files, log)
+        built += build_closed_loop_ssps(dest_dir, params, files, log, platforms)
     write_manifest(dest_dir, params, built)
     return built
 

@@ -83,7 +83,7 @@ EXAMPLE_NAME = "example_closed_loop.c"
 
 
 def build(files: Dict[str, str], dest_dir: Path, start: Optional[Dict[str, float]] = None, log=print,
-          name: str = "IPMC_MPC.fmu") -> Path:
+          name: str = "IPMC_MPC.fmu", platforms: str = "host") -> Path:
     """Write dest_dir/<name> from the controller's sources (start: other start values of its parameters)."""
     config = config_of(files)
     desc = (f"EKF + real-time-iteration MPC of the IPMC tip deflection (ipmc-fmu), horizon {config['N']} samples "
@@ -94,4 +94,4 @@ def build(files: Dict[str, str], dest_dir: Path, start: Optional[Dict[str, float
     sources[BACKEND.name] = BACKEND.read_text(encoding="utf-8")
     doc = documentation(fmu, f"<p>EKF + MPC of the IPMC tip deflection, horizon {config['N']}, Ts = {config['Ts']} "
                              f"s; plain C, no Python.</p>")
-    return build_native_fmu(fmu, sources, LEVELS, dest_dir, doc, name, log)
+    return build_native_fmu(fmu, sources, LEVELS, dest_dir, doc, name, log, platforms)

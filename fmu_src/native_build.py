@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from . import native_codegen as cg
+from .platforms import binaries
 from .model_description import scalar_variables
 from models.mechanical import N_PROFILE
 from models.parameters import PARAMETERS, allowed_range
@@ -33,7 +34,6 @@ HERE = Path(__file__).resolve().parent
 WRAPPER = HERE / "native" / "ipmc_native.c"
 FRONT = HERE / "native" / "fmi2_front.h"  # what the native wrappers share
 IDENT = "IPMC_native"
-MINGW = "x86_64-w64-mingw32-gcc"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 SOURCES = ("ipmc_native.c", "ipmcn_model.c", "ipmcn_setup.c")
 
@@ -209,37 +209,9 @@ def generate_sources(dest: Path, model_description: bytes, build_defaults: Dict[
     return guid
 
 
-def compile_library(src: Path, out: Path, compiler: str, windows: bool = False,
-                    levels: Optional[Dict[str, str]] = None) -> None:
-    """Compile the wrapper and the generated code into one shared library exporting only fmi2*.
-
-    levels: source stem -> optimisation level (default: IPMC_native's wrapper and generated model).
-    """
-    flags = ["-std=c99", "-DCASADI_SYMBOL_EXPORT=", f"-I{src}"] + ([] if windows else ["-fPIC", "-fvisibility=hidden"])
-    objects = []
-    levels = levels or {"ipmc_native": "-O2", **cg.GENERATED}
-    try:
-        for stem, level in levels.items():
-            obj = out.parent / f"{out.stem}_{stem}.o"
-            subprocess.run([compiler, "-c", level, *flags, "-o", str(obj), str(src / f"{stem}.c")], check=True,
-                           capture_output=True, text=True)
-            objects.append(str(obj))
-        link = [compiler, "-shared", "-o", str(out), *objects] + (["-static-libgcc"] if windows else ["-lm"])
-        subprocess.run(link, check=True, capture_output=True, text=True)
-    except FileNotFoundError:
-        raise RuntimeError(f"no C compiler '{compiler}' found") from None
-    except subprocess.CalledProcessError as err:
-        raise RuntimeError(f"compiling {out.name} failed:\n{err.stderr[-4000:]}") from None
-
-
-def have_mingw() -> bool:
-    """True if the MinGW-w64 cross compiler for win64 is installed."""
-    return shutil.which(MINGW) is not None
-
-
 def build(ipmc_fmu: Path, dest_dir: Path, doc_html: str, build_defaults: Optional[Dict[str, float]] = None,
-          work: Optional[Path] = None, log=print) -> Path:
-    """Write dest_dir/IPMC_native.fmu from IPMC.fmu's interface; returns its path."""
+          work: Optional[Path] = None, log=print, platforms: str = "host") -> Path:
+    """Write dest_dir/IPMC_native.fmu from IPMC.fmu's interface; returns its path (platforms: fmu_src.platforms)."""
     import tempfile
 
     build_defaults = dict(build_defaults or {})
@@ -249,21 +221,13 @@ def build(ipmc_fmu: Path, dest_dir: Path, doc_html: str, build_defaults: Optiona
         tmp = Path(work or tmp)
         src = tmp / "sources"
         guid = generate_sources(src, md, build_defaults)
-        so = tmp / f"{IDENT}.so"
-        compile_library(src, so, os.environ.get("CC", "cc"))
-        dll = None
-        if have_mingw():
-            dll = tmp / f"{IDENT}.dll"
-            compile_library(src, dll, MINGW, windows=True)
-        else:
-            log(f"note: {MINGW} not found (Debian package gcc-mingw-w64-x86-64): IPMC_native.fmu has no win64 binary")
+        libs = binaries(src, tmp, IDENT, {"ipmc_native": "-O2", **cg.GENERATED}, platforms, log)
         out = Path(dest_dir) / f"{IDENT}.fmu"
         partial = out.with_suffix(".fmu.partial")
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
             zout.writestr("modelDescription.xml", native_model_description(md, guid))
-            zout.write(so, f"binaries/linux64/{IDENT}.so")
-            if dll is not None:
-                zout.write(dll, f"binaries/win64/{IDENT}.dll")
+            for folder, lib in libs.items():
+                zout.write(lib, f"binaries/{folder}/{IDENT}{lib.suffix}")
             for f in sorted(src.iterdir()):
                 zout.write(f, f"sources/{f.name}")
             zout.writestr("documentation/index.html", doc_html)

@@ -20,7 +20,8 @@ from pathlib import Path
 from typing import Dict, List, NamedTuple, Optional, Sequence
 from xml.sax.saxutils import quoteattr
 
-from .native_build import FRONT, MINGW, compile_library, fmi_header_dir, have_mingw
+from .native_build import FRONT, fmi_header_dir
+from .platforms import binaries
 
 HERE = Path(__file__).resolve().parent
 CS_FRONT = HERE / "native" / "fmi2_cs_front.c"
@@ -153,10 +154,11 @@ def variables_header(fmu: NativeFMU, guid: str) -> str:
 
 
 def build(fmu: NativeFMU, sources: Dict[str, str], levels: Dict[str, str], dest_dir: Path, doc_html: str,
-          name: Optional[str] = None, log=print) -> Path:
+          name: Optional[str] = None, log=print, platforms: str = "host") -> Path:
     """Write dest_dir/<name or ident.fmu>: the front and the back end's sources (name -> text), compiled.
 
-    levels: the stem of every C file to compile -> its optimisation level (the front is added at -O2).
+    levels: the stem of every C file to compile -> its optimisation level (the front is added at -O2);
+    platforms: fmu_src.platforms ("host" or "all").
     """
     name = name or f"{fmu.ident}.fmu"
     levels = {"fmi2_cs_front": "-O2", **levels}
@@ -175,22 +177,14 @@ def build(fmu: NativeFMU, sources: Dict[str, str], levels: Dict[str, str], dest_
         digest.update(repr(fmu).encode())
         guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"
         (src / VARS_HEADER).write_text(variables_header(fmu, guid), encoding="utf-8")
-        so = Path(tmp) / f"{fmu.ident}.so"
-        compile_library(src, so, os.environ.get("CC", "cc"), False, levels)
-        dll = None
-        if have_mingw():
-            dll = Path(tmp) / f"{fmu.ident}.dll"
-            compile_library(src, dll, MINGW, True, levels)
-        else:
-            log(f"note: {MINGW} not found: {name} has no win64 binary")
+        libs = binaries(src, Path(tmp), fmu.ident, levels, platforms, log)
         out = Path(dest_dir) / name
         out.parent.mkdir(parents=True, exist_ok=True)
         partial = out.with_name(out.name + ".partial")
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", model_description(fmu, guid, [f"{stem}.c" for stem in levels]))
-            z.write(so, f"binaries/linux64/{fmu.ident}.so")
-            if dll is not None:
-                z.write(dll, f"binaries/win64/{fmu.ident}.dll")
+            for folder, lib in libs.items():
+                z.write(lib, f"binaries/{folder}/{fmu.ident}{lib.suffix}")
             for f in sorted(src.iterdir()):
                 z.write(f, f"sources/{f.name}")
             z.writestr("documentation/index.html", doc_html)

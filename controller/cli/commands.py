@@ -39,7 +39,7 @@ def cmd_build(args) -> int:
     other = replaced_parameters(dist, params)
     if other:
         print(f"ipmc: replacing the FMUs of {other} in {dist} with those of {params.label()}", file=sys.stderr)
-    for path in build_all(dist, params, controller=controller_sources):
+    for path in build_all(dist, params, controller=controller_sources, platforms=args.platforms):
         print(f"built {path}")
     return 0
 

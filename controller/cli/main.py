@@ -79,9 +79,13 @@ def _choices(c: argparse.ArgumentParser) -> None:
 
 
 def _build_and_bench(sub) -> None:
-    b = _sub(sub, "build", "build IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu, LaserSensor.fmu and the bench SSPs")
+    b = _sub(sub, "build", "build the FMUs (Python and native), IPMC_MPC.fmu, the controller's C and the bench SSPs")
     b.add_argument("--params", type=Path, help="params.json (e.g. from `ipmc identify`): the FMUs' defaults "
                                                "(default: Table 1)")
+    b.add_argument("--platforms", choices=["host", "all"], default="host",
+                   help="binaries of the native FMUs: host = this machine (and win64 with MinGW-w64), all = Linux "
+                        "x86-64 and aarch64 (glibc >= 2.17), Windows x64, macOS x86-64 + arm64, cross-compiled with "
+                        "zig (pip install ziglang; about 4 minutes)")
     b.set_defaults(func=cmd_build)
 
     s = _sub(sub, "simulate", "run a thesis open-loop experiment on the bench SSP (fmpy)")

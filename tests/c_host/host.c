@@ -16,7 +16,9 @@
 #ifdef _WIN32
 #include <windows.h>
 #define dlsym(h, name) ((void*)GetProcAddress((HMODULE)(h), name))
+#ifndef PLATFORM
 #define PLATFORM "win64"
+#endif
 #define LIBEXT ".dll"
 static double now_ns(void)
 {
@@ -27,7 +29,9 @@ static double now_ns(void)
 }
 #else
 #include <dlfcn.h>
+#ifndef PLATFORM /* -DPLATFORM=\"aarch64-linux\" for that build */
 #define PLATFORM "linux64"
+#endif
 #define LIBEXT ".so"
 static double now_ns(void)
 {

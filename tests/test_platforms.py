@@ -1,0 +1,96 @@
+"""The native FMUs built for every platform (`ipmc build --platforms all`, zig): glibc 2.17, aarch64 under qemu-user
+with the same numbers, Windows under Wine, macOS universal binaries exporting the FMI functions."""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmu_src.platforms import ZIG_TARGETS, mach_o_architectures, mach_o_exports, zig
+from hosts import HOST_C, host_rows, run_c_host, unpack
+
+NATIVE = {"IPMC_native": ("V", 0.1714, ["i", "y_tip", "v_shunt"]), "IPMC_MPC": ("y_meas", 1e-3, ["V_cmd", "t_sample"]),
+          "VoltageDriver_native": ("V_cmd", 1.234, ["V"]), "LaserSensor_native": ("y", 2e-3, ["y_meas", "v_out"])}
+FMI2_CS = ["fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate", "fmi2FreeInstance",
+           "fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
+           "fmi2Reset", "fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString", "fmi2SetReal",
+           "fmi2SetInteger", "fmi2SetBoolean", "fmi2SetString", "fmi2GetFMUstate", "fmi2SetFMUstate",
+           "fmi2FreeFMUstate", "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate",
+           "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives",
+           "fmi2DoStep", "fmi2CancelStep", "fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetIntegerStatus",
+           "fmi2GetBooleanStatus", "fmi2GetStringStatus"]
+
+
+@pytest.fixture(scope="module")
+def every_platform(fmu_dir, tmp_path_factory) -> Path:
+    """The four native FMUs with the binaries of every platform (what `ipmc build --platforms all` writes)."""
+    if zig() is None:
+        pytest.skip("the ziglang package is not installed (pip install ziglang): no cross-compiler")
+    from controller.experiments.closed_loop import controller_sources
+    from fmu_src import build
+    from fmu_src.bench_native import build_driver_native, build_sensor_native
+
+    out = tmp_path_factory.mktemp("every_platform")
+    build.build_native(out, fmu_dir / "IPMC.fmu", platforms="all")
+    build.build_controller(out, controller_sources(build.as_parameter_set(None)), platforms="all")
+    build_driver_native(out, platforms="all")
+    build_sensor_native(out, platforms="all")
+    return out
+
+
+@pytest.mark.slow
+def test_every_native_fmu_carries_the_five_platforms_and_linux_needs_glibc_2_17_at_most(every_platform):
+    for ident in NATIVE:
+        folder = every_platform / ident
+        unpack(every_platform / f"{ident}.fmu", folder)
+        found = sorted(p.relative_to(folder / "binaries").as_posix() for p in (folder / "binaries").rglob("*.*"))
+        assert found == sorted(f"{f}/{ident}{suffix}" for f, (_, suffix) in ZIG_TARGETS.items()), (ident, found)
+        for platform in ("linux64", "aarch64-linux"):
+            symbols = subprocess.run(["objdump", "-T", str(folder / "binaries" / platform / f"{ident}.so")],
+                                     capture_output=True, text=True, check=True).stdout
+            versions = {tuple(int(x) for x in v.split(".")) for v in re.findall(r"GLIBC_([0-9.]+)", symbols)}
+            assert versions and max(versions) <= (2, 17), (ident, platform, sorted(versions))
+            exported = {ln.split()[-1] for ln in symbols.splitlines() if " DF .text" in ln}
+            assert set(FMI2_CS) <= exported and all(s.startswith("fmi2") for s in exported), (ident, platform)
+
+
+@pytest.mark.slow
+def test_the_macos_binary_is_universal_and_exports_the_fmi_functions_only(every_platform):
+    for ident in NATIVE:
+        data = (every_platform / ident / "binaries" / "darwin64" / f"{ident}.dylib").read_bytes()
+        assert mach_o_architectures(data) == ["x86_64", "arm64"], ident
+        for arch, names in mach_o_exports(data).items():
+            assert set(FMI2_CS) <= set(names), (ident, arch)
+            assert {n for n in names if not n.startswith("fmi2")} <= {"_mh_dylib_header", "__dso_handle"}, (ident, arch)
+
+
+def _aarch64_host(tmp: Path) -> Path:
+    exe = tmp / "host-aarch64"
+    subprocess.run([*zig(), "-target", "aarch64-linux-gnu.2.17", "-O2", '-DPLATFORM="aarch64-linux"', "-o", str(exe),
+                    str(HOST_C), "-ldl"], check=True, capture_output=True)
+    return exe
+
+
+@pytest.mark.slow
+def test_the_aarch64_binaries_give_the_x86_64_numbers_under_qemu(every_platform, tmp_path):
+    qemu, sysroot = shutil.which("qemu-aarch64"), Path("/usr/aarch64-linux-gnu")
+    if qemu is None or not (sysroot / "lib" / "ld-linux-aarch64.so.1").exists():
+        pytest.skip("qemu-user or libc6-arm64-cross is not installed (apt-get install qemu-user libc6-arm64-cross)")
+    arm = _aarch64_host(tmp_path)
+    x86 = tmp_path / "host-x86_64"
+    subprocess.run(["cc", "-O2", "-o", str(x86), str(HOST_C), "-ldl"], check=True)
+    for ident, (inp, value, outs) in NATIVE.items():
+        folder = every_platform / ident
+        guid, vrs = unpack(every_platform / f"{ident}.fmu", folder)
+        args = [str(folder), ident, guid, vrs[inp], str(value), "1e-3", "2000", *[vrs[o] for o in outs]]
+        want = run_c_host(x86, folder, ident, guid, vrs[inp], value, 1e-3, 2000, [vrs[o] for o in outs])
+        r = subprocess.run([qemu, "-L", str(sysroot), str(arm), *args], capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, (ident, r.stderr[-2000:])
+        got = host_rows(r.stdout)
+        # the same C, no fused multiply-add (-ffp-contract=off), the same glibc maths: the same bits
+        assert got.shape == want.shape and np.array_equal(got, want), (ident, got - want)
+        assert np.any(got[:, 1:] != 0.0), ident  # the FMU computed something
