@@ -102,25 +102,6 @@ void fmi2FreeInstance(fmi2Component comp)
     free(c);
 }
 
-fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean on, size_t n, const fmi2String cats[])
-{
-    ENTER("fmi2SetDebugLogging");
-    if (!on) { c->log_warnings = c->log_all = 0; return fmi2OK; }
-    if (n == 0) { c->log_warnings = c->log_all = 1; return fmi2OK; }
-    if (!cats) return fail(c, "fmi2SetDebugLogging: %zu categories but a NULL list", n);
-    int warn = 0, all = 0;
-    for (size_t k = 0; k < n; ++k) {
-        if (!cats[k]) return fail(c, "fmi2SetDebugLogging: category %zu is NULL", k);
-        if (!strcmp(cats[k], "logStatusWarning")) warn = 1;
-        else if (!strcmp(cats[k], "logAll")) warn = all = 1;
-        else if (strcmp(cats[k], "logStatusError") && strcmp(cats[k], "logStatusFatal"))
-            return fail(c, "fmi2SetDebugLogging: unknown log category '%s'", cats[k]);
-    }
-    c->log_warnings = warn;
-    c->log_all = all;
-    return fmi2OK;
-}
-
 fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real t0,
                                fmi2Boolean stopDefined, fmi2Real t1)
 {

@@ -1,6 +1,6 @@
-/* What the native FMI 2.0 wrappers (ipmc_native.c, ipmc_mpc.c) share: logging and failing, the live-instance check
- * and entry macro, FMU-state copies, and the calls a synchronous co-simulation FMU without derivatives answers
- * with fmi2Error.
+/* What the native FMI 2.0 wrappers (ipmc_native.c, fmi2_cs_front.c) share: logging and failing,
+ * fmi2SetDebugLogging, the live-instance check and entry macro, FMU-state copies, and the calls a synchronous
+ * co-simulation FMU without derivatives answers with fmi2Error.
  *
  * Included after the wrapper's Instance type, which has the fields magic, cb, name, log_warnings and log_all; the
  * wrapper defines first: MAGIC_LIVE (the magic of a live instance), FRONT_NAME (its model identifier as a string),
@@ -102,6 +102,27 @@ static Instance* live(fmi2Component comp)
     FRONT_ON_ENTER(c);                                                        \
     const char* fn_name = name;                                               \
     (void)fn_name;
+
+/* errors are always logged; logStatusWarning adds warnings, logAll everything (the standard categories) */
+fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean on, size_t n, const fmi2String cats[])
+{
+    ENTER("fmi2SetDebugLogging");
+    if (!on) { c->log_warnings = c->log_all = 0; return fmi2OK; }
+    if (n == 0) { c->log_warnings = c->log_all = 1; return fmi2OK; }
+    if (!cats) return fail(c, "fmi2SetDebugLogging: %zu categories but a NULL list", n);
+    int warn = 0, all = 0;
+    for (size_t k = 0; k < n; ++k) {
+        if (!cats[k]) return fail(c, "fmi2SetDebugLogging: category %zu is NULL", k);
+        if (!strcmp(cats[k], "logStatusWarning")) warn = 1;
+        else if (!strcmp(cats[k], "logAll")) warn = all = 1;
+        else if (strcmp(cats[k], "logStatusError") && strcmp(cats[k], "logStatusFatal") &&
+                 strcmp(cats[k], "logStatusDiscard") && strcmp(cats[k], "logStatusPending"))
+            return fail(c, "fmi2SetDebugLogging: unknown log category '%s'", cats[k]);
+    }
+    c->log_warnings = warn;
+    c->log_all = all;
+    return fmi2OK;
+}
 
 const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char* fmi2GetVersion(void) { return fmi2Version; }
