@@ -535,7 +535,18 @@ static int ascii_alias(const char* folder, char* alias, size_t size, char* why, 
         }
         atexit(remove_aliases);
     }
-    snprintf(alias, size, "%s/resources-%d", alias_root, alias_count++);
+    /* one alias per folder, named by its hash: every instance of that folder reuses it, so that neither the
+     * aliases nor sys.path grow with the number of instances */
+    uint64_t h = 1469598103934665603ull;
+    for (const unsigned char* b = (const unsigned char*)folder; *b; ++b) h = (h ^ *b) * 1099511628211ull;
+    snprintf(alias, size, "%s/resources-%016llx", alias_root, (unsigned long long)h);
+    char target[4096];
+    ssize_t n = readlink(alias, target, sizeof target - 1);
+    if (n >= 0) {
+        target[n] = '\0';
+        if (strcmp(target, folder) == 0) return 1; /* made by an earlier instance */
+        snprintf(alias, size, "%s/resources-%016llx-%d", alias_root, (unsigned long long)h, alias_count++);
+    }
     if (symlink(folder, alias) != 0) {
         snprintf(why, why_size, "fmi2Instantiate: the FMU's path '%.900s' is not ASCII and the alias %.900s could not "
                  "be made (%s)", folder, alias, strerror(errno));

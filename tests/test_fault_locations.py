@@ -149,3 +149,37 @@ def test_free_fmu_state_sets_the_pointer_to_null(fmu_dir, kind):
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "RESULT True" in r.stdout, r.stdout
+
+
+MANY = textwrap.dedent("""
+    import glob, os, sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    fmu, folder = sys.argv[1], sys.argv[2]
+    md = read_model_description(fmu)
+    where = extract(fmu, unzipdir=folder)
+    before = len(sys.path)
+    for k in range(200):
+        s = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="i%d" % k)
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        s.doStep(0.0, 1e-3)
+        s.terminate()
+        s.freeInstance()
+    aliases = [p for d in glob.glob(os.path.join(os.environ["TMPDIR"], "ipmc-fmu-*")) for p in os.listdir(d)]
+    print("RESULT", len(sys.path) - before, len(aliases))
+""")
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_two_hundred_instances_from_a_non_ascii_folder_reuse_one_alias_and_one_path_entry(fmu_dir, tmp_path, kind):
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    r = subprocess.run([sys.executable, "-c", MANY, str(fmu_dir / f"{kind}.fmu"), str(tmp_path / "dossier é")],
+                       capture_output=True, text=True, timeout=600, env={**os.environ, "TMPDIR": str(tmpdir)})
+    assert r.returncode == 0, r.stderr[-3000:]
+    grown, aliases = (int(v) for v in next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")).split()[1:])
+    assert grown <= 1 and aliases == 1, (grown, aliases)
