@@ -3,6 +3,7 @@ named by IPMC_PYTHON (numpy loaded from there); a venv without numpy, a missing 
 give NULL with a message naming what is missing, the interpreter and the paths it tried."""
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -35,8 +36,12 @@ def test_ipmc_python_selects_the_interpreter_and_missing_pieces_are_named(tmp_pa
     if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
         pytest.skip("this Python has no libpython shared library; the C host cannot embed it")
     build_venv = _venv(tmp_path / "build-venv")
-    # the build venv sees this environment's packages (pythonfmu, casadi, ...), whether it is a venv or the base
-    outer = [p for p in sys.path if p and Path(p).is_dir() and Path(p).resolve() != ROOT]
+    # the build venv sees this environment's packages (pythonfmu, casadi, ...), whether it is a venv or the base:
+    # the sys.path of a fresh interpreter, not this process's, where the Python FMUs run in-process by earlier
+    # tests put their resources/ (with pythonfmu copies lacking the builder's binaries) first
+    fresh = subprocess.run([sys.executable, "-c", "import json, sys; print(json.dumps(sys.path))"],
+                           capture_output=True, text=True, check=True, cwd=tmp_path)
+    outer = [p for p in json.loads(fresh.stdout) if p and Path(p).is_dir() and Path(p).resolve() != ROOT]
     (_site(build_venv) / "outer_environment.pth").write_text("\n".join(outer) + "\n")
     dist = tmp_path / "dist"
     built = subprocess.run([str(build_venv / "bin" / "python"), "-c",
