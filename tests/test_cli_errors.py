@@ -203,6 +203,7 @@ def test_the_same_options_have_the_same_defaults_in_every_subcommand():
     (("--system", "s.json", "--plant", "native"), "--plant apply to the built-in bench only"),
     (("--system", "s.json", "--mismatch", "r_0=1.2"), "--mismatch apply to the built-in bench only"),
     (("--system", "s.json", "--realistic"), "--realistic apply to the built-in bench only"),
+    (("--system", "s.json", "--coupling", "jacobi"), "--coupling apply to the built-in bench only"),
     (("--compare", "--controller", "pid"), "--compare runs mpc, pid and open-loop; --controller pid does not apply"),
     (("--seed", str(2**70)), f"--seed = {2**70} is outside the allowed range [0, 2147483647]"),
     (("--seed", "-1"), "--seed = -1 is outside the allowed range"),

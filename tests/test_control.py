@@ -226,3 +226,17 @@ def test_mismatch_arguments_are_checked():
         parse_mismatch(["q=2"], NOMINAL)
     with pytest.raises(ValueError, match="R_p = -351.0 Ohm is outside"):
         parse_mismatch(["R_p=-1"], NOMINAL)
+
+
+def test_ipmc_control_coupling_jacobi_runs_the_loop_of_the_ssp_hosts_and_records_it(fmu_dir, tmp_path):
+    """The command line's --coupling reaches the master: the run is the Jacobi loop, and summary.json says so."""
+    from controller.cli.main import main
+
+    out = tmp_path / "jacobi"
+    assert main(["--dist", str(fmu_dir), "control", "--plant", "native", "--coupling", "jacobi", "--duration", "1",
+                 "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    direct = run(fmu_dir, scenario="sine", controller="mpc", plant="native", duration=1.0, coupling="jacobi")
+    gs = run(fmu_dir, scenario="sine", controller="mpc", plant="native", duration=1.0)
+    assert summary["coupling"] == "jacobi" and gs.summary["coupling"] == "gauss-seidel"
+    assert summary["rms_error_m"] == direct.summary["rms_error_m"] != gs.summary["rms_error_m"]
