@@ -163,6 +163,13 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
     platforms: the native FMUs' binaries, "host" (this machine, and win64 with MinGW-w64) or "all"
     (fmu_src.platforms: Linux x86-64 and aarch64 for glibc >= 2.17, Windows, macOS universal).
     """
+    from .platforms import PLATFORM_CHOICES, zig
+
+    if platforms not in PLATFORM_CHOICES:
+        raise ValueError(f"platforms {platforms!r} is unknown; choose one of {', '.join(PLATFORM_CHOICES)}")
+    if platforms == "all" and zig() is None:  # before anything is built
+        raise RuntimeError("--platforms all cross-compiles with zig: install it with `pip install ziglang` "
+                           "(or `pip install ipmc-fmu[platforms]`)")
     dest_dir = Path(dest_dir) if dest_dir is not None else default_dist()
     params = as_parameter_set(params)
     todo = set(files_to_build(controller) if only is None else only)

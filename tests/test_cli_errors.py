@@ -273,3 +273,13 @@ def test_ctrl_c_in_a_sweep_prints_one_line(tmp_path, fmu_dir):
     assert p.returncode == 130, (p.returncode, err[-2000:])
     assert "Traceback" not in err and "CancelledError" not in err, err[-3000:]
     assert [ln for ln in err.strip().splitlines() if ln.startswith("ipmc:")][-1] == "ipmc: interrupted"
+
+
+def test_build_for_every_platform_without_zig_says_how_to_get_it_and_builds_nothing(tmp_path):
+    code = ("import sys; import fmu_src.platforms as pl; pl.zig = lambda: None; from controller.cli.main import main; "
+            f"sys.exit(main(['--dist', {str(tmp_path / 'd')!r}, 'build', '--platforms', 'all']))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip() == ("ipmc: error: --platforms all cross-compiles with zig: install it with "
+                                "`pip install ziglang` (or `pip install ipmc-fmu[platforms]`)")
+    assert not (tmp_path / "d").exists()

@@ -214,6 +214,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         text = f"{err.filename}: {err.strerror}" if getattr(err, "filename", None) and err.strerror else str(err)
         print(f"ipmc: error: {text}", file=sys.stderr)
         return 2
+    except RuntimeError as err:  # a tool the build needs is missing or failed (a compiler, zig): what and how to fix
+        print(f"ipmc: error: {err}", file=sys.stderr)
+        return 1
     finally:
         signal.signal(signal.SIGINT, previous)
 
