@@ -14,12 +14,11 @@ import hashlib
 import json
 import os
 import shutil
-import subprocess
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Union
 
 from . import native_codegen as cg
 from .platforms import binaries
@@ -222,14 +221,21 @@ def build(ipmc_fmu: Path, dest_dir: Path, doc_html: str, build_defaults: Optiona
         src = tmp / "sources"
         guid = generate_sources(src, md, build_defaults)
         libs = binaries(src, tmp, IDENT, {"ipmc_native": "-O2", **cg.GENERATED}, platforms, log)
-        out = Path(dest_dir) / f"{IDENT}.fmu"
-        partial = out.with_suffix(".fmu.partial")
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
-            zout.writestr("modelDescription.xml", native_model_description(md, guid))
-            for folder, lib in libs.items():
-                zout.write(lib, f"binaries/{folder}/{IDENT}{lib.suffix}")
-            for f in sorted(src.iterdir()):
-                zout.write(f, f"sources/{f.name}")
-            zout.writestr("documentation/index.html", doc_html)
-        os.replace(partial, out)
+        return pack(Path(dest_dir) / f"{IDENT}.fmu", native_model_description(md, guid), IDENT, libs, src, doc_html)
+
+
+def pack(out: Path, model_description: Union[str, bytes], ident: str, libs: Dict[str, Path], src: Path,
+         doc_html: str) -> Path:
+    """Zip a native FMU at out: its modelDescription, binaries/<folder>/<ident>.<suffix>, the files of src as
+    sources/, the documentation; written beside it first, so that a failed build leaves no half FMU behind."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_name(out.name + ".partial")
+    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", model_description)
+        for folder, lib in libs.items():
+            z.write(lib, f"binaries/{folder}/{ident}{lib.suffix}")
+        for f in sorted(src.iterdir()):
+            z.write(f, f"sources/{f.name}")
+        z.writestr("documentation/index.html", doc_html)
+    os.replace(partial, out)
     return out

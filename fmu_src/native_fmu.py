@@ -11,16 +11,14 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import shutil
 import tempfile
 import uuid
-import zipfile
 from pathlib import Path
 from typing import Dict, List, NamedTuple, Optional, Sequence
 from xml.sax.saxutils import quoteattr
 
-from .native_build import FRONT, fmi_header_dir
+from .native_build import FMI_HEADERS, FRONT, fmi_header_dir, pack
 from .platforms import binaries
 
 HERE = Path(__file__).resolve().parent
@@ -167,7 +165,7 @@ def build(fmu: NativeFMU, sources: Dict[str, str], levels: Dict[str, str], dest_
         src.mkdir()
         for fname, text in sources.items():
             (src / fname).write_text(text, encoding="utf-8")
-        for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
+        for h in FMI_HEADERS:
             shutil.copy2(fmi_header_dir() / h, src / h)
         for f in (CS_FRONT, CS_BACKEND_H, FRONT):
             shutil.copy2(f, src / f.name)
@@ -178,18 +176,8 @@ def build(fmu: NativeFMU, sources: Dict[str, str], levels: Dict[str, str], dest_
         guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"
         (src / VARS_HEADER).write_text(variables_header(fmu, guid), encoding="utf-8")
         libs = binaries(src, Path(tmp), fmu.ident, levels, platforms, log)
-        out = Path(dest_dir) / name
-        out.parent.mkdir(parents=True, exist_ok=True)
-        partial = out.with_name(out.name + ".partial")
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", model_description(fmu, guid, [f"{stem}.c" for stem in levels]))
-            for folder, lib in libs.items():
-                z.write(lib, f"binaries/{folder}/{fmu.ident}{lib.suffix}")
-            for f in sorted(src.iterdir()):
-                z.write(f, f"sources/{f.name}")
-            z.writestr("documentation/index.html", doc_html)
-        os.replace(partial, out)
-    return out
+        md = model_description(fmu, guid, [f"{stem}.c" for stem in levels])
+        return pack(Path(dest_dir) / name, md, fmu.ident, libs, src, doc_html)
 
 
 def documentation(fmu: NativeFMU, summary_html: str) -> str:
