@@ -121,8 +121,7 @@ def build_controller(dest_dir: Path, files: Dict[str, str], platforms: str = "ho
     lib.mkdir(parents=True, exist_ok=True)
     for name, text in files.items():
         (lib / name).write_text(text, encoding="utf-8")
-    return mpc_fmu.build({k: v for k, v in files.items() if k.endswith((".c", ".h"))}, Path(dest_dir),
-                         platforms=platforms)
+    return mpc_fmu.build(files, Path(dest_dir), platforms=platforms)
 
 
 def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str], log: Callable = print,
@@ -136,7 +135,6 @@ def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str]
     from .bench_native import build_driver_native, build_sensor_native
 
     params = as_parameter_set(params)
-    c_files = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
     with tempfile.TemporaryDirectory(prefix="ipmc_closed_loop_") as tmp:
         tmp = Path(tmp)
         bench = closed_loop_bench("sine")  # the instruments and the plant are those of every scenario
@@ -148,7 +146,7 @@ def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str]
         out = []
         for scenario, ssp_name in CLOSED_LOOP_FILES.items():
             bench = closed_loop_bench(scenario)
-            fmus["mpc"] = mpc_fmu.build(c_files, tmp / scenario, start_values(bench, "mpc"), log, platforms=platforms)
+            fmus["mpc"] = mpc_fmu.build(files, tmp / scenario, start_values(bench, "mpc"), log, platforms=platforms)
             out.append(write_ssp(Path(dest_dir) / ssp_name, bench, scenario, fmus))
         return out
 
@@ -163,13 +161,9 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
     platforms: the native FMUs' binaries, "host" (this machine, and win64 with MinGW-w64) or "all"
     (fmu_src.platforms: Linux x86-64 and aarch64 for glibc >= 2.17, Windows, macOS universal).
     """
-    from .platforms import PLATFORM_CHOICES, zig
+    from .platforms import require
 
-    if platforms not in PLATFORM_CHOICES:
-        raise ValueError(f"platforms {platforms!r} is unknown; choose one of {', '.join(PLATFORM_CHOICES)}")
-    if platforms == "all" and zig() is None:  # before anything is built
-        raise RuntimeError("--platforms all cross-compiles with zig: install it with `pip install ziglang` "
-                           "(or `pip install ipmc-fmu[platforms]`)")
+    require(platforms)  # before anything is built
     dest_dir = Path(dest_dir) if dest_dir is not None else default_dist()
     params = as_parameter_set(params)
     todo = set(files_to_build(controller) if only is None else only)
@@ -198,8 +192,7 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
     if todo & set(SSP_FILES.values()):
         built += build_ssps(dest_dir)
     if controller is not None and todo & {"IPMC.fmu", *NATIVE_BENCH_FILES, *CONTROLLER_FILES}:
-        todo |= set(CONTROLLER_FILES)  # the closed-loop SSPs carry copies of every FMU
-        files = controller(params)
+        files = controller(params)  # the closed-loop SSPs carry copies of every FMU: built with them
         log(f"build: {CONTROLLER_FMU} and {CONTROLLER_LIBRARY}/ (the controller as C; about 15 s) ...")
         built.append(build_controller(dest_dir, files, platforms))
         log(f"build: {', '.join(CLOSED_LOOP_FILES.values())} (copies of the FMUs with the bench's start values; "

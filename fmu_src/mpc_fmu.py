@@ -84,13 +84,14 @@ EXAMPLE_NAME = "example_closed_loop.c"
 
 def build(files: Dict[str, str], dest_dir: Path, start: Optional[Dict[str, float]] = None, log=print,
           name: str = "IPMC_MPC.fmu", platforms: str = "host") -> Path:
-    """Write dest_dir/<name> from the controller's sources (start: other start values of its parameters)."""
+    """Write dest_dir/<name> from the controller's files (start: other start values of its parameters)."""
     config = config_of(files)
     desc = (f"EKF + real-time-iteration MPC of the IPMC tip deflection (ipmc-fmu), horizon {config['N']} samples "
             f"of Ts = {config['Ts']} s. It samples at Ts whatever the communication step: at the first step "
             f"starting at or after each sample instant it reads its inputs and holds V_cmd until the next one.")
     fmu = NativeFMU(IDENT, variables(config, start or {}), desc, 20.0, COMM_STEP)
-    sources = {k: v for k, v in files.items() if k != EXAMPLE_NAME}
+    # the C of the library folder, without its example program and README
+    sources = {k: v for k, v in files.items() if k.endswith((".c", ".h")) and k != EXAMPLE_NAME}
     sources[BACKEND.name] = BACKEND.read_text(encoding="utf-8")
     doc = documentation(fmu, f"<p>EKF + MPC of the IPMC tip deflection, horizon {config['N']}, Ts = {config['Ts']} "
                              f"s; plain C, no Python.</p>")

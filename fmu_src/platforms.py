@@ -122,11 +122,19 @@ def mach_o_exports(data: bytes) -> Dict[str, List[str]]:
     return {CPU_TYPES.get(cputype, "?"): out}
 
 
+def require(platforms: str) -> None:
+    """ValueError for an unknown choice, RuntimeError naming the fix when "all" lacks zig: before any work."""
+    if platforms not in PLATFORM_CHOICES:
+        raise ValueError(f"platforms {platforms!r} is unknown; choose one of {', '.join(PLATFORM_CHOICES)}")
+    if platforms == "all" and zig() is None:
+        raise RuntimeError("--platforms all cross-compiles with zig: install it with `pip install ziglang` "
+                           "(or `pip install ipmc-fmu[platforms]`)")
+
+
 def binaries(src: Path, work: Path, ident: str, levels: Dict[str, str], platforms: str = "host",
              log=print) -> Dict[str, Path]:
     """Compile src for platforms ("host" or "all"): {binaries/ folder: shared library}."""
-    if platforms not in PLATFORM_CHOICES:
-        raise ValueError(f"platforms {platforms!r} is unknown; choose one of {', '.join(PLATFORM_CHOICES)}")
+    require(platforms)
     out: Dict[str, Path] = {}
     if platforms == "host":
         out["linux64"] = work / f"{ident}.so"
@@ -138,8 +146,6 @@ def binaries(src: Path, work: Path, ident: str, levels: Dict[str, str], platform
             log(f"note: {MINGW} not found (Debian package gcc-mingw-w64-x86-64): {ident}.fmu has no win64 binary")
         return out
     cc = zig()
-    if cc is None:
-        raise RuntimeError("--platforms all cross-compiles with zig: install it with `pip install ziglang`")
     jobs = []  # (library, compiler, windows, target): independent, so they run side by side
     for folder, (targets, suffix) in ZIG_TARGETS.items():
         (work / folder).mkdir(parents=True, exist_ok=True)
