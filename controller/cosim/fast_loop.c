@@ -53,18 +53,14 @@ static int get_outputs(const ipmcloop_component *p, double *values) {
 long ipmcloop_run(const ipmcloop_component *comps, int n_comps, double *values, long k0, long k1, double h,
                   int n_rec, const int *rec_slots, double *rec, long n_rows, double *time_col,
                   int *failed, int *call, int *status, int jacobi) {
+    /* Gauss-Seidel: groups of one component in order; Jacobi: one group of all */
+    const int group = jacobi ? n_comps : 1;
     for (long k = k0; k < k1; k++) {
         const double t = (double)k * h;
-        if (jacobi) {
-            for (int c = 0; c < n_comps; c++) CHECK(set_inputs(&comps[c], values), c, CALL_SET);
-            for (int c = 0; c < n_comps; c++) CHECK(comps[c].do_step(comps[c].component, t, h, 1), c, CALL_STEP);
-            for (int c = 0; c < n_comps; c++) CHECK(get_outputs(&comps[c], values), c, CALL_GET);
-        } else {
-            for (int c = 0; c < n_comps; c++) {
-                CHECK(set_inputs(&comps[c], values), c, CALL_SET);
-                CHECK(comps[c].do_step(comps[c].component, t, h, 1), c, CALL_STEP);
-                CHECK(get_outputs(&comps[c], values), c, CALL_GET);
-            }
+        for (int c0 = 0; c0 < n_comps; c0 += group) {
+            for (int c = c0; c < c0 + group; c++) CHECK(set_inputs(&comps[c], values), c, CALL_SET);
+            for (int c = c0; c < c0 + group; c++) CHECK(comps[c].do_step(comps[c].component, t, h, 1), c, CALL_STEP);
+            for (int c = c0; c < c0 + group; c++) CHECK(get_outputs(&comps[c], values), c, CALL_GET);
         }
         time_col[k] = t + h;
         for (int r = 0; r < n_rec; r++) rec[(long)r * n_rows + k] = values[rec_slots[r]];

@@ -192,20 +192,17 @@ class Master:
             self._initialize(plan, stop_time)
             every = max(1, int(round((sample_time or h) / h))) if controller else SEGMENT
             loop = _Loop(plan, cols, rec, controller, self.slaves, self.system.coupling == "jacobi")
+            # Jacobi: a sample's command reaches its input one step later, as an FMU's output would
+            lag = 1 if controller and loop.jacobi else 0
             while done < n:
                 end = min(n, done + every)
                 if controller:
                     loop.sample(done * h)
-                    if loop.jacobi:  # the command reaches the driver one step later, as an FMU's output would
-                        reached, failure = loop.advance(done, done + 1, h)
-                        if failure is None:
-                            loop.apply()
-                            reached, failure = loop.advance(reached, end, h)
-                    else:
+                reached, failure = loop.advance(done, min(done + lag, end), h)
+                if failure is None:
+                    if controller:
                         loop.apply()
-                        reached, failure = loop.advance(done, end, h)
-                else:
-                    reached, failure = loop.advance(done, end, h)
+                    reached, failure = loop.advance(reached, end, h)
                 loop.fill(done, reached, h, reference)
                 done = reached
                 if failure is not None:
@@ -290,6 +287,9 @@ class _Loop:
         self.time_col, self.rec, self.cols = cols["time"], rec, cols
         self.command, self.solve_ms = 0.0, 0.0
         self.fast = compiled_loop(plan.steps, plan.values, plan.rec_slots, rec, self.time_col, jacobi)
+        # Gauss-Seidel: each component's inputs, step and outputs in turn; Jacobi: every input from the values
+        # at the step's start, then every step, then every output
+        self.groups = [plan.steps] if jacobi else [[c] for c in plan.steps]
 
     def sample(self, t: float) -> None:
         """Call the controller on the measured inputs (`apply` sets its command)."""
@@ -318,21 +318,13 @@ class _Loop:
     def _step(self, k: int, h: float) -> None:
         """Step k: from k h to (k + 1) h (communication points free of accumulated rounding)."""
         plan, values, t = self.plan, self.plan.values, k * h
-        if self.jacobi:  # every input from the values at t, then every step, then every output
-            for s, setter, src, _, _ in plan.steps:
+        for group in self.groups:
+            for s, setter, src, _, _ in group:
                 if setter:
                     setter.set([values[j] for j in src])
-            for s, *_ in plan.steps:
+            for s, *_ in group:
                 s.fast_step(t, h)
-            for s, _, _, getter, out_slots in plan.steps:
-                if getter:
-                    for j, v in zip(out_slots, getter.get()):
-                        values[j] = v
-        else:
-            for s, setter, src, getter, out_slots in plan.steps:
-                if setter:
-                    setter.set([values[j] for j in src])
-                s.fast_step(t, h)
+            for s, _, _, getter, out_slots in group:
                 if getter:
                     for j, v in zip(out_slots, getter.get()):
                         values[j] = v
