@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from bench_fmu import unpack  # noqa: E402  (benchmarks/ is this script's folder)
+from controller.experiments.closed_loop import tracking_rms  # noqa: E402
 from fmu_src.native_build import fmi_header_dir  # noqa: E402
 from models.experiments import NOMINAL_BENCH, SINE_AMPLITUDE, SINE_FREQUENCY  # noqa: E402
 
@@ -56,11 +57,9 @@ def host_arguments(dist: Path, tmp: Path, seconds: float) -> List[str]:
 
 
 def rms_after_settling(y: np.ndarray) -> float:
-    """The tracking RMS of `ipmc control` (from 1 s on) for the per-step tip deflections y."""
+    """The tracking RMS `ipmc control` reports, for the tip deflections y after each 1 ms step of the sine."""
     t = np.arange(1, len(y) + 1) * 1e-3
-    ref = SINE_AMPLITUDE * np.sin(2 * np.pi * SINE_FREQUENCY * t)
-    keep = t >= 1.0
-    return float(np.sqrt(np.mean((y - ref)[keep] ** 2)))
+    return tracking_rms(t, y, SINE_AMPLITUDE * np.sin(2 * np.pi * SINE_FREQUENCY * t))
 
 
 def main() -> int:

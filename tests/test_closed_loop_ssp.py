@@ -7,7 +7,6 @@ test records by how much.
 """
 from __future__ import annotations
 
-import math
 import xml.etree.ElementTree as ET
 import zipfile
 from io import BytesIO
@@ -15,9 +14,9 @@ from io import BytesIO
 import numpy as np
 import pytest
 
-from controller.experiments.closed_loop import run
+from controller.experiments.closed_loop import run, tracking_rms
 from fmu_src.ssp import CLOSED_LOOP_FILES, closed_loop_bench, start_values
-from hosts import SSP_HOSTS, omsimulator, omsimulator_run, ssp_host_missing, ssp_trajectory
+from hosts import SSP_HOST_MODULES, omsimulator, omsimulator_run, ssp_host_missing, ssp_trajectory
 from models.experiments import CLOSED_LOOP
 
 SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
@@ -54,11 +53,6 @@ def test_the_closed_loop_ssp_holds_the_four_fmus_wired_in_a_loop_with_the_bench_
     assert start_values(bench, "mpc")["scenario"] == {"step": 1, "sine": 2}[scenario]
 
 
-def _rms_after_settling(t: np.ndarray, y: np.ndarray, ref: np.ndarray) -> float:
-    keep = t >= min(1.0, 0.5 * t[-1])  # the window of closed_loop.metrics
-    return math.sqrt(float(np.mean((y - ref)[keep] ** 2)))
-
-
 @pytest.fixture(scope="module")
 def python_runs(fmu_dir):
     """`ipmc control --plant native` of each scenario, coupled as the SSP hosts couple, and as it does by default."""
@@ -70,7 +64,7 @@ def _check_host(host: str, y: np.ndarray, scenario: str, python_runs) -> None:
     ref_run = python_runs[(scenario, "jacobi")]
     t, ref = ref_run.columns["time"], ref_run.columns["y_ref"]
     assert len(y) == len(t), (host, len(y), len(t))
-    rms = _rms_after_settling(t, y, ref)
+    rms = tracking_rms(t, y, ref)
     print(f"{host} {scenario}: RMS {rms * 1e6:.4f} um; ipmc control --coupling jacobi "
           f"{ref_run.summary['rms_error_m'] * 1e6:.4f} um, gauss-seidel "
           f"{python_runs[(scenario, 'gauss-seidel')].summary['rms_error_m'] * 1e6:.4f} um")
@@ -80,7 +74,7 @@ def _check_host(host: str, y: np.ndarray, scenario: str, python_runs) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", list(CLOSED_LOOP_FILES))
-@pytest.mark.parametrize("host", list(SSP_HOSTS))
+@pytest.mark.parametrize("host", list(SSP_HOST_MODULES))
 def test_the_closed_loop_ssp_runs_as_shipped_and_tracks_as_ipmc_control(fmu_dir, python_runs, host, scenario):
     reason = ssp_host_missing(host)
     if reason:

@@ -7,7 +7,7 @@ import time
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -90,14 +90,24 @@ def reach(nominal: IPMCParams) -> float:
     return abs(PlantStepper(nominal).advance(nominal.V_max, 1e4).y_tip)  # bounded time for any step
 
 
+def settled_error(t: np.ndarray, y: np.ndarray, ref: np.ndarray) -> Tuple[float, np.ndarray]:
+    """(where the metrics start, y - ref from there): after SETTLE_WINDOW, or the second half of a shorter run."""
+    start = min(SETTLE_WINDOW, 0.5 * float(t[-1]))
+    return start, (y - ref)[t >= start]
+
+
+def tracking_rms(t: np.ndarray, y: np.ndarray, ref: np.ndarray) -> float:
+    """The RMS tracking error that `metrics` reports, for tip deflections y against ref at times t."""
+    return float(np.sqrt(np.mean(settled_error(t, y, ref)[1] ** 2)))
+
+
 def metrics(cols: Dict[str, np.ndarray], scenario: str, wall_s: float, V_max: float = IPMCParams().V_max) -> dict:
     """Tracking metrics against the true tip deflection, after the start-up window."""
     t, y, ref = cols["time"], cols["y_tip"], cols["y_ref"]
     if not len(t):
         return {"rms_error_m": None, "max_abs_error_m": None, "V_peak": 0.0, "duration_s": 0.0,
                 "realtime_factor": 0.0, "metrics_from_s": None}
-    start = min(SETTLE_WINDOW, 0.5 * float(t[-1]))
-    err = (y - ref)[t >= start]
+    start, err = settled_error(t, y, ref)
     rms = float(np.sqrt(np.mean(err**2)))
     out = {"rms_error_m": rms, "max_abs_error_m": float(np.max(np.abs(err))),
            "V_peak": float(np.max(np.abs(cols["V"]))), "duration_s": float(t[-1]),
