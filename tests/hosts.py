@@ -95,14 +95,14 @@ SSP_TRAJECTORY = textwrap.dedent("""
             ys.append(obs.last_real_values(idx, [ref])[0])
     print("RESULT", json.dumps(ys))
 """)
-SSP_HOSTS = {"fmpy": "fmpy", "libcosimpy": "libcosimpy.CosimExecution", "ecospy": "ecospy"}
+SSP_HOST_MODULES = {"fmpy": "fmpy", "libcosimpy": "libcosimpy.CosimExecution", "ecospy": "ecospy"}
 
 
 def ssp_host_missing(host: str) -> str:
     """Why an SSP host cannot run here ('' if it can): its package is absent or does not import."""
     import importlib.util
 
-    module = SSP_HOSTS[host]
+    module = SSP_HOST_MODULES[host]
     if importlib.util.find_spec(module.split(".")[0]) is None:
         return f"the Python package {module} is not installed"
     probe = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120)

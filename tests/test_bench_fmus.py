@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hosts import c_host, libcosim_last, omsimulator, omsimulator_run, run_c_host, unpack
+from hosts import (SSP_HOST_MODULES, c_host, libcosim_last, omsimulator, omsimulator_run, run_c_host,
+                   ssp_host_missing, unpack)
 
 from controller.cosim.fmu_instance import FMUError, FMUInstance
 from models.laser_sensor import LaserSensor, SensorParams
@@ -312,21 +313,15 @@ SSP_HOSTS = textwrap.dedent("""
 @pytest.mark.parametrize("experiment", ["step", "sine"])
 def test_the_shipped_ssps_run_their_experiment_unchanged_in_fmpy_libcosim_and_ecos(fmu_dir, experiment):
     """No host is told a parameter: each SSP's driver starts in its experiment (fmpy.ssp ignores bindings)."""
-    import importlib.util
-
     from fmu_src.ssp import SSP_FILES
     from models.experiments import EXPERIMENTS
 
     ssp = fmu_dir / SSP_FILES[experiment]
     results = {}
-    for host, module in (("fmpy", "fmpy"), ("libcosimpy", "libcosimpy.CosimExecution"), ("ecospy", "ecospy")):
-        if importlib.util.find_spec(module.split(".")[0]) is None:
-            print(f"SKIPPED host {host}: the Python package {module} is not installed")  # .ci/run installs it
-            continue
-        probe = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120)
-        if probe.returncode != 0:  # e.g. ecospy without the system's libtbb12 (apt-get install libtbb12)
-            reason = (probe.stderr.strip().splitlines() or ["?"])[-1]
-            print(f"SKIPPED host {host}: {module} cannot be imported here: {reason}")
+    for host in SSP_HOST_MODULES:
+        reason = ssp_host_missing(host)
+        if reason:  # .ci/run installs them all
+            print(f"SKIPPED host {host}: {reason}")
             continue
         r = subprocess.run([sys.executable, "-c", SSP_HOSTS, str(ssp), host], capture_output=True, text=True,
                            timeout=600)

@@ -34,7 +34,7 @@ def _drive(path, start: dict, inp: str, outs, values, steps) -> np.ndarray:
         s.setReal([vr[inp]], [x])
         s.doStep(t, h)
         t += h
-        rows.append(s.getReal([vr[o] for o in outs]) + [float(s.getBoolean([vr[o]])[0]) for o in outs[len(outs):]])
+        rows.append(s.getReal([vr[o] for o in outs]))
     s.terminate()
     s.freeInstance()
     return np.array(rows)
