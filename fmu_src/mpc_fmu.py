@@ -56,6 +56,14 @@ def variables(config: Dict[str, float], start: Dict[str, float]) -> List[Var]:
         Var("solves", "Integer", "output", "discrete", "", None, "samples computed so far"),
         Var("solver_failures", "Integer", "output", "discrete", "", None,
             "samples whose QP failed (the shifted previous plan was applied)"),
+        Var("delay_y", "Real", "parameter", "fixed", "s", s.get("delay_y", 0.0),
+            "loop delay: age of y_meas when the controller samples (0 with a Gauss-Seidel master; one "
+            "communication step through the sensor with a Jacobi one)", 0.0, INF),
+        Var("delay_i", "Real", "parameter", "fixed", "s", s.get("delay_i", 0.0),
+            "loop delay: age of the current input when the controller samples", 0.0, INF),
+        Var("delay_u", "Real", "parameter", "fixed", "s", s.get("delay_u", 0.0),
+            "loop delay: time from the sample until the plant receives V_cmd (two communication steps through a "
+            "driver with a Jacobi master); delay_u + delay_y and delay_u + delay_i must not exceed Ts", 0.0, INF),
     ]
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Dict, List, NamedTuple, Tuple
 from xml.sax.saxutils import quoteattr
 
-from models.experiments import CLOSED_LOOP, EXPERIMENTS, NOMINAL_BENCH
+from models.experiments import CLOSED_LOOP, EXPERIMENTS, NOMINAL_BENCH, STEP_SIZE, jacobi_delays
 
 SSP_FILES = {"step": "OpenLoopBench.ssp", "sine": "OpenLoopBench_sine.ssp"}
 CLOSED_LOOP_FILES = {"step": "ClosedLoop_step.ssp", "sine": "ClosedLoop_sine.ssp"}
@@ -71,8 +71,9 @@ def open_loop_bench(experiment: str) -> Bench:
 def mpc_start(scenario: str) -> Dict[str, float]:
     """IPMC_MPC.fmu's start values that generate a closed-loop scenario's reference inside it."""
     kind, amplitude, frequency = CLOSED_LOOP[scenario]["reference"]
+    delays = {f"delay_{k}": v for k, v in jacobi_delays(COMM_STEP).items() if v}  # every SSP host steps Jacobi
     return {"scenario": MPC_SCENARIOS[kind], "amplitude": amplitude,
-            **({"frequency": frequency} if kind == "sine" else {})}
+            **({"frequency": frequency} if kind == "sine" else {}), **delays}
 
 
 def closed_loop_bench(scenario: str) -> Bench:
@@ -134,7 +135,7 @@ def _ssd(bench: Bench, experiment: str) -> str:
 """
 
 
-COMM_STEP = 1e-3  # s, the communication step of the benches
+COMM_STEP = STEP_SIZE  # s, the communication step of the benches
 # OMSimulator reads its master algorithm and result settings from these annotations and refuses an SSD whose root
 # system has none ("[NewSystem] internal error"); other hosts ignore them (SSP 1.0, section 5.3 annotations)
 OMS_MASTER = f"""    <ssd:Annotations>

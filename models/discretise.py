@@ -34,10 +34,14 @@ def _squarings(norm: float) -> int:
     return max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
 
 
-def expm(M: Any) -> Any:
-    """Matrix exponential of a small dense matrix by scaling and squaring of a Taylor series."""
+def expm(M: Any, squarings: Any = None) -> Any:
+    """Matrix exponential of a small dense matrix by scaling and squaring of a Taylor series.
+
+    squarings: a fixed count for a symbolic M whose norm is known to stay below 2^(squarings - 1) (e.g. a step
+    length with an upper bound): the generated code then squares that often, with no selection.
+    """
     if is_symbolic(M):
-        return _expm_symbolic(M)
+        return _expm_symbolic(M, squarings)
     with np.errstate(all="ignore"):  # overflow shows as non-finite entries, checked by the caller
         norm = float(np.max(np.sum(np.abs(M), axis=1)))
         s = _squarings(norm)
@@ -55,9 +59,19 @@ def _taylor(A: Any, eye: Any, mul) -> Any:
     return out
 
 
-def _expm_symbolic(M: Any) -> Any:
+def squarings_for(norm: float) -> int:
+    """The squarings `expm` takes for a matrix of this infinity norm (a bound gives a fixed count)."""
+    return _squarings(norm)
+
+
+def _expm_symbolic(M: Any, squarings: Any = None) -> Any:
     import casadi as ca
 
+    if squarings is not None:
+        out = _taylor(M / (2.0**squarings), ca.SX.eye(M.shape[0]), ca.mtimes)
+        for _ in range(squarings):
+            out = ca.mtimes(out, out)
+        return out
     norm = ca.mmax(ca.sum2(ca.fabs(M)))
     s = ca.if_else(norm > 0.5, ca.fmax(0, ca.ceil(ca.log(norm) / math.log(2.0)) + 1), 0)
     out = _taylor(M / (2.0**s), ca.SX.eye(M.shape[0]), ca.mtimes)
@@ -86,9 +100,15 @@ def _foh_blocks(E: Any, n: int) -> Tuple[Any, Any, Any]:
             [E[r, n + 1] for r in range(n)])
 
 
-def foh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any) -> Tuple[Any, Any, Any]:
-    """(Phi, G0, G1) with z(h) = Phi z(0) + G0 u(0) + G1 (u(h) - u(0)) for u linear over [0, h]."""
-    return _foh_blocks(expm(matrix(_foh_rows(A, B, h))), len(B))
+def foh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, h_max: Any = None) -> Tuple[Any, Any, Any]:
+    """(Phi, G0, G1) with z(h) = Phi z(0) + G0 u(0) + G1 (u(h) - u(0)) for u linear over [0, h].
+
+    h_max: a bound on a symbolic h (and numeric A, B), which fixes the squarings of `expm`.
+    """
+    squarings = None
+    if h_max is not None and is_symbolic(h):
+        squarings = squarings_for(float(np.max(np.sum(np.abs(np.array(_foh_rows(A, B, h_max), dtype=float)), axis=1))))
+    return _foh_blocks(expm(matrix(_foh_rows(A, B, h)), squarings), len(B))
 
 
 def foh_derivative(A: Sequence[Sequence[float]], B: Sequence[float], dA: Sequence[Sequence[float]],

@@ -35,6 +35,18 @@ NOMINAL_BENCH: Dict[str, Dict[str, float]] = {
     "sensor": {"response_time": 0.0, "resolution": 0.0},
 }
 
+# With a Jacobi master (fmpy.ssp, libcosim, Ecos, OMSimulator, `ipmc control --coupling jacobi`) each connection
+# of the closed loop delays its signal by one communication step: the sensor's reading reaches the controller one
+# step old, the shunt voltage (straight from the plant) fresh, and the command reaches the plant two steps after
+# the sample (the controller's output, then the driver's).  The MPC predicts over them (docs/model.md B3).
+JACOBI_DELAY_STEPS: Dict[str, int] = {"y": 1, "i": 0, "u": 2}
+
+
+def jacobi_delays(step: float) -> Dict[str, float]:
+    """The closed loop's delays (s) with a Jacobi master at communication step `step`."""
+    return {k: n * step for k, n in JACOBI_DELAY_STEPS.items()}
+
+
 # the closed-loop scenarios: length and reference (kind, amplitude, frequency)
 CLOSED_LOOP: Dict[str, Dict] = {
     "step": {"stop_time": 5.0, "reference": ("step", STEP_HEIGHT, 0.0)},

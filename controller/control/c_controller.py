@@ -21,7 +21,7 @@ import numpy as np
 from controller.compiled.cache import load_library
 from controller.control.compiled_functions import PREFIX, _dense_named
 from controller.control import scenarios
-from controller.control.estimator import EKF, EKFConfig
+from controller.control.estimator import EKF, EKFConfig, LoopDelays
 from controller.control.mpc import EXCESS_TOL, MPC, MPCConfig, OUTPUT_BIND_FRACTION, SYMBOLIC_QP_MAX, Y_SCALE
 from models.parameters import IPMCParams
 
@@ -82,8 +82,9 @@ def generate_sources(p: IPMCParams, cfg: MPCConfig, ekf_cfg: EKFConfig = EKFConf
     mpc = MPC(p, cfg, variant=variant, variant_params=variant_params, compile_code=False)
     ekf = EKF(mpc.model, ekf_cfg, compile_code=False)
     functions = {name: _dense_named(name, f) for name, f in
-                 [("ekf_update", ekf.functions["ekf_update"]), ("ekf_step", ekf.functions["ekf_step"]),
-                  ("mpc_iteration", mpc.iteration_function)]}
+                 [(name, ekf.functions[name]) for name in
+                  ("ekf_update", "ekf_step", "ekf_advance", "ekf_update_y", "ekf_update_i")]
+                 + [("mpc_iteration", mpc.iteration_function)]}
     gen = ca.CodeGenerator("ipmcctl_generated.c", {"with_header": True, "prefix": PREFIX})
     for f in functions.values():
         gen.add(f)
@@ -108,6 +109,7 @@ def load(files: Dict[str, str]) -> Optional[ctypes.CDLL]:
     lib.ipmcctl_size.restype = ctypes.c_size_t
     lib.ipmcctl_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, P, P]
     lib.ipmcctl_set_limits.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_double]
+    lib.ipmcctl_set_delays.argtypes = lib.ipmcctl_set_limits.argtypes
     lib.ipmcctl_state.restype = P
     lib.ipmcctl_plan.restype = P
     lib.ipmcctl_state.argtypes = lib.ipmcctl_plan.argtypes = [ctypes.c_void_p]
@@ -118,13 +120,15 @@ def load(files: Dict[str, str]) -> Optional[ctypes.CDLL]:
 class CController:
     """One controller of the C library: step(y_meas, i_meas, ref) -> (u, status)."""
 
-    def __init__(self, lib: ctypes.CDLL, cfg: MPCConfig) -> None:
+    def __init__(self, lib: ctypes.CDLL, cfg: MPCConfig, delays: LoopDelays = LoopDelays()) -> None:
         self._lib = lib
         self._mem = ctypes.create_string_buffer(lib.ipmcctl_size())
         lib.ipmcctl_init(self._mem)
         if lib.ipmcctl_set_limits(self._mem, cfg.V_max, cfg.du_max, cfg.y_max):
             raise ValueError(f"MPC limits V_max = {cfg.V_max!r} V, du_max = {cfg.du_max!r} V, "
                              f"y_max = {cfg.y_max!r} m must be finite and > 0")
+        if lib.ipmcctl_set_delays(self._mem, delays.y, delays.i, delays.u):
+            raise ValueError(f"loop delays {delays} are refused by the C controller (Ts = {cfg.Ts} s)")
         self.N, self.n_z = lib.ipmcctl_horizon(), lib.ipmcctl_state_size()
         self._ref = np.zeros(self.N)
         self._u = ctypes.c_double()

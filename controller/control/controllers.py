@@ -9,7 +9,7 @@ import numpy as np
 
 from controller.compiled.cache import enabled
 from controller.control import c_controller
-from controller.control.estimator import EKF, EKFConfig
+from controller.control.estimator import EKF, EKFConfig, LoopDelays
 from controller.control.mpc import MPC, MPCConfig, SYMBOLIC_QP_MAX, solve_time_summary
 from models.parameters import IPMCParams
 
@@ -23,8 +23,10 @@ class MPCController:
     """
 
     def __init__(self, p: IPMCParams, reference: Callable[[float], float], cfg: MPCConfig,
-                 ekf_cfg: EKFConfig = EKFConfig(), prediction_model: str = "physics") -> None:
+                 ekf_cfg: EKFConfig = EKFConfig(), prediction_model: str = "physics",
+                 delays: LoopDelays = LoopDelays()) -> None:
         self.p, self.reference, self.cfg = p, reference, cfg
+        self.delays = delays.validated(cfg.Ts)
         vparams = ()
         if prediction_model not in ("physics", "chapter4"):
             from models.variants import VARIANTS, load_fitted
@@ -36,7 +38,7 @@ class MPCController:
         self.c = None
         if cfg.N <= SYMBOLIC_QP_MAX and enabled():  # an invalid configuration raises in generate_sources
             lib = c_controller.load(c_controller.generate_sources(p, cfg, ekf_cfg, prediction_model, vparams))
-            self.c = c_controller.CController(lib, cfg) if lib is not None else None
+            self.c = c_controller.CController(lib, cfg, delays) if lib is not None else None
         if self.c is None:
             self.mpc = MPC(p, cfg, variant=prediction_model, variant_params=vparams)
             self.ekf = EKF(self.mpc.model, ekf_cfg)
@@ -54,7 +56,8 @@ class MPCController:
 
     def __call__(self, t: float, meas: Dict[str, float]) -> float:
         Ts, N = self.cfg.Ts, self.cfg.N
-        ref = [self.reference(t + (k + 1) * Ts) for k in range(N)]
+        t_u = t + self.delays.u  # the plan starts when the command reaches the plant
+        ref = [self.reference(t_u + (k + 1) * Ts) for k in range(N)]
         if self.c is not None:
             t0 = time.perf_counter()
             u, status = self.c.step(meas["y_meas"], self.current(meas), ref)
@@ -65,7 +68,9 @@ class MPCController:
                 return self.u
             self.u = u
             return u
-        if self.started:
+        if self.delays.any:
+            self.ekf.delayed_step(self.u, meas["y_meas"], self.current(meas), Ts, self.delays, not self.started)
+        elif self.started:
             self.ekf.predict_update(self.u, meas["y_meas"], self.current(meas))
         else:
             self.ekf.update(meas["y_meas"], self.current(meas), self.u)

@@ -9,13 +9,14 @@ generated C when a compiler is at hand (controller.control.compiled_functions).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from controller.control.compiled_functions import compile_functions
-from controller.control.prediction import PredictionModel, augmented
+from controller.control.prediction import PredictionModel, augmented, augmented_flow
 
 
 @dataclass
@@ -46,20 +47,62 @@ def _filter_functions(model: PredictionModel, Q: np.ndarray, R: np.ndarray, a_li
         z_next, A = fz(z, u)
         return z_next, A @ P @ A.T + Q
 
-    def update(z, P):  # measurement update with the sensor reading and the shunt current
+    def update(z, P, row=None):  # measurement update with the sensor reading and the shunt current (or one)
         h, H = hz(z, u)
-        S = H @ P @ H.T + R
+        m, Rm = ca.vertcat(y, i), ca.DM(R)
+        if row is not None:
+            h, H, m, Rm = h[row], H[row, :], m[row], Rm[row, row]
+        S = H @ P @ H.T + Rm
         K = ca.solve(S, H @ P).T
-        z = z + K @ (ca.vertcat(y, i) - h)
+        z = z + K @ (m - h)
         a = z[nx:nx + na]
         z = ca.vertcat(z[:nx], ca.fmin(ca.fmax(a, -a_limit), a_limit), z[nx + na:])  # keep the parameters physical
         I_KH = ca.DM.eye(n) - K @ H
-        return z, I_KH @ P @ I_KH.T + K @ R @ K.T  # Joseph form: stays symmetric positive
+        return z, I_KH @ P @ I_KH.T + K @ Rm @ K.T  # Joseph form: stays symmetric positive
 
     ins = [z, P, u, y, i]
-    return {"ekf_predict": ca.Function("ekf_predict", ins, list(predict(z, P))),
-            "ekf_update": ca.Function("ekf_update", ins, list(update(z, P))),
-            "ekf_step": ca.Function("ekf_step", ins, list(update(*predict(z, P))))}
+    functions = {"ekf_predict": ca.Function("ekf_predict", ins, list(predict(z, P))),
+                 "ekf_update": ca.Function("ekf_update", ins, list(update(z, P))),
+                 "ekf_step": ca.Function("ekf_step", ins, list(update(*predict(z, P))))}
+    # the loop-delay compensation (docs/model.md B3): the time update over a part dt of a sample, with the
+    # process noise of that part, and the update by one of the two measurements when they are of different ages
+    dt, fd = ca.SX.sym("dt"), augmented_flow(model)
+    z_dt, A_dt = fd(z, u, dt)
+    functions["ekf_advance"] = ca.Function("ekf_advance", [z, P, u, dt], [z_dt, A_dt @ P @ A_dt.T + Q * (dt / model.Ts)])
+    for name, row, meas in (("ekf_update_y", 0, y), ("ekf_update_i", 1, i)):
+        functions[name] = ca.Function(name, [z, P, u, meas], list(update(z, P, row)))
+    return functions
+
+
+@dataclass(frozen=True)
+class LoopDelays:
+    """Ages of the measurements and the command's delay in the loop (s): docs/model.md B3.
+
+    y: how old the sensor reading is when the controller samples; i: how old the current is; u: how long
+    after the sample the plant receives the command.  All 0 with the Gauss-Seidel master of `ipmc control`;
+    a Jacobi master (fmpy.ssp, libcosim, Ecos, OMSimulator) delays each connection by one communication step.
+    """
+
+    y: float = 0.0
+    i: float = 0.0
+    u: float = 0.0
+
+    @property
+    def any(self) -> bool:
+        """True when the loop has a delay to compensate."""
+        return bool(self.y or self.i or self.u)
+
+    def validated(self, Ts: float) -> "LoopDelays":
+        """Self, or ValueError naming the value and the limit (each >= 0, u + y <= Ts, u + i <= Ts)."""
+        for name in ("y", "i", "u"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"loop delay {name} = {v!r} s must be a finite number >= 0")
+        for name in ("y", "i"):
+            if self.u + getattr(self, name) > Ts:
+                raise ValueError(f"loop delays u + {name} = {self.u + getattr(self, name)!r} s must not exceed the "
+                                 f"sample time Ts = {Ts!r} s")
+        return self
 
 
 class EKF:
@@ -93,6 +136,36 @@ class EKF:
     def predict_update(self, u: float, y_meas: float, i_meas: float) -> None:
         """predict(u), then update(y_meas, i_meas, u), in one call."""
         self.z, self.P = self._fn["ekf_step"](self.z, self.P, u, y_meas, i_meas)
+
+    def delayed_step(self, u: float, y_meas: float, i_meas: float, Ts: float, delays: LoopDelays,
+                     first: bool) -> None:
+        """One sample of the delay-compensated filter (ipmc_controller.c does the same in C).
+
+        The estimate is kept at the instant the last command reached the plant: from there u was held over one
+        sample; the two measurements fall inside it, Ts - delays.u - delays.y and ... - delays.i after its start.
+        At the first sample both measure the initial state and only the delay of the command is predicted.
+        """
+        if first:
+            self.update(y_meas, i_meas, u)
+            self._advance(u, delays.u)
+            return
+        ty, ti = Ts - delays.u - delays.y, Ts - delays.u - delays.i
+        if ty == ti:
+            self._advance(u, ty)
+            self.update(y_meas, i_meas, u)
+        else:
+            order = [(ty, "ekf_update_y", y_meas), (ti, "ekf_update_i", i_meas)]
+            done = 0.0
+            for at, name, value in sorted(order, key=lambda e: e[0]):
+                self._advance(u, at - done)
+                self.z, self.P = self._fn[name](self.z, self.P, u, value)
+                done = at
+            ti = done
+        self._advance(u, Ts - ti)
+
+    def _advance(self, u: float, dt: float) -> None:
+        if dt > 0.0:
+            self.z, self.P = self._fn["ekf_advance"](self.z, self.P, u, dt)
 
     @property
     def x(self) -> np.ndarray:

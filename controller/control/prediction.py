@@ -1,9 +1,9 @@
 """The controller's prediction model: casadi functions built from models.plant (never a copy).
 
-The continuous-time right-hand side and the outputs are `models.plant.rhs` and
-`models.plant.algebraic` evaluated on casadi symbols; this module only
-discretises them (RK4 with a zero-order-hold input, sub-steps short enough for
-the bending mode) and adds what the estimator needs:
+The physics prediction steps with the plant's own scheme, `models.stepper.substep` (the exponential
+integrator of IPMC.fmu and IPMC_native.fmu, here in sub-steps of at most 5 ms) evaluated on casadi
+symbols, and its outputs are `models.plant.algebraic`; a tip-model variant's electrical part is
+RK4 on `models.plant.electrical_part_rhs`.  This module adds what the estimator needs:
 
 * adapted parameters: the specimen-specific parameters that drift with hydration
   (default r_0, C_0, k_y; thesis 3.2: "R and C depend on the degree of wetness")
@@ -20,10 +20,12 @@ from dataclasses import dataclass
 from typing import Sequence, Tuple
 
 import casadi as ca
+import numpy as np
 
 from models.mechanical import mode_frequency
 from models.parameters import IPMCParams
-from models.plant import N_STATES, algebraic, rhs
+from models.plant import N_STATES, algebraic
+from models.stepper import quasi_static_at, substep, substep_coefficients
 
 DEFAULT_ADAPTED = ("r_0", "C_0", "k_y")
 
@@ -39,10 +41,12 @@ def rk4(f, x, h: float, n: int):
     return x
 
 
+H_PREDICTION = 5e-3  # s, longest sub-step of the prediction
+
+
 def substeps(p: IPMCParams, Ts: float) -> int:
-    """RK4 sub-steps per sample: omega h <= 0.5 for the bending mode, h <= 5 ms."""
-    omega = float(mode_frequency(p.E, p.rho, p.L, p.h)) if p.beam else 0.0
-    return max(1, math.ceil(Ts / 5e-3 - 1e-9), math.ceil(Ts * omega / 0.5 - 1e-9))
+    """Sub-steps per sample of the physics prediction: h <= 5 ms (the scheme is stable for any h)."""
+    return max(1, math.ceil(Ts / H_PREDICTION - 1e-9))
 
 
 @dataclass
@@ -55,6 +59,7 @@ class PredictionModel:
     step: ca.Function  # (x, u, a) -> x_next
     outputs: ca.Function  # (x, u, a) -> [y_tip, i]
     n_sub: int
+    flow: ca.Function  # (x, u, a, dt) -> x after dt <= Ts with u held: the loop-delay compensation's prediction
     n_x: int = N_STATES
     variant: str = "physics"
 
@@ -80,20 +85,25 @@ class PredictionModel:
                 raise ValueError(f"parameter {name!r} cannot be adapted online; choose among r_0, C_0, k_y, R_p, "
                                  f"r_1, c_1, beta_r, beta_c")
         n = substeps(p, Ts)
-        h = Ts / n
         x = ca.SX.sym("x", N_STATES)
-        u = ca.SX.sym("u")
+        u, dt = ca.SX.sym("u"), ca.SX.sym("dt")
         a = ca.SX.sym("a", len(adapted))
         ps = dataclasses.replace(p, **{name: getattr(p, name) * ca.exp(a[j]) for j, name in enumerate(adapted)})
+        omega = float(mode_frequency(p.E, p.rho, p.L, p.h))
 
-        def f(xx):
-            return ca.vertcat(*rhs([xx[k] for k in range(N_STATES)], u, ps))
+        def advance(h, h_max=None):  # n sub-steps of length h of the plant's scheme, u held
+            c = substep_coefficients(ps, h, omega, h_max)
+            xs = [x[k] for k in range(N_STATES)]
+            for _ in range(n):
+                xs, _ = substep(xs, quasi_static_at(xs, ps), u, ps, c, h, p.R_series != 0.0)
+            return ca.vertcat(*xs)
 
-        xk = rk4(f, x, h, n)
         alg = algebraic([x[k] for k in range(N_STATES)], u, ps)
-        step = ca.Function("step", [x, u, a], [xk], ["x", "u", "a"], ["x_next"])
+        step = ca.Function("step", [x, u, a], [advance(Ts / n)], ["x", "u", "a"], ["x_next"])
         outputs = ca.Function("outputs", [x, u, a], [ca.vertcat(alg.y_tip, alg.i)], ["x", "u", "a"], ["y"])
-        return cls(p, Ts, adapted, step, outputs, n)
+        # over dt <= Ts the same n sub-steps, of dt / n, bounded by Ts / n (a fixed count of squarings)
+        flow = ca.Function("flow", [x, u, a, dt], [advance(dt / n, Ts / n)], ["x", "u", "a", "dt"], ["x_next"])
+        return cls(p, Ts, adapted, step, outputs, n, flow)
 
 
 def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name: str, vp: Sequence[float]):
@@ -136,7 +146,16 @@ def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name
     _, alg = elec(x)
     step = ca.Function("step", [x, u, a], [x_next], ["x", "u", "a"], ["x_next"])
     outputs = ca.Function("outputs", [x, u, a], [ca.vertcat(tip, alg.i)], ["x", "u", "a"], ["y"])
-    return cls(p, Ts, adapted, step, outputs, n_sub, int(x.numel()), name)
+
+    def f_all(xx):  # the whole state in continuous time, for the flow over a part of a sample
+        return f(xx) if current_driven else ca.vertcat(f(xx[:n_e]), A @ xx[n_e:] + B * u)
+
+    rho = float(np.max(np.abs(np.linalg.eigvals(np.asarray(A))))) if A.numel() else 0.0
+    n_flow = max(n_sub, math.ceil(Ts * rho / 0.5 - 1e-9))  # RK4 stable and accurate on the fastest mode
+    dt = ca.SX.sym("dt")
+    flow = ca.Function("flow", [x, u, a, dt], [rk4(f_all, x, dt / n_flow, n_flow)], ["x", "u", "a", "dt"],
+                       ["x_next"])
+    return cls(p, Ts, adapted, step, outputs, n_sub, flow, int(x.numel()), name)
 
 
 def augmented(model: PredictionModel) -> Tuple[ca.Function, ca.Function]:
@@ -151,6 +170,14 @@ def augmented(model: PredictionModel) -> Tuple[ca.Function, ca.Function]:
     fz = ca.Function("ekf_f", [z, u], [z_next, ca.jacobian(z_next, z)])
     hz = ca.Function("ekf_h", [z, u], [h, ca.jacobian(h, z)])
     return fz, hz
+
+
+def augmented_flow(model: PredictionModel) -> ca.Function:
+    """The EKF's time update over a part dt of a sample: (z, u, dt) -> (z after dt, its Jacobian)."""
+    na, nx = model.n_a, model.n_x
+    z, u, dt = ca.SX.sym("z", nx + na + 1), ca.SX.sym("u"), ca.SX.sym("dt")
+    z_next = ca.vertcat(model.flow(z[:nx], u, z[nx:nx + na], dt), z[nx:])
+    return ca.Function("ekf_flow", [z, u, dt], [z_next, ca.jacobian(z_next, z)])
 
 
 def prediction(model: PredictionModel, N: int) -> ca.Function:

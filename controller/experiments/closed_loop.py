@@ -13,11 +13,12 @@ import numpy as np
 
 from controller.control import scenarios
 from controller.control.controllers import MPCController, OpenLoopController, PIDController
+from controller.control.estimator import LoopDelays
 from controller.cosim.master import COUPLINGS, Master, SystemDescription
 from controller.control.mpc import MPCConfig
 from controller.reporting.plots import plot_control, plot_overlay
 from controller.reporting.results import write_csv, write_json
-from models.experiments import NOMINAL_BENCH, R_SHUNT  # noqa: F401 (R_SHUNT re-exported)
+from models.experiments import NOMINAL_BENCH, R_SHUNT, jacobi_delays  # noqa: F401 (R_SHUNT re-exported)
 from models.parameters import IPMCParams, check_parameter, parse_assignments
 from models.params_file import ParameterSet, parameter_set
 
@@ -130,10 +131,10 @@ class ControlRun:
 
 
 def make_controller(kind: str, p: IPMCParams, scen: scenarios.Scenario, cfg: MPCConfig, duration: float,
-                    prediction_model: str = "physics"):
-    """Controller object by name (mpc, pid, open-loop)."""
+                    prediction_model: str = "physics", delays: LoopDelays = LoopDelays()):
+    """Controller object by name (mpc, pid, open-loop); the MPC predicts over the loop's delays."""
     if kind == "mpc":
-        return MPCController(p, scen.reference, cfg, prediction_model=prediction_model)
+        return MPCController(p, scen.reference, cfg, prediction_model=prediction_model, delays=delays)
     if kind == "pid":
         return PIDController(scen.reference, cfg.Ts, cfg.V_max)
     if kind == "open-loop":
@@ -161,6 +162,9 @@ class RunSettings:
     # gauss-seidel: no delay inside the loop; jacobi: one step per connection, as fmpy.ssp, libcosim, Ecos and
     # OMSimulator step (the closed-loop SSPs)
     coupling: str = "gauss-seidel"
+    # the MPC predicts over the bench's Jacobi delays (models.experiments.jacobi_delays), as IPMC_MPC.fmu in the
+    # closed-loop SSPs; False shows what the delays cost uncompensated.  A --system's loop is not known: none.
+    compensate_delays: bool = True
 
     def strip(self) -> ParameterSet:
         """The parameter set of the run."""
@@ -207,6 +211,13 @@ def controller_sources(params: ParameterSet) -> Dict[str, str]:
     return {**files, "README.txt": LIBRARY_README}
 
 
+def loop_delays(st: RunSettings) -> LoopDelays:
+    """The delays the MPC predicts over: the bench's with Jacobi coupling, else none."""
+    if st.system is None and st.coupling == "jacobi" and st.compensate_delays:
+        return LoopDelays(**jacobi_delays(COMM_STEP))
+    return LoopDelays()
+
+
 def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> ControlRun:
     """One closed-loop run through the FMUs; keyword arguments change fields of the settings."""
     st = dataclasses.replace(settings or RunSettings(), **changes)
@@ -218,7 +229,7 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
     master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(st.mismatch)})
     try:
         fmus = master.fmus()
-        ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model)
+        ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model, loop_delays(st))
     except BaseException:
         master.close()
         raise
@@ -232,6 +243,7 @@ def _summary(st: RunSettings, ctrl, res, nominal: IPMCParams, fmus: Dict[str, di
                "mismatch": dict(st.mismatch), "sample_time_s": ctrl.sample_time, "horizon": st.mpc.N,
                "prediction_model": st.prediction_model, "plant": st.plant,
                "coupling": (st.system.coupling if st.system else st.coupling),
+               "loop_delays_s": dataclasses.asdict(getattr(ctrl, "delays", LoopDelays())),
                "completed": res.error is None, "error": res.error,
                **metrics(res.columns, st.scenario, res.wall_s, st.mpc.V_max), **ctrl.summary(),
                "parameters": st.strip().record(), "fmus": fmus}

@@ -2,7 +2,8 @@
  *
  * ipmcctl_step runs at each sample instant t_start + k Ts, in the first fmi2DoStep that starts at or after it;
  * V_cmd holds between samples.  The reference over the horizon comes from `scenario`: generated inside
- * (1 step, 2 sine) or the input y_ref held (0).
+ * (1 step, 2 sine) or the input y_ref held (0).  With loop delays the plan, and so the generated reference,
+ * starts delay_u after the sample, when the command reaches the plant.
  */
 #include <math.h>
 #include <stdio.h>
@@ -41,6 +42,12 @@ int backend_init(void* b, double* v, double t0, char* msg, size_t size)
                  v[VR_V_MAX], v[VR_DU_MAX], v[VR_Y_MAX]);
         return BACKEND_ERROR;
     }
+    if (ipmcctl_set_delays(controller(b), v[VR_DELAY_Y], v[VR_DELAY_I], v[VR_DELAY_U]) != IPMCCTL_OK) {
+        snprintf(msg, size, "the loop delays delay_u + delay_y = %g s and delay_u + delay_i = %g s must not exceed "
+                 "the sample time Ts = %g s", v[VR_DELAY_U] + v[VR_DELAY_Y], v[VR_DELAY_U] + v[VR_DELAY_I],
+                 ipmcctl_sample_time());
+        return BACKEND_ERROR;
+    }
     v[VR_V_CMD] = v[VR_SOLVES] = v[VR_SOLVER_FAILURES] = 0.0;
     v[VR_T_SAMPLE] = 0.0; /* before the first sample */
     m->t_start = t0;
@@ -55,7 +62,7 @@ static int sample(Mpc* m, ipmcctl* ctl, double* v, double t, char* msg, size_t s
     if (sc == 0)
         for (int k = 0; k < N; ++k) m->ref[k] = v[VR_Y_REF];
     else
-        ipmcctl_preview(sc, v[VR_AMPLITUDE], v[VR_FREQUENCY], t - m->t_start, m->ref);
+        ipmcctl_preview(sc, v[VR_AMPLITUDE], v[VR_FREQUENCY], t - m->t_start + v[VR_DELAY_U], m->ref);
     if (ipmcctl_step(ctl, v[VR_Y_MEAS], i, m->ref, &u) == IPMCCTL_BAD_INPUT) {
         snprintf(msg, size, "a non-finite measurement (y_meas = %g m, current = %g A) or reference", v[VR_Y_MEAS], i);
         return BACKEND_ERROR;

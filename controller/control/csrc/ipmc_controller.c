@@ -21,8 +21,9 @@
 struct ipmcctl {
     double z[NZ], P[NZ * NZ];  /* filter estimate and covariance (column-major) */
     double U[N], u;            /* plan and the command applied now */
-    int started;
+    int started, delayed;
     double V_max, du_max, y_max;
+    double d_y, d_i, d_u;      /* loop delays (s): ages of y_meas and i_meas, delay of the command */
     long solves, constrained, failures, qp_iterations;
     /* scratch of one sample (part of the struct so that a copy is the whole state and nothing is allocated) */
     double z1[NZ], P1[NZ * NZ], U0[N], Uu[N], Y[N], J[N * N], H[N * N], g[N], rate0[N], excess[3];
@@ -64,6 +65,63 @@ int ipmcctl_set_limits(ipmcctl* c, double V_max, double du_max, double y_max)
     c->du_max = du_max;
     c->y_max = y_max;
     return IPMCCTL_OK;
+}
+
+int ipmcctl_set_delays(ipmcctl* c, double d_y, double d_i, double d_u)
+{
+    int ok = isfinite(d_y) && isfinite(d_i) && isfinite(d_u) && d_y >= 0.0 && d_i >= 0.0 && d_u >= 0.0 &&
+             d_u + d_y <= IPMCCTL_TS && d_u + d_i <= IPMCCTL_TS && !c->started;
+    if (!ok) return IPMCCTL_BAD_DELAYS;
+    c->d_y = d_y;
+    c->d_i = d_i;
+    c->d_u = d_u;
+    c->delayed = d_y > 0.0 || d_i > 0.0 || d_u > 0.0;
+    return IPMCCTL_OK;
+}
+
+/* z, P <- the filter's time update over dt with the command c->u held (nothing for dt = 0); 1 on failure */
+static int advance(ipmcctl* c, double dt)
+{
+    if (!(dt > 0.0)) return 0;
+    const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, &dt};
+    casadi_real* res[IPMCCTL_RES_SIZE] = {c->z1, c->P1};
+    if (ipmcctl_ekf_advance(arg, res, c->iw, c->w, 0)) return 1;
+    memcpy(c->z, c->z1, sizeof c->z);
+    memcpy(c->P, c->P1, sizeof c->P);
+    return 0;
+}
+
+/* z, P <- the measurement update by y and i (which < 0), y only (0) or i only (1); 1 on failure */
+static int update(ipmcctl* c, int which, double y, double i)
+{
+    const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, which == 1 ? &i : &y, &i};
+    casadi_real* res[IPMCCTL_RES_SIZE] = {c->z1, c->P1};
+    int bad = which < 0 ? ipmcctl_ekf_update(arg, res, c->iw, c->w, 0)
+                        : (which == 0 ? ipmcctl_ekf_update_y : ipmcctl_ekf_update_i)(arg, res, c->iw, c->w, 0);
+    if (bad) return 1;
+    memcpy(c->z, c->z1, sizeof c->z);
+    memcpy(c->P, c->P1, sizeof c->P);
+    return 0;
+}
+
+/* One sample of the delay-compensated filter (estimator.py EKF.delayed_step): the estimate is kept at the
+ * instant the last command reached the plant, from where that command was held over one sample; the two
+ * measurements fall inside it, Ts - d_u - d_y and Ts - d_u - d_i after its start. */
+static int delayed_filter(ipmcctl* c, double y, double i)
+{
+    if (!c->started) return update(c, -1, y, i) || advance(c, c->d_u);
+    double ty = IPMCCTL_TS - c->d_u - c->d_y, ti = IPMCCTL_TS - c->d_u - c->d_i, last;
+    int bad;
+    if (ty == ti) {
+        bad = advance(c, ty) || update(c, -1, y, i);
+        last = ty;
+    } else {
+        double first = ty < ti ? ty : ti;
+        last = ty < ti ? ti : ty;
+        bad = advance(c, first) || update(c, ty < ti ? 0 : 1, y, i) || advance(c, last - first) ||
+              update(c, ty < ti ? 1 : 0, y, i);
+    }
+    return bad || advance(c, IPMCCTL_TS - last);
 }
 
 double ipmcctl_reference(int scenario, double a, double f, double t)
@@ -166,13 +224,19 @@ static int constrained_step(ipmcctl* c, double* delta)
 int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, double* u)
 {
     if (!isfinite(y_meas) || !isfinite(i_meas) || !ref || !all_finite(ref, N)) return IPMCCTL_BAD_INPUT;
-    /* the filter: predict with the command held over the last sample, then update (only update at the first) */
-    const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, &y_meas, &i_meas};
-    casadi_real* res[IPMCCTL_RES_SIZE] = {c->z1, c->P1};
-    int bad = c->started ? ipmcctl_ekf_step(arg, res, c->iw, c->w, 0) : ipmcctl_ekf_update(arg, res, c->iw, c->w, 0);
-    if (!bad) {
-        memcpy(c->z, c->z1, sizeof c->z);
-        memcpy(c->P, c->P1, sizeof c->P);
+    /* the filter: predict with the command held over the last sample, then update (only update at the first);
+     * with loop delays, the compensated sequence (a failed call leaves the estimate where it had come) */
+    int bad;
+    if (c->delayed) {
+        bad = delayed_filter(c, y_meas, i_meas);
+    } else {
+        const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, &y_meas, &i_meas};
+        casadi_real* res[IPMCCTL_RES_SIZE] = {c->z1, c->P1};
+        bad = c->started ? ipmcctl_ekf_step(arg, res, c->iw, c->w, 0) : ipmcctl_ekf_update(arg, res, c->iw, c->w, 0);
+        if (!bad) {
+            memcpy(c->z, c->z1, sizeof c->z);
+            memcpy(c->P, c->P1, sizeof c->P);
+        }
     }
     c->started = 1;
     /* the MPC: one Gauss-Newton step from the shifted plan */

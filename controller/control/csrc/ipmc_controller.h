@@ -5,6 +5,7 @@
  *   y_meas  the sensor reading of the tip deflection (m), i_meas the strip's current (A),
  *   ref     the reference over the horizon: ref[k] = y_ref(t + (k + 1) Ts), k = 0 .. ipmcctl_horizon() - 1 (m),
  *   u       the voltage to apply now and hold for one sample time (V).
+ * With loop delays (ipmcctl_set_delays) u is the voltage for the sample starting when it reaches the plant.
  * Horizon, sample time, weights and the model's parameters are fixed when the sources are generated
  * (`ipmc build`, from the parameter set it was given); the limits can be changed between samples.
  * Generated sources: ipmcctl_generated.c/.h (casadi, from the models/ equations), ipmcctl_config.h.
@@ -18,12 +19,17 @@
 #define IPMCCTL_SOLVER_FAILED 1 /* the shifted previous plan was applied (counted); the loop goes on */
 #define IPMCCTL_BAD_INPUT 2     /* a non-finite measurement or reference: nothing changed, u not written */
 #define IPMCCTL_BAD_LIMITS 3
+#define IPMCCTL_BAD_DELAYS 4
 
 typedef struct ipmcctl ipmcctl;
 
 size_t ipmcctl_size(void);                 /* bytes of a controller (plain values: memcpy copies its state) */
 void ipmcctl_init(ipmcctl* c);             /* the filter's prior, a zero plan, the built-in limits */
 int ipmcctl_set_limits(ipmcctl* c, double V_max, double du_max, double y_max); /* V, V per sample, m */
+/* Loop delays (s), before the first step: d_y and d_i, how old y_meas and i_meas are at the sample; d_u, how
+ * long after it the plant receives u.  All >= 0, d_u + d_y <= Ts, d_u + d_i <= Ts; 0 (the default) with a
+ * Gauss-Seidel master.  The filter then predicts over them, and ref[k] must be y_ref(t + d_u + (k + 1) Ts). */
+int ipmcctl_set_delays(ipmcctl* c, double d_y, double d_i, double d_u);
 int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, double* u);
 
 int ipmcctl_horizon(void);                 /* N samples */
