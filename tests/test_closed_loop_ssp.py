@@ -1,9 +1,9 @@
 """The closed-loop SSPs (driver, IPMC_native, sensor, IPMC_MPC) as shipped, in fmpy.ssp, libcosim, Ecos and OMSimulator.
 
-Every one of these hosts steps Jacobi-style: each connection delays its signal by one communication step.  The
-reference is therefore `ipmc control --plant native --coupling jacobi` on the same nominal bench, which the SSPs
-must reproduce; the Gauss-Seidel run of `ipmc control` (no delay inside the loop) tracks more tightly, and the
-test records by how much.
+Every one of these hosts steps Jacobi-style: each connection delays its signal by one communication step, and
+IPMC_MPC.fmu in the SSPs predicts over those delays (its delay_y, delay_u).  Two references: step for step,
+`ipmc control --plant native --coupling jacobi` (the same loop, delays and compensation, in the Python master);
+for the tracking, issue #22's: the RMS of the default, Gauss-Seidel `ipmc control --plant native` within 0.1 um.
 """
 from __future__ import annotations
 
@@ -61,15 +61,14 @@ def python_runs(fmu_dir):
 
 
 def _check_host(host: str, y: np.ndarray, scenario: str, python_runs) -> None:
-    ref_run = python_runs[(scenario, "jacobi")]
+    ref_run, gs_run = python_runs[(scenario, "jacobi")], python_runs[(scenario, "gauss-seidel")]
     t, ref = ref_run.columns["time"], ref_run.columns["y_ref"]
     assert len(y) == len(t), (host, len(y), len(t))
     rms = tracking_rms(t, y, ref)
     print(f"{host} {scenario}: RMS {rms * 1e6:.4f} um; ipmc control --coupling jacobi "
-          f"{ref_run.summary['rms_error_m'] * 1e6:.4f} um, gauss-seidel "
-          f"{python_runs[(scenario, 'gauss-seidel')].summary['rms_error_m'] * 1e6:.4f} um")
-    assert abs(rms - ref_run.summary["rms_error_m"]) < 0.1e-6, (host, rms)
+          f"{ref_run.summary['rms_error_m'] * 1e6:.4f} um, gauss-seidel {gs_run.summary['rms_error_m'] * 1e6:.4f} um")
     assert np.max(np.abs(y - ref_run.columns["y_tip"])) < 1e-9, host  # the same loop, step for step
+    assert abs(rms - gs_run.summary["rms_error_m"]) < 0.1e-6, (host, rms)  # tracks as `ipmc control` does
 
 
 @pytest.mark.slow

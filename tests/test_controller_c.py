@@ -14,6 +14,7 @@ from controller.compiled import cache
 from controller.control.c_controller import CSRC
 from controller.cosim.master import Master, SystemDescription
 from controller.experiments.closed_loop import bench_system, run
+from models.stepper import PlantStepper
 
 needs_cc = pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
 SCENARIOS = {"sine": ({"scenario": 2, "amplitude": 3e-3, "frequency": 0.6}, 20.0),
@@ -115,7 +116,7 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
         md = read_model_description({str(fmu_dir / "IPMC_MPC.fmu")!r})
         vr = {{v.name: v.valueReference for v in md.modelVariables}}
         where = extract({str(fmu_dir / "IPMC_MPC.fmu")!r})
-        for case in ("scenario", "limits", "nan"):
+        for case in ("scenario", "limits", "nan", "delays", "negative delay"):
             s = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier="IPMC_MPC", instanceName="x")
             s.instantiate(loggingOn=True)
             s.setupExperiment(startTime=0.0)
@@ -124,6 +125,10 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
                 s.setInteger([vr["scenario"]], [7])
             if case == "limits":
                 s.setReal([vr["du_max"]], [-1.0])
+            if case == "delays":
+                s.setReal([vr["delay_u"], vr["delay_y"]], [0.008, 0.005])
+            if case == "negative delay":
+                s.setReal([vr["delay_i"]], [-1e-3])
             try:
                 s.exitInitializationMode()
                 if case == "nan":
@@ -140,6 +145,8 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
     assert "REFUSED scenario" in out and "parameter scenario = 7 is outside the allowed range [0, 2]" in out
     assert "REFUSED limits" in out and "du_max = -1 V" in out
     assert "REFUSED nan" in out and "y_meas = nan is not finite" in out
+    assert "REFUSED delays" in out and "delay_u + delay_y = 0.013 s" in out and "Ts = 0.01 s" in out
+    assert "REFUSED negative delay" in out and "delay_i = -0.001" in out
     assert "NOT REFUSED" not in r.stdout and r.stdout.strip().endswith("ALIVE")
 
 
@@ -176,3 +183,59 @@ def test_the_library_example_closes_the_loop_with_cc_alone(fmu_dir, tmp_path):
     # the same controller on the same plant code; the bench adds the DAC's 24-bit quantiser
     assert rms < 5.0 and abs(rms - python) < 0.2 * python
     assert out[out.index("failures") + 1] == "0"
+
+
+def _delayed_loop(ctl, p, samples: int, d_y: int = 1, d_u: int = 2) -> tuple:
+    """The bench's loop written out, as a Jacobi master runs it at 1 ms: the reading d_y ms old, the current
+    fresh, the command reaching the plant d_u ms after the sample (PlantStepper, the FMUs' scheme)."""
+    st = PlantStepper(p)
+    y_hist, V, pending, us, err = [0.0] * (d_y + 1), 0.0, {}, [], []
+    out = st.outputs(0.0)
+    for k in range(samples * 10):
+        t = k * 1e-3
+        if k % 10 == 0:
+            u = ctl(t, {"y_meas": y_hist[-1 - d_y], "v_shunt": out.i * p.R_series})
+            us.append(u)
+            pending[k + d_u] = u
+        V = pending.pop(k, V)
+        out = st.advance(V, 1e-3)
+        y_hist.append(out.y_tip)
+        err.append(out.y_tip - ctl.reference(t + 1e-3))
+    return np.array(us), float(np.sqrt(np.mean(np.square(err[1000:]))))
+
+
+@needs_cc
+def test_the_c_controller_and_the_python_classes_compensate_the_same_loop_delays(monkeypatch):
+    """With the Jacobi bench's delays the C library and the Python path give one voltage sequence, and the
+    compensation tracks the delayed loop as tightly as the undelayed one; uncompensated it tracks far worse."""
+    from controller.control import controllers, scenarios
+    from controller.control.estimator import LoopDelays
+    from controller.control.mpc import MPCConfig
+    from models.experiments import R_SHUNT
+    from models.parameters import IPMCParams
+
+    p, ref = IPMCParams(R_series=R_SHUNT), scenarios.sine().reference
+    delays = LoopDelays(y=1e-3, i=0.0, u=2e-3)
+    c_ctl = controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max), delays=delays)
+    assert c_ctl.c is not None
+    u_c, rms_c = _delayed_loop(c_ctl, p, 300)
+    monkeypatch.setattr(controllers, "enabled", lambda: False)
+    py_ctl = controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max), delays=delays)
+    assert py_ctl.c is None
+    u_py, rms_py = _delayed_loop(py_ctl, p, 300)
+    assert np.max(np.abs(u_c - u_py)) <= 1e-9
+    plain, rms_plain = _delayed_loop(controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max)), p, 300)
+    undelayed = _delayed_loop(controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max)), p, 300, 0, 0)[1]
+    print(f"RMS after 1 s: compensated {rms_c * 1e6:.3f} um, uncompensated {rms_plain * 1e6:.3f} um, "
+          f"no delay {undelayed * 1e6:.3f} um")
+    assert abs(rms_c - undelayed) < 0.1e-6
+    assert rms_plain > 3 * rms_c
+
+
+def test_loop_delays_out_of_range_are_refused_with_the_limit():
+    from controller.control.estimator import LoopDelays
+
+    with pytest.raises(ValueError, match="u \\+ y = 0.012 s must not exceed the sample time Ts = 0.01 s"):
+        LoopDelays(y=0.004, u=0.008).validated(0.01)
+    with pytest.raises(ValueError, match="loop delay i = nan s must be a finite number >= 0"):
+        LoopDelays(i=float("nan")).validated(0.01)
