@@ -21,7 +21,7 @@ Params = Union[ParameterSet, Path, str, None]  # a parameter set, a params.json,
 # the controller's C sources for a parameter set (name -> text), handed in by the composition root: the FMU side
 # never imports the controller (docs/architecture.md)
 ControllerSources = Callable[[ParameterSet], Dict[str, str]]
-PLANT_FILES = ("IPMC.fmu", "IPMC_native.fmu")
+PLANT_FILES = ("IPMC.fmu", "IPMC_native.fmu", "IPMC3.fmu")  # IPMC3: the native plant as FMI 3.0
 BENCH_FILES = ("VoltageDriver.fmu", "LaserSensor.fmu")
 NATIVE_BENCH_FILES = ("VoltageDriver_native.fmu", "LaserSensor_native.fmu")  # the same instruments in C
 CONTROLLER_FMU = "IPMC_MPC.fmu"
@@ -80,6 +80,18 @@ def build_native(dest_dir: Path, ipmc_fmu: Path, params: Params = None, log: Cal
     html_doc = doc.ipmc_documentation(meta, _source(params), native=True)
     return native_build.build(ipmc_fmu, dest_dir, html_doc, {**_defaults(params), **(start or {})}, log=log,
                               platforms=platforms)
+
+
+def build_fmi3(dest_dir: Path, ipmc_fmu: Path, params: Params = None, log: Callable = print,
+               platforms: str = "host") -> Path:
+    """IPMC3.fmu: IPMC_native's C (the same start values) behind an FMI 3.0 co-simulation front."""
+    from . import fmi3_fmu
+
+    params = as_parameter_set(params)
+    with zipfile.ZipFile(ipmc_fmu) as z:
+        meta = doc.variables_of(z.read("modelDescription.xml"))
+    html_doc = doc.ipmc_documentation(meta, _source(params), native=True)
+    return fmi3_fmu.build(ipmc_fmu, dest_dir, html_doc, _defaults(params), log=log, platforms=platforms)
 
 
 def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: str, dest_dir: Path,
@@ -168,7 +180,7 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
     params = as_parameter_set(params)
     todo = set(files_to_build(controller) if only is None else only)
     if "IPMC.fmu" in todo:
-        todo |= {"IPMC_native.fmu"}
+        todo |= {"IPMC_native.fmu", "IPMC3.fmu"}
     if todo & {"IPMC.fmu", *BENCH_FILES}:
         todo |= set(SSP_FILES.values())  # the SSPs carry copies of the three FMUs
     built = []
@@ -178,6 +190,9 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
     if "IPMC_native.fmu" in todo:
         log("build: IPMC_native.fmu (casadi C code, cc, MinGW-w64; about 20 s) ...")
         built.append(build_native(dest_dir, dest_dir / "IPMC.fmu", params, log, platforms=platforms))
+    if "IPMC3.fmu" in todo:
+        log("build: IPMC3.fmu (IPMC_native's C behind an FMI 3.0 front; about 20 s) ...")
+        built.append(build_fmi3(dest_dir, dest_dir / "IPMC.fmu", params, log, platforms=platforms))
     if todo - set(PLANT_FILES):
         log(f"build: {', '.join(n for n in ALL_FILES if n in todo and n not in PLANT_FILES)} ...")
     if "VoltageDriver.fmu" in todo:

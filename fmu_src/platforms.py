@@ -55,7 +55,8 @@ def compile_library(src: Path, out: Path, compiler: Compiler, windows: bool = Fa
         cc += ["-target", target]
     macos = bool(target and "macos" in target)
     # no fused multiply-add: clang (zig) would contract a*b+c on aarch64, and every platform computes the same bits
-    flags = ["-std=c99", "-ffp-contract=off", "-DCASADI_SYMBOL_EXPORT=", f"-I{src}"] + (
+    flags = ["-std=c99", "-ffp-contract=off", "-Werror=implicit-function-declaration", "-DCASADI_SYMBOL_EXPORT=",
+             f"-I{src}"] + (
         [] if windows else ["-fPIC", "-fvisibility=hidden"])
     objects = []
     try:

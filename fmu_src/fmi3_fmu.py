@@ -1,0 +1,228 @@
+"""Build IPMC3.fmu: the native plant as an FMI 3.0 co-simulation FMU.
+
+The library is IPMC_native's C (the same generated sources, `native_build.generate_sources`) behind the FMI 3.0
+front fmu_src/native/fmi3_front.c, which maps each FMI 3.0 call onto the FMI 2.0 call of that C: the two FMUs
+give the same numbers by construction.  The model description is IPMC_native's, written the FMI 3.0 way: Float64,
+Int32 and Boolean variables with the same value references, the deflection profile `y_profile` and its
+abscissae `x_profile` as one array variable each (value reference: their first element's), and the independent
+variable `time`.  Binaries: `binaries/x86_64-linux` (and `x86_64-windows` with MinGW-w64) by default; with
+platforms "all" the five FMI 3.0 platform tuples the Reference FMUs ship (x86_64/aarch64-linux, x86_64-windows,
+x86_64/aarch64-darwin).
+"""
+from __future__ import annotations
+
+import re
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+from typing import Dict, List, Optional, Tuple
+
+from . import native_build
+from . import native_codegen as cg
+from .platforms import ZIG_TARGETS, binaries
+
+IDENT = "IPMC3"
+HERE = Path(__file__).resolve().parent / "native"
+FRONT_SOURCES = ("fmi3_front.c", "fmi3_inner.c", "fmi3_inner.h")
+FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
+TYPES = {"Real": ("Float64", "R"), "Integer": ("Int32", "I"), "Boolean": ("Boolean", "B")}
+# FMI 2.0 binaries/ folder (fmu_src.platforms) -> FMI 3.0 platform tuple; darwin64 is split into its two slices
+FOLDERS = {"linux64": "x86_64-linux", "aarch64-linux": "aarch64-linux", "win64": "x86_64-windows"}
+DARWIN = {"x86_64-macos": "x86_64-darwin", "aarch64-macos": "aarch64-darwin"}
+IMPLEMENTED = {"GetVersion", "SetDebugLogging", "InstantiateCoSimulation", "FreeInstance", "EnterInitializationMode",
+               "ExitInitializationMode", "Terminate", "Reset", "DoStep", "GetFloat64", "SetFloat64", "GetInt32",
+               "SetInt32", "GetBoolean", "SetBoolean", "GetFMUState", "SetFMUState", "FreeFMUState",
+               "SerializedFMUStateSize", "SerializeFMUState", "DeserializeFMUState"}
+ARRAY = re.compile(r"^(\w+)\[(\d+)\]$")
+
+
+def _variables(md2: ET.Element) -> List[dict]:
+    """IPMC_native's variables, arrays folded: name, type, vr (the first element's), count and attributes."""
+    out: List[dict] = []
+    for sv in md2.iter("ScalarVariable"):
+        typ = sv[0]
+        m = ARRAY.match(sv.get("name"))
+        base = m.group(1) if m else sv.get("name")
+        vr = int(sv.get("valueReference"))
+        if m and out and out[-1]["name"] == base and out[-1]["vr"] + out[-1]["count"] == vr:
+            out[-1]["count"] += 1
+            continue
+        if m and int(m.group(2)) != 1:
+            raise ValueError(f"array element {sv.get('name')} does not follow {base}[1] with consecutive value "
+                             f"references")
+        desc = sv.get("description", "")
+        out.append({"name": base, "type": typ.tag, "vr": vr, "count": 1, "array": bool(m),
+                    "attrs": {k: sv.get(k) for k in ("causality", "variability", "initial") if sv.get(k)},
+                    "type_attrs": dict(typ.attrib), "description": desc.replace("[1]", "[k]") if m else desc})
+    return out
+
+
+def model_description(md2_bytes: bytes) -> Tuple[bytes, List[dict], int]:
+    """IPMC3's modelDescription.xml from IPMC_native's; its variables and the value reference of `time`."""
+    md2 = ET.fromstring(md2_bytes)
+    variables = _variables(md2)
+    time_vr = max(v["vr"] + v["count"] for v in variables)
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0", "modelName": IDENT, "instantiationToken": md2.get("guid"),
+        "description": md2.get("description", "").replace("(native C build", "(FMI 3.0, native C build"),
+        "author": md2.get("author", ""), "version": md2.get("version", ""), "generationTool": "ipmc-fmu",
+        "variableNamingConvention": "structured"})
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": IDENT, "canHandleVariableCommunicationStepSize": "true", "canGetAndSetFMUState": "true",
+        "canSerializeFMUState": "true", "canBeInstantiatedOnlyOncePerProcess": "false", "needsExecutionTool": "false",
+        "hasEventMode": "false", "providesIntermediateUpdate": "false",
+        "canReturnEarlyAfterIntermediateUpdate": "false"})
+    units = md2.find("UnitDefinitions")
+    units = units if units is not None else ET.Element("UnitDefinitions")
+    if not any(u.get("name") == "s" for u in units):
+        ET.SubElement(ET.SubElement(units, "Unit", name="s"), "BaseUnit", s="1")
+    root.append(units)
+    cats = md2.find("LogCategories")
+    if cats is not None:
+        root.append(cats)
+    exp = md2.find("DefaultExperiment")
+    if exp is not None:
+        root.append(exp)
+    mv = ET.SubElement(root, "ModelVariables")
+    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(time_vr), "causality": "independent",
+                                  "variability": "continuous", "description": "simulation time", "unit": "s"})
+    for v in variables:
+        attrs = {"name": v["name"], "valueReference": str(v["vr"]), **v["attrs"]}
+        if v["description"]:
+            attrs["description"] = v["description"]
+        for k in ("unit", "min", "max", "start", "nominal"):
+            if k in v["type_attrs"]:
+                attrs[k] = v["type_attrs"][k]
+        el = ET.SubElement(mv, TYPES[v["type"]][0], attrs)
+        if v["array"]:
+            ET.SubElement(el, "Dimension", start=str(v["count"]))
+    ms = ET.SubElement(root, "ModelStructure")
+    by_index = {}  # FMI 2.0 index (1-based) -> FMI 3.0 value reference
+    for k, sv in enumerate(md2.iter("ScalarVariable"), start=1):
+        vr2 = int(sv.get("valueReference"))
+        by_index[k] = next(v["vr"] for v in variables if v["vr"] <= vr2 < v["vr"] + v["count"])
+    for section, tag in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
+        seen = []
+        for u in md2.findall(f"ModelStructure/{section}/Unknown"):
+            vr3 = by_index[int(u.get("index"))]
+            if vr3 not in seen:
+                seen.append(vr3)
+                ET.SubElement(ms, tag, valueReference=str(vr3))
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8"), variables, time_vr
+
+
+def variables_header(variables: List[dict], time_vr: int) -> str:
+    """fmi3_vars.h: the front's table of FMI 3.0 value references onto IPMC_native's."""
+    rows = [f"    {{{v['vr']}u, '{TYPES[v['type']][1]}', {v['vr']}u, {v['count']}}}, /* {v['name']} */"
+            for v in variables]
+    rows.append(f"    {{{time_vr}u, 'R', 0u, 1}}, /* time */")
+    return "\n".join([
+        "/* generated by fmu_src/fmi3_fmu.py from IPMC_native's model description: do not edit */",
+        "#ifndef IPMC_FMI3_VARS_H", "#define IPMC_FMI3_VARS_H", f'#define F3_NAME "{IDENT}"',
+        f"#define F3_TIME_VR {time_vr}u", f"#define F3_MAX_COUNT {max(v['count'] for v in variables)}",
+        "typedef struct { fmi3ValueReference vr; char type; fmi2ValueReference vr2; size_t count; } F3Var;",
+        "static const F3Var F3_VARS[] = {", *rows, "};", "#endif", ""])
+
+
+def _why(name: str) -> str:
+    if name.startswith(("Get", "Set")) and any(name.endswith(t) for t in (
+            "Float32", "Int8", "Int16", "Int64", "String", "Binary", "Clock")):
+        kind = name[3:]
+        return f"{IDENT} has no {kind} variables"
+    if name in ("EnterEventMode", "EnterStepMode", "UpdateDiscreteStates", "EvaluateDiscreteStates"):
+        return f"{IDENT} has no event mode (hasEventMode = false)"
+    if name in ("GetDirectionalDerivative", "GetAdjointDerivative", "GetOutputDerivatives"):
+        return f"{IDENT} provides no derivatives"
+    if name in ("GetNumberOfVariableDependencies", "GetVariableDependencies"):
+        return f"{IDENT} declares no dependencies (each output may depend on every input)"
+    if name in ("EnterConfigurationMode", "ExitConfigurationMode") or "Interval" in name or "Shift" in name:
+        return f"{IDENT} has no structural parameters and no clocks"
+    if name == "ActivateModelPartition":
+        return f"{IDENT} is not a scheduled-execution FMU"
+    return f"{IDENT} is a co-simulation FMU; it has no Model Exchange interface"
+
+
+def unsupported_source(function_types_h: str) -> str:
+    """fmi3_unsupported.c: every FMI 3.0 function the front does not serve, with the standard's signature,
+    returning fmi3Error (NULL for the other instantiate functions) with a message."""
+    text = re.sub(r"/\*.*?\*/", "", function_types_h, flags=re.S)
+    lines = ["/* generated by fmu_src/fmi3_fmu.py from fmi3FunctionTypes.h: do not edit */",
+             '#include "fmi3Functions.h"', "",
+             "void fmi3_front_refuse(fmi3Instance instance, const char* fn, const char* why);", ""]
+    for ret, name, params in re.findall(r"typedef\s+([\w\s\*]+?)\s*fmi3(\w+)TYPE\s*\((.*?)\);", text, flags=re.S):
+        if name in IMPLEMENTED:
+            continue
+        params = " ".join(params.split())
+        why = _why(name)
+        if ret.strip() == "fmi3Instance":
+            body = (f'    if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError", '
+                    f'"fmi3{name}: {why}");\n    return NULL;')
+        elif ret.strip() == "fmi3Status":
+            body = f'    fmi3_front_refuse(instance, "fmi3{name}", "{why}");\n    return fmi3Error;'
+        else:
+            raise ValueError(f"fmi3{name} returns {ret!r}: no stub for it")
+        lines += [f"{ret.strip()} fmi3{name}({params})", "{", body, "}", ""]
+    return "\n".join(lines)
+
+
+BUILD_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiBuildDescription fmiVersion="3.0">
+  <BuildConfiguration modelIdentifier="IPMC3" description="plain C99, needs only libc and libm; fmi3_inner.c
+      includes ipmc_native.c under an FMI2_FUNCTION_PREFIX">
+    <SourceFileSet language="C99" compilerOptions="-O2">
+      <SourceFile name="fmi3_front.c"/>
+      <SourceFile name="fmi3_inner.c"/>
+      <SourceFile name="fmi3_unsupported.c"/>
+      <SourceFile name="ipmcn_model.c"/>
+      <PreprocessorDefinition name="CASADI_SYMBOL_EXPORT" value=""/>
+    </SourceFileSet>
+    <SourceFileSet language="C99" compilerOptions="-O1">
+      <SourceFile name="ipmcn_setup.c"/>
+      <PreprocessorDefinition name="CASADI_SYMBOL_EXPORT" value=""/>
+    </SourceFileSet>
+    <Library name="m"/>
+  </BuildConfiguration>
+</fmiBuildDescription>
+"""
+
+
+def generate_sources(src: Path, md2: bytes, build_defaults: Dict[str, float]) -> bytes:
+    """Every source of IPMC3 in src; its modelDescription.xml."""
+    guid = native_build.generate_sources(src, md2, build_defaults)
+    md3, variables, time_vr = model_description(native_build.native_model_description(md2, guid))
+    headers = native_build.fmi_header_dir()
+    for h in FMI3_HEADERS:
+        shutil.copy2(headers / h, src / h)
+    for name in FRONT_SOURCES:
+        shutil.copy2(HERE / name, src / name)
+    (src / "fmi3_vars.h").write_text(variables_header(variables, time_vr), encoding="utf-8")
+    (src / "fmi3_unsupported.c").write_text(
+        unsupported_source((headers / "fmi3FunctionTypes.h").read_text(encoding="utf-8")), encoding="utf-8")
+    (src / "buildDescription.xml").write_text(BUILD_DESCRIPTION, encoding="utf-8")
+    return md3
+
+
+def fmi3_binaries(libs: Dict[str, Path], work: Path) -> Dict[str, Path]:
+    """The FMI 2.0 folders of `platforms.binaries` as FMI 3.0 platform tuples (the Mac slices apart)."""
+    out = {FOLDERS[k]: v for k, v in libs.items() if k in FOLDERS}
+    if "darwin64" in libs:
+        targets, suffix = ZIG_TARGETS["darwin64"]
+        out.update({DARWIN[t]: work / "darwin64" / f"{IDENT}-{t}{suffix}" for t in targets})
+    return out
+
+
+def build(ipmc_fmu: Path, dest_dir: Path, doc_html: str, build_defaults: Optional[Dict[str, float]] = None,
+          log=print, platforms: str = "host") -> Path:
+    """Write dest_dir/IPMC3.fmu from IPMC.fmu's interface (the same start values as IPMC_native.fmu)."""
+    with zipfile.ZipFile(ipmc_fmu) as z:
+        md2 = z.read("modelDescription.xml")
+    with tempfile.TemporaryDirectory(prefix="ipmc3_") as tmp:
+        tmp = Path(tmp)
+        src = tmp / "sources"
+        md3 = generate_sources(src, md2, dict(build_defaults or {}))
+        levels = {"fmi3_front": "-O2", "fmi3_inner": "-O2", "fmi3_unsupported": "-O1", **cg.GENERATED}
+        libs = fmi3_binaries(binaries(src, tmp, IDENT, levels, platforms, log), tmp)
+        return native_build.pack(Path(dest_dir) / f"{IDENT}.fmu", md3, IDENT, libs, src, doc_html)

@@ -1,0 +1,212 @@
+"""IPMC3.fmu: the native plant as an FMI 3.0 co-simulation FMU, against IPMC_native.fmu (FMI 2.0, the same C)."""
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+
+import numpy as np
+import pytest
+
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+from models.mechanical import N_PROFILE
+
+
+def _vrs(path) -> dict:
+    return {v.name: v.valueReference for v in read_model_description(str(path)).modelVariables}
+
+
+def _run(path, fmi3: bool, steps: int, h: float, params: dict) -> np.ndarray:
+    """y_tip, i, v_shunt and the profile after each step of a 1.5 V, 0.6 Hz sine (and, FMI 3.0, the time)."""
+    md = read_model_description(str(path))
+    vr = _vrs(path)
+    where = extract(str(path))
+    cls = FMU3Slave if fmi3 else FMU2Slave
+    s = cls(guid=md.guid, unzipDirectory=where, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="x")
+    set_real = s.setFloat64 if fmi3 else s.setReal
+    try:
+        s.instantiate()
+        if fmi3:
+            s.enterInitializationMode(startTime=0.0)
+        else:
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+        set_real([vr[k] for k in params], list(params.values()))
+        s.exitInitializationMode()
+        out = []
+        for k in range(steps):
+            set_real([vr["V"]], [1.5 * math.sin(2 * math.pi * 0.6 * k * h)])
+            s.doStep(k * h, h)
+            if fmi3:
+                out.append(s.getFloat64([vr["y_tip"], vr["i"], vr["v_shunt"], vr["y_profile"], vr["time"]],
+                                        nValues=4 + N_PROFILE))
+            else:
+                refs = [vr["y_tip"], vr["i"], vr["v_shunt"]] + [vr[f"y_profile[{j}]"] for j in range(1, N_PROFILE + 1)]
+                out.append(s.getReal(refs))
+        s.terminate()
+        s.freeInstance()
+    finally:
+        shutil.rmtree(where, ignore_errors=True)
+    return np.array(out)
+
+
+def test_ipmc3_validates_and_declares_the_profile_as_arrays(fmu_dir):
+    from fmpy.validation import validate_fmu
+
+    path = fmu_dir / "IPMC3.fmu"
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    assert md.fmiVersion == "3.0" and md.coSimulation.modelIdentifier == "IPMC3"
+    by_name = {v.name: v for v in md.modelVariables}
+    assert by_name["time"].causality == "independent"
+    assert [int(d.start) for d in by_name["y_profile"].dimensions] == [N_PROFILE]
+    assert by_name["y_profile"].causality == "output" and by_name["y_profile"].unit == "m"
+    assert by_name["V"].unit == "V" and by_name["i"].unit == "A" and by_name["y_tip"].unit == "m"
+    native = {v.name: v for v in read_model_description(str(fmu_dir / "IPMC_native.fmu")).modelVariables}
+    for name, v in native.items():  # every scalar keeps its value reference, causality and start
+        if "[" not in name:
+            assert by_name[name].valueReference == v.valueReference and by_name[name].causality == v.causality
+            assert by_name[name].start == v.start, name
+    with zipfile.ZipFile(path) as z:
+        names = z.namelist()
+    assert "binaries/x86_64-linux/IPMC3.so" in names and "sources/fmi3_front.c" in names
+
+
+def test_ipmc3_gives_ipmc_natives_numbers_bit_for_bit(fmu_dir):
+    params = {"R_series": 10.0, "r_0": 100.0}
+    a = _run(fmu_dir / "IPMC3.fmu", True, 3000, 1e-3, params)
+    b = _run(fmu_dir / "IPMC_native.fmu", False, 3000, 1e-3, params)
+    assert np.array_equal(a[:, :-1], b)
+    assert a[-1, -1] == pytest.approx(3.0, abs=1e-12)  # the independent variable
+    assert np.max(np.abs(b[:, 0])) > 1e-4  # it moved
+
+
+def test_fmpy_simulates_ipmc3_with_an_input_and_records_the_array(fmu_dir, tmp_path):
+    t = np.linspace(0.0, 2.0, 201)
+    signal = np.array(list(zip(t, 1.0 * np.sin(2 * np.pi * 0.6 * t))), dtype=[("time", float), ("V", float)])
+    res = simulate_fmu(str(fmu_dir / "IPMC3.fmu"), stop_time=2.0, output_interval=1e-3, input=signal,
+                       output=["y_tip", "i", "y_profile"], start_values={"R_series": 10.0})
+    ref = simulate_fmu(str(fmu_dir / "IPMC_native.fmu"), stop_time=2.0, output_interval=1e-3, input=signal,
+                       output=["y_tip", "i", f"y_profile[{N_PROFILE}]"], start_values={"R_series": 10.0})
+    assert np.array_equal(res["y_tip"], ref["y_tip"]) and np.array_equal(res["i"], ref["i"])
+    assert res["y_profile"].shape == (len(res), N_PROFILE)
+    assert np.array_equal(res["y_profile"][:, -1], ref[f"y_profile[{N_PROFILE}]"])
+
+
+def test_ipmc3_exports_the_fmi3_functions_only(fmu_dir, tmp_path):
+    with zipfile.ZipFile(fmu_dir / "IPMC3.fmu") as z:
+        z.extract("binaries/x86_64-linux/IPMC3.so", tmp_path)
+    nm = shutil.which("nm")
+    if not nm:
+        pytest.skip("nm (binutils) is not installed")
+    out = subprocess.run([nm, "-D", "--defined-only", str(tmp_path / "binaries/x86_64-linux/IPMC3.so")],
+                         capture_output=True, text=True, check=True).stdout.split()
+    exported = [s for s in out if s.startswith(("fmi", "ipmc"))]
+    assert exported and all(s.startswith("fmi3") for s in exported), exported
+    assert len(exported) == 75  # every function of fmi3Functions.h
+
+
+FAULTS = r"""
+import ctypes, sys
+from fmpy import read_model_description, extract
+from fmpy.fmi3 import FMU3Slave, fmi3Float64, fmi3ValueReference, fmi3Boolean
+md = read_model_description(PATH)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+where = extract(PATH)
+msgs = []
+def log(env, status, category, message):
+    msgs.append(message.decode())
+s = FMU3Slave(guid=md.guid, unzipDirectory=where, modelIdentifier="IPMC3", instanceName="x")
+s.instantiate(logMessage=log)
+inst = ctypes.c_void_p(s.component)
+lib = s.dll
+def status(name, *args):
+    f = getattr(lib, name)
+    f.restype = ctypes.c_int
+    return f(inst, *args)
+s.enterInitializationMode(startTime=0.0)
+s.exitInitializationMode()
+refs = (fmi3ValueReference * 1)(vr["y_profile"])
+vals = (fmi3Float64 * 3)()
+print("short", status("fmi3GetFloat64", refs, ctypes.c_size_t(1), vals, ctypes.c_size_t(3)))
+refs = (fmi3ValueReference * 1)(vr["overvoltage"])
+print("type", status("fmi3GetFloat64", refs, ctypes.c_size_t(1), vals, ctypes.c_size_t(1)))
+refs = (fmi3ValueReference * 1)(999999)
+print("unknown", status("fmi3GetFloat64", refs, ctypes.c_size_t(1), vals, ctypes.c_size_t(1)))
+lib.fmi3DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_bool, ctypes.c_void_p,
+                           ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+print("null outs", status("fmi3DoStep", 0.0, 1e-3, True, None, None, None, None))
+refs = (fmi3ValueReference * 1)(vr["V"])
+nan = (fmi3Float64 * 1)(float("nan"))
+print("nan", status("fmi3SetFloat64", refs, ctypes.c_size_t(1), nan, ctypes.c_size_t(1)))
+refs = (fmi3ValueReference * 1)(vr["time"])
+one = (fmi3Float64 * 1)(1.0)
+print("time", status("fmi3SetFloat64", refs, ctypes.c_size_t(1), one, ctypes.c_size_t(1)))
+print("float32", status("fmi3GetFloat32", refs, ctypes.c_size_t(0), None, ctypes.c_size_t(0)))
+print("event", status("fmi3EnterEventMode"))
+me = lib.fmi3InstantiateModelExchange
+me.restype = ctypes.c_void_p
+print("me", me(b"y", md.guid.encode(), None, False, False, None, s.logMessage))
+s.doStep(0.0, 1e-3)
+s.terminate()
+s.freeInstance()
+print("MESSAGES", " | ".join(msgs))
+print("ALIVE")
+"""
+
+
+def test_ipmc3_refuses_bad_calls_with_messages_in_a_child(fmu_dir):
+    """Each refused call is fmi3Error (3) with a message; the host lives on and the instance stays usable."""
+    script = "PATH = %r\n" % str(fmu_dir / "IPMC3.fmu") + textwrap.dedent(FAULTS)
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = dict(line.split(" ", 1) for line in r.stdout.splitlines() if " " in line)
+    for case in ("short", "type", "unknown", "null", "nan", "time", "float32", "event"):
+        assert out[case].strip().split()[-1] == "3", (case, r.stdout)
+    assert out["me"].strip() == "None"
+    msgs = out["MESSAGES"]
+    assert "nValues = 3, but the 1 value references hold 10 values" in msgs
+    assert "is not a Float64 variable of IPMC3" in msgs and "value reference 999999" in msgs
+    assert "NULL pointer for eventHandlingNeeded" in msgs
+    assert "fmi3SetFloat64 failed: input V = nan V is not finite" in msgs and "fmi2" not in msgs
+    assert "time is the independent variable" in msgs
+    assert "IPMC3 has no Float32 variables" in msgs and "IPMC3 has no event mode" in msgs
+    assert "no Model Exchange interface" in msgs
+    assert r.stdout.strip().endswith("ALIVE")
+
+
+def test_ipmc3_state_round_trips_through_serialisation(fmu_dir):
+    md = read_model_description(str(fmu_dir / "IPMC3.fmu"))
+    vr = _vrs(fmu_dir / "IPMC3.fmu")
+    where = extract(str(fmu_dir / "IPMC3.fmu"))
+    s = FMU3Slave(guid=md.guid, unzipDirectory=where, modelIdentifier="IPMC3", instanceName="x")
+    try:
+        s.instantiate()
+        s.enterInitializationMode(startTime=0.0)
+        s.exitInitializationMode()
+        s.setFloat64([vr["V"]], [2.0])
+        for k in range(100):
+            s.doStep(k * 1e-3, 1e-3)
+        state = s.getFMUState()
+        blob = s.serializeFMUState(state)
+        after = []
+        for k in range(100, 200):
+            s.doStep(k * 1e-3, 1e-3)
+            after.append(s.getFloat64([vr["y_tip"], vr["time"]]))
+        s.setFMUState(s.deserializeFMUState(blob))
+        assert s.getFloat64([vr["time"]])[0] == pytest.approx(0.1)
+        again = []
+        for k in range(100, 200):
+            s.doStep(k * 1e-3, 1e-3)
+            again.append(s.getFloat64([vr["y_tip"], vr["time"]]))
+        assert np.array_equal(np.array(after), np.array(again))
+        s.freeFMUState(state)
+        s.terminate()
+        s.freeInstance()
+    finally:
+        shutil.rmtree(where, ignore_errors=True)
