@@ -36,6 +36,7 @@ def every_platform(fmu_dir, tmp_path_factory) -> Path:
 
     out = tmp_path_factory.mktemp("every_platform")
     build.build_native(out, fmu_dir / "IPMC.fmu", platforms="all")
+    build.build_fmi3(out, fmu_dir / "IPMC.fmu", platforms="all")
     build.build_controller(out, controller_sources(build.as_parameter_set(None)), platforms="all")
     build_driver_native(out, platforms="all")
     build_sensor_native(out, platforms="all")
@@ -66,6 +67,31 @@ def test_the_macos_binary_is_universal_and_exports_the_fmi_functions_only(every_
         for arch, names in mach_o_exports(data).items():
             assert set(FMI2_CS) <= set(names), (ident, arch)
             assert {n for n in names if not n.startswith("fmi2")} <= {"_mh_dylib_header", "__dso_handle"}, (ident, arch)
+
+
+FMI3_TUPLES = {"x86_64-linux": ".so", "aarch64-linux": ".so", "x86_64-windows": ".dll", "x86_64-darwin": ".dylib",
+               "aarch64-darwin": ".dylib"}
+
+
+@pytest.mark.slow
+def test_ipmc3_carries_the_five_fmi3_platform_tuples_exporting_fmi3_only(every_platform):
+    folder = every_platform / "IPMC3"
+    unpack(every_platform / "IPMC3.fmu", folder)
+    found = sorted(p.relative_to(folder / "binaries").as_posix() for p in (folder / "binaries").rglob("*.*"))
+    assert found == sorted(f"{t}/IPMC3{suffix}" for t, suffix in FMI3_TUPLES.items()), found
+    for t in ("x86_64-linux", "aarch64-linux"):
+        symbols = subprocess.run(["objdump", "-T", str(folder / "binaries" / t / "IPMC3.so")], capture_output=True,
+                                 text=True, check=True).stdout
+        versions = {tuple(int(x) for x in v.split(".")) for v in re.findall(r"GLIBC_([0-9.]+)", symbols)}
+        assert versions and max(versions) <= (2, 17), (t, sorted(versions))
+        exported = {ln.split()[-1] for ln in symbols.splitlines() if " DF .text" in ln}
+        assert len(exported) == 75 and all(s.startswith("fmi3") for s in exported), (t, sorted(exported)[:5])
+    for t, arch in (("x86_64-darwin", "x86_64"), ("aarch64-darwin", "arm64")):
+        data = (folder / "binaries" / t / "IPMC3.dylib").read_bytes()
+        assert mach_o_architectures(data) == [arch], t
+        names = mach_o_exports(data)[arch]
+        assert {"fmi3DoStep", "fmi3InstantiateCoSimulation", "fmi3GetFloat64"} <= set(names), t
+        assert {n for n in names if not n.startswith("fmi3")} <= {"_mh_dylib_header", "__dso_handle"}, t
 
 
 def _aarch64_host(tmp: Path) -> Path:
