@@ -1,4 +1,4 @@
-"""Per-step cost of IPMC.fmu and IPMC_native.fmu against floors of their own kind, in fmpy and in a C host.
+"""Per-step cost of IPMC.fmu and IPMC_native.fmu against floors of their own kind, in fmpy, in a C host and in fmusim.
 
 usage: python benchmarks/bench_fmu.py [--steps N] [--repeats R]
 
@@ -11,7 +11,9 @@ Prints medians over R repeats of N steps (1 ms communication step) and ratios wi
   master's preallocated calls (controller.cosim RealIO) and in the C host; in one process and one
   instance, blocks of 1000 steps alternate between the two readings (the machine's speed drifts even
   within seconds, so two separate runs measure the drift as much as the reading), 10 N steps per
-  repeat for the native FMU; and fmpy's own cost of the extra values, on the minimal native FMU.
+  repeat for the native FMU; and fmpy's own cost of the extra values, on the minimal native FMU;
+* fmusim (modelica/Reference-FMUs' simulator, $IPMC_FMUSIM, default /opt/fmusim/fmusim): IPMC_native.fmu and
+  IPMC3.fmu against the Reference FMU Dahlquist ($IPMC_DAHLQUIST), skipped with a note where they are absent.
 """
 from __future__ import annotations
 
@@ -181,6 +183,38 @@ def minimal_native(work: Path) -> Path:
     return work / "minimal"
 
 
+FMUSIM = os.environ.get("IPMC_FMUSIM", "/opt/fmusim/fmusim")  # fmusim of modelica/Reference-FMUs (v0.0.39 has it)
+DAHLQUIST = os.environ.get("IPMC_DAHLQUIST", "/opt/fmusim/Dahlquist.fmu")  # the Reference FMU, co-simulation
+
+
+def fmusim_cost(fmu: Path, variable: str, steps: int, repeats: int) -> float:
+    """Median seconds per 1 ms step in fmusim recording one variable, its start-up removed: the difference of a
+    run of `steps` and one of steps / 10 (fmusim takes h = t_(k+1) - t_k from its accumulated times)."""
+    def run(n: int) -> float:
+        t0 = time.perf_counter()
+        subprocess.run([FMUSIM, "--interface-type", "cs", "--stop-time", repr(n * 1e-3), "--output-interval", "1e-3",
+                        "--output-variable", variable, "--output-file", os.devnull, str(fmu)], check=True,
+                       capture_output=True)
+        return time.perf_counter() - t0
+    return statistics.median((run(steps) - run(steps // 10)) / (steps - steps // 10) for _ in range(repeats))
+
+
+def fmusim_section(tmp: Path, ipmc: Path, N: int, R: int) -> None:
+    """IPMC_native.fmu and IPMC3.fmu against the Reference FMU Dahlquist in fmusim, one variable recorded."""
+    if not (os.path.exists(FMUSIM) and os.path.exists(DAHLQUIST)):
+        print(f"fmusim: skipped ({FMUSIM} or {DAHLQUIST} not found; set IPMC_FMUSIM and IPMC_DAHLQUIST)")
+        return
+    fmi3 = build_fmu.build_fmi3(tmp, ipmc)
+    native = tmp / "IPMC_native.fmu"
+    cost = {name: fmusim_cost(f, v, 10 * N, R) for name, f, v in (("Dahlquist", Path(DAHLQUIST), "x"),
+                                                                   ("IPMC_native", native, "y_tip"),
+                                                                   ("IPMC3", fmi3, "y_tip"))}
+    d = cost["Dahlquist"]
+    print(f"fmusim (co-simulation, 1 ms steps, one variable recorded, median of {R} x {10 * N} steps): Dahlquist "
+          f"{d * 1e6:.3f} us, IPMC_native {cost['IPMC_native'] * 1e6:.3f} us (x{cost['IPMC_native'] / d:.2f}), "
+          f"IPMC3 (FMI 3.0) {cost['IPMC3'] * 1e6:.3f} us (x{cost['IPMC3'] / d:.2f})")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=20000)
@@ -227,6 +261,7 @@ def main() -> int:
         pairs = [fmpy_floor(minimal, 10 * N) for _ in range(R)]
         floor = (statistics.median(p[0] for p in pairs), statistics.median(p[1] for p in pairs))
         fm["minimal"] = floor[0]  # setReal + doStep + getReal of two values, as for the others
+        fmusim_section(tmp, ipmc, N, R)
     us = 1e6
     print(f"per-step cost, median of {R} x {N} steps at h = 1 ms (fmpy: setReal + doStep + getReal; C host:"
           f" doStep + getReal), in us; ratios from this run")

@@ -26,7 +26,7 @@ from .model_description import scalar_variables
 from models.mechanical import N_PROFILE
 from models.parameters import PARAMETERS, allowed_range
 from models.specimens import TABLE_2, specimen
-from models.stepper import FINE_SPAN, H_MAX, N_COEFFS, N_FINE
+from models.stepper import COEFF_REUSE, FINE_SPAN, H_MAX, N_COEFFS, N_FINE
 from models.variants import VARIANT_IDS, VARIANT_STATES, VARIANTS, load_fitted
 
 HERE = Path(__file__).resolve().parent
@@ -133,7 +133,7 @@ def variables_header(model_description: bytes, guid: str, build_defaults: Dict[s
         f"#define N_PARAMS {len(pn)}", f"#define N_VARS {len(rows)}", f"#define N_OUTPUTS {len(cg.OUTPUT_NAMES)}",
         f"#define OUT_I {cg.OUTPUT_NAMES.index('i')}", f"#define OUT_Y_TIP {cg.OUTPUT_NAMES.index('y_tip')}",
         f"#define N_PROFILE {N_PROFILE}", f"#define N_COEFFS {N_COEFFS}",
-        f"#define H_MAX {_c(H_MAX)}", f"#define N_FINE {N_FINE}", f"#define FINE_SPAN {_c(FINE_SPAN)}",
+        f"#define H_MAX {_c(H_MAX)}", f"#define COEFF_REUSE {_c(COEFF_REUSE)}", f"#define N_FINE {N_FINE}", f"#define FINE_SPAN {_c(FINE_SPAN)}",
         f"#define N_SPECIMENS {len(TABLE_2)}", f"#define N_VARIANTS {len(order)}",
         f"#define MAX_VARIANT_PARAMS {max_vp}",
         f"#define MAX_VARIANT_STATES {max(1, max(VARIANT_STATES.values()))}",

@@ -32,7 +32,7 @@ sub-step; by then the held-input transients of Table-1-like rates have long sett
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, List, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from .backend import is_symbolic, ops
 from .discretise import foh
@@ -45,6 +45,9 @@ H_MAX = 0.02  # s, longest sub-step of an ordinary step
 N_FINE = 2500  # sub-steps of H_MAX before a long step switches to doubling sub-steps
 FINE_SPAN = N_FINE * H_MAX  # s
 N_COEFFS = 12  # er, ec, er2, ec2, then the two rows (Phi_i1, Phi_i2, G0_i, G1_i) of the bending mode
+# A sub-step reuses the coefficients of the last length within this relative difference (Decision N6): hosts that
+# take h = t_(k+1) - t_k from accumulated times vary it in its last bits, growing with t / h
+COEFF_REUSE = 1e-9
 
 
 def substep_plan(dt: float) -> List[Tuple[int, float]]:
@@ -146,6 +149,7 @@ class PlantStepper:
         self.p = p.validated()
         self.omega = float(mode_frequency(p.E, p.rho, p.L, p.h))
         self._coeffs: Dict[float, Tuple[float, ...]] = {}
+        self._last: Optional[Tuple[float, Tuple[float, ...]]] = None  # (length, coefficients) of the last sub-step
         self._corrector = p.R_series != 0.0
         self.reset()
         rest = algebraic(self.x, 0.0, p)
@@ -159,7 +163,10 @@ class PlantStepper:
         self._y_qs = quasi_static_at(self.x, self.p)
 
     def coefficients(self, h: float) -> Tuple[float, ...]:
-        """Sub-step coefficients for length h (cached), checked finite."""
+        """Sub-step coefficients for length h (cached; those of the last length within COEFF_REUSE), checked finite."""
+        last = self._last
+        if last is not None and abs(last[0] - h) <= COEFF_REUSE * h:
+            return last[1]
         c = self._coeffs.get(h)
         if c is None:
             c = tuple(float(v) for v in substep_coefficients(self.p, h, self.omega))
@@ -169,6 +176,7 @@ class PlantStepper:
             if len(self._coeffs) > 64:  # variable step sizes: keep the cache bounded
                 self._coeffs.clear()
             self._coeffs[h] = c
+        self._last = (h, c)
         return c
 
     def advance(self, V: float, dt: float) -> Algebraic:

@@ -130,6 +130,17 @@ def omsimulator() -> str:
     return ""
 
 
+def fmusim() -> str:
+    """fmusim of modelica/Reference-FMUs (its v0.0.39 source): $IPMC_FMUSIM, on PATH, or /opt/fmusim ('' if none)."""
+    import os
+    import shutil
+
+    for cand in (os.environ.get("IPMC_FMUSIM"), shutil.which("fmusim"), "/opt/fmusim/fmusim"):
+        if cand and Path(cand).is_file():
+            return cand
+    return ""
+
+
 OMS_SCRIPT = """oms_setCommandLineOption("--suppressPath=true")
 model = oms_importFile("{ssp}")
 oms_setResultFile(model, "{csv}", 100)

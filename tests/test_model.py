@@ -404,3 +404,24 @@ def test_any_finite_step_ends_in_bounded_time_at_the_settled_value():
         a = PlantStepper(P).advance(V_STEP, dt)
         assert a.y_tip == pytest.approx(4.5e-3, rel=1e-6)  # section 5.5's settled tip
         assert a.i == pytest.approx(V_STEP / P.R_p, rel=1e-9)  # the capacitor charged: only R_p conducts (3.12)
+
+
+def test_a_step_length_varying_in_its_last_bits_reuses_the_last_coefficients():
+    """Decision N6: h within COEFF_REUSE of the last length reuses its coefficients, as IPMC_native does; a host's
+    accumulated times (h = t_(k+1) - t_k) then follow the trajectory of the exact step within 1e-12."""
+    from models.stepper import COEFF_REUSE
+
+    p = IPMCParams(R_series=10.0)
+    st = PlantStepper(p)
+    c1 = st.coefficients(1e-3)
+    assert st.coefficients(1e-3 * (1 + 0.5 * COEFF_REUSE)) is c1
+    c3 = st.coefficients(1e-3 * (1 + 1e-6))
+    assert c3 is not c1 and c3 != c1
+    exact, accumulated = PlantStepper(p), PlantStepper(p)
+    t = 0.0
+    for k in range(5000):
+        a = exact.advance(0.5, 1e-3)
+        t_next = (k + 1) * 1e-3
+        b = accumulated.advance(0.5, t_next - t)
+        t = t_next
+    assert b.y_tip == pytest.approx(a.y_tip, rel=1e-12) and b.i == pytest.approx(a.i, rel=1e-12)

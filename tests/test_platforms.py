@@ -120,3 +120,39 @@ def test_the_aarch64_binaries_give_the_x86_64_numbers_under_qemu(every_platform,
         # the same C, no fused multiply-add (-ffp-contract=off), the same glibc maths: the same bits
         assert got.shape == want.shape and np.array_equal(got, want), (ident, got - want)
         assert np.any(got[:, 1:] != 0.0), ident  # the FMU computed something
+
+
+@pytest.mark.slow
+def test_ipmc3s_aarch64_binary_gives_ipmc_natives_numbers_under_qemu(every_platform, tmp_path):
+    """FMI 3.0 C host (tests/c_host/host3.c) on x86-64 and, under qemu-user, on aarch64: IPMC_native's numbers."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    qemu, sysroot = shutil.which("qemu-aarch64"), Path("/usr/aarch64-linux-gnu")
+    if qemu is None or not (sysroot / "lib" / "ld-linux-aarch64.so.1").exists():
+        pytest.skip("qemu-user or libc6-arm64-cross is not installed (apt-get install qemu-user libc6-arm64-cross)")
+    host3 = HOST_C.parent / "host3.c"
+    arm, x86 = tmp_path / "host3-aarch64", tmp_path / "host3-x86_64"
+    subprocess.run([*zig(), "-target", "aarch64-linux-gnu.2.17", "-O2", '-DPLATFORM="aarch64-linux"', "-o", str(arm),
+                    str(host3), "-ldl"], check=True, capture_output=True)
+    subprocess.run(["cc", "-O2", "-o", str(x86), str(host3), "-ldl"], check=True)
+    folder = every_platform / "IPMC3"
+    with zipfile.ZipFile(every_platform / "IPMC3.fmu") as z:
+        z.extractall(folder)
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    vrs = {el.get("name"): el.get("valueReference") for el in root.find("ModelVariables")}
+    outs = [vrs[o] for o in ("i", "y_tip", "v_shunt")]
+    args = [str(folder), "IPMC3", root.get("instantiationToken"), vrs["V"], "0.1714", "1e-3", "2000", *outs]
+    want = run_c_host(x86, folder, "IPMC3", root.get("instantiationToken"), vrs["V"], 0.1714, 1e-3, 2000, outs)
+    r = subprocess.run([qemu, "-L", str(sysroot), str(arm), *args], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    got = host_rows(r.stdout)
+    assert got.shape == want.shape and np.array_equal(got, want), got - want
+    native = every_platform / "IPMC_native"
+    guid, nvrs = unpack(every_platform / "IPMC_native.fmu", native)
+    x86_2 = tmp_path / "host-x86_64"
+    subprocess.run(["cc", "-O2", "-o", str(x86_2), str(HOST_C), "-ldl"], check=True)
+    ref = run_c_host(x86_2, native, "IPMC_native", guid, nvrs["V"], 0.1714, 1e-3, 2000,
+                     [nvrs[o] for o in ("i", "y_tip", "v_shunt")])
+    assert np.array_equal(want, ref)  # the FMI 3.0 front adds nothing to the numbers
+    assert np.any(got[:, 1:] != 0.0)

@@ -317,12 +317,13 @@ fmi2Status fmi2Reset(fmi2Component comp)
 
 /* ---------------- stepping ---------------- */
 
-/* n sub-steps of length h; keep: cache the coefficients (ordinary steps repeat their length) */
+/* n sub-steps of length h; keep: cache the coefficients (ordinary steps repeat their length, within the last bits
+ * with a host's accumulated times: models.stepper.COEFF_REUSE, Decision N6) */
 static int run_substeps(Instance* c, double V, long n, double h, int keep, double* x, double* y)
 {
     double scratch[N_COEFFS], xn[N_X];
     const double* cf = c->coeff;
-    if (!(c->coeff_valid && c->coeff_h == h)) {
+    if (!(c->coeff_valid && fabs(c->coeff_h - h) <= COEFF_REUSE * h)) {
         call(c, ipmcn_coeffs, c->s.p, &h, 0, 0, 0, 0, scratch, 0);
         if (!all_finite(scratch, N_COEFFS)) {
             char hs[40];
