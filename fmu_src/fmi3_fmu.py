@@ -168,25 +168,10 @@ def unsupported_source(function_types_h: str) -> str:
     return "\n".join(lines)
 
 
-BUILD_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
-<fmiBuildDescription fmiVersion="3.0">
-  <BuildConfiguration modelIdentifier="IPMC3" description="plain C99, needs only libc and libm; fmi3_inner.c
-      includes ipmc_native.c under an FMI2_FUNCTION_PREFIX">
-    <SourceFileSet language="C99" compilerOptions="-O2">
-      <SourceFile name="fmi3_front.c"/>
-      <SourceFile name="fmi3_inner.c"/>
-      <SourceFile name="fmi3_unsupported.c"/>
-      <SourceFile name="ipmcn_model.c"/>
-      <PreprocessorDefinition name="CASADI_SYMBOL_EXPORT" value=""/>
-    </SourceFileSet>
-    <SourceFileSet language="C99" compilerOptions="-O1">
-      <SourceFile name="ipmcn_setup.c"/>
-      <PreprocessorDefinition name="CASADI_SYMBOL_EXPORT" value=""/>
-    </SourceFileSet>
-    <Library name="m"/>
-  </BuildConfiguration>
-</fmiBuildDescription>
-"""
+BUILD_DESCRIPTION = native_build.build_description(
+    IDENT, ["fmi3_front.c", "fmi3_inner.c", "fmi3_unsupported.c"],
+    "cc -shared -fPIC -O2 -fvisibility=hidden -DCASADI_SYMBOL_EXPORT= -I. fmi3_front.c fmi3_inner.c "
+    "fmi3_unsupported.c ipmcn_model.c ipmcn_setup.c -lm (fmi3_inner.c includes ipmc_native.c, renamed ipmc2_fmi2*)")
 
 
 def generate_sources(src: Path, md2: bytes, build_defaults: Dict[str, float]) -> bytes:

@@ -18,7 +18,7 @@ import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
-from typing import Dict, List, Optional, Union
+from typing import Dict, List, Optional, Sequence, Union
 
 from . import native_codegen as cg
 from .platforms import binaries
@@ -168,14 +168,16 @@ def native_model_description(model_description: bytes, guid: str) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
 
 
-BUILD_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
+def build_description(ident: str, sources: Sequence[str], note: str) -> str:
+    """buildDescription.xml of a native plant FMU: `sources` and ipmcn_model.c at -O2, ipmcn_setup.c at -O1."""
+    files = "\n".join(f'      <SourceFile name="{name}"/>' for name in (*sources, "ipmcn_model.c"))
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiBuildDescription fmiVersion="3.0">
-  <!-- cc -shared -fPIC -O2 -DCASADI_SYMBOL_EXPORT= -I. ipmc_native.c ipmcn_model.c ipmcn_setup.c -lm
+  <!-- {note}
        (ipmcn_setup.c compiles twice as fast with -O1, at no cost per step) -->
-  <BuildConfiguration modelIdentifier="IPMC_native" description="plain C99, needs only libc and libm">
+  <BuildConfiguration modelIdentifier="{ident}" description="plain C99, needs only libc and libm">
     <SourceFileSet language="C99" compilerOptions="-O2">
-      <SourceFile name="ipmc_native.c"/>
-      <SourceFile name="ipmcn_model.c"/>
+{files}
       <PreprocessorDefinition name="CASADI_SYMBOL_EXPORT" value=""/>
     </SourceFileSet>
     <SourceFileSet language="C99" compilerOptions="-O1">
@@ -186,6 +188,10 @@ BUILD_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
   </BuildConfiguration>
 </fmiBuildDescription>
 """
+
+
+BUILD_DESCRIPTION = build_description(
+    IDENT, ["ipmc_native.c"], "cc -shared -fPIC -O2 -DCASADI_SYMBOL_EXPORT= -I. ipmc_native.c ipmcn_model.c ipmcn_setup.c -lm")
 
 
 def generate_sources(dest: Path, model_description: bytes, build_defaults: Dict[str, float]) -> str:

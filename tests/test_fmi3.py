@@ -210,3 +210,25 @@ def test_ipmc3_state_round_trips_through_serialisation(fmu_dir):
         s.freeInstance()
     finally:
         shutil.rmtree(where, ignore_errors=True)
+
+
+def test_ipmc3_sets_and_gets_int32_and_boolean_parameters(fmu_dir):
+    md = read_model_description(str(fmu_dir / "IPMC3.fmu"))
+    vr = _vrs(fmu_dir / "IPMC3.fmu")
+    where = extract(str(fmu_dir / "IPMC3.fmu"))
+    s = FMU3Slave(guid=md.guid, unzipDirectory=where, modelIdentifier="IPMC3", instanceName="x")
+    try:
+        s.instantiate()
+        s.enterInitializationMode(startTime=0.0)
+        s.setInt32([vr["specimen"]], [2])
+        s.setBoolean([vr["beam"]], [False])
+        s.exitInitializationMode()
+        assert s.getInt32([vr["specimen"], vr["variant"]]) == [2, 0]
+        assert s.getBoolean([vr["beam"], vr["overvoltage"]]) == [False, False]
+        s.setFloat64([vr["V"]], [20.0])  # beyond V_max: limited, and said so by the Boolean output
+        s.doStep(0.0, 1e-3)
+        assert s.getBoolean([vr["overvoltage"]]) == [True]
+        s.terminate()
+        s.freeInstance()
+    finally:
+        shutil.rmtree(where, ignore_errors=True)

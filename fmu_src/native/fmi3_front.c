@@ -282,76 +282,75 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
     return worst;
 }
 
+/* Int32 and Boolean: the FMI 2.0 side's int (fmi2Integer and fmi2Boolean alike), converted value by value */
+typedef fmi2Status (*get_int_fn)(fmi2Component, const fmi2ValueReference[], size_t, int[]);
+typedef fmi2Status (*set_int_fn)(fmi2Component, const fmi2ValueReference[], size_t, const int[]);
+
+static void put_int32(void* values, size_t at, int v) { ((fmi3Int32*)values)[at] = (fmi3Int32)v; }
+static void put_bool(void* values, size_t at, int v) { ((fmi3Boolean*)values)[at] = v ? fmi3True : fmi3False; }
+static int int32_at(const void* values, size_t at) { return (int)((const fmi3Int32*)values)[at]; }
+static int bool_at(const void* values, size_t at) { return ((const fmi3Boolean*)values)[at] ? fmi2True : fmi2False; }
+
+static fmi3Status get_ints(Front* f, const char* fn, char type, const fmi3ValueReference vr[], size_t nvr,
+                           void* values, size_t nValues, get_int_fn get2, void (*put)(void*, size_t, int))
+{
+    if (count(f, fn, vr, nvr, type, nValues, values) == (size_t)-1) return fmi3Error;
+    fmi2ValueReference refs[F3_MAX_COUNT];
+    int buf[F3_MAX_COUNT];
+    for (size_t k = 0, at = 0; k < nvr; ++k) {
+        const F3Var* v = find(vr[k]);
+        inner_refs(v, refs);
+        fmi2Status s = get2(f->inner, refs, v->count, buf);
+        if (s > fmi2Warning) return status3(s);
+        for (size_t j = 0; j < v->count; ++j) put(values, at++, buf[j]);
+    }
+    return fmi3OK;
+}
+
+static fmi3Status set_ints(Front* f, const char* fn, char type, const fmi3ValueReference vr[], size_t nvr,
+                           const void* values, size_t nValues, set_int_fn set2, int (*at_fn)(const void*, size_t))
+{
+    if (count(f, fn, vr, nvr, type, nValues, values) == (size_t)-1) return fmi3Error;
+    fmi2ValueReference refs[F3_MAX_COUNT];
+    int buf[F3_MAX_COUNT];
+    fmi3Status worst = fmi3OK;
+    for (size_t k = 0, at = 0; k < nvr; ++k) {
+        const F3Var* v = find(vr[k]);
+        inner_refs(v, refs);
+        for (size_t j = 0; j < v->count; ++j) buf[j] = at_fn(values, at++);
+        fmi3Status s = status3(set2(f->inner, refs, v->count, buf));
+        if (s > fmi3Warning) return s;
+        worst = s > worst ? s : worst;
+    }
+    return worst;
+}
+
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 values[],
                         size_t nValues)
 {
     ENTER(fmi3GetInt32);
-    if (count(f, "fmi3GetInt32", vr, nvr, 'I', nValues, values) == (size_t)-1) return fmi3Error;
-    fmi2ValueReference refs[F3_MAX_COUNT];
-    fmi2Integer buf[F3_MAX_COUNT];
-    for (size_t k = 0, at = 0; k < nvr; ++k) {
-        const F3Var* v = find(vr[k]);
-        inner_refs(v, refs);
-        fmi2Status s = fmi2GetInteger(f->inner, refs, v->count, buf);
-        if (s > fmi2Warning) return status3(s);
-        for (size_t j = 0; j < v->count; ++j) values[at++] = (fmi3Int32)buf[j];
-    }
-    return fmi3OK;
+    return get_ints(f, "fmi3GetInt32", 'I', vr, nvr, values, nValues, fmi2GetInteger, put_int32);
 }
 
 fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 values[],
                         size_t nValues)
 {
     ENTER(fmi3SetInt32);
-    if (count(f, "fmi3SetInt32", vr, nvr, 'I', nValues, values) == (size_t)-1) return fmi3Error;
-    fmi2ValueReference refs[F3_MAX_COUNT];
-    fmi2Integer buf[F3_MAX_COUNT];
-    fmi3Status worst = fmi3OK;
-    for (size_t k = 0, at = 0; k < nvr; ++k) {
-        const F3Var* v = find(vr[k]);
-        inner_refs(v, refs);
-        for (size_t j = 0; j < v->count; ++j) buf[j] = (fmi2Integer)values[at++];
-        fmi3Status s = status3(fmi2SetInteger(f->inner, refs, v->count, buf));
-        if (s > fmi3Warning) return s;
-        worst = s > worst ? s : worst;
-    }
-    return worst;
+    return set_ints(f, "fmi3SetInt32", 'I', vr, nvr, values, nValues, fmi2SetInteger, int32_at);
 }
 
 fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Boolean values[],
                           size_t nValues)
 {
     ENTER(fmi3GetBoolean);
-    if (count(f, "fmi3GetBoolean", vr, nvr, 'B', nValues, values) == (size_t)-1) return fmi3Error;
-    fmi2ValueReference refs[F3_MAX_COUNT];
-    fmi2Boolean buf[F3_MAX_COUNT];
-    for (size_t k = 0, at = 0; k < nvr; ++k) {
-        const F3Var* v = find(vr[k]);
-        inner_refs(v, refs);
-        fmi2Status s = fmi2GetBoolean(f->inner, refs, v->count, buf);
-        if (s > fmi2Warning) return status3(s);
-        for (size_t j = 0; j < v->count; ++j) values[at++] = buf[j] ? fmi3True : fmi3False;
-    }
-    return fmi3OK;
+    return get_ints(f, "fmi3GetBoolean", 'B', vr, nvr, values, nValues, fmi2GetBoolean, put_bool);
 }
 
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                           const fmi3Boolean values[], size_t nValues)
 {
     ENTER(fmi3SetBoolean);
-    if (count(f, "fmi3SetBoolean", vr, nvr, 'B', nValues, values) == (size_t)-1) return fmi3Error;
-    fmi2ValueReference refs[F3_MAX_COUNT];
-    fmi2Boolean buf[F3_MAX_COUNT];
-    fmi3Status worst = fmi3OK;
-    for (size_t k = 0, at = 0; k < nvr; ++k) {
-        const F3Var* v = find(vr[k]);
-        inner_refs(v, refs);
-        for (size_t j = 0; j < v->count; ++j) buf[j] = values[at++] ? fmi2True : fmi2False;
-        fmi3Status s = status3(fmi2SetBoolean(f->inner, refs, v->count, buf));
-        if (s > fmi3Warning) return s;
-        worst = s > worst ? s : worst;
-    }
-    return worst;
+    return set_ints(f, "fmi3SetBoolean", 'B', vr, nvr, values, nValues, fmi2SetBoolean, bool_at);
 }
 
 /* ---- FMU state: the FMI 2.0 side's, with the time of this front ---- */
