@@ -152,7 +152,8 @@ def _control(sub) -> None:
                             "(default: python)")
         c.add_argument("--coupling", choices=["gauss-seidel", "jacobi"], default=None,
                        help="how the master steps the bench: gauss-seidel (no delay inside the loop, default) or "
-                            "jacobi (one communication step per connection, as the SSP hosts step)")
+                            "jacobi (one communication step per connection, as the SSP hosts step; the MPC predicts over those "
+                            "delays, as IPMC_MPC.fmu does in the closed-loop SSPs)")
         c.set_defaults(func=cmd_control if name == "control" else cmd_demo)
 
 
