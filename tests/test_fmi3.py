@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -232,3 +233,40 @@ def test_ipmc3_sets_and_gets_int32_and_boolean_parameters(fmu_dir):
         s.freeInstance()
     finally:
         shutil.rmtree(where, ignore_errors=True)
+
+
+
+@pytest.mark.slow
+def test_ipmc3s_windows_binary_under_wine_gives_the_linux_numbers(fmu_dir, tmp_path):
+    """tests/c_host/host3.c built with MinGW-w64, run under Wine on binaries/x86_64-windows/IPMC3.dll."""
+    import os
+    import xml.etree.ElementTree as ET
+
+    from test_native_fmu import MINGW, WINE, _skip_without_mingw
+
+    _skip_without_mingw()
+    if not WINE.exists():
+        print("SKIP reason: wine64 is not installed (apt-get install wine64)")
+        pytest.skip("wine64 is not installed (apt-get install wine64)")
+    host3 = Path(__file__).parent / "c_host" / "host3.c"
+    exe_win, exe = tmp_path / "host3.exe", tmp_path / "host3"
+    subprocess.run([MINGW, "-O2", "-o", str(exe_win), str(host3)], check=True)
+    subprocess.run(["cc", "-O2", "-o", str(exe), str(host3), "-ldl"], check=True)
+    folder = tmp_path / "fmu"
+    with zipfile.ZipFile(fmu_dir / "IPMC3.fmu") as z:
+        z.extractall(folder)
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    vrs = {el.get("name"): el.get("valueReference") for el in root.find("ModelVariables")}
+    args = [root.get("instantiationToken"), vrs["V"], "0.1714", "0.001", "3000", vrs["i"], vrs["y_tip"],
+            vrs["v_shunt"]]
+    linux = subprocess.run([str(exe), str(folder), "IPMC3", *args], capture_output=True, text=True, check=True,
+                           timeout=120)
+    env = {**os.environ, "WINEDEBUG": "-all", "WINEPREFIX": str(tmp_path / "wineprefix")}
+    r = subprocess.run([str(WINE), str(exe_win), "Z:" + str(folder).replace("/", "\\"), "IPMC3", *args],
+                       capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    from hosts import host_rows
+
+    a, b = host_rows(r.stdout), host_rows(linux.stdout)
+    assert a.shape == b.shape == (10, 4)
+    assert np.allclose(a, b, rtol=1e-12, atol=0) and np.any(a[:, 1:] != 0.0)

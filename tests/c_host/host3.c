@@ -1,16 +1,36 @@
 /* A minimal FMI 3.0 co-simulation host that is not Python, the FMI 3.0 twin of host.c: loads
- * <fmu_dir>/binaries/<PLATFORM>/<id>.so, instantiates, steps with one Float64 input held and prints outputs.
+ * <fmu_dir>/binaries/<PLATFORM>/<id>.so (or, built with MinGW, x86_64-windows/<id>.dll), instantiates, steps with one Float64 input held and prints outputs.
  * usage: host3 FMU_DIR ID TOKEN VR_IN VALUE DT STEPS VR_OUT [VR_OUT...]   (scalar Float64 outputs)
  * prints one line per 1/10 of the run: t out1 out2 ..., then "ns_per_step N". */
 #define _GNU_SOURCE
-#include <dlfcn.h>
 #include <stdbool.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
-
+#ifdef _WIN32 /* built with MinGW-w64: binaries/x86_64-windows/<id>.dll */
+#include <windows.h>
+#define dlsym(h, name) ((void*)GetProcAddress((HMODULE)(h), name))
+#define PLATFORM "x86_64-windows"
+#define LIBEXT ".dll"
+static double now_ns(void)
+{
+    LARGE_INTEGER f, c;
+    QueryPerformanceFrequency(&f);
+    QueryPerformanceCounter(&c);
+    return (double)c.QuadPart * 1e9 / (double)f.QuadPart;
+}
+#else
+#include <dlfcn.h>
 #ifndef PLATFORM /* -DPLATFORM=\"aarch64-linux\" for that build */
 #define PLATFORM "x86_64-linux"
+#endif
+#define LIBEXT ".so"
+static double now_ns(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec * 1e9 + t.tv_nsec;
+}
 #endif
 
 typedef void* inst_t;
@@ -30,13 +50,6 @@ static void logger(void* env, int status, const char* cat, const char* msg)
     fprintf(stderr, "[%d:%s] %s\n", status, cat, msg);
 }
 
-static double now_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return t.tv_sec * 1e9 + t.tv_nsec;
-}
-
 #define LOAD(var, type, name) \
     type var = (type)dlsym(h, name); \
     if (!var) { fprintf(stderr, "missing %s\n", name); return 2; }
@@ -45,10 +58,15 @@ int main(int argc, char** argv)
 {
     if (argc < 9) { fprintf(stderr, "usage: host3 FMU_DIR ID TOKEN VR_IN VALUE DT STEPS VR_OUT...\n"); return 2; }
     char lib[4096], res[4200];
-    snprintf(lib, sizeof lib, "%s/binaries/" PLATFORM "/%s.so", argv[1], argv[2]);
+    snprintf(lib, sizeof lib, "%s/binaries/" PLATFORM "/%s" LIBEXT, argv[1], argv[2]);
     snprintf(res, sizeof res, "%s/resources/", argv[1]);
+#ifdef _WIN32
+    void* h = (void*)LoadLibraryA(lib);
+    if (!h) { fprintf(stderr, "LoadLibrary failed: %s (error %lu)\n", lib, (unsigned long)GetLastError()); return 3; }
+#else
     void* h = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
     if (!h) { fprintf(stderr, "dlopen failed: %s\n", dlerror()); return 3; }
+#endif
     LOAD(instantiate, instantiate_t, "fmi3InstantiateCoSimulation")
     LOAD(enter_init, enter_init_t, "fmi3EnterInitializationMode")
     LOAD(exit_init, plain_t, "fmi3ExitInitializationMode")
