@@ -25,6 +25,15 @@ def unpack(fmu: Path, dest: Path) -> Tuple[str, Dict[str, str]]:
     return root.get("guid"), {sv.get("name"): sv.get("valueReference") for sv in root.iter("ScalarVariable")}
 
 
+def unpack3(fmu: Path, dest: Path) -> Tuple[str, Dict[str, str]]:
+    """Extract an FMI 3.0 FMU; (instantiation token, {variable name: value reference})."""
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(dest)
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    return root.get("instantiationToken"), {el.get("name"): el.get("valueReference")
+                                            for el in root.find("ModelVariables")}
+
+
 def c_host(tmp_path: Path) -> Path:
     """tests/c_host/host.c compiled for this machine."""
     exe = tmp_path / "host"

@@ -1,6 +1,7 @@
 """IPMC3.fmu: the native plant as an FMI 3.0 co-simulation FMU, against IPMC_native.fmu (FMI 2.0, the same C)."""
 from __future__ import annotations
 
+import contextlib
 import math
 import shutil
 import subprocess
@@ -181,14 +182,24 @@ def test_ipmc3_refuses_bad_calls_with_messages_in_a_child(fmu_dir):
     assert r.stdout.strip().endswith("ALIVE")
 
 
-def test_ipmc3_state_round_trips_through_serialisation(fmu_dir):
+@contextlib.contextmanager
+def _initialising(fmu_dir):
+    """An IPMC3 instance in initialisation mode and its value references; terminated and freed afterwards."""
     md = read_model_description(str(fmu_dir / "IPMC3.fmu"))
-    vr = _vrs(fmu_dir / "IPMC3.fmu")
     where = extract(str(fmu_dir / "IPMC3.fmu"))
     s = FMU3Slave(guid=md.guid, unzipDirectory=where, modelIdentifier="IPMC3", instanceName="x")
     try:
         s.instantiate()
         s.enterInitializationMode(startTime=0.0)
+        yield s, _vrs(fmu_dir / "IPMC3.fmu")
+        s.terminate()
+        s.freeInstance()
+    finally:
+        shutil.rmtree(where, ignore_errors=True)
+
+
+def test_ipmc3_state_round_trips_through_serialisation(fmu_dir):
+    with _initialising(fmu_dir) as (s, vr):
         s.exitInitializationMode()
         s.setFloat64([vr["V"]], [2.0])
         for k in range(100):
@@ -207,20 +218,10 @@ def test_ipmc3_state_round_trips_through_serialisation(fmu_dir):
             again.append(s.getFloat64([vr["y_tip"], vr["time"]]))
         assert np.array_equal(np.array(after), np.array(again))
         s.freeFMUState(state)
-        s.terminate()
-        s.freeInstance()
-    finally:
-        shutil.rmtree(where, ignore_errors=True)
 
 
 def test_ipmc3_sets_and_gets_int32_and_boolean_parameters(fmu_dir):
-    md = read_model_description(str(fmu_dir / "IPMC3.fmu"))
-    vr = _vrs(fmu_dir / "IPMC3.fmu")
-    where = extract(str(fmu_dir / "IPMC3.fmu"))
-    s = FMU3Slave(guid=md.guid, unzipDirectory=where, modelIdentifier="IPMC3", instanceName="x")
-    try:
-        s.instantiate()
-        s.enterInitializationMode(startTime=0.0)
+    with _initialising(fmu_dir) as (s, vr):
         s.setInt32([vr["specimen"]], [2])
         s.setBoolean([vr["beam"]], [False])
         s.exitInitializationMode()
@@ -229,19 +230,14 @@ def test_ipmc3_sets_and_gets_int32_and_boolean_parameters(fmu_dir):
         s.setFloat64([vr["V"]], [20.0])  # beyond V_max: limited, and said so by the Boolean output
         s.doStep(0.0, 1e-3)
         assert s.getBoolean([vr["overvoltage"]]) == [True]
-        s.terminate()
-        s.freeInstance()
-    finally:
-        shutil.rmtree(where, ignore_errors=True)
-
 
 
 @pytest.mark.slow
 def test_ipmc3s_windows_binary_under_wine_gives_the_linux_numbers(fmu_dir, tmp_path):
     """tests/c_host/host3.c built with MinGW-w64, run under Wine on binaries/x86_64-windows/IPMC3.dll."""
     import os
-    import xml.etree.ElementTree as ET
 
+    from hosts import unpack3
     from test_native_fmu import MINGW, WINE, _skip_without_mingw
 
     _skip_without_mingw()
@@ -253,11 +249,8 @@ def test_ipmc3s_windows_binary_under_wine_gives_the_linux_numbers(fmu_dir, tmp_p
     subprocess.run([MINGW, "-O2", "-o", str(exe_win), str(host3)], check=True)
     subprocess.run(["cc", "-O2", "-o", str(exe), str(host3), "-ldl"], check=True)
     folder = tmp_path / "fmu"
-    with zipfile.ZipFile(fmu_dir / "IPMC3.fmu") as z:
-        z.extractall(folder)
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    vrs = {el.get("name"): el.get("valueReference") for el in root.find("ModelVariables")}
-    args = [root.get("instantiationToken"), vrs["V"], "0.1714", "0.001", "3000", vrs["i"], vrs["y_tip"],
+    token, vrs = unpack3(fmu_dir / "IPMC3.fmu", folder)
+    args = [token, vrs["V"], "0.1714", "0.001", "3000", vrs["i"], vrs["y_tip"],
             vrs["v_shunt"]]
     linux = subprocess.run([str(exe), str(folder), "IPMC3", *args], capture_output=True, text=True, check=True,
                            timeout=120)

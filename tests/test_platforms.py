@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fmu_src.platforms import ZIG_TARGETS, mach_o_architectures, mach_o_exports, zig
-from hosts import HOST_C, host_rows, run_c_host, unpack
+from hosts import HOST_C, host_rows, run_c_host, unpack, unpack3
 
 NATIVE = {"IPMC_native": ("V", 0.1714, ["i", "y_tip", "v_shunt"]), "IPMC_MPC": ("y_meas", 1e-3, ["V_cmd", "t_sample"]),
           "VoltageDriver_native": ("V_cmd", 1.234, ["V"]), "LaserSensor_native": ("y", 2e-3, ["y_meas", "v_out"])}
@@ -125,9 +125,6 @@ def test_the_aarch64_binaries_give_the_x86_64_numbers_under_qemu(every_platform,
 @pytest.mark.slow
 def test_ipmc3s_aarch64_binary_gives_ipmc_natives_numbers_under_qemu(every_platform, tmp_path):
     """FMI 3.0 C host (tests/c_host/host3.c) on x86-64 and, under qemu-user, on aarch64: IPMC_native's numbers."""
-    import xml.etree.ElementTree as ET
-    import zipfile
-
     qemu, sysroot = shutil.which("qemu-aarch64"), Path("/usr/aarch64-linux-gnu")
     if qemu is None or not (sysroot / "lib" / "ld-linux-aarch64.so.1").exists():
         pytest.skip("qemu-user or libc6-arm64-cross is not installed (apt-get install qemu-user libc6-arm64-cross)")
@@ -137,13 +134,10 @@ def test_ipmc3s_aarch64_binary_gives_ipmc_natives_numbers_under_qemu(every_platf
                     str(host3), "-ldl"], check=True, capture_output=True)
     subprocess.run(["cc", "-O2", "-o", str(x86), str(host3), "-ldl"], check=True)
     folder = every_platform / "IPMC3"
-    with zipfile.ZipFile(every_platform / "IPMC3.fmu") as z:
-        z.extractall(folder)
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    vrs = {el.get("name"): el.get("valueReference") for el in root.find("ModelVariables")}
+    token, vrs = unpack3(every_platform / "IPMC3.fmu", folder)
     outs = [vrs[o] for o in ("i", "y_tip", "v_shunt")]
-    args = [str(folder), "IPMC3", root.get("instantiationToken"), vrs["V"], "0.1714", "1e-3", "2000", *outs]
-    want = run_c_host(x86, folder, "IPMC3", root.get("instantiationToken"), vrs["V"], 0.1714, 1e-3, 2000, outs)
+    args = [str(folder), "IPMC3", token, vrs["V"], "0.1714", "1e-3", "2000", *outs]
+    want = run_c_host(x86, folder, "IPMC3", token, vrs["V"], 0.1714, 1e-3, 2000, outs)
     r = subprocess.run([qemu, "-L", str(sysroot), str(arm), *args], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     got = host_rows(r.stdout)
