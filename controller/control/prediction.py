@@ -94,8 +94,9 @@ class PredictionModel:
         def advance(h, h_max=None):  # n sub-steps of length h of the plant's scheme, u held
             c = substep_coefficients(ps, h, omega, h_max)
             xs = [x[k] for k in range(N_STATES)]
+            y = quasi_static_at(xs, ps)  # then carried, as PlantStepper does: substep returns it at its end
             for _ in range(n):
-                xs, _ = substep(xs, quasi_static_at(xs, ps), u, ps, c, h, p.R_series != 0.0)
+                xs, y = substep(xs, y, u, ps, c, h, p.R_series != 0.0)
             return ca.vertcat(*xs)
 
         alg = algebraic([x[k] for k in range(N_STATES)], u, ps)
