@@ -172,6 +172,23 @@ class _DefinedOnce(type(_PythonFmuSlave)):
         return super().__new__(mcs, name, bases, namespace, **kw)
 
 
+class _Exchange:
+    """ctypes views of the shim's exchange block (shim.c's Exchange: a header of int32, then the arrays)."""
+
+    def __init__(self, ctypes, base: int) -> None:
+        words = (ctypes.c_int32 * 10).from_address(base)
+        n_in, n_out, off_vr_in, off_vr_out, off_in, off_out = words[4:10]
+        if not (0 <= n_in < 4096 and 0 <= n_out < 4096):
+            raise ValueError("not an exchange block")
+        self.valid = ctypes.c_int32.from_address(base + 4)
+        self.pending = ctypes.c_int32.from_address(base + 8)
+        self.hold = ctypes.c_int32.from_address(base + 12)
+        self.vr_in = list((ctypes.c_uint32 * n_in).from_address(base + off_vr_in))
+        self.vr_out = list((ctypes.c_uint32 * n_out).from_address(base + off_vr_out))
+        self.inputs = (ctypes.c_double * n_in).from_address(base + off_in)
+        self.outputs = (ctypes.c_double * n_out).from_address(base + off_out)
+
+
 def _drop_repeated_path(path: str) -> None:
     """pythonfmu inserts the resources folder at the front of sys.path at every fmi2Instantiate: keep one."""
     while sys.path.count(path) > 1:
@@ -186,6 +203,9 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
     INTEGER_PARAMS: dict = {}  # name -> models.parameters.IntegerSpec
     BOOLEAN_PARAMS: dict = {}  # name -> description
     VARIABLES: dict = {}  # name -> (unit, description) of the inputs, outputs and locals
+    # True: every Real input's setter only stores the value (it cannot refuse one), so the shim may hold the
+    # inputs set while stepping until the next step instead of calling Python for each set
+    INPUTS_HELD = False
 
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(**kwargs)
@@ -195,7 +215,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
         self._overrides: dict = {}
         self._initialized = False
         self._error = 0
-        self._cell, self._cell_parts = None, []
+        self._cell, self._cell_parts, self._exchange = None, [], None
         # the setter is the shim's alone (it refuses hosts' sets of a local variable): see _attach_cell
         self.register_variable(Integer("fmu_error", causality=Fmi2Causality.local,
                                        variability=Fmi2Variability.discrete,
@@ -216,11 +236,38 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
         try:
             import ctypes
 
-            cell = ctypes.c_int.from_address(low | (high << 32))
+            base = low | (high << 32)
+            exchange = _Exchange(ctypes, base)
+            cell = ctypes.c_int.from_address(base)
+            exchange.hold.value = int(bool(self.INPUTS_HELD))
             cell.value = self.CELL_ACK
-            self._cell = cell
+            self._cell, self._exchange = cell, exchange
         except Exception:  # noqa: BLE001 - no ctypes: the shim polls fmu_error instead
-            self._cell = None
+            self._cell, self._exchange = None, None
+
+    def _take_inputs(self) -> None:
+        """Apply the inputs the shim held since the last call (its fmi2SetReal while stepping)."""
+        x = self._exchange
+        if x is None or not x.pending.value:
+            return
+        x.pending.value = 0
+        for vr, value in zip(x.vr_in, x.inputs[:]):
+            self.vars[vr].setter(value)
+
+    def _publish(self) -> None:
+        """Write the Real outputs into the shim's exchange, which then answers fmi2GetReal of them itself."""
+        x = self._exchange
+        if x is None:
+            return
+        try:
+            getters = self.__dict__.get("_published_getters")
+            if getters is None:
+                real = self._real_getter_table()
+                getters = self._published_getters = [real[vr] for vr in x.vr_out]
+            x.outputs[:] = [float(g()) for g in getters]
+            x.valid.value = 1
+        except Exception:  # noqa: BLE001 - not published: the shim asks Python, which reports the failure
+            x.valid.value = 0
 
     def _fail(self, message: str) -> None:
         self._error = 1
@@ -299,9 +346,15 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
             return
         self._active = p
         self._initialized = True
+        self._publish()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         self._error = 0
+        try:
+            self._take_inputs()
+        except Exception as err:  # noqa: BLE001
+            self._fail(f"the inputs set before fmi2DoStep at t = {current_time!r} s could not be applied: {err}")
+            return False
         if not self._initialized:
             self._fail("fmi2DoStep called before the FMU was initialised successfully")
             return False
@@ -313,6 +366,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
         except Exception as err:  # noqa: BLE001 - _advance commits nothing before it succeeds
             self._fail(f"step at t = {current_time!r} s with h = {step_size!r} s failed: {err}")
             return False
+        self._publish()
         return True
 
     def terminate(self):
@@ -327,21 +381,27 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
 
     def register_variable(self, var, nested: bool = True):
         self.__dict__.pop("_real_getters", None)  # rebuilt on the next read
+        self.__dict__.pop("_published_getters", None)
         return super().register_variable(var, nested)
 
     def _private_reals(self) -> dict:
         """PRIVATE_VR_BASE + k -> getter of the values only the shim reads (none by default)."""
         return {}
 
+    def _real_getter_table(self) -> dict:
+        """value reference -> getter of every Real variable and private value (built once)."""
+        getters = self.__dict__.get("_real_getters")
+        if getters is None:
+            getters = {vr: v.getter for vr, v in self.vars.items() if isinstance(v, Real)}
+            getters.update(self._private_reals())
+            self._real_getters = getters
+        return getters
+
     def get_real(self, vrs):
         # pythonfmu's get_real checks each variable's type on every read; a host recording every
         # output pays that per value and per step, so the getters are looked up once
         try:
-            getters = self.__dict__.get("_real_getters")
-            if getters is None:
-                getters = {vr: v.getter for vr, v in self.vars.items() if isinstance(v, Real)}
-                getters.update(self._private_reals())
-                self._real_getters = getters
+            getters = self._real_getter_table()
             return [float(getters[vr]()) for vr in vrs]
         except KeyError as err:
             self._fail(f"fmi2GetReal: value reference {err} is not a Real variable of this FMU")
@@ -388,6 +448,8 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
                            f"the instance needs fmi2Reset or a valid state")
                 return
             self._fail(f"fmi2SetFMUstate failed: {err}")
+        if self._initialized:
+            self._publish()
 
     def _apply_state(self, state):
         self._overrides = dict(state["overrides"])

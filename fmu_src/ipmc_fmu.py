@@ -63,6 +63,7 @@ class IPMC(guarded_slave.GuardedSlave):
     INTEGER_PARAMS = INTEGER_PARAMS
     BOOLEAN_PARAMS = {"beam": "include the first bending mode"}
     VARIABLES = VARIABLES
+    INPUTS_HELD = True  # the input setters only store the value
 
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(defaults=defaults, **kwargs)
@@ -156,9 +157,9 @@ class IPMC(guarded_slave.GuardedSlave):
 
     def _advance(self, t: float, dt: float) -> None:
         V, over = self._limit(self.V)
-        before = list(self._stepper.x)
         a = self._stepper.advance(V, dt)  # raises before changing the state
         if self._variant is not None:
+            before = self._stepper.x_before_last_step
             try:
                 a = a._replace(y_tip=self._variant.step(V, a.i, dt))
             except BaseException:  # an error or the host's Ctrl-C: the plant goes back too

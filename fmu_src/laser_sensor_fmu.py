@@ -22,6 +22,7 @@ class LaserSensor(guarded_slave.GuardedSlave):
     PARAM_SPECS = SENSOR_PARAMETERS
     INTEGER_PARAMS = SENSOR_INTEGERS
     VARIABLES = VARIABLES
+    INPUTS_HELD = True  # the input setters only store the value
 
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(defaults=defaults, **kwargs)

@@ -34,6 +34,7 @@
 #include <sys/stat.h>
 #include <errno.h>
 #include <stdarg.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <ctype.h>
 #include <stdio.h>
@@ -73,12 +74,29 @@ typedef struct {
     char causality;    /* C_* below */
     char fixed;        /* variability fixed or constant: settable only before initialisation ends */
     char profile_slot; /* 1 + index into the profile the shim evaluates, 0 for the others */
+    char in_slot;      /* 1 + index into the exchange's inputs (Real inputs), 0 for the others */
+    char out_slot;     /* 1 + index into the exchange's outputs (Real outputs the slave publishes), 0 for the others */
     const char* name;
 } ShimVar;
 enum { C_PARAMETER, C_CALCULATED, C_INPUT, C_OUTPUT, C_LOCAL, C_INDEPENDENT };
 #include "shim_vars.h"
 
 #define SHIM_FLAG_ACK 0x1acc /* written by the slave into the error cell when it holds the cell's address */
+
+/* The exchange block shared with the slave (GuardedSlave._attach_cell reads its layout from the header).
+ * While stepping, fmi2SetReal of inputs only stores them here (`pending`; the slave takes them at the start
+ * of its next step, or the shim forwards them before any other call), and the slave publishes its Real
+ * outputs here after every step, initialisation and restored state (`valid`; cleared before every call
+ * that can change them), so that a host's set / doStep / get crosses into Python once per step. */
+typedef struct {
+    volatile int32_t flag;    /* the slave's error cell: set by GuardedSlave._fail during any call */
+    volatile int32_t valid;   /* out[] holds the slave's current outputs */
+    volatile int32_t pending; /* in[] holds inputs the slave has not taken yet */
+    volatile int32_t hold;    /* set by the slave: its inputs' setters cannot fail, they may be held */
+    int32_t n_in, n_out, off_vr_in, off_vr_out, off_in, off_out; /* the layout, for the slave */
+    uint32_t vr_in[SHIM_N_IN + 1], vr_out[SHIM_N_OUT + 1];
+    double in[SHIM_N_IN + 1], out[SHIM_N_OUT + 1];
+} Exchange;
 
 /* The FMI call order, kept here (pythonfmu does not): a call out of order is fmi2Error with a message. */
 enum { S_INSTANTIATED, S_INIT, S_STEP, S_TERMINATED };
@@ -96,8 +114,8 @@ typedef struct {
     int mode;
     double t_start, t_next; /* the next communication point expected by fmi2DoStep */
     int t_free;             /* after a restored FMU state, any communication point is accepted */
-    volatile int flag;      /* the slave's error cell: set by GuardedSlave._fail during any call */
-    int flag_attached;      /* the slave writes into `flag` (else the fmu_error variable is polled) */
+    Exchange x;             /* the error cell, the inputs held and the outputs published (above) */
+    int flag_attached;      /* the slave writes into x (else the fmu_error variable is polled, no values held) */
 } Shim;
 
 #define FMI2_FUNCTIONS(X)                                                                                    \
@@ -608,13 +626,23 @@ static int slave_module_ok(const char* folder, char* why, size_t why_size)
 static void attach_flag(Shim* s)
 {
 #if SHIM_ERROR_VR >= 0
-    uintptr_t a = (uintptr_t)&s->flag;
+    Exchange* x = &s->x;
+    x->valid = x->pending = x->hold = 0;
+    x->n_in = SHIM_N_IN;
+    x->n_out = SHIM_N_OUT;
+    x->off_vr_in = (int32_t)offsetof(Exchange, vr_in);
+    x->off_vr_out = (int32_t)offsetof(Exchange, vr_out);
+    x->off_in = (int32_t)offsetof(Exchange, in);
+    x->off_out = (int32_t)offsetof(Exchange, out);
+    for (int k = 0; k < SHIM_N_IN; ++k) x->vr_in[k] = SHIM_IN_VRS[k];
+    for (int k = 0; k < SHIM_N_OUT; ++k) x->vr_out[k] = SHIM_OUT_VRS[k];
+    uintptr_t a = (uintptr_t)x;
     fmi2ValueReference vr[2] = {SHIM_ERROR_VR, SHIM_ERROR_VR};
     fmi2Integer parts[2] = {(fmi2Integer)(uint32_t)(a & 0xffffffffu), (fmi2Integer)(uint32_t)((uint64_t)a >> 32)};
-    s->flag = 0;
+    x->flag = 0;
     p_fmi2SetInteger(s->inner, vr, 2, parts);
-    s->flag_attached = (s->flag == SHIM_FLAG_ACK);
-    s->flag = 0;
+    s->flag_attached = (x->flag == SHIM_FLAG_ACK);
+    x->flag = 0;
 #else
     (void)s;
 #endif
@@ -712,7 +740,7 @@ void fmi2FreeInstance(fmi2Component c)
 static fmi2Status error_flag(Shim* s, fmi2Status st, int poll)
 {
     (void)poll;
-    if (st <= WARNING && s->flag_attached) return s->flag ? ERROR : st;
+    if (st <= WARNING && s->flag_attached) return s->x.flag ? ERROR : st;
 #if SHIM_ERROR_VR >= 0
     if (st <= WARNING && poll) {
         fmi2ValueReference vr = SHIM_ERROR_VR;
@@ -735,17 +763,33 @@ static fmi2Status checked(Shim* s, fmi2Status st, const char* what)
     return error_flag(s, st, 0);
 }
 
+/* Before a call reaches Python: the inputs held in the exchange go to the slave (SYNC_FLUSH), and the
+ * published outputs stop being served if the call can change them (SYNC_STALE). */
+enum { SYNC_NONE = 0, SYNC_FLUSH = 1, SYNC_STALE = 2, SYNC_ALL = 3 };
+
+static fmi2Status sync_exchange(Shim* s, int how)
+{
+    if (how & SYNC_STALE) s->x.valid = 0;
+    if (!(how & SYNC_FLUSH) || !s->x.pending) return OK;
+    s->x.pending = 0;
+    fmi2Status st = error_flag(s, p_fmi2SetReal(s->inner, s->x.vr_in, SHIM_N_IN, s->x.in), 0);
+    if (st > WARNING) shim_log(s, ERROR, "the inputs set before this call could not be passed to the slave");
+    return st;
+}
+
 #define SHIM(c) ((Shim*)(c))
-#define CALL(c, what, expr)                                                                     \
+#define CALL_SYNC(c, what, expr, how)                                                           \
     do {                                                                                        \
         if ((c) == NULL || SHIM(c)->magic != SHIM_LIVE) return ERROR;                           \
         if (SHIM(c)->dead) {                                                                    \
             shim_log(SHIM(c), ERROR, "%s: the instance failed fatally before; free it", what);  \
             return ERROR;                                                                       \
         }                                                                                       \
-        SHIM(c)->flag = 0;                                                                      \
+        SHIM(c)->x.flag = 0;                                                                    \
+        if (sync_exchange(SHIM(c), (how)) > WARNING) return checked(SHIM(c), ERROR, what);               \
         return checked(SHIM(c), (expr), what);                                                  \
     } while (0)
+#define CALL(c, what, expr) CALL_SYNC(c, what, expr, SYNC_ALL)
 #define INNER(c) (SHIM(c)->inner)
 
 /* the categories a host passes, checked before pythonfmu (std::string of a NULL entry aborts the process) */
@@ -878,7 +922,7 @@ static fmi2Status do_step(Shim* s, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
 {
-    CALL(c, "fmi2DoStep", do_step(SHIM(c), t, h, no_prior));
+    CALL_SYNC(c, "fmi2DoStep", do_step(SHIM(c), t, h, no_prior), SYNC_STALE); /* the slave takes x.in */
 }
 
 static const char* type_name(char t)
@@ -940,8 +984,31 @@ static fmi2Status set_real(Shim* s, const fmi2ValueReference vr[], size_t n, con
     return p_fmi2SetReal(s->inner, vr, n, v);
 }
 
+/* The instance, if a set or get may be served from the exchange alone (the checks of the full path hold). */
+static Shim* exchange_of(fmi2Component c, const fmi2ValueReference vr[], size_t n, const void* v)
+{
+    Shim* s = SHIM(c);
+    if (s == NULL || s->magic != SHIM_LIVE || s->dead || !s->flag_attached || s->mode != S_STEP || n == 0 ||
+        vr == NULL || v == NULL)
+        return NULL;
+    return s;
+}
+
+/* Inputs while stepping: held in the exchange until the slave's next step (or the next other call). */
+static int set_held(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
+{
+    Shim* s = exchange_of(c, vr, n, v);
+    if (s == NULL || !s->x.hold) return 0; /* a setter that may refuse must refuse in its own call */
+    for (size_t k = 0; k < n; ++k)
+        if (vr[k] >= SHIM_N_VR || !SHIM_VARS[vr[k]].in_slot || !isfinite(v[k])) return 0; /* the full path says why */
+    for (size_t k = 0; k < n; ++k) s->x.in[SHIM_VARS[vr[k]].in_slot - 1] = v[k];
+    s->x.pending = 1;
+    return 1;
+}
+
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
 {
+    if (set_held(c, vr, n, v)) return OK;
     CALL(c, "fmi2SetReal", set_real(SHIM(c), vr, n, v));
 }
 
@@ -1013,9 +1080,44 @@ static fmi2Status get_real(Shim* s, const fmi2ValueReference vr[], size_t n, fmi
     return finite_reals(s, vr, n, v) == OK ? st : ERROR;
 }
 
+/* Outputs the slave published after the last call that changed them, served without Python. */
+static int get_published(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
+{
+    Shim* s = exchange_of(c, vr, n, v);
+    if (s == NULL || !s->x.valid) return 0;
+    int profile = 0;
+    for (size_t k = 0; k < n; ++k) {
+        if (vr[k] >= SHIM_N_VR) return 0;
+        const ShimVar* var = &SHIM_VARS[vr[k]];
+        if (var->out_slot) {
+            v[k] = s->x.out[var->out_slot - 1];
+            if (!isfinite(v[k])) return 0; /* the full path reports it */
+        } else if (var->profile_slot) {
+            profile = 1;
+        } else {
+            return 0;
+        }
+    }
+#if SHIM_PROFILE
+    if (profile) {
+        double prof[SHIM_N_PROFILE], w[SHIM_PROFILE_SZ_W + 1];
+        const double* arg[2] = {&s->x.out[SHIM_OUT_SLOT_Y_TIP], &s->x.out[SHIM_OUT_SLOT_L]};
+        double* res[1] = {prof};
+        if (!isfinite(*arg[1])) return 0;
+        SHIM_PROFILE_FN(arg, res, NULL, w, 0);
+        for (size_t k = 0; k < n; ++k)
+            if (SHIM_VARS[vr[k]].profile_slot) v[k] = prof[SHIM_VARS[vr[k]].profile_slot - 1];
+    }
+#else
+    (void)profile;
+#endif
+    return 1;
+}
+
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
 {
-    CALL(c, "fmi2GetReal", get_real(SHIM(c), vr, n, v));
+    if (get_published(c, vr, n, v)) return OK;
+    CALL_SYNC(c, "fmi2GetReal", get_real(SHIM(c), vr, n, v), SYNC_FLUSH);
 }
 
 #define CHECKED_ARRAY(name, T, type, setting)                                                        \
@@ -1026,7 +1128,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     }                                                                                                \
     fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[])                \
     {                                                                                                \
-        CALL(c, #name, name##_checked(SHIM(c), vr, n, v));                                           \
+        CALL_SYNC(c, #name, name##_checked(SHIM(c), vr, n, v), setting ? SYNC_ALL : SYNC_FLUSH);      \
     }
 CHECKED_ARRAY(fmi2GetInteger, fmi2Integer, 'I', 0)
 CHECKED_ARRAY(fmi2GetBoolean, fmi2Boolean, 'B', 0)

@@ -151,6 +151,7 @@ class PlantStepper:
         self._coeffs: Dict[float, Tuple[float, ...]] = {}
         self._last: Optional[Tuple[float, Tuple[float, ...]]] = None  # (length, coefficients) of the last sub-step
         self._corrector = p.R_series != 0.0
+        self._plan: Tuple[float, List[Tuple[int, float]]] = (math.nan, [])  # (dt, substep_plan(dt)) of the last dt
         self.reset()
         rest = algebraic(self.x, 0.0, p)
         if not all(math.isfinite(v) for v in rest):
@@ -160,6 +161,7 @@ class PlantStepper:
     def reset(self, x: Sequence[float] = REST) -> None:
         """Set the state (default: at rest)."""
         self.x: List[float] = [float(v) for v in x]
+        self.x_before_last_step = self.x
         self._y_qs = quasi_static_at(self.x, self.p)
 
     def coefficients(self, h: float) -> Tuple[float, ...]:
@@ -186,14 +188,17 @@ class PlantStepper:
         if not math.isfinite(V):
             raise ValueError(f"input V = {V!r} V is not finite; a finite voltage in V is required")
         x, y, p, corr = self.x, self._y_qs, self.p, self._corrector
-        for n, h in substep_plan(dt):
+        plan = self._plan
+        if plan[0] != dt:  # hosts step at one size: plan it once
+            plan = self._plan = (dt, substep_plan(dt))
+        for n, h in plan[1]:
             c = self.coefficients(h)
             for _ in range(n):
                 x, y = substep(x, y, V, p, c, h, corr)
         if not math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + y):  # nan/inf anywhere
             raise ValueError(f"the state became non-finite stepping {dt!r} s at V = {V!r} V; "
                              f"the parameters are outside the range the integrator can resolve")
-        self.x, self._y_qs = list(x), y
+        self.x_before_last_step, self.x, self._y_qs = self.x, list(x), y
         return algebraic(x, V, self.p)
 
     def outputs(self, V: float) -> Algebraic:

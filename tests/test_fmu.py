@@ -356,3 +356,67 @@ def test_profile_outputs_follow_the_exact_large_deflection_profile_of_the_tip(ip
         np.testing.assert_allclose(got[2:], ys, rtol=1e-12)
         assert abs(got[1] - slope) <= 1e-12 * abs(slope)
         assert abs(got[-1] - y_tip) <= 1e-9 * abs(y_tip)  # the last point is the tip
+
+
+def _slave_object(class_name: str, instance_name: str):
+    """The pythonfmu slave object of a Python FMU instance in this process (fmpy shares the interpreter)."""
+    import gc
+
+    found = [o for o in gc.get_objects() if type(o).__name__ == class_name and hasattr(o, "_exchange")
+             and getattr(o, "instance_name", None) == instance_name]
+    assert len(found) == 1, found
+    return found[0]
+
+
+def test_inputs_held_and_outputs_published_by_the_shim_keep_every_call_order(ipmc_fmu):
+    """While stepping, set / doStep / get cross into Python once per step, with the answers of the full path.
+
+    The shim holds V until the step and serves the outputs the slave published; a read of V, a state taken or
+    restored in between must see exactly what the Python-only path gives.
+    """
+    names = ["i", "y_tip", "V_applied", "v_shunt", "y_profile[7]", "slope_tip"]
+    volts = [0.3 * np.sin(0.05 * k) for k in range(200)]
+
+    def ref_run():
+        s = FMUInstance(ipmc_fmu, "ref")
+        s.initialize(start_values={"R_series": 4.7})
+        rows = []
+        for v in volts:
+            s.set_real_vr(s.vr(["V"]), [v])
+            s.step(1e-3)
+            rows.append(s.get(names))
+        s.close()
+        return np.array(rows)
+
+    a = ref_run()
+    s = FMUInstance(ipmc_fmu, "held")
+    s.initialize(start_values={"R_series": 4.7})
+    slave = _slave_object("IPMC", "held")
+    calls = {"set_real": 0, "get_real": 0, "do_step": 0}
+    for name in calls:
+        def counted(*args, _f=getattr(slave, name), _n=name):
+            calls[_n] += 1
+            return _f(*args)
+        setattr(slave, name, counted)
+    vin = s.vr(["V"])
+    rows = []
+    for k, v in enumerate(volts[:100]):
+        s.set_real_vr(vin, [v])
+        s.step(1e-3)
+        rows.append(s.get(names))
+    assert calls == {"set_real": 0, "get_real": 0, "do_step": 100}  # one crossing per step
+    s.set_real_vr(vin, [volts[100]])
+    assert s.get(["V"]) == [volts[100]]  # the held input reaches the slave before any other call
+    state = s.get_state()  # the snapshot holds V = volts[100]
+    s.set_real_vr(vin, [9.0])  # held, then overwritten by the restored state
+    s.set_state(state)
+    assert s.get(["V"]) == [volts[100]]
+    assert s.get(names) == list(a[99])  # the restored state's outputs, not those published before
+    s.step(1e-3)  # V as restored
+    rows.append(s.get(names))
+    for v in volts[101:]:
+        s.set_real_vr(vin, [v])
+        s.step(1e-3)
+        rows.append(s.get(names))
+    assert np.array_equal(np.array(rows), a)
+    s.close()
