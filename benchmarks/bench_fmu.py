@@ -42,19 +42,27 @@ from controller.cosim.fmu_instance import FMUInstance  # noqa: E402
 ALL_OUTPUTS = ["i", "y_tip", "slope_tip"] + [f"y_profile[{k}]" for k in range(1, 11)] + ["v_shunt", "V_applied"]
 
 
-def fmpy_cost(fmu: Path, steps: int, repeats: int, outputs=("i", "y_tip")) -> float:
-    """Median seconds per step of set V / doStep / get outputs through fmpy."""
-    s = FMUInstance(fmu, "bench")
-    s.initialize()
-    names = [n for n in outputs if n in s.vars]
-    vin, vout = s.vr(["V"]), s.vr(names)
-    set_v, step, get = partial(s.fmu.setReal, vin, [0.1714]), s.fmu.doStep, partial(s.fmu.getReal, vout)
-    samples, t = [], 0.0
+def fmpy_interleaved(fmus: dict, steps: int, repeats: int, outputs=("i", "y_tip")) -> tuple:
+    """({name: median seconds per step}, {name: [seconds per step of each repeat]}) through fmpy.
+
+    One instance per FMU, all open at once; every repeat runs each of them for `steps` steps in turn, so that
+    the ratio of two FMUs within a repeat sees the same phase of a shared machine.
+    """
+    runs = {}
+    for name, fmu in fmus.items():
+        s = FMUInstance(fmu, f"bench_{name}")
+        s.initialize()
+        names = [n for n in outputs if n in s.vars]
+        vin, vout = s.vr(["V"]), s.vr(names)
+        runs[name] = [s, partial(s.fmu.setReal, vin, [0.1714]), s.fmu.doStep, partial(s.fmu.getReal, vout), 0.0]
+    samples = {name: [] for name in fmus}
     for _ in range(repeats):
-        spent, t = _timed_steps(set_v, step, get, t, steps)
-        samples.append(spent / steps)
-    s.close()
-    return statistics.median(samples)
+        for name, run in runs.items():
+            spent, run[4] = _timed_steps(run[1], run[2], run[3], run[4], steps)
+            samples[name].append(spent / steps)
+    for run in runs.values():
+        run[0].close()
+    return {name: statistics.median(v) for name, v in samples.items()}, samples
 
 
 def _timed_steps(set_v, step, get, t: float, steps: int) -> tuple:
@@ -244,8 +252,9 @@ def main() -> int:
             d, ident, guid, vrs = units[name]
             return c_cost(d, ident, guid, vrs, N, R, exe, outputs, preload=libpython if name == "plain" else "")
 
-        fm = {name: fmpy_cost(f, N, R) for name, f in (("plain", plain), ("shim", empty), ("IPMC", ipmc),
-                                                       ("native", native))}
+        fm, fm_samples = fmpy_interleaved({"plain": plain, "shim": empty, "IPMC": ipmc, "native": native}, N, R)
+        fm_ratio = {floor: statistics.median(a / b for a, b in zip(fm_samples["IPMC"], fm_samples[floor]))
+                    for floor in ("plain", "shim")}
         ch = {name: c(name) for name in ("plain", "shim", "IPMC", "native", "minimal")}
         # recording: both readings on one instance, in alternating blocks; the ratio is the median over repeats
         rec = {}
@@ -272,6 +281,9 @@ def main() -> int:
         print(f"{host:7s} {cc['plain'] * us:11.3f} {cc['shim'] * us:10.3f} {cc['IPMC'] * us:8.3f} {cc['native'] * us:8.3f} "
               f"{(mini or float('nan')) * us:8.3f} {cc['IPMC'] / cc['shim']:9.2f} {cc['IPMC'] / cc['native']:11.1f} "
               f"{(cc['native'] / mini) if mini else float('nan'):14.2f}")
+    print(f"IPMC.fmu against the empty pythonfmu FMU in fmpy, median of the {R} repeats' own ratios (the FMUs take "
+          f"turns within each repeat): x{fm_ratio['plain']:.2f} the plain one, x{fm_ratio['shim']:.2f} the one packaged "
+          "with the shim")
     print("steps per second (C host, reading i and y_tip): "
           f"IPMC.fmu {1 / ch['IPMC']:,.0f}, IPMC_native.fmu {1 / ch['native']:,.0f}")
     print(f"recording every output ({len(ALL_OUTPUTS)} values) vs i and y_tip only, per step (medians of {R} "

@@ -264,7 +264,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
             if getters is None:
                 real = self._real_getter_table()
                 getters = self._published_getters = [real[vr] for vr in x.vr_out]
-            x.outputs[:] = [float(g()) for g in getters]
+            x.outputs[:] = [g() for g in getters]  # ctypes converts (and refuses what is no number)
             x.valid.value = 1
         except Exception:  # noqa: BLE001 - not published: the shim asks Python, which reports the failure
             x.valid.value = 0

@@ -6,7 +6,9 @@ and the deflection profile are those of `models`.
 """
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
 import dataclasses
+import functools
 import math
+import operator
 import os
 
 # classes only through their modules: pythonfmu re-executes this file per instance (guarded_slave._DefinedOnce)
@@ -118,9 +120,11 @@ class IPMC(guarded_slave.GuardedSlave):
         self.V = float(value)  # the shim refuses non-finite values before they get here
 
     def _out(self, name):
-        if name in ("V_applied", "v_shunt"):
-            return lambda: self._V_applied if name == "V_applied" else self._outputs.i * self._stepper.p.R_series
-        return lambda: getattr(self._outputs, name)
+        if name == "V_applied":
+            return lambda: self._V_applied
+        if name == "v_shunt":
+            return lambda: self._outputs.i * self._stepper.p.R_series
+        return functools.partial(operator.attrgetter("_outputs." + name), self)  # read every step: no Python frame
 
     def _private_reals(self) -> dict:
         # the shim evaluates y_profile and slope_tip from y_tip and the length in force (fmu_src/shim.c)

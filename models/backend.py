@@ -89,6 +89,9 @@ def ops(*args: Any) -> SimpleNamespace:
     for a in args:
         if is_symbolic(a):
             return _casadi_ops()
+        trace = getattr(type(a), "TRACE_OPS", None)  # models.specialise's tracing values
+        if trace is not None:
+            return trace
     for a in args:
         if isinstance(a, np.ndarray):
             return NUMPY

@@ -152,11 +152,41 @@ class PlantStepper:
         self._last: Optional[Tuple[float, Tuple[float, ...]]] = None  # (length, coefficients) of the last sub-step
         self._corrector = p.R_series != 0.0
         self._plan: Tuple[float, List[Tuple[int, float]]] = (math.nan, [])  # (dt, substep_plan(dt)) of the last dt
+        self._fast = self._specialised()
         self.reset()
         rest = algebraic(self.x, 0.0, p)
         if not all(math.isfinite(v) for v in rest):
             raise ValueError("the parameter set gives non-finite outputs at rest (over- or underflow); "
                              "check for extreme values")
+
+    def _specialised(self) -> Optional[Tuple[Any, Any]]:
+        """(sub-step, last sub-step with the outputs) as straight-line code for these parameters (models.specialise).
+
+        None (the plain calls) if the trace is not possible or does not give the plain calls' bits at a test point.
+        """
+        from .specialise import NotTraceable, specialise
+
+        p, corr, n = self.p, self._corrector, 9 + N_COEFFS
+
+        def sub(q, mr, mc, w, eta, deta, y0, V, h, *c):
+            return substep((q, mr, mc, w, eta, deta), y0, V, p, c, h, corr)
+
+        def last(q, mr, mc, w, eta, deta, y0, V, h, *c):
+            x1, y1 = substep((q, mr, mc, w, eta, deta), y0, V, p, c, h, corr)
+            return x1, y1, algebraic(x1, V, p)
+
+        try:
+            fast = specialise(sub, n), specialise(last, n)
+            x0, V, h = (1e-4, 0.3, -0.2, 1e-3, 1e-4, 1e-3), 0.25, 1e-3
+            c = self.coefficients(h)
+            y0 = quasi_static_at(x0, p)
+            plain = substep(x0, y0, V, p, c, h, corr)
+            plain = (*plain[0], plain[1], *algebraic(plain[0], V, p))
+            if repr(fast[1](*x0, y0, V, h, *c)) != repr(plain):
+                return None
+            return fast
+        except (NotTraceable, ArithmeticError, ValueError):
+            return None
 
     def reset(self, x: Sequence[float] = REST) -> None:
         """Set the state (default: at rest)."""
@@ -191,15 +221,26 @@ class PlantStepper:
         plan = self._plan
         if plan[0] != dt:  # hosts step at one size: plan it once
             plan = self._plan = (dt, substep_plan(dt))
-        for n, h in plan[1]:
+        fast, a = self._fast, None
+        for j, (n, h) in enumerate(plan[1]):
             c = self.coefficients(h)
-            for _ in range(n):
-                x, y = substep(x, y, V, p, c, h, corr)
+            if fast is None:
+                for _ in range(n):
+                    x, y = substep(x, y, V, p, c, h, corr)
+                continue
+            final = j == len(plan[1]) - 1
+            for k in range(n):
+                if final and k == n - 1:  # the sub-step and the outputs at its end, in one call
+                    r = fast[1](*x, y, V, h, *c)
+                    x, y, a = r[:6], r[6], Algebraic(*r[7:])
+                else:
+                    r = fast[0](*x, y, V, h, *c)
+                    x, y = r[:6], r[6]
         if not math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + y):  # nan/inf anywhere
             raise ValueError(f"the state became non-finite stepping {dt!r} s at V = {V!r} V; "
                              f"the parameters are outside the range the integrator can resolve")
         self.x_before_last_step, self.x, self._y_qs = self.x, list(x), y
-        return algebraic(x, V, self.p)
+        return a if a is not None else algebraic(x, V, self.p)
 
     def outputs(self, V: float) -> Algebraic:
         """Algebraic outputs at the current state for input V."""

@@ -425,3 +425,34 @@ def test_a_step_length_varying_in_its_last_bits_reuses_the_last_coefficients():
         b = accumulated.advance(0.5, t_next - t)
         t = t_next
     assert b.y_tip == pytest.approx(a.y_tip, rel=1e-12) and b.i == pytest.approx(a.i, rel=1e-12)
+
+
+@pytest.mark.parametrize("changes", [{}, {"R_series": 4.7}, {"beam": False}, {"R_series": 1.0, "zeta": 0.9},
+                                     {"specimen": 3}])
+def test_the_specialised_step_gives_the_plain_calls_bits(changes):
+    """models.specialise's straight-line sub-step against substep + algebraic called as they are, bit for bit."""
+    import dataclasses
+
+    changes = dict(changes)
+    p = specimen("C") if changes.pop("specimen", None) else IPMCParams()
+    p = dataclasses.replace(p, **changes)
+    fast, plain = PlantStepper(p), PlantStepper(p)
+    assert fast._fast is not None, "the trace fell back to the plain calls"
+    plain._fast = None
+    rng = np.random.default_rng(7)
+    for k in range(400):  # 1 ms steps, a 50 ms step (3 sub-steps) and a long one (fine + doubling sub-steps)
+        V, dt = float(rng.uniform(-2.0, 2.0)), (1e-3, 1e-3, 0.05, 1e-3, 120.0)[k % 5]
+        a, b = fast.advance(V, dt), plain.advance(V, dt)
+        assert repr(tuple(a)) == repr(tuple(b)) and repr(fast.x) == repr(plain.x), (k, V, dt)
+
+
+def test_a_formula_that_branches_on_a_traced_value_is_refused():
+    from models.specialise import NotTraceable, specialise
+
+    def branching(x, k):
+        return x * k if x > 0.0 else -x
+
+    f = specialise(lambda x, k: (x * k + 1.0) / k, 1, 4.0)
+    assert f(2.0) == ((2.0 * 4.0 + 1.0) / 4.0,)
+    with pytest.raises(NotTraceable):
+        specialise(branching, 1, 4.0)
