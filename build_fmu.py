@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-from fmu_src.build import build_all, build_driver, build_fmi3, build_ipmc, build_native, build_sensor, default_dist
+from ipmc_fmu.fmu_src.build import build_all, build_driver, build_fmi3, build_ipmc, build_native, build_sensor, default_dist
 
 __all__ = ["build_all", "build_driver", "build_fmi3", "build_ipmc", "build_native", "build_sensor", "main"]
 
@@ -25,7 +25,7 @@ def main(argv: Optional[list] = None) -> int:
                     help="native binaries for this machine, or for every platform (zig; fmu_src/platforms.py)")
     args = ap.parse_args(argv)
     try:
-        from controller.experiments.closed_loop import controller_sources  # composition: the controller's C
+        from ipmc_fmu.controller.experiments.closed_loop import controller_sources  # composition: the controller's C
 
         for path in build_all(args.dest or default_dist(), args.params, controller=controller_sources,
                               platforms=args.platforms):

@@ -10,23 +10,21 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
-import build_fmu  # noqa: E402
-from controller.experiments.closed_loop import R_SHUNT, parse_mismatch, run  # noqa: E402
-from models import IPMCParams  # noqa: E402
+from ipmc_fmu import build_fmu
+from ipmc_fmu.controller.experiments.closed_loop import R_SHUNT, parse_mismatch, run
+from ipmc_fmu.models import IPMCParams
 
 
 def realtime_median(dist: Path, T: float, plant: str, compile_flag: str, repeats: int = 3) -> float:
     """Median real-time factor of the nominal sine under MPC with IPMC_COMPILE set to compile_flag."""
-    from controller.cosim import fast_loop
+    from ipmc_fmu.controller.cosim import fast_loop
 
     saved = os.environ.get("IPMC_COMPILE")
     os.environ["IPMC_COMPILE"] = compile_flag

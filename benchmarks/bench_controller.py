@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 from typing import Dict, List, Tuple
@@ -21,12 +20,11 @@ from typing import Dict, List, Tuple
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 from bench_fmu import unpack  # noqa: E402  (benchmarks/ is this script's folder)
-from controller.experiments.closed_loop import tracking_rms  # noqa: E402
-from fmu_src.native_build import fmi_header_dir  # noqa: E402
-from models.experiments import NOMINAL_BENCH, SINE_AMPLITUDE, SINE_FREQUENCY  # noqa: E402
+from ipmc_fmu.controller.experiments.closed_loop import tracking_rms
+from ipmc_fmu.fmu_src.native_build import fmi_header_dir
+from ipmc_fmu.models.experiments import NOMINAL_BENCH, SINE_AMPLITUDE, SINE_FREQUENCY
 
 # (component, FMU, start values): the stepping order of `ipmc control` with the controller as an FMU
 LOOP = [("mpc", "IPMC_MPC", {"scenario": 2}), ("driver", "VoltageDriver_native", NOMINAL_BENCH["driver"]),

@@ -22,7 +22,6 @@ import os
 import shutil
 import statistics
 import subprocess
-import sys
 import sysconfig
 import tempfile
 import time
@@ -32,12 +31,11 @@ from functools import partial
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
-import build_fmu  # noqa: E402
-from fmu_src.documentation import documentation_html  # noqa: E402
-from fmu_src.packaging import package_fmu  # noqa: E402
-from controller.cosim.fmu_instance import FMUInstance  # noqa: E402
+from ipmc_fmu import build_fmu
+from ipmc_fmu.fmu_src.documentation import documentation_html
+from ipmc_fmu.fmu_src.packaging import package_fmu
+from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
 
 ALL_OUTPUTS = ["i", "y_tip", "slope_tip"] + [f"y_profile[{k}]" for k in range(1, 11)] + ["v_shunt", "V_applied"]
 
@@ -167,7 +165,7 @@ def minimal_native(work: Path) -> Path:
     """The floor of a native FMU: one state x' = (u - x)/tau, y = x, built like IPMC_native."""
     import casadi as ca
 
-    from fmu_src import native_build
+    from ipmc_fmu.fmu_src import native_build
 
     x, u, h = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("h")
     step = ca.Function("minn_step", [x, u, h], [u + (x - u) * ca.exp(-h / 0.5)])

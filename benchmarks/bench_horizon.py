@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 
 def first_run(N: int, dist: Path) -> dict:
@@ -28,7 +27,7 @@ def first_run(N: int, dist: Path) -> dict:
     with tempfile.TemporaryDirectory(prefix="ipmc_horizon_") as tmp:
         env = {**os.environ, "IPMC_CACHE_DIR": str(Path(tmp) / "cache"), "PYTHONPATH": str(ROOT)}
         t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, "-m", "controller.cli.main", "--dist", str(dist), "control",
+        r = subprocess.run([sys.executable, "-m", "ipmc_fmu.controller.cli.main", "--dist", str(dist), "control",
                             "--horizon", str(N), "--duration", "1", "--no-progress", "--out", str(Path(tmp) / "o")],
                            capture_output=True, text=True, env=env)
         wall = time.perf_counter() - t0
@@ -45,7 +44,7 @@ def main() -> int:
     ap.add_argument("--horizons", type=int, nargs="+", default=[20, 100, 200])
     ap.add_argument("--dist", type=Path, default=ROOT / "dist")
     args = ap.parse_args()
-    from fmu_src.build import ensure_built
+    from ipmc_fmu.fmu_src.build import ensure_built
 
     dist = ensure_built(args.dist, None, log=lambda m: print(m, file=sys.stderr))
     for N in sorted(args.horizons):  # ascending: the peak memory of children only grows

@@ -14,17 +14,15 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from controller.identification.fit import Record, fit, step_sequence  # noqa: E402
-from models import IPMCParams  # noqa: E402
-from models.trajectory import simulate_record  # noqa: E402
+from ipmc_fmu.controller.identification.fit import Record, fit, step_sequence
+from ipmc_fmu.models import IPMCParams
+from ipmc_fmu.models.trajectory import simulate_record
 
 TRUTH = IPMCParams().replace(R_p=480.0, r_0=125.0, r_1=0.15, beta_r=0.6, C_0=0.03, c_1=0.15, beta_c=0.45,
                              k_y=3.4, E=330e6, zeta=0.07)

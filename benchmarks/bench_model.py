@@ -7,16 +7,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import casadi as ca  # noqa: E402
+import casadi as ca
 
-from models import IPMCParams, rhs  # noqa: E402
-from models.stepper import PlantStepper  # noqa: E402
+from ipmc_fmu.models import IPMCParams, rhs
+from ipmc_fmu.models.stepper import PlantStepper
 
 
 def median_per_call(fn, calls: int, repeats: int) -> float:

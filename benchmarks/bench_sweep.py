@@ -8,14 +8,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import build_fmu  # noqa: E402
-from controller.experiments.sweep import CampaignSettings, ClusterSettings, sweep  # noqa: E402
+from ipmc_fmu import build_fmu
+from ipmc_fmu.controller.experiments.sweep import CampaignSettings, ClusterSettings, sweep
 
 
 def main() -> int:

@@ -7,21 +7,19 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import build_fmu  # noqa: E402
-from controller.experiments.closed_loop import run  # noqa: E402
-from controller.cosim.fmu_instance import FMUInstance  # noqa: E402
-from models import IPMCParams  # noqa: E402
-from models.trajectory import simulate_record  # noqa: E402
-from models.variants import VARIANT_IDS, VARIANTS, chapter4_tip, load_fitted  # noqa: E402
+from ipmc_fmu import build_fmu
+from ipmc_fmu.controller.experiments.closed_loop import run
+from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
+from ipmc_fmu.models import IPMCParams
+from ipmc_fmu.models.trajectory import simulate_record
+from ipmc_fmu.models.variants import VARIANT_IDS, VARIANTS, chapter4_tip, load_fitted
 
 
 def step_cost(fmu: Path, variant: int, steps: int = 5000, repeats: int = 3) -> float:
@@ -41,7 +39,7 @@ def step_cost(fmu: Path, variant: int, steps: int = 5000, repeats: int = 3) -> f
 
 def plot_chapter4(path: Path) -> Path:
     """The chapter-4 law beside the physics model on the 171.4 mV step, with their difference."""
-    from controller.reporting.plots import _figure, _save
+    from ipmc_fmu.controller.reporting.plots import _figure, _save
 
     p, dt, n = IPMCParams(), 1e-2, 4000
     t = np.arange(1, n + 1) * dt

@@ -13,17 +13,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from controller.control import scenarios  # noqa: E402
-from controller.control.controllers import PIDController, PIDGains  # noqa: E402
-from models.parameters import IPMCParams  # noqa: E402
-from models.stepper import PlantStepper  # noqa: E402
+from ipmc_fmu.controller.control import scenarios
+from ipmc_fmu.controller.control.controllers import PIDController, PIDGains
+from ipmc_fmu.models.parameters import IPMCParams
+from ipmc_fmu.models.stepper import PlantStepper
 
 TS, H = 0.01, 1e-3
 CASES = ((scenarios.sine(), 20.0), (scenarios.step(), 5.0))

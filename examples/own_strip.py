@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.cli.main import main as ipmc
-from controller.cosim.master import Master
-from controller.experiments.closed_loop import R_SHUNT, bench_system
-from controller.identification.fit import step_sequence
-from controller.reporting.results import write_csv
-from models import IPMCParams
+from ipmc_fmu.controller.cli.main import main as ipmc
+from ipmc_fmu.controller.cosim.master import Master
+from ipmc_fmu.controller.experiments.closed_loop import R_SHUNT, bench_system
+from ipmc_fmu.controller.identification.fit import step_sequence
+from ipmc_fmu.controller.reporting.results import write_csv
+from ipmc_fmu.models import IPMCParams
 
 OUT = Path("own_strip")
 OUT.mkdir(exist_ok=True)

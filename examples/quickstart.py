@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from fmpy import simulate_fmu
 
-import build_fmu
+from ipmc_fmu import build_fmu
 
 DIST = Path("dist")
 if not (DIST / "IPMC_native.fmu").is_file():
@@ -49,9 +49,9 @@ ax.set_ylabel("y_tip (mm)")
 # deflection from IPMC.fmu with a strip whose r_0 and C_0 differ from Table 1, plus 1 % noise.
 
 # %%
-from controller import fit
-from controller.identification import Record, step_sequence
-from models import IPMCParams
+from ipmc_fmu.controller import fit
+from ipmc_fmu.controller.identification import Record, step_sequence
+from ipmc_fmu.models import IPMCParams
 
 dt, T = 1e-3, 20.0
 V = step_sequence(seed=1, duration=T, dt=dt, amplitude=0.3)
@@ -72,7 +72,7 @@ for name in ("r_0", "C_0"):
 # ## Close the loop: the MPC tracks the 3 mm / 0.6 Hz sine through the three FMUs
 
 # %%
-from controller import RunSettings, run
+from ipmc_fmu.controller import RunSettings, run
 
 loop = run(DIST, RunSettings(scenario="sine", controller="mpc", duration=5.0))
 cols = loop.columns
@@ -93,9 +93,9 @@ print(f"RMS tracking error {loop.summary['rms_error_m'] * 1e6:.2f} um, "
 # are built for the strip (beside those of Table 1) and the controller uses the same parameters.
 
 # %%
-from controller.reporting.results import write_json
-from fmu_src.build import ensure_built
-from models.params_file import parameter_set
+from ipmc_fmu.controller.reporting.results import write_json
+from ipmc_fmu.fmu_src.build import ensure_built
+from ipmc_fmu.models.params_file import parameter_set
 
 write_json(Path("params.json"), result.to_json([record.path]))
 strip = parameter_set(Path("params.json"))

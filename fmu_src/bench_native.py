@@ -16,8 +16,8 @@ from typing import Callable, Dict, List, Optional
 
 import casadi as ca
 
-from models import laser_sensor, voltage_driver
-from models.parameters import IntegerSpec, ParamSpec
+from ipmc_fmu.models import laser_sensor, voltage_driver
+from ipmc_fmu.models.parameters import IntegerSpec, ParamSpec
 
 from .native_fmu import HERE, NativeFMU, Var, build, documentation
 

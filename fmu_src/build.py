@@ -9,7 +9,7 @@ import zipfile
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Union
 
-from models.params_file import ParameterSet, parameter_set
+from ipmc_fmu.models.params_file import ParameterSet, parameter_set
 
 from . import documentation as doc
 from .manifest import beside, manifest_parameters, read_manifest, stale_files, write_manifest
@@ -108,14 +108,14 @@ def build_sensor(dest_dir: Path, defaults: Optional[dict] = None) -> Path:
     """LaserSensor.fmu (OMRON Z4M-W40); defaults: other start values of its parameters."""
     return _bench_fmu("laser_sensor_fmu.py", "LaserSensor", "LaserSensor.fmu: OMRON Z4M-W40 laser displacement sensor",
                       "Input: the true deflection y. Output: the reading y_meas, the analog voltage v_out and in_range.",
-                      "models.laser_sensor", dest_dir, defaults)
+                      "ipmc_fmu.models.laser_sensor", dest_dir, defaults)
 
 
 def build_driver(dest_dir: Path, defaults: Optional[dict] = None) -> Path:
     """VoltageDriver.fmu (DAQ analog output / function generator); defaults: other start values of its parameters."""
     return _bench_fmu("voltage_driver_fmu.py", "VoltageDriver", "VoltageDriver.fmu: DAQ analog output / function generator",
                       "Input: the commanded voltage V_cmd (external mode). Output: the voltage V applied to the strip.",
-                      "models.voltage_driver", dest_dir, defaults)
+                      "ipmc_fmu.models.voltage_driver", dest_dir, defaults)
 
 
 def build_ssps(dest_dir: Path) -> List[Path]:

@@ -1,7 +1,7 @@
 """FMI 2.0 co-simulation slave of the IPMC plant: maps FMI variables to `models/` calls.
 
 This module, guarded_slave.py and the `models` package travel inside the FMU's
-resources/.  Nothing here computes physics: the state equations, the stepping
+resources/ (as resources/ipmc_fmu/).  Nothing here computes physics: the state equations, the stepping
 and the deflection profile are those of `models`.
 """
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
@@ -12,16 +12,16 @@ import operator
 import os
 
 # classes only through their modules: pythonfmu re-executes this file per instance (guarded_slave._DefinedOnce)
-import guarded_slave
-from guarded_slave import PRIVATE_VR_BASE
+from ipmc_fmu.fmu_src import guarded_slave
+from ipmc_fmu.fmu_src.guarded_slave import PRIVATE_VR_BASE
 
 from pythonfmu import default_experiment, enums, variables
 
-from models import parameters, stepper, variants
-from models.mechanical import N_PROFILE, fixed_point_profile, mode_frequency
-from models.parameters import PARAMETERS, check_integer
-from models.specimens import TABLE_2, specimen
-from models.variants import VARIANT_IDS, load_fitted
+from ipmc_fmu.models import parameters, stepper, variants
+from ipmc_fmu.models.mechanical import N_PROFILE, fixed_point_profile, mode_frequency
+from ipmc_fmu.models.parameters import PARAMETERS, check_integer
+from ipmc_fmu.models.specimens import TABLE_2, specimen
+from ipmc_fmu.models.variants import VARIANT_IDS, load_fitted
 
 SPECIMENS = tuple(TABLE_2)  # ("A", "B", "C"), FMU parameter specimen = 1, 2, 3
 VARIANT_NAMES = {v: k for k, v in VARIANT_IDS.items()}
@@ -152,7 +152,7 @@ class IPMC(guarded_slave.GuardedSlave):
         if var:  # a literature / chapter-4 tip model instead of the physics tip law (docs/models.md)
             name = VARIANT_NAMES[var]
             # read from this instance's own resources: several FMUs in one process share imported modules
-            here = os.path.join(self.resources, "models") if self.resources else None
+            here = os.path.join(self.resources, "ipmc_fmu", "models") if self.resources else None
             params = [] if name == "chapter4" else load_fitted(SPECIMENS[self._param_getter("specimen")() - 1],
                                                                here)[name]["params"]
             self._variant = variants.VariantStepper(name, params, p.L)

@@ -1,12 +1,12 @@
 """FMI 2.0 co-simulation slave of the laser displacement sensor: maps FMI variables to models.laser_sensor."""
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
 # classes only through their modules: pythonfmu re-executes this file per instance (guarded_slave._DefinedOnce)
-import guarded_slave
+from ipmc_fmu.fmu_src import guarded_slave
 
 from pythonfmu import default_experiment, enums, variables
 
-from models import laser_sensor
-from models.laser_sensor import SENSOR_INTEGERS, SENSOR_PARAMETERS
+from ipmc_fmu.models import laser_sensor
+from ipmc_fmu.models.laser_sensor import SENSOR_INTEGERS, SENSOR_PARAMETERS
 
 VARIABLES = laser_sensor.SENSOR_IO
 

@@ -17,7 +17,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Dict, List, Optional
 
-from models.params_file import ParameterSet
+from ipmc_fmu.models.params_file import ParameterSet
 
 MANIFEST = "manifest.json"
 _HERE = Path(__file__).resolve().parent

@@ -23,11 +23,11 @@ from typing import Dict, List, Optional, Sequence, Union
 from . import native_codegen as cg
 from .platforms import binaries
 from .model_description import scalar_variables
-from models.mechanical import N_PROFILE
-from models.parameters import PARAMETERS, allowed_range
-from models.specimens import TABLE_2, specimen
-from models.stepper import COEFF_REUSE, FINE_SPAN, H_MAX, N_COEFFS, N_FINE
-from models.variants import VARIANT_IDS, VARIANT_STATES, VARIANTS, load_fitted
+from ipmc_fmu.models.mechanical import N_PROFILE
+from ipmc_fmu.models.parameters import PARAMETERS, allowed_range
+from ipmc_fmu.models.specimens import TABLE_2, specimen
+from ipmc_fmu.models.stepper import COEFF_REUSE, FINE_SPAN, H_MAX, N_COEFFS, N_FINE
+from ipmc_fmu.models.variants import VARIANT_IDS, VARIANT_STATES, VARIANTS, load_fitted
 
 HERE = Path(__file__).resolve().parent
 WRAPPER = HERE / "native" / "ipmc_native.c"

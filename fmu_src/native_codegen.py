@@ -17,11 +17,11 @@ from typing import Dict, List, Tuple
 
 import casadi as ca
 
-from models.mechanical import N_PROFILE, fixed_point_profile, mode_frequency
-from models.parameters import IPMCParams
-from models.plant import N_STATES, algebraic
-from models.stepper import N_COEFFS, quasi_static_at, substep, substep_coefficients
-from models.variants import VARIANT_IDS, VARIANT_STATES, VARIANTS, discrete_model, variant_update
+from ipmc_fmu.models.mechanical import N_PROFILE, fixed_point_profile, mode_frequency
+from ipmc_fmu.models.parameters import IPMCParams
+from ipmc_fmu.models.plant import N_STATES, algebraic
+from ipmc_fmu.models.stepper import N_COEFFS, quasi_static_at, substep, substep_coefficients
+from ipmc_fmu.models.variants import VARIANT_IDS, VARIANT_STATES, VARIANTS, discrete_model, variant_update
 
 PREFIX = "ipmcn_"
 PARAM_NAMES: Tuple[str, ...] = tuple(f.name for f in dataclasses.fields(IPMCParams))  # beam as 0/1

@@ -1,6 +1,6 @@
 """Package one pythonfmu slave as an FMU: pythonfmu's build, plus the loader shim and the documentation.
 
-pythonfmu packs the slave module, `guarded_slave.py` and the `models` package into resources/; the
+pythonfmu packs the slave module and ipmc_fmu/{models, fmu_src/guarded_slave.py} into resources/; the
 slave's own `to_xml` writes units, limits and InitialUnknowns.  This module adds what pythonfmu
 leaves out: the loader shim as binaries/linux64/<id>.so (pythonfmu's library is kept next to it as
 <id>_pythonfmu.so), resources/python_paths.txt and documentation/index.html, generated from the
@@ -25,8 +25,7 @@ HERE = Path(__file__).resolve().parent
 
 def models_dir() -> Path:
     """The `models` package that travels inside the FMUs (the installed one, or the checkout's)."""
-    import models
-
+    from ipmc_fmu import models
     return Path(models.__file__).resolve().parent
 
 
@@ -81,10 +80,14 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
         src.mkdir()
         unique = src / f"{script.stem}_{tag}.py"
         shutil.copy2(script, unique)
-        shutil.copy2(HERE / "guarded_slave.py", src / "guarded_slave.py")  # pythonfmu imports the slave from src/
-        models_copy = tmp / "models"  # without __pycache__
-        shutil.copytree(models_dir(), models_copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        raw = _build_raw(unique, tmp / "raw", [models_copy, HERE / "guarded_slave.py", paths_file], newargs)
+        # resources/ipmc_fmu/: the one import name of the project, as installed (docs/architecture.md), with the
+        # models package and the slaves' base class; ipmc_fmu and ipmc_fmu/fmu_src stay namespace portions
+        # (no __init__.py), so that where the project is installed its own packages take precedence
+        package = tmp / "ipmc_fmu"
+        shutil.copytree(models_dir(), package / "models", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        (package / "fmu_src").mkdir()
+        shutil.copy2(HERE / "guarded_slave.py", package / "fmu_src" / "guarded_slave.py")
+        raw = _build_raw(unique, tmp / "raw", [package, paths_file], newargs)
         with zipfile.ZipFile(raw) as zin:
             xml = zin.read("modelDescription.xml")
             vrs = value_references(xml)

@@ -55,7 +55,7 @@ def variables_header(model_description: bytes, profile: bool) -> str:
              "#include <stdint.h>",
              f"#define SHIM_N_VR {max(rows) + 1}", f"#define SHIM_PROFILE {int(profile)}"]
     if profile:  # y_profile[1..N] and slope_tip come from the generated C, from y_tip and L
-        from models.mechanical import N_PROFILE
+        from ipmc_fmu.models.mechanical import N_PROFILE
 
         slots = [f"y_profile[{k}]" for k in range(1, N_PROFILE + 1)] + ["slope_tip"]
         for k, name in enumerate(slots):

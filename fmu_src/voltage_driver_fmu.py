@@ -1,12 +1,12 @@
 """FMI 2.0 co-simulation slave of the voltage driver (DAQ analog output / function generator)."""
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
 # classes only through their modules: pythonfmu re-executes this file per instance (guarded_slave._DefinedOnce)
-import guarded_slave
+from ipmc_fmu.fmu_src import guarded_slave
 
 from pythonfmu import default_experiment, enums
 
-from models import voltage_driver
-from models.voltage_driver import DRIVER_INTEGERS, DRIVER_PARAMETERS
+from ipmc_fmu.models import voltage_driver
+from ipmc_fmu.models.voltage_driver import DRIVER_INTEGERS, DRIVER_PARAMETERS
 
 VARIABLES = voltage_driver.DRIVER_IO
 

@@ -261,7 +261,7 @@ def load_fitted(specimen_name: str, directory=None) -> Dict[str, dict]:
         return json.load(fh)[specimen_name]
 
 
-if __name__ == "__main__":  # regenerate models/variant_params.json: python -m models.variants
+if __name__ == "__main__":  # regenerate models/variant_params.json: python -m ipmc_fmu.models.variants
     import json
     import os
 

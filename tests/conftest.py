@@ -1,21 +1,18 @@
 """Shared fixtures: the FMUs are built once per test session into a temporary directory."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
     """Directory holding freshly built FMUs of this checkout."""
-    import build_fmu
-    from controller.experiments.closed_loop import controller_sources
+    from ipmc_fmu import build_fmu
+    from ipmc_fmu.controller.experiments.closed_loop import controller_sources
 
     out = tmp_path_factory.mktemp("dist")
     build_fmu.build_all(out, controller=controller_sources)
@@ -25,8 +22,8 @@ def fmu_dir(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def lowpass_fmu(fmu_dir) -> Path:
     """A third-party-style FMU (tests/fmus/lowpass_fmu.py) packaged like the project's."""
-    from fmu_src.documentation import documentation_html
-    from fmu_src.packaging import package_fmu
+    from ipmc_fmu.fmu_src.documentation import documentation_html
+    from ipmc_fmu.fmu_src.packaging import package_fmu
 
     return package_fmu(Path(__file__).resolve().parent / "fmus" / "lowpass_fmu.py", "LowPass",
                        lambda meta: documentation_html("LowPass", "test FMU", meta, []), fmu_dir)

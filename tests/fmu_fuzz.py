@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from controller.cosim.fmu_instance import FMUError, FMUInstance  # noqa: E402
+from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
 
 FMU = os.environ["IPMC_FMU"]

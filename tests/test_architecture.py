@@ -6,12 +6,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 SLAVES = {"guarded_slave.py", "ipmc_fmu.py", "laser_sensor_fmu.py", "voltage_driver_fmu.py"}
-PROJECT = ("models", "controller", "fmu_src", "build_fmu", "guarded_slave")
+PROJECT = ("models", "controller", "fmu_src", "build_fmu")
+NAMESPACE = "ipmc_fmu"  # the one top-level import name of the installed project (pyproject.toml)
 
 # package -> project packages it may import (prefix match on the absolute module name)
 ALLOWED = {
     "models": ("models",),
-    "fmu_src/slaves": ("models", "guarded_slave"),
+    "fmu_src/slaves": ("models", "fmu_src.guarded_slave"),
     "fmu_src": ("models", "fmu_src"),
     "build_fmu": ("fmu_src", "controller.experiments.closed_loop"),  # composition: the controller's C sources
     "controller.reporting": ("controller.reporting",),
@@ -37,8 +38,9 @@ def _package(path: Path) -> str:
     return rel.parts[0]
 
 
-def _imports(path: Path):
-    module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+def _absolute_imports(path: Path):
+    """Every module a file imports (from-imports as module.name), relative imports resolved."""
+    module = ".".join((NAMESPACE,) + path.relative_to(ROOT).with_suffix("").parts)
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             yield from (a.name for a in node.names)
@@ -46,9 +48,17 @@ def _imports(path: Path):
             if node.level:  # relative: resolve against the importing module's package
                 base = module.split(".")[: -node.level] if not path.name == "__init__.py" else \
                     module.split(".")[: len(module.split(".")) - node.level]
-                yield ".".join(base + ([node.module] if node.module else []))
+                source = ".".join(base + ([node.module] if node.module else []))
             else:
-                yield node.module
+                source = node.module
+            yield from (f"{source}.{a.name}" for a in node.names)  # the package's own __init__ counts as its name
+
+
+def _imports(path: Path):
+    """The project modules a file imports, without the namespace (models..., controller..., fmu_src...)."""
+    for mod in _absolute_imports(path):
+        if mod and mod.startswith(NAMESPACE + "."):
+            yield mod[len(NAMESPACE) + 1:]
 
 
 def test_every_module_follows_the_import_rule():
@@ -63,9 +73,19 @@ def test_every_module_follows_the_import_rule():
     assert len(files) > 40
 
 
+def test_the_project_is_imported_through_its_one_namespace_only():
+    """No module, test, benchmark or example imports models, controller, fmu_src or build_fmu by the bare name."""
+    files = [p for d in ("models", "controller", "fmu_src", "tests", "benchmarks", "examples")
+             for p in (ROOT / d).rglob("*.py")] + [ROOT / "build_fmu.py"]
+    bare = [f"{p.relative_to(ROOT)} imports {m}" for p in files for m in _absolute_imports(p)
+            if m and m.split(".")[0] in PROJECT + ("guarded_slave",)]
+    assert not bare, "\n".join(bare)
+    assert len(files) > 80
+
+
 def test_the_rule_catches_a_violation():
     bad = ROOT / "controller" / "cosim" / "_tmp_violation.py"
-    bad.write_text("from controller.control.mpc import MPC\n")
+    bad.write_text("from ipmc_fmu.controller.control.mpc import MPC\n")
     try:
         pkg = _package(bad)
         assert pkg == "controller.cosim"

@@ -16,9 +16,9 @@ import pytest
 from hosts import (SSP_HOST_MODULES, c_host, libcosim_last, omsimulator, omsimulator_run, run_c_host,
                    ssp_host_missing, unpack)
 
-from controller.cosim.fmu_instance import FMUError, FMUInstance
-from models.laser_sensor import LaserSensor, SensorParams
-from models.voltage_driver import DriverParams, VoltageDriver, waveform
+from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
+from ipmc_fmu.models.laser_sensor import LaserSensor, SensorParams
+from ipmc_fmu.models.voltage_driver import DriverParams, VoltageDriver, waveform
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -184,7 +184,7 @@ def test_bench_fmus_run_in_the_c_host_and_libcosim(fmu_dir, tmp_path, name, inp,
 
 @pytest.mark.slow
 def test_ssp_runs_both_thesis_experiments(fmu_dir):
-    from controller.experiments.open_loop import simulate
+    from ipmc_fmu.controller.experiments.open_loop import simulate
 
     ssp = fmu_dir / "OpenLoopBench.ssp"
     step = simulate(ssp, "step")
@@ -200,9 +200,9 @@ def test_ssp_runs_both_thesis_experiments(fmu_dir):
 
 
 def test_ipmc_simulate_writes_csv_and_png_matching_the_ssp(fmu_dir, tmp_path):
-    from controller.experiments.open_loop import simulate
-    from controller.cli.main import main
-    from controller.reporting.results import read_csv
+    from ipmc_fmu.controller.experiments.open_loop import simulate
+    from ipmc_fmu.controller.cli.main import main
+    from ipmc_fmu.controller.reporting.results import read_csv
 
     assert main(["--dist", str(fmu_dir), "simulate", "--bench", "step", "--duration", "2", "--out",
                  str(tmp_path)]) == 0
@@ -313,8 +313,8 @@ SSP_HOSTS = textwrap.dedent("""
 @pytest.mark.parametrize("experiment", ["step", "sine"])
 def test_the_shipped_ssps_run_their_experiment_unchanged_in_fmpy_libcosim_and_ecos(fmu_dir, experiment):
     """No host is told a parameter: each SSP's driver starts in its experiment (fmpy.ssp ignores bindings)."""
-    from fmu_src.ssp import SSP_FILES
-    from models.experiments import EXPERIMENTS
+    from ipmc_fmu.fmu_src.ssp import SSP_FILES
+    from ipmc_fmu.models.experiments import EXPERIMENTS
 
     ssp = fmu_dir / SSP_FILES[experiment]
     results = {}
@@ -344,8 +344,8 @@ def test_the_shipped_ssps_run_their_experiment_unchanged_in_fmpy_libcosim_and_ec
 @pytest.mark.parametrize("experiment", ["step", "sine"])
 def test_the_shipped_ssps_run_as_shipped_in_omsimulator_to_their_stop_time(fmu_dir, experiment, tmp_path):
     """OpenModelica's co-simulation engine: the SSP imported as it is (a Lua script sets no parameter, no time)."""
-    from fmu_src.ssp import SSP_FILES
-    from models.experiments import EXPERIMENTS
+    from ipmc_fmu.fmu_src.ssp import SSP_FILES
+    from ipmc_fmu.models.experiments import EXPERIMENTS
 
     exe = omsimulator()
     if not exe:

@@ -10,8 +10,8 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from controller.cosim.master import SystemDescription
-from controller.experiments.closed_loop import bench_system, run
+from ipmc_fmu.controller.cosim.master import SystemDescription
+from ipmc_fmu.controller.experiments.closed_loop import bench_system, run
 
 RNG = np.random.default_rng(7)
 N = 2500

@@ -181,7 +181,7 @@ def test_global_options_before_or_after_the_subcommand(tmp_path):
 
 
 def test_the_same_options_have_the_same_defaults_in_every_subcommand():
-    from controller.cli.main import check_arguments, parser
+    from ipmc_fmu.controller.cli.main import check_arguments, parser
 
     runs = {name: parser().parse_args([name] + (["--samples", "1", "--spread", "r_0=0.1"] if name == "sweep" else []))
             for name in ("control", "demo", "sweep")}
@@ -251,7 +251,7 @@ def test_version_and_help_with_defaults_and_units():
 
 
 def test_a_stale_campaign_file_without_samples_refuses_nothing(tmp_path):
-    from controller.experiments.sweep import CAMPAIGN_FILE, CampaignSettings, _resume
+    from ipmc_fmu.controller.experiments.sweep import CAMPAIGN_FILE, CampaignSettings, _resume
 
     (tmp_path / CAMPAIGN_FILE).write_text(json.dumps({"seed": 99, "left": "by a refused command"}))
     done = _resume(tmp_path, CampaignSettings(2, {"r_0": 0.1}, 1), {"IPMC.fmu": {"sha256": "x", "guid": "g"}},
@@ -276,7 +276,7 @@ def test_ctrl_c_in_a_sweep_prints_one_line(tmp_path, fmu_dir):
 
 
 def test_build_for_every_platform_without_zig_says_how_to_get_it_and_builds_nothing(tmp_path):
-    code = ("import sys; import fmu_src.platforms as pl; pl.zig = lambda: None; from controller.cli.main import main; "
+    code = ("import sys; import ipmc_fmu.fmu_src.platforms as pl; pl.zig = lambda: None; from ipmc_fmu.controller.cli.main import main; "
             f"sys.exit(main(['--dist', {str(tmp_path / 'd')!r}, 'build', '--platforms', 'all']))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr

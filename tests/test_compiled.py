@@ -4,15 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.compiled import cache
-from controller.control import scenarios
-from controller.control.compiled_functions import CompiledFunction, InterpretedFunction, compile_functions
-from controller.control.estimator import EKF
-from controller.control.mpc import MPC, MPCConfig, Y_SCALE, _spd_solve
-from controller.control.prediction import augmented, prediction
-from controller.cosim import fast_loop
-from controller.experiments.closed_loop import R_SHUNT, run
-from models.parameters import IPMCParams
+from ipmc_fmu.controller.compiled import cache
+from ipmc_fmu.controller.control import scenarios
+from ipmc_fmu.controller.control.compiled_functions import CompiledFunction, InterpretedFunction, compile_functions
+from ipmc_fmu.controller.control.estimator import EKF
+from ipmc_fmu.controller.control.mpc import MPC, MPCConfig, Y_SCALE, _spd_solve
+from ipmc_fmu.controller.control.prediction import augmented, prediction
+from ipmc_fmu.controller.cosim import fast_loop
+from ipmc_fmu.controller.experiments.closed_loop import R_SHUNT, run
+from ipmc_fmu.models.parameters import IPMCParams
 
 needs_cc = pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: only the Python paths exist here")
 P = IPMCParams(R_series=R_SHUNT)
@@ -185,8 +185,8 @@ def test_two_controllers_of_different_configurations_in_one_process_keep_their_o
 
 def test_a_long_horizon_iteration_in_numpy_matches_the_generated_one(monkeypatch):
     """Beyond SYMBOLIC_QP_MAX the QP is built and solved in numpy: the same Gauss-Newton step as the symbols give."""
-    from controller.control.mpc import MPC, MPCConfig
-    from models import IPMCParams
+    from ipmc_fmu.controller.control.mpc import MPC, MPCConfig
+    from ipmc_fmu.models import IPMCParams
 
     p, N = IPMCParams(R_series=10.0), 24
     rng = np.random.default_rng(5)
@@ -204,8 +204,8 @@ def test_a_long_horizon_iteration_in_numpy_matches_the_generated_one(monkeypatch
 
 
 def _open_loop_bench(coupling: str):
-    from controller.cosim.master import SystemDescription
-    from models.experiments import NOMINAL_BENCH
+    from ipmc_fmu.controller.cosim.master import SystemDescription
+    from ipmc_fmu.models.experiments import NOMINAL_BENCH
 
     return SystemDescription.from_dict({
         "step_size": 1e-3, "coupling": coupling,
@@ -219,7 +219,7 @@ def _open_loop_bench(coupling: str):
 @pytest.mark.parametrize("compiled", [True, False])
 def test_jacobi_coupling_delays_each_connection_by_exactly_one_step(fmu_dir, monkeypatch, compiled):
     """Driver -> plant -> ideal sensor: the plant's record is Gauss-Seidel's one step later, the sensor's two."""
-    from controller.cosim.master import Master
+    from ipmc_fmu.controller.cosim.master import Master
 
     if not compiled:
         monkeypatch.setenv("IPMC_COMPILE", "0")
@@ -237,7 +237,7 @@ def test_jacobi_coupling_delays_each_connection_by_exactly_one_step(fmu_dir, mon
 
 def test_a_jacobi_controller_reaches_its_output_one_step_later(fmu_dir):
     """The command of a sample at t is the driver's input from t + h on, as an FMU controller's output would be."""
-    from controller.cosim.master import Master, SystemDescription
+    from ipmc_fmu.controller.cosim.master import Master, SystemDescription
 
     d = _open_loop_bench("jacobi").to_dict()
     d["components"][0]["start"] = {"mode": 0, "bits": 32}

@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.control import scenarios
-from controller.experiments.closed_loop import R_SHUNT, bench_system, parse_mismatch, run
-from controller.cosim.master import Master, SystemDescription
-from controller.control.mpc import MPC
-from controller.control.prediction import PredictionModel
-from models import IPMCParams
-from models.stepper import PlantStepper
+from ipmc_fmu.controller.control import scenarios
+from ipmc_fmu.controller.experiments.closed_loop import R_SHUNT, bench_system, parse_mismatch, run
+from ipmc_fmu.controller.cosim.master import Master, SystemDescription
+from ipmc_fmu.controller.control.mpc import MPC
+from ipmc_fmu.controller.control.prediction import PredictionModel
+from ipmc_fmu.models import IPMCParams
+from ipmc_fmu.models.stepper import PlantStepper
 
 ROOT = Path(__file__).resolve().parent.parent
 NOMINAL = IPMCParams(R_series=R_SHUNT)
@@ -70,9 +70,9 @@ def test_mpc_is_offset_free_under_mismatch_and_realistic_sensor(fmu_dir, factor)
 def test_open_loop_baseline_is_the_voltage_of_the_chapter4_model(fmu_dir):
     """The thesis's method: the voltage computed in advance from its control-oriented model (chapter 4) makes that
     model's own prediction track; on the strip (the physics FMU) it does not, where the MPC does."""
-    from controller.control import scenarios
-    from controller.control.controllers import chapter4_open_loop_voltage
-    from models.variants import chapter4_unit_step
+    from ipmc_fmu.controller.control import scenarios
+    from ipmc_fmu.controller.control.controllers import chapter4_open_loop_voltage
+    from ipmc_fmu.models.variants import chapter4_unit_step
 
     scen, Ts = scenarios.sine(), 0.01
     V = chapter4_open_loop_voltage(scen.reference, Ts, 12.0, NOMINAL.V_max)
@@ -105,7 +105,7 @@ def test_pid_baseline_runs(fmu_dir):
 
 def test_solver_failure_falls_back_to_the_shifted_plan(fmu_dir, monkeypatch):
     """The Python path (no compiler): an injected failure every fifth solve."""
-    import controller.control.controllers as controllers
+    import ipmc_fmu.controller.control.controllers as controllers
 
     monkeypatch.setattr(controllers, "SYMBOLIC_QP_MAX", 0)  # the Python classes, not the C library
     calls = {"n": 0}
@@ -126,7 +126,7 @@ def test_solver_failure_falls_back_to_the_shifted_plan(fmu_dir, monkeypatch):
 
 def test_the_c_controller_counts_an_infeasible_qp_and_applies_the_shifted_plan(fmu_dir):
     """An output limit of 0.2 mm against the 3 mm sine, with slow moves: some QPs are infeasible, the loop goes on."""
-    from controller.control.mpc import MPCConfig
+    from ipmc_fmu.controller.control.mpc import MPCConfig
 
     s = run(fmu_dir, scenario="sine", controller="mpc", duration=2.0, plant="native",
             mpc=MPCConfig(V_max=IPMCParams().V_max, y_max=0.2e-3, du_max=0.05)).summary
@@ -163,7 +163,7 @@ def test_master_runs_any_fmu_inserted_in_the_system_description(fmu_dir, lowpass
 
 
 def test_an_fmu_error_stops_the_run_cleanly_with_results_so_far(fmu_dir, lowpass_fmu, tmp_path):
-    from controller.cli.main import main
+    from ipmc_fmu.controller.cli.main import main
 
     path = _system_with_filter(fmu_dir, tmp_path, {"tau": 0.01, "fail_after": 0.5})
     out = tmp_path / "run"
@@ -179,7 +179,7 @@ def test_an_fmu_error_stops_the_run_cleanly_with_results_so_far(fmu_dir, lowpass
 
 
 def test_ipmc_control_writes_results_summary_and_plot(fmu_dir, tmp_path):
-    from controller.cli.main import main
+    from ipmc_fmu.controller.cli.main import main
 
     out = tmp_path / "step"
     assert main(["--dist", str(fmu_dir), "control", "--scenario", "step", "--controller", "mpc", "--duration", "1.5",
@@ -194,7 +194,7 @@ def test_ipmc_control_writes_results_summary_and_plot(fmu_dir, tmp_path):
 
 
 def test_ipmc_control_compare_writes_a_table(fmu_dir, tmp_path):
-    from controller.cli.main import main
+    from ipmc_fmu.controller.cli.main import main
 
     assert main(["--dist", str(fmu_dir), "control", "--scenario", "sine", "--compare", "--duration", "1.5",
                  "--out", str(tmp_path), "--no-progress"]) == 0
@@ -230,7 +230,7 @@ def test_mismatch_arguments_are_checked():
 
 def test_ipmc_control_coupling_jacobi_runs_the_loop_of_the_ssp_hosts_and_records_it(fmu_dir, tmp_path):
     """The command line's --coupling reaches the master: the run is the Jacobi loop, and summary.json says so."""
-    from controller.cli.main import main
+    from ipmc_fmu.controller.cli.main import main
 
     out = tmp_path / "jacobi"
     assert main(["--dist", str(fmu_dir), "control", "--plant", "native", "--coupling", "jacobi", "--duration", "1",

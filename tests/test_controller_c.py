@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.compiled import cache
-from controller.control.c_controller import CSRC
-from controller.cosim.master import Master, SystemDescription
-from controller.experiments.closed_loop import bench_system, run
-from models.stepper import PlantStepper
+from ipmc_fmu.controller.compiled import cache
+from ipmc_fmu.controller.control.c_controller import CSRC
+from ipmc_fmu.controller.cosim.master import Master, SystemDescription
+from ipmc_fmu.controller.experiments.closed_loop import bench_system, run
+from ipmc_fmu.models.stepper import PlantStepper
 
 needs_cc = pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
 SCENARIOS = {"sine": ({"scenario": 2, "amplitude": 3e-3, "frequency": 0.6}, 20.0),
@@ -208,11 +208,11 @@ def _delayed_loop(ctl, p, samples: int, d_y: int = 1, d_u: int = 2) -> tuple:
 def test_the_c_controller_and_the_python_classes_compensate_the_same_loop_delays(monkeypatch):
     """With the Jacobi bench's delays the C library and the Python path give one voltage sequence, and the
     compensation tracks the delayed loop as tightly as the undelayed one; uncompensated it tracks far worse."""
-    from controller.control import controllers, scenarios
-    from controller.control.estimator import LoopDelays
-    from controller.control.mpc import MPCConfig
-    from models.experiments import R_SHUNT
-    from models.parameters import IPMCParams
+    from ipmc_fmu.controller.control import controllers, scenarios
+    from ipmc_fmu.controller.control.estimator import LoopDelays
+    from ipmc_fmu.controller.control.mpc import MPCConfig
+    from ipmc_fmu.models.experiments import R_SHUNT
+    from ipmc_fmu.models.parameters import IPMCParams
 
     p, ref = IPMCParams(R_series=R_SHUNT), scenarios.sine().reference
     delays = LoopDelays(y=1e-3, i=0.0, u=2e-3)
@@ -233,7 +233,7 @@ def test_the_c_controller_and_the_python_classes_compensate_the_same_loop_delays
 
 
 def test_loop_delays_out_of_range_are_refused_with_the_limit():
-    from controller.control.estimator import LoopDelays
+    from ipmc_fmu.controller.control.estimator import LoopDelays
 
     with pytest.raises(ValueError, match="u \\+ y = 0.012 s must not exceed the sample time Ts = 0.01 s"):
         LoopDelays(y=0.004, u=0.008).validated(0.01)

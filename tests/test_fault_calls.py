@@ -23,7 +23,7 @@ PRELUDE = """
 import ctypes, json, sys
 sys.path.insert(0, {root!r})
 from fmpy.fmi1 import FMICallException
-from controller.cosim.fmu_instance import FMUInstance
+from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
 s = FMUInstance({fmu!r}, "faults")
 f = s.fmu
 out = {{}}

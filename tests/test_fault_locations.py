@@ -132,7 +132,7 @@ def test_model_exchange_is_refused_and_any_instance_name_works(fmu_dir, tmp_path
 
 FREE_STATE = textwrap.dedent("""
     import sys
-    from controller.cosim.fmu_instance import FMUInstance
+    from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
     s = FMUInstance(sys.argv[1], "state")
     s.initialize()
     state = s.get_state()

@@ -16,7 +16,7 @@ import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
-from models.mechanical import N_PROFILE
+from ipmc_fmu.models.mechanical import N_PROFILE
 
 
 def _vrs(path) -> dict:

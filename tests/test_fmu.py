@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.cosim.fmu_instance import FMUError, FMUInstance
+from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
 from hosts import c_host, libcosim_last, run_c_host, unpack
-from models import IPMCParams, specimen
-from models.stepper import PlantStepper
+from ipmc_fmu.models import IPMCParams, specimen
+from ipmc_fmu.models.stepper import PlantStepper
 
 ROOT = Path(__file__).resolve().parent.parent
 V_STEP = 0.1714
@@ -57,7 +57,7 @@ def test_validates_clean_with_units_and_initial_unknowns(ipmc_fmu):
     assert len(root.find("ModelStructure/InitialUnknowns")) >= 10
     de = root.find("DefaultExperiment")
     assert (float(de.get("startTime")), float(de.get("stopTime"))) == (0.0, 40.0)
-    assert {"documentation/index.html", "resources/models/plant.py", "binaries/linux64/IPMC.so"} <= names
+    assert {"documentation/index.html", "resources/ipmc_fmu/models/plant.py", "resources/ipmc_fmu/fmu_src/guarded_slave.py", "binaries/linux64/IPMC.so"} <= names
     with zipfile.ZipFile(ipmc_fmu) as z:
         doc = z.read("documentation/index.html").decode()
     assert "R_p" in doc and "(3.19)" in doc and "V_max" in doc
@@ -131,7 +131,7 @@ ALONE = """
 import json, sys
 sys.path.insert(0, {root!r})
 import numpy as np
-from controller.cosim.fmu_instance import FMUInstance
+from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
 s = FMUInstance({fmu!r}, "alone")
 s.initialize(start_values=json.loads({pset!r}))
 vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
@@ -296,7 +296,7 @@ def test_log_categories_are_switched_by_the_host_errors_always_reach_it(ipmc_fmu
 def test_two_builds_with_different_defaults_in_one_process_keep_their_own(ipmc_fmu, tmp_path):
     import json
 
-    import build_fmu
+    from ipmc_fmu import build_fmu
 
     params = tmp_path / "p.json"
     params.write_text(json.dumps({"parameters": {"r_0": {"value": 120.0}, "k_y": {"value": 1.0}}}))
@@ -339,7 +339,7 @@ def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(ipmc_fm
 def test_profile_outputs_follow_the_exact_large_deflection_profile_of_the_tip(ipmc_fmu):
     """y_profile[k] and slope_tip (evaluated by the shim's generated C) against the model's exact profile (Newton +
     quadrature) for the tip the FMU reports, at small and large deflection, and the same profile on floats."""
-    from models.mechanical import N_PROFILE, fixed_point_profile, profile_for_tip
+    from ipmc_fmu.models.mechanical import N_PROFILE, fixed_point_profile, profile_for_tip
 
     names = ["y_tip", "slope_tip"] + [f"y_profile[{k}]" for k in range(1, N_PROFILE + 1)]
     for L, V, k_y in ((0.03, V_STEP, None), (0.03, 3.0, 0.5)):

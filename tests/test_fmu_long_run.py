@@ -9,14 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from models import IPMCParams, algebraic, steady_state
+from ipmc_fmu.models import IPMCParams, algebraic, steady_state
 
 ROOT = Path(__file__).resolve().parent.parent
 
 CHILD = textwrap.dedent("""
     import json, sys
     sys.path.insert(0, {root!r})
-    from controller.cosim.fmu_instance import FMUInstance
+    from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
 
     def rss_kib():
         with open("/proc/self/statm") as fh:

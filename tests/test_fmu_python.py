@@ -46,7 +46,7 @@ def test_ipmc_python_selects_the_interpreter_and_missing_pieces_are_named(tmp_pa
     dist = tmp_path / "dist"
     built = subprocess.run([str(build_venv / "bin" / "python"), "-c",
                             f"import sys; sys.path.insert(0, {str(ROOT)!r}); from pathlib import Path; "
-                            f"from fmu_src import build; d = Path({str(dist)!r}); build.build_ipmc(d); "
+                            f"from ipmc_fmu.fmu_src import build; d = Path({str(dist)!r}); build.build_ipmc(d); "
                             f"build.build_sensor(d); build.build_driver(d)"],
                            capture_output=True, text=True, timeout=600)
     assert built.returncode == 0, built.stdout[-2000:] + built.stderr[-4000:]

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.cosim.fmu_instance import FMUInstance
-from controller.identification.fit import ELECTRICAL, fit, load_record, step_sequence
-from controller.reporting.results import write_csv
-from models import IPMCParams
+from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
+from ipmc_fmu.controller.identification.fit import ELECTRICAL, fit, load_record, step_sequence
+from ipmc_fmu.controller.reporting.results import write_csv
+from ipmc_fmu.models import IPMCParams
 
 TABLE_1 = dict(R_p=351.0, r_0=91.3, r_1=0.1, beta_r=0.9, C_0=0.044, c_1=0.1, beta_c=0.6, k_y=IPMCParams().k_y,
                zeta=0.1, E=249e6)
@@ -82,7 +82,7 @@ def test_short_record_of_the_current_warns_that_beta_c_is_not_identifiable(ipmc_
 
 @pytest.mark.slow
 def test_round_trip_identify_build_simulate(ipmc_fmu, tmp_path):
-    from controller.cli.main import main
+    from ipmc_fmu.controller.cli.main import main
 
     data = make_record(ipmc_fmu, SET_2, 21, tmp_path / "lab.csv")
     out = tmp_path / "params.json"
@@ -139,7 +139,7 @@ def test_a_csv_with_a_byte_order_mark_is_read(tmp_path):
 
 
 def test_identify_cli_reports_bad_files_without_a_traceback(tmp_path, capsys):
-    from controller.cli.main import main
+    from ipmc_fmu.controller.cli.main import main
 
     path = tmp_path / "bad.csv"
     path.write_text("time,V\n0,1\n")
@@ -150,8 +150,8 @@ def test_identify_cli_reports_bad_files_without_a_traceback(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_fifty_joined_experiments_are_reported_as_not_one_trajectory(tmp_path):
-    from controller.identification.fit import Record, fit
-    from models.trajectory import simulate_record
+    from ipmc_fmu.controller.identification.fit import Record, fit
+    from ipmc_fmu.models.trajectory import simulate_record
 
     p, dt = IPMCParams(), 1e-3
     one = simulate_record(np.full(4000, 0.1714), dt, p)  # a 4 s step from rest ...
@@ -168,15 +168,15 @@ def test_fifty_joined_experiments_are_reported_as_not_one_trajectory(tmp_path):
 # ---- the fit's machinery: exact Jacobian, the same discretisation as the FMU, determinism, honest intervals ----
 
 def _coordinates_of(p: IPMCParams, omega: float) -> np.ndarray:
-    from models.trajectory import JACOBIAN_COORDINATES
+    from ipmc_fmu.models.trajectory import JACOBIAN_COORDINATES
 
     return np.array([p.k_y if n == "k_y" else np.log(omega if n == "omega" else getattr(p, n))
                      for n in JACOBIAN_COORDINATES])
 
 
 def test_record_jacobian_matches_central_differences_of_the_simulation():
-    from models.mechanical import mode_frequency
-    from models.trajectory import JACOBIAN_COORDINATES, beam_response, simulate_record, simulate_record_jacobian
+    from ipmc_fmu.models.mechanical import mode_frequency
+    from ipmc_fmu.models.trajectory import JACOBIAN_COORDINATES, beam_response, simulate_record, simulate_record_jacobian
 
     p = IPMCParams().replace(r_1=0.3, c_1=0.2, zeta=0.08)
     dt, V = 1e-3, step_sequence(3, 4.0, 1e-3)
@@ -205,7 +205,7 @@ def test_record_jacobian_matches_central_differences_of_the_simulation():
 
 
 def test_the_fmu_steps_exactly_what_the_fit_simulates(ipmc_fmu):
-    from models.trajectory import simulate_record
+    from ipmc_fmu.models.trajectory import simulate_record
 
     V = step_sequence(4, 3.0, 1e-3)
     s = FMUInstance(ipmc_fmu, "same")
@@ -224,7 +224,7 @@ def test_the_fmu_steps_exactly_what_the_fit_simulates(ipmc_fmu):
 
 
 def _fit_in_child(path: str, queue) -> None:
-    from controller.identification.fit import fit, load_record
+    from ipmc_fmu.controller.identification.fit import fit, load_record
 
     res = fit([load_record(Path(path))])
     queue.put({n: e.value for n, e in res.estimates.items()} | {"evaluations": res.evaluations})
@@ -265,7 +265,7 @@ def _hog() -> None:
 
 
 def test_a_fit_that_does_not_converge_says_so_and_writes_nothing(ipmc_fmu, tmp_path, capsys):
-    from controller.cli.main import main
+    from ipmc_fmu.controller.cli.main import main
 
     data = make_record(ipmc_fmu, SET_2, 41, tmp_path / "lab.csv", T=2.0)
     out = tmp_path / "params.json"
@@ -292,7 +292,7 @@ def draw_truth(rng: np.random.Generator) -> dict:
 @pytest.mark.slow
 def test_intervals_hold_the_truth_in_at_least_88_percent_of_40_random_strips(ipmc_fmu, tmp_path):
     """40 seeded strips, each a 20 s record through IPMC.fmu with 1 % white noise: coverage and no bias."""
-    from controller.identification.fit import fit
+    from ipmc_fmu.controller.identification.fit import fit
 
     covered = {n: 0 for n in FITTED}
     z = {n: [] for n in FITTED}

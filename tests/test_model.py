@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from models import IPMCParams, algebraic, rhs, steady_state, specimen
-from models import electrical as el
-from models import mechanical as me
-from models.parameters import PARAMETERS, check_voltage
-from models.plant import REST
-from models.stepper import PlantStepper
+from ipmc_fmu.models import IPMCParams, algebraic, rhs, steady_state, specimen
+from ipmc_fmu.models import electrical as el
+from ipmc_fmu.models import mechanical as me
+from ipmc_fmu.models.parameters import PARAMETERS, check_voltage
+from ipmc_fmu.models.plant import REST
+from ipmc_fmu.models.stepper import PlantStepper
 
 V_STEP = 0.1714
 P = IPMCParams()
@@ -380,7 +380,7 @@ def test_expm_and_zoh_agree_with_scipy_on_numpy_and_casadi():
     from scipy.linalg import expm as scipy_expm
     from scipy.signal import cont2discrete
 
-    from models.discretise import expm, zoh
+    from ipmc_fmu.models.discretise import expm, zoh
 
     rng = np.random.default_rng(4)
     for scale in (1e-3, 1.0, 5.0, 50.0):  # norms from 1e-3 to ~500: no, one and ~10 squarings
@@ -396,7 +396,7 @@ def test_expm_and_zoh_agree_with_scipy_on_numpy_and_casadi():
 
 
 def test_any_finite_step_ends_in_bounded_time_at_the_settled_value():
-    from models.stepper import N_FINE, substep_plan
+    from ipmc_fmu.models.stepper import N_FINE, substep_plan
 
     for dt in (1e3, 1e5, 1e7):
         substeps = sum(n for n, _ in substep_plan(dt))  # the work of the step, counted
@@ -409,7 +409,7 @@ def test_any_finite_step_ends_in_bounded_time_at_the_settled_value():
 def test_a_step_length_varying_in_its_last_bits_reuses_the_last_coefficients():
     """Decision N6: h within COEFF_REUSE of the last length reuses its coefficients, as IPMC_native does; a host's
     accumulated times (h = t_(k+1) - t_k) then follow the trajectory of the exact step within 1e-12."""
-    from models.stepper import COEFF_REUSE
+    from ipmc_fmu.models.stepper import COEFF_REUSE
 
     p = IPMCParams(R_series=10.0)
     st = PlantStepper(p)
@@ -447,7 +447,7 @@ def test_the_specialised_step_gives_the_plain_calls_bits(changes):
 
 
 def test_a_formula_that_branches_on_a_traced_value_is_refused():
-    from models.specialise import NotTraceable, specialise
+    from ipmc_fmu.models.specialise import NotTraceable, specialise
 
     def branching(x, k):
         return x * k if x > 0.0 else -x

@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.cosim.fmu_instance import FMUError, FMUInstance
+from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
 from hosts import c_host, host_rows, libcosim_last, run_c_host, unpack
-from models.parameters import IPMCParams
+from ipmc_fmu.models.parameters import IPMCParams
 
 ROOT = Path(__file__).resolve().parent.parent
 V_STEP = 0.1714
@@ -246,7 +246,7 @@ def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(native)
         return head + struct.pack("<Q", _fnv1a(head))
 
     resealed = reseal(bytes(payload))
-    from fmu_src.native_codegen import PARAM_NAMES
+    from ipmc_fmu.fmu_src.native_codegen import PARAM_NAMES
 
     n = len(PARAM_NAMES)
     p_at = (32 + n + 7) // 8 * 8 + 8 * n  # State: 8 int32, the n set-flags, then pset[n], p[n], x[6]
@@ -306,7 +306,7 @@ def test_reset_and_fifty_independent_instances(native):
 CHILD = textwrap.dedent("""
     import json, math, sys
     sys.path.insert(0, {root!r})
-    from controller.cosim.fmu_instance import FMUError, FMUInstance
+    from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
     fmu = {fmu!r}
     out = {{}}
     def attempt(key, fn):
@@ -480,7 +480,7 @@ def test_windows_build_under_wine_gives_the_linux_numbers(native, tmp_path):
 
 
 def test_closed_loop_on_the_native_plant(fmu_dir):
-    from controller.experiments import closed_loop
+    from ipmc_fmu.controller.experiments import closed_loop
 
     kw = dict(scenario="sine", duration=3.0, progress=False)
     # a continuous control law: the loop on either plant is the same trajectory
@@ -495,7 +495,7 @@ def test_closed_loop_on_the_native_plant(fmu_dir):
 def test_the_nominal_sine_under_mpc_tracks_the_same_on_both_plants(fmu_dir):
     """The 20 s nominal sine (ideal instruments, docs/model.md N5): the MPC loops on IPMC.fmu and IPMC_native.fmu
     agree to 0.1 um in RMS error and sample by sample; the realistic bench's 16-bit DAC is what would split them."""
-    from controller.experiments import closed_loop
+    from ipmc_fmu.controller.experiments import closed_loop
 
     runs = [closed_loop.run(fmu_dir, controller="mpc", scenario="sine", duration=20.0, plant=plant, progress=False)
             for plant in ("python", "native")]

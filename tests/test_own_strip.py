@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.cli.main import main
-from fmu_src.build import ALL_FILES, ensure_built
-from fmu_src.manifest import file_sha256, read_manifest
-from models import IPMCParams
-from models.params_file import parameter_set
+from ipmc_fmu.controller.cli.main import main
+from ipmc_fmu.fmu_src.build import ALL_FILES, ensure_built
+from ipmc_fmu.fmu_src.manifest import file_sha256, read_manifest
+from ipmc_fmu.models import IPMCParams
+from ipmc_fmu.models.params_file import parameter_set
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.slow  # two full builds (~40 s each)
@@ -98,7 +98,7 @@ def test_control_with_params_runs_the_strip_and_records_what_ran(strip_dist, str
 
 def test_the_controller_uses_the_strip_not_table_1(strip_dist, strip_params, fmu_dir):
     """On the strip's plant, the strip's MPC tracks as the nominal bench does; Table 1's controller does not."""
-    from controller.experiments.closed_loop import RunSettings, run
+    from ipmc_fmu.controller.experiments.closed_loop import RunSettings, run
 
     strip = run(strip_dist, RunSettings(duration=4.0, params=parameter_set(strip_params)))
     # Table 1's controller on the same plant: the Table 1 bench with the strip's values as the plant's start values

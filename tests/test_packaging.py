@@ -26,9 +26,15 @@ def test_wheel_in_a_fresh_venv_builds_and_runs_from_an_empty_folder(tmp_path):
     work = tmp_path / "empty"
     work.mkdir()
     env = {"PATH": f"{venv / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path), "MPLBACKEND": "Agg"}
-    where = subprocess.run([str(venv / "bin" / "python"), "-c", "import controller, fmu_src; print(controller.__file__)"],
+    import zipfile
+
+    tops = {n.split("/")[0] for n in zipfile.ZipFile(wheel).namelist() if ".dist-info/" not in n}
+    assert tops == {"ipmc_fmu"}, tops  # one import name in site-packages
+    where = subprocess.run([str(venv / "bin" / "python"), "-c", "import ipmc_fmu.controller, ipmc_fmu.fmu_src; "
+                            "print(ipmc_fmu.controller.__file__)\ntry:\n    import models\nexcept ImportError:\n"
+                            "    print('no bare models')"],
                            capture_output=True, text=True, cwd=work, env=env, timeout=120)
-    assert str(venv) in where.stdout, where  # the wheel's code, not the checkout's
+    assert str(venv) in where.stdout and "no bare models" in where.stdout, where  # the wheel's code, one name
     r = subprocess.run([str(venv / "bin" / "ipmc"), "demo", "--duration", "1.0", "--no-progress"],
                        capture_output=True, text=True, cwd=work, env=env, timeout=1500)
     assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-3000:])
@@ -41,3 +47,19 @@ def test_wheel_in_a_fresh_venv_builds_and_runs_from_an_empty_folder(tmp_path):
                         "--duration", "0.5", "--no-progress", "--out", "pid"], capture_output=True, text=True,
                        cwd=work, env=env, timeout=600)
     assert r.returncode == 0 and (work / "pid" / "results.csv").is_file(), r.stderr[-3000:]
+
+
+def test_every_package_of_the_checkout_installs_under_the_one_name():
+    """pyproject.toml lists each package folder as ipmc_fmu.<folder> and its data files exist."""
+    tomllib = pytest.importorskip("tomllib", reason="tomllib is in the standard library from Python 3.11")
+
+    conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert conf["package-dir"] == {"ipmc_fmu": "."}
+    found = {"ipmc_fmu"} | {"ipmc_fmu." + ".".join(p.parent.relative_to(ROOT).parts)
+                            for d in ("models", "controller", "fmu_src") for p in (ROOT / d).rglob("__init__.py")}
+    assert set(conf["packages"]) == found
+    for package, patterns in conf["package-data"].items():
+        folder = ROOT.joinpath(*package.split(".")[1:])
+        for pattern in patterns:
+            assert list(folder.glob(pattern)), f"{package}: {pattern} matches nothing"
+    assert conf.get("py-modules") is None  # build_fmu.py installs as ipmc_fmu.build_fmu, not as a top-level name

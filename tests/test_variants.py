@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models import IPMCParams
-from models.trajectory import simulate_record
-from models.variants import CHAPTER4, VARIANTS, chapter4_tip, fit_variant
+from ipmc_fmu.models import IPMCParams
+from ipmc_fmu.models.trajectory import simulate_record
+from ipmc_fmu.models.variants import CHAPTER4, VARIANTS, chapter4_tip, fit_variant
 
 DT, N = 1e-2, 4000
 
@@ -58,7 +58,7 @@ def test_chapter4_step_error_is_the_reported_one(step_records):
 
 @pytest.mark.parametrize("name", sorted(VARIANTS))
 def test_the_fmu_stepping_of_each_variant_equals_its_record_response(name):
-    from models.variants import VariantStepper, load_fitted
+    from ipmc_fmu.models.variants import VariantStepper, load_fitted
 
     p = IPMCParams()
     params = load_fitted("A")[name]["params"]
@@ -72,7 +72,7 @@ def test_the_fmu_stepping_of_each_variant_equals_its_record_response(name):
 
 
 def test_shipped_variant_parameters_are_the_fits_of_the_physics_model(step_records):
-    from models.variants import load_fitted
+    from ipmc_fmu.models.variants import load_fitted
 
     stored = load_fitted("A")
     for name in ("xiao", "asaka"):  # quick ones; the generator refits all (python -m models.variants)
@@ -83,9 +83,9 @@ def test_shipped_variant_parameters_are_the_fits_of_the_physics_model(step_recor
 
 @pytest.mark.parametrize("name", ["chapter4", "kanno", "xiao", "mallavarapu_leo", "asaka"])
 def test_selecting_a_variant_in_the_fmu_changes_the_tip_accordingly(ipmc_fmu, name):
-    from controller.cosim.fmu_instance import FMUInstance
-    from models.stepper import PlantStepper
-    from models.variants import VARIANT_IDS, VariantStepper, load_fitted
+    from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
+    from ipmc_fmu.models.stepper import PlantStepper
+    from ipmc_fmu.models.variants import VARIANT_IDS, VariantStepper, load_fitted
 
     p = IPMCParams()
     params = [] if name == "chapter4" else load_fitted("A")[name]["params"]
@@ -107,7 +107,7 @@ def test_selecting_a_variant_in_the_fmu_changes_the_tip_accordingly(ipmc_fmu, na
 
 
 def test_an_unknown_variant_is_an_initialisation_error(ipmc_fmu):
-    from controller.cosim.fmu_instance import FMUError, FMUInstance
+    from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
 
     s = FMUInstance(ipmc_fmu, "badvariant")
     with pytest.raises(FMUError, match=r"variant = 9 is outside the allowed range \[0, 5\]"):
@@ -119,8 +119,8 @@ def test_chapter4_state_space_reproduces_its_power_laws_and_the_thesis_current()
     """(4.5)/(4.6): integrating F + g V from t0 gives the published power laws and, for q_1, the (3.15) current."""
     from scipy.integrate import solve_ivp
 
-    from models.electrical import series_resistance_step
-    from models.variants import chapter4_output, chapter4_vector_field
+    from ipmc_fmu.models.electrical import series_resistance_step
+    from ipmc_fmu.models.variants import chapter4_output, chapter4_vector_field
 
     p, V, t0 = IPMCParams(), 0.1714, 0.5
     i0 = V / series_resistance_step(0.0, p.r_0, p.r_1, p.beta_r) + V / p.R_p
@@ -142,7 +142,7 @@ def test_chapter4_state_space_reproduces_its_power_laws_and_the_thesis_current()
 def test_mpc_predicts_with_a_variant_and_refuses_chapter4(fmu_dir):
     from pathlib import Path
 
-    from controller.experiments.closed_loop import run
+    from ipmc_fmu.controller.experiments.closed_loop import run
 
     phys = run(Path(fmu_dir), scenario="sine", controller="mpc", duration=2.0).summary
     xiao = run(Path(fmu_dir), scenario="sine", controller="mpc", duration=2.0, prediction_model="xiao").summary
@@ -154,7 +154,7 @@ def test_mpc_predicts_with_a_variant_and_refuses_chapter4(fmu_dir):
 
 @pytest.mark.parametrize("variant", [1, 4, 5])
 def test_variant_state_is_saved_and_restored_bit_exactly(ipmc_fmu, variant):
-    from controller.cosim.fmu_instance import FMUInstance
+    from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
 
     s = FMUInstance(ipmc_fmu, f"state{variant}")
     s.initialize(start_values={"variant": variant, "V": 0.2})

@@ -5,8 +5,8 @@ import math
 import sys
 from pathlib import Path
 
-from fmu_src.ssp import SSP_FILES
-from models.parameters import IPMCParams
+from ipmc_fmu.fmu_src.ssp import SSP_FILES
+from ipmc_fmu.models.parameters import IPMCParams
 
 HORIZON_NOTE = 40  # longer horizons are said to cost more (controller.control.mpc.SYMBOLIC_QP_MAX)
 RUN_FILES = ("results.csv", "summary.json", "control.png")  # what a closed-loop run writes
@@ -16,23 +16,23 @@ COMPARE_FILES = ("comparison.md", "compare.png")
 
 def fmus_for(args, params) -> Path:
     """The folder of FMUs built for params (dist, or beside it), building what is missing or stale."""
-    from controller.experiments.closed_loop import controller_sources
-    from fmu_src.build import ensure_built
+    from ipmc_fmu.controller.experiments.closed_loop import controller_sources
+    from ipmc_fmu.fmu_src.build import ensure_built
 
     return ensure_built(Path(args.dist), params, log=lambda m: print(m, file=sys.stderr), controller=controller_sources)
 
 
 def strip_of(args):
     """The parameter set a command runs with: --params, or Table 1."""
-    from models.params_file import parameter_set
+    from ipmc_fmu.models.params_file import parameter_set
 
     return parameter_set(getattr(args, "params", None))
 
 
 def cmd_build(args) -> int:
     """ipmc build [--params params.json]."""
-    from controller.experiments.closed_loop import controller_sources
-    from fmu_src.build import build_all, replaced_parameters
+    from ipmc_fmu.controller.experiments.closed_loop import controller_sources
+    from ipmc_fmu.fmu_src.build import build_all, replaced_parameters
 
     params = strip_of(args)
     dist = Path(args.dist)
@@ -46,9 +46,9 @@ def cmd_build(args) -> int:
 
 def cmd_simulate(args) -> int:
     """ipmc simulate --bench step|sine --out DIR."""
-    from controller.experiments.closed_loop import MAX_DURATION
-    from controller.experiments.open_loop import run_bench
-    from controller.reporting.results import check_output_dir
+    from ipmc_fmu.controller.experiments.closed_loop import MAX_DURATION
+    from ipmc_fmu.controller.experiments.open_loop import run_bench
+    from ipmc_fmu.controller.reporting.results import check_output_dir
 
     d = args.duration
     if d is not None and not (math.isfinite(d) and 0 < d <= MAX_DURATION):
@@ -64,9 +64,9 @@ def cmd_simulate(args) -> int:
 
 def run_settings(args):
     """The RunSettings of an `ipmc control` / `ipmc demo` command line."""
-    from controller.control.mpc import MPCConfig
-    from controller.cosim.master import SystemDescription
-    from controller.experiments.closed_loop import RunSettings, parse_mismatch
+    from ipmc_fmu.controller.control.mpc import MPCConfig
+    from ipmc_fmu.controller.cosim.master import SystemDescription
+    from ipmc_fmu.controller.experiments.closed_loop import RunSettings, parse_mismatch
 
     strip = strip_of(args)
     Ts = MPCConfig.Ts if args.sample_time is None else args.sample_time
@@ -85,8 +85,8 @@ def _um(v) -> str:
 
 def cmd_control(args) -> int:
     """ipmc control ... (closed loop through the FMUs)."""
-    from controller.experiments.closed_loop import check_settings, compare, run, write_run
-    from controller.reporting.results import check_output_dir
+    from ipmc_fmu.controller.experiments.closed_loop import check_settings, compare, run, write_run
+    from ipmc_fmu.controller.reporting.results import check_output_dir
 
     settings = run_settings(args)
     check_settings(settings)  # every mistake is reported before the build and the run
@@ -137,9 +137,9 @@ def cmd_demo(args) -> int:
 
 def cmd_identify(args) -> int:
     """ipmc identify DATA.csv ... --out params.json [--plot fit.png]."""
-    from controller.identification.fit import fit, load_record, plot_fit
-    from controller.reporting.results import check_output_file, write_json
-    from models.params_file import read_params
+    from ipmc_fmu.controller.identification.fit import fit, load_record, plot_fit
+    from ipmc_fmu.controller.reporting.results import check_output_file, write_json
+    from ipmc_fmu.models.params_file import read_params
 
     check_output_file(Path(args.out))
     if args.plot:
@@ -170,9 +170,9 @@ def cmd_identify(args) -> int:
 
 def cmd_sweep(args) -> int:
     """ipmc sweep ... (Monte Carlo closed-loop campaign on dask)."""
-    from controller.experiments.sweep import CampaignSettings, ClusterSettings, parse_spread, sweep
+    from ipmc_fmu.controller.experiments.sweep import CampaignSettings, ClusterSettings, parse_spread, sweep
 
-    from controller.experiments.closed_loop import RunSettings, check_settings
+    from ipmc_fmu.controller.experiments.closed_loop import RunSettings, check_settings
 
     strip = strip_of(args)
     campaign = CampaignSettings(samples=args.samples, spread=parse_spread(args.spread), seed=args.seed,
@@ -181,8 +181,8 @@ def cmd_sweep(args) -> int:
     check_settings(RunSettings(scenario=campaign.scenario, controller=campaign.controller, duration=campaign.duration))
     cluster = ClusterSettings(scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress,
                               restart=args.restart)
-    from controller.experiments.sweep import SWEEP_FILES
-    from controller.reporting.results import check_output_dir
+    from ipmc_fmu.controller.experiments.sweep import SWEEP_FILES
+    from ipmc_fmu.controller.reporting.results import check_output_dir
 
     check_output_dir(Path(args.out), SWEEP_FILES)
     summary = sweep(fmus_for(args, strip), Path(args.out), campaign, cluster)

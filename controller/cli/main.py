@@ -7,12 +7,12 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-from models.variants import VARIANT_IDS
+from ipmc_fmu.models.variants import VARIANT_IDS
 
-from controller.identification.fit import MAX_EVALUATIONS
+from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
 
-from controller.cosim.master import INTERRUPT
-from controller.cli.commands import cmd_build, cmd_control, cmd_demo, cmd_identify, cmd_simulate, cmd_sweep
+from ipmc_fmu.controller.cosim.master import INTERRUPT
+from ipmc_fmu.controller.cli.commands import cmd_build, cmd_control, cmd_demo, cmd_identify, cmd_simulate, cmd_sweep
 
 
 PARAMS_HELP = "params.json (from `ipmc identify`): the strip of the plant FMU, the MPC and the EKF (default: Table 1)"
@@ -40,7 +40,7 @@ def _sub(sub, name: str, helptext: str) -> argparse.ArgumentParser:
 
 def parser() -> argparse.ArgumentParser:
     """The argument parser of `ipmc`."""
-    from controller.reporting.results import project_version
+    from ipmc_fmu.controller.reporting.results import project_version
 
     ap = argparse.ArgumentParser(prog="ipmc", description="IPMC actuator FMUs and model-predictive control",
                                  formatter_class=_Help)

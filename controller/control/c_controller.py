@@ -18,12 +18,12 @@ from typing import Dict, Optional
 import casadi as ca
 import numpy as np
 
-from controller.compiled.cache import load_library
-from controller.control.compiled_functions import PREFIX, _dense_named
-from controller.control import scenarios
-from controller.control.estimator import EKF, EKFConfig, LoopDelays
-from controller.control.mpc import EXCESS_TOL, MPC, MPCConfig, OUTPUT_BIND_FRACTION, SYMBOLIC_QP_MAX, Y_SCALE
-from models.parameters import IPMCParams
+from ipmc_fmu.controller.compiled.cache import load_library
+from ipmc_fmu.controller.control.compiled_functions import PREFIX, _dense_named
+from ipmc_fmu.controller.control import scenarios
+from ipmc_fmu.controller.control.estimator import EKF, EKFConfig, LoopDelays
+from ipmc_fmu.controller.control.mpc import EXCESS_TOL, MPC, MPCConfig, OUTPUT_BIND_FRACTION, SYMBOLIC_QP_MAX, Y_SCALE
+from ipmc_fmu.models.parameters import IPMCParams
 
 CSRC = Path(__file__).resolve().parent / "csrc"
 HAND_WRITTEN = ("ipmc_controller.h", "ipmc_controller.c", "ipmcctl_qp.h", "ipmcctl_qp.c")

@@ -14,7 +14,7 @@ from typing import Dict, Tuple
 import casadi as ca
 import numpy as np
 
-from controller.compiled.cache import load_library
+from ipmc_fmu.controller.compiled.cache import load_library
 
 PREFIX = "ipmcctl_"  # generated symbols never meet a libc name (a bare `step` collides with glibc's step())
 

@@ -7,11 +7,11 @@ from typing import Callable, Dict, Optional
 
 import numpy as np
 
-from controller.compiled.cache import enabled
-from controller.control import c_controller
-from controller.control.estimator import EKF, EKFConfig, LoopDelays
-from controller.control.mpc import MPC, MPCConfig, SYMBOLIC_QP_MAX, solve_time_summary
-from models.parameters import IPMCParams
+from ipmc_fmu.controller.compiled.cache import enabled
+from ipmc_fmu.controller.control import c_controller
+from ipmc_fmu.controller.control.estimator import EKF, EKFConfig, LoopDelays
+from ipmc_fmu.controller.control.mpc import MPC, MPCConfig, SYMBOLIC_QP_MAX, solve_time_summary
+from ipmc_fmu.models.parameters import IPMCParams
 
 
 class MPCController:
@@ -29,7 +29,7 @@ class MPCController:
         self.delays = delays.validated(cfg.Ts)
         vparams = ()
         if prediction_model not in ("physics", "chapter4"):
-            from models.variants import VARIANTS, load_fitted
+            from ipmc_fmu.models.variants import VARIANTS, load_fitted
 
             if prediction_model not in VARIANTS:
                 raise ValueError(f"prediction model {prediction_model!r} is unknown; choose physics, "
@@ -149,7 +149,7 @@ def chapter4_open_loop_voltage(reference: Callable[[float], float], Ts: float, d
     from scipy.linalg import cho_factor, cho_solve
     from scipy.signal import fftconvolve
 
-    from models.variants import chapter4_unit_step
+    from ipmc_fmu.models.variants import chapter4_unit_step
 
     n = int(round(duration / Ts)) + 1
     r = np.array([reference((k + 1) * Ts) for k in range(n)])

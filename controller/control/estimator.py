@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from controller.control.compiled_functions import compile_functions
-from controller.control.prediction import PredictionModel, augmented, augmented_flow
+from ipmc_fmu.controller.control.compiled_functions import compile_functions
+from ipmc_fmu.controller.control.prediction import PredictionModel, augmented, augmented_flow
 
 
 @dataclass

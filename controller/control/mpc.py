@@ -33,9 +33,9 @@ from typing import Dict
 import casadi as ca
 import numpy as np
 
-from controller.control.compiled_functions import compile_functions
-from controller.control.prediction import DEFAULT_ADAPTED, PredictionModel, prediction
-from models.parameters import IPMCParams
+from ipmc_fmu.controller.control.compiled_functions import compile_functions
+from ipmc_fmu.controller.control.prediction import DEFAULT_ADAPTED, PredictionModel, prediction
+from ipmc_fmu.models.parameters import IPMCParams
 
 Y_SCALE = 1e-3  # tracking error is weighted in mm
 EXCESS_TOL = 1e-9  # an unconstrained step exceeding no limit by more than this is the solution

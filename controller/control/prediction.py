@@ -22,10 +22,10 @@ from typing import Sequence, Tuple
 import casadi as ca
 import numpy as np
 
-from models.mechanical import mode_frequency
-from models.parameters import IPMCParams
-from models.plant import N_STATES, algebraic
-from models.stepper import quasi_static_at, substep, substep_coefficients
+from ipmc_fmu.models.mechanical import mode_frequency
+from ipmc_fmu.models.parameters import IPMCParams
+from ipmc_fmu.models.plant import N_STATES, algebraic
+from ipmc_fmu.models.stepper import quasi_static_at, substep, substep_coefficients
 
 DEFAULT_ADAPTED = ("r_0", "C_0", "k_y")
 
@@ -109,8 +109,8 @@ class PredictionModel:
 
 def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name: str, vp: Sequence[float]):
     """Electrical states (q, m_r, m_c, w) + the states of a tip-model variant (models.variants)."""
-    from models.plant import electrical_part_rhs
-    from models.variants import VARIANT_STATES, VARIANTS, discrete_model
+    from ipmc_fmu.models.plant import electrical_part_rhs
+    from ipmc_fmu.models.variants import VARIANT_STATES, VARIANTS, discrete_model
 
     if name == "chapter4":
         raise ValueError("prediction model 'chapter4' cannot be used for control: its tip is a function of the "

@@ -8,7 +8,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from models.experiments import CLOSED_LOOP, SINE_AMPLITUDE, SINE_FREQUENCY, STEP_HEIGHT  # noqa: F401 (re-exported)
+from ipmc_fmu.models.experiments import CLOSED_LOOP, SINE_AMPLITUDE, SINE_FREQUENCY, STEP_HEIGHT  # noqa: F401 (re-exported)
 
 
 @dataclass
@@ -48,7 +48,7 @@ def from_file(path: Path) -> Scenario:
 
 
 def _read_reference(path: Path) -> Scenario:
-    from controller.reporting.results import read_csv
+    from ipmc_fmu.controller.reporting.results import read_csv
 
     path = Path(path)
     if path.is_dir():

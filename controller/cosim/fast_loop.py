@@ -14,8 +14,8 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from controller.compiled.cache import load_library
-from controller.cosim.fmu_instance import FMUError
+from ipmc_fmu.controller.compiled.cache import load_library
+from ipmc_fmu.controller.cosim.fmu_instance import FMUError
 
 CALLS = {1: "fmi2SetReal", 2: "fmi2DoStep", 3: "fmi2GetReal"}
 

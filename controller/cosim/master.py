@@ -30,8 +30,8 @@ from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from controller.cosim.fast_loop import compiled_loop
-from controller.cosim.fmu_instance import FMUError, FMUInstance
+from ipmc_fmu.controller.cosim.fast_loop import compiled_loop
+from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
 
 
 # Set by the command line's SIGINT handler.  Python code inside an in-process FMU (pythonfmu) swallows a

@@ -11,16 +11,16 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from controller.control import scenarios
-from controller.control.controllers import MPCController, OpenLoopController, PIDController
-from controller.control.estimator import LoopDelays
-from controller.cosim.master import COUPLINGS, Master, SystemDescription
-from controller.control.mpc import MPCConfig
-from controller.reporting.plots import plot_control, plot_overlay
-from controller.reporting.results import write_csv, write_json
-from models.experiments import NOMINAL_BENCH, R_SHUNT, jacobi_delays  # noqa: F401 (R_SHUNT re-exported)
-from models.parameters import IPMCParams, check_parameter, parse_assignments
-from models.params_file import ParameterSet, parameter_set
+from ipmc_fmu.controller.control import scenarios
+from ipmc_fmu.controller.control.controllers import MPCController, OpenLoopController, PIDController
+from ipmc_fmu.controller.control.estimator import LoopDelays
+from ipmc_fmu.controller.cosim.master import COUPLINGS, Master, SystemDescription
+from ipmc_fmu.controller.control.mpc import MPCConfig
+from ipmc_fmu.controller.reporting.plots import plot_control, plot_overlay
+from ipmc_fmu.controller.reporting.results import write_csv, write_json
+from ipmc_fmu.models.experiments import NOMINAL_BENCH, R_SHUNT, jacobi_delays  # noqa: F401 (R_SHUNT re-exported)
+from ipmc_fmu.models.parameters import IPMCParams, check_parameter, parse_assignments
+from ipmc_fmu.models.params_file import ParameterSet, parameter_set
 
 COMM_STEP = 1e-3
 NOISE_SIGMA = 5e-6
@@ -86,7 +86,7 @@ SETTLE_WINDOW = 1.0  # s left out of the metrics (the start-up transient), or ha
 
 def reach(nominal: IPMCParams) -> float:
     """The largest settled tip deflection of the nominal strip at V_max (m): beyond it a reference is out of reach."""
-    from models.stepper import PlantStepper
+    from ipmc_fmu.models.stepper import PlantStepper
 
     return abs(PlantStepper(nominal).advance(nominal.V_max, 1e4).y_tip)  # bounded time for any step
 
@@ -205,7 +205,7 @@ MAX_HORIZON = 200  # samples: the dense QP is N x N; 200 keeps one solve in mill
 
 def controller_sources(params: ParameterSet) -> Dict[str, str]:
     """The C controller (dist/ipmc_controller/, IPMC_MPC.fmu) of `run`'s MPC for this strip on the bench."""
-    from controller.control.c_controller import LIBRARY_README, generate_sources
+    from ipmc_fmu.controller.control.c_controller import LIBRARY_README, generate_sources
 
     files = generate_sources(params.params().replace(R_series=R_SHUNT), RunSettings().mpc)
     return {**files, "README.txt": LIBRARY_README}

@@ -9,8 +9,8 @@ from typing import Dict
 
 import numpy as np
 
-from controller.reporting.results import write_csv
-from models.experiments import EXPERIMENTS, STEP_SIZE
+from ipmc_fmu.controller.reporting.results import write_csv
+from ipmc_fmu.models.experiments import EXPERIMENTS, STEP_SIZE
 
 
 def simulate(ssp: Path, experiment: str, stop_time: float = None, step_size: float = STEP_SIZE) -> Dict[str, np.ndarray]:
@@ -28,7 +28,7 @@ def ssp_contents(ssp: Path) -> Dict[str, dict]:
     """The SSP's SHA-256 and, per FMU inside it, its SHA-256 and GUID: what ran."""
     import zipfile
 
-    from controller.reporting.provenance import fmu_record
+    from ipmc_fmu.controller.reporting.provenance import fmu_record
 
     out = {Path(ssp).name: fmu_record(Path(ssp).read_bytes())}
     with zipfile.ZipFile(ssp) as z:
@@ -40,8 +40,8 @@ def ssp_contents(ssp: Path) -> Dict[str, dict]:
 def run_bench(ssp: Path, experiment: str, out_dir: Path, stop_time: float = None,
               parameters: dict = None) -> Dict[str, Path]:
     """Simulate a thesis experiment; write results.csv, summary.json and bench.png (thesis Figs. 25/27 layout)."""
-    from controller.reporting.plots import plot_bench
-    from controller.reporting.results import write_json
+    from ipmc_fmu.controller.reporting.plots import plot_bench
+    from ipmc_fmu.controller.reporting.results import write_json
 
     res = simulate(ssp, experiment, stop_time)
     # simulate_ssp stores the values at the start of each step; shift to the end-of-step times

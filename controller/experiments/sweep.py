@@ -27,9 +27,9 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from controller.reporting.results import project_version, write_csv, write_json
-from models.parameters import IPMCParams, check_parameter, parse_assignments
-from models.params_file import ParameterSet, parameter_set
+from ipmc_fmu.controller.reporting.results import project_version, write_csv, write_json
+from ipmc_fmu.models.parameters import IPMCParams, check_parameter, parse_assignments
+from ipmc_fmu.models.params_file import ParameterSet, parameter_set
 
 METRICS = ("rms_error_m", "max_abs_error_m", "V_peak", "solver_failures")
 
@@ -138,7 +138,7 @@ def run_sample(index: int, params: Dict[str, float], fmus, campaign: CampaignSet
     """One closed-loop run in a worker; never raises (a failure becomes a row with status 'failed').
 
     fmus: the FMU folder (a path this worker can see) or a bundle of FMU bytes (fmu_bundle)."""
-    from controller.experiments.closed_loop import run
+    from ipmc_fmu.controller.experiments.closed_loop import run
 
     t0 = time.perf_counter()
     fmu_dir = worker_fmu_dir(fmus) if isinstance(fmus, dict) else Path(fmus)
@@ -214,7 +214,7 @@ def sweep(fmu_dir: Path, out: Path, campaign: CampaignSettings, cluster: Cluster
 
 def fmu_hashes(fmu_dir: Path) -> Dict[str, dict]:
     """SHA-256 and GUID of every FMU of the folder: a campaign resumes only on the very FMUs it ran on."""
-    from controller.reporting.provenance import fmu_record
+    from ipmc_fmu.controller.reporting.provenance import fmu_record
 
     return {name: fmu_record(data) for name, data in fmu_bundle(fmu_dir).items()}
 
@@ -223,7 +223,7 @@ def _resume(out: Path, campaign: CampaignSettings, fmus: Dict[str, dict], restar
     """The samples already done by this same campaign on the same FMUs; refuse anything else unless restart."""
     import shutil
 
-    from controller.reporting.results import check_output_dir
+    from ipmc_fmu.controller.reporting.results import check_output_dir
 
     check_output_dir(out, SWEEP_FILES)
     stored_file = out / CAMPAIGN_FILE
@@ -340,7 +340,7 @@ def finish(out: Path, done: Dict[int, dict], campaign: CampaignSettings, ran: in
 
 
 def _plot(path: Path, ok: List[dict], names: List[str]) -> Path:
-    from controller.reporting.plots import save_figure
+    from ipmc_fmu.controller.reporting.plots import save_figure
 
     import matplotlib
 

@@ -37,10 +37,10 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from models.mechanical import BETA1_L, mode_frequency
-from models.parameters import IPMCParams
-from models.params_file import params_document
-from models.trajectory import JACOBIAN_COORDINATES, beam_response, simulate_record, \
+from ipmc_fmu.models.mechanical import BETA1_L, mode_frequency
+from ipmc_fmu.models.parameters import IPMCParams
+from ipmc_fmu.models.params_file import params_document
+from ipmc_fmu.models.trajectory import JACOBIAN_COORDINATES, beam_response, simulate_record, \
     simulate_record_jacobian
 
 ELECTRICAL = ("R_p", "r_0", "r_1", "beta_r", "C_0", "c_1", "beta_c")
@@ -81,7 +81,7 @@ class Record:
 
 def load_record(path: Path) -> Record:
     """Read and check one CSV; errors name the file and the data row."""
-    from controller.reporting.results import read_csv
+    from ipmc_fmu.controller.reporting.results import read_csv
 
     path = Path(path)
     if not path.is_file() and not path.is_dir():
@@ -455,7 +455,7 @@ def _trajectory_warnings(records, sigma, weighted_residual) -> List[str]:
 
 def plot_fit(records: Sequence[Record], result: FitResult, path: Path) -> Path:
     """Data against the fitted model, with residuals."""
-    from controller.reporting.plots import new_figure, save_figure
+    from ipmc_fmu.controller.reporting.plots import new_figure, save_figure
 
     has_y = all(r.y is not None for r in records)
     plt, fig, axes = new_figure(4 if has_y else 2)

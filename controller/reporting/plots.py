@@ -20,7 +20,7 @@ def new_figure(rows: int):
 
 def save_figure(plt, fig, path: Path) -> Path:
     """Write the figure as a PNG (atomically: a partial file is renamed) and close it."""
-    from controller.reporting.results import check_output_file
+    from ipmc_fmu.controller.reporting.results import check_output_file
 
     path = check_output_file(Path(path))
     path.parent.mkdir(parents=True, exist_ok=True)
