@@ -75,6 +75,8 @@ ERROR_DESCRIPTION = "nonzero after a failed call (the message is logged)"
 # Value references from here up are the shim's alone (not in the model description; the shim refuses
 # them from hosts): Real values it needs that are no variable, e.g. the strip length in force.
 PRIVATE_VR_BASE = 0x7FFF0000
+# the FMI call order's modes, numbered as shim.c's S_* (the exchange's mode word)
+MODE_INSTANTIATED, MODE_INIT, MODE_STEP, MODE_TERMINATED = range(4)
 
 
 def _fmt(v: float) -> str:
@@ -177,13 +179,14 @@ class _Exchange:
     """ctypes views of the shim's exchange block (shim.c's Exchange: a header of int32, then the arrays)."""
 
     def __init__(self, ctypes, base: int) -> None:
-        words = (ctypes.c_int32 * 10).from_address(base)
-        n_in, n_out, off_vr_in, off_vr_out, off_in, off_out = words[4:10]
+        words = (ctypes.c_int32 * 11).from_address(base)
+        n_in, n_out, off_vr_in, off_vr_out, off_in, off_out = words[5:11]
         if not (0 <= n_in < 4096 and 0 <= n_out < 4096):
             raise ValueError("not an exchange block")
         self.valid = ctypes.c_int32.from_address(base + 4)
         self.pending = ctypes.c_int32.from_address(base + 8)
         self.hold = ctypes.c_int32.from_address(base + 12)
+        self.mode = ctypes.c_int32.from_address(base + 16)
         self.vr_in = list((ctypes.c_uint32 * n_in).from_address(base + off_vr_in))
         self.vr_out = list((ctypes.c_uint32 * n_out).from_address(base + off_vr_out))
         self.inputs = (ctypes.c_double * n_in).from_address(base + off_in)
@@ -215,6 +218,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
         self._defaults = dict(defaults or {})
         self._overrides: dict = {}
         self._initialized = False
+        self._mode = MODE_INSTANTIATED  # the FMI call order's mode, kept in FMU states (the shim follows it)
         self._error = 0
         self._cell, self._cell_parts, self._exchange = None, [], None
         # the setter is the shim's alone (it refuses hosts' sets of a local variable): see _attach_cell
@@ -336,6 +340,9 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
 
     # ---- life cycle (subclasses implement _initialise and _advance) ----
 
+    def enter_initialization_mode(self):
+        self._mode = MODE_INIT
+
     def exit_initialization_mode(self):
         self._error = 0
         try:
@@ -347,6 +354,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
             return
         self._active = p
         self._initialized = True
+        self._mode = MODE_STEP
         self._publish()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
@@ -371,7 +379,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
         return True
 
     def terminate(self):
-        pass
+        self._mode = MODE_TERMINATED
 
     # ---- guarded FMI accessors ----
 
@@ -430,7 +438,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
     # ---- FMU state ----
 
     def _get_fmu_state(self):
-        return {"overrides": dict(self._overrides), "initialized": self._initialized,
+        return {"overrides": dict(self._overrides), "initialized": self._initialized, "mode": self._mode,
                 "model": self._snapshot() if self._initialized else None}
 
     def _set_fmu_state(self, state):
@@ -449,12 +457,19 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
                            f"the instance needs fmi2Reset or a valid state")
                 return
             self._fail(f"fmi2SetFMUstate failed: {err}")
+        if self._exchange is not None:
+            self._exchange.mode.value = self._mode
         if self._initialized:
             self._publish()
 
     def _apply_state(self, state):
+        initialized = bool(state["initialized"])
+        mode = state.get("mode", MODE_STEP if initialized else MODE_INSTANTIATED)
+        if mode not in ((MODE_STEP, MODE_TERMINATED) if initialized else (MODE_INSTANTIATED, MODE_INIT)):
+            raise ValueError(f"the state's mode {mode!r} does not fit its initialised = {initialized}")
         self._overrides = dict(state["overrides"])
         self._initialized = False
+        self._mode = mode
         if state["initialized"]:
             p = self.params().validated()
             self._initialise(p)

@@ -93,6 +93,7 @@ typedef struct {
     volatile int32_t valid;   /* out[] holds the slave's current outputs */
     volatile int32_t pending; /* in[] holds inputs the slave has not taken yet */
     volatile int32_t hold;    /* set by the slave: its inputs' setters cannot fail, they may be held */
+    volatile int32_t mode;    /* set by the slave after fmi2SetFMUstate: the restored state's S_* mode */
     int32_t n_in, n_out, off_vr_in, off_vr_out, off_in, off_out; /* the layout, for the slave */
     uint32_t vr_in[SHIM_N_IN + 1], vr_out[SHIM_N_OUT + 1];
     double in[SHIM_N_IN + 1], out[SHIM_N_OUT + 1];
@@ -1159,9 +1160,11 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2GetF
 static fmi2Status set_state(Shim* s, fmi2FMUstate state)
 {
     if (state == NULL) return unsupported(s, "fmi2SetFMUstate: the state is NULL; the instance is unchanged");
+    s->x.mode = -1;
     fmi2Status st = error_flag(s, p_fmi2SetFMUstate(s->inner, state), 1);
-    if (st <= WARNING) {
-        s->mode = S_STEP; /* the restored state's own mode is the slave's business; stepping may go on */
+    if (st <= WARNING) { /* the call order goes on from the mode the state was taken in, as in IPMC_native */
+        int mode = s->x.mode;
+        s->mode = s->flag_attached && mode >= S_INSTANTIATED && mode <= S_TERMINATED ? mode : S_STEP;
         s->t_free = 1;
     }
     return st;

@@ -91,6 +91,66 @@ def test_out_of_order_and_unknown_kind_calls_are_errors_and_the_instance_stays_u
     assert "does not continue" in out["time_gap"][1] and "String" in out["get_string"][1]
 
 
+STATES_CHILD = """
+    vin = s.vr([{inp!r}])
+    out_vr = [v.valueReference for v in s.md.modelVariables if v.type == "Real" and v.causality == "output"]
+    def run(t0):
+        rows = []
+        for k in range(20):
+            f.setReal(vin, [0.1 * (k % 5)])
+            f.doStep(t0 + k * 1e-3, 1e-3)
+            rows.append(f.getReal(out_vr))
+        return rows
+    f.setupExperiment(None, 0.0)
+    before_init = f.getFMUstate()
+    serializable = s.md.coSimulation.canSerializeFMUstate
+    blob = f.serializeFMUstate(before_init) if serializable else None
+    f.enterInitializationMode()
+    in_init = f.getFMUstate()
+    f.exitInitializationMode()
+    first = run(0.0)
+    f.terminate()
+    terminated = f.getFMUstate()
+    f.reset()
+    f.setupExperiment(None, 0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    run(0.0)
+    f.setFMUstate(before_init)  # back before initialisation: the call order starts there again
+    status("step_before_init", f.doStep, 0.0, 1e-3)
+    status("enter", f.enterInitializationMode)
+    status("exit", f.exitInitializationMode)
+    out["again"] = run(0.0) == first
+    if serializable:
+        f.setFMUstate(f.deSerializeFMUstate(blob))
+        status("enter_deserialized", f.enterInitializationMode)
+        status("exit_deserialized", f.exitInitializationMode)
+        out["deserialized"] = run(0.0) == first
+    out["serializable"] = serializable
+    f.setFMUstate(in_init)  # inside initialisation mode: exit, then step
+    status("enter_in_init", f.enterInitializationMode)
+    status("exit_in_init", f.exitInitializationMode)
+    out["in_init"] = run(0.0) == first
+    f.setFMUstate(terminated)
+    status("step_terminated", f.doStep, 0.02, 1e-3)
+    status("reset_terminated", f.reset)
+"""
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_state_restores_its_place_in_the_call_order_on_every_fmu(fmu_dir, kind):
+    """A state taken before, inside or after initialisation, or after fmi2Terminate, brings the call order back
+    there, on the Python FMUs (shim.c) as on the native ones: initialise again and step to the same numbers."""
+    out = run_child(fmu_dir / f"{kind}.fmu", STATES_CHILD, inp=INPUT[kind])
+    for key in ("step_before_init", "enter_in_init", "step_terminated"):
+        assert out[key][0] == 3 and out[key][1], (kind, key, out[key])
+    for key in ("enter", "exit", "exit_in_init", "reset_terminated") + \
+            (("enter_deserialized", "exit_deserialized") if out["serializable"] else ()):
+        assert out[key][0] == 0, (kind, key, out[key])
+    assert out["again"] and out["in_init"] and out.get("deserialized", not out["serializable"]), (kind, out)
+    assert out["serializable"] == (kind in ("IPMC", "IPMC_native", "LaserSensor", "VoltageDriver")), out
+
+
 REFS_CHILD = """
     by = lambda pred: next((v for v in s.md.modelVariables if pred(v)), None)
     out_real = by(lambda v: v.type == "Real" and v.causality == "output")
