@@ -115,6 +115,8 @@ typedef struct {
     int mode;
     double t_start, t_next; /* the next communication point expected by fmi2DoStep */
     int t_free;             /* after a restored FMU state, any communication point is accepted */
+    int stop_defined;       /* fmi2SetupExperiment's stop time: no step past it (FMI 2.0) */
+    double t_stop;
     Exchange x;             /* the error cell, the inputs held and the outputs published (above) */
     int flag_attached;      /* the slave writes into x (else the fmu_error variable is polled, no values held) */
 } Shim;
@@ -828,8 +830,16 @@ static fmi2Status setup(Shim* s, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2
         shim_log(s, ERROR, "fmi2SetupExperiment: start time %g s is not finite", t0);
         return ERROR;
     }
+    if (sd && !(t1 >= t0)) {
+        shim_log(s, ERROR, "fmi2SetupExperiment: stop time %g s is before the start time %g s (or not a number)", t1, t0);
+        return ERROR;
+    }
     fmi2Status st = error_flag(s, p_fmi2SetupExperiment(s->inner, td, tol, t0, sd, t1), 0);
-    if (st <= WARNING) s->t_start = t0;
+    if (st <= WARNING) {
+        s->t_start = t0;
+        s->stop_defined = sd ? 1 : 0;
+        s->t_stop = t1;
+    }
     return st;
 }
 
@@ -886,6 +896,7 @@ static fmi2Status reset(Shim* s)
     if (st <= WARNING) {
         s->mode = S_INSTANTIATED;
         s->t_start = 0.0;
+        s->stop_defined = 0;
         attach_flag(s); /* pythonfmu may rebuild the Python object */
     }
     return st;
@@ -911,6 +922,11 @@ static fmi2Status do_step(Shim* s, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
     if (s->mode == S_STEP && !s->t_free && fabs(t - s->t_next) > 1e-9 * fmax(1.0, fabs(s->t_next))) {
         shim_log(s, ERROR, "fmi2DoStep: communication point t = %.17g s does not continue from the end of the "
                  "previous step, %.17g s (restore an FMU state to go back in time)", t, s->t_next);
+        return ERROR;
+    }
+    if (s->stop_defined && t + h > s->t_stop + 1e-9 * fmax(1.0, fabs(s->t_stop))) { /* rounding: as fmpy's isclose */
+        shim_log(s, ERROR, "fmi2DoStep: the step from t = %.17g s by %.17g s ends after the stop time %.17g s set by "
+                 "fmi2SetupExperiment; the instance is unchanged", t, h, s->t_stop);
         return ERROR;
     }
     fmi2Status st = error_flag(s, p_fmi2DoStep(s->inner, t, h, no_prior), 1);

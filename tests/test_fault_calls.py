@@ -151,6 +151,35 @@ def test_a_state_restores_its_place_in_the_call_order_on_every_fmu(fmu_dir, kind
     assert out["serializable"] == (kind in ("IPMC", "IPMC_native", "LaserSensor", "VoltageDriver")), out
 
 
+STOP_CHILD = """
+    vin = s.vr([{inp!r}])
+    status("stop_before_start", f.setupExperiment, None, 1.0, 0.5)
+    f.setupExperiment(None, 0.0, 0.0105)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    for k in range(10):
+        f.doStep(k * 1e-3, 1e-3)
+    status("past_stop", f.doStep, 0.01, 1e-3)
+    status("to_stop_by_rounding", f.doStep, 0.01, 0.0005 + 1e-13)
+    status("past_again", f.doStep, 0.0105, 1e-3)
+    f.reset()
+    f.setupExperiment(None, 0.0)  # no stop time after fmi2Reset unless set again
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    status("no_stop", f.doStep, 0.0, 1.0)
+"""
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_step_past_the_stop_time_is_an_error_on_every_fmu(fmu_dir, kind):
+    """FMI 2.0: with a stop time set by fmi2SetupExperiment, fmi2DoStep past it is fmi2Error (rounding accepted)."""
+    out = run_child(fmu_dir / f"{kind}.fmu", STOP_CHILD, inp=INPUT[kind])
+    for key in ("stop_before_start", "past_stop", "past_again"):
+        assert out[key][0] == 3 and out[key][1], (kind, key, out[key])
+    assert "stop time" in out["past_stop"][1] and "before the start time" in out["stop_before_start"][1], out
+    assert out["to_stop_by_rounding"][0] == 0 and out["no_stop"][0] == 0, (kind, out)
+
+
 REFS_CHILD = """
     by = lambda pred: next((v for v in s.md.modelVariables if pred(v)), None)
     out_real = by(lambda v: v.type == "Real" and v.causality == "output")

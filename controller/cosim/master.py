@@ -189,7 +189,7 @@ class Master:
         error, done = None, 0
         t0 = time.perf_counter()
         try:
-            self._initialize(plan, stop_time)
+            self._initialize(plan, n * h)  # the stop time of the steps taken (no FMU steps past it)
             every = max(1, int(round((sample_time or h) / h))) if controller else SEGMENT
             loop = _Loop(plan, cols, rec, controller, self.slaves, self.system.coupling == "jacobi")
             # Jacobi: a sample's command reaches its input one step later, as an FMU's output would

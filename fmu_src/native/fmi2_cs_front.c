@@ -37,6 +37,8 @@ typedef struct {
     fmi2CallbackFunctions cb;
     char name[128];
     int log_warnings, log_all;
+    int stop_defined; /* fmi2SetupExperiment's stop time (an experiment setting, not part of the FMU state) */
+    double t_stop;
     State* s;
 } Instance;
 
@@ -106,10 +108,14 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean tolDefined, fmi2R
                                fmi2Boolean stopDefined, fmi2Real t1)
 {
     ENTER("fmi2SetupExperiment");
-    (void)tolDefined; (void)tol; (void)stopDefined; (void)t1;
+    (void)tolDefined; (void)tol;
     if (c->s->mode != M_INSTANTIATED) return fail(c, "fmi2SetupExperiment is allowed only after fmi2Instantiate");
     if (!isfinite(t0)) return fail(c, "fmi2SetupExperiment: start time %g s is not finite", t0);
+    if (stopDefined && !(t1 >= t0))
+        return fail(c, "fmi2SetupExperiment: stop time %g s is before the start time %g s (or not a number)", t1, t0);
     c->s->t_start = t0;
+    c->stop_defined = stopDefined ? 1 : 0;
+    c->t_stop = t1;
     return fmi2OK;
 }
 
@@ -172,6 +178,7 @@ fmi2Status fmi2Reset(fmi2Component comp)
 {
     ENTER("fmi2Reset");
     defaults(c->s);
+    c->stop_defined = 0;
     return fmi2OK;
 }
 
@@ -187,6 +194,7 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
     if (!s->t_free && fabs(t - s->t) > 1e-9 * fmax(1.0, fabs(s->t)))
         return fail(c, "fmi2DoStep: communication point t = %.17g s does not continue from the end of the previous "
                     "step, %.17g s", t, s->t);
+    if (front_past_stop(t, h, c->stop_defined, c->t_stop)) return fail(c, FRONT_PAST_STOP_MESSAGE, t, h, c->t_stop);
     char msg[512] = "";
     int rc = backend_step(s->backend, s->v, t, h, msg, sizeof msg);
     if (rc == BACKEND_ERROR) return fail(c, "fmi2DoStep at t = %g s: %s", t, msg);

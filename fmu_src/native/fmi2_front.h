@@ -89,6 +89,16 @@ static fmi2Status fail(Instance* c, const char* fmt, ...)
     return fmi2Error;
 }
 
+/* FMI 2.0 (fmi2SetupExperiment): with a stop time defined, a step past it is fmi2Error.  A host's last step may end
+ * past it by rounding (fmpy's isclose, relative 1e-9): that much is accepted. */
+static int front_past_stop(double t, double h, int stop_defined, double t_stop)
+{
+    return stop_defined && t + h > t_stop + 1e-9 * fmax(1.0, fabs(t_stop));
+}
+
+#define FRONT_PAST_STOP_MESSAGE "fmi2DoStep: the step from t = %.17g s by %.17g s ends after the stop time %.17g s " \
+                                "set by fmi2SetupExperiment; the instance is unchanged"
+
 static Instance* live(fmi2Component comp)
 {
     Instance* c = (Instance*)comp;

@@ -78,6 +78,8 @@ typedef struct {
     double vmodel_dt, vmodel[MAX_VARIANT_MODEL];
     int vmodel_valid;
     int fmu_error;
+    int stop_defined; /* fmi2SetupExperiment's stop time (an experiment setting, not part of the FMU state) */
+    double t_stop;
     casadi_int* iw;
     casadi_real* w;
 } Instance;
@@ -192,10 +194,14 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean tolDefined, fmi2R
                                fmi2Boolean stopDefined, fmi2Real t1)
 {
     ENTER("fmi2SetupExperiment");
-    (void)tolDefined; (void)tol; (void)stopDefined; (void)t1;
+    (void)tolDefined; (void)tol;
     if (c->s.mode != M_INSTANTIATED) return fail(c, "fmi2SetupExperiment is allowed only after fmi2Instantiate");
     if (!isfinite(t0)) return fail(c, "fmi2SetupExperiment: start time %g s is not finite", t0);
+    if (stopDefined && !(t1 >= t0))
+        return fail(c, "fmi2SetupExperiment: stop time %g s is before the start time %g s (or not a number)", t1, t0);
     c->s.t_start = t0;
+    c->stop_defined = stopDefined ? 1 : 0;
+    c->t_stop = t1;
     return fmi2OK;
 }
 
@@ -312,6 +318,7 @@ fmi2Status fmi2Reset(fmi2Component comp)
 {
     ENTER("fmi2Reset");
     defaults(c);
+    c->stop_defined = 0;
     return fmi2OK;
 }
 
@@ -381,6 +388,7 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
         return fail(c, "fmi2DoStep: communication point t = %s s does not continue from the end of the previous "
                     "step, %s s (restore an FMU state to go back in time)", ts, hs);
     }
+    if (front_past_stop(t, h, c->stop_defined, c->t_stop)) return fail(c, FRONT_PAST_STOP_MESSAGE, t, h, c->t_stop);
     double V, x[N_X], yqs = c->s.yqs;
     int over;
     limit(c, c->s.V, &V, &over);
