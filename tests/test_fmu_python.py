@@ -42,10 +42,11 @@ def test_ipmc_python_selects_the_interpreter_and_missing_pieces_are_named(tmp_pa
     fresh = subprocess.run([sys.executable, "-c", "import json, sys; print(json.dumps(sys.path))"],
                            capture_output=True, text=True, check=True, cwd=tmp_path)
     outer = [p for p in json.loads(fresh.stdout) if p and Path(p).is_dir() and Path(p).resolve() != ROOT]
-    (_site(build_venv) / "outer_environment.pth").write_text("\n".join(outer) + "\n")
+    # as site directories, so that their own .pth files (an editable install's finder of ipmc_fmu) take effect
+    (_site(build_venv) / "outer_environment.pth").write_text(f"import site; list(map(site.addsitedir, {outer!r}))\n")
     dist = tmp_path / "dist"
     built = subprocess.run([str(build_venv / "bin" / "python"), "-c",
-                            f"import sys; sys.path.insert(0, {str(ROOT)!r}); from pathlib import Path; "
+                            f"from pathlib import Path; "
                             f"from ipmc_fmu.fmu_src import build; d = Path({str(dist)!r}); build.build_ipmc(d); "
                             f"build.build_sensor(d); build.build_driver(d)"],
                            capture_output=True, text=True, timeout=600)
