@@ -83,3 +83,14 @@ def test_the_example_files_of_the_readme_run(fmu_dir, tmp_path):
         s = json.loads((out / "summary.json").read_text())
         assert s["completed"] and s["rms_error_m"] < 20e-6, s["rms_error_m"]
     assert json.loads((tmp_path / "system" / "summary.json").read_text())["fmus"]["ipmc"]["file"] == "IPMC_native.fmu"
+
+
+def test_the_readme_python_imports_work():
+    """The import lines the README gives for the one import name ipmc_fmu run as written."""
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    lines = re.findall(r"`((?:from ipmc_fmu|import ipmc_fmu)[^`]*)`", readme)
+    assert len(lines) >= 3, lines
+    for line in lines:
+        exec(compile(line, "README.md", "exec"), {})
