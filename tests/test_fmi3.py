@@ -182,6 +182,43 @@ def test_ipmc3_refuses_bad_calls_with_messages_in_a_child(fmu_dir):
     assert r.stdout.strip().endswith("ALIVE")
 
 
+STOP = r"""
+from fmpy import read_model_description, extract
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi3 import FMU3Slave
+md = read_model_description(PATH)
+msgs = []
+s = FMU3Slave(guid=md.guid, unzipDirectory=extract(PATH), modelIdentifier="IPMC3", instanceName="x")
+s.instantiate(logMessage=lambda env, status, category, message: msgs.append(message.decode()))
+s.enterInitializationMode(startTime=0.0, stopTime=0.0105)
+s.exitInitializationMode()
+for k in range(10):
+    s.doStep(k * 1e-3, 1e-3)
+try:
+    s.doStep(0.01, 1e-3)
+    print("past OK")
+except FMICallException as err:
+    print("past", err.status)
+s.doStep(0.01, 0.0005)
+print("to_stop OK")
+s.terminate()
+s.freeInstance()
+print("MESSAGES", " | ".join(msgs))
+"""
+
+
+def test_ipmc3_refuses_a_step_past_its_stop_time(fmu_dir):
+    """FMI 3.0 (fmi3EnterInitializationMode's stopTime): fmi3DoStep past it is fmi3Error with an FMI 3.0 message."""
+    script = "PATH = %r\n" % str(fmu_dir / "IPMC3.fmu") + textwrap.dedent(STOP)
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = dict(line.split(" ", 1) for line in r.stdout.splitlines() if " " in line)
+    assert out["past"].strip() == "3" and out["to_stop"].strip() == "OK", r.stdout
+    msgs = out["MESSAGES"]
+    assert "ends after the stop time 0.0105" in msgs and "set by fmi3EnterInitializationMode" in msgs, msgs
+    assert "fmi2" not in msgs, msgs
+
+
 @contextlib.contextmanager
 def _initialising(fmu_dir):
     """An IPMC3 instance in initialisation mode and its value references; terminated and freed afterwards."""

@@ -65,17 +65,21 @@ static void inner_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Stat
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt ? fmt : "", ap);
     va_end(ap);
-    const char* text = buf;
-    if (strncmp(buf, "fmi2", 4) == 0) {
-        size_t n = strspn(buf + 4, "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz") + 4;
+    /* every FMI 2.0 call the message names, wherever it stands, by its FMI 3.0 name */
+    size_t o = 0;
+    for (const char* p = buf; *p && o + 1 < sizeof out;) {
+        if (strncmp(p, "fmi2", 4) != 0) { out[o++] = *p++; continue; }
+        size_t n = strspn(p + 4, "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz") + 4;
         const char* to = NULL;
         for (size_t k = 0; k < sizeof RENAMED / sizeof RENAMED[0]; ++k)
-            if (strlen(RENAMED[k][0]) == n && strncmp(buf, RENAMED[k][0], n) == 0) to = RENAMED[k][1];
-        if (to) snprintf(out, sizeof out, "%s%s", to, buf + n);
-        else snprintf(out, sizeof out, "fmi3%s", buf + 4);
-        text = out;
+            if (strlen(RENAMED[k][0]) == n && strncmp(p, RENAMED[k][0], n) == 0) to = RENAMED[k][1];
+        int w = to ? snprintf(out + o, sizeof out - o, "%s", to)
+                   : snprintf(out + o, sizeof out - o, "fmi3%.*s", (int)(n - 4), p + 4);
+        o = w < 0 ? o : (o + (size_t)w < sizeof out ? o + (size_t)w : sizeof out - 1);
+        p += n;
     }
-    f->log(f->env, status3(st), category ? category : "", text);
+    out[o] = 0;
+    f->log(f->env, status3(st), category ? category : "", out);
 }
 
 static Front* live(fmi3Instance instance)
