@@ -1042,8 +1042,17 @@ static fmi2Status finite_reals(Shim* s, const fmi2ValueReference vr[], size_t n,
 }
 
 #if SHIM_PROFILE
-/* y_profile[k] and slope_tip from y_tip and L, by the casadi-generated models.mechanical.fixed_point_profile:
- * one call into Python fetches the other values with y_tip and L. */
+/* y_profile[1..N] and slope_tip (the profile's slots) from y_tip and L, by the casadi-generated
+ * models.mechanical.fixed_point_profile */
+static void profile_of(double y_tip, double L, double prof[SHIM_N_PROFILE])
+{
+    double w[SHIM_PROFILE_SZ_W + 1];
+    const double* arg[2] = {&y_tip, &L};
+    double* res[1] = {prof};
+    SHIM_PROFILE_FN(arg, res, NULL, w, 0);
+}
+
+/* the profile's values with the others, which one call into Python fetches with y_tip and L */
 static fmi2Status get_real_with_profile(Shim* s, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
 {
     fmi2ValueReference small_vr[64];
@@ -1068,10 +1077,8 @@ static fmi2Status get_real_with_profile(Shim* s, const fmi2ValueReference vr[], 
     fmi2Status st = p_fmi2GetReal(s->inner, ivr, m + 2, iv);
     if (st <= WARNING && finite_reals(s, ivr, m + 2, iv) != OK) st = ERROR;
     if (st <= WARNING) {
-        double prof[SHIM_N_PROFILE], w[SHIM_PROFILE_SZ_W + 1];
-        const double* arg[2] = {&iv[m], &iv[m + 1]};
-        double* res[1] = {prof};
-        SHIM_PROFILE_FN(arg, res, NULL, w, 0);
+        double prof[SHIM_N_PROFILE];
+        profile_of(iv[m], iv[m + 1], prof);
         for (size_t k = 0, j = 0; k < n; ++k) {
             int slot = SHIM_VARS[vr[k]].profile_slot;
             v[k] = slot ? prof[slot - 1] : iv[j++];
@@ -1117,11 +1124,9 @@ static int get_published(fmi2Component c, const fmi2ValueReference vr[], size_t 
     }
 #if SHIM_PROFILE
     if (profile) {
-        double prof[SHIM_N_PROFILE], w[SHIM_PROFILE_SZ_W + 1];
-        const double* arg[2] = {&s->x.out[SHIM_OUT_SLOT_Y_TIP], &s->x.out[SHIM_OUT_SLOT_L]};
-        double* res[1] = {prof};
-        if (!isfinite(*arg[1])) return 0;
-        SHIM_PROFILE_FN(arg, res, NULL, w, 0);
+        double prof[SHIM_N_PROFILE], y_tip = s->x.out[SHIM_OUT_SLOT_Y_TIP], L = s->x.out[SHIM_OUT_SLOT_L];
+        if (!isfinite(y_tip) || !isfinite(L)) return 0; /* the full path reports it */
+        profile_of(y_tip, L, prof);
         for (size_t k = 0; k < n; ++k)
             if (SHIM_VARS[vr[k]].profile_slot) v[k] = prof[SHIM_VARS[vr[k]].profile_slot - 1];
     }
