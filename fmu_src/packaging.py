@@ -1,9 +1,9 @@
-"""Package one pythonfmu slave as an FMU: pythonfmu's build, plus the loader shim and the documentation.
+"""Package one pythonfmu slave as an FMU: pythonfmu's build, with this project's C front and documentation.
 
 pythonfmu packs the slave module and ipmc_fmu/{models, fmu_src/guarded_slave.py} into resources/; the
-slave's own `to_xml` writes units, limits and InitialUnknowns.  This module adds what pythonfmu
-leaves out: the loader shim as binaries/linux64/<id>.so (pythonfmu's library is kept next to it as
-<id>_pythonfmu.so), resources/python_paths.txt and documentation/index.html, generated from the
+slave's own `to_xml` writes units, limits and InitialUnknowns.  This module replaces pythonfmu's binary by the
+front of the Python FMUs (fmu_src/shim.c, its Python back end and libpython loader: C only, glibc 2.17) as
+binaries/linux64/<id>.so, and adds resources/python_paths.txt and documentation/index.html, generated from the
 finished model description.
 """
 from __future__ import annotations
@@ -91,9 +91,8 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
         with zipfile.ZipFile(raw) as zin:
             xml = zin.read("modelDescription.xml")
             vrs = value_references(xml)
-            impl_name = f"{model_identifier}_pythonfmu.so"
             shim = tmp / f"{model_identifier}.so"
-            compile_shim(shim, impl_name, vrs.get("fmu_error", -1), xml, profile_in_c)
+            compile_shim(shim, vrs.get("fmu_error", -1), xml, profile_in_c)
             out = dest_dir / f"{model_identifier}.fmu"
             partial = out.with_suffix(".fmu.partial")
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
@@ -102,7 +101,6 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
                         continue
                     zout.writestr(item, zin.read(item.filename))
                 zout.writestr("documentation/index.html", documentation(variables_of(xml)))
-                zout.writestr(f"binaries/linux64/{impl_name}", zin.read(f"binaries/linux64/{model_identifier}.so"))
                 zout.write(shim, f"binaries/linux64/{model_identifier}.so")
             os.replace(partial, out)  # never leave a half-written FMU behind
     return out

@@ -1,37 +1,27 @@
 /*
- * Loader shim for a pythonfmu FMU: binaries/linux64/<id>.so.
+ * The front of a Python FMU: binaries/linux64/<id>.so.
  *
- * Why: pythonfmu's export library is not linked against libpython, so a host
- * that is not itself a Python process (a Modelica tool, a C master, a
- * compliance checker) fails with "undefined symbol: _Py_NoneStruct" unless the
- * user preloads libpython.  This shim is what the host loads.  On the first
- * fmi2Instantiate it
- *   1. loads libpython with RTLD_GLOBAL, unless the process already has a
- *      Python runtime (a Python host such as fmpy: loading a second one would
- *      crash it), then
- *   2. loads the pythonfmu library (<id>_pythonfmu.so beside this file) and
- *      forwards every fmi2 function to it.
- * It also maps pythonfmu's limitations onto FMI status codes:
- *   - a non-finite real passed to fmi2SetReal is refused with fmi2Error before
- *     it reaches Python (the state stays as it was);
- *   - a failed step (the Python slave returns False: fmi2Discard) is fmi2Error;
- *   - a failed initialisation (parameter out of range) is reported through the
- *     Integer variable with value reference SHIM_ERROR_VR and becomes fmi2Error.
- * A Python exception never escapes the slave (it would be fmi2Fatal).
+ * The host loads this library.  It checks every argument and the FMI call order in C, then calls the slave
+ * object (a pythonfmu Fmi2Slave subclass) through the Python back end (python_backend.c), which runs in the
+ * embedded interpreter (python_loader.c: the host's own Python, or a libpython loaded with RTLD_GLOBAL).
+ * It maps the slave's failures onto FMI status codes:
+ *   - a non-finite real passed to fmi2SetReal is refused with fmi2Error before it reaches Python (the state
+ *     stays as it was);
+ *   - a failed step (the Python slave returns False) is fmi2Error;
+ *   - a failure the slave reports (its error cell, or the Integer variable with value reference SHIM_ERROR_VR)
+ *     becomes fmi2Error;
+ *   - a Python exception is fmi2Error with its message; the instance stays usable.
  *
- * Compile-time definitions (build_fmu.py):
- *   SHIM_IMPL        file name of the pythonfmu library, e.g. "IPMC_pythonfmu.so"
- *   SHIM_LIBPYTHON   colon-separated libpython candidates (absolute paths, then sonames)
+ * Compile-time definitions (fmu_src/shim_build.py):
  *   SHIM_ERROR_VR    value reference of the error flag (Integer), or -1 for none
- *   SHIM_PYTHONHOME  sys.base_prefix of the building interpreter
- *   SHIM_PY_VERSION  its "major.minor"
+ *   SHIM_PY_VERSION  the embedded Python's "major.minor"
+ * and python_loader.c's.
  */
 #define _GNU_SOURCE
 #include <dirent.h>
 #include <dlfcn.h>
 #include <math.h>
 #include <unistd.h>
-#include <sys/stat.h>
 #include <errno.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -41,6 +31,11 @@
 #include <stdlib.h>
 #include <string.h>
 #include <wchar.h>
+
+#include "python_backend.h"
+#include "python_loader.h"
+
+#pragma GCC visibility push(default) /* the fmi2* functions: the library's only exports (-fvisibility=hidden) */
 
 typedef void* fmi2Component;
 typedef void* fmi2ComponentEnvironment;
@@ -108,10 +103,10 @@ enum { S_INSTANTIATED, S_INIT, S_STEP, S_TERMINATED };
 typedef struct {
     unsigned magic; /* SHIM_LIVE while the instance exists: a second fmi2FreeInstance is detected, while the
                        memory is not reused (calls on a freed instance are undefined in FMI) */
-    fmi2Component inner;
+    PySlave* inner;
     fmi2CallbackFunctions cb;
     char* name;
-    int dead; /* the inner instance returned fmi2Fatal: pythonfmu destroyed its Python object */
+    int log_warnings, log_all; /* fmi2SetDebugLogging: errors are always logged */
     int mode;
     double t_start, t_next; /* the next communication point expected by fmi2DoStep */
     int t_free;             /* after a restored FMU state, any communication point is accepted */
@@ -120,289 +115,6 @@ typedef struct {
     Exchange x;             /* the error cell, the inputs held and the outputs published (above) */
     int flag_attached;      /* the slave writes into x (else the fmu_error variable is polled, no values held) */
 } Shim;
-
-#define FMI2_FUNCTIONS(X)                                                                                    \
-    X(const char*, fmi2GetTypesPlatform, (void))                                                             \
-    X(const char*, fmi2GetVersion, (void))                                                                   \
-    X(fmi2Status, fmi2SetDebugLogging, (fmi2Component, fmi2Boolean, size_t, const fmi2String[]))             \
-    X(fmi2Component, fmi2Instantiate,                                                                        \
-      (fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions*, fmi2Boolean, fmi2Boolean)) \
-    X(void, fmi2FreeInstance, (fmi2Component))                                                               \
-    X(fmi2Status, fmi2SetupExperiment, (fmi2Component, fmi2Boolean, fmi2Real, fmi2Real, fmi2Boolean, fmi2Real)) \
-    X(fmi2Status, fmi2EnterInitializationMode, (fmi2Component))                                              \
-    X(fmi2Status, fmi2ExitInitializationMode, (fmi2Component))                                               \
-    X(fmi2Status, fmi2Terminate, (fmi2Component))                                                            \
-    X(fmi2Status, fmi2Reset, (fmi2Component))                                                                \
-    X(fmi2Status, fmi2GetReal, (fmi2Component, const fmi2ValueReference[], size_t, fmi2Real[]))              \
-    X(fmi2Status, fmi2GetInteger, (fmi2Component, const fmi2ValueReference[], size_t, fmi2Integer[]))        \
-    X(fmi2Status, fmi2GetBoolean, (fmi2Component, const fmi2ValueReference[], size_t, fmi2Boolean[]))        \
-    X(fmi2Status, fmi2GetString, (fmi2Component, const fmi2ValueReference[], size_t, fmi2String[]))          \
-    X(fmi2Status, fmi2SetReal, (fmi2Component, const fmi2ValueReference[], size_t, const fmi2Real[]))        \
-    X(fmi2Status, fmi2SetInteger, (fmi2Component, const fmi2ValueReference[], size_t, const fmi2Integer[]))  \
-    X(fmi2Status, fmi2SetBoolean, (fmi2Component, const fmi2ValueReference[], size_t, const fmi2Boolean[]))  \
-    X(fmi2Status, fmi2SetString, (fmi2Component, const fmi2ValueReference[], size_t, const fmi2String[]))    \
-    X(fmi2Status, fmi2GetFMUstate, (fmi2Component, fmi2FMUstate*))                                           \
-    X(fmi2Status, fmi2SetFMUstate, (fmi2Component, fmi2FMUstate))                                            \
-    X(fmi2Status, fmi2FreeFMUstate, (fmi2Component, fmi2FMUstate*))                                          \
-    X(fmi2Status, fmi2SerializedFMUstateSize, (fmi2Component, fmi2FMUstate, size_t*))                        \
-    X(fmi2Status, fmi2SerializeFMUstate, (fmi2Component, fmi2FMUstate, fmi2Byte[], size_t))                  \
-    X(fmi2Status, fmi2DeSerializeFMUstate, (fmi2Component, const fmi2Byte[], size_t, fmi2FMUstate*))         \
-    X(fmi2Status, fmi2GetDirectionalDerivative,                                                              \
-      (fmi2Component, const fmi2ValueReference[], size_t, const fmi2ValueReference[], size_t, const fmi2Real[], fmi2Real[])) \
-    X(fmi2Status, fmi2SetRealInputDerivatives,                                                               \
-      (fmi2Component, const fmi2ValueReference[], size_t, const fmi2Integer[], const fmi2Real[]))            \
-    X(fmi2Status, fmi2GetRealOutputDerivatives,                                                              \
-      (fmi2Component, const fmi2ValueReference[], size_t, const fmi2Integer[], fmi2Real[]))                  \
-    X(fmi2Status, fmi2DoStep, (fmi2Component, fmi2Real, fmi2Real, fmi2Boolean))                              \
-    X(fmi2Status, fmi2CancelStep, (fmi2Component))                                                           \
-    X(fmi2Status, fmi2GetStatus, (fmi2Component, const fmi2StatusKind, fmi2Status*))                         \
-    X(fmi2Status, fmi2GetRealStatus, (fmi2Component, const fmi2StatusKind, fmi2Real*))                       \
-    X(fmi2Status, fmi2GetIntegerStatus, (fmi2Component, const fmi2StatusKind, fmi2Integer*))                 \
-    X(fmi2Status, fmi2GetBooleanStatus, (fmi2Component, const fmi2StatusKind, fmi2Boolean*))                 \
-    X(fmi2Status, fmi2GetStringStatus, (fmi2Component, const fmi2StatusKind, fmi2String*))
-
-#define DECLARE_POINTER(ret, name, args) static ret(*p_##name) args;
-FMI2_FUNCTIONS(DECLARE_POINTER)
-
-static void* impl_handle = NULL;
-static char load_error[2048] = "";
-
-/* pythonfmu keeps its interpreter in a static shared_ptr and resets it again from a
- * library destructor; at process exit the static is destroyed first and the
- * destructor then touches freed memory (abort in free()).  Resetting it from an
- * atexit handler registered after the library was loaded -- so it runs before
- * the static's destructor -- makes the exit clean. */
-/* pythonfmu wraps every call in PyGILState_Ensure/Release.  On a thread that has
- * no Python thread state (any thread of a non-Python host) that creates and
- * destroys one per call, which costs more than a model step.  Pin one thread
- * state to each calling thread instead (its GIL released between calls). */
-static void pin_thread_state(void)
-{
-    static __thread int pinned = 0;
-    if (pinned) return;
-    int (*ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
-    void* (*save)(void) = (void* (*)(void))dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
-    int (*is_init)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    void* (*this_state)(void) = (void* (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_GetThisThreadState");
-    if (ensure == NULL || save == NULL || is_init == NULL || this_state == NULL || !is_init()) return;
-    pinned = 1;
-    if (this_state() != NULL) return; /* a Python thread (Python host): it has its own state */
-    ensure();
-    save();
-}
-
-static void finalize_at_exit(void)
-{
-    void (*fin)(void) = (void (*)(void))dlsym(impl_handle, "finalizePythonInterpreter");
-    if (fin != NULL) fin();
-}
-
-static void set_home(void* py)
-{
-    static wchar_t* home = NULL;
-    int (*is_init)(void) = (int (*)(void))dlsym(py, "Py_IsInitialized");
-    void (*set_home_fn)(const wchar_t*) = (void (*)(const wchar_t*))dlsym(py, "Py_SetPythonHome");
-    wchar_t* (*decode)(const char*, size_t*) = (wchar_t * (*)(const char*, size_t*)) dlsym(py, "Py_DecodeLocale");
-    if (is_init == NULL || is_init()) return;
-    if (set_home_fn != NULL && decode != NULL) {
-        if (home == NULL) home = decode(SHIM_PYTHONHOME, NULL);
-        if (home != NULL) set_home_fn(home);
-    } else {
-        setenv("PYTHONHOME", SHIM_PYTHONHOME, 0);
-    }
-}
-
-/* IPMC_PYTHON names the Python to embed: an interpreter (.../bin/python3) or a prefix (a venv or an
- * installation).  Its libpython is loaded and the interpreter is told its program name, so that it finds its
- * own prefix, venv (pyvenv.cfg) and site-packages, as that interpreter would.  The build's Python is the
- * fallback when the variable is not set. */
-static char chosen[4096] = ""; /* the interpreter in use, for messages */
-
-static void set_program_name(void* py, const char* exe)
-{
-    static wchar_t* name = NULL;
-    void (*set_name)(const wchar_t*) = (void (*)(const wchar_t*))dlsym(py, "Py_SetProgramName");
-    wchar_t* (*decode)(const char*, size_t*) = (wchar_t * (*)(const char*, size_t*)) dlsym(py, "Py_DecodeLocale");
-    if (set_name == NULL || decode == NULL) return;
-    if (name == NULL) name = decode(exe, NULL);
-    if (name != NULL) set_name(name);
-}
-
-static void parent_dir(char* path) /* in place: /a/b/c -> /a/b */
-{
-    char* slash = strrchr(path, '/');
-    if (slash != NULL && slash != path) *slash = '\0';
-}
-
-/* 1: loaded; 0: IPMC_PYTHON is set but unusable (load_error says why); -1: not set */
-static int load_named_python(void)
-{
-    const char* v = getenv("IPMC_PYTHON");
-    if (v == NULL || v[0] == '\0') return -1;
-    struct stat st;
-    char exe[4096], prefix[4096], base[4096], lib[4400];
-    if (stat(v, &st) != 0) {
-        snprintf(load_error, sizeof load_error, "IPMC_PYTHON=%s: no such file or folder; name a Python %s interpreter "
-                 "(.../bin/python3) or its prefix", v, SHIM_PY_VERSION);
-        return 0;
-    }
-    if (S_ISDIR(st.st_mode)) {
-        snprintf(prefix, sizeof prefix, "%s", v);
-        snprintf(exe, sizeof exe, "%s/bin/python%s", v, SHIM_PY_VERSION);
-        if (stat(exe, &st) != 0) snprintf(exe, sizeof exe, "%s/bin/python3", v);
-    } else {
-        snprintf(exe, sizeof exe, "%s", v);
-        snprintf(prefix, sizeof prefix, "%s", v);
-        parent_dir(prefix);
-        parent_dir(prefix);
-    }
-    snprintf(base, sizeof base, "%s", prefix);
-    snprintf(lib, sizeof lib, "%s/pyvenv.cfg", prefix); /* a venv: its base installation holds libpython */
-    FILE* cfg = fopen(lib, "r");
-    if (cfg != NULL) {
-        char line[4200];
-        while (fgets(line, sizeof line, cfg)) {
-            char* eq = strchr(line, '=');
-            if (strncmp(line, "home", 4) != 0 || eq == NULL) continue;
-            char* h = eq + 1;
-            while (*h == ' ') ++h;
-            h[strcspn(h, "\r\n")] = '\0';
-            snprintf(base, sizeof base, "%s", h);
-            parent_dir(base); /* home is the base's bin/ */
-        }
-        fclose(cfg);
-    }
-    static const char* forms[] = {"%s/lib/libpython%s.so.1.0", "%s/lib/libpython%s.so",
-                                  "%s/lib/x86_64-linux-gnu/libpython%s.so.1.0", "%s/lib/aarch64-linux-gnu/libpython%s.so.1.0"};
-    for (size_t k = 0; k < sizeof forms / sizeof forms[0]; ++k) {
-        snprintf(lib, sizeof lib, forms[k], base, SHIM_PY_VERSION);
-        void* py = dlopen(lib, RTLD_NOW | RTLD_GLOBAL);
-        if (py == NULL) continue;
-        set_program_name(py, exe);
-        snprintf(chosen, sizeof chosen, "%s (IPMC_PYTHON)", exe);
-        return 1;
-    }
-    snprintf(load_error, sizeof load_error, "IPMC_PYTHON=%s: no libpython%s.so in %s/lib; this FMU embeds Python %s "
-             "and needs that Python built as a shared library (Debian/Ubuntu: apt install libpython%s)", v,
-             SHIM_PY_VERSION, base, SHIM_PY_VERSION, SHIM_PY_VERSION);
-    return 0;
-}
-
-static int load_python(void)
-{
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) { /* Python host: use its runtime */
-        snprintf(chosen, sizeof chosen, "the host's own Python");
-        return 1;
-    }
-    int named = load_named_python();
-    if (named >= 0) return named;
-    char candidates[] = SHIM_LIBPYTHON;
-    for (char* tok = strtok(candidates, ":"); tok != NULL; tok = strtok(NULL, ":")) {
-        void* py = dlopen(tok, RTLD_NOW | RTLD_GLOBAL);
-        if (py == NULL) continue;
-        /* The interpreter derives its home from "python3" on PATH, which may be another
-         * installation; the build's own libpython gets the build's home (its stdlib). */
-        if (strncmp(tok, SHIM_PYTHONHOME "/", strlen(SHIM_PYTHONHOME) + 1) == 0) set_home(py);
-        snprintf(chosen, sizeof chosen, "%s (the build's)", tok);
-        return 1;
-    }
-    snprintf(load_error, sizeof load_error, "cannot load a Python %s runtime; tried %s (%s); set IPMC_PYTHON to a "
-             "Python %s interpreter with numpy (.../bin/python3) or its prefix", SHIM_PY_VERSION, SHIM_LIBPYTHON,
-             dlerror(), SHIM_PY_VERSION);
-    return 0;
-}
-
-/* Why pythonfmu could not create the slave (it says nothing): what the embedded Python lacks, which Python it
- * is and where it looked, asked of that Python itself. */
-static const char* DIAGNOSIS =
-    "import sys, os, importlib\n"
-    "lacks = []\n"
-    "try:\n"
-    "    import numpy\n"
-    "except BaseException as e:\n"
-    "    lacks.append('numpy cannot be imported (%s: %s)' % (type(e).__name__, e))\n"
-    "if not lacks:\n"
-    "    try:\n"
-    "        sys.path.insert(0, folder)\n"
-    "        with open(os.path.join(folder, 'slavemodule.txt')) as f:\n"
-    "            importlib.import_module(f.readline().strip())\n"
-    "    except BaseException as e:\n"
-    "        lacks.append('the slave module cannot be imported (%s: %s)' % (type(e).__name__, e))\n"
-    "    finally:\n"
-    "        sys.path.remove(folder)\n"
-    "report = '; '.join(lacks) or 'pythonfmu could not create the slave'\n"
-    "report += '; Python %s, prefix %s; sys.path = %s' % (sys.version.split()[0], sys.prefix, sys.path)\n";
-
-static void diagnose(const char* folder, char* out, size_t size)
-{
-    int (*ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
-    void (*release)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "PyGILState_Release");
-    void* (*dict_new)(void) = (void* (*)(void))dlsym(RTLD_DEFAULT, "PyDict_New");
-    void* (*builtins)(void) = (void* (*)(void))dlsym(RTLD_DEFAULT, "PyEval_GetBuiltins");
-    int (*set_item)(void*, const char*, void*) = (int (*)(void*, const char*, void*))dlsym(RTLD_DEFAULT, "PyDict_SetItemString");
-    void* (*get_item)(void*, const char*) = (void* (*)(void*, const char*))dlsym(RTLD_DEFAULT, "PyDict_GetItemString");
-    void* (*from_str)(const char*) = (void* (*)(const char*))dlsym(RTLD_DEFAULT, "PyUnicode_FromString");
-    const char* (*as_utf8)(void*) = (const char* (*)(void*))dlsym(RTLD_DEFAULT, "PyUnicode_AsUTF8");
-    void* (*run)(const char*, int, void*, void*, void*) =
-        (void* (*)(const char*, int, void*, void*, void*))dlsym(RTLD_DEFAULT, "PyRun_StringFlags");
-    void (*decref)(void*) = (void (*)(void*))dlsym(RTLD_DEFAULT, "Py_DecRef");
-    void (*clear)(void) = (void (*)(void))dlsym(RTLD_DEFAULT, "PyErr_Clear");
-    int (*is_init)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    snprintf(out, size, "the embedded Python did not start");
-    if (!ensure || !release || !dict_new || !builtins || !set_item || !get_item || !from_str || !as_utf8 || !run ||
-        !decref || !clear || !is_init || !is_init())
-        return;
-    int gil = ensure();
-    void* g = dict_new();
-    void* f = from_str(folder);
-    if (g != NULL && f != NULL) {
-        set_item(g, "__builtins__", builtins());
-        set_item(g, "folder", f);
-        void* r = run(DIAGNOSIS, 257 /* Py_file_input */, g, g, NULL);
-        void* rep = get_item(g, "report");
-        const char* text = rep ? as_utf8(rep) : NULL;
-        snprintf(out, size, "%s", text ? text : "the diagnosis itself failed");
-        if (r) decref(r);
-        clear();
-    }
-    if (f) decref(f);
-    if (g) decref(g);
-    release(gil);
-}
-
-static int load_impl(void)
-{
-    if (impl_handle != NULL) return 1;
-    if (!load_python()) return 0;
-    Dl_info info;
-    if (dladdr((void*)&load_impl, &info) == 0 || info.dli_fname == NULL) {
-        snprintf(load_error, sizeof load_error, "cannot locate the FMU binary directory");
-        return 0;
-    }
-    char path[4096];
-    snprintf(path, sizeof path, "%s", info.dli_fname);
-    char* slash = strrchr(path, '/');
-    size_t dir_len = slash ? (size_t)(slash - path + 1) : 0;
-    snprintf(path + dir_len, sizeof path - dir_len, "%s", SHIM_IMPL);
-    void* h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (h == NULL) {
-        snprintf(load_error, sizeof load_error, "cannot load %s: %s", path, dlerror());
-        return 0;
-    }
-#define RESOLVE(ret, name, args)                                                             \
-    *(void**)(&p_##name) = dlsym(h, #name);                                                  \
-    if (p_##name == NULL) {                                                                  \
-        snprintf(load_error, sizeof load_error, "%s does not export %s", path, #name);       \
-        return 0;                                                                            \
-    }
-    FMI2_FUNCTIONS(RESOLVE)
-    impl_handle = h;
-    /* Stay mapped until exit (a host may unload this FMU while another still runs Python),
-     * so that finalize_at_exit runs at process exit and only then. */
-    dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
-    atexit(finalize_at_exit);
-    return 1;
-}
 
 /* Hosts differ in whether they format the message (FMI says it is a format string):
  * pass a literal with every '%' doubled, so both kinds show the same text. */
@@ -442,30 +154,19 @@ static fmi2Status unsupported(Shim* s, const char* what)
     return ERROR;
 }
 
-/* pythonfmu drops every message unless its category is switched on; errors must
- * reach the host whatever it asked for, so their categories stay on. */
-static fmi2Status set_logging(fmi2Component inner, fmi2Boolean on, size_t n, const fmi2String cat[], int warnings)
+/* a message of the slave or the back end to the host's logger, unless the log settings leave it out */
+static void slave_log(void* ctx, int status, const char* category, const char* msg)
 {
-    static const fmi2String always[] = {"logStatusError", "logStatusFatal", "logStatusWarning"};
-    size_t n_always = warnings ? 3 : 2;
-    if (on && n == 0) return p_fmi2SetDebugLogging(inner, 1, 0, cat); /* everything */
-    fmi2String* all = (fmi2String*)calloc(n + 3, sizeof(fmi2String));
-    if (all == NULL) return ERROR;
-    size_t m = 0;
-    for (size_t k = 0; on && k < n; ++k) all[m++] = cat[k];
-    for (size_t k = 0; k < n_always; ++k) all[m++] = always[k];
-    fmi2Status st = p_fmi2SetDebugLogging(inner, 1, m, all);
-    free(all);
-    return st;
+    Shim* s = (Shim*)ctx;
+    if (status < ERROR && !s->log_all && !(status == WARNING && s->log_warnings)) return;
+    char escaped[16400];
+    if (s->cb.logger == NULL) return;
+    escape_percent(msg, escaped, sizeof escaped);
+    s->cb.logger(s->cb.componentEnvironment, s->name, status, category ? category : "logAll", escaped);
 }
 
 const char* fmi2GetTypesPlatform(void) { return "default"; }
 const char* fmi2GetVersion(void) { return "2.0"; }
-
-static void quiet_logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status st, fmi2String c, fmi2String m, ...)
-{
-    (void)e; (void)n; (void)st; (void)c; (void)m; /* the host gave no logger: messages go nowhere */
-}
 
 static int hex_value(char c)
 {
@@ -506,8 +207,9 @@ static int resource_folder(const char* uri, char* path, size_t size, char* why, 
     }
     path[j] = '\0';
     while (j > 1 && path[j - 1] == '/') path[--j] = '\0';
-    struct stat st;
-    if (stat(path, &st) != 0 || !S_ISDIR(st.st_mode)) {
+    DIR* dir = opendir(path); /* not stat(): its symbol is GLIBC_2.33 */
+    if (dir != NULL) closedir(dir);
+    if (dir == NULL) {
         snprintf(why, why_size, "fmi2Instantiate: the resources folder '%.900s' (from resourceLocation '%.900s') "
                  "does not exist; extract the whole FMU", path, uri);
         return 0;
@@ -643,7 +345,7 @@ static void attach_flag(Shim* s)
     fmi2ValueReference vr[2] = {SHIM_ERROR_VR, SHIM_ERROR_VR};
     fmi2Integer parts[2] = {(fmi2Integer)(uint32_t)(a & 0xffffffffu), (fmi2Integer)(uint32_t)((uint64_t)a >> 32)};
     x->flag = 0;
-    p_fmi2SetInteger(s->inner, vr, 2, parts);
+    pyslave_set_integer(s->inner, vr, 2, parts);
     s->flag_attached = (x->flag == SHIM_FLAG_ACK);
     x->flag = 0;
 #else
@@ -673,7 +375,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
                               const fmi2CallbackFunctions* cb, fmi2Boolean visible, fmi2Boolean logging)
 {
     if (cb == NULL) return NULL;
-    char folder[4096], why[2048], uri[4200], pyname[1024];
+    char folder[4096], why[2048], pyname[1024];
     python_name(name, pyname, sizeof pyname);
     name = pyname;
     if (type != 1) { /* fmi2CoSimulation: the FMU has no Model Exchange interface */
@@ -697,32 +399,31 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         }
         snprintf(folder, sizeof folder, "%s", alias);
     }
-    snprintf(uri, sizeof uri, "file://%s", folder); /* pythonfmu takes the path after file:// as it is */
-    if (!load_impl()) {
-        host_log(cb, name, FATAL, load_error);
+    if (python_runtime(why, sizeof why) == NULL) {
+        host_log(cb, name, ERROR, why);
         return NULL;
     }
     Shim* s = (Shim*)calloc(1, sizeof(Shim));
     if (s == NULL) return NULL;
     s->cb = *cb;
     s->magic = SHIM_LIVE;
-    if (s->cb.logger == NULL) s->cb.logger = quiet_logger; /* pythonfmu calls the logger unconditionally */
     s->name = strdup(name ? name : "");
-    s->inner = p_fmi2Instantiate(name, type, guid, uri, &s->cb, visible, logging);
+    s->log_warnings = 1; /* errors and warnings until the host says otherwise */
+    s->log_all = logging ? 1 : 0;
+    s->inner = s->name ? pyslave_new(folder, name, visible ? 1 : 0, slave_log, s, why, sizeof why) : NULL;
     if (s->inner == NULL) {
         char msg[8200], report[6000];
-        diagnose(folder, report, sizeof report);
+        python_diagnose(folder, report, sizeof report);
         snprintf(msg, sizeof msg, "fmi2Instantiate: the Python FMU could not be created from '%.1000s' with %.600s: "
-                 "%.5000s. Install numpy for that Python, or set IPMC_PYTHON to a Python %s interpreter with numpy "
-                 "(.../bin/python3) or its prefix", folder, chosen, report, SHIM_PY_VERSION);
+                 "%.1500s; %.4000s. Install numpy for that Python, or set IPMC_PYTHON to a Python %s interpreter with "
+                 "numpy (.../bin/python3) or its prefix", folder, python_chosen(), why, report, SHIM_PY_VERSION);
         host_log(cb, name, ERROR, msg);
         free(s->name);
         free(s);
         return NULL;
     }
-    if (!logging) set_logging(s->inner, 0, 0, NULL, 1); /* errors and warnings until the host says otherwise */
     attach_flag(s);
-    pin_thread_state();
+    python_pin_thread();
     return s;
 }
 
@@ -731,7 +432,7 @@ void fmi2FreeInstance(fmi2Component c)
     if (c == NULL || ((Shim*)c)->magic != SHIM_LIVE) return; /* NULL, or freed before */
     Shim* s = (Shim*)c;
     *(volatile unsigned*)&s->magic = SHIM_FREED; /* volatile: not a dead store before free() */
-    if (!s->dead) p_fmi2FreeInstance(s->inner); /* a dead pythonfmu instance crashes when freed: leak it */
+    pyslave_free(s->inner);
     free(s->name);
     free(s);
 }
@@ -748,23 +449,15 @@ static fmi2Status error_flag(Shim* s, fmi2Status st, int poll)
     if (st <= WARNING && poll) {
         fmi2ValueReference vr = SHIM_ERROR_VR;
         fmi2Integer flag = 0;
-        if (p_fmi2GetInteger(s->inner, &vr, 1, &flag) <= WARNING && flag != 0) return ERROR;
+        if (pyslave_get_integer(s->inner, &vr, 1, &flag) <= WARNING && flag != 0) return ERROR;
     }
 #endif
     return st;
 }
 
-/* Every call but fmi2FreeInstance goes through CALL: a dead instance answers
- * fmi2Error instead of crashing, fmi2Fatal from the inner FMU marks it dead, and a failure the slave
- * flagged in the error cell (it logged why) is fmi2Error. */
-static fmi2Status checked(Shim* s, fmi2Status st, const char* what)
-{
-    if (st == FATAL) {
-        s->dead = 1;
-        shim_log(s, ERROR, "%s returned fmi2Fatal; the instance can only be freed now", what);
-    }
-    return error_flag(s, st, 0);
-}
+/* Every call but fmi2FreeInstance goes through CALL: a failure the slave flagged in the error cell (it logged
+ * why) is fmi2Error. */
+static fmi2Status checked(Shim* s, fmi2Status st) { return error_flag(s, st, 0); }
 
 /* Before a call reaches Python: the inputs held in the exchange go to the slave (SYNC_FLUSH), and the
  * published outputs stop being served if the call can change them (SYNC_STALE). */
@@ -775,7 +468,7 @@ static fmi2Status sync_exchange(Shim* s, int how)
     if (how & SYNC_STALE) s->x.valid = 0;
     if (!(how & SYNC_FLUSH) || !s->x.pending) return OK;
     s->x.pending = 0;
-    fmi2Status st = error_flag(s, p_fmi2SetReal(s->inner, s->x.vr_in, SHIM_N_IN, s->x.in), 0);
+    fmi2Status st = error_flag(s, pyslave_set_real(s->inner, s->x.vr_in, SHIM_N_IN, s->x.in), 0);
     if (st > WARNING) shim_log(s, ERROR, "the inputs set before this call could not be passed to the slave");
     return st;
 }
@@ -784,30 +477,39 @@ static fmi2Status sync_exchange(Shim* s, int how)
 #define CALL_SYNC(c, what, expr, how)                                                           \
     do {                                                                                        \
         if ((c) == NULL || SHIM(c)->magic != SHIM_LIVE) return ERROR;                           \
-        if (SHIM(c)->dead) {                                                                    \
-            shim_log(SHIM(c), ERROR, "%s: the instance failed fatally before; free it", what);  \
-            return ERROR;                                                                       \
-        }                                                                                       \
+        (void)(what);                                                                           \
         SHIM(c)->x.flag = 0;                                                                    \
-        if (sync_exchange(SHIM(c), (how)) > WARNING) return checked(SHIM(c), ERROR, what);               \
-        return checked(SHIM(c), (expr), what);                                                  \
+        if (sync_exchange(SHIM(c), (how)) > WARNING) return ERROR;                              \
+        return checked(SHIM(c), (expr));                                                        \
     } while (0)
 #define CALL(c, what, expr) CALL_SYNC(c, what, expr, SYNC_ALL)
-#define INNER(c) (SHIM(c)->inner)
 
-/* the categories a host passes, checked before pythonfmu (std::string of a NULL entry aborts the process) */
+/* errors are always logged; logStatusWarning adds warnings, logAll everything (the standard categories) */
 static fmi2Status logging_call(Shim* s, fmi2Boolean on, size_t n, const fmi2String cat[])
 {
-    if (n > 0 && cat == NULL) {
+    if (!on) { s->log_warnings = s->log_all = 0; return OK; }
+    if (n == 0) { s->log_warnings = s->log_all = 1; return OK; }
+    if (cat == NULL) {
         shim_log(s, ERROR, "fmi2SetDebugLogging: %zu categories but a NULL list", n);
         return ERROR;
     }
-    for (size_t k = 0; k < n; ++k)
+    int warn = 0, all = 0;
+    for (size_t k = 0; k < n; ++k) {
         if (cat[k] == NULL) {
             shim_log(s, ERROR, "fmi2SetDebugLogging: category %zu is NULL", k);
             return ERROR;
         }
-    return set_logging(s->inner, on, n, cat, on);
+        if (!strcmp(cat[k], "logStatusWarning")) warn = 1;
+        else if (!strcmp(cat[k], "logAll")) warn = all = 1;
+        else if (strcmp(cat[k], "logStatusError") && strcmp(cat[k], "logStatusFatal") &&
+                 strcmp(cat[k], "logStatusDiscard") && strcmp(cat[k], "logStatusPending")) {
+            shim_log(s, ERROR, "fmi2SetDebugLogging: unknown log category '%s'", cat[k]);
+            return ERROR;
+        }
+    }
+    s->log_warnings = warn;
+    s->log_all = all;
+    return OK;
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
@@ -834,7 +536,7 @@ static fmi2Status setup(Shim* s, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2
         shim_log(s, ERROR, "fmi2SetupExperiment: stop time %g s is before the start time %g s (or not a number)", t1, t0);
         return ERROR;
     }
-    fmi2Status st = error_flag(s, p_fmi2SetupExperiment(s->inner, td, tol, t0, sd, t1), 0);
+    fmi2Status st = error_flag(s, pyslave_setup(s->inner, td, tol, t0, sd, t1), 0);
     if (st <= WARNING) {
         s->t_start = t0;
         s->stop_defined = sd ? 1 : 0;
@@ -852,7 +554,7 @@ static fmi2Status enter_init(Shim* s)
 {
     if (order(s, s->mode == S_INSTANTIATED, "fmi2EnterInitializationMode", "called twice or after initialisation"))
         return ERROR;
-    fmi2Status st = error_flag(s, p_fmi2EnterInitializationMode(s->inner), 0);
+    fmi2Status st = error_flag(s, pyslave_enter_init(s->inner), 0);
     if (st <= WARNING) s->mode = S_INIT;
     return st;
 }
@@ -866,7 +568,7 @@ static fmi2Status exit_init(Shim* s)
 {
     if (order(s, s->mode == S_INIT, "fmi2ExitInitializationMode", "without fmi2EnterInitializationMode, or twice"))
         return ERROR;
-    fmi2Status st = error_flag(s, p_fmi2ExitInitializationMode(s->inner), 1);
+    fmi2Status st = error_flag(s, pyslave_exit_init(s->inner), 1);
     if (st <= WARNING) { /* a failed initialisation stays in initialisation mode: fix the parameters, retry */
         s->mode = S_STEP;
         s->t_next = s->t_start;
@@ -883,7 +585,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 static fmi2Status terminate(Shim* s)
 {
     if (order(s, s->mode == S_STEP, "fmi2Terminate", "allowed only after initialisation")) return ERROR;
-    fmi2Status st = error_flag(s, p_fmi2Terminate(s->inner), 0);
+    fmi2Status st = error_flag(s, pyslave_terminate(s->inner), 0);
     if (st <= WARNING) s->mode = S_TERMINATED;
     return st;
 }
@@ -892,12 +594,12 @@ fmi2Status fmi2Terminate(fmi2Component c) { CALL(c, "fmi2Terminate", terminate(S
 
 static fmi2Status reset(Shim* s)
 {
-    fmi2Status st = error_flag(s, p_fmi2Reset(s->inner), 0);
+    fmi2Status st = error_flag(s, pyslave_reset(s->inner), 0);
     if (st <= WARNING) {
         s->mode = S_INSTANTIATED;
         s->t_start = 0.0;
         s->stop_defined = 0;
-        attach_flag(s); /* pythonfmu may rebuild the Python object */
+        attach_flag(s); /* a new slave object */
     }
     return st;
 }
@@ -929,7 +631,7 @@ static fmi2Status do_step(Shim* s, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
                  "fmi2SetupExperiment; the instance is unchanged", t, h, s->t_stop);
         return ERROR;
     }
-    fmi2Status st = error_flag(s, p_fmi2DoStep(s->inner, t, h, no_prior), 1);
+    fmi2Status st = error_flag(s, pyslave_do_step(s->inner, t, h), 1);
     if (st <= WARNING) {
         s->t_next = t + h;
         s->t_free = 0;
@@ -998,14 +700,14 @@ static fmi2Status set_real(Shim* s, const fmi2ValueReference vr[], size_t n, con
             return ERROR;
         }
     }
-    return p_fmi2SetReal(s->inner, vr, n, v);
+    return pyslave_set_real(s->inner, vr, n, v);
 }
 
 /* The instance, if a set or get may be served from the exchange alone (the checks of the full path hold). */
 static Shim* exchange_of(fmi2Component c, const fmi2ValueReference vr[], size_t n, const void* v)
 {
     Shim* s = SHIM(c);
-    if (s == NULL || s->magic != SHIM_LIVE || s->dead || !s->flag_attached || s->mode != S_STEP || n == 0 ||
+    if (s == NULL || s->magic != SHIM_LIVE || !s->flag_attached || s->mode != S_STEP || n == 0 ||
         vr == NULL || v == NULL)
         return NULL;
     return s;
@@ -1074,7 +776,7 @@ static fmi2Status get_real_with_profile(Shim* s, const fmi2ValueReference vr[], 
         if (!SHIM_VARS[vr[k]].profile_slot) ivr[m++] = vr[k];
     ivr[m] = SHIM_VR_Y_TIP;
     ivr[m + 1] = SHIM_VR_L;
-    fmi2Status st = p_fmi2GetReal(s->inner, ivr, m + 2, iv);
+    fmi2Status st = pyslave_get_real(s->inner, ivr, m + 2, iv);
     if (st <= WARNING && finite_reals(s, ivr, m + 2, iv) != OK) st = ERROR;
     if (st <= WARNING) {
         double prof[SHIM_N_PROFILE];
@@ -1099,7 +801,7 @@ static fmi2Status get_real(Shim* s, const fmi2ValueReference vr[], size_t n, fmi
     for (size_t k = 0; k < n; ++k)
         if (SHIM_VARS[vr[k]].profile_slot) return get_real_with_profile(s, vr, n, v);
 #endif
-    fmi2Status st = p_fmi2GetReal(s->inner, vr, n, v);
+    fmi2Status st = pyslave_get_real(s->inner, vr, n, v);
     if (st > WARNING) return st;
     return finite_reals(s, vr, n, v) == OK ? st : ERROR;
 }
@@ -1142,20 +844,20 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     CALL_SYNC(c, "fmi2GetReal", get_real(SHIM(c), vr, n, v), SYNC_FLUSH);
 }
 
-#define CHECKED_ARRAY(name, T, type, setting)                                                        \
+#define CHECKED_ARRAY(name, T, type, setting, backend)                                              \
     static fmi2Status name##_checked(Shim* s, const fmi2ValueReference vr[], size_t n, T v[])       \
     {                                                                                                \
         if (!check_refs(s, #name, type, vr, n, v, setting)) return ERROR;                            \
-        return p_##name(s->inner, vr, n, v);                                                         \
+        return backend(s->inner, vr, n, v);                                                          \
     }                                                                                                \
     fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[])                \
     {                                                                                                \
         CALL_SYNC(c, #name, name##_checked(SHIM(c), vr, n, v), setting ? SYNC_ALL : SYNC_FLUSH);      \
     }
-CHECKED_ARRAY(fmi2GetInteger, fmi2Integer, 'I', 0)
-CHECKED_ARRAY(fmi2GetBoolean, fmi2Boolean, 'B', 0)
-CHECKED_ARRAY(fmi2SetInteger, const fmi2Integer, 'I', 1)
-CHECKED_ARRAY(fmi2SetBoolean, const fmi2Boolean, 'B', 1)
+CHECKED_ARRAY(fmi2GetInteger, fmi2Integer, 'I', 0, pyslave_get_integer)
+CHECKED_ARRAY(fmi2GetBoolean, fmi2Boolean, 'B', 0, pyslave_get_boolean)
+CHECKED_ARRAY(fmi2SetInteger, const fmi2Integer, 'I', 1, pyslave_set_integer)
+CHECKED_ARRAY(fmi2SetBoolean, const fmi2Boolean, 'B', 1, pyslave_set_boolean)
 
 /* These FMUs have no String variables: any String access is the host's mistake (pythonfmu made it fatal). */
 #define NO_STRINGS(name, T)                                                                          \
@@ -1174,15 +876,18 @@ NO_STRINGS(fmi2SetString, const fmi2String)
 static fmi2Status get_state(Shim* s, fmi2FMUstate* state)
 {
     if (state == NULL) return unsupported(s, "fmi2GetFMUstate: NULL pointer for the state");
-    return p_fmi2GetFMUstate(s->inner, state);
+    if (*state != NULL && !pyslave_is_state(*state))
+        return unsupported(s, "fmi2GetFMUstate: *FMUstate is not NULL and not a state of this FMU");
+    return pyslave_get_state(s->inner, state);
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2GetFMUstate", get_state(SHIM(c), s)); }
 static fmi2Status set_state(Shim* s, fmi2FMUstate state)
 {
-    if (state == NULL) return unsupported(s, "fmi2SetFMUstate: the state is NULL; the instance is unchanged");
+    if (!pyslave_is_state(state))
+        return unsupported(s, "fmi2SetFMUstate: NULL or not a state of this FMU; the instance is unchanged");
     s->x.mode = -1;
-    fmi2Status st = error_flag(s, p_fmi2SetFMUstate(s->inner, state), 1);
+    fmi2Status st = error_flag(s, pyslave_set_state(s->inner, state), 1);
     if (st <= WARNING) { /* the call order goes on from the mode the state was taken in, as in IPMC_native */
         int mode = s->x.mode;
         s->mode = s->flag_attached && mode >= S_INSTANTIATED && mode <= S_TERMINATED ? mode : S_STEP;
@@ -1192,42 +897,38 @@ static fmi2Status set_state(Shim* s, fmi2FMUstate state)
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { CALL(c, "fmi2SetFMUstate", set_state(SHIM(c), s)); }
-/* Pointer and size checks pythonfmu lacks (a NULL state is a fatal Python error there, a short buffer an
- * overflow): fmi2Error with the reason, the instance unchanged. */
+/* FMI: the pointer is NULL afterwards; a NULL state is nothing to free */
 static fmi2Status free_state(Shim* s, fmi2FMUstate* state)
 {
     if (state == NULL) return unsupported(s, "fmi2FreeFMUstate: NULL pointer for the state");
-    if (*state == NULL) return OK; /* nothing to free */
-    fmi2Status st = p_fmi2FreeFMUstate(s->inner, state);
-    if (st <= WARNING) *state = NULL; /* FMI: the pointer is set to NULL (pythonfmu leaves it) */
-    return st;
+    if (*state == NULL) return OK;
+    if (!pyslave_is_state(*state)) return unsupported(s, "fmi2FreeFMUstate: not a state of this FMU");
+    pyslave_free_state(s->inner, *state);
+    *state = NULL;
+    return OK;
 }
 
 static fmi2Status state_size(Shim* s, fmi2FMUstate state, size_t* n)
 {
-    if (state == NULL || n == NULL) return unsupported(s, "fmi2SerializedFMUstateSize: NULL state or size pointer");
-    return p_fmi2SerializedFMUstateSize(s->inner, state, n);
+    if (!pyslave_is_state(state) || n == NULL)
+        return unsupported(s, "fmi2SerializedFMUstateSize: NULL size pointer, or NULL or not a state of this FMU");
+    return pyslave_state_size(s->inner, state, n);
 }
 
 static fmi2Status serialize(Shim* s, fmi2FMUstate state, fmi2Byte b[], size_t n)
 {
-    size_t need = 0;
-    if (state == NULL || b == NULL) return unsupported(s, "fmi2SerializeFMUstate: NULL state or buffer");
-    fmi2Status st = p_fmi2SerializedFMUstateSize(s->inner, state, &need);
-    if (st > WARNING) return st;
-    if (n < need) {
-        shim_log(s, ERROR, "fmi2SerializeFMUstate: the buffer holds %zu bytes, the state needs %zu "
-                 "(fmi2SerializedFMUstateSize)", n, need);
-        return ERROR;
-    }
-    return p_fmi2SerializeFMUstate(s->inner, state, b, n);
+    if (!pyslave_is_state(state) || b == NULL)
+        return unsupported(s, "fmi2SerializeFMUstate: NULL buffer, or NULL or not a state of this FMU");
+    return pyslave_serialize(s->inner, state, b, n);
 }
 
 static fmi2Status deserialize(Shim* s, const fmi2Byte b[], size_t n, fmi2FMUstate* state)
 {
     if (state == NULL || (b == NULL && n > 0))
         return unsupported(s, "fmi2DeSerializeFMUstate: NULL bytes or state pointer");
-    return p_fmi2DeSerializeFMUstate(s->inner, b ? b : "", n, state);
+    if (*state != NULL && !pyslave_is_state(*state))
+        return unsupported(s, "fmi2DeSerializeFMUstate: *FMUstate is not NULL and not a state of this FMU");
+    return pyslave_deserialize(s->inner, b ? b : "", n, state);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* s) { CALL(c, "fmi2FreeFMUstate", free_state(SHIM(c), s)); }
@@ -1269,10 +970,13 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 static fmi2Status real_status(Shim* s, const fmi2StatusKind k, fmi2Real* v)
 {
     if (v == NULL) return unsupported(s, "fmi2GetRealStatus: NULL value pointer");
-    fmi2Status st = p_fmi2GetRealStatus(s->inner, k, v);
-    if (st > WARNING) shim_log(s, ERROR, "fmi2GetRealStatus: status kind %d is not available (steps are synchronous; "
-                               "fmi2LastSuccessfulTime is)", (int)k);
-    return st;
+    if (k == 2 /* fmi2LastSuccessfulTime */) {
+        *v = s->mode == S_STEP || s->mode == S_TERMINATED ? s->t_next : s->t_start;
+        return OK;
+    }
+    shim_log(s, ERROR, "fmi2GetRealStatus: status kind %d is not available (steps are synchronous; "
+             "fmi2LastSuccessfulTime is)", (int)k);
+    return ERROR;
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real* v)

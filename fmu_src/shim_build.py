@@ -1,4 +1,5 @@
-"""The loader shim of the Python FMUs (fmu_src/shim.c): where the embedded interpreter is, and its compilation."""
+"""The C front of the Python FMUs (fmu_src/shim.c with its Python back end and libpython loader): where the
+embedded interpreter is, and their compilation into the FMU's one binary."""
 from __future__ import annotations
 
 import os
@@ -12,7 +13,8 @@ from pathlib import Path
 
 from .model_description import scalar_variables, value_references
 
-SHIM_SOURCE = Path(__file__).resolve().parent / "shim.c"
+HERE = Path(__file__).resolve().parent
+SHIM_SOURCES = [HERE / "shim.c", HERE / "python_backend.c", HERE / "python_loader.c"]
 
 
 def python_paths() -> list:
@@ -90,19 +92,19 @@ def variables_header(model_description: bytes, profile: bool) -> str:
     return "\n".join(lines)
 
 
-def compile_shim(dest: Path, impl_name: str, error_vr: int, model_description: bytes, profile: bool = False) -> None:
-    """Compile shim.c into dest with the system C compiler (RuntimeError with the compiler's message)."""
+def compile_shim(dest: Path, error_vr: int, model_description: bytes, profile: bool = False) -> None:
+    """Compile the front and its back end into dest with the system C compiler (RuntimeError with its message)."""
     cc = os.environ.get("CC", "cc")
     gen = Path(tempfile.mkdtemp(prefix="ipmc_shim_"))
     (gen / "shim_vars.h").write_text(variables_header(model_description, profile), encoding="utf-8")
-    sources = [str(SHIM_SOURCE)]
+    sources = [str(f) for f in SHIM_SOURCES]
     if profile:
         from .native_codegen import generate_profile
 
         sources.append(str(generate_profile(gen, PROFILE_PREFIX)))
     cmd = [
-        cc, "-shared", "-fPIC", "-O2", "-fvisibility=default", f"-I{gen}", "-o", str(dest), *sources, "-ldl", "-lm",
-        f'-DSHIM_IMPL="{impl_name}"', f'-DSHIM_LIBPYTHON="{libpython_candidates()}"', f"-DSHIM_ERROR_VR={error_vr}",
+        cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", f"-I{gen}", f"-I{HERE}", "-o", str(dest), *sources,
+        "-ldl", "-lm", f'-DSHIM_LIBPYTHON="{libpython_candidates()}"', f"-DSHIM_ERROR_VR={error_vr}",
         f'-DSHIM_PYTHONHOME="{sys.base_prefix}"', f'-DSHIM_PY_VERSION="{sys.version_info.major}.{sys.version_info.minor}"',
         '-DCASADI_SYMBOL_EXPORT=__attribute__((visibility("hidden")))',
     ]
