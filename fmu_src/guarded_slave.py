@@ -371,6 +371,9 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
             self._advance(current_time, step_size)
         except KeyboardInterrupt:  # the host's Ctrl-C: this step is abandoned, the instance stays usable
             self._fail(f"step at t = {current_time!r} s with h = {step_size!r} s interrupted; the state is unchanged")
+            import _thread
+
+            _thread.interrupt_main()  # the Ctrl-C is the host's: its Python sees it right after this call
             return False
         except Exception as err:  # noqa: BLE001 - _advance commits nothing before it succeeds
             self._fail(f"step at t = {current_time!r} s with h = {step_size!r} s failed: {err}")

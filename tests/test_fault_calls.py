@@ -270,8 +270,7 @@ def test_debug_logging_with_a_null_category_list_or_entry_is_an_error_not_a_cras
     assert out["null_list"][0] == 3 and "NULL list" in out["null_list"][1], out
     assert out["null_entry"][0] == 3 and "category 1 is NULL" in out["null_entry"][1], out
     assert out["all_on"][0] == 0 and out["step_after"][0] == 0, out
-    if kind not in ("IPMC", "LaserSensor", "VoltageDriver"):  # pythonfmu ignores a category it does not know
-        assert out["unknown_category"][0] == 3 and "logNothing" in out["unknown_category"][1], out
+    assert out["unknown_category"][0] == 3 and "logNothing" in out["unknown_category"][1], out
 
 
 DAMAGED_CHILD = textwrap.dedent("""
@@ -306,3 +305,61 @@ def test_a_python_fmu_with_a_missing_or_damaged_slave_module_is_refused_with_a_m
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.split()[-2:] == ["REFUSED", "ALIVE"], r.stdout
     assert "slavemodule.txt is missing or does not name the slave's module" in r.stdout, r.stdout[-2000:]
+
+
+INTERRUPT_CHILD = """
+    import os, signal, threading
+    h, n = 1e-3, {steps}
+    vin, vy = s.vr([{inp!r}]), s.vr([{out!r}])
+    def setup():
+        f.setupExperiment(None, 0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+    setup()
+    def sender():  # 20 Ctrl-Cs to this process while it steps
+        for _ in range(20):
+            threading.Event().wait(0.01)
+            os.kill(os.getpid(), signal.SIGINT)
+    th = threading.Thread(target=sender)
+    th.start()
+    interrupts, errors, k = 0, [], 0
+    while k < n or th.is_alive():
+        try:
+            f.setReal(vin, [{value!r}])
+            f.doStep(k * h, h)
+            k += 1
+        except KeyboardInterrupt:
+            interrupts += 1
+        except FMICallException as err:
+            errors.append(err.status)
+        try:  # an interrupt may land between a step and the count: the FMU's own time says where it is
+            k = int(round(f.getRealStatus(2) / h))
+        except KeyboardInterrupt:
+            interrupts += 1
+    th.join()
+    messages = [m for lv, _, m in s.log if "interrupted" in m]
+    out["interrupts"], out["errors"], out["messages"] = interrupts, sorted(set(errors)), len(messages)
+    out["y_after"] = f.getReal(vy)[0]
+    out["k"] = k
+    f.reset()
+    setup()
+    for j in range(k):
+        f.setReal(vin, [{value!r}])
+        f.doStep(j * h, h)
+    out["y_reference"] = f.getReal(vy)[0]
+"""
+
+OUTPUT = {"IPMC": "y_tip", "LaserSensor": "y_meas", "VoltageDriver": "V"}
+
+
+@pytest.mark.parametrize("kind", list(OUTPUT))
+def test_ctrl_c_while_a_python_fmu_steps_abandons_the_call_and_leaves_the_instance_usable(fmu_dir, kind):
+    """20 SIGINTs to an fmpy host while a Python FMU steps: each one reaches the host as its KeyboardInterrupt,
+    a call it lands in fails with fmi2Error (never fmi2Fatal), and the instance goes on to the numbers of a run
+    without interrupts."""
+    out = run_child(fmu_dir / f"{kind}.fmu", INTERRUPT_CHILD, steps=3000, inp=INPUT[kind], out=OUTPUT[kind],
+                    value=0.1 if kind != "LaserSensor" else 1e-3)
+    assert out["interrupts"] == 20, out  # every Ctrl-C is the host's, whether it landed in the FMU or not
+    assert set(out["errors"]) <= {3}, out  # fmi2Error only
+    assert out["messages"] >= 1, out  # some landed inside the FMU's Python (it spends most of the time there)
+    assert out["y_after"] == out["y_reference"], out

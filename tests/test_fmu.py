@@ -420,3 +420,28 @@ def test_inputs_held_and_outputs_published_by_the_shim_keep_every_call_order(ipm
         rows.append(s.get(names))
     assert np.array_equal(np.array(rows), a)
     s.close()
+
+
+@pytest.mark.parametrize("kind", ["IPMC", "LaserSensor", "VoltageDriver"])
+def test_a_python_fmu_carries_one_c_library_for_glibc_2_17_that_exports_only_fmi2(fmu_dir, kind, tmp_path):
+    """The Python FMUs' binary is the project's C (front, Python back end, libpython loader): no C++ runtime, no
+    libpython linked, no glibc symbol newer than 2.17, and only the fmi2* functions exported."""
+    import re
+    import shutil
+
+    if shutil.which("objdump") is None:
+        pytest.skip("objdump (binutils) is not installed")
+    with zipfile.ZipFile(fmu_dir / f"{kind}.fmu") as z:
+        binaries = [n for n in z.namelist() if n.startswith("binaries/") and not n.endswith("/")]
+        assert binaries == [f"binaries/linux64/{kind}.so"], binaries
+        lib = tmp_path / f"{kind}.so"
+        lib.write_bytes(z.read(binaries[0]))
+    dynamic = subprocess.run(["objdump", "-T", str(lib)], capture_output=True, text=True, check=True).stdout
+    versions = {tuple(int(x) for x in v.split(".")) for v in re.findall(r"GLIBC_([0-9.]+)", dynamic)}
+    assert versions and max(versions) <= (2, 17), sorted(versions)
+    assert "GLIBCXX" not in dynamic and "CXXABI" not in dynamic
+    needed = re.findall(r"NEEDED\s+(\S+)", subprocess.run(["objdump", "-p", str(lib)], capture_output=True, text=True,
+                                                          check=True).stdout)
+    assert {n.split(".so")[0] for n in needed} <= {"libc", "libm", "libdl", "ld-linux-x86-64"}, needed  # glibc only
+    exported = [ln.split()[-1] for ln in dynamic.splitlines() if " g " in ln and ".text" in ln]
+    assert exported and all(name.startswith("fmi2") for name in exported), exported
