@@ -4,7 +4,8 @@
 * ipmcn_vars.h: the variable table, generated from IPMC.fmu's modelDescription.xml (so that names,
   value references, causality, units, start values and limits are the same), the specimen and
   build defaults and the parameter limits of models.parameters;
-* ipmc_native.c: the hand-written FMI wrapper, compiled against fmpy's FMI 2.0 headers;
+* fmi2_front.c (the one front, fmu_src/front/) and ipmc_backend.c, the plant's back end on it, compiled
+  against fmpy's FMI 2.0 headers; fmi2_vars.h, the front's table (fmu_src/front_tables.py);
 * binaries/linux64/IPMC_native.so (cc) and binaries/win64/IPMC_native.dll (MinGW-w64), and the
   same sources in sources/ with a buildDescription.xml, for platforms not shipped.
 """
@@ -22,6 +23,7 @@ from typing import Dict, List, Optional, Sequence, Union
 
 from . import native_codegen as cg
 from .platforms import binaries
+from .front_tables import HEADER, front_header
 from .model_description import scalar_variables
 from ipmc_fmu.models.mechanical import N_PROFILE
 from ipmc_fmu.models.parameters import PARAMETERS, allowed_range
@@ -30,11 +32,12 @@ from ipmc_fmu.models.stepper import COEFF_REUSE, FINE_SPAN, H_MAX, N_COEFFS, N_F
 from ipmc_fmu.models.variants import VARIANT_IDS, VARIANT_STATES, VARIANTS, load_fitted
 
 HERE = Path(__file__).resolve().parent
-WRAPPER = HERE / "native" / "ipmc_native.c"
-FRONT = HERE / "native" / "fmi2_front.h"  # what the native wrappers share
+BACKEND = HERE / "native" / "ipmc_backend.c"
+FRONT_DIR = HERE / "front"
+FRONT_FILES = ("fmi2_front.c", "fmi2_backend.h", "fmi2_prefix.h")  # the one front
 IDENT = "IPMC_native"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
-SOURCES = ("ipmc_native.c", "ipmcn_model.c", "ipmcn_setup.c")
+SOURCES = ("fmi2_front.c", "ipmc_backend.c", "ipmcn_model.c", "ipmcn_setup.c")
 
 
 def fmi_header_dir() -> Path:
@@ -191,7 +194,9 @@ def build_description(ident: str, sources: Sequence[str], note: str) -> str:
 
 
 BUILD_DESCRIPTION = build_description(
-    IDENT, ["ipmc_native.c"], "cc -shared -fPIC -O2 -DCASADI_SYMBOL_EXPORT= -I. ipmc_native.c ipmcn_model.c ipmcn_setup.c -lm")
+    IDENT, ["fmi2_front.c", "ipmc_backend.c"],
+    "cc -shared -fPIC -O2 -fvisibility=hidden -DCASADI_SYMBOL_EXPORT= -I. fmi2_front.c ipmc_backend.c ipmcn_model.c "
+    "ipmcn_setup.c -lm")
 
 
 def generate_sources(dest: Path, model_description: bytes, build_defaults: Dict[str, float]) -> str:
@@ -200,16 +205,18 @@ def generate_sources(dest: Path, model_description: bytes, build_defaults: Dict[
     cg.generate(dest)
     for h in FMI_HEADERS:
         shutil.copy2(fmi_header_dir() / h, dest / h)
-    shutil.copy2(WRAPPER, dest / "ipmc_native.c")
-    shutil.copy2(FRONT, dest / FRONT.name)
+    shutil.copy2(BACKEND, dest / BACKEND.name)
+    for name in FRONT_FILES:
+        shutil.copy2(FRONT_DIR / name, dest / name)
     digest = hashlib.sha256()
-    for name in SOURCES:
+    for name in (*SOURCES, *FRONT_FILES):
         digest.update((dest / name).read_bytes())
-    digest.update((dest / FRONT.name).read_bytes())
     digest.update(model_description)
     digest.update(json.dumps(build_defaults, sort_keys=True).encode())
     guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"
     (dest / "ipmcn_vars.h").write_text(variables_header(model_description, guid, build_defaults), encoding="utf-8")
+    (dest / HEADER).write_text(front_header(native_model_description(model_description, guid), resources=False),
+                               encoding="utf-8")
     (dest / "buildDescription.xml").write_text(BUILD_DESCRIPTION, encoding="utf-8")
     return guid
 
@@ -226,7 +233,7 @@ def build(ipmc_fmu: Path, dest_dir: Path, doc_html: str, build_defaults: Optiona
         tmp = Path(work or tmp)
         src = tmp / "sources"
         guid = generate_sources(src, md, build_defaults)
-        libs = binaries(src, tmp, IDENT, {"ipmc_native": "-O2", **cg.GENERATED}, platforms, log)
+        libs = binaries(src, tmp, IDENT, {"fmi2_front": "-O2", "ipmc_backend": "-O2", **cg.GENERATED}, platforms, log)
         return pack(Path(dest_dir) / f"{IDENT}.fmu", native_model_description(md, guid), IDENT, libs, src, doc_html)
 
 

@@ -1,10 +1,11 @@
-"""Native FMI 2.0 co-simulation FMUs on the one table-driven front, fmu_src/native/fmi2_cs_front.c.
+"""Native FMI 2.0 co-simulation FMUs on the one front (fmu_src/front/fmi2_front.c) with the value-array back end.
 
-An FMU of this kind is a list of variables (`Var`, in value-reference order) and a back end: C that implements
-fmu_src/native/fmi2_cs_backend.h (size of its state, initialisation, one communication step) on the front's
-value array.  From the one list this module writes both modelDescription.xml and the front's tables
-(`fmi2_cs_vars.h`: names, types, causalities, start values, parameter ranges, GUID), compiles front and back
-end into one library for linux64 (and win64 with MinGW-w64) that needs libc and libm only, and packs the FMU.
+An FMU of this kind is a list of variables (`Var`, in value-reference order) and a model: C that implements
+fmu_src/native/fmi2_cs_backend.h (size of its state, initialisation, one communication step) on an array of every
+variable (fmu_src/front/array_backend.c keeps it).  From the one list this module writes modelDescription.xml,
+from which fmu_src/front_tables.py writes the front's table (fmi2_vars.h); the model's start values and parameter
+ranges go to `fmi2_cs_vars.h`.  Front, array back end and model compile into one library for linux64 (and win64
+with MinGW-w64) that needs libc and libm only.
 IPMC_MPC.fmu (the controller), VoltageDriver_native.fmu and LaserSensor_native.fmu are built this way.
 """
 from __future__ import annotations
@@ -18,11 +19,13 @@ from pathlib import Path
 from typing import Dict, List, NamedTuple, Optional, Sequence
 from xml.sax.saxutils import quoteattr
 
-from .native_build import FMI_HEADERS, FRONT, fmi_header_dir, pack
+from .front_tables import HEADER, front_header
+from .native_build import FMI_HEADERS, fmi_header_dir, pack
 from .platforms import binaries
 
 HERE = Path(__file__).resolve().parent
-CS_FRONT = HERE / "native" / "fmi2_cs_front.c"
+FRONT_DIR = HERE / "front"
+FRONT_FILES = [FRONT_DIR / n for n in ("fmi2_front.c", "fmi2_backend.h", "fmi2_prefix.h", "array_backend.c")]
 CS_BACKEND_H = HERE / "native" / "fmi2_cs_backend.h"
 VARS_HEADER = "fmi2_cs_vars.h"
 
@@ -131,7 +134,7 @@ def _c_double(x: float) -> str:
 
 
 def variables_header(fmu: NativeFMU, guid: str) -> str:
-    """fmi2_cs_vars.h: the front's tables (GUID, value references, types, starts, parameter ranges)."""
+    """fmi2_cs_vars.h: the model's tables (value references, types, causalities, starts, parameter ranges)."""
     vars_ = fmu.variables
 
     def table(ctype: str, name: str, items: List[str]) -> str:
@@ -159,7 +162,7 @@ def build(fmu: NativeFMU, sources: Dict[str, str], levels: Dict[str, str], dest_
     platforms: fmu_src.platforms ("host" or "all").
     """
     name = name or f"{fmu.ident}.fmu"
-    levels = {"fmi2_cs_front": "-O2", **levels}
+    levels = {"fmi2_front": "-O2", "array_backend": "-O2", **levels}
     with tempfile.TemporaryDirectory(prefix=f"{fmu.ident}_") as tmp:
         src = Path(tmp) / "sources"
         src.mkdir()
@@ -167,7 +170,7 @@ def build(fmu: NativeFMU, sources: Dict[str, str], levels: Dict[str, str], dest_
             (src / fname).write_text(text, encoding="utf-8")
         for h in FMI_HEADERS:
             shutil.copy2(fmi_header_dir() / h, src / h)
-        for f in (CS_FRONT, CS_BACKEND_H, FRONT):
+        for f in (*FRONT_FILES, CS_BACKEND_H):
             shutil.copy2(f, src / f.name)
         digest = hashlib.sha256()
         for f in sorted(src.iterdir()):
@@ -175,8 +178,9 @@ def build(fmu: NativeFMU, sources: Dict[str, str], levels: Dict[str, str], dest_
         digest.update(repr(fmu).encode())
         guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"
         (src / VARS_HEADER).write_text(variables_header(fmu, guid), encoding="utf-8")
-        libs = binaries(src, Path(tmp), fmu.ident, levels, platforms, log)
         md = model_description(fmu, guid, [f"{stem}.c" for stem in levels])
+        (src / HEADER).write_text(front_header(md.encode("utf-8"), resources=False), encoding="utf-8")
+        libs = binaries(src, Path(tmp), fmu.ident, levels, platforms, log)
         return pack(Path(dest_dir) / name, md, fmu.ident, libs, src, doc_html)
 
 

@@ -1,531 +1,456 @@
-/* The Python back end of the Python FMUs (python_backend.h): the slave object's methods, called through the
- * embedded Python's C API (python_loader.h), as pythonfmu's protocol names them (setup_experiment, do_step,
- * get_real, _get_fmu_state, _fmu_state_to_bytes, the log queue, ...). */
+/* The back end of the Python FMUs on the one front (front/fmi2_backend.h): the slave object in the embedded
+ * interpreter (python_slave.c, python_loader.c), and what keeps a host's calls from crossing into Python more
+ * than once per step.
+ *
+ * The exchange block, shared with the slave (GuardedSlave._attach_cell reads its layout from the header):
+ * while stepping, fmi2SetReal of inputs only stores them here (`pending`; the slave takes them at the start of
+ * its next step, or they are passed on before any other call), and the slave publishes its Real outputs here
+ * after every step, initialisation and restored state (`valid`; cleared before every call that can change them).
+ * A failure the slave detects inside any call is written into the block's error cell (`flag`): the call is then
+ * fmi2Error without one more call into Python.
+ *
+ * Compile-time definitions (fmu_src/shim_build.py): SHIM_ERROR_VR, the value reference of the slave's error flag
+ * (Integer), or -1 for none; python_loader.c's.  Tables: python_vars.h (the exchange's and profile's slots).
+ */
 #define _GNU_SOURCE
-#include "python_backend.h"
-
-#include <stdarg.h>
+#include <dirent.h>
+#include <errno.h>
+#include <math.h>
+#include <stddef.h>
 #include <stdint.h>
+#include <ctype.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
+#include "fmi2_backend.h"
+#include "fmi2_vars.h"
 #include "python_loader.h"
+#include "python_slave.h"
 
-enum { ST_OK = 0, ST_WARNING = 1, ST_DISCARD = 2, ST_ERROR = 3 };
-
-struct PySlave {
-    const PyApi* P;
-    PyObj* obj;   /* the slave */
-    PyObj* queue; /* its log queue (a list the slave appends LogMsg objects to) */
-    PyObj* empty; /* () */
-    char* folder;
-    char* name;
-    int visible;
-    int interrupted; /* a KeyboardInterrupt was caught in this call: passed on to the host when it ends */
-    PySlaveLog log;
-    void* ctx;
-};
-
-#define STATE_MAGIC 0x50595354u /* "PYST" */
 typedef struct {
-    uint32_t magic;
-    PyObj* obj; /* what _get_fmu_state or _fmu_state_from_bytes returned */
-} PyState;
+    char profile_slot; /* 1 + index into the profile computed here, 0 for the others */
+    char in_slot;      /* 1 + index into the exchange's inputs (Real inputs), 0 for the others */
+    char out_slot;     /* 1 + index into the exchange's outputs (Real outputs the slave publishes), 0 for the others */
+} Slots;
+#include "python_vars.h"
 
-/* Run once per process: the slave class of a module (the subclass of pythonfmu's Fmi2Slave deepest below it,
- * as pythonfmu chooses), made with pythonfmu's keyword arguments.  The folder goes on sys.path once. */
-static const char* BOOTSTRAP =
-    "import sys, importlib\n"
-    "def make(folder, module, name, visible):\n"
-    "    if folder not in sys.path:\n"
-    "        sys.path.insert(0, folder)\n"
-    "    mod = importlib.import_module(module)\n"
-    "    best, depth = None, 0\n"
-    "    for value in list(vars(mod).values()):\n"
-    "        if isinstance(value, type):\n"
-    "            names = [c.__name__ for c in value.__mro__]\n"
-    "            if 'Fmi2Slave' in names and names.index('Fmi2Slave') > depth:\n"
-    "                best, depth = value, names.index('Fmi2Slave')\n"
-    "    if best is None:\n"
-    "        raise ImportError('module %s defines no subclass of pythonfmu.Fmi2Slave' % module)\n"
-    "    return best(instance_name=name, resources=folder, visible=bool(visible))\n";
+#define FLAG_ACK 0x1acc /* written by the slave into the error cell when it holds the cell's address */
 
-static PyObj* make_fn = NULL; /* BOOTSTRAP's make, for the life of the process */
+typedef struct {
+    volatile int32_t flag;    /* the slave's error cell: set by GuardedSlave._fail during any call */
+    volatile int32_t valid;   /* out[] holds the slave's current outputs */
+    volatile int32_t pending; /* in[] holds inputs the slave has not taken yet */
+    volatile int32_t hold;    /* set by the slave: its inputs' setters cannot fail, they may be held */
+    volatile int32_t mode;    /* set by the slave after fmi2SetFMUstate: the restored state's mode (0..3) */
+    int32_t n_in, n_out, off_vr_in, off_vr_out, off_in, off_out; /* the layout, for the slave */
+    uint32_t vr_in[PY_N_IN + 1], vr_out[PY_N_OUT + 1];
+    double in[PY_N_IN + 1], out[PY_N_OUT + 1];
+} Exchange;
 
-static void say(PySlave* s, int status, const char* fmt, ...)
+typedef struct {
+    Front* front;
+    PySlave* slave;
+    Exchange x;
+    int attached; /* the slave writes into x (else the fmu_error variable is polled, no values held) */
+} Py;
+
+static void slave_log(void* ctx, int status, const char* category, const char* msg)
 {
-    char msg[2048];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
-    va_end(ap);
-    if (s->log) s->log(s->ctx, status, status >= ST_ERROR ? "logStatusError" : "logStatusWarning", msg);
+    front_log((Front*)ctx, status, category, "%s", msg);
 }
 
-/* the text of a Python object (str()), into out */
-static void text_of(const PyApi* P, PyObj* o, char* out, size_t size)
+/* ---------------- instantiation: the resources the slave needs, as Python can read them ---------------- */
+
+/* A folder whose path is not ASCII reaches Python as an ASCII alias: an embedded interpreter in a host left in
+ * the C locale cannot encode such a path (its file-system encoding is ASCII), and imports from it fail.  The
+ * alias is a symbolic link in a private folder (mkdtemp) made once per process and removed at exit. */
+static char alias_root[4096] = "";
+static int alias_count = 0;
+
+static int is_ascii(const char* p)
 {
-    snprintf(out, size, "?");
-    if (o == NULL) return;
-    PyObj* str = P->Object_Str(o);
-    const char* t = str ? P->Unicode_AsUTF8(str) : NULL;
-    if (t) snprintf(out, size, "%s", t);
-    if (str) P->DecRef(str);
-    P->Err_Clear();
+    for (; *p; ++p)
+        if ((unsigned char)*p >= 128) return 0;
+    return 1;
 }
 
-/* The pending exception as a message, and cleared.  A KeyboardInterrupt is the host's Ctrl-C: the call is
- * abandoned, and the interrupt is raised again for the host when the call ends. */
-static void report(PySlave* s, const char* what)
+static void remove_aliases(void)
 {
-    const PyApi* P = s->P;
-    PyObj *type = NULL, *value = NULL, *tb = NULL;
-    P->Err_Fetch(&type, &value, &tb);
-    if (type != NULL && P->Err_GivenExceptionMatches(type, P->KeyboardInterrupt)) {
-        s->interrupted = 1;
-        say(s, ST_ERROR, "%s was interrupted (Ctrl-C) and abandoned; the instance stays usable", what);
-    } else {
-        char tname[128] = "an exception", tvalue[1500] = "";
-        PyObj* n = type ? P->Object_GetAttrString(type, "__name__") : NULL;
-        if (n) text_of(P, n, tname, sizeof tname);
-        if (n) P->DecRef(n);
-        text_of(P, value, tvalue, sizeof tvalue);
-        say(s, ST_ERROR, "%s: the slave raised %s: %s", what, tname, tvalue);
-    }
-    if (type) P->DecRef(type);
-    if (value) P->DecRef(value);
-    if (tb) P->DecRef(tb);
-    P->Err_Clear();
-}
-
-/* the slave's queued messages to the log callback, then the queue emptied */
-static void drain(PySlave* s)
-{
-    const PyApi* P = s->P;
-    if (s->queue == NULL) return;
-    ssize_t n = P->Sequence_Size(s->queue);
-    if (n <= 0) {
-        P->Err_Clear();
-        return;
-    }
-    for (ssize_t k = 0; k < n; ++k) {
-        PyObj* item = P->Sequence_GetItem(s->queue, k);
-        if (item == NULL) break;
-        PyObj* st = P->Object_GetAttrString(item, "status");
-        PyObj* cat = P->Object_GetAttrString(item, "category");
-        PyObj* msg = P->Object_GetAttrString(item, "msg");
-        long status = st ? P->Long_AsLong(st) : ST_OK;
-        P->Err_Clear();
-        char category[128] = "logAll", text[4096] = "";
-        if (cat && cat != P->None) text_of(P, cat, category, sizeof category);
-        text_of(P, msg, text, sizeof text);
-        if (s->log) s->log(s->ctx, (int)(status < 0 || status > 4 ? ST_OK : status), category, text);
-        if (st) P->DecRef(st);
-        if (cat) P->DecRef(cat);
-        if (msg) P->DecRef(msg);
-        P->DecRef(item);
-    }
-    PyObj* clear = P->Object_GetAttrString(s->queue, "clear");
-    PyObj* r = clear ? P->Object_Call(clear, s->empty, NULL) : NULL;
-    if (r) P->DecRef(r);
-    if (clear) P->DecRef(clear);
-    P->Err_Clear();
-}
-
-/* obj.name(*args): the new result, or NULL after reporting why; args (a new tuple or NULL) is consumed */
-static PyObj* call(PySlave* s, const char* what, PyObj* obj, const char* name, PyObj* args)
-{
-    const PyApi* P = s->P;
-    PyObj* r = NULL;
-    PyObj* fn = P->Object_GetAttrString(obj, name);
-    if (fn != NULL) {
-        r = P->Object_Call(fn, args ? args : s->empty, NULL);
-        P->DecRef(fn);
-    }
-    if (args) P->DecRef(args);
-    if (r == NULL) report(s, what);
-    drain(s);
-    return r;
-}
-
-/* a tuple of n new references (consumed; NULL if one of them is) */
-static PyObj* pack(const PyApi* P, int n, ...)
-{
-    PyObj* t = P->Tuple_New(n);
-    va_list ap;
-    va_start(ap, n);
-    for (int k = 0; k < n; ++k) {
-        PyObj* item = va_arg(ap, PyObj*);
-        if (t == NULL || item == NULL) {
-            if (item) P->DecRef(item);
-            continue;
-        }
-        P->Tuple_SetItem(t, k, item);
-    }
-    va_end(ap);
-    return t;
-}
-
-#define BEGIN(s) int gil_ = (s)->P->GILState_Ensure()
-/* the end of every call: a caught Ctrl-C goes back to the host's Python, then the GIL is released */
-static int end(PySlave* s, int gil, int status)
-{
-    if (s->interrupted) {
-        s->interrupted = 0;
-        s->P->Err_SetInterrupt();
-    }
-    s->P->GILState_Release(gil);
-    return status;
-}
-#define END(s, status) return end((s), gil_, (status))
-
-/* a new slave object into s->obj (the old one dropped): 1, or 0 with why */
-static int create(PySlave* s, char* why, size_t size)
-{
-    const PyApi* P = s->P;
-    PyObj* r = NULL;
-    PyObj* queue = NULL;
-    char module[256] = "";
+    DIR* d = opendir(alias_root);
+    if (d == NULL) return;
     char path[4400];
-    snprintf(path, sizeof path, "%s/slavemodule.txt", s->folder);
-    FILE* f = fopen(path, "rb");
-    size_t n = f ? fread(module, 1, sizeof module - 1, f) : 0;
-    if (f) fclose(f);
-    module[n] = 0;
-    module[strcspn(module, "\r\n ")] = 0;
-    PyObj* args = pack(P, 4, P->Unicode_FromString(s->folder), P->Unicode_FromString(module),
-                       P->Unicode_FromString(s->name), P->Long_FromLong(s->visible));
-    if (args != NULL) {
-        r = P->Object_Call(make_fn, args, NULL);
-        P->DecRef(args);
+    for (struct dirent* e = readdir(d); e != NULL; e = readdir(d)) {
+        if (e->d_name[0] == '.') continue;
+        snprintf(path, sizeof path, "%s/%s", alias_root, e->d_name);
+        unlink(path);
     }
-    if (r != NULL) queue = call(s, "fmi2Instantiate", r, "_get_log_queue", NULL);
-    if (r == NULL || queue == NULL) {
-        PyObj *type = NULL, *value = NULL, *tb = NULL;
-        P->Err_Fetch(&type, &value, &tb);
-        char tvalue[1500] = "the slave's log queue is missing";
-        if (value) text_of(P, value, tvalue, sizeof tvalue);
-        snprintf(why, size, "%s", tvalue);
-        if (type) P->DecRef(type);
-        if (value) P->DecRef(value);
-        if (tb) P->DecRef(tb);
-        if (r) P->DecRef(r);
-        P->Err_Clear();
+    closedir(d);
+    rmdir(alias_root);
+}
+
+static int ascii_alias(Front* f, const char* folder, char* alias, size_t size)
+{
+    if (alias_root[0] == '\0') {
+        const char* tmp = getenv("TMPDIR");
+        if (tmp == NULL || tmp[0] == '\0' || !is_ascii(tmp)) tmp = "/tmp";
+        snprintf(alias_root, sizeof alias_root, "%s/ipmc-fmu-XXXXXX", tmp);
+        if (mkdtemp(alias_root) == NULL) {
+            front_log(f, BE_ERROR, NULL, "fmi2Instantiate: the FMU's path '%.900s' is not ASCII and no ASCII alias "
+                      "could be made in %s (%s)", folder, tmp, strerror(errno));
+            alias_root[0] = '\0';
+            return 0;
+        }
+        atexit(remove_aliases);
+    }
+    /* one alias per folder, named by its hash: every instance of that folder reuses it, so that neither the
+     * aliases nor sys.path grow with the number of instances */
+    uint64_t h = 1469598103934665603ull;
+    for (const unsigned char* b = (const unsigned char*)folder; *b; ++b) h = (h ^ *b) * 1099511628211ull;
+    snprintf(alias, size, "%s/resources-%016llx", alias_root, (unsigned long long)h);
+    char target[4096];
+    ssize_t n = readlink(alias, target, sizeof target - 1);
+    if (n >= 0) {
+        target[n] = '\0';
+        if (strcmp(target, folder) == 0) return 1; /* made by an earlier instance */
+        snprintf(alias, size, "%s/resources-%016llx-%d", alias_root, (unsigned long long)h, alias_count++);
+    }
+    if (symlink(folder, alias) != 0) {
+        front_log(f, BE_ERROR, NULL, "fmi2Instantiate: the FMU's path '%.900s' is not ASCII and the alias %.900s "
+                  "could not be made (%s)", folder, alias, strerror(errno));
         return 0;
     }
-    if (s->obj) P->DecRef(s->obj);
-    if (s->queue) P->DecRef(s->queue);
-    s->obj = r;
-    s->queue = queue;
     return 1;
 }
 
-PySlave* pyslave_new(const char* folder, const char* instance_name, int visible, PySlaveLog log, void* ctx,
-                     char* why, size_t size)
+/* resources/slavemodule.txt names the slave's module: 1 if it names a module whose .py file is there */
+static int slave_module_ok(Front* f, const char* folder)
 {
-    const PyApi* P = python_runtime(why, size);
-    if (P == NULL) return NULL;
-    PySlave* s = (PySlave*)calloc(1, sizeof *s);
-    if (s == NULL) {
-        snprintf(why, size, "out of memory");
+    char path[4200], name[256] = "";
+    snprintf(path, sizeof path, "%s/slavemodule.txt", folder);
+    FILE* file = fopen(path, "rb");
+    size_t n = file ? fread(name, 1, sizeof name - 1, file) : 0;
+    if (file) fclose(file);
+    name[n] = 0;
+    while (n > 0 && (name[n - 1] == '\n' || name[n - 1] == '\r' || name[n - 1] == ' ')) name[--n] = 0;
+    int ok = n > 0 && (isalpha((unsigned char)name[0]) || name[0] == '_');
+    for (size_t k = 0; ok && k < n; ++k) ok = isalnum((unsigned char)name[k]) || name[k] == '_';
+    if (ok) {
+        snprintf(path, sizeof path, "%s/%s.py", folder, name);
+        file = fopen(path, "rb");
+        ok = file != NULL;
+        if (file) fclose(file);
+    }
+    if (!ok)
+        front_log(f, BE_ERROR, NULL, "fmi2Instantiate: %s/slavemodule.txt is missing or does not name the slave's "
+                  "module (a .py file beside it): the FMU's resources are incomplete or damaged; extract the FMU "
+                  "again", folder);
+    return ok;
+}
+
+/* Hand the slave the address of the exchange (two 32-bit halves through the fmu_error setter). */
+static void attach(Py* p)
+{
+#if SHIM_ERROR_VR >= 0
+    Exchange* x = &p->x;
+    x->valid = x->pending = x->hold = 0;
+    x->n_in = PY_N_IN;
+    x->n_out = PY_N_OUT;
+    x->off_vr_in = (int32_t)offsetof(Exchange, vr_in);
+    x->off_vr_out = (int32_t)offsetof(Exchange, vr_out);
+    x->off_in = (int32_t)offsetof(Exchange, in);
+    x->off_out = (int32_t)offsetof(Exchange, out);
+    for (int k = 0; k < PY_N_IN; ++k) x->vr_in[k] = PY_IN_VRS[k];
+    for (int k = 0; k < PY_N_OUT; ++k) x->vr_out[k] = PY_OUT_VRS[k];
+    uintptr_t a = (uintptr_t)x;
+    unsigned vr[2] = {SHIM_ERROR_VR, SHIM_ERROR_VR};
+    int parts[2] = {(int)(uint32_t)(a & 0xffffffffu), (int)(uint32_t)((uint64_t)a >> 32)};
+    x->flag = 0;
+    pyslave_set_integer(p->slave, vr, 2, parts);
+    p->attached = (x->flag == FLAG_ACK);
+    x->flag = 0;
+#else
+    (void)p;
+#endif
+}
+
+void* be_new(Front* f, const char* resources, const char* instance_name, int visible)
+{
+    char folder[4096], why[2048];
+    snprintf(folder, sizeof folder, "%s", resources);
+    if (!slave_module_ok(f, folder)) return NULL;
+    if (!is_ascii(folder)) {
+        char alias[4096];
+        if (!ascii_alias(f, folder, alias, sizeof alias)) return NULL;
+        snprintf(folder, sizeof folder, "%s", alias);
+    }
+    if (python_runtime(why, sizeof why) == NULL) {
+        front_log(f, BE_ERROR, NULL, "%s", why);
         return NULL;
     }
-    s->P = P;
-    s->folder = strdup(folder);
-    s->name = strdup(instance_name);
-    s->visible = visible;
-    s->log = log;
-    s->ctx = ctx;
-    int gil = P->GILState_Ensure();
-    int ok = s->folder != NULL && s->name != NULL;
-    if (ok && make_fn == NULL) {
-        PyObj* g = P->Dict_New();
-        if (g != NULL) {
-            P->Dict_SetItemString(g, "__builtins__", P->Eval_GetBuiltins());
-            PyObj* r = P->Run_StringFlags(BOOTSTRAP, 257 /* Py_file_input */, g, g, NULL);
-            if (r) P->DecRef(r);
-            make_fn = P->Dict_GetItemString(g, "make"); /* borrowed from g, which is kept for good */
-            if (make_fn == NULL) P->DecRef(g);
+    Py* p = (Py*)calloc(1, sizeof *p);
+    if (p == NULL) return NULL;
+    p->front = f;
+    p->slave = pyslave_new(folder, instance_name, visible, slave_log, f, why, sizeof why);
+    if (p->slave == NULL) {
+        char report[6000];
+        python_diagnose(folder, report, sizeof report);
+        front_log(f, BE_ERROR, NULL, "fmi2Instantiate: the Python FMU could not be created from '%.1000s' with "
+                  "%.600s: %.1500s; %.4000s. Install numpy for that Python, or set IPMC_PYTHON to a Python %s "
+                  "interpreter with numpy (.../bin/python3) or its prefix", folder, python_chosen(), why, report,
+                  SHIM_PY_VERSION);
+        free(p);
+        return NULL;
+    }
+    attach(p);
+    python_pin_thread();
+    return p;
+}
+
+void be_free(void* b)
+{
+    Py* p = (Py*)b;
+    pyslave_free(p->slave);
+    free(p);
+}
+
+/* ---------------- every call into Python ---------------- */
+
+/* The status of a call into the slave with what the slave flagged: the error cell, or (a Python without ctypes)
+ * the fmu_error variable, polled only after the calls that reset it. */
+static int flagged(Py* p, int st, int poll)
+{
+    (void)poll;
+    if (st <= BE_WARNING && p->attached) return p->x.flag ? BE_ERROR : st;
+#if SHIM_ERROR_VR >= 0
+    if (st <= BE_WARNING && poll) {
+        unsigned vr = SHIM_ERROR_VR;
+        int flag = 0;
+        if (pyslave_get_integer(p->slave, &vr, 1, &flag) <= BE_WARNING && flag != 0) return BE_ERROR;
+    }
+#endif
+    return st;
+}
+
+/* Before a call reaches Python: the inputs held in the exchange go to the slave (SYNC_FLUSH), and the
+ * published outputs stop being served if the call can change them (SYNC_STALE). */
+enum { SYNC_FLUSH = 1, SYNC_STALE = 2, SYNC_ALL = 3 };
+
+static int sync_exchange(Py* p, int how)
+{
+    p->x.flag = 0;
+    if (how & SYNC_STALE) p->x.valid = 0;
+    if (!(how & SYNC_FLUSH) || !p->x.pending) return BE_OK;
+    p->x.pending = 0;
+    int st = flagged(p, pyslave_set_real(p->slave, p->x.vr_in, PY_N_IN, p->x.in), 0);
+    if (st > BE_WARNING) front_log(p->front, BE_ERROR, NULL, "the inputs set before this call could not be passed "
+                                   "to the slave");
+    return st;
+}
+
+#define PY(b) ((Py*)(b))
+/* the slave's call `expr` after the exchange is synchronised (`how`), with what the slave flagged (`poll`) */
+#define SLAVE_CALL(b, how, poll, expr)                                 \
+    do {                                                               \
+        if (sync_exchange(PY(b), (how)) > BE_WARNING) return BE_ERROR; \
+        return flagged(PY(b), (expr), (poll));                         \
+    } while (0)
+
+int be_reset(void* b)
+{
+    Py* p = PY(b);
+    if (sync_exchange(p, SYNC_STALE) > BE_WARNING) return BE_ERROR;
+    p->x.pending = 0; /* inputs held for the old slave object do not reach the new one */
+    int st = flagged(p, pyslave_reset(p->slave), 0);
+    if (st <= BE_WARNING) attach(p); /* a new slave object */
+    return st;
+}
+
+int be_setup(void* b, int tol_defined, double tol, double t0, int stop_defined, double t1)
+{
+    SLAVE_CALL(b, SYNC_ALL, 0, pyslave_setup(PY(b)->slave, tol_defined, tol, t0, stop_defined, t1));
+}
+
+int be_enter_init(void* b) { SLAVE_CALL(b, SYNC_ALL, 0, pyslave_enter_init(PY(b)->slave)); }
+int be_exit_init(void* b, double t0)
+{
+    (void)t0;
+    SLAVE_CALL(b, SYNC_ALL, 1, pyslave_exit_init(PY(b)->slave));
+}
+int be_terminate(void* b) { SLAVE_CALL(b, SYNC_ALL, 0, pyslave_terminate(PY(b)->slave)); }
+
+int be_do_step(void* b, double t, double h)
+{
+    /* SYNC_STALE only: the slave takes the held inputs itself, at the start of its step */
+    SLAVE_CALL(b, SYNC_STALE, 1, pyslave_do_step(PY(b)->slave, t, h));
+}
+
+/* ---------------- values ---------------- */
+
+/* the exchange may serve a set or get alone while stepping */
+static int exchange_open(Py* p) { return p->attached && front_mode(p->front) == MODE_STEP; }
+
+int be_set_real(void* b, const unsigned vr[], size_t n, const double v[])
+{
+    Py* p = PY(b);
+    int held = exchange_open(p) && p->x.hold; /* a setter that may refuse must refuse in its own call */
+    for (size_t k = 0; held && k < n; ++k) held = PY_SLOTS[vr[k]].in_slot != 0;
+    if (held) {
+        for (size_t k = 0; k < n; ++k) p->x.in[PY_SLOTS[vr[k]].in_slot - 1] = v[k];
+        p->x.pending = 1;
+        return BE_OK;
+    }
+    SLAVE_CALL(b, SYNC_ALL, 0, pyslave_set_real(p->slave, vr, n, v));
+}
+
+/* the slave reports a failed evaluation as NaN */
+static int finite_reals(Py* p, const unsigned vr[], size_t n, const double v[])
+{
+    for (size_t k = 0; k < n; ++k) {
+        if (!isfinite(v[k])) {
+            front_log(p->front, BE_ERROR, NULL, "fmi2GetReal: %s (value reference %u) could not be evaluated",
+                      vr[k] < N_VARS ? VAR_NAME[vr[k]] : "the strip length in force", vr[k]);
+            return BE_ERROR;
         }
-        P->Err_Clear();
-        if (make_fn == NULL) snprintf(why, size, "the embedded Python could not run the slave's loader");
-        ok = make_fn != NULL;
     }
-    s->empty = ok ? P->Tuple_New(0) : NULL;
-    ok = ok && s->empty != NULL && create(s, why, size);
-    if (!ok && s->empty) P->DecRef(s->empty);
-    end(s, gil, 0);
-    if (!ok) {
-        free(s->folder);
-        free(s->name);
-        free(s);
-        return NULL;
+    return BE_OK;
+}
+
+#if PY_PROFILE
+/* y_profile[1..N] and slope_tip (the profile's slots) from y_tip and L, by the casadi-generated
+ * models.mechanical.fixed_point_profile */
+static void profile_of(double y_tip, double L, double prof[PY_N_PROFILE])
+{
+    double w[PY_PROFILE_SZ_W + 1];
+    const double* arg[2] = {&y_tip, &L};
+    double* res[1] = {prof};
+    PY_PROFILE_FN(arg, res, NULL, w, 0);
+}
+#endif
+
+/* Outputs the slave published after the last call that changed them: 1 if all of vr were served from there */
+static int get_published(Py* p, const unsigned vr[], size_t n, double v[])
+{
+    if (!exchange_open(p) || !p->x.valid) return 0;
+    int profile = 0;
+    for (size_t k = 0; k < n; ++k) {
+        const Slots* s = &PY_SLOTS[vr[k]];
+        if (s->out_slot) {
+            v[k] = p->x.out[s->out_slot - 1];
+            if (!isfinite(v[k])) return 0; /* the slave's own path reports it */
+        } else if (s->profile_slot) {
+            profile = 1;
+        } else {
+            return 0;
+        }
     }
-    return s;
-}
-
-void pyslave_free(PySlave* s)
-{
-    if (s == NULL) return;
-    BEGIN(s);
-    if (s->obj) s->P->DecRef(s->obj);
-    if (s->queue) s->P->DecRef(s->queue);
-    if (s->empty) s->P->DecRef(s->empty);
-    end(s, gil_, 0);
-    free(s->folder);
-    free(s->name);
-    free(s);
-}
-
-int pyslave_reset(PySlave* s)
-{
-    char why[1600];
-    BEGIN(s);
-    if (create(s, why, sizeof why)) END(s, ST_OK);
-    say(s, ST_ERROR, "fmi2Reset: the slave could not be made again (%s); the instance is as it was", why);
-    END(s, ST_ERROR);
-}
-
-/* a call whose result only says whether it raised */
-static int plain(PySlave* s, int gil, const char* what, const char* name, PyObj* args)
-{
-    PyObj* r = call(s, what, s->obj, name, args);
-    if (r) s->P->DecRef(r);
-    return end(s, gil, r ? ST_OK : ST_ERROR);
-}
-
-int pyslave_setup(PySlave* s, int tol_defined, double tol, double t0, int stop_defined, double t1)
-{
-    BEGIN(s);
-    const PyApi* P = s->P;
-    PyObj* stop = stop_defined ? P->Float_FromDouble(t1) : (P->IncRef(P->None), P->None);
-    PyObj* tolerance = tol_defined ? P->Float_FromDouble(tol) : (P->IncRef(P->None), P->None);
-    return plain(s, gil_, "fmi2SetupExperiment", "setup_experiment", pack(P, 3, P->Float_FromDouble(t0), stop,
-                                                                          tolerance));
-}
-
-int pyslave_enter_init(PySlave* s)
-{
-    BEGIN(s);
-    return plain(s, gil_, "fmi2EnterInitializationMode", "enter_initialization_mode", NULL);
-}
-
-int pyslave_exit_init(PySlave* s)
-{
-    BEGIN(s);
-    return plain(s, gil_, "fmi2ExitInitializationMode", "exit_initialization_mode", NULL);
-}
-
-int pyslave_terminate(PySlave* s)
-{
-    BEGIN(s);
-    return plain(s, gil_, "fmi2Terminate", "terminate", NULL);
-}
-
-int pyslave_do_step(PySlave* s, double t, double h)
-{
-    BEGIN(s);
-    const PyApi* P = s->P;
-    PyObj* r = call(s, "fmi2DoStep", s->obj, "do_step", pack(P, 2, P->Float_FromDouble(t), P->Float_FromDouble(h)));
-    if (r == NULL) END(s, ST_ERROR);
-    int ok = P->Object_IsTrue(r);
-    P->DecRef(r);
-    P->Err_Clear();
-    END(s, ok == 1 ? ST_OK : ST_DISCARD);
-}
-
-static PyObj* vr_list(const PyApi* P, const unsigned vr[], size_t n)
-{
-    PyObj* list = P->List_New((ssize_t)n);
-    for (size_t k = 0; list && k < n; ++k) P->List_SetItem(list, (ssize_t)k, P->Long_FromLong((long)vr[k]));
-    return list;
-}
-
-/* obj.get_<kind>(vrs) with its n results converted by `take` (0 on a value it cannot convert) */
-static int get_values(PySlave* s, const char* what, const char* name, const unsigned vr[], size_t n, void* out,
-                      int (*take)(const PyApi*, PyObj*, void*, size_t))
-{
-    BEGIN(s);
-    const PyApi* P = s->P;
-    PyObj* r = call(s, what, s->obj, name, pack(P, 1, vr_list(P, vr, n)));
-    if (r == NULL) END(s, ST_ERROR);
-    ssize_t m = P->Sequence_Size(r);
-    int ok = m == (ssize_t)n;
-    if (!ok) say(s, ST_ERROR, "%s: the slave returned %zd values for %zu value references", what, m, n);
-    for (size_t k = 0; ok && k < n; ++k) {
-        PyObj* item = P->Sequence_GetItem(r, (ssize_t)k);
-        ok = item != NULL && take(P, item, out, k) && P->Err_Occurred() == NULL;
-        if (item) P->DecRef(item);
-        if (!ok) say(s, ST_ERROR, "%s: the slave's value for value reference %u is not a number", what, vr[k]);
+#if PY_PROFILE
+    if (profile) {
+        double prof[PY_N_PROFILE], y_tip = p->x.out[PY_OUT_SLOT_Y_TIP], L = p->x.out[PY_OUT_SLOT_L];
+        if (!isfinite(y_tip) || !isfinite(L)) return 0;
+        profile_of(y_tip, L, prof);
+        for (size_t k = 0; k < n; ++k)
+            if (PY_SLOTS[vr[k]].profile_slot) v[k] = prof[PY_SLOTS[vr[k]].profile_slot - 1];
     }
-    P->Err_Clear();
-    P->DecRef(r);
-    END(s, ok ? ST_OK : ST_ERROR);
-}
-
-static int take_real(const PyApi* P, PyObj* o, void* out, size_t k)
-{
-    ((double*)out)[k] = P->Float_AsDouble(o);
+#else
+    (void)profile;
+#endif
     return 1;
 }
 
-static int take_integer(const PyApi* P, PyObj* o, void* out, size_t k)
+/* the values from the slave (the profile's from y_tip and L, which the same call fetches) */
+static int get_from_slave(Py* p, const unsigned vr[], size_t n, double v[])
 {
-    ((int*)out)[k] = (int)P->Long_AsLong(o);
-    return 1;
+#if PY_PROFILE
+    int profile = 0;
+    for (size_t k = 0; k < n; ++k) profile |= PY_SLOTS[vr[k]].profile_slot != 0;
+    if (profile) {
+        unsigned small_vr[64];
+        double small_v[64];
+        unsigned* ivr = n + 2 > 64 ? (unsigned*)malloc((n + 2) * sizeof *ivr) : small_vr;
+        double* iv = n + 2 > 64 ? (double*)malloc((n + 2) * sizeof *iv) : small_v;
+        int st = BE_ERROR;
+        if (ivr != NULL && iv != NULL) {
+            size_t m = 0;
+            for (size_t k = 0; k < n; ++k)
+                if (!PY_SLOTS[vr[k]].profile_slot) ivr[m++] = vr[k];
+            ivr[m] = PY_VR_Y_TIP;
+            ivr[m + 1] = PY_VR_L;
+            st = flagged(p, pyslave_get_real(p->slave, ivr, m + 2, iv), 0);
+            if (st <= BE_WARNING && finite_reals(p, ivr, m + 2, iv) != BE_OK) st = BE_ERROR;
+            if (st <= BE_WARNING) {
+                double prof[PY_N_PROFILE];
+                profile_of(iv[m], iv[m + 1], prof);
+                for (size_t k = 0, j = 0; k < n; ++k) {
+                    int slot = PY_SLOTS[vr[k]].profile_slot;
+                    v[k] = slot ? prof[slot - 1] : iv[j++];
+                }
+            }
+        } else {
+            front_log(p->front, BE_ERROR, NULL, "fmi2GetReal: out of memory for %zu values", n);
+        }
+        if (ivr != small_vr) free(ivr);
+        if (iv != small_v) free(iv);
+        return st;
+    }
+#endif
+    int st = flagged(p, pyslave_get_real(p->slave, vr, n, v), 0);
+    if (st > BE_WARNING) return st;
+    return finite_reals(p, vr, n, v) == BE_OK ? st : BE_ERROR;
 }
 
-static int take_boolean(const PyApi* P, PyObj* o, void* out, size_t k)
+int be_get_real(void* b, const unsigned vr[], size_t n, double v[])
 {
-    int t = P->Object_IsTrue(o);
-    ((int*)out)[k] = t == 1;
-    return t >= 0;
+    Py* p = PY(b);
+    if (get_published(p, vr, n, v)) return BE_OK;
+    if (sync_exchange(p, SYNC_FLUSH) > BE_WARNING) return BE_ERROR;
+    return get_from_slave(p, vr, n, v);
 }
 
-int pyslave_get_real(PySlave* s, const unsigned vr[], size_t n, double v[])
+int be_get_integer(void* b, const unsigned vr[], size_t n, int v[])
 {
-    return get_values(s, "fmi2GetReal", "get_real", vr, n, v, take_real);
+    SLAVE_CALL(b, SYNC_FLUSH, 0, pyslave_get_integer(PY(b)->slave, vr, n, v));
 }
-
-int pyslave_get_integer(PySlave* s, const unsigned vr[], size_t n, int v[])
+int be_set_integer(void* b, const unsigned vr[], size_t n, const int v[])
 {
-    return get_values(s, "fmi2GetInteger", "get_integer", vr, n, v, take_integer);
+    SLAVE_CALL(b, SYNC_ALL, 0, pyslave_set_integer(PY(b)->slave, vr, n, v));
 }
-
-int pyslave_get_boolean(PySlave* s, const unsigned vr[], size_t n, int v[])
+int be_get_boolean(void* b, const unsigned vr[], size_t n, int v[])
 {
-    return get_values(s, "fmi2GetBoolean", "get_boolean", vr, n, v, take_boolean);
+    SLAVE_CALL(b, SYNC_FLUSH, 0, pyslave_get_boolean(PY(b)->slave, vr, n, v));
 }
-
-/* obj.set_<kind>(vrs, values), the values made by `make` */
-static int set_values(PySlave* s, const char* what, const char* name, const unsigned vr[], size_t n, const void* in,
-                      PyObj* (*make)(const PyApi*, const void*, size_t))
+int be_set_boolean(void* b, const unsigned vr[], size_t n, const int v[])
 {
-    BEGIN(s);
-    const PyApi* P = s->P;
-    PyObj* values = P->List_New((ssize_t)n);
-    for (size_t k = 0; values && k < n; ++k) P->List_SetItem(values, (ssize_t)k, make(P, in, k));
-    return plain(s, gil_, what, name, pack(P, 2, vr_list(P, vr, n), values));
-}
-
-static PyObj* make_real(const PyApi* P, const void* in, size_t k) { return P->Float_FromDouble(((const double*)in)[k]); }
-static PyObj* make_integer(const PyApi* P, const void* in, size_t k) { return P->Long_FromLong(((const int*)in)[k]); }
-static PyObj* make_boolean(const PyApi* P, const void* in, size_t k) { return P->Bool_FromLong(((const int*)in)[k]); }
-
-int pyslave_set_real(PySlave* s, const unsigned vr[], size_t n, const double v[])
-{
-    return set_values(s, "fmi2SetReal", "set_real", vr, n, v, make_real);
-}
-
-int pyslave_set_integer(PySlave* s, const unsigned vr[], size_t n, const int v[])
-{
-    return set_values(s, "fmi2SetInteger", "set_integer", vr, n, v, make_integer);
-}
-
-int pyslave_set_boolean(PySlave* s, const unsigned vr[], size_t n, const int v[])
-{
-    return set_values(s, "fmi2SetBoolean", "set_boolean", vr, n, v, make_boolean);
+    SLAVE_CALL(b, SYNC_ALL, 0, pyslave_set_boolean(PY(b)->slave, vr, n, v));
 }
 
 /* ---------------- FMU states ---------------- */
 
-int pyslave_is_state(const void* state) { return state != NULL && ((const PyState*)state)->magic == STATE_MAGIC; }
+int be_is_state(const void* state) { return pyslave_is_state(state); }
+int be_get_state(void* b, void** state) { SLAVE_CALL(b, SYNC_ALL, 0, pyslave_get_state(PY(b)->slave, state)); }
 
-/* the state object into *state (a new handle if *state is NULL, else the handle's object replaced) */
-static int keep_state(PySlave* s, PyObj* obj, void** state)
+int be_set_state(void* b, const void* state, int* mode)
 {
-    PyState* st = (PyState*)*state;
-    if (st == NULL) {
-        st = (PyState*)calloc(1, sizeof *st);
-        if (st == NULL) {
-            s->P->DecRef(obj);
-            say(s, ST_ERROR, "out of memory for an FMU state");
-            return ST_ERROR;
-        }
-        st->magic = STATE_MAGIC;
-        *state = st;
-    } else if (st->obj) {
-        s->P->DecRef(st->obj);
-    }
-    st->obj = obj;
-    return ST_OK;
+    Py* p = PY(b);
+    if (sync_exchange(p, SYNC_ALL) > BE_WARNING) return BE_ERROR;
+    p->x.mode = -1;
+    int st = flagged(p, pyslave_set_state(p->slave, state), 1);
+    int m = p->x.mode; /* the slave's MODE_* of the state: 0 instantiated .. 3 terminated */
+    *mode = p->attached && m >= 0 && m <= 3 ? 1 << m : 0;
+    return st;
 }
 
-int pyslave_get_state(PySlave* s, void** state)
+void be_free_state(void* b, void* state) { pyslave_free_state(PY(b)->slave, state); }
+int be_state_size(void* b, const void* state, size_t* size)
 {
-    BEGIN(s);
-    PyObj* r = call(s, "fmi2GetFMUstate", s->obj, "_get_fmu_state", NULL);
-    END(s, r ? keep_state(s, r, state) : ST_ERROR);
+    SLAVE_CALL(b, SYNC_ALL, 0, pyslave_state_size(PY(b)->slave, state, size));
 }
-
-int pyslave_set_state(PySlave* s, const void* state)
+int be_serialize(void* b, const void* state, char bytes[], size_t size)
 {
-    BEGIN(s);
-    const PyApi* P = s->P;
-    PyObj* obj = ((const PyState*)state)->obj;
-    P->IncRef(obj);
-    return plain(s, gil_, "fmi2SetFMUstate", "_set_fmu_state", pack(P, 1, obj));
+    SLAVE_CALL(b, SYNC_ALL, 0, pyslave_serialize(PY(b)->slave, state, bytes, size));
 }
-
-void pyslave_free_state(PySlave* s, void* state)
+int be_deserialize(void* b, const char bytes[], size_t size, void** state)
 {
-    PyState* st = (PyState*)state;
-    BEGIN(s);
-    if (st->obj) s->P->DecRef(st->obj);
-    end(s, gil_, 0);
-    *(volatile uint32_t*)&st->magic = 0; /* volatile: not a dead store before free() */
-    free(st);
-}
-
-/* the state's bytes (_fmu_state_to_bytes), a new reference, or NULL after reporting why */
-static PyObj* state_bytes(PySlave* s, const char* what, const void* state)
-{
-    const PyApi* P = s->P;
-    PyObj* obj = ((const PyState*)state)->obj;
-    P->IncRef(obj);
-    return call(s, what, s->obj, "_fmu_state_to_bytes", pack(P, 1, obj));
-}
-
-int pyslave_state_size(PySlave* s, const void* state, size_t* size)
-{
-    BEGIN(s);
-    const PyApi* P = s->P;
-    PyObj* b = state_bytes(s, "fmi2SerializedFMUstateSize", state);
-    char* data = NULL;
-    ssize_t n = 0;
-    int ok = b != NULL && P->Bytes_AsStringAndSize(b, &data, &n) == 0;
-    if (b && !ok) say(s, ST_ERROR, "fmi2SerializedFMUstateSize: the slave's serialised state is not bytes");
-    if (ok) *size = (size_t)n;
-    if (b) P->DecRef(b);
-    P->Err_Clear();
-    END(s, ok ? ST_OK : ST_ERROR);
-}
-
-int pyslave_serialize(PySlave* s, const void* state, char bytes[], size_t size)
-{
-    BEGIN(s);
-    const PyApi* P = s->P;
-    PyObj* b = state_bytes(s, "fmi2SerializeFMUstate", state);
-    char* data = NULL;
-    ssize_t n = 0;
-    int ok = b != NULL && P->Bytes_AsStringAndSize(b, &data, &n) == 0;
-    if (ok && (size_t)n > size) {
-        say(s, ST_ERROR, "fmi2SerializeFMUstate: the buffer holds %zu bytes, the state needs %zd "
-            "(fmi2SerializedFMUstateSize)", size, n);
-        ok = 0;
-    }
-    if (ok) memcpy(bytes, data, (size_t)n);
-    if (b) P->DecRef(b);
-    P->Err_Clear();
-    END(s, ok ? ST_OK : ST_ERROR);
-}
-
-int pyslave_deserialize(PySlave* s, const char bytes[], size_t size, void** state)
-{
-    BEGIN(s);
-    const PyApi* P = s->P;
-    PyObj* r = call(s, "fmi2DeSerializeFMUstate", s->obj, "_fmu_state_from_bytes",
-                    pack(P, 1, P->Bytes_FromStringAndSize(bytes, (ssize_t)size)));
-    END(s, r ? keep_state(s, r, state) : ST_ERROR);
+    SLAVE_CALL(b, SYNC_ALL, 0, pyslave_deserialize(PY(b)->slave, bytes, size, state));
 }

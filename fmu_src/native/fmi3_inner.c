@@ -1,3 +1,4 @@
-/* IPMC_native's FMI 2.0 C under the prefix of fmi3_inner.h: the implementation behind IPMC3.fmu's FMI 3.0 front. */
+/* The one FMI 2.0 front under the prefix of fmi3_inner.h, with IPMC_native's back end (ipmc_backend.c, linked
+ * beside it): the implementation behind IPMC3.fmu's FMI 3.0 front. */
 #include "fmi3_inner.h"
-#include "ipmc_native.c"
+#include "fmi2_front.c"

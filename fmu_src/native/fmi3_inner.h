@@ -1,98 +1,10 @@
-/* The FMI 2.0 implementation inside an FMI 3.0 FMU (fmi3_front.c): its fmi2* functions renamed ipmc2_fmi2*, so
- * that they stay internal (the library is built with hidden visibility, and only the fmi3* functions are marked
- * for export).  fmpy's copy of fmi2Functions.h ignores FMI2_FUNCTION_PREFIX, hence the renaming here, after it:
- * its declarations of the plain names are never defined. */
+/* The FMI 2.0 implementation inside an FMI 3.0 FMU (fmi3_front.c): the one FMI 2.0 front (fmi2_front.c) with its
+ * functions prefixed ipmc2_ (FMI2_FUNCTION_PREFIX, fmi2_prefix.h), so that they stay internal (the library is built
+ * with hidden visibility, and only the fmi3* functions are marked for export). */
 #ifndef IPMC_FMI3_INNER_H
 #define IPMC_FMI3_INNER_H
-#include "fmi2Functions.h"
-#undef fmi2GetTypesPlatform
-#define fmi2GetTypesPlatform ipmc2_fmi2GetTypesPlatform
-#undef fmi2GetVersion
-#define fmi2GetVersion ipmc2_fmi2GetVersion
-#undef fmi2SetDebugLogging
-#define fmi2SetDebugLogging ipmc2_fmi2SetDebugLogging
-#undef fmi2Instantiate
-#define fmi2Instantiate ipmc2_fmi2Instantiate
-#undef fmi2FreeInstance
-#define fmi2FreeInstance ipmc2_fmi2FreeInstance
-#undef fmi2SetupExperiment
-#define fmi2SetupExperiment ipmc2_fmi2SetupExperiment
-#undef fmi2EnterInitializationMode
-#define fmi2EnterInitializationMode ipmc2_fmi2EnterInitializationMode
-#undef fmi2ExitInitializationMode
-#define fmi2ExitInitializationMode ipmc2_fmi2ExitInitializationMode
-#undef fmi2Terminate
-#define fmi2Terminate ipmc2_fmi2Terminate
-#undef fmi2Reset
-#define fmi2Reset ipmc2_fmi2Reset
-#undef fmi2GetReal
-#define fmi2GetReal ipmc2_fmi2GetReal
-#undef fmi2GetInteger
-#define fmi2GetInteger ipmc2_fmi2GetInteger
-#undef fmi2GetBoolean
-#define fmi2GetBoolean ipmc2_fmi2GetBoolean
-#undef fmi2GetString
-#define fmi2GetString ipmc2_fmi2GetString
-#undef fmi2SetReal
-#define fmi2SetReal ipmc2_fmi2SetReal
-#undef fmi2SetInteger
-#define fmi2SetInteger ipmc2_fmi2SetInteger
-#undef fmi2SetBoolean
-#define fmi2SetBoolean ipmc2_fmi2SetBoolean
-#undef fmi2SetString
-#define fmi2SetString ipmc2_fmi2SetString
-#undef fmi2GetFMUstate
-#define fmi2GetFMUstate ipmc2_fmi2GetFMUstate
-#undef fmi2SetFMUstate
-#define fmi2SetFMUstate ipmc2_fmi2SetFMUstate
-#undef fmi2FreeFMUstate
-#define fmi2FreeFMUstate ipmc2_fmi2FreeFMUstate
-#undef fmi2SerializedFMUstateSize
-#define fmi2SerializedFMUstateSize ipmc2_fmi2SerializedFMUstateSize
-#undef fmi2SerializeFMUstate
-#define fmi2SerializeFMUstate ipmc2_fmi2SerializeFMUstate
-#undef fmi2DeSerializeFMUstate
-#define fmi2DeSerializeFMUstate ipmc2_fmi2DeSerializeFMUstate
-#undef fmi2GetDirectionalDerivative
-#define fmi2GetDirectionalDerivative ipmc2_fmi2GetDirectionalDerivative
-#undef fmi2EnterEventMode
-#define fmi2EnterEventMode ipmc2_fmi2EnterEventMode
-#undef fmi2NewDiscreteStates
-#define fmi2NewDiscreteStates ipmc2_fmi2NewDiscreteStates
-#undef fmi2EnterContinuousTimeMode
-#define fmi2EnterContinuousTimeMode ipmc2_fmi2EnterContinuousTimeMode
-#undef fmi2CompletedIntegratorStep
-#define fmi2CompletedIntegratorStep ipmc2_fmi2CompletedIntegratorStep
-#undef fmi2SetTime
-#define fmi2SetTime ipmc2_fmi2SetTime
-#undef fmi2SetContinuousStates
-#define fmi2SetContinuousStates ipmc2_fmi2SetContinuousStates
-#undef fmi2GetDerivatives
-#define fmi2GetDerivatives ipmc2_fmi2GetDerivatives
-#undef fmi2GetEventIndicators
-#define fmi2GetEventIndicators ipmc2_fmi2GetEventIndicators
-#undef fmi2GetContinuousStates
-#define fmi2GetContinuousStates ipmc2_fmi2GetContinuousStates
-#undef fmi2GetNominalsOfContinuousStates
-#define fmi2GetNominalsOfContinuousStates ipmc2_fmi2GetNominalsOfContinuousStates
-#undef fmi2SetRealInputDerivatives
-#define fmi2SetRealInputDerivatives ipmc2_fmi2SetRealInputDerivatives
-#undef fmi2GetRealOutputDerivatives
-#define fmi2GetRealOutputDerivatives ipmc2_fmi2GetRealOutputDerivatives
-#undef fmi2DoStep
-#define fmi2DoStep ipmc2_fmi2DoStep
-#undef fmi2CancelStep
-#define fmi2CancelStep ipmc2_fmi2CancelStep
-#undef fmi2GetStatus
-#define fmi2GetStatus ipmc2_fmi2GetStatus
-#undef fmi2GetRealStatus
-#define fmi2GetRealStatus ipmc2_fmi2GetRealStatus
-#undef fmi2GetIntegerStatus
-#define fmi2GetIntegerStatus ipmc2_fmi2GetIntegerStatus
-#undef fmi2GetBooleanStatus
-#define fmi2GetBooleanStatus ipmc2_fmi2GetBooleanStatus
-#undef fmi2GetStringStatus
-#define fmi2GetStringStatus ipmc2_fmi2GetStringStatus
+#define FMI2_FUNCTION_PREFIX ipmc2_
+#include "fmi2_prefix.h"
 /* the prototypes under the new names */
 fmi2GetTypesPlatformTYPE fmi2GetTypesPlatform;
 fmi2GetVersionTYPE fmi2GetVersion;
@@ -119,16 +31,6 @@ fmi2SerializedFMUstateSizeTYPE fmi2SerializedFMUstateSize;
 fmi2SerializeFMUstateTYPE fmi2SerializeFMUstate;
 fmi2DeSerializeFMUstateTYPE fmi2DeSerializeFMUstate;
 fmi2GetDirectionalDerivativeTYPE fmi2GetDirectionalDerivative;
-fmi2EnterEventModeTYPE fmi2EnterEventMode;
-fmi2NewDiscreteStatesTYPE fmi2NewDiscreteStates;
-fmi2EnterContinuousTimeModeTYPE fmi2EnterContinuousTimeMode;
-fmi2CompletedIntegratorStepTYPE fmi2CompletedIntegratorStep;
-fmi2SetTimeTYPE fmi2SetTime;
-fmi2SetContinuousStatesTYPE fmi2SetContinuousStates;
-fmi2GetDerivativesTYPE fmi2GetDerivatives;
-fmi2GetEventIndicatorsTYPE fmi2GetEventIndicators;
-fmi2GetContinuousStatesTYPE fmi2GetContinuousStates;
-fmi2GetNominalsOfContinuousStatesTYPE fmi2GetNominalsOfContinuousStates;
 fmi2SetRealInputDerivativesTYPE fmi2SetRealInputDerivatives;
 fmi2GetRealOutputDerivativesTYPE fmi2GetRealOutputDerivatives;
 fmi2DoStepTYPE fmi2DoStep;

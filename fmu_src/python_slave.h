@@ -1,13 +1,13 @@
-/* The Python back end of the Python FMUs: one pythonfmu slave object (a subclass of pythonfmu's Fmi2Slave, found
+/* The slave object of a Python FMU: one pythonfmu slave object (a subclass of pythonfmu's Fmi2Slave, found
  * in the module resources/slavemodule.txt names) driven through the embedded Python's C API (python_loader.h).
  *
- * The front (shim.c) checks every argument and the call order before a call gets here; this file only turns
+ * The front (front/fmi2_front.c) checks every argument and the call order before a call gets here; this file only turns
  * a call into the slave's method and its result back into C values.  No Python exception escapes: it becomes
  * fmi2Error with a message, and the object stays usable.  A Ctrl-C (KeyboardInterrupt) abandons the call with
  * fmi2Error and is passed on to the host's Python, which sees it as its own right after the call.
  */
-#ifndef IPMC_PYTHON_BACKEND_H
-#define IPMC_PYTHON_BACKEND_H
+#ifndef IPMC_PYTHON_SLAVE_H
+#define IPMC_PYTHON_SLAVE_H
 
 #include <stddef.h>
 
