@@ -2,8 +2,8 @@
 
 * No exception reaches pythonfmu: there it becomes fmi2Fatal and destroys the
   instance.  Failures are logged (category logStatusError) and flagged through
-  the Integer variable `fmu_error`, which the binary shim (shim.c) turns into
-  fmi2Error; a failed step returns False (the shim maps it to fmi2Error).
+  the Integer variable `fmu_error`, which the FMU's C (python_backend.c) turns into
+  fmi2Error; a failed step returns False (the C maps it to fmi2Error).
 * Parameters are declared from the subclass's tables (PARAM_SPECS: ParamSpec of each
   Real parameter, INTEGER_PARAMS: IntegerSpec, BOOLEAN_PARAMS: description); values set
   before initialisation are overrides on the defaults, checked at
@@ -32,7 +32,7 @@ def ensure_numpy_path() -> None:
         return
     except ImportError:
         pass
-    if os.environ.get("IPMC_PYTHON"):  # the user's choice of Python: its own paths only (the shim says what fails)
+    if os.environ.get("IPMC_PYTHON"):  # the user's choice of Python: its own paths only (the FMU's C says what fails)
         return
     # in an FMU this file is resources/ipmc_fmu/fmu_src/guarded_slave.py; the list is resources/python_paths.txt
     resources = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -72,10 +72,10 @@ BASE_UNITS = {
     "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
 }
 ERROR_DESCRIPTION = "nonzero after a failed call (the message is logged)"
-# Value references from here up are the shim's alone (not in the model description; the shim refuses
+# Value references from here up are the C back end's alone (not in the model description; the front refuses
 # them from hosts): Real values it needs that are no variable, e.g. the strip length in force.
 PRIVATE_VR_BASE = 0x7FFF0000
-# the FMI call order's modes, numbered as shim.c's S_* (the exchange's mode word)
+# the FMI call order's modes, numbered as python_backend.c reads them (the exchange's mode word)
 MODE_INSTANTIATED, MODE_INIT, MODE_STEP, MODE_TERMINATED = range(4)
 
 
@@ -176,7 +176,7 @@ class _DefinedOnce(type(_PythonFmuSlave)):
 
 
 class _Exchange:
-    """ctypes views of the shim's exchange block (shim.c's Exchange: a header of int32, then the arrays)."""
+    """ctypes views of the C back end's exchange block (python_backend.c's Exchange: a header of int32, then the arrays)."""
 
     def __init__(self, ctypes, base: int) -> None:
         words = (ctypes.c_int32 * 11).from_address(base)
@@ -207,7 +207,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
     INTEGER_PARAMS: dict = {}  # name -> models.parameters.IntegerSpec
     BOOLEAN_PARAMS: dict = {}  # name -> description
     VARIABLES: dict = {}  # name -> (unit, description) of the inputs, outputs and locals
-    # True: every Real input's setter only stores the value (it cannot refuse one), so the shim may hold the
+    # True: every Real input's setter only stores the value (it cannot refuse one), so the C may hold the
     # inputs set while stepping until the next step instead of calling Python for each set
     INPUTS_HELD = False
 
@@ -218,10 +218,10 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
         self._defaults = dict(defaults or {})
         self._overrides: dict = {}
         self._initialized = False
-        self._mode = MODE_INSTANTIATED  # the FMI call order's mode, kept in FMU states (the shim follows it)
+        self._mode = MODE_INSTANTIATED  # the FMI call order's mode, kept in FMU states (the front follows it)
         self._error = 0
         self._cell, self._cell_parts, self._exchange = None, [], None
-        # the setter is the shim's alone (it refuses hosts' sets of a local variable): see _attach_cell
+        # the setter is the C back end's alone (the front refuses hosts' sets of a local variable): see _attach_cell
         self.register_variable(Integer("fmu_error", causality=Fmi2Causality.local,
                                        variability=Fmi2Variability.discrete,
                                        description=ERROR_DESCRIPTION,
@@ -229,7 +229,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
 
     # ---- failures ----
 
-    CELL_ACK = 0x1ACC  # shim.c's SHIM_FLAG_ACK
+    CELL_ACK = 0x1ACC  # python_backend.c's FLAG_ACK
 
     def _attach_cell(self, half: int) -> None:
         """The shim hands over the address of its error cell, low then high 32 bits; _fail then writes 1 there."""
@@ -247,11 +247,11 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
             exchange.hold.value = int(bool(self.INPUTS_HELD))
             cell.value = self.CELL_ACK
             self._cell, self._exchange = cell, exchange
-        except Exception:  # noqa: BLE001 - no ctypes: the shim polls fmu_error instead
+        except Exception:  # noqa: BLE001 - no ctypes: the C polls fmu_error instead
             self._cell, self._exchange = None, None
 
     def _take_inputs(self) -> None:
-        """Apply the inputs the shim held since the last call (its fmi2SetReal while stepping)."""
+        """Apply the inputs the C held since the last call (its fmi2SetReal while stepping)."""
         x = self._exchange
         if x is None or not x.pending.value:
             return
@@ -260,7 +260,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
             self.vars[vr].setter(value)
 
     def _publish(self) -> None:
-        """Write the Real outputs into the shim's exchange, which then answers fmi2GetReal of them itself."""
+        """Write the Real outputs into the C's exchange, which then answers fmi2GetReal of them itself."""
         x = self._exchange
         if x is None:
             return
@@ -271,7 +271,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
                 getters = self._published_getters = [real[vr] for vr in x.vr_out]
             x.outputs[:] = [g() for g in getters]  # ctypes converts (and refuses what is no number)
             x.valid.value = 1
-        except Exception:  # noqa: BLE001 - not published: the shim asks Python, which reports the failure
+        except Exception:  # noqa: BLE001 - not published: the C asks Python, which reports the failure
             x.valid.value = 0
 
     def _fail(self, message: str) -> None:
@@ -397,7 +397,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
         return super().register_variable(var, nested)
 
     def _private_reals(self) -> dict:
-        """PRIVATE_VR_BASE + k -> getter of the values only the shim reads (none by default)."""
+        """PRIVATE_VR_BASE + k -> getter of the values only the C back end reads (none by default)."""
         return {}
 
     def _real_getter_table(self) -> dict:
@@ -417,7 +417,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
             return [float(getters[vr]()) for vr in vrs]
         except KeyError as err:
             self._fail(f"fmi2GetReal: value reference {err} is not a Real variable of this FMU")
-        except Exception as err:  # noqa: BLE001 - NaN makes the shim return fmi2Error
+        except Exception as err:  # noqa: BLE001 - NaN makes the front return fmi2Error
             self._fail(f"fmi2GetReal failed: {err}")
         return [math.nan] * len(vrs)
 
@@ -451,7 +451,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
             if "invalid" in state:
                 raise ValueError(state["invalid"])
             self._apply_state(state)
-        except Exception as err:  # noqa: BLE001 - the shim returns fmi2Error; nothing changed
+        except Exception as err:  # noqa: BLE001 - the front returns fmi2Error; nothing changed
             try:
                 self._apply_state(before)
             except Exception as again:  # noqa: BLE001 - the state before cannot be rebuilt either

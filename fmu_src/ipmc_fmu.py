@@ -117,7 +117,7 @@ class IPMC(guarded_slave.GuardedSlave):
     # ---- inputs and outputs ----
 
     def _set_V(self, value):
-        self.V = float(value)  # the shim refuses non-finite values before they get here
+        self.V = float(value)  # the front refuses non-finite values before they get here
 
     def _out(self, name):
         if name == "V_applied":
@@ -127,7 +127,7 @@ class IPMC(guarded_slave.GuardedSlave):
         return functools.partial(operator.attrgetter("_outputs." + name), self)  # read every step: no Python frame
 
     def _private_reals(self) -> dict:
-        # the shim evaluates y_profile and slope_tip from y_tip and the length in force (fmu_src/shim.c)
+        # the C evaluates y_profile and slope_tip from y_tip and the length in force (fmu_src/python_backend.c)
         return {PRIVATE_VR_BASE: lambda: self._stepper.p.L}
 
     def _profile(self):

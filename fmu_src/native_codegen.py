@@ -4,7 +4,7 @@ Every formula the native FMU evaluates comes from here, and every function here 
 a `models` function evaluated on casadi symbols: the sub-step coefficients and the
 sub-step of `models.stepper`, the algebraic outputs of `models.plant`, the fixed-point
 profile of `models.mechanical`, and the discrete step of each tip-model variant of
-`models.variants`.  The hand-written wrapper (`fmu_src/native/ipmc_native.c`) only
+`models.variants`.  The hand-written back end (`fmu_src/native/ipmc_backend.c`) only
 calls them.  Generated names carry the prefix `ipmcn_` (a bare `step` would collide
 with glibc's legacy `step()`).
 """
@@ -70,7 +70,7 @@ RESULT_GUARD = "if (res[0]!=0) res[0]["
 def unguard_first_result(path: Path) -> None:
     """Drop casadi's NULL test before each store into the first result of the generated functions in path.
 
-    Every caller passes that buffer (the native wrapper's call sites and the shim's profile call), and the
+    Every caller passes that buffer (the native back end's call sites and the Python back end's profile call), and the
     tests split straight-line code into one basic block per stored value, which keeps GCC from pairing
     independent operations into SSE2 instructions: the profile's eleven polynomials run ~20 % faster without.
     """

@@ -2,7 +2,8 @@
 
 pythonfmu packs the slave module and ipmc_fmu/{models, fmu_src/guarded_slave.py} into resources/; the
 slave's own `to_xml` writes units, limits and InitialUnknowns.  This module replaces pythonfmu's binary by the
-front of the Python FMUs (fmu_src/shim.c, its Python back end and libpython loader: C only, glibc 2.17) as
+one front (fmu_src/front/fmi2_front.c) with the Python back end (python_backend.c, python_slave.c,
+python_loader.c: C only, glibc 2.17) as
 binaries/linux64/<id>.so, and adds resources/python_paths.txt and documentation/index.html, generated from the
 finished model description.
 """
@@ -63,7 +64,7 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
     """Build dest_dir/<model_identifier>.fmu from a slave script; documentation(meta) gives its index.html.
 
     defaults: parameter values the slave starts from (its `defaults` argument; the model description's starts).
-    profile_in_c: the shim answers y_profile[k] and slope_tip from y_tip and L with the casadi-generated
+    profile_in_c: the Python back end answers y_profile[k] and slope_tip from y_tip and L with the casadi-generated
     `models.mechanical.fixed_point_profile` (a host recording every output then pays ~nothing for them).
     """
     dest_dir = Path(dest_dir)

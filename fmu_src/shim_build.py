@@ -29,7 +29,7 @@ def python_paths() -> list:
 
 
 def libpython_candidates() -> str:
-    """Colon-separated libpython candidates for the shim: this interpreter's, then by soname."""
+    """Colon-separated libpython candidates for the Python FMUs' loader: this interpreter's, then by soname."""
     libdir = sysconfig.get_config_var("LIBDIR") or ""
     names = [sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")]
     ver = f"{sys.version_info.major}.{sys.version_info.minor}"

@@ -1,4 +1,5 @@
-"""Property-based driving of IPMC.fmu (run in a child process by test_fmu_fuzz.py).
+"""Property-based driving of any FMI 2.0 FMU of the project through the one front (run in a child process by
+test_fmu_fuzz.py): the Python FMUs, IPMC_native, the native bench FMUs and IPMC_MPC.
 
 Random sequences of inputs (finite or not), step sizes (valid or not), parameter
 sets (valid or not), resets, state save/restore, calls out of FMI order and gets/sets
@@ -21,15 +22,16 @@ from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance  # noqa
 from fmpy.fmi1 import FMICallException  # noqa: E402
 
 FMU = os.environ["IPMC_FMU"]
-KIND = os.environ.get("IPMC_FUZZ_KIND", "IPMC")
-INPUT = {"IPMC": "V", "LaserSensor": "y", "VoltageDriver": "V_cmd"}[KIND]
+KIND = os.environ.get("IPMC_FUZZ_KIND", "IPMC").replace("_native", "")  # a native twin has its Python FMU's interface
+INPUT = {"IPMC": "V", "LaserSensor": "y", "VoltageDriver": "V_cmd", "IPMC_MPC": "y_meas"}[KIND]
 OUTPUTS = {"IPMC": ["i", "y_tip", "slope_tip", "v_shunt", "V_applied", "v_C", "R_s", "C"]
            + [f"y_profile[{k}]" for k in range(1, 11)],
-           "LaserSensor": ["y_meas", "v_out"], "VoltageDriver": ["V"]}[KIND]
+           "LaserSensor": ["y_meas", "v_out"], "VoltageDriver": ["V"], "IPMC_MPC": ["V_cmd", "t_sample"]}[KIND]
 SLAVE = FMUInstance(FMU, "fuzz")
 SLAVE_REALS = {v.valueReference for v in SLAVE.md.modelVariables if v.type == "Real"}
 SLAVE_SETTABLE_REALS = {v.valueReference for v in SLAVE.md.modelVariables
                         if v.type == "Real" and v.causality in ("parameter", "input")}
+SERIALISES = bool(SLAVE.md.coSimulation.canSerializeFMUstate)
 TRACE = bool(os.environ.get("IPMC_FUZZ_TRACE"))
 if TRACE:  # print every FMI call, so that a crash shows the sequence that led to it
     _plain_call = FMUInstance._call
@@ -59,9 +61,13 @@ PARAMS = {
     "VoltageDriver": {"V_sat": st.floats(0.01, 20), "dac_range": st.floats(0.1, 20), "update_rate": st.floats(1, 1e5),
                       "slew_rate": st.floats(1e-3, 1e7), "amplitude": st.floats(-5, 5), "frequency": st.floats(0, 50),
                       "offset": st.floats(-1, 1), "start_time": st.floats(0, 1)},
+    "IPMC_MPC": {"amplitude": st.floats(-3e-3, 3e-3), "frequency": st.floats(0, 5), "V_max": st.floats(1e-3, 10),
+                 "du_max": st.floats(1e-3, 10), "y_max": st.floats(1e-4, 0.1)},
 }[KIND]
 INTEGERS = {"IPMC": {"specimen": (0, 4), "variant": (-1, 6)}, "LaserSensor": {"response_model": (0, 3), "seed": (-1, 5)},
-            "VoltageDriver": {"mode": (-1, 4), "bits": (0, 33)}}[KIND]
+            "VoltageDriver": {"mode": (-1, 4), "bits": (0, 33)}, "IPMC_MPC": {"scenario": (-1, 3)}}[KIND]
+# the controller solves a QP per 1 ms sample: its steps stay short
+H_MAX = {"VoltageDriver": 0.05, "IPMC_MPC": 0.01}.get(KIND, 1.0)
 
 
 @st.composite
@@ -101,7 +107,7 @@ class FMUMachine(RuleBasedStateMachine):
         ok = self._try(SLAVE.set, {INPUT: V})
         assert ok == (math.isfinite(V) and not self.terminated)
 
-    @rule(h=st.one_of(st.floats(1e-6, 1.0 if KIND != "VoltageDriver" else 0.05),
+    @rule(h=st.one_of(st.floats(1e-6, H_MAX),
                       st.sampled_from([0.0, -1e-3, float("nan"), float("inf")])))
     def step(self, h):
         ok = self._try(SLAVE.step, h)  # a failed step leaves the master's clock where it was
@@ -119,13 +125,17 @@ class FMUMachine(RuleBasedStateMachine):
     @rule(serialise=st.booleans())
     def restore(self, serialise):
         state = self.saved
-        if serialise:
+        if serialise and SERIALISES:
             state = SLAVE.deserialize(SLAVE.serialize(self.saved), self.saved[1])
         SLAVE.set_state(state)
 
     @rule(blob=st.binary(max_size=64))
     def restore_garbage(self, blob):
-        state = SLAVE.deserialize(blob, SLAVE.time)
+        try:
+            state = SLAVE.deserialize(blob, SLAVE.time)
+        except FMUError as err:  # refused already (a native FMU checks the bytes)
+            assert err.status == 3, err
+            return
         before = SLAVE.get(OUTPUTS)
         assert not self._try(SLAVE.set_state, state)  # refused ...
         assert SLAVE.get(OUTPUTS) == before  # ... and nothing changed

@@ -140,7 +140,7 @@ STATES_CHILD = """
 @pytest.mark.parametrize("kind", KINDS)
 def test_a_state_restores_its_place_in_the_call_order_on_every_fmu(fmu_dir, kind):
     """A state taken before, inside or after initialisation, or after fmi2Terminate, brings the call order back
-    there, on the Python FMUs (shim.c) as on the native ones: initialise again and step to the same numbers."""
+    there, on the Python FMUs as on the native ones (the one front): initialise again and step to the same numbers."""
     out = run_child(fmu_dir / f"{kind}.fmu", STATES_CHILD, inp=INPUT[kind])
     for key in ("step_before_init", "enter_in_init", "step_terminated"):
         assert out[key][0] == 3 and out[key][1], (kind, key, out[key])
@@ -246,7 +246,7 @@ CELL_CHILD = """
 
 
 def test_a_failure_only_the_python_slave_detects_is_fmi2error_for_that_call_only(lowpass_fmu):
-    """The slave refuses an input value inside its setter (pythonfmu would report fmi2OK): the shim's error cell."""
+    """The slave refuses an input value inside its setter (pythonfmu would report fmi2OK): the error cell of the Python back end."""
     out = run_child(lowpass_fmu, CELL_CHILD)
     assert out["set_refused"][0] == 3 and "outside the filter's range" in out["set_refused"][1], out
     assert out["get_after"][0] == 0 and out["u"] == 0.0  # the next call is fine; nothing was set

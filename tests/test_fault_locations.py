@@ -1,6 +1,6 @@
 """Where hosts put the FMU: '%' and spaces in paths (percent-encoded URIs) work; a bad resourceLocation, a
 missing resources/ folder or a wrong GUID give NULL with a logged message; a NULL logger is tolerated.
-Non-ASCII paths work in a host left in the C locale too (an ASCII alias made by the shim).
+Non-ASCII paths work in a host left in the C locale too (an ASCII alias made by the Python back end).
 Each case runs in a child process (the C host, or ctypes), so that a crash fails one test."""
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def test_non_ascii_and_percent_paths_work_bad_locations_give_null(fmu_dir, tmp_p
         r = _host(exe, folder, kind, guid, vrs, uri)
         assert r.returncode == 0, (folder_name, r.returncode, r.stderr[-2000:])
     # non-ASCII folders in a host left in the C locale (no LANG: the embedded Python's file system encoding is
-    # ASCII): the shim hands Python an ASCII alias; the numbers are those of a plain folder
+    # ASCII): the Python back end hands Python an ASCII alias; the numbers are those of a plain folder
     rows = {}
     for folder_name in ("répertoire", "100%done é", "plain-ascii"):
         folder = tmp_path / folder_name / "fmu"

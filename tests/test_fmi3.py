@@ -175,7 +175,7 @@ def test_ipmc3_refuses_bad_calls_with_messages_in_a_child(fmu_dir):
     assert "nValues = 3, but the 1 value references hold 10 values" in msgs
     assert "is not a Float64 variable of IPMC3" in msgs and "value reference 999999" in msgs
     assert "NULL pointer for eventHandlingNeeded" in msgs
-    assert "fmi3SetFloat64 failed: input V = nan V is not finite" in msgs and "fmi2" not in msgs
+    assert "fmi3SetFloat64: V = nan is not finite" in msgs and "fmi2" not in msgs
     assert "time is the independent variable" in msgs
     assert "IPMC3 has no Float32 variables" in msgs and "IPMC3 has no event mode" in msgs
     assert "no Model Exchange interface" in msgs

@@ -337,7 +337,7 @@ def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(ipmc_fm
 
 
 def test_profile_outputs_follow_the_exact_large_deflection_profile_of_the_tip(ipmc_fmu):
-    """y_profile[k] and slope_tip (evaluated by the shim's generated C) against the model's exact profile (Newton +
+    """y_profile[k] and slope_tip (evaluated by the Python back end's generated C) against the model's exact profile (Newton +
     quadrature) for the tip the FMU reports, at small and large deflection, and the same profile on floats."""
     from ipmc_fmu.models.mechanical import N_PROFILE, fixed_point_profile, profile_for_tip
 

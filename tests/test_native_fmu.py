@@ -97,19 +97,21 @@ def test_same_interface_as_ipmc_fmu_and_validates(ipmc_fmu, native):
         names = set(z.namelist())
         doc = z.read("documentation/index.html").decode()
         build = ET.fromstring(z.read("sources/buildDescription.xml"))
-    assert {"binaries/linux64/IPMC_native.so", "sources/ipmc_native.c", "sources/ipmcn_model.c",
-            "sources/ipmcn_vars.h", "sources/fmi2Functions.h"} <= names
+    assert {"binaries/linux64/IPMC_native.so", "sources/fmi2_front.c", "sources/ipmc_backend.c",
+            "sources/ipmcn_model.c", "sources/ipmcn_vars.h", "sources/fmi2_vars.h", "sources/fmi2Functions.h"} <= names
     assert not any(n.startswith("resources/") for n in names)  # no Python inside
-    assert [f.get("name") for f in build.iter("SourceFile")] == ["ipmc_native.c", "ipmcn_model.c", "ipmcn_setup.c"]
+    assert [f.get("name") for f in build.iter("SourceFile")] == ["fmi2_front.c", "ipmc_backend.c", "ipmcn_model.c",
+                                                                 "ipmcn_setup.c"]
     assert "No Python" in doc and "(3.19)" in doc and "V_max" in doc
 
 
-def test_the_wrapper_has_no_physics_and_the_model_c_is_not_committed():
+def test_the_front_and_back_end_have_no_physics_and_the_model_c_is_not_committed():
     tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split()
     assert not [f for f in tracked if f.startswith("ipmcn_") or "/ipmcn_" in f]
-    wrapper = (ROOT / "fmu_src" / "native" / "ipmc_native.c").read_text()
-    for formula in ("tanh", "exp(", "sqrt(", "r_0", "C_0", "beta"):  # the model's operations live in generated C
-        assert formula not in wrapper, formula
+    for path in ("front/fmi2_front.c", "native/ipmc_backend.c"):
+        code = (ROOT / "fmu_src" / path).read_text()
+        for formula in ("tanh", "exp(", "sqrt(", "r_0", "C_0", "beta"):  # the model's operations: generated C
+            assert formula not in code, (path, formula)
 
 
 def test_linux_binary_needs_only_libc_and_libm(native, tmp_path):

@@ -387,8 +387,8 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
     if (!check_refs(f, fn_name, 'R', vr, n, value, 1)) return fmi2Error;
     for (size_t k = 0; k < n; ++k)
         if (!isfinite(value[k]))
-            return fail(f, "fmi2SetReal: value %g for %s (value reference %u) is not finite; nothing was set",
-                        value[k], VAR_NAME[vr[k]], (unsigned)vr[k]);
+            return fail(f, "fmi2SetReal: %s = %g is not finite (value reference %u); nothing was set",
+                        VAR_NAME[vr[k]], value[k], (unsigned)vr[k]);
     return n ? status_of(be_set_real(f->be, vr, n, value)) : fmi2OK;
 }
 

@@ -1,6 +1,6 @@
 /* FMI 3.0 co-simulation front over an FMI 2.0 co-simulation implementation linked into the same library.
  *
- * IPMC3.fmu is IPMC_native's C (ipmc_native.c and its generated model) compiled with FMI2_FUNCTION_PREFIX =
+ * IPMC3.fmu is IPMC_native's C (the one front, fmi2_front.c, with ipmc_backend.c and its generated model), FMI2_FUNCTION_PREFIX =
  * FMI3_INNER_PREFIX (fmi3_inner.c), so that its fmi2* functions are internal, and this front, which exports the
  * fmi3* functions only.  Every FMI 3.0 call maps onto the FMI 2.0 call that does the same work, so the two FMUs
  * give the same numbers by construction; what FMI 3.0 adds is here: arrays (the deflection profile and its

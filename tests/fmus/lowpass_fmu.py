@@ -59,7 +59,7 @@ class LowPass(Fmi2Slave):
                                     setter=self._param_setter("fail_after", float)))
 
     def _set_u(self, value):
-        # a refusal only the slave knows of: the shim sees it through its error cell
+        # a refusal only the slave knows of: the front sees it through the error cell
         if abs(value) > 1e6:
             raise ValueError(f"input u = {value!r} V is outside the filter's range of +-1e6 V")
         self.u = value
