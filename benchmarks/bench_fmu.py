@@ -4,7 +4,7 @@ usage: python benchmarks/bench_fmu.py [--steps N] [--repeats R]
 
 Prints medians over R repeats of N steps (1 ms communication step) and ratios within this one run:
 * floors: an empty pythonfmu FMU ('plain' as pythonfmu builds it, the C host needs LD_PRELOAD=libpython;
-  'shim' packaged like IPMC.fmu) and a minimal native FMU (one state, one output: a casadi-generated
+  'ours' packaged like IPMC.fmu, on this project's C front and Python back end) and a minimal native FMU (one state, one output: a casadi-generated
   step and a minimal wrapper, compiled like IPMC_native);
 * recording: the cost of reading i and y_tip after every step against reading every output
   (i, y_tip, slope_tip, y_profile[1..10], v_shunt, V_applied) in fmpy (FMU2Slave's calls), through the
@@ -272,8 +272,8 @@ def main() -> int:
     us = 1e6
     print(f"per-step cost, median of {R} x {N} steps at h = 1 ms (fmpy: setReal + doStep + getReal; C host:"
           f" doStep + getReal), in us; ratios from this run")
-    print(f"{'host':7s} {'empty plain':>11s} {'empty shim':>10s} {'IPMC':>8s} {'native':>8s} {'minimal':>8s} "
-          f"{'IPMC/shim':>9s} {'IPMC/native':>11s} {'native/minimal':>14s}")
+    print(f"{'host':7s} {'empty plain':>11s} {'empty ours':>10s} {'IPMC':>8s} {'native':>8s} {'minimal':>8s} "
+          f"{'IPMC/ours':>9s} {'IPMC/native':>11s} {'native/minimal':>14s}")
     for host, cc in (("fmpy", fm), ("C host", ch)):
         mini = cc.get("minimal")
         print(f"{host:7s} {cc['plain'] * us:11.3f} {cc['shim'] * us:10.3f} {cc['IPMC'] * us:8.3f} {cc['native'] * us:8.3f} "
@@ -281,7 +281,7 @@ def main() -> int:
               f"{(cc['native'] / mini) if mini else float('nan'):14.2f}")
     print(f"IPMC.fmu against the empty pythonfmu FMU in fmpy, median of the {R} repeats' own ratios (the FMUs take "
           f"turns within each repeat): x{fm_ratio['plain']:.2f} the plain one, x{fm_ratio['shim']:.2f} the one packaged "
-          "with the shim")
+          "like IPMC.fmu (this project's front)")
     print("steps per second (C host, reading i and y_tip): "
           f"IPMC.fmu {1 / ch['IPMC']:,.0f}, IPMC_native.fmu {1 / ch['native']:,.0f}")
     print(f"recording every output ({len(ALL_OUTPUTS)} values) vs i and y_tip only, per step (medians of {R} "

@@ -25,7 +25,7 @@ from .platforms import ZIG_TARGETS, binaries
 
 IDENT = "IPMC3"
 HERE = Path(__file__).resolve().parent / "native"
-FRONT_SOURCES = ("fmi3_front.c", "fmi3_inner.c", "fmi3_inner.h")
+FRONT_SOURCES = ("fmi3_front.c", "fmi3_inner.c", "fmi3_inner.h", "fmi3_backend.c")
 FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 TYPES = {"Real": ("Float64", "R"), "Integer": ("Int32", "I"), "Boolean": ("Boolean", "B")}
 # FMI 2.0 binaries/ folder (fmu_src.platforms) -> FMI 3.0 platform tuple; darwin64 is split into its two slices
@@ -169,10 +169,10 @@ def unsupported_source(function_types_h: str) -> str:
 
 
 BUILD_DESCRIPTION = native_build.build_description(
-    IDENT, ["fmi3_front.c", "fmi3_inner.c", "ipmc_backend.c", "fmi3_unsupported.c"],
-    "cc -shared -fPIC -O2 -fvisibility=hidden -DCASADI_SYMBOL_EXPORT= -I. fmi3_front.c fmi3_inner.c ipmc_backend.c "
-    "fmi3_unsupported.c ipmcn_model.c ipmcn_setup.c -lm (fmi3_inner.c is the one FMI 2.0 front, fmi2_front.c, "
-    "with FMI2_FUNCTION_PREFIX ipmc2_)")
+    IDENT, ["fmi3_front.c", "fmi3_inner.c", "fmi3_backend.c", "fmi3_unsupported.c"],
+    "cc -shared -fPIC -O2 -fvisibility=hidden -DCASADI_SYMBOL_EXPORT= -I. fmi3_front.c fmi3_inner.c fmi3_backend.c "
+    "fmi3_unsupported.c ipmcn_model.c ipmcn_setup.c -lm (fmi3_inner.c and fmi3_backend.c are the one FMI 2.0 front, "
+    "fmi2_front.c, and ipmc_backend.c with FMI2_FUNCTION_PREFIX ipmc2_)")
 
 
 def generate_sources(src: Path, md2: bytes, build_defaults: Dict[str, float]) -> bytes:
@@ -209,7 +209,7 @@ def build(ipmc_fmu: Path, dest_dir: Path, doc_html: str, build_defaults: Optiona
         tmp = Path(tmp)
         src = tmp / "sources"
         md3 = generate_sources(src, md2, dict(build_defaults or {}))
-        levels = {"fmi3_front": "-O2", "fmi3_inner": "-O2", "ipmc_backend": "-O2", "fmi3_unsupported": "-O1",
+        levels = {"fmi3_front": "-O2", "fmi3_inner": "-O2", "fmi3_backend": "-O2", "fmi3_unsupported": "-O1",
                   **cg.GENERATED}
         libs = fmi3_binaries(binaries(src, tmp, IDENT, levels, platforms, log), tmp)
         return native_build.pack(Path(dest_dir) / f"{IDENT}.fmu", md3, IDENT, libs, src, doc_html)

@@ -430,7 +430,7 @@ int be_set_boolean(void* b, const unsigned vr[], size_t n, const int v[])
 int be_is_state(const void* state) { return pyslave_is_state(state); }
 int be_get_state(void* b, void** state) { SLAVE_CALL(b, SYNC_ALL, 0, pyslave_get_state(PY(b)->slave, state)); }
 
-int be_set_state(void* b, const void* state, int* mode)
+int be_set_state(void* b, const void* state, int* mode, double* time)
 {
     Py* p = PY(b);
     if (sync_exchange(p, SYNC_ALL) > BE_WARNING) return BE_ERROR;
@@ -438,6 +438,7 @@ int be_set_state(void* b, const void* state, int* mode)
     int st = flagged(p, pyslave_set_state(p->slave, state), 1);
     int m = p->x.mode; /* the slave's MODE_* of the state: 0 instantiated .. 3 terminated */
     *mode = p->attached && m >= 0 && m <= 3 ? 1 << m : 0;
+    *time = NAN; /* the slave keeps its own clock: the front keeps its own */
     return st;
 }
 

@@ -487,38 +487,36 @@ static PyObj* state_bytes(PySlave* s, const char* what, const void* state)
     return call(s, what, s->obj, "_fmu_state_to_bytes", pack(P, 1, obj));
 }
 
-int pyslave_state_size(PySlave* s, const void* state, size_t* size)
+/* the state's serialised bytes: their number into *size, and the bytes into `bytes` unless it is NULL */
+static int serialised(PySlave* s, const char* what, const void* state, char* bytes, size_t* size)
 {
     BEGIN(s);
     const PyApi* P = s->P;
-    PyObj* b = state_bytes(s, "fmi2SerializedFMUstateSize", state);
+    PyObj* b = state_bytes(s, what, state);
     char* data = NULL;
     ssize_t n = 0;
     int ok = b != NULL && P->Bytes_AsStringAndSize(b, &data, &n) == 0;
-    if (b && !ok) say(s, ST_ERROR, "fmi2SerializedFMUstateSize: the slave's serialised state is not bytes");
+    if (b && !ok) say(s, ST_ERROR, "%s: the slave's serialised state is not bytes", what);
+    if (ok && bytes != NULL && (size_t)n > *size) {
+        say(s, ST_ERROR, "%s: the buffer holds %zu bytes, the state needs %zd (fmi2SerializedFMUstateSize)", what,
+            *size, n);
+        ok = 0;
+    }
+    if (ok && bytes != NULL) memcpy(bytes, data, (size_t)n);
     if (ok) *size = (size_t)n;
     if (b) P->DecRef(b);
     P->Err_Clear();
     END(s, ok ? ST_OK : ST_ERROR);
 }
 
+int pyslave_state_size(PySlave* s, const void* state, size_t* size)
+{
+    return serialised(s, "fmi2SerializedFMUstateSize", state, NULL, size);
+}
+
 int pyslave_serialize(PySlave* s, const void* state, char bytes[], size_t size)
 {
-    BEGIN(s);
-    const PyApi* P = s->P;
-    PyObj* b = state_bytes(s, "fmi2SerializeFMUstate", state);
-    char* data = NULL;
-    ssize_t n = 0;
-    int ok = b != NULL && P->Bytes_AsStringAndSize(b, &data, &n) == 0;
-    if (ok && (size_t)n > size) {
-        say(s, ST_ERROR, "fmi2SerializeFMUstate: the buffer holds %zu bytes, the state needs %zd "
-            "(fmi2SerializedFMUstateSize)", size, n);
-        ok = 0;
-    }
-    if (ok) memcpy(bytes, data, (size_t)n);
-    if (b) P->DecRef(b);
-    P->Err_Clear();
-    END(s, ok ? ST_OK : ST_ERROR);
+    return serialised(s, "fmi2SerializeFMUstate", state, bytes, &size);
 }
 
 int pyslave_deserialize(PySlave* s, const char bytes[], size_t size, void** state)

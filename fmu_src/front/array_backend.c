@@ -19,7 +19,8 @@
 
 typedef struct {
     uint32_t magic;
-    int32_t mode;      /* the front's mode when the state was taken */
+    int32_t mode;      /* the front's mode and time when the state was taken */
+    double t;
     double v[N_VARS];  /* every variable by value reference */
     double backend[];  /* the model's bytes (backend_size()), double-aligned */
 } State;
@@ -193,15 +194,17 @@ int be_get_state(void* b, void** state)
     }
     memcpy(s, a->s, state_size());
     s->mode = front_mode(a->front);
+    s->t = front_time(a->front);
     *state = s;
     return BE_OK;
 }
 
-int be_set_state(void* b, const void* state, int* mode)
+int be_set_state(void* b, const void* state, int* mode, double* time)
 {
     Array* a = (Array*)b;
     memcpy(a->s, state, state_size());
     *mode = a->s->mode;
+    *time = a->s->t;
     return BE_OK;
 }
 

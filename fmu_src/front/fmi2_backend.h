@@ -15,6 +15,8 @@
 
 #include <stddef.h>
 
+#include "fmi2_prefix.h" /* FMI2_FUNCTION_PREFIX renames these names too */
+
 enum { BE_OK = 0, BE_WARNING = 1, BE_DISCARD = 2, BE_ERROR = 3 };
 
 /* the call order the front keeps; a back end's FMU state stores the one it was taken in */
@@ -24,8 +26,9 @@ typedef struct Front Front; /* the instance, opaque to the back end */
 
 /* a message to the host, subject to the log settings (errors always pass); printf-style */
 void front_log(Front* f, int status, const char* category, const char* fmt, ...);
-/* the instance's mode (MODE_*) */
+/* the instance's mode (MODE_*), and the end of its last step (the start time before the first) */
 int front_mode(const Front* f);
+double front_time(const Front* f);
 
 /* fmi2Instantiate, its arguments checked: the back end's instance, or NULL after logging why.
  * resources: the resources/ folder as a local path (NULL if the FMU declares it needs none). */
@@ -50,8 +53,9 @@ int be_set_boolean(void* b, const unsigned vr[], size_t n, const int v[]);
 /* FMU states, opaque to the front: be_is_state tells one of this back end's from anything else */
 int be_is_state(const void* state);
 int be_get_state(void* b, void** state); /* *state NULL: a new one; else one of be_is_state, overwritten */
-/* restore; *mode: the MODE_* the state was taken in (0: not known, the front keeps stepping) */
-int be_set_state(void* b, const void* state, int* mode);
+/* restore; *mode: the MODE_* the state was taken in (0: not known, the front keeps stepping); *time: the end of
+ * the last step in the state (NaN: not known, the front keeps its own) */
+int be_set_state(void* b, const void* state, int* mode, double* time);
 void be_free_state(void* b, void* state);
 int be_state_size(void* b, const void* state, size_t* size);
 int be_serialize(void* b, const void* state, char bytes[], size_t size);

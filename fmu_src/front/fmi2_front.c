@@ -40,6 +40,7 @@ struct Front {
 };
 
 int front_mode(const Front* f) { return f->mode; }
+double front_time(const Front* f) { return f->mode == MODE_STEP || f->mode == MODE_TERMINATED ? f->t : f->t_start; }
 
 /* The host's logger with the formatted text.  The logger is printf-like, but many hosts print the format as it
  * is: the text goes as the format with every '%' doubled, so that both kinds of host show it right. */
@@ -374,51 +375,34 @@ static int check_refs(Front* f, const char* fn, char type, const fmi2ValueRefere
     return 1;
 }
 
-fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
-{
-    BEGIN("fmi2GetReal", ANY_MODE, "");
-    if (!check_refs(f, fn_name, 'R', vr, n, value, 0)) return fmi2Error;
-    return n ? status_of(be_get_real(f->be, vr, n, value)) : fmi2OK;
-}
+/* a get or set of one type: the references checked, then the back end (a set of a real: finite values only) */
+#define VALUES(name, T, type, setting, backend)                                                            \
+    fmi2Status name(fmi2Component comp, const fmi2ValueReference vr[], size_t n, T value[])                \
+    {                                                                                                       \
+        BEGIN(#name, ANY_MODE, "");                                                                         \
+        if (!check_refs(f, fn_name, type, vr, n, value, setting)) return fmi2Error;                         \
+        if (type == 'R' && setting && !all_finite(f, vr, n, (const double*)value)) return fmi2Error;        \
+        return n ? status_of(backend(f->be, vr, n, value)) : fmi2OK;                                        \
+    }
 
-fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
+/* 1, or 0 after logging the first value that is not finite */
+static int all_finite(Front* f, const fmi2ValueReference vr[], size_t n, const double value[])
 {
-    BEGIN("fmi2SetReal", ANY_MODE, "");
-    if (!check_refs(f, fn_name, 'R', vr, n, value, 1)) return fmi2Error;
     for (size_t k = 0; k < n; ++k)
-        if (!isfinite(value[k]))
-            return fail(f, "fmi2SetReal: %s = %g is not finite (value reference %u); nothing was set",
-                        VAR_NAME[vr[k]], value[k], (unsigned)vr[k]);
-    return n ? status_of(be_set_real(f->be, vr, n, value)) : fmi2OK;
+        if (!isfinite(value[k])) {
+            fail(f, "fmi2SetReal: %s = %g is not finite (value reference %u); nothing was set", VAR_NAME[vr[k]],
+                 value[k], (unsigned)vr[k]);
+            return 0;
+        }
+    return 1;
 }
 
-fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Integer value[])
-{
-    BEGIN("fmi2GetInteger", ANY_MODE, "");
-    if (!check_refs(f, fn_name, 'I', vr, n, value, 0)) return fmi2Error;
-    return n ? status_of(be_get_integer(f->be, vr, n, value)) : fmi2OK;
-}
-
-fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[])
-{
-    BEGIN("fmi2SetInteger", ANY_MODE, "");
-    if (!check_refs(f, fn_name, 'I', vr, n, value, 1)) return fmi2Error;
-    return n ? status_of(be_set_integer(f->be, vr, n, value)) : fmi2OK;
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[])
-{
-    BEGIN("fmi2GetBoolean", ANY_MODE, "");
-    if (!check_refs(f, fn_name, 'B', vr, n, value, 0)) return fmi2Error;
-    return n ? status_of(be_get_boolean(f->be, vr, n, value)) : fmi2OK;
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[])
-{
-    BEGIN("fmi2SetBoolean", ANY_MODE, "");
-    if (!check_refs(f, fn_name, 'B', vr, n, value, 1)) return fmi2Error;
-    return n ? status_of(be_set_boolean(f->be, vr, n, value)) : fmi2OK;
-}
+VALUES(fmi2GetReal, fmi2Real, 'R', 0, be_get_real)
+VALUES(fmi2SetReal, const fmi2Real, 'R', 1, be_set_real)
+VALUES(fmi2GetInteger, fmi2Integer, 'I', 0, be_get_integer)
+VALUES(fmi2SetInteger, const fmi2Integer, 'I', 1, be_set_integer)
+VALUES(fmi2GetBoolean, fmi2Boolean, 'B', 0, be_get_boolean)
+VALUES(fmi2SetBoolean, const fmi2Boolean, 'B', 1, be_set_boolean)
 
 /* these FMUs have no String variables: any String access is the host's mistake */
 fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2String value[])
@@ -450,8 +434,10 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
     if (!be_is_state(state))
         return fail(f, "fmi2SetFMUstate: the state is NULL or not a state of this FMU; the instance is unchanged");
     int mode = 0;
-    int st = be_set_state(f->be, state, &mode);
+    double t = NAN;
+    int st = be_set_state(f->be, state, &mode, &t);
     if (st >= BE_DISCARD) return fmi2Error;
+    if (isfinite(t)) f->t = t;
     /* the call order goes on from the mode the state was taken in */
     f->mode = (mode & ANY_MODE) && !(mode & (mode - 1)) ? mode : MODE_STEP;
     f->t_free = 1; /* a restored state may continue from any communication point */
@@ -536,7 +522,7 @@ fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Rea
     if (s != fmi2LastSuccessfulTime)
         return fail(f, "fmi2GetRealStatus: status kind %d is not available (steps are synchronous; "
                     "fmi2LastSuccessfulTime is)", (int)s);
-    *value = f->mode == MODE_STEP || f->mode == MODE_TERMINATED ? f->t : f->t_start;
+    *value = front_time(f);
     return fmi2OK;
 }
 

@@ -10,6 +10,8 @@
 
 #include <stddef.h>
 
+#include "fmi2_prefix.h" /* FMI2_FUNCTION_PREFIX renames these names too */
+
 enum { BACKEND_OK = 0, BACKEND_WARNING = 1, BACKEND_ERROR = 2 };
 
 /* bytes of the back end's state */

@@ -553,7 +553,7 @@ static void apply_state(Ipmc* c, const State* s)
     }
 }
 
-int be_set_state(void* b, const void* state, int* mode)
+int be_set_state(void* b, const void* state, int* mode, double* time)
 {
     Ipmc* c = (Ipmc*)b;
     const State* s = (const State*)state;
@@ -573,6 +573,7 @@ int be_set_state(void* b, const void* state, int* mode)
     }
     apply_state(c, s);
     *mode = 1 << c->s.mode;
+    *time = c->s.mode == M_STEP || c->s.mode == M_TERMINATED ? c->s.t : NAN;
     return BE_OK;
 }
 
