@@ -176,7 +176,7 @@ class _DefinedOnce(type(_PythonFmuSlave)):
 
 
 class _Exchange:
-    """ctypes views of the C back end's exchange block (python_backend.c's Exchange: a header of int32, then the arrays)."""
+    """ctypes views of the C back end's exchange block (python_backend.c's Exchange: int32 header, then arrays)."""
 
     def __init__(self, ctypes, base: int) -> None:
         words = (ctypes.c_int32 * 11).from_address(base)
@@ -232,7 +232,7 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
     CELL_ACK = 0x1ACC  # python_backend.c's FLAG_ACK
 
     def _attach_cell(self, half: int) -> None:
-        """The shim hands over the address of its error cell, low then high 32 bits; _fail then writes 1 there."""
+        """The C back end hands over the address of its error cell, low then high 32 bits; _fail then writes 1 there."""
         self._cell_parts.append(int(half) & 0xFFFFFFFF)
         if len(self._cell_parts) < 2:
             return

@@ -79,7 +79,7 @@ def unguard_first_result(path: Path) -> None:
 
 
 def generate_profile(dest: Path, prefix: str) -> Path:
-    """Write <prefix>profile.c/.h into dest (IPMC.fmu's shim evaluates the profile outputs with it)."""
+    """Write <prefix>profile.c/.h into dest (IPMC.fmu's Python back end evaluates the profile outputs with it)."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     gen = ca.CodeGenerator(f"{prefix}profile.c", {"with_header": True})
