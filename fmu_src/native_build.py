@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Union
 
 from . import native_codegen as cg
-from .platforms import binaries
+from .function_prefix import prefixed_binaries
 from .front_tables import HEADER, front_header
 from .model_description import scalar_variables
 from ipmc_fmu.models.mechanical import N_PROFILE
@@ -233,7 +233,7 @@ def build(ipmc_fmu: Path, dest_dir: Path, doc_html: str, build_defaults: Optiona
         tmp = Path(work or tmp)
         src = tmp / "sources"
         guid = generate_sources(src, md, build_defaults)
-        libs = binaries(src, tmp, IDENT, {"fmi2_front": "-O2", "ipmc_backend": "-O2", **cg.GENERATED}, platforms, log)
+        libs = prefixed_binaries(src, tmp, IDENT, {"fmi2_front": "-O2", "ipmc_backend": "-O2", **cg.GENERATED}, platforms, log)
         return pack(Path(dest_dir) / f"{IDENT}.fmu", native_model_description(md, guid), IDENT, libs, src, doc_html)
 
 

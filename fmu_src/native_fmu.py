@@ -21,7 +21,7 @@ from xml.sax.saxutils import quoteattr
 
 from .front_tables import HEADER, front_header
 from .native_build import FMI_HEADERS, fmi_header_dir, pack
-from .platforms import binaries
+from .function_prefix import prefixed_binaries
 
 HERE = Path(__file__).resolve().parent
 FRONT_DIR = HERE / "front"
@@ -180,7 +180,7 @@ def build(fmu: NativeFMU, sources: Dict[str, str], levels: Dict[str, str], dest_
         (src / VARS_HEADER).write_text(variables_header(fmu, guid), encoding="utf-8")
         md = model_description(fmu, guid, [f"{stem}.c" for stem in levels])
         (src / HEADER).write_text(front_header(md.encode("utf-8"), resources=False), encoding="utf-8")
-        libs = binaries(src, Path(tmp), fmu.ident, levels, platforms, log)
+        libs = prefixed_binaries(src, Path(tmp), fmu.ident, levels, platforms, log)
         return pack(Path(dest_dir) / name, md, fmu.ident, libs, src, doc_html)
 
 

@@ -47,6 +47,11 @@ def zig() -> Optional[List[str]]:
     return [sys.executable, "-m", "ziglang", "cc"]
 
 
+def object_files(lib: Path, levels: Dict[str, str]) -> List[Path]:
+    """The objects `compile_library` leaves beside lib, one per C file of levels (apart for each library)."""
+    return [lib.parent / f"{lib.name}_{stem}.o" for stem in levels]
+
+
 def compile_library(src: Path, out: Path, compiler: Compiler, windows: bool = False,
                     levels: Optional[Dict[str, str]] = None, target: Optional[str] = None) -> None:
     """Compile the C files of src (stem -> optimisation level) into one shared library exporting only fmi2*."""
@@ -58,13 +63,12 @@ def compile_library(src: Path, out: Path, compiler: Compiler, windows: bool = Fa
     flags = ["-std=c99", "-ffp-contract=off", "-Werror=implicit-function-declaration", "-DCASADI_SYMBOL_EXPORT=",
              f"-I{src}"] + (
         [] if windows else ["-fPIC", "-fvisibility=hidden"])
-    objects = []
+    levels = levels or {}
+    objects = [str(obj) for obj in object_files(out, levels)]
     try:
-        for stem, level in (levels or {}).items():
-            obj = out.parent / f"{out.stem}_{stem}.o"
-            subprocess.run([*cc, "-c", level, *flags, "-o", str(obj), str(src / f"{stem}.c")], check=True,
+        for (stem, level), obj in zip(levels.items(), objects):
+            subprocess.run([*cc, "-c", level, *flags, "-o", obj, str(src / f"{stem}.c")], check=True,
                            capture_output=True, text=True)
-            objects.append(str(obj))
         libs = ["-static-libgcc"] if windows and not target else ([] if windows or macos else ["-lm"])
         subprocess.run([*cc, "-shared", "-o", str(out), *objects, *libs], check=True, capture_output=True, text=True)
     except FileNotFoundError:

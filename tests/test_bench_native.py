@@ -149,7 +149,7 @@ def test_the_native_bench_fmus_refuse_bad_input_with_a_message_in_a_child(fmu_di
         assert text in r.stdout, (text, r.stdout[-3000:])
 
 
-PREFIX_MAIN = r"""
+PREFIX_HEAD = r"""
 #include <stdio.h>
 #include <stdlib.h>
 #include "fmi2FunctionTypes.h"
@@ -158,69 +158,72 @@ PREFIX_MAIN = r"""
     fmi2EnterInitializationModeTYPE p##fmi2EnterInitializationMode;                                          \
     fmi2ExitInitializationModeTYPE p##fmi2ExitInitializationMode; fmi2SetRealTYPE p##fmi2SetReal;           \
     fmi2DoStepTYPE p##fmi2DoStep; fmi2GetRealTYPE p##fmi2GetReal; fmi2FreeInstanceTYPE p##fmi2FreeInstance;
-DECLARE(drv_)
-DECLARE(sen_)
 static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c, fmi2String m, ...)
 {
     (void)e; (void)n; (void)s; (void)c;
     fprintf(stderr, "%s\n", m);
 }
-#define RUN(p, guid, in, out, value)                                                                         \
+/* argv from a: GUID, input's and output's value references, input value, step size */
+#define RUN(p, a)                                                                                            \
     {                                                                                                        \
         fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};                                      \
-        fmi2Component c = p##fmi2Instantiate(#p, fmi2CoSimulation, guid, "", &cb, 0, 0);                    \
-        fmi2ValueReference vi = in, vo = out;                                                                \
-        fmi2Real v = value, y = 0.0;                                                                         \
+        fmi2Component c = p##fmi2Instantiate(#p, fmi2CoSimulation, argv[a], "", &cb, 0, 0);                 \
+        fmi2ValueReference vi = atoi(argv[a + 1]), vo = atoi(argv[a + 2]);                                   \
+        fmi2Real v = atof(argv[a + 3]), h = atof(argv[a + 4]), y = 0.0;                                      \
         if (!c || p##fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) || p##fmi2EnterInitializationMode(c) ||   \
             p##fmi2ExitInitializationMode(c)) return 1;                                                      \
         double t = 0.0; /* accumulated, as the test's host does */                                          \
-        for (int k = 0; k < 100; ++k, t += 1e-4)                                                             \
-            if (p##fmi2SetReal(c, &vi, 1, &v) || p##fmi2DoStep(c, t, 1e-4, 1)) return 2;                   \
+        for (int k = 0; k < 100; ++k, t += h)                                                                \
+            if (p##fmi2SetReal(c, &vi, 1, &v) || p##fmi2DoStep(c, t, h, 1)) return 2;                      \
         if (p##fmi2GetReal(c, &vo, 1, &y)) return 3;                                                         \
         printf(#p " %.17g\n", y);                                                                           \
         p##fmi2FreeInstance(c);                                                                              \
     }
-int main(int argc, char** argv)
-{
-    (void)argc;
-    RUN(drv_, argv[1], atoi(argv[3]), atoi(argv[4]), 0.2)
-    RUN(sen_, argv[2], atoi(argv[5]), atoi(argv[6]), 1e-3)
-    return 0;
-}
 """
+# every native FMI 2.0 FMU: input, output, the input's value and the step size of 100 steps
+PREFIX_CASES = {"IPMC_native": ("V", "y_tip", 0.1714, 1e-3), "IPMC_MPC": ("y_ref", "V_cmd", 1e-3, 1e-3),
+                "VoltageDriver_native": ("V_cmd", "V", 0.2, 1e-4), "LaserSensor_native": ("y", "y_meas", 1e-3, 1e-4)}
 
 
-def test_two_fmus_sources_link_into_one_program_with_function_prefixes(fmu_dir, tmp_path):
-    """The shipped sources take FMI2_FUNCTION_PREFIX (FMI 2.0, 2.1.2): VoltageDriver_native's and
-    LaserSensor_native's, compiled with drv_ and sen_, link into one C program whose numbers are the FMUs'."""
+def test_two_copies_of_every_native_fmu_link_into_one_program_with_function_prefixes(fmu_dir, tmp_path):
+    """The shipped sources take FMI2_FUNCTION_PREFIX (FMI 2.0, 2.1.2) for every external name, the casadi-generated
+    functions too: two copies of each native FMI 2.0 FMU, compiled with a_<FMU>_ and b_<FMU>_, link into one C
+    program, and every copy's numbers are the FMU's in fmpy, bit for bit."""
     import shutil
     import zipfile
 
     if shutil.which("cc") is None:
         pytest.skip("no C compiler (cc)")
-    objects, args = [], []
-    for ident, prefix, inp, out in (("VoltageDriver_native", "drv_", "V_cmd", "V"),
-                                    ("LaserSensor_native", "sen_", "y", "y_meas")):
+    objects, args, prefixes = [], [], []
+    for ident, (inp, out, value, h) in PREFIX_CASES.items():
         src = tmp_path / ident
         with zipfile.ZipFile(fmu_dir / f"{ident}.fmu") as z:
             z.extractall(src, [n for n in z.namelist() if n.startswith("sources/")])
-        for c_file in sorted((src / "sources").glob("*.c")):
-            obj = tmp_path / f"{prefix}{c_file.stem}.o"
-            subprocess.run(["cc", "-std=c99", "-c", "-O1", f"-DFMI2_FUNCTION_PREFIX={prefix}",
-                            "-DCASADI_SYMBOL_EXPORT=", f"-I{src / 'sources'}", "-o", str(obj), str(c_file)], check=True)
-            objects.append(str(obj))
         md = read_model_description(str(fmu_dir / f"{ident}.fmu"))
         vr = {v.name: v.valueReference for v in md.modelVariables}
-        args.append((md.guid, vr[inp], vr[out]))
-    (tmp_path / "main.c").write_text(PREFIX_MAIN)
-    exe = tmp_path / "two"
-    r = subprocess.run(["cc", "-std=c99", f"-I{tmp_path / 'VoltageDriver_native' / 'sources'}", "-o", str(exe),
+        for copy in ("a", "b"):
+            prefix = f"{copy}_{ident}_"
+            for c_file in sorted((src / "sources").glob("*.c")):
+                obj = tmp_path / f"{prefix}{c_file.stem}.o"
+                subprocess.run(["cc", "-std=c99", "-c", "-O1", f"-DFMI2_FUNCTION_PREFIX={prefix}",
+                                "-DCASADI_SYMBOL_EXPORT=", f"-I{src / 'sources'}", "-o", str(obj), str(c_file)],
+                               check=True)
+                objects.append(str(obj))
+            prefixes.append(prefix)
+            args += [md.guid, str(vr[inp]), str(vr[out]), repr(value), repr(h)]
+    main = PREFIX_HEAD + "".join(f"DECLARE({p})\n" for p in prefixes) + "int main(int argc, char** argv)\n{\n"
+    main += "".join(f"    RUN({p}, {1 + 5 * k})\n" for k, p in enumerate(prefixes)) + "    return argc == 0;\n}\n"
+    (tmp_path / "main.c").write_text(main)
+    exe = tmp_path / "copies"
+    r = subprocess.run(["cc", "-std=c99", f"-I{tmp_path / 'IPMC_native' / 'sources'}", "-o", str(exe),
                         str(tmp_path / "main.c"), *objects, "-lm"], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr[-3000:]  # no symbol of the two FMUs collides
-    (g1, i1, o1), (g2, i2, o2) = args
-    run = subprocess.run([str(exe), g1, g2, str(i1), str(o1), str(i2), str(o2)], capture_output=True, text=True)
-    assert run.returncode == 0, (run.returncode, run.stderr)
+    assert r.returncode == 0, r.stderr[-3000:]  # no symbol of the eight copies collides
+    run = subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, (run.returncode, run.stderr[-3000:])
     got = dict(line.split() for line in run.stdout.splitlines())
-    driver = _drive(fmu_dir / "VoltageDriver_native.fmu", {}, "V_cmd", ["V"], [0.2] * 100, [1e-4] * 100)
-    sensor = _drive(fmu_dir / "LaserSensor_native.fmu", {}, "y", ["y_meas"], [1e-3] * 100, [1e-4] * 100)
-    assert float(got["drv_"]) == driver[-1][0] and float(got["sen_"]) == sensor[-1][0], (got, driver[-1], sensor[-1])
+    assert sorted(got) == sorted(prefixes), run.stdout
+    for ident, (inp, out, value, h) in PREFIX_CASES.items():
+        expected = _drive(fmu_dir / f"{ident}.fmu", {}, inp, [out], [value] * 100, [h] * 100)[-1][0]
+        assert expected != 0.0, ident  # the run moves the output
+        for copy in ("a", "b"):
+            assert float(got[f"{copy}_{ident}_"]) == expected, (ident, copy, got, expected)
