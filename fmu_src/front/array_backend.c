@@ -3,7 +3,7 @@
  * IPMC_MPC.fmu, VoltageDriver_native.fmu and LaserSensor_native.fmu are C that computes on an array of every
  * variable by value reference (native/fmi2_cs_backend.h: backend_init, backend_step); this file keeps that array
  * and the model's bytes, checks every parameter against its range at the end of initialisation (the ranges are
- * in fmi2_cs_vars.h, written by fmu_src/native_fmu.py from the FMU's variable list), and copies FMU states.
+ * in fmi2_cs_vars.h, which fmu_src/front_tables.py writes from the FMU's variable list), and copies FMU states.
  */
 #include <math.h>
 #include <stdint.h>
@@ -97,13 +97,13 @@ static int check_parameters(Array* a)
 {
     for (int vr = 0; vr < N_VARS; ++vr) {
         double x = a->s->v[vr];
-        if (VAR_CAUSALITY[vr] != 'p' || VAR_TYPES[vr] == 'B') continue;
+        if (VAR_CAUSALITY[vr] != 'p' || VAR_TYPE[vr] == 'B') continue;
         int below = VAR_LO_OPEN[vr] ? !(x > VAR_LO[vr]) : !(x >= VAR_LO[vr]);
         if (below || !(x <= VAR_HI[vr]) || !isfinite(x)) {
             char hi[32];
             if (isinf(VAR_HI[vr])) snprintf(hi, sizeof hi, "inf)"); else snprintf(hi, sizeof hi, "%g]", VAR_HI[vr]);
             front_log(a->front, BE_ERROR, NULL, "initialisation failed: parameter %s = %g%s%s is outside the allowed "
-                      "range %c%g, %s", VAR_NAMES[vr], x, VAR_UNITS[vr][0] ? " " : "", VAR_UNITS[vr],
+                      "range %c%g, %s", VAR_NAME[vr], x, VAR_UNITS[vr][0] ? " " : "", VAR_UNITS[vr],
                       VAR_LO_OPEN[vr] ? '(' : '[', VAR_LO[vr], hi);
             return 0;
         }

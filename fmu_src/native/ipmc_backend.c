@@ -4,8 +4,8 @@
  * Every formula is in ipmcn_model.c, generated at build time by casadi from the `models` package
  * (fmu_src/native_codegen.py); the model's tables (parameter defaults and limits, the variants, what each value
  * reference is) are in ipmcn_vars.h, generated from IPMC.fmu's own modelDescription.xml and models.parameters
- * (fmu_src/native_build.py).  The front has checked every argument (value references, types, causalities, NaN,
- * the call order) before a call gets here; this file checks what only the model knows: the parameter set at
+ * (described by fmu_src/native_build.py, written by fmu_src/front_tables.py).  The front has checked every
+ * argument (value references, types, causalities, NaN, the call order) before a call gets here; this file checks what only the model knows: the parameter set at
  * initialisation, |V| against V_max, the state after a step, and the bytes of a serialised state.
  */
 #include <float.h>
@@ -25,7 +25,7 @@ enum Kind {
     K_INPUT_V, K_OUTPUT, K_V_APPLIED, K_V_SHUNT, K_PROFILE, K_SLOPE, K_OVERVOLTAGE,
     K_PARAM, K_SPECIMEN, K_VARIANT, K_FMU_ERROR, K_X_PROFILE, K_F_MODE
 };
-typedef struct { const char* name; char type; int kind; int index; } VarInfo; /* type: 'R', 'I', 'B' */
+typedef struct { int kind; int index; } VarInfo; /* by value reference; names and types: fmi2_vars.h */
 typedef int (*casadi_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
 typedef int (*casadi_work_fn)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
 
