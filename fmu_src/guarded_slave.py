@@ -142,39 +142,6 @@ def _all_finite(obj) -> bool:
     return True
 
 
-def _code_of(namespace: dict) -> dict:
-    return {k: v.__code__ for k, v in namespace.items() if hasattr(v, "__code__")}
-
-
-class _DefinedOnce(type(_PythonFmuSlave)):
-    """Metaclass: the same class statement executed again in its module gives the class it gave before.
-
-    pythonfmu's fmi2Instantiate executes the slave module's source once more (to find the slave
-    class) and keeps a reference to every class that execution creates: a new copy of the slave
-    class per instance, ~30 KB each, never freed.  With this metaclass that execution yields the
-    existing class (its methods' code compared), so nothing new is kept alive.
-
-    That execution also releases one reference to the module's globals that it never took
-    (pythonfmu's findClass decrefs the borrowed PyModule_GetDict): the copies used to hold the
-    dictionary alive by accident.  Each re-execution therefore stores one reference here, or the
-    module's globals are freed under the running slave after enough instances (a crash).
-    """
-
-    _globals_refs: list = []
-
-    def __new__(mcs, name, bases, namespace, **kw):
-        module = sys.modules.get(namespace.get("__module__", ""))
-        existing = getattr(module, name, None) if module is not None else None
-        if (isinstance(existing, _DefinedOnce) and existing.__qualname__ == namespace.get("__qualname__")
-                and existing.__bases__ == bases and _code_of(vars(existing)) == _code_of(namespace)):
-            cell = namespace.get("__classcell__")  # the discarded body's zero-argument super()
-            if cell is not None:
-                cell.cell_contents = existing
-            mcs._globals_refs.append(vars(module))
-            return existing
-        return super().__new__(mcs, name, bases, namespace, **kw)
-
-
 class _Exchange:
     """ctypes views of the C back end's exchange block (python_backend.c's Exchange: int32 header, then arrays)."""
 
@@ -193,13 +160,7 @@ class _Exchange:
         self.outputs = (ctypes.c_double * n_out).from_address(base + off_out)
 
 
-def _drop_repeated_path(path: str) -> None:
-    """pythonfmu inserts the resources folder at the front of sys.path at every fmi2Instantiate: keep one."""
-    while sys.path.count(path) > 1:
-        del sys.path[len(sys.path) - 1 - sys.path[::-1].index(path)]
-
-
-class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
+class GuardedSlave(_PythonFmuSlave):
     """pythonfmu slave that reports failures as FMI errors and never as exceptions."""
 
     PARAM_CLASS = None  # dataclass of the parameters (subclass sets it)
@@ -213,8 +174,6 @@ class GuardedSlave(_PythonFmuSlave, metaclass=_DefinedOnce):
 
     def __init__(self, defaults: dict = None, **kwargs):
         super().__init__(**kwargs)
-        if self.resources:
-            _drop_repeated_path(self.resources)
         self._defaults = dict(defaults or {})
         self._overrides: dict = {}
         self._initialized = False

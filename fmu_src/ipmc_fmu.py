@@ -11,7 +11,7 @@ import math
 import operator
 import os
 
-# classes only through their modules: pythonfmu re-executes this file per instance (guarded_slave._DefinedOnce)
+# classes only through their modules: the loader takes the deepest Fmi2Slave subclass among this module's names
 from ipmc_fmu.fmu_src import guarded_slave
 from ipmc_fmu.fmu_src.guarded_slave import PRIVATE_VR_BASE
 

@@ -19,7 +19,7 @@ from typing import Callable, List, Optional
 
 from .documentation import VarMeta, variables_of
 from .model_description import value_references
-from .shim_build import compile_shim, python_paths
+from .python_build import compile_python_binary, python_paths
 
 HERE = Path(__file__).resolve().parent
 
@@ -92,8 +92,8 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
         with zipfile.ZipFile(raw) as zin:
             xml = zin.read("modelDescription.xml")
             vrs = value_references(xml)
-            shim = tmp / f"{model_identifier}.so"
-            compile_shim(shim, vrs.get("fmu_error", -1), xml, profile_in_c)
+            binary = tmp / f"{model_identifier}.so"
+            compile_python_binary(binary, vrs.get("fmu_error", -1), xml, profile_in_c)
             out = dest_dir / f"{model_identifier}.fmu"
             partial = out.with_suffix(".fmu.partial")
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
@@ -102,6 +102,6 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
                         continue
                     zout.writestr(item, zin.read(item.filename))
                 zout.writestr("documentation/index.html", documentation(variables_of(xml)))
-                zout.write(shim, f"binaries/linux64/{model_identifier}.so")
+                zout.write(binary, f"binaries/linux64/{model_identifier}.so")
             os.replace(partial, out)  # never leave a half-written FMU behind
     return out

@@ -9,7 +9,7 @@
  * A failure the slave detects inside any call is written into the block's error cell (`flag`): the call is then
  * fmi2Error without one more call into Python.
  *
- * Compile-time definitions (fmu_src/shim_build.py): SHIM_ERROR_VR, the value reference of the slave's error flag
+ * Compile-time definitions (fmu_src/python_build.py): IPMC_ERROR_VR, the value reference of the slave's error flag
  * (Integer), or -1 for none; python_loader.c's.  Tables: python_vars.h (the exchange's and profile's slots).
  */
 #define _GNU_SOURCE
@@ -152,7 +152,7 @@ static int slave_module_ok(Front* f, const char* folder)
 /* Hand the slave the address of the exchange (two 32-bit halves through the fmu_error setter). */
 static void attach(Py* p)
 {
-#if SHIM_ERROR_VR >= 0
+#if IPMC_ERROR_VR >= 0
     Exchange* x = &p->x;
     x->valid = x->pending = x->hold = 0;
     x->n_in = PY_N_IN;
@@ -164,7 +164,7 @@ static void attach(Py* p)
     for (int k = 0; k < PY_N_IN; ++k) x->vr_in[k] = PY_IN_VRS[k];
     for (int k = 0; k < PY_N_OUT; ++k) x->vr_out[k] = PY_OUT_VRS[k];
     uintptr_t a = (uintptr_t)x;
-    unsigned vr[2] = {SHIM_ERROR_VR, SHIM_ERROR_VR};
+    unsigned vr[2] = {IPMC_ERROR_VR, IPMC_ERROR_VR};
     int parts[2] = {(int)(uint32_t)(a & 0xffffffffu), (int)(uint32_t)((uint64_t)a >> 32)};
     x->flag = 0;
     pyslave_set_integer(p->slave, vr, 2, parts);
@@ -199,7 +199,7 @@ void* be_new(Front* f, const char* resources, const char* instance_name, int vis
         front_log(f, BE_ERROR, NULL, "fmi2Instantiate: the Python FMU could not be created from '%.1000s' with "
                   "%.600s: %.1500s; %.4000s. Install numpy for that Python, or set IPMC_PYTHON to a Python %s "
                   "interpreter with numpy (.../bin/python3) or its prefix", folder, python_chosen(), why, report,
-                  SHIM_PY_VERSION);
+                  IPMC_PY_VERSION);
         free(p);
         return NULL;
     }
@@ -223,9 +223,9 @@ static int flagged(Py* p, int st, int poll)
 {
     (void)poll;
     if (st <= BE_WARNING && p->attached) return p->x.flag ? BE_ERROR : st;
-#if SHIM_ERROR_VR >= 0
+#if IPMC_ERROR_VR >= 0
     if (st <= BE_WARNING && poll) {
-        unsigned vr = SHIM_ERROR_VR;
+        unsigned vr = IPMC_ERROR_VR;
         int flag = 0;
         if (pyslave_get_integer(p->slave, &vr, 1, &flag) <= BE_WARNING && flag != 0) return BE_ERROR;
     }

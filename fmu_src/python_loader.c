@@ -1,9 +1,9 @@
 /* The embedded Python of the Python FMUs (python_loader.h): which libpython, its start, its C API.
  *
- * Compile-time definitions (fmu_src/shim_build.py):
- *   SHIM_LIBPYTHON   colon-separated libpython candidates (absolute paths, then sonames)
- *   SHIM_PYTHONHOME  sys.base_prefix of the building interpreter
- *   SHIM_PY_VERSION  its "major.minor"
+ * Compile-time definitions (fmu_src/python_build.py):
+ *   IPMC_LIBPYTHON   colon-separated libpython candidates (absolute paths, then sonames)
+ *   IPMC_PYTHONHOME  sys.base_prefix of the building interpreter
+ *   IPMC_PY_VERSION  its "major.minor"
  */
 #define _GNU_SOURCE
 #include "python_loader.h"
@@ -41,10 +41,10 @@ static void set_home(void* py)
     wchar_t* (*decode)(const char*, size_t*) = (wchar_t * (*)(const char*, size_t*)) dlsym(py, "Py_DecodeLocale");
     if (is_init == NULL || is_init()) return;
     if (set_home_fn != NULL && decode != NULL) {
-        if (home == NULL) home = decode(SHIM_PYTHONHOME, NULL);
+        if (home == NULL) home = decode(IPMC_PYTHONHOME, NULL);
         if (home != NULL) set_home_fn(home);
     } else {
-        setenv("PYTHONHOME", SHIM_PYTHONHOME, 0);
+        setenv("PYTHONHOME", IPMC_PYTHONHOME, 0);
     }
 }
 
@@ -76,12 +76,12 @@ static int load_named_python(void)
     char exe[4096], prefix[4096], base[4096], lib[4400];
     if (access(v, F_OK) != 0) {
         snprintf(load_error, sizeof load_error, "IPMC_PYTHON=%s: no such file or folder; name a Python %s interpreter "
-                 "(.../bin/python3) or its prefix", v, SHIM_PY_VERSION);
+                 "(.../bin/python3) or its prefix", v, IPMC_PY_VERSION);
         return 0;
     }
     if (is_dir(v)) {
         snprintf(prefix, sizeof prefix, "%s", v);
-        snprintf(exe, sizeof exe, "%s/bin/python%s", v, SHIM_PY_VERSION);
+        snprintf(exe, sizeof exe, "%s/bin/python%s", v, IPMC_PY_VERSION);
         if (access(exe, F_OK) != 0) snprintf(exe, sizeof exe, "%s/bin/python3", v);
     } else {
         snprintf(exe, sizeof exe, "%s", v);
@@ -108,7 +108,7 @@ static int load_named_python(void)
     static const char* forms[] = {"%s/lib/libpython%s.so.1.0", "%s/lib/libpython%s.so",
                                   "%s/lib/x86_64-linux-gnu/libpython%s.so.1.0", "%s/lib/aarch64-linux-gnu/libpython%s.so.1.0"};
     for (size_t k = 0; k < sizeof forms / sizeof forms[0]; ++k) {
-        snprintf(lib, sizeof lib, forms[k], base, SHIM_PY_VERSION);
+        snprintf(lib, sizeof lib, forms[k], base, IPMC_PY_VERSION);
         void* py = dlopen(lib, RTLD_NOW | RTLD_GLOBAL);
         if (py == NULL) continue;
         set_program_name(py, exe);
@@ -117,7 +117,7 @@ static int load_named_python(void)
     }
     snprintf(load_error, sizeof load_error, "IPMC_PYTHON=%s: no libpython%s.so in %s/lib; this FMU embeds Python %s "
              "and needs that Python built as a shared library (Debian/Ubuntu: apt install libpython%s)", v,
-             SHIM_PY_VERSION, base, SHIM_PY_VERSION, SHIM_PY_VERSION);
+             IPMC_PY_VERSION, base, IPMC_PY_VERSION, IPMC_PY_VERSION);
     return 0;
 }
 
@@ -129,19 +129,19 @@ static int load_python(void)
     }
     int named = load_named_python();
     if (named >= 0) return named;
-    char candidates[] = SHIM_LIBPYTHON;
+    char candidates[] = IPMC_LIBPYTHON;
     for (char* tok = strtok(candidates, ":"); tok != NULL; tok = strtok(NULL, ":")) {
         void* py = dlopen(tok, RTLD_NOW | RTLD_GLOBAL);
         if (py == NULL) continue;
         /* The interpreter derives its home from "python3" on PATH, which may be another
          * installation; the build's own libpython gets the build's home (its stdlib). */
-        if (strncmp(tok, SHIM_PYTHONHOME "/", strlen(SHIM_PYTHONHOME) + 1) == 0) set_home(py);
+        if (strncmp(tok, IPMC_PYTHONHOME "/", strlen(IPMC_PYTHONHOME) + 1) == 0) set_home(py);
         snprintf(chosen, sizeof chosen, "%s (the build's)", tok);
         return 1;
     }
     snprintf(load_error, sizeof load_error, "cannot load a Python %s runtime; tried %s (%s); set IPMC_PYTHON to a "
-             "Python %s interpreter with numpy (.../bin/python3) or its prefix", SHIM_PY_VERSION, SHIM_LIBPYTHON,
-             dlerror(), SHIM_PY_VERSION);
+             "Python %s interpreter with numpy (.../bin/python3) or its prefix", IPMC_PY_VERSION, IPMC_LIBPYTHON,
+             dlerror(), IPMC_PY_VERSION);
     return 0;
 }
 
@@ -193,7 +193,7 @@ static int start(void)
     if (is_init()) return 1;
     init(0);
     if (!is_init()) {
-        snprintf(load_error, sizeof load_error, "Python %s (%s) did not start", SHIM_PY_VERSION, chosen);
+        snprintf(load_error, sizeof load_error, "Python %s (%s) did not start", IPMC_PY_VERSION, chosen);
         return 0;
     }
     save();

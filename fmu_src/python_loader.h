@@ -65,7 +65,7 @@ typedef struct {
 } PyApi;
 
 /* The running interpreter's API, loading and starting one if the process has none: NULL with `why` filled if no
- * Python SHIM_PY_VERSION can be loaded (IPMC_PYTHON names one that is unusable, none is installed, ...). */
+ * Python IPMC_PY_VERSION can be loaded (IPMC_PYTHON names one that is unusable, none is installed, ...). */
 const PyApi* python_runtime(char* why, size_t size);
 
 /* which interpreter is in use, for messages ("the host's own Python", ".../libpython3.11.so.1.0 (the build's)") */

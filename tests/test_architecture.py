@@ -92,3 +92,15 @@ def test_the_rule_catches_a_violation():
         assert not all(m.startswith(ALLOWED[pkg]) for m in _imports(bad))
     finally:
         bad.unlink()
+
+
+def test_every_c_table_of_the_fmus_comes_from_one_generator():
+    """Only fmu_src/front_tables.py writes C defines and tables: the FMU builders describe theirs as Python values."""
+    writers = []
+    for path in sorted((ROOT / "fmu_src").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                text = node.value
+                if "static const " in text or text.lstrip().startswith("#define "):
+                    writers.append(f"{path.relative_to(ROOT)}:{node.lineno}: {text.strip()[:60]!r}")
+    assert writers and all(w.startswith("fmu_src/front_tables.py:") for w in writers), "\n".join(writers)

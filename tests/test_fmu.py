@@ -368,10 +368,10 @@ def _slave_object(class_name: str, instance_name: str):
     return found[0]
 
 
-def test_inputs_held_and_outputs_published_by_the_shim_keep_every_call_order(ipmc_fmu):
+def test_inputs_held_and_outputs_published_by_the_python_back_end_keep_every_call_order(ipmc_fmu):
     """While stepping, set / doStep / get cross into Python once per step, with the answers of the full path.
 
-    The shim holds V until the step and serves the outputs the slave published; a read of V, a state taken or
+    The Python back end holds V until the step and serves the outputs the slave published; a read of V, a state taken or
     restored in between must see exactly what the Python-only path gives.
     """
     names = ["i", "y_tip", "V_applied", "v_shunt", "y_profile[7]", "slope_tip"]

@@ -1,5 +1,5 @@
 """2000 instantiate/free cycles of each Python FMU grow a host's resident memory by less than 5 MB, in fmpy and in
-the C host (pythonfmu re-executes the slave module per instance; guarded_slave._DefinedOnce keeps that cheap)."""
+the C host (the slave module is imported once per process; each instance is one slave object)."""
 from __future__ import annotations
 
 import subprocess

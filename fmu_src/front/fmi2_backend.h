@@ -13,6 +13,7 @@
 #ifndef IPMC_FMI2_BACKEND_H
 #define IPMC_FMI2_BACKEND_H
 
+#include <stdarg.h>
 #include <stddef.h>
 
 #include "fmi2_prefix.h" /* FMI2_FUNCTION_PREFIX renames these names too */
@@ -24,8 +25,9 @@ enum { MODE_INSTANTIATED = 1, MODE_INIT = 2, MODE_STEP = 4, MODE_TERMINATED = 8 
 
 typedef struct Front Front; /* the instance, opaque to the back end */
 
-/* a message to the host, subject to the log settings (errors always pass); printf-style */
+/* a message to the host, subject to the log settings (errors always pass); printf-style, and with a va_list */
 void front_log(Front* f, int status, const char* category, const char* fmt, ...);
+void front_vlog(Front* f, int status, const char* category, const char* fmt, va_list ap);
 /* the instance's mode (MODE_*), and the end of its last step (the start time before the first) */
 int front_mode(const Front* f);
 double front_time(const Front* f);

@@ -58,29 +58,32 @@ static void emit(const fmi2CallbackFunctions* cb, const char* name, int status, 
     cb->logger(cb->componentEnvironment, name, (fmi2Status)status, category, esc);
 }
 
-void front_log(Front* f, int status, const char* category, const char* fmt, ...)
+void front_vlog(Front* f, int status, const char* category, const char* fmt, va_list ap)
 {
     if (f == NULL) return;
     if (status < fmi2Error && !f->log_all && !(status == fmi2Warning && f->log_warnings)) return;
     char buf[4096];
-    va_list ap;
-    va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
     if (category == NULL) category = status >= fmi2Error ? "logStatusError" : status == fmi2Warning ?
                                                             "logStatusWarning" : "logAll";
     emit(&f->cb, f->name, status, category, buf);
 }
 
+void front_log(Front* f, int status, const char* category, const char* fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    front_vlog(f, status, category, fmt, ap);
+    va_end(ap);
+}
+
 /* log an error and return fmi2Error */
 static fmi2Status fail(Front* f, const char* fmt, ...)
 {
-    char buf[4096];
     va_list ap;
     va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
+    front_vlog(f, fmi2Error, "logStatusError", fmt, ap);
     va_end(ap);
-    front_log(f, fmi2Error, "logStatusError", "%s", buf);
     return fmi2Error;
 }
 

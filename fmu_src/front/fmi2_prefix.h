@@ -80,6 +80,7 @@
  * nothing of two FMUs' sources collides; a native FMU's other external names (the casadi-generated functions)
  * are renamed by its generated fmi2_names.h (fmu_src/function_prefix.py) */
 #define front_log FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, front_log)
+#define front_vlog FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, front_vlog)
 #define front_mode FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, front_mode)
 #define front_time FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, front_time)
 #define be_new FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_new)

@@ -74,13 +74,11 @@ typedef struct {
 /* log an error: 0 (for the model's helpers), and the fmu_error output set */
 static int ipmc_fail(Ipmc* c, const char* fmt, ...)
 {
-    char buf[2048];
     va_list ap;
     va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
+    front_vlog(c->front, BE_ERROR, NULL, fmt, ap);
     va_end(ap);
     c->fmu_error = 1;
-    front_log(c->front, BE_ERROR, NULL, "%s", buf);
     return 0;
 }
 

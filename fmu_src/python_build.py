@@ -85,18 +85,18 @@ def slots_tables(model_description: bytes, profile: bool) -> Tables:
         out_vrs.append(PRIVATE_VR_BASE)
         defines.append(("PY_OUT_SLOT_L", len(out_vrs) - 1))
     defines += [("PY_N_IN", len(inputs)), ("PY_N_OUT", len(out_vrs))]
-    return Tables("python_vars.h", "fmu_src/shim_build.py", defines=defines, preamble=preamble,
+    return Tables("python_vars.h", "fmu_src/python_build.py", defines=defines, preamble=preamble,
                   columns=[Column("Slots", "PY_SLOTS", {n: tuple(v) for n, v in slots.items()}, (0, 0, 0))],
                   arrays=[("uint32_t", "PY_IN_VRS[PY_N_IN + 1]", [by_name[n] for n in inputs] + [0]),
                           ("uint32_t", "PY_OUT_VRS[PY_N_OUT + 1]", out_vrs + [0])])
 
 
-def compile_shim(dest: Path, error_vr: int, model_description: bytes, profile: bool = False) -> None:
+def compile_python_binary(dest: Path, error_vr: int, model_description: bytes, profile: bool = False) -> None:
     """Compile the front and the Python back end into dest with the system C compiler (RuntimeError if it fails)."""
     from .native_build import fmi_header_dir
 
     cc = os.environ.get("CC", "cc")
-    gen = Path(tempfile.mkdtemp(prefix="ipmc_shim_"))
+    gen = Path(tempfile.mkdtemp(prefix="ipmc_python_fmu_"))
     write_tables(gen, model_description, True, [slots_tables(model_description, profile)])
     sources = [str(f) for f in SOURCES]
     if profile:
@@ -106,8 +106,8 @@ def compile_shim(dest: Path, error_vr: int, model_description: bytes, profile: b
     cmd = [
         cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", f"-I{gen}", f"-I{HERE}", f"-I{FRONT_DIR}",
         f"-I{fmi_header_dir()}", "-o", str(dest), *sources, "-ldl", "-lm",
-        f'-DSHIM_LIBPYTHON="{libpython_candidates()}"', f"-DSHIM_ERROR_VR={error_vr}",
-        f'-DSHIM_PYTHONHOME="{sys.base_prefix}"', f'-DSHIM_PY_VERSION="{sys.version_info.major}.{sys.version_info.minor}"',
+        f'-DPY_LIBPYTHON="{libpython_candidates()}"', f"-DPY_ERROR_VR={error_vr}",
+        f'-DPY_PYTHONHOME="{sys.base_prefix}"', f'-DPY_VERSION="{sys.version_info.major}.{sys.version_info.minor}"',
         '-DCASADI_SYMBOL_EXPORT=__attribute__((visibility("hidden")))',
     ]
     try:
