@@ -106,8 +106,8 @@ def compile_python_binary(dest: Path, error_vr: int, model_description: bytes, p
     cmd = [
         cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", f"-I{gen}", f"-I{HERE}", f"-I{FRONT_DIR}",
         f"-I{fmi_header_dir()}", "-o", str(dest), *sources, "-ldl", "-lm",
-        f'-DPY_LIBPYTHON="{libpython_candidates()}"', f"-DPY_ERROR_VR={error_vr}",
-        f'-DPY_PYTHONHOME="{sys.base_prefix}"', f'-DPY_VERSION="{sys.version_info.major}.{sys.version_info.minor}"',
+        f'-DIPMC_LIBPYTHON="{libpython_candidates()}"', f"-DIPMC_ERROR_VR={error_vr}",
+        f'-DIPMC_PYTHONHOME="{sys.base_prefix}"', f'-DIPMC_PY_VERSION="{sys.version_info.major}.{sys.version_info.minor}"',
         '-DCASADI_SYMBOL_EXPORT=__attribute__((visibility("hidden")))',
     ]
     try:
