@@ -241,7 +241,7 @@ def main() -> int:
         subprocess.run(["cc", "-O2", "-o", str(exe), str(ROOT / "tests/c_host/host.c"), "-ldl"], check=True)
         minimal = minimal_native(tmp)
         units = {}
-        for name, fmu, ident in (("plain", plain, "Empty"), ("shim", empty, "Empty"), ("IPMC", ipmc, "IPMC"),
+        for name, fmu, ident in (("plain", plain, "Empty"), ("front", empty, "Empty"), ("IPMC", ipmc, "IPMC"),
                                  ("native", native, "IPMC_native")):
             units[name] = (tmp / f"u_{name}", ident, *unpack(fmu, tmp / f"u_{name}"))
         units["minimal"] = (minimal, "Minimal", "{minimal}", {"V": "0", "i": "1", "y_tip": "1"})
@@ -250,10 +250,10 @@ def main() -> int:
             d, ident, guid, vrs = units[name]
             return c_cost(d, ident, guid, vrs, N, R, exe, outputs, preload=libpython if name == "plain" else "")
 
-        fm, fm_samples = fmpy_interleaved({"plain": plain, "shim": empty, "IPMC": ipmc, "native": native}, N, R)
+        fm, fm_samples = fmpy_interleaved({"plain": plain, "front": empty, "IPMC": ipmc, "native": native}, N, R)
         fm_ratio = {floor: statistics.median(a / b for a, b in zip(fm_samples["IPMC"], fm_samples[floor]))
-                    for floor in ("plain", "shim")}
-        ch = {name: c(name) for name in ("plain", "shim", "IPMC", "native", "minimal")}
+                    for floor in ("plain", "front")}
+        ch = {name: c(name) for name in ("plain", "front", "IPMC", "native", "minimal")}
         # recording: both readings on one instance, in alternating blocks; the ratio is the median over repeats
         rec = {}
         fmus = {"IPMC": ipmc, "native": native}
@@ -276,11 +276,11 @@ def main() -> int:
           f"{'IPMC/ours':>9s} {'IPMC/native':>11s} {'native/minimal':>14s}")
     for host, cc in (("fmpy", fm), ("C host", ch)):
         mini = cc.get("minimal")
-        print(f"{host:7s} {cc['plain'] * us:11.3f} {cc['shim'] * us:10.3f} {cc['IPMC'] * us:8.3f} {cc['native'] * us:8.3f} "
-              f"{(mini or float('nan')) * us:8.3f} {cc['IPMC'] / cc['shim']:9.2f} {cc['IPMC'] / cc['native']:11.1f} "
+        print(f"{host:7s} {cc['plain'] * us:11.3f} {cc['front'] * us:10.3f} {cc['IPMC'] * us:8.3f} {cc['native'] * us:8.3f} "
+              f"{(mini or float('nan')) * us:8.3f} {cc['IPMC'] / cc['front']:9.2f} {cc['IPMC'] / cc['native']:11.1f} "
               f"{(cc['native'] / mini) if mini else float('nan'):14.2f}")
     print(f"IPMC.fmu against the empty pythonfmu FMU in fmpy, median of the {R} repeats' own ratios (the FMUs take "
-          f"turns within each repeat): x{fm_ratio['plain']:.2f} the plain one, x{fm_ratio['shim']:.2f} the one packaged "
+          f"turns within each repeat): x{fm_ratio['plain']:.2f} the plain one, x{fm_ratio['front']:.2f} the one packaged "
           "like IPMC.fmu (this project's front)")
     print("steps per second (C host, reading i and y_tip): "
           f"IPMC.fmu {1 / ch['IPMC']:,.0f}, IPMC_native.fmu {1 / ch['native']:,.0f}")
