@@ -193,32 +193,34 @@ FMUSIM = os.environ.get("IPMC_FMUSIM", "/opt/fmusim/fmusim")  # fmusim of modeli
 DAHLQUIST = os.environ.get("IPMC_DAHLQUIST", "/opt/fmusim/Dahlquist.fmu")  # the Reference FMU, co-simulation
 
 
-def fmusim_cost(fmu: Path, variable: str, steps: int, repeats: int) -> float:
-    """Median seconds per 1 ms step in fmusim recording one variable, its start-up removed: the difference of a
-    run of `steps` and one of steps / 10 (fmusim takes h = t_(k+1) - t_k from its accumulated times)."""
+def fmusim_step(fmu: Path, variable: str, steps: int) -> float:
+    """Seconds per 1 ms step in fmusim recording one variable, its start-up removed: the difference of a run of
+    `steps` and one of steps / 10 (fmusim takes h = t_(k+1) - t_k from its accumulated times)."""
     def run(n: int) -> float:
         t0 = time.perf_counter()
         subprocess.run([FMUSIM, "--interface-type", "cs", "--stop-time", repr(n * 1e-3), "--output-interval", "1e-3",
                         "--output-variable", variable, "--output-file", os.devnull, str(fmu)], check=True,
                        capture_output=True)
         return time.perf_counter() - t0
-    return statistics.median((run(steps) - run(steps // 10)) / (steps - steps // 10) for _ in range(repeats))
+    return (run(steps) - run(steps // 10)) / (steps - steps // 10)
 
 
 def fmusim_section(tmp: Path, ipmc: Path, N: int, R: int) -> None:
-    """IPMC_native.fmu and IPMC3.fmu against the Reference FMU Dahlquist in fmusim, one variable recorded."""
+    """IPMC_native.fmu and IPMC3.fmu against the Reference FMU Dahlquist in fmusim, one variable recorded; the
+    three take turns within each repeat, and the ratios are the medians of the repeats' own ratios."""
     if not (os.path.exists(FMUSIM) and os.path.exists(DAHLQUIST)):
         print(f"fmusim: skipped ({FMUSIM} or {DAHLQUIST} not found; set IPMC_FMUSIM and IPMC_DAHLQUIST)")
         return
     fmi3 = build_fmu.build_fmi3(tmp, ipmc)
-    native = tmp / "IPMC_native.fmu"
-    cost = {name: fmusim_cost(f, v, 10 * N, R) for name, f, v in (("Dahlquist", Path(DAHLQUIST), "x"),
-                                                                   ("IPMC_native", native, "y_tip"),
-                                                                   ("IPMC3", fmi3, "y_tip"))}
-    d = cost["Dahlquist"]
-    print(f"fmusim (co-simulation, 1 ms steps, one variable recorded, median of {R} x {10 * N} steps): Dahlquist "
-          f"{d * 1e6:.3f} us, IPMC_native {cost['IPMC_native'] * 1e6:.3f} us (x{cost['IPMC_native'] / d:.2f}), "
-          f"IPMC3 (FMI 3.0) {cost['IPMC3'] * 1e6:.3f} us (x{cost['IPMC3'] / d:.2f})")
+    runs = (("Dahlquist", Path(DAHLQUIST), "x"), ("IPMC_native", tmp / "IPMC_native.fmu", "y_tip"),
+            ("IPMC3", fmi3, "y_tip"))
+    samples = [{name: fmusim_step(f, v, 10 * N) for name, f, v in runs} for _ in range(R)]
+    cost = {name: statistics.median(s[name] for s in samples) for name, _, _ in runs}
+    ratio = {name: statistics.median(s[name] / s["Dahlquist"] for s in samples) for name in ("IPMC_native", "IPMC3")}
+    print(f"fmusim (co-simulation, 1 ms steps, one variable recorded, median of {R} x {10 * N} steps, the FMUs "
+          f"taking turns; ratios: medians of the repeats' own): Dahlquist {cost['Dahlquist'] * 1e6:.3f} us, "
+          f"IPMC_native {cost['IPMC_native'] * 1e6:.3f} us (x{ratio['IPMC_native']:.2f}), "
+          f"IPMC3 (FMI 3.0) {cost['IPMC3'] * 1e6:.3f} us (x{ratio['IPMC3']:.2f})")
 
 
 def main() -> int:

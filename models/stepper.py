@@ -222,13 +222,19 @@ class PlantStepper:
         if plan[0] != dt:  # hosts step at one size: plan it once
             plan = self._plan = (dt, substep_plan(dt))
         fast, a = self._fast, None
-        for j, (n, h) in enumerate(plan[1]):
+        steps = plan[1]
+        if fast is not None and len(steps) == 1 and steps[0][0] == 1:  # one sub-step (dt <= H_MAX): one call
+            h = steps[0][1]
+            r = fast[1](*x, y, V, h, *self.coefficients(h))
+            x, y, a = r[:6], r[6], Algebraic(*r[7:])
+            steps = ()
+        for j, (n, h) in enumerate(steps):
             c = self.coefficients(h)
             if fast is None:
                 for _ in range(n):
                     x, y = substep(x, y, V, p, c, h, corr)
                 continue
-            final = j == len(plan[1]) - 1
+            final = j == len(steps) - 1
             for k in range(n):
                 if final and k == n - 1:  # the sub-step and the outputs at its end, in one call
                     r = fast[1](*x, y, V, h, *c)
