@@ -22,7 +22,8 @@ from typing import Dict, List, Optional, Tuple
 from . import native_build
 from . import native_codegen as cg
 from .front_tables import C, Char, Tables, render
-from .platforms import ZIG_TARGETS, binaries
+from .function_prefix import prefixed_binaries
+from .platforms import ZIG_TARGETS
 
 IDENT = "IPMC3"
 HERE = Path(__file__).resolve().parent / "native"
@@ -211,5 +212,5 @@ def build(ipmc_fmu: Path, dest_dir: Path, doc_html: str, build_defaults: Optiona
         md3 = generate_sources(src, md2, dict(build_defaults or {}))
         levels = {"fmi3_front": "-O2", "fmi3_inner": "-O2", "fmi3_backend": "-O2", "fmi3_unsupported": "-O1",
                   **cg.GENERATED}
-        libs = fmi3_binaries(binaries(src, tmp, IDENT, levels, platforms, log), tmp)
+        libs = fmi3_binaries(prefixed_binaries(src, tmp, IDENT, levels, platforms, log, fmi="3"), tmp)
         return native_build.pack(Path(dest_dir) / f"{IDENT}.fmu", md3, IDENT, libs, src, doc_html)

@@ -300,3 +300,95 @@ def test_ipmc3s_windows_binary_under_wine_gives_the_linux_numbers(fmu_dir, tmp_p
     a, b = host_rows(r.stdout), host_rows(linux.stdout)
     assert a.shape == b.shape == (10, 4)
     assert np.allclose(a, b, rtol=1e-12, atol=0) and np.any(a[:, 1:] != 0.0)
+
+
+FMI3_COPIES_MAIN = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "fmi3FunctionTypes.h"
+#define DECLARE(p)                                                                                           \
+    fmi3InstantiateCoSimulationTYPE p##fmi3InstantiateCoSimulation;                                         \
+    fmi3EnterInitializationModeTYPE p##fmi3EnterInitializationMode;                                          \
+    fmi3ExitInitializationModeTYPE p##fmi3ExitInitializationMode; fmi3SetFloat64TYPE p##fmi3SetFloat64;     \
+    fmi3DoStepTYPE p##fmi3DoStep; fmi3GetFloat64TYPE p##fmi3GetFloat64; fmi3FreeInstanceTYPE p##fmi3FreeInstance;
+DECLARE(a_)
+DECLARE(b_)
+static void logger(fmi3InstanceEnvironment e, fmi3Status s, fmi3String c, fmi3String m)
+{
+    (void)e; (void)s; (void)c;
+    fprintf(stderr, "%s\n", m);
+}
+/* argv: token, V's and y_tip's value references; 100 steps of 1 ms at V = 0.1714 */
+#define RUN(p)                                                                                               \
+    {                                                                                                        \
+        fmi3Instance c = p##fmi3InstantiateCoSimulation(#p, argv[1], "", 0, 0, 0, 0, NULL, 0, NULL, logger, NULL); \
+        fmi3ValueReference vi = atoi(argv[2]), vo = atoi(argv[3]);                                           \
+        fmi3Float64 v = 0.1714, y = 0.0, last = 0.0;                                                         \
+        fmi3Boolean ev = 0, term = 0, early = 0;                                                             \
+        if (!c || p##fmi3EnterInitializationMode(c, 0, 0.0, 0.0, 0, 0.0) || p##fmi3ExitInitializationMode(c)) \
+            return 1;                                                                                        \
+        double t = 0.0;                                                                                      \
+        for (int k = 0; k < 100; ++k, t += 1e-3)                                                             \
+            if (p##fmi3SetFloat64(c, &vi, 1, &v, 1) || p##fmi3DoStep(c, t, 1e-3, 1, &ev, &term, &early, &last)) \
+                return 2;                                                                                    \
+        if (p##fmi3GetFloat64(c, &vo, 1, &y, 1)) return 3;                                                   \
+        printf(#p " %.17g\n", y);                                                                           \
+        p##fmi3FreeInstance(c);                                                                              \
+    }
+int main(int argc, char** argv)
+{
+    if (argc < 4) return 4;
+    RUN(a_)
+    RUN(b_)
+    return 0;
+}
+"""
+
+
+def test_two_copies_of_ipmc3_link_into_one_program_with_fmi3_function_prefix(fmu_dir, tmp_path):
+    """IPMC3's shipped sources take FMI3_FUNCTION_PREFIX for every external name (its inner FMI 2.0 front and the
+    casadi-generated functions too): two copies, a_ and b_, link into one C program and give IPMC_native's y_tip."""
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler (cc)")
+    src = tmp_path / "src"
+    with zipfile.ZipFile(fmu_dir / "IPMC3.fmu") as z:
+        z.extractall(src, [n for n in z.namelist() if n.startswith("sources/")])
+    import xml.etree.ElementTree as ET
+
+    build = ET.parse(src / "sources" / "buildDescription.xml")
+    files = [src / "sources" / f.get("name") for f in build.iter("SourceFile")]  # the ones it compiles
+    objects = []
+    for prefix in ("a_", "b_"):
+        for c_file in files:
+            obj = tmp_path / f"{prefix}{c_file.stem}.o"
+            subprocess.run(["cc", "-std=c99", "-c", "-O1", f"-DFMI3_FUNCTION_PREFIX={prefix}", "-DCASADI_SYMBOL_EXPORT=",
+                            f"-I{src / 'sources'}", "-o", str(obj), str(c_file)], check=True)
+            objects.append(str(obj))
+    (tmp_path / "main.c").write_text(FMI3_COPIES_MAIN)
+    exe = tmp_path / "copies"
+    r = subprocess.run(["cc", "-std=c99", f"-I{src / 'sources'}", "-o", str(exe), str(tmp_path / "main.c"), *objects,
+                        "-lm"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]  # no symbol of the two copies collides
+    md, vr = read_model_description(str(fmu_dir / "IPMC3.fmu")), _vrs(fmu_dir / "IPMC3.fmu")
+    run = subprocess.run([str(exe), md.guid, str(vr["V"]), str(vr["y_tip"])], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, (run.returncode, run.stderr[-3000:])
+    got = dict(line.split() for line in run.stdout.splitlines())
+    native = fmu_dir / "IPMC_native.fmu"
+    nmd, nvr = read_model_description(str(native)), _vrs(native)
+    where = extract(str(native))
+    s = FMU2Slave(guid=nmd.guid, unzipDirectory=where, modelIdentifier="IPMC_native", instanceName="x")
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    t = 0.0
+    for _ in range(100):
+        s.setReal([nvr["V"]], [0.1714])
+        s.doStep(t, 1e-3)
+        t += 1e-3
+    expected = s.getReal([nvr["y_tip"]])[0]
+    s.terminate()
+    s.freeInstance()
+    shutil.rmtree(where, ignore_errors=True)
+    assert expected != 0.0 and float(got["a_"]) == expected and float(got["b_"]) == expected, (got, expected)
