@@ -222,26 +222,21 @@ class PlantStepper:
         if plan[0] != dt:  # hosts step at one size: plan it once
             plan = self._plan = (dt, substep_plan(dt))
         fast, a = self._fast, None
-        steps = plan[1]
-        if fast is not None and len(steps) == 1 and steps[0][0] == 1:  # one sub-step (dt <= H_MAX): one call
-            h = steps[0][1]
-            r = fast[1](*x, y, V, h, *self.coefficients(h))
-            x, y, a = r[:6], r[6], Algebraic(*r[7:])
-            steps = ()
-        for j, (n, h) in enumerate(steps):
-            c = self.coefficients(h)
-            if fast is None:
+        if fast is None:
+            for n, h in plan[1]:
+                c = self.coefficients(h)
                 for _ in range(n):
                     x, y = substep(x, y, V, p, c, h, corr)
-                continue
-            final = j == len(steps) - 1
-            for k in range(n):
-                if final and k == n - 1:  # the sub-step and the outputs at its end, in one call
-                    r = fast[1](*x, y, V, h, *c)
-                    x, y, a = r[:6], r[6], Algebraic(*r[7:])
-                else:
-                    r = fast[0](*x, y, V, h, *c)
-                    x, y = r[:6], r[6]
+        else:
+            *head, (n_last, h_last) = plan[1]
+            for n, h in head + [(n_last - 1, h_last)]:  # every sub-step but the last
+                if n:
+                    c = self.coefficients(h)
+                    for _ in range(n):
+                        r = fast[0](*x, y, V, h, *c)
+                        x, y = r[:6], r[6]
+            r = fast[1](*x, y, V, h_last, *self.coefficients(h_last))  # the last, with the outputs at its end
+            x, y, a = r[:6], r[6], Algebraic(*r[7:])
         if not math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + y):  # nan/inf anywhere
             raise ValueError(f"the state became non-finite stepping {dt!r} s at V = {V!r} V; "
                              f"the parameters are outside the range the integrator can resolve")
