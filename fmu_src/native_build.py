@@ -11,17 +11,15 @@
 """
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 import shutil
-import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Union
 
 from . import native_codegen as cg
+from .archive import Archive, guid_of, without_guid
 from .function_prefix import prefixed_binaries
 from .front_tables import C, Column, Tables, write_tables
 from .model_description import scalar_variables
@@ -185,12 +183,9 @@ def generate_sources(dest: Path, model_description: bytes, build_defaults: Dict[
     shutil.copy2(BACKEND, dest / BACKEND.name)
     for name in FRONT_FILES:
         shutil.copy2(FRONT_DIR / name, dest / name)
-    digest = hashlib.sha256()
-    for name in (*SOURCES, *FRONT_FILES):
-        digest.update((dest / name).read_bytes())
-    digest.update(model_description)
-    digest.update(json.dumps(build_defaults, sort_keys=True).encode())
-    guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"
+    guid = guid_of(*((dest / name).read_bytes() for name in (*SOURCES, *FRONT_FILES)),
+                   without_guid(model_description),  # IPMC.fmu's interface, not its GUID
+                   json.dumps(build_defaults, sort_keys=True))
     write_tables(dest, native_model_description(model_description, guid), False,
                  [backend_tables(model_description, build_defaults)])
     (dest / "buildDescription.xml").write_text(BUILD_DESCRIPTION, encoding="utf-8")
@@ -218,13 +213,9 @@ def pack(out: Path, model_description: Union[str, bytes], ident: str, libs: Dict
     """Zip a native FMU at out: its modelDescription, binaries/<folder>/<ident>.<suffix>, the files of src as
     sources/, the documentation; written beside it first, so that a failed build leaves no half FMU behind."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    partial = out.with_name(out.name + ".partial")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("modelDescription.xml", model_description)
-        for folder, lib in libs.items():
-            z.write(lib, f"binaries/{folder}/{ident}{lib.suffix}")
-        for f in sorted(src.iterdir()):
-            z.write(f, f"sources/{f.name}")
-        z.writestr("documentation/index.html", doc_html)
-    os.replace(partial, out)
+    with Archive(out) as z:
+        z.add("modelDescription.xml", model_description)
+        z.add_files((f"binaries/{folder}/{ident}{lib.suffix}", lib) for folder, lib in libs.items())
+        z.add_files((f"sources/{f.name}", f) for f in sorted(src.iterdir()))
+        z.add("documentation/index.html", doc_html)
     return out

@@ -10,15 +10,14 @@ IPMC_MPC.fmu (the controller), VoltageDriver_native.fmu and LaserSensor_native.f
 """
 from __future__ import annotations
 
-import hashlib
 import math
 import shutil
 import tempfile
-import uuid
 from pathlib import Path
 from typing import Dict, List, NamedTuple, Optional, Sequence
 from xml.sax.saxutils import quoteattr
 
+from .archive import guid_of
 from .front_tables import Column, Tables, write_tables
 from .native_build import FMI_HEADERS, fmi_header_dir, pack
 from .function_prefix import prefixed_binaries
@@ -158,11 +157,7 @@ def build(fmu: NativeFMU, sources: Dict[str, str], levels: Dict[str, str], dest_
             shutil.copy2(fmi_header_dir() / h, src / h)
         for f in (*FRONT_FILES, CS_BACKEND_H):
             shutil.copy2(f, src / f.name)
-        digest = hashlib.sha256()
-        for f in sorted(src.iterdir()):
-            digest.update(f.name.encode() + f.read_bytes())
-        digest.update(repr(fmu).encode())
-        guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"
+        guid = guid_of(*(f.name.encode() + b"\0" + f.read_bytes() for f in sorted(src.iterdir())), repr(fmu))
         md = model_description(fmu, guid, [f"{stem}.c" for stem in levels])
         write_tables(src, md.encode("utf-8"), False, [backend_tables(fmu)])
         libs = prefixed_binaries(src, Path(tmp), fmu.ident, levels, platforms, log)

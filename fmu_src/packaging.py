@@ -10,7 +10,6 @@ finished model description.
 from __future__ import annotations
 
 import hashlib
-import os
 import shutil
 import tempfile
 import zipfile
@@ -19,7 +18,8 @@ from typing import Callable, List, Optional
 
 from .documentation import VarMeta, variables_of
 from .model_description import value_references
-from .python_build import compile_python_binary, python_paths
+from .archive import Archive, guid_of, with_guid, without_guid
+from .python_build import SOURCES, compile_python_binary, python_paths
 
 HERE = Path(__file__).resolve().parent
 
@@ -90,18 +90,19 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
         shutil.copy2(HERE / "guarded_slave.py", package / "fmu_src" / "guarded_slave.py")
         raw = _build_raw(unique, tmp / "raw", [package, paths_file], newargs)
         with zipfile.ZipFile(raw) as zin:
-            xml = zin.read("modelDescription.xml")
-            vrs = value_references(xml)
-            binary = tmp / f"{model_identifier}.so"
-            compile_python_binary(binary, vrs.get("fmu_error", -1), xml, profile_in_c)
-            out = dest_dir / f"{model_identifier}.fmu"
-            partial = out.with_suffix(".fmu.partial")
-            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
-                for item in zin.infolist():
-                    if item.filename.startswith(("binaries/", "documentation/")):
-                        continue
-                    zout.writestr(item, zin.read(item.filename))
-                zout.writestr("documentation/index.html", documentation(variables_of(xml)))
-                zout.write(binary, f"binaries/linux64/{model_identifier}.so")
-            os.replace(partial, out)  # never leave a half-written FMU behind
+            members = {i.filename: zin.read(i.filename) for i in zin.infolist() if not i.is_dir()
+                       and not i.filename.startswith(("binaries/", "documentation/"))}
+        xml = members.pop("modelDescription.xml")
+        guid = guid_of(without_guid(xml), *(name.encode() + b"\0" + members[name] for name in sorted(members)),
+                       *(f.read_bytes() for f in SOURCES), f"profile={profile_in_c}")
+        xml = with_guid(xml, guid).encode("utf-8")  # a hash of the FMU, not pythonfmu's clock-based uuid1
+        binary = tmp / f"{model_identifier}.so"
+        compile_python_binary(binary, value_references(xml).get("fmu_error", -1), xml, profile_in_c)
+        out = dest_dir / f"{model_identifier}.fmu"
+        with Archive(out) as fmu:
+            fmu.add("modelDescription.xml", xml)
+            for name in sorted(members):
+                fmu.add(name, members[name])
+            fmu.add("documentation/index.html", documentation(variables_of(xml)))
+            fmu.add_file(f"binaries/linux64/{model_identifier}.so", binary)
     return out

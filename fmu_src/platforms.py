@@ -69,7 +69,10 @@ def compile_library(src: Path, out: Path, compiler: Compiler, windows: bool = Fa
         for (stem, level), obj in zip(levels.items(), objects):
             subprocess.run([*cc, "-c", level, *flags, "-o", obj, str(src / f"{stem}.c")], check=True,
                            capture_output=True, text=True)
-        libs = ["-static-libgcc"] if windows and not target else ([] if windows or macos else ["-lm"])
+        # MinGW's ld stamps the DLL with the time and bases it on a hash of the output's path: neither, so that
+        # the same sources give the same bytes
+        libs = (["-static-libgcc", "-Wl,--no-insert-timestamp", "-Wl,--disable-auto-image-base"] if windows and not target
+                else ([] if windows or macos else ["-lm"]))
         subprocess.run([*cc, "-shared", "-o", str(out), *objects, *libs], check=True, capture_output=True, text=True)
     except FileNotFoundError:
         raise RuntimeError(f"no C compiler '{cc[0]}' found") from None

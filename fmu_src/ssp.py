@@ -13,11 +13,11 @@ to resources/<component>_<experiment>.ssv (names relative to the component), for
 """
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import Dict, List, NamedTuple, Tuple
 from xml.sax.saxutils import quoteattr
 
+from .archive import Archive
 from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS, NOMINAL_BENCH, STEP_SIZE, jacobi_delays
 
 SSP_FILES = {"step": "OpenLoopBench.ssp", "sine": "OpenLoopBench_sine.ssp"}
@@ -173,14 +173,11 @@ def _ssv(name: str, values: Values) -> str:
 
 def write_ssp(path: Path, bench: Bench, experiment: str, fmus: Dict[str, Path]) -> Path:
     """Write one SSP of bench at path; fmus: the FMU file of each component (copies with the bench's values)."""
-    partial = path.with_name(path.name + ".partial")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", _ssd(bench, experiment))
+    with Archive(path) as z:  # never a half-written SSP
+        z.add("SystemStructure.ssd", _ssd(bench, experiment))
         for name, values in bench.values.items():
-            z.writestr(_ssv_name(name, experiment), _ssv(f"{name}_{experiment}", values))
-        for name, (fmu, _) in bench.components.items():
-            z.write(fmus[name], f"resources/{fmu}")
-    partial.replace(path)  # never leave a half-written SSP behind
+            z.add(_ssv_name(name, experiment), _ssv(f"{name}_{experiment}", values))
+        z.add_files((f"resources/{fmu}", fmus[name]) for name, (fmu, _) in bench.components.items())
     return path
 
 
