@@ -22,7 +22,7 @@ def main(argv: Optional[list] = None) -> int:
     ap.add_argument("--params", type=Path, help="params.json whose values become IPMC.fmu's defaults")
     ap.add_argument("--dest", type=Path, default=None, help="output directory (default ./dist)")
     ap.add_argument("--platforms", choices=["host", "all"], default="host",
-                    help="native binaries for this machine, or for every platform (zig; fmu_src/platforms.py)")
+                    help="native binaries for this machine, or for every platform (zig; fmu_src/build/platforms.py)")
     args = ap.parse_args(argv)
     try:
         from ipmc_fmu.controller.experiments.closed_loop import controller_sources  # composition: the controller's C

@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 from bench_fmu import unpack  # noqa: E402  (benchmarks/ is this script's folder)
 from ipmc_fmu.controller.experiments.closed_loop import tracking_rms
-from ipmc_fmu.fmu_src.native_build import fmi_header_dir
+from ipmc_fmu.fmu_src.build.ipmc_native import fmi_header_dir
 from ipmc_fmu.models.experiments import NOMINAL_BENCH, SINE_AMPLITUDE, SINE_FREQUENCY
 
 # (component, FMU, start values): the stepping order of `ipmc control` with the controller as an FMU

@@ -33,8 +33,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 from ipmc_fmu import build_fmu
-from ipmc_fmu.fmu_src.documentation import documentation_html
-from ipmc_fmu.fmu_src.packaging import package_fmu
+from ipmc_fmu.fmu_src.build.documentation import documentation_html
+from ipmc_fmu.fmu_src.build.python_fmu import package_fmu
 from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
 
 ALL_OUTPUTS = ["i", "y_tip", "slope_tip"] + [f"y_profile[{k}]" for k in range(1, 11)] + ["v_shunt", "V_applied"]
@@ -165,7 +165,7 @@ def minimal_native(work: Path) -> Path:
     """The floor of a native FMU: one state x' = (u - x)/tau, y = x, built like IPMC_native."""
     import casadi as ca
 
-    from ipmc_fmu.fmu_src import native_build
+    from ipmc_fmu.fmu_src.build import ipmc_native
 
     x, u, h = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("h")
     step = ca.Function("minn_step", [x, u, h], [u + (x - u) * ca.exp(-h / 0.5)])
@@ -174,8 +174,8 @@ def minimal_native(work: Path) -> Path:
     gen = ca.CodeGenerator("minn_model.c", {"with_header": True})
     gen.add(step)
     gen.generate(str(src) + "/")
-    for hdr in native_build.FMI_HEADERS:
-        shutil.copy2(native_build.fmi_header_dir() / hdr, src / hdr)
+    for hdr in ipmc_native.FMI_HEADERS:
+        shutil.copy2(ipmc_native.fmi_header_dir() / hdr, src / hdr)
     shutil.copy2(ROOT / "benchmarks" / "minimal_native.c", src / "minimal_native.c")
     lib = work / "minimal" / "binaries" / "linux64" / "Minimal.so"
     lib.parent.mkdir(parents=True)
@@ -221,6 +221,33 @@ def fmusim_section(tmp: Path, ipmc: Path, N: int, R: int) -> None:
           f"taking turns; ratios: medians of the repeats' own): Dahlquist {cost['Dahlquist'] * 1e6:.3f} us, "
           f"IPMC_native {cost['IPMC_native'] * 1e6:.3f} us (x{ratio['IPMC_native']:.2f}), "
           f"IPMC3 (FMI 3.0) {cost['IPMC3'] * 1e6:.3f} us (x{ratio['IPMC3']:.2f})")
+
+
+def report(N: int, R: int, fm: dict, ch: dict, fm_ratio: dict, rec: dict, floor: tuple) -> None:
+    """Print the figures: per-step costs in fmpy and the C host, the ratios, the cost of recording every output."""
+    us = 1e6
+    print(f"per-step cost, median of {R} x {N} steps at h = 1 ms (fmpy: setReal + doStep + getReal; C host:"
+          f" doStep + getReal), in us; ratios from this run")
+    print(f"{'host':7s} {'empty plain':>11s} {'empty ours':>10s} {'IPMC':>8s} {'native':>8s} {'minimal':>8s} "
+          f"{'IPMC/ours':>9s} {'IPMC/native':>11s} {'native/minimal':>14s}")
+    for host, cc in (("fmpy", fm), ("C host", ch)):
+        mini = cc.get("minimal")
+        print(f"{host:7s} {cc['plain'] * us:11.3f} {cc['front'] * us:10.3f} {cc['IPMC'] * us:8.3f} {cc['native'] * us:8.3f} "
+              f"{(mini or float('nan')) * us:8.3f} {cc['IPMC'] / cc['front']:9.2f} {cc['IPMC'] / cc['native']:11.1f} "
+              f"{(cc['native'] / mini) if mini else float('nan'):14.2f}")
+    print(f"IPMC.fmu against the empty pythonfmu FMU in fmpy, median of the {R} repeats' own ratios (the FMUs take "
+          f"turns within each repeat): x{fm_ratio['plain']:.2f} the plain one, x{fm_ratio['front']:.2f} the one packaged "
+          "like IPMC.fmu (this project's front)")
+    print("steps per second (C host, reading i and y_tip): "
+          f"IPMC.fmu {1 / ch['IPMC']:,.0f}, IPMC_native.fmu {1 / ch['native']:,.0f}")
+    print(f"recording every output ({len(ALL_OUTPUTS)} values) vs i and y_tip only, per step (medians of {R} "
+          "repeats, each alternating blocks of the two readings on one instance):")
+    for (host, name), (two, every, ratio) in rec.items():
+        print(f"  {host:7s} {name:7s} {two * us:8.3f} -> {every * us:8.3f} us  (x{ratio:.2f})")
+    extra_fmpy = floor[1] - floor[0]
+    print(f"  fmpy's own cost of the 13 extra values (the minimal native FMU's one output read 2 and 15 times): "
+          f"{floor[0] * us:.3f} -> {floor[1] * us:.3f} us, +{extra_fmpy * us:.3f} us; IPMC_native.fmu's own share of "
+          f"its extra in fmpy: {(rec['fmpy', 'native'][1] - rec['fmpy', 'native'][0] - extra_fmpy) * us:.3f} us")
 
 
 def main() -> int:
@@ -271,29 +298,7 @@ def main() -> int:
         floor = (statistics.median(p[0] for p in pairs), statistics.median(p[1] for p in pairs))
         fm["minimal"] = floor[0]  # setReal + doStep + getReal of two values, as for the others
         fmusim_section(tmp, ipmc, N, R)
-    us = 1e6
-    print(f"per-step cost, median of {R} x {N} steps at h = 1 ms (fmpy: setReal + doStep + getReal; C host:"
-          f" doStep + getReal), in us; ratios from this run")
-    print(f"{'host':7s} {'empty plain':>11s} {'empty ours':>10s} {'IPMC':>8s} {'native':>8s} {'minimal':>8s} "
-          f"{'IPMC/ours':>9s} {'IPMC/native':>11s} {'native/minimal':>14s}")
-    for host, cc in (("fmpy", fm), ("C host", ch)):
-        mini = cc.get("minimal")
-        print(f"{host:7s} {cc['plain'] * us:11.3f} {cc['front'] * us:10.3f} {cc['IPMC'] * us:8.3f} {cc['native'] * us:8.3f} "
-              f"{(mini or float('nan')) * us:8.3f} {cc['IPMC'] / cc['front']:9.2f} {cc['IPMC'] / cc['native']:11.1f} "
-              f"{(cc['native'] / mini) if mini else float('nan'):14.2f}")
-    print(f"IPMC.fmu against the empty pythonfmu FMU in fmpy, median of the {R} repeats' own ratios (the FMUs take "
-          f"turns within each repeat): x{fm_ratio['plain']:.2f} the plain one, x{fm_ratio['front']:.2f} the one packaged "
-          "like IPMC.fmu (this project's front)")
-    print("steps per second (C host, reading i and y_tip): "
-          f"IPMC.fmu {1 / ch['IPMC']:,.0f}, IPMC_native.fmu {1 / ch['native']:,.0f}")
-    print(f"recording every output ({len(ALL_OUTPUTS)} values) vs i and y_tip only, per step (medians of {R} "
-          "repeats, each alternating blocks of the two readings on one instance):")
-    for (host, name), (two, every, ratio) in rec.items():
-        print(f"  {host:7s} {name:7s} {two * us:8.3f} -> {every * us:8.3f} us  (x{ratio:.2f})")
-    extra_fmpy = floor[1] - floor[0]
-    print(f"  fmpy's own cost of the 13 extra values (the minimal native FMU's one output read 2 and 15 times): "
-          f"{floor[0] * us:.3f} -> {floor[1] * us:.3f} us, +{extra_fmpy * us:.3f} us; IPMC_native.fmu's own share of "
-          f"its extra in fmpy: {(rec['fmpy', 'native'][1] - rec['fmpy', 'native'][0] - extra_fmpy) * us:.3f} us")
+    report(N, R, fm, ch, fm_ratio, rec, floor)
     return 0
 
 

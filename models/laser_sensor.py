@@ -51,7 +51,7 @@ EXACT_STEPS = 2.0**52  # a reading of more resolution steps than this is not qua
 
 
 # The formulas of the sensor, written once for floats and casadi symbols (LaserSensor_native.fmu's C is generated
-# from them, fmu_src/bench_native.py): the lag over one step and the reading of the internal state.
+# from them, fmu_src/build/instruments_native.py): the lag over one step and the reading of the internal state.
 
 def lag(z, y, dt, response_time):
     """The first-order lag after dt with y held (exact; 90 % of a step after response_time; none at 0)."""

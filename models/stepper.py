@@ -18,7 +18,7 @@ exponential integrator fit for the stiffness of every part of `models.plant.rhs`
   linearly over the sub-step (first-order hold, `models.discretise.foh`).
 
 The same functions evaluate on floats (`PlantStepper`, the Python FMU) and on casadi
-symbols (the generated C of IPMC_native.fmu, `fmu_src/native_codegen.py`);
+symbols (the generated C of IPMC_native.fmu, `fmu_src/build/plant_codegen.py`);
 `models.trajectory` solves the same updates as recurrences over a whole record.
 
 Sub-step plan: steps up to `FINE_SPAN` (50 s) are split into equal sub-steps of at most

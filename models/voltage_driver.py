@@ -67,7 +67,7 @@ DRIVER_IO = {
 
 
 # The formulas of the driver, written once for floats and casadi symbols (VoltageDriver_native.fmu's C is generated
-# from them, fmu_src/bench_native.py): the waveform, one DAC update's code, the slew between updates.
+# from them, fmu_src/build/instruments_native.py): the waveform, one DAC update's code, the slew between updates.
 
 def waveform_value(mode, amplitude, frequency, offset, start_time, t, V_cmd):
     """The command at time t: the input (external mode) or the built-in waveform (step, sine, square)."""

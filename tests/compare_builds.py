@@ -4,7 +4,8 @@
 
 Every FMU (and every FMU inside an SSP) is compared member by member: modelDescription.xml with the guid and
 the generation date masked, binaries with the FMU's guid masked, everything else byte for byte; `--rename`
-maps a member path of the first build to the second's (a moved file).  Then each FMU runs its default
+maps member paths, and text inside the members, of both builds to one form (a moved file); a binary
+that differs by its GUID differs by its GNU build-id (ELF) or checksum (PE) too, which are masked with it.  Then each FMU runs its default
 experiment in fmpy (the plants under the 171.4 mV step, the instruments under their own waveforms) and each
 SSP its own in fmpy.ssp, and the two builds' outputs must be the same bits.  Exit status 1 on any difference.
 """
@@ -21,7 +22,7 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-GUID = re.compile(rb'(?:guid|instantiationToken)="([^"]*)"')
+GUID = re.compile(rb'(?:guid|instantiationToken)="([^"]*)"')  # noqa: Q000
 DATE = re.compile(rb'generationDateAndTime="[^"]*"')
 # each FMU's run: start values and a stop time (fmpy's default experiment otherwise)
 RUNS = {"IPMC": {"V": 0.1714}, "IPMC_native": {"V": 0.1714}, "IPMC3": {"V": 0.1714},
@@ -35,7 +36,28 @@ def _guid(xml: bytes) -> bytes:
     return m.group(1) if m else b""
 
 
+def _build_id(data: bytes) -> bytes:
+    """The GNU build-id of an ELF library (a hash of its contents: it changes with the GUID), or b""."""
+    import subprocess
+
+    with tempfile.NamedTemporaryFile(suffix=".so") as f:
+        f.write(data)
+        f.flush()
+        out = subprocess.run(["readelf", "-n", f.name], capture_output=True, text=True).stdout
+    m = re.search(r"Build ID:\s*([0-9a-f]+)", out)
+    return bytes.fromhex(m.group(1)) if m else b""
+
+
 def _masked(name: str, data: bytes, guid: bytes) -> bytes:
+    if data[:4] == b"\x7fELF" and guid and guid in data:
+        build_id = _build_id(data)
+        if build_id:
+            data = data.replace(build_id, b"*" * len(build_id))
+    if data[:2] == b"MZ" and guid and guid in data:  # a PE's checksum covers the GUID
+        import struct
+
+        at = struct.unpack_from("<I", data, 0x3C)[0] + 88
+        data = data[:at] + b"****" + data[at + 4:]
     if name.endswith(".xml") or name.endswith(".ssd"):
         data = DATE.sub(b'generationDateAndTime="*"', GUID.sub(lambda m: m.group(0).replace(m.group(1), b"*"), data))
     if guid:
@@ -55,15 +77,16 @@ def compare_archives(a: bytes, b: bytes, label: str, renames: List[Tuple[str, st
     ga = _guid(za.read("modelDescription.xml")) if "modelDescription.xml" in za.namelist() else b""
     gb = _guid(zb.read("modelDescription.xml")) if "modelDescription.xml" in zb.namelist() else b""
     names_a = {_rename(n, renames): n for n in za.namelist()}
-    names_b = set(zb.namelist())
-    out = [f"{label}: only in the first: {n}" for n in sorted(set(names_a) - names_b)]
-    out += [f"{label}: only in the second: {n}" for n in sorted(names_b - set(names_a))]
-    for name in sorted(set(names_a) & names_b):
-        da, db = za.read(names_a[name]), zb.read(name)
+    names_b = {_rename(n, renames): n for n in zb.namelist()}
+    out = [f"{label}: only in the first: {n}" for n in sorted(set(names_a) - set(names_b))]
+    out += [f"{label}: only in the second: {n}" for n in sorted(set(names_b) - set(names_a))]
+    for name in sorted(set(names_a) & set(names_b)):
+        da, db = za.read(names_a[name]), zb.read(names_b[name])
         if name.endswith(".fmu"):
             out += compare_archives(da, db, f"{label}/{name}", renames)
             continue
-        if _rename(_masked(name, da, ga).decode("latin-1"), renames) != _masked(name, db, gb).decode("latin-1"):
+        if _rename(_masked(name, da, ga).decode("latin-1"), renames) != \
+                _rename(_masked(name, db, gb).decode("latin-1"), renames):
             out.append(f"{label}: {name} differs")
     return out
 
@@ -120,7 +143,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-run", action="store_true", help="compare the files only")
     ap.add_argument("--outputs", nargs=2, type=Path, metavar=("FMU", "NPZ"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    if args.outputs:
+    if args.outputs:  # a host without the project: each FMU runs on the code it carries
+        sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in repr(f).lower()]
+        sys.path[:] = [p for p in sys.path if "__editable__" not in p]
         fmu, npz = args.outputs
         np.savez(npz, **(ssp_outputs if fmu.suffix == ".ssp" else fmu_outputs)(fmu))
         return 0

@@ -22,8 +22,8 @@ def fmu_dir(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def lowpass_fmu(fmu_dir) -> Path:
     """A third-party-style FMU (tests/fmus/lowpass_fmu.py) packaged like the project's."""
-    from ipmc_fmu.fmu_src.documentation import documentation_html
-    from ipmc_fmu.fmu_src.packaging import package_fmu
+    from ipmc_fmu.fmu_src.build.documentation import documentation_html
+    from ipmc_fmu.fmu_src.build.python_fmu import package_fmu
 
     return package_fmu(Path(__file__).resolve().parent / "fmus" / "lowpass_fmu.py", "LowPass",
                        lambda meta: documentation_html("LowPass", "test FMU", meta, []), fmu_dir)

@@ -313,7 +313,7 @@ SSP_HOSTS = textwrap.dedent("""
 @pytest.mark.parametrize("experiment", ["step", "sine"])
 def test_the_shipped_ssps_run_their_experiment_unchanged_in_fmpy_libcosim_and_ecos(fmu_dir, experiment):
     """No host is told a parameter: each SSP's driver starts in its experiment (fmpy.ssp ignores bindings)."""
-    from ipmc_fmu.fmu_src.ssp import SSP_FILES
+    from ipmc_fmu.fmu_src.build.ssp import SSP_FILES
     from ipmc_fmu.models.experiments import EXPERIMENTS
 
     ssp = fmu_dir / SSP_FILES[experiment]
@@ -344,7 +344,7 @@ def test_the_shipped_ssps_run_their_experiment_unchanged_in_fmpy_libcosim_and_ec
 @pytest.mark.parametrize("experiment", ["step", "sine"])
 def test_the_shipped_ssps_run_as_shipped_in_omsimulator_to_their_stop_time(fmu_dir, experiment, tmp_path):
     """OpenModelica's co-simulation engine: the SSP imported as it is (a Lua script sets no parameter, no time)."""
-    from ipmc_fmu.fmu_src.ssp import SSP_FILES
+    from ipmc_fmu.fmu_src.build.ssp import SSP_FILES
     from ipmc_fmu.models.experiments import EXPERIMENTS
 
     exe = omsimulator()

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ipmc_fmu.controller.experiments.closed_loop import run, tracking_rms
-from ipmc_fmu.fmu_src.ssp import CLOSED_LOOP_FILES, closed_loop_bench, start_values
+from ipmc_fmu.fmu_src.build.ssp import CLOSED_LOOP_FILES, closed_loop_bench, start_values
 from hosts import SSP_HOST_MODULES, omsimulator, omsimulator_run, ssp_host_missing, ssp_trajectory
 from ipmc_fmu.models.experiments import CLOSED_LOOP
 

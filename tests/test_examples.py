@@ -42,7 +42,7 @@ def test_quickstart_script_runs_without_jupyter(workdir):
 def test_the_readme_interface_table_is_the_fmus_model_description(fmu_dir):
     import zipfile
 
-    from ipmc_fmu.fmu_src.documentation import README_BEGIN, README_END, interface_markdown
+    from ipmc_fmu.fmu_src.build.documentation import README_BEGIN, README_END, interface_markdown
 
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     shown = text.split(README_BEGIN, 1)[1].split(README_END, 1)[0].strip()

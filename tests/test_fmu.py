@@ -57,7 +57,7 @@ def test_validates_clean_with_units_and_initial_unknowns(ipmc_fmu):
     assert len(root.find("ModelStructure/InitialUnknowns")) >= 10
     de = root.find("DefaultExperiment")
     assert (float(de.get("startTime")), float(de.get("stopTime"))) == (0.0, 40.0)
-    assert {"documentation/index.html", "resources/ipmc_fmu/models/plant.py", "resources/ipmc_fmu/fmu_src/guarded_slave.py", "binaries/linux64/IPMC.so"} <= names
+    assert {"documentation/index.html", "resources/ipmc_fmu/models/plant.py", "resources/ipmc_fmu/fmu_src/slaves/guarded_slave.py", "binaries/linux64/IPMC.so"} <= names
     with zipfile.ZipFile(ipmc_fmu) as z:
         doc = z.read("documentation/index.html").decode()
     assert "R_p" in doc and "(3.19)" in doc and "V_max" in doc

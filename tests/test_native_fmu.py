@@ -108,7 +108,7 @@ def test_same_interface_as_ipmc_fmu_and_validates(ipmc_fmu, native):
 def test_the_front_and_back_end_have_no_physics_and_the_model_c_is_not_committed():
     tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split()
     assert not [f for f in tracked if f.startswith("ipmcn_") or "/ipmcn_" in f]
-    for path in ("front/fmi2_front.c", "native/ipmc_backend.c"):
+    for path in ("c/front/fmi2_front.c", "c/native/ipmc_backend.c"):
         code = (ROOT / "fmu_src" / path).read_text()
         for formula in ("tanh", "exp(", "sqrt(", "r_0", "C_0", "beta"):  # the model's operations: generated C
             assert formula not in code, (path, formula)
@@ -248,7 +248,7 @@ def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(native)
         return head + struct.pack("<Q", _fnv1a(head))
 
     resealed = reseal(bytes(payload))
-    from ipmc_fmu.fmu_src.native_codegen import PARAM_NAMES
+    from ipmc_fmu.fmu_src.build.plant_codegen import PARAM_NAMES
 
     n = len(PARAM_NAMES)
     p_at = (32 + n + 7) // 8 * 8 + 8 * n  # State: 8 int32, the n set-flags, then pset[n], p[n], x[6]

@@ -13,7 +13,7 @@ import pytest
 
 from ipmc_fmu.controller.cli.main import main
 from ipmc_fmu.fmu_src.build import ALL_FILES, ensure_built
-from ipmc_fmu.fmu_src.manifest import file_sha256, read_manifest
+from ipmc_fmu.fmu_src.build.manifest import file_sha256, read_manifest
 from ipmc_fmu.models import IPMCParams
 from ipmc_fmu.models.params_file import parameter_set
 

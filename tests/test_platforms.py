@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ipmc_fmu.fmu_src.platforms import ZIG_TARGETS, mach_o_architectures, mach_o_exports, zig
+from ipmc_fmu.fmu_src.build.platforms import ZIG_TARGETS, mach_o_architectures, mach_o_exports, zig
 from hosts import HOST_C, host_rows, run_c_host, unpack, unpack3
 
 NATIVE = {"IPMC_native": ("V", 0.1714, ["i", "y_tip", "v_shunt"]), "IPMC_MPC": ("y_meas", 1e-3, ["V_cmd", "t_sample"]),
@@ -31,8 +31,8 @@ def every_platform(fmu_dir, tmp_path_factory) -> Path:
     if zig() is None:
         pytest.skip("the ziglang package is not installed (pip install ziglang): no cross-compiler")
     from ipmc_fmu.controller.experiments.closed_loop import controller_sources
-    from ipmc_fmu.fmu_src import build
-    from ipmc_fmu.fmu_src.bench_native import build_driver_native, build_sensor_native
+    from ipmc_fmu.fmu_src.build import dist as build
+    from ipmc_fmu.fmu_src.build.instruments_native import build_driver_native, build_sensor_native
 
     out = tmp_path_factory.mktemp("every_platform")
     build.build_native(out, fmu_dir / "IPMC.fmu", platforms="all")

@@ -5,7 +5,7 @@ import math
 import sys
 from pathlib import Path
 
-from ipmc_fmu.fmu_src.ssp import SSP_FILES
+from ipmc_fmu.fmu_src.build.ssp import SSP_FILES
 from ipmc_fmu.models.parameters import IPMCParams
 
 HORIZON_NOTE = 40  # longer horizons are said to cost more (controller.control.mpc.SYMBOLIC_QP_MAX)

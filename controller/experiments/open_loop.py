@@ -1,4 +1,4 @@
-"""The open-loop bench of thesis chapter 5: run its SSPs (written by fmu_src/ssp.py) with fmpy.
+"""The open-loop bench of thesis chapter 5: run its SSPs (written by fmu_src/build/ssp.py) with fmpy.
 
 `run_bench` runs a thesis experiment with fmpy's SSP simulator and writes results.csv and a plot.
 """

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ipmc_fmu.fmu_src.guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
+from ipmc_fmu.fmu_src.slaves.guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
 from pythonfmu.variables import Real

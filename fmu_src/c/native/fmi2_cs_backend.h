@@ -1,4 +1,4 @@
-/* A model on the value array of front/array_backend.c (the one front's back end of the bench and controller FMUs).
+/* A model on the value array of native/array_backend.c (the one front's back end of the bench and controller FMUs).
  *
  * The front owns the FMI call sequence, every argument check (value references, types, causalities, NaN,
  * parameter ranges from fmi2_cs_vars.h), logging and FMU states; the back end only computes, on the front's

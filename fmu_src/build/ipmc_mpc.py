@@ -1,7 +1,7 @@
 """Build IPMC_MPC.fmu: the controller (EKF + MPC) as a native FMI 2.0 co-simulation FMU, with no Python on the target.
 
 The controller's C sources (`controller.control.c_controller.generate_sources`, handed in by the composition
-root), its back end fmu_src/native/ipmc_mpc_backend.c and the co-simulation front (fmu_src/native_fmu.py)
+root), its back end fmu_src/c/native/ipmc_mpc_backend.c and the co-simulation front (fmu_src/build/array_fmu.py)
 compile into one library needing libc and libm only; the front's tables and modelDescription.xml are written
 from one description, `variables`.
 
@@ -17,9 +17,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Dict, List, Optional
 
-from .native_fmu import HERE, NativeFMU, Var, build as build_native_fmu, documentation
+from .sources import NATIVE
+from .array_fmu import NativeFMU, Var, build as build_native_fmu, documentation
 
-BACKEND = HERE / "native" / "ipmc_mpc_backend.c"
+BACKEND = NATIVE / "ipmc_mpc_backend.c"
 IDENT = "IPMC_MPC"
 SCENARIOS = {"input": 0, "step": 1, "sine": 2}
 INF = float("inf")

@@ -78,7 +78,7 @@
 #define fmi2GetStringStatus FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2GetStringStatus)
 /* and every other external name of the front and its back ends (fmi2_backend.h, native/fmi2_cs_backend.h), so that
  * nothing of two FMUs' sources collides; a native FMU's other external names (the casadi-generated functions)
- * are renamed by its generated fmi2_names.h (fmu_src/function_prefix.py) */
+ * are renamed by its generated fmi2_names.h (fmu_src/build/function_prefix.py) */
 #define front_log FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, front_log)
 #define front_vlog FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, front_vlog)
 #define front_mode FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, front_mode)

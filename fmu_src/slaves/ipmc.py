@@ -12,8 +12,8 @@ import operator
 import os
 
 # classes only through their modules: the loader takes the deepest Fmi2Slave subclass among this module's names
-from ipmc_fmu.fmu_src import guarded_slave
-from ipmc_fmu.fmu_src.guarded_slave import PRIVATE_VR_BASE
+from ipmc_fmu.fmu_src.slaves import guarded_slave
+from ipmc_fmu.fmu_src.slaves.guarded_slave import PRIVATE_VR_BASE
 
 from pythonfmu import default_experiment, enums, variables
 
@@ -127,7 +127,7 @@ class IPMC(guarded_slave.GuardedSlave):
         return functools.partial(operator.attrgetter("_outputs." + name), self)  # read every step: no Python frame
 
     def _private_reals(self) -> dict:
-        # the C evaluates y_profile and slope_tip from y_tip and the length in force (fmu_src/python_backend.c)
+        # the C evaluates y_profile and slope_tip from y_tip and the length in force (fmu_src/c/python/python_backend.c)
         return {PRIVATE_VR_BASE: lambda: self._stepper.p.L}
 
     def _profile(self):

@@ -2,8 +2,8 @@
 
 The formulas are those of models.voltage_driver (waveform, DAC code, slew) and models.laser_sensor (lag,
 reading), generated as C by casadi from the same functions the Python FMUs evaluate; the back ends
-(fmu_src/native/driver_backend.c, sensor_backend.c) hold the stepping of the models in C (the DAC's update grid,
-the dead time's history), on the co-simulation front of fmu_src/native_fmu.py.  The variables, units, ranges and
+(fmu_src/c/native/driver_backend.c, sensor_backend.c) hold the stepping of the models in C (the DAC's update grid,
+the dead time's history), on the co-simulation front of fmu_src/build/array_fmu.py.  The variables, units, ranges and
 start values are those of VoltageDriver.fmu and LaserSensor.fmu, from the same specifications; the numbers are
 the same (tests/test_bench_native.py).  LaserSensor_native has no noise generator: noise_sigma must be 0 there.
 """
@@ -20,7 +20,8 @@ from ipmc_fmu.models import laser_sensor, voltage_driver
 from ipmc_fmu.models.parameters import IntegerSpec, ParamSpec
 
 from .front_tables import Tables, render
-from .native_fmu import HERE, NativeFMU, Var, build, documentation
+from .sources import NATIVE
+from .array_fmu import NativeFMU, Var, build, documentation
 
 DRIVER_IDENT, SENSOR_IDENT = "VoltageDriver_native", "LaserSensor_native"
 NATIVE_BENCH_FILES = (f"{DRIVER_IDENT}.fmu", f"{SENSOR_IDENT}.fmu")
@@ -53,7 +54,7 @@ def _generated(stem: str, functions: List[ca.Function], constants: Dict[str, flo
             gen.add(f)
         gen.generate(tmp + "/")
         out = {f"{stem}.c": (Path(tmp) / f"{stem}.c").read_text(), f"{stem}.h": (Path(tmp) / f"{stem}.h").read_text()}
-    out[f"{stem}_config.h"] = render(Tables(f"{stem}_config.h", "fmu_src/bench_native.py from models/",
+    out[f"{stem}_config.h"] = render(Tables(f"{stem}_config.h", "fmu_src/build/instruments_native.py from models/",
                                             defines=list(constants.items())))
     return out
 
@@ -67,7 +68,7 @@ def _parameters(specs: Dict[str, ParamSpec], ints: Dict[str, IntegerSpec], defau
 
 
 def _backend(name: str) -> Dict[str, str]:
-    return {n: (HERE / "native" / n).read_text(encoding="utf-8") for n in (name, "bench_calls.h")}
+    return {n: (NATIVE / n).read_text(encoding="utf-8") for n in (name, "bench_calls.h")}
 
 
 def driver_fmu(start: Optional[Dict[str, float]] = None) -> NativeFMU:

@@ -1,17 +1,17 @@
 """The one generator of every FMU's C tables, from its modelDescription.xml and its back end's description.
 
-The front's table, fmi2_vars.h (fmu_src/front/fmi2_front.c checks every host's argument against it): name, type,
+The front's table, fmi2_vars.h (fmu_src/c/front/fmi2_front.c checks every host's argument against it): name, type,
 causality and variability by value reference, with the model identifier and GUID.  A back end describes what it
 adds as `Tables`: defines, per-variable columns keyed by the variable's *name* (placed by the model description's
 value references, so that no builder numbers variables itself) and other arrays, all as Python values.  This
 module writes them all as C, in one way:
 
-* IPMC_native's parameters, variants and what each variable is (fmu_src/native_build.py, ipmcn_vars.h);
-* the bench FMUs' start values and ranges (fmu_src/native_fmu.py, fmi2_cs_vars.h);
-* the Python back end's exchange and profile slots (fmu_src/python_build.py, python_vars.h);
-* IPMC3's FMI 3.0 variables onto IPMC_native's (fmu_src/fmi3_fmu.py, fmi3_vars.h);
-* the bench FMUs' model constants (fmu_src/bench_native.py, ipmc?_model_config.h);
-* the renames of FMI2_FUNCTION_PREFIX (fmu_src/function_prefix.py, fmi2_names.h).
+* IPMC_native's parameters, variants and what each variable is (fmu_src/build/ipmc_native.py, ipmcn_vars.h);
+* the bench FMUs' start values and ranges (fmu_src/build/array_fmu.py, fmi2_cs_vars.h);
+* the Python back end's exchange and profile slots (fmu_src/build/python_binary.py, python_vars.h);
+* IPMC3's FMI 3.0 variables onto IPMC_native's (fmu_src/build/ipmc3.py, fmi3_vars.h);
+* the bench FMUs' model constants (fmu_src/build/instruments_native.py, ipmc?_model_config.h);
+* the renames of FMI2_FUNCTION_PREFIX (fmu_src/build/function_prefix.py, fmi2_names.h).
 """
 from __future__ import annotations
 
@@ -96,7 +96,7 @@ def front_header(model_description: bytes, resources: bool) -> str:
     for vr, (sv, typ) in by_vr.items():
         cell[vr] = (typ.tag[0], CAUSALITY_LETTERS[sv.get("causality", "local")],
                     sv.get("variability", "continuous") in ("fixed", "constant"), sv.get("name"))
-    return render(Tables(HEADER, "fmu_src/front_tables.py from the model description", defines=[
+    return render(Tables(HEADER, "fmu_src/build/front_tables.py from the model description", defines=[
         ("FRONT_NAME", root.find("CoSimulation").get("modelIdentifier")), ("FRONT_GUID", root.get("guid")),
         ("FRONT_RESOURCES", int(resources)), ("N_VARS", n)], arrays=[
         ("char", "VAR_TYPE[N_VARS]", [Char(c[0]) if c[0] != "\0" else C("'\\0'") for c in cell]),

@@ -9,7 +9,7 @@
  * A failure the slave detects inside any call is written into the block's error cell (`flag`): the call is then
  * fmi2Error without one more call into Python.
  *
- * Compile-time definitions (fmu_src/python_build.py): IPMC_ERROR_VR, the value reference of the slave's error flag
+ * Compile-time definitions (fmu_src/build/python_binary.py): IPMC_ERROR_VR, the value reference of the slave's error flag
  * (Integer), or -1 for none; python_loader.c's.  Tables: python_vars.h (the exchange's and profile's slots).
  */
 #define _GNU_SOURCE

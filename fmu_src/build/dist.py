@@ -13,7 +13,8 @@ from ipmc_fmu.models.params_file import ParameterSet, parameter_set
 
 from . import documentation as doc
 from .manifest import beside, manifest_parameters, read_manifest, stale_files, write_manifest
-from .packaging import HERE, package_fmu
+from .python_fmu import package_fmu
+from .sources import SLAVES
 from .ssp import (CLOSED_LOOP_FILES, SSP_FILES, closed_loop_bench, driver_defaults, start_values, write_ssp,
                   write_ssps)
 
@@ -65,33 +66,33 @@ def _source(params: ParameterSet) -> str:
 def build_ipmc(dest_dir: Path, params: Params = None, start: Optional[Dict[str, float]] = None) -> Path:
     """IPMC.fmu (defaults: specimen A, Table 1, or the values of params; start: other start values)."""
     params = as_parameter_set(params)
-    return package_fmu(HERE / "ipmc_fmu.py", "IPMC", lambda meta: doc.ipmc_documentation(meta, _source(params)),
+    return package_fmu(SLAVES / "ipmc.py", "IPMC", lambda meta: doc.ipmc_documentation(meta, _source(params)),
                        dest_dir, defaults={**_defaults(params), **(start or {})}, profile_in_c=True)
 
 
 def build_native(dest_dir: Path, ipmc_fmu: Path, params: Params = None, log: Callable = print,
                  start: Optional[Dict[str, float]] = None, platforms: str = "host") -> Path:
     """IPMC_native.fmu: the plant and interface of ipmc_fmu (built with the same start), in C generated from models/."""
-    from . import native_build
+    from . import ipmc_native
 
     params = as_parameter_set(params)
     with zipfile.ZipFile(ipmc_fmu) as z:
         meta = doc.variables_of(z.read("modelDescription.xml"))
     html_doc = doc.ipmc_documentation(meta, _source(params), native=True)
-    return native_build.build(ipmc_fmu, dest_dir, html_doc, {**_defaults(params), **(start or {})}, log=log,
+    return ipmc_native.build(ipmc_fmu, dest_dir, html_doc, {**_defaults(params), **(start or {})}, log=log,
                               platforms=platforms)
 
 
 def build_fmi3(dest_dir: Path, ipmc_fmu: Path, params: Params = None, log: Callable = print,
                platforms: str = "host") -> Path:
     """IPMC3.fmu: IPMC_native's C (the same start values) behind an FMI 3.0 co-simulation front."""
-    from . import fmi3_fmu
+    from . import ipmc3
 
     params = as_parameter_set(params)
     with zipfile.ZipFile(ipmc_fmu) as z:
         meta = doc.variables_of(z.read("modelDescription.xml"))
     html_doc = doc.ipmc_documentation(meta, _source(params), native=True)
-    return fmi3_fmu.build(ipmc_fmu, dest_dir, html_doc, _defaults(params), log=log, platforms=platforms)
+    return ipmc3.build(ipmc_fmu, dest_dir, html_doc, _defaults(params), log=log, platforms=platforms)
 
 
 def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: str, dest_dir: Path,
@@ -99,21 +100,21 @@ def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: 
     import importlib
 
     model_doc = importlib.import_module(model_module).__doc__
-    return package_fmu(HERE / script, ident, lambda meta: doc.model_documentation(title, html.escape(summary),
+    return package_fmu(SLAVES / script, ident, lambda meta: doc.model_documentation(title, html.escape(summary),
                                                                                    model_doc, meta), dest_dir,
                        defaults=defaults)
 
 
 def build_sensor(dest_dir: Path, defaults: Optional[dict] = None) -> Path:
     """LaserSensor.fmu (OMRON Z4M-W40); defaults: other start values of its parameters."""
-    return _bench_fmu("laser_sensor_fmu.py", "LaserSensor", "LaserSensor.fmu: OMRON Z4M-W40 laser displacement sensor",
+    return _bench_fmu("laser_sensor.py", "LaserSensor", "LaserSensor.fmu: OMRON Z4M-W40 laser displacement sensor",
                       "Input: the true deflection y. Output: the reading y_meas, the analog voltage v_out and in_range.",
                       "ipmc_fmu.models.laser_sensor", dest_dir, defaults)
 
 
 def build_driver(dest_dir: Path, defaults: Optional[dict] = None) -> Path:
     """VoltageDriver.fmu (DAQ analog output / function generator); defaults: other start values of its parameters."""
-    return _bench_fmu("voltage_driver_fmu.py", "VoltageDriver", "VoltageDriver.fmu: DAQ analog output / function generator",
+    return _bench_fmu("voltage_driver.py", "VoltageDriver", "VoltageDriver.fmu: DAQ analog output / function generator",
                       "Input: the commanded voltage V_cmd (external mode). Output: the voltage V applied to the strip.",
                       "ipmc_fmu.models.voltage_driver", dest_dir, defaults)
 
@@ -127,13 +128,13 @@ def build_ssps(dest_dir: Path) -> List[Path]:
 
 def build_controller(dest_dir: Path, files: Dict[str, str], platforms: str = "host") -> Path:
     """dist/IPMC_MPC.fmu and dist/ipmc_controller/ (the same C sources) from the controller's sources."""
-    from . import mpc_fmu
+    from . import ipmc_mpc
 
     lib = Path(dest_dir) / CONTROLLER_LIBRARY
     lib.mkdir(parents=True, exist_ok=True)
     for name, text in files.items():
         (lib / name).write_text(text, encoding="utf-8")
-    return mpc_fmu.build(files, Path(dest_dir), platforms=platforms)
+    return ipmc_mpc.build(files, Path(dest_dir), platforms=platforms)
 
 
 def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str], log: Callable = print,
@@ -143,8 +144,8 @@ def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str]
     Every FMU inside is native (no Python needed to run them): copies built with the bench's start values
     (models.experiments.NOMINAL_BENCH) and, for IPMC_MPC, the scenario's reference generator.
     """
-    from . import mpc_fmu
-    from .bench_native import build_driver_native, build_sensor_native
+    from . import ipmc_mpc
+    from .instruments_native import build_driver_native, build_sensor_native
 
     params = as_parameter_set(params)
     with tempfile.TemporaryDirectory(prefix="ipmc_closed_loop_") as tmp:
@@ -158,7 +159,7 @@ def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str]
         out = []
         for scenario, ssp_name in CLOSED_LOOP_FILES.items():
             bench = closed_loop_bench(scenario)
-            fmus["mpc"] = mpc_fmu.build(files, tmp / scenario, start_values(bench, "mpc"), log, platforms=platforms)
+            fmus["mpc"] = ipmc_mpc.build(files, tmp / scenario, start_values(bench, "mpc"), log, platforms=platforms)
             out.append(write_ssp(Path(dest_dir) / ssp_name, bench, scenario, fmus))
         return out
 
@@ -200,7 +201,7 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
     if "LaserSensor.fmu" in todo:
         built.append(build_sensor(dest_dir))
     if todo & set(NATIVE_BENCH_FILES):
-        from .bench_native import build_driver_native, build_sensor_native
+        from .instruments_native import build_driver_native, build_sensor_native
 
         built += [build_driver_native(dest_dir, log=log, platforms=platforms),
                   build_sensor_native(dest_dir, log=log, platforms=platforms)]

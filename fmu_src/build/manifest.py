@@ -19,8 +19,9 @@ from typing import Dict, List, Optional
 
 from ipmc_fmu.models.params_file import ParameterSet
 
+from .sources import FMU_SRC
+
 MANIFEST = "manifest.json"
-_HERE = Path(__file__).resolve().parent
 
 
 def file_sha256(path: Path) -> str:
@@ -54,7 +55,7 @@ def source_sha256() -> str:
     from importlib import metadata
 
     digest = hashlib.sha256()
-    roots = [_HERE.parent / "models", _HERE, _HERE.parent / "controller" / "control"]  # the last: IPMC_MPC.fmu
+    roots = [FMU_SRC.parent / "models", FMU_SRC, FMU_SRC.parent / "controller" / "control"]  # the last: IPMC_MPC.fmu
     for root in roots:
         for f in sorted(root.rglob("*")):
             if f.is_file() and f.suffix in (".py", ".c", ".h", ".json") and "__pycache__" not in f.parts:

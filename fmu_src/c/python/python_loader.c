@@ -1,6 +1,6 @@
 /* The embedded Python of the Python FMUs (python_loader.h): which libpython, its start, its C API.
  *
- * Compile-time definitions (fmu_src/python_build.py):
+ * Compile-time definitions (fmu_src/build/python_binary.py):
  *   IPMC_LIBPYTHON   colon-separated libpython candidates (absolute paths, then sonames)
  *   IPMC_PYTHONHOME  sys.base_prefix of the building interpreter
  *   IPMC_PY_VERSION  its "major.minor"

@@ -3,7 +3,7 @@
  * IPMC_MPC.fmu, VoltageDriver_native.fmu and LaserSensor_native.fmu are C that computes on an array of every
  * variable by value reference (native/fmi2_cs_backend.h: backend_init, backend_step); this file keeps that array
  * and the model's bytes, checks every parameter against its range at the end of initialisation (the ranges are
- * in fmi2_cs_vars.h, which fmu_src/front_tables.py writes from the FMU's variable list), and copies FMU states.
+ * in fmi2_cs_vars.h, which fmu_src/build/front_tables.py writes from the FMU's variable list), and copies FMU states.
  */
 #include <math.h>
 #include <stdint.h>

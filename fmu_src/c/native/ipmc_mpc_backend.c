@@ -1,4 +1,4 @@
-/* IPMC_MPC's back end on the one front's value-array back end (front/array_backend.c): the controller library (ipmc_controller.h).
+/* IPMC_MPC's back end on the one front's value-array back end (native/array_backend.c): the controller library (ipmc_controller.h).
  *
  * ipmcctl_step runs at each sample instant t_start + k Ts, in the first fmi2DoStep that starts at or after it;
  * V_cmd holds between samples.  The reference over the horizon comes from `scenario`: generated inside

@@ -17,16 +17,16 @@ from pathlib import Path
 from typing import Dict, List, Sequence
 
 from .front_tables import C, Tables, render
+from .sources import FRONT
 from .platforms import binaries, object_files
 
-HERE = Path(__file__).resolve().parent
 HEADERS = {"2": "fmi2_names.h", "3": "fmi3_names.h"}  # FMI version -> the header of the renames
 IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
 
 
 def front_renamed() -> set:
     """The names front/fmi2_prefix.h renames itself (every fmi2* function, the front's and back ends' names)."""
-    text = (HERE / "front" / "fmi2_prefix.h").read_text(encoding="utf-8")
+    text = (FRONT / "fmi2_prefix.h").read_text(encoding="utf-8")
     return set(re.findall(r"^#define (\w+) FMI2_PREFIX_PASTE\(", text, re.M))
 
 
@@ -51,7 +51,7 @@ def external_names(objects: Sequence[Path], fmi: str = "2") -> List[str]:
 def names_header(names: Sequence[str], fmi: str = "2") -> str:
     """fmi<fmi>_names.h: each name renamed to FMI<fmi>_FUNCTION_PREFIX<name> when the prefix is defined."""
     macro, paste = _macro(fmi), f"FMI{fmi}_NAMES_PASTE"
-    return render(Tables(HEADERS[fmi], "fmu_src/function_prefix.py from the compiled sources",
+    return render(Tables(HEADERS[fmi], "fmu_src/build/function_prefix.py from the compiled sources",
                          defines=[(f"{paste}_(a, b)", C("a##b")), (f"{paste}(a, b)", C(f"{paste}_(a, b)")),
                                   *[(n, C(f"{paste}({macro}, {n})")) for n in names]],
                          condition=macro))
@@ -61,7 +61,7 @@ def prefixed_binaries(src: Path, work: Path, ident: str, levels: Dict[str, str],
                       log=print, fmi: str = "2") -> Dict[str, Path]:
     """`platforms.binaries` of src, whose .c files include the renames first, written from the linux64 objects."""
     header = HEADERS[fmi]
-    include = f'#include "{header}" /* {_macro(fmi)} for every external name (fmu_src/function_prefix.py) */\n'
+    include = f'#include "{header}" /* {_macro(fmi)} for every external name (fmu_src/build/function_prefix.py) */\n'
     for c_file in sorted(src.glob("*.c")):
         text = c_file.read_text(encoding="utf-8")
         if not text.startswith(include):

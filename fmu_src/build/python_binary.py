@@ -13,11 +13,10 @@ from pathlib import Path
 
 from .front_tables import C, Column, Tables, write_tables
 from .model_description import scalar_variables, value_references
+from .sources import FRONT, PYTHON
 
-HERE = Path(__file__).resolve().parent
-FRONT_DIR = HERE / "front"
 # the one front, and the Python FMUs' back end: the slave's calls, the slave object, the libpython loader
-SOURCES = [FRONT_DIR / "fmi2_front.c", HERE / "python_backend.c", HERE / "python_slave.c", HERE / "python_loader.c"]
+SOURCES = [FRONT / "fmi2_front.c", PYTHON / "python_backend.c", PYTHON / "python_slave.c", PYTHON / "python_loader.c"]
 
 
 def python_paths() -> list:
@@ -52,7 +51,7 @@ def slots_tables(model_description: bytes, profile: bool) -> Tables:
     """python_vars.h: the Python back end's slots of every variable (the exchange's, the profile's).
 
     The variables themselves (type, causality, variability, name) are the front's table, fmi2_vars.h; this adds
-    what only the Python back end needs, written by fmu_src/front_tables.py.
+    what only the Python back end needs, written by fmu_src/build/front_tables.py.
     """
     by_name = value_references(model_description)
     kinds = {sv.get("name"): (typ.tag, sv.get("causality", "local")) for sv, typ in scalar_variables(model_description)}
@@ -62,8 +61,8 @@ def slots_tables(model_description: bytes, profile: bool) -> Tables:
     if profile:  # y_profile[1..N] and slope_tip come from the generated C, from y_tip and L
         from ipmc_fmu.models.mechanical import N_PROFILE
 
-        from .guarded_slave import PRIVATE_VR_BASE
-        from .native_codegen import profile_function
+        from ..slaves.guarded_slave import PRIVATE_VR_BASE
+        from .plant_codegen import profile_function
 
         computed = [f"y_profile[{k}]" for k in range(1, N_PROFILE + 1)] + ["slope_tip"]
         for k, name in enumerate(computed):
@@ -85,7 +84,7 @@ def slots_tables(model_description: bytes, profile: bool) -> Tables:
         out_vrs.append(PRIVATE_VR_BASE)
         defines.append(("PY_OUT_SLOT_L", len(out_vrs) - 1))
     defines += [("PY_N_IN", len(inputs)), ("PY_N_OUT", len(out_vrs))]
-    return Tables("python_vars.h", "fmu_src/python_build.py", defines=defines, preamble=preamble,
+    return Tables("python_vars.h", "fmu_src/build/python_binary.py", defines=defines, preamble=preamble,
                   columns=[Column("Slots", "PY_SLOTS", {n: tuple(v) for n, v in slots.items()}, (0, 0, 0))],
                   arrays=[("uint32_t", "PY_IN_VRS[PY_N_IN + 1]", [by_name[n] for n in inputs] + [0]),
                           ("uint32_t", "PY_OUT_VRS[PY_N_OUT + 1]", out_vrs + [0])])
@@ -93,18 +92,18 @@ def slots_tables(model_description: bytes, profile: bool) -> Tables:
 
 def compile_python_binary(dest: Path, error_vr: int, model_description: bytes, profile: bool = False) -> None:
     """Compile the front and the Python back end into dest with the system C compiler (RuntimeError if it fails)."""
-    from .native_build import fmi_header_dir
+    from .ipmc_native import fmi_header_dir
 
     cc = os.environ.get("CC", "cc")
     gen = Path(tempfile.mkdtemp(prefix="ipmc_python_fmu_"))
     write_tables(gen, model_description, True, [slots_tables(model_description, profile)])
     sources = [str(f) for f in SOURCES]
     if profile:
-        from .native_codegen import generate_profile
+        from .plant_codegen import generate_profile
 
         sources.append(str(generate_profile(gen, PROFILE_PREFIX)))
     cmd = [
-        cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", f"-I{gen}", f"-I{HERE}", f"-I{FRONT_DIR}",
+        cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", f"-I{gen}", f"-I{PYTHON}", f"-I{FRONT}",
         f"-I{fmi_header_dir()}", "-o", str(dest), *sources, "-ldl", "-lm",
         f'-DIPMC_LIBPYTHON="{libpython_candidates()}"', f"-DIPMC_ERROR_VR={error_vr}",
         f'-DIPMC_PYTHONHOME="{sys.base_prefix}"', f'-DIPMC_PY_VERSION="{sys.version_info.major}.{sys.version_info.minor}"',

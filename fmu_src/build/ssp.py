@@ -42,7 +42,7 @@ CLOSED_LOOP_COMPONENTS = {"driver": ("VoltageDriver_native.fmu", DRIVER[1]), "ip
 CLOSED_LOOP_CONNECTIONS = [("mpc", "V_cmd", "driver", "V_cmd"), ("driver", "V", "ipmc", "V"),
                            ("ipmc", "y_tip", "sensor", "y"), ("sensor", "y_meas", "mpc", "y_meas"),
                            ("ipmc", "v_shunt", "mpc", "v_shunt")]
-MPC_SCENARIOS = {"step": 1, "sine": 2}  # IPMC_MPC.fmu's `scenario` (fmu_src/mpc_fmu.py SCENARIOS)
+MPC_SCENARIOS = {"step": 1, "sine": 2}  # IPMC_MPC.fmu's `scenario` (fmu_src/build/ipmc_mpc.py SCENARIOS)
 
 
 class Bench(NamedTuple):

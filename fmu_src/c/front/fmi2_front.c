@@ -2,7 +2,7 @@
  * fmi2Functions.c: each call names the modes it is allowed in (a mask), one entry macro checks the instance and
  * the mode, and every argument a host passes is checked here, before the back end (fmi2_backend.h) sees it.
  *
- * The variable table (fmi2_vars.h) is generated from the FMU's model description by fmu_src/front_tables.py.
+ * The variable table (fmi2_vars.h) is generated from the FMU's model description by fmu_src/build/front_tables.py.
  * Every failed call returns fmi2Error with a logged message and leaves the instance as it was and usable.
  *
  * Compile-time options:

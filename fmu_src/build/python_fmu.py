@@ -1,8 +1,8 @@
 """Package one pythonfmu slave as an FMU: pythonfmu's build, with this project's C front and documentation.
 
-pythonfmu packs the slave module and ipmc_fmu/{models, fmu_src/guarded_slave.py} into resources/; the
+pythonfmu packs the slave module and ipmc_fmu/{models, fmu_src/slaves/guarded_slave.py} into resources/; the
 slave's own `to_xml` writes units, limits and InitialUnknowns.  This module replaces pythonfmu's binary by the
-one front (fmu_src/front/fmi2_front.c) with the Python back end (python_backend.c, python_slave.c,
+one front (fmu_src/c/front/fmi2_front.c) with the Python back end (python_backend.c, python_slave.c,
 python_loader.c: C only, glibc 2.17) as
 binaries/linux64/<id>.so, and adds resources/python_paths.txt and documentation/index.html, generated from the
 finished model description.
@@ -19,9 +19,9 @@ from typing import Callable, List, Optional
 from .documentation import VarMeta, variables_of
 from .model_description import value_references
 from .archive import Archive, guid_of, with_guid, without_guid
-from .python_build import SOURCES, compile_python_binary, python_paths
+from .sources import SLAVES
+from .python_binary import SOURCES, compile_python_binary, python_paths
 
-HERE = Path(__file__).resolve().parent
 
 
 def models_dir() -> Path:
@@ -86,8 +86,8 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
         # (no __init__.py), so that where the project is installed its own packages take precedence
         package = tmp / "ipmc_fmu"
         shutil.copytree(models_dir(), package / "models", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        (package / "fmu_src").mkdir()
-        shutil.copy2(HERE / "guarded_slave.py", package / "fmu_src" / "guarded_slave.py")
+        (package / "fmu_src" / "slaves").mkdir(parents=True)
+        shutil.copy2(SLAVES / "guarded_slave.py", package / "fmu_src" / "slaves" / "guarded_slave.py")
         raw = _build_raw(unique, tmp / "raw", [package, paths_file], newargs)
         with zipfile.ZipFile(raw) as zin:
             members = {i.filename: zin.read(i.filename) for i in zin.infolist() if not i.is_dir()

@@ -4,7 +4,7 @@ Every formula the native FMU evaluates comes from here, and every function here 
 a `models` function evaluated on casadi symbols: the sub-step coefficients and the
 sub-step of `models.stepper`, the algebraic outputs of `models.plant`, the fixed-point
 profile of `models.mechanical`, and the discrete step of each tip-model variant of
-`models.variants`.  The hand-written back end (`fmu_src/native/ipmc_backend.c`) only
+`models.variants`.  The hand-written back end (`fmu_src/c/native/ipmc_backend.c`) only
 calls them.  Generated names carry the prefix `ipmcn_` (a bare `step` would collide
 with glibc's legacy `step()`).
 """

@@ -2,9 +2,9 @@
  * target.
  *
  * Every formula is in ipmcn_model.c, generated at build time by casadi from the `models` package
- * (fmu_src/native_codegen.py); the model's tables (parameter defaults and limits, the variants, what each value
+ * (fmu_src/build/plant_codegen.py); the model's tables (parameter defaults and limits, the variants, what each value
  * reference is) are in ipmcn_vars.h, generated from IPMC.fmu's own modelDescription.xml and models.parameters
- * (described by fmu_src/native_build.py, written by fmu_src/front_tables.py).  The front has checked every
+ * (described by fmu_src/build/ipmc_native.py, written by fmu_src/build/front_tables.py).  The front has checked every
  * argument (value references, types, causalities, NaN, the call order) before a call gets here; this file checks
  * what only the model knows: the parameter set at initialisation, |V| against V_max, the state after a step, and
  * the bytes of a serialised state.
