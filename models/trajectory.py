@@ -138,8 +138,6 @@ def simulate_record_jacobian(V: np.ndarray, dt: float, p: IPMCParams,
     theta = JACOBIAN_COORDINATES = (log R_p, log r_0, log r_1, log beta_r, log C_0, log c_1, log beta_c, k_y,
     log omega, log zeta); omega is the first mode's angular frequency (default: from E, rho, L, h).
     """
-    from scipy.signal import lfilter
-
     e = _electrical(V, dt, p)
     V, n, h = e["V"], len(e["V"]), dt
     om = float(mode_frequency(p.E, p.rho, p.L, p.h)) if omega is None else float(omega)
@@ -185,9 +183,18 @@ def simulate_record_jacobian(V: np.ndarray, dt: float, p: IPMCParams,
     if not p.beam:
         out["y_tip"] = e["y_qs"]
         return out, Ji, Jq
+    out["y_tip"], Jy = _beam_jacobian(p, dt, om, e["y_qs"], Jq)
+    return out, Ji, Jy
+
+def _beam_jacobian(p: IPMCParams, dt: float, om: float, y_qs: np.ndarray,
+                   Jq: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """(y_tip, d y_tip / d theta): the bending mode's filter of y_qs and of its Jacobian rows, and its own rows."""
+    from scipy.signal import lfilter
+
+    h, n = dt, len(y_qs)
     c = _beam_coefficients(p, dt, om)
     b, af = beam_filter(c)
-    u = np.concatenate([[0.0], e["y_qs"]])
+    u = np.concatenate([[0.0], y_qs])
     eta = lfilter(b, af, u)
     Jy = np.zeros((10, n))
     Jy[1:8] = lfilter(b, af, np.hstack([np.zeros((7, 1)), Jq[1:8]]), axis=1)[:, 1:]
@@ -200,5 +207,5 @@ def simulate_record_jacobian(V: np.ndarray, dt: float, p: IPMCParams,
         db, da_f = _beam_filter_derivative(c, dc)
         # a(z) eta = b(z) u  =>  a(z) d eta = db(z) u - da(z) eta
         Jy[row] = (lfilter(db, af, u) - lfilter(da_f, af, eta))[1:]
-    out["y_tip"] = eta[1:]
-    return out, Ji, Jy
+    return eta[1:], Jy
+

@@ -48,64 +48,67 @@ static double now(void)
     return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
-int main(int argc, char** argv)
+static int g_argc, g_arg = 1;
+static char** g_argv;
+
+static const char* next_arg(void) /* the next command-line argument; the usage and exit 2 when there is none */
 {
-    int a = 1;
-#define NEXT() (a < argc ? argv[a++] : (fprintf(stderr, "usage: see closed_loop_host.c\n"), exit(2), ""))
-    double stop = atof(NEXT()), h = 1e-3;
-    int every = atoi(NEXT()), n_fmus = atoi(NEXT());
-    if (n_fmus < 1 || n_fmus > MAX_FMUS || every < 1) return 2;
-    static fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    F f[MAX_FMUS];
-    for (int j = 0; j < n_fmus; ++j) {
-        const char *dir = NEXT(), *ident = NEXT(), *guid = NEXT();
-        char path[4096];
-        snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, ident);
-        void* lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-        if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 2; }
-        fmi2InstantiateTYPE* inst = (fmi2InstantiateTYPE*)sym(lib, "fmi2Instantiate");
-        f[j].step = (fmi2DoStepTYPE*)sym(lib, "fmi2DoStep");
-        f[j].get = (fmi2GetRealTYPE*)sym(lib, "fmi2GetReal");
-        f[j].set = (fmi2SetRealTYPE*)sym(lib, "fmi2SetReal");
-        f[j].seti = (fmi2SetIntegerTYPE*)sym(lib, "fmi2SetInteger");
-        f[j].free_ = (fmi2FreeInstanceTYPE*)sym(lib, "fmi2FreeInstance");
-        snprintf(path, sizeof path, "file://%s/resources", dir);
-        f[j].c = inst(ident, fmi2CoSimulation, guid, path, &cb, fmi2False, fmi2False);
-        if (!f[j].c) { fprintf(stderr, "instantiate %s failed\n", ident); return 2; }
-        ((fmi2SetupExperimentTYPE*)sym(lib, "fmi2SetupExperiment"))(f[j].c, fmi2False, 0.0, 0.0, fmi2True, stop);
-        ((fmi2EnterInitializationModeTYPE*)sym(lib, "fmi2EnterInitializationMode"))(f[j].c);
-        for (int s = atoi(NEXT()); s > 0; --s) {
-            fmi2ValueReference vr = (fmi2ValueReference)atoi(NEXT());
-            const char* type = NEXT();
-            double value = atof(NEXT());
-            fmi2Integer iv = (fmi2Integer)value;
-            fmi2Status st = type[0] == 'I' ? f[j].seti(f[j].c, &vr, 1, &iv) : f[j].set(f[j].c, &vr, 1, &value);
-            if (st != fmi2OK) return 3;
-        }
-        if (((fmi2ExitInitializationModeTYPE*)sym(lib, "fmi2ExitInitializationMode"))(f[j].c) != fmi2OK) return 3;
+    if (g_arg < g_argc) return g_argv[g_arg++];
+    fprintf(stderr, "usage: see closed_loop_host.c\n");
+    exit(2);
+}
+
+static fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+
+/* DIR IDENT GUID N_STARTS {VR R|I VALUE}...: load, instantiate, set the starts and initialise one FMU (0 on success) */
+static int load_fmu(F* f, double stop)
+{
+    const char *dir = next_arg(), *ident = next_arg(), *guid = next_arg();
+    char path[4096];
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, ident);
+    void* lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 2; }
+    fmi2InstantiateTYPE* inst = (fmi2InstantiateTYPE*)sym(lib, "fmi2Instantiate");
+    f->step = (fmi2DoStepTYPE*)sym(lib, "fmi2DoStep");
+    f->get = (fmi2GetRealTYPE*)sym(lib, "fmi2GetReal");
+    f->set = (fmi2SetRealTYPE*)sym(lib, "fmi2SetReal");
+    f->seti = (fmi2SetIntegerTYPE*)sym(lib, "fmi2SetInteger");
+    f->free_ = (fmi2FreeInstanceTYPE*)sym(lib, "fmi2FreeInstance");
+    snprintf(path, sizeof path, "file://%s/resources", dir);
+    f->c = inst(ident, fmi2CoSimulation, guid, path, &cb, fmi2False, fmi2False);
+    if (!f->c) { fprintf(stderr, "instantiate %s failed\n", ident); return 2; }
+    ((fmi2SetupExperimentTYPE*)sym(lib, "fmi2SetupExperiment"))(f->c, fmi2False, 0.0, 0.0, fmi2True, stop);
+    ((fmi2EnterInitializationModeTYPE*)sym(lib, "fmi2EnterInitializationMode"))(f->c);
+    for (int s = atoi(next_arg()); s > 0; --s) {
+        fmi2ValueReference vr = (fmi2ValueReference)atoi(next_arg());
+        const char* type = next_arg();
+        double value = atof(next_arg());
+        fmi2Integer iv = (fmi2Integer)value;
+        fmi2Status st = type[0] == 'I' ? f->seti(f->c, &vr, 1, &iv) : f->set(f->c, &vr, 1, &value);
+        if (st != fmi2OK) return 3;
     }
-    int n_links = atoi(NEXT());
-    if (n_links < 0 || n_links > MAX_LINKS) return 2;
-    int src[MAX_LINKS], dst[MAX_LINKS];
+    if (((fmi2ExitInitializationModeTYPE*)sym(lib, "fmi2ExitInitializationMode"))(f->c) != fmi2OK) return 3;
+    return 0;
+}
+
+typedef struct {
+    int n, src[MAX_LINKS], dst[MAX_LINKS];
     fmi2ValueReference svr[MAX_LINKS], dvr[MAX_LINKS];
-    for (int l = 0; l < n_links; ++l) {
-        src[l] = atoi(NEXT()); svr[l] = (fmi2ValueReference)atoi(NEXT());
-        dst[l] = atoi(NEXT()); dvr[l] = (fmi2ValueReference)atoi(NEXT());
-    }
-    int timed = atoi(NEXT()), rec = atoi(NEXT());
-    fmi2ValueReference rec_vr = (fmi2ValueReference)atoi(NEXT());
-    long n = (long)(stop / h + 0.5), n_samples = (n + every - 1) / every;
-    double *ctl_s = malloc(sizeof(double) * (size_t)n_samples), *loop_s = malloc(sizeof(double) * (size_t)n_samples);
-    double* ys = malloc(sizeof(double) * (size_t)n);
-    double t0 = now(), block = t0;
+} Links;
+
+/* n steps of h, Gauss-Seidel: the times of TIMED's sampling steps and of each sample's steps, REC's REC_VR */
+static int run(F* f, int n_fmus, const Links* L, double h, long n, int every, int timed, int rec,
+               fmi2ValueReference rec_vr, double* ctl_s, double* loop_s, double* ys)
+{
+    double block = now();
     for (long k = 0; k < n; ++k) {
         double t = k * h;
         for (int j = 0; j < n_fmus; ++j) {
-            for (int l = 0; l < n_links; ++l)
-                if (dst[l] == j) {
+            for (int l = 0; l < L->n; ++l)
+                if (L->dst[l] == j) {
                     double x;
-                    f[src[l]].get(f[src[l]].c, &svr[l], 1, &x);
-                    f[j].set(f[j].c, &dvr[l], 1, &x);
+                    f[L->src[l]].get(f[L->src[l]].c, &L->svr[l], 1, &x);
+                    f[j].set(f[j].c, &L->dvr[l], 1, &x);
                 }
             double a0 = now();
             if (f[j].step(f[j].c, t, h, fmi2True) != fmi2OK) return 3;
@@ -118,6 +121,36 @@ int main(int argc, char** argv)
             block = e;
         }
     }
+    return 0;
+}
+
+int main(int argc, char** argv)
+{
+    g_argc = argc;
+    g_argv = argv;
+    double stop = atof(next_arg()), h = 1e-3;
+    int every = atoi(next_arg()), n_fmus = atoi(next_arg());
+    if (n_fmus < 1 || n_fmus > MAX_FMUS || every < 1) return 2;
+    F f[MAX_FMUS];
+    for (int j = 0; j < n_fmus; ++j) {
+        int rc = load_fmu(&f[j], stop);
+        if (rc) return rc;
+    }
+    Links L;
+    L.n = atoi(next_arg());
+    if (L.n < 0 || L.n > MAX_LINKS) return 2;
+    for (int l = 0; l < L.n; ++l) {
+        L.src[l] = atoi(next_arg()); L.svr[l] = (fmi2ValueReference)atoi(next_arg());
+        L.dst[l] = atoi(next_arg()); L.dvr[l] = (fmi2ValueReference)atoi(next_arg());
+    }
+    int timed = atoi(next_arg()), rec = atoi(next_arg());
+    fmi2ValueReference rec_vr = (fmi2ValueReference)atoi(next_arg());
+    long n = (long)(stop / h + 0.5), n_samples = (n + every - 1) / every;
+    double *ctl_s = malloc(sizeof(double) * (size_t)n_samples), *loop_s = malloc(sizeof(double) * (size_t)n_samples);
+    double* ys = malloc(sizeof(double) * (size_t)n);
+    double t0 = now();
+    int rc = run(f, n_fmus, &L, h, n, every, timed, rec, rec_vr, ctl_s, loop_s, ys);
+    if (rc) return rc;
     double wall = now() - t0;
     for (long s = 0; s < n_samples; ++s) printf("sample %.0f %.0f\n", ctl_s[s] * 1e9, loop_s[s] * 1e9);
     for (long k = 0; k < n; ++k) printf("y %.17g\n", ys[k]);

@@ -82,88 +82,129 @@ static double dot(int n, const double* a, const double* b)
     return s;
 }
 
-int ipmcctl_qp_solve(int n, int m, const double* H, const double* g, const double* A, const double* lb,
-                     const double* ub, const double* lbA, const double* ubA, int max_iter, double* z,
-                     int* iterations)
+/* The working set: the problem, H^-1, the active constraints' normals, H^-1 times them and their multipliers */
+typedef struct {
+    Problem P;
+    double Hinv[MAXN * MAXN];
+    double NA[MAXN][MAXN], HN[MAXN][MAXN], u[MAXN];
+    int act[MAXN], q;
+} ActiveSet;
+
+/* the most violated inactive constraint at z (its normal in np, its bound in *bp), or -1 if none is */
+static int most_violated(const ActiveSet* S, const double* z, double* np, double* bp)
 {
-    double L[MAXN * MAXN], Hinv[MAXN * MAXN], e[MAXN];
-    double NA[MAXN][MAXN], HN[MAXN][MAXN], u[MAXN];  /* active normals, H^-1 times them, multipliers */
-    int act[MAXN], q = 0, it = 0;
-    double np[MAXN], v[MAXN], dz[MAXN], r[MAXN], M[MAXN * MAXN], LM[MAXN * MAXN], rhs[MAXN], bp = 0.0;
-    Problem P = {n, m, A, lb, ub, lbA, ubA};
-    *iterations = 0;
+    int n = S->P.n, total = 2 * (n + S->P.m), p = -1;
+    double worst = 0.0;
+    for (int j = 0; j < total; ++j) {
+        int active = 0;
+        for (int a = 0; a < S->q; ++a) active |= S->act[a] == j;
+        double b;
+        if (active || !constraint(&S->P, j, np, &b)) continue;
+        double s = dot(n, np, z) - b;
+        if (s < -1e-10 * (1.0 + fabs(b)) && s < worst) { worst = s; p = j; }
+    }
+    if (p >= 0) constraint(&S->P, p, np, bp);
+    return p;
+}
+
+/* r = (N' H^-1 N)^-1 N' H^-1 n_p, dz = H^-1 n_p - H^-1 N r (v = H^-1 n_p); 0 if N' H^-1 N is singular */
+static int step_direction(const ActiveSet* S, const double* v, double* dz, double* r)
+{
+    int n = S->P.n, q = S->q;
+    double M[MAXN * MAXN], LM[MAXN * MAXN], rhs[MAXN];
+    for (int a = 0; a < q; ++a) {
+        rhs[a] = dot(n, S->NA[a], v);
+        for (int b2 = 0; b2 < q; ++b2) M[a + b2 * q] = dot(n, S->NA[a], S->HN[b2]);
+    }
+    if (q > 0) {
+        if (!cholesky(q, M, LM)) return 0;
+        chol_solve(q, LM, rhs, r);
+    }
+    memcpy(dz, v, sizeof(double) * (size_t)n);
+    for (int a = 0; a < q; ++a)
+        for (int i = 0; i < n; ++i) dz[i] -= S->HN[a][i] * r[a];
+    return 1;
+}
+
+/* constraint p (normal np, H^-1 np = v) joins the active set with multiplier up */
+static void add_active(ActiveSet* S, int p, double up, const double* np, const double* v)
+{
+    int q = S->q, n = S->P.n;
+    S->act[q] = p;
+    S->u[q] = up;
+    memcpy(S->NA[q], np, sizeof(double) * (size_t)n);
+    memcpy(S->HN[q], v, sizeof(double) * (size_t)n);
+    ++S->q;
+}
+
+/* active constraint l leaves the active set */
+static void drop_active(ActiveSet* S, int l)
+{
+    int n = S->P.n;
+    for (int a = l; a + 1 < S->q; ++a) {
+        S->act[a] = S->act[a + 1];
+        S->u[a] = S->u[a + 1];
+        memcpy(S->NA[a], S->NA[a + 1], sizeof(double) * (size_t)n);
+        memcpy(S->HN[a], S->HN[a + 1], sizeof(double) * (size_t)n);
+    }
+    --S->q;
+}
+
+/* the checks, H^-1 and the unconstrained minimiser z = -H^-1 g: IPMCCTL_QP_OK or why not */
+static int start(ActiveSet* S, const double* H, const double* g, double* z)
+{
+    int n = S->P.n, m = S->P.m;
+    double L[MAXN * MAXN], e[MAXN];
     if (n < 1 || n > MAXN || m < 0 || m > IPMCCTL_QP_MAX_M) return IPMCCTL_QP_TOO_LARGE;
     for (int i = 0; i < n; ++i)
-        if (lb[i] > ub[i]) return IPMCCTL_QP_INFEASIBLE;
+        if (S->P.lb[i] > S->P.ub[i]) return IPMCCTL_QP_INFEASIBLE;
     for (int r0 = 0; r0 < m; ++r0)
-        if (lbA[r0] > ubA[r0]) return IPMCCTL_QP_INFEASIBLE;
+        if (S->P.lbA[r0] > S->P.ubA[r0]) return IPMCCTL_QP_INFEASIBLE;
     if (!cholesky(n, H, L)) return IPMCCTL_QP_NOT_CONVEX;
     for (int j = 0; j < n; ++j) {
         memset(e, 0, sizeof e);
         e[j] = 1.0;
-        chol_solve(n, L, e, Hinv + j * n);
+        chol_solve(n, L, e, S->Hinv + j * n);
     }
     chol_solve(n, L, g, z);
     for (int i = 0; i < n; ++i) z[i] = -z[i];
-    int total = 2 * (n + m);
-    for (;;) {
-        /* the most violated inactive constraint */
-        int p = -1;
-        double worst = 0.0;
-        for (int j = 0; j < total; ++j) {
-            int active = 0;
-            for (int a = 0; a < q; ++a) active |= act[a] == j;
-            double b;
-            if (active || !constraint(&P, j, np, &b)) continue;
-            double s = dot(n, np, z) - b;
-            if (s < -1e-10 * (1.0 + fabs(b)) && s < worst) { worst = s; p = j; }
-        }
-        if (p < 0) break;
-        constraint(&P, p, np, &bp);
-        for (int i = 0; i < n; ++i) v[i] = dot(n, Hinv + i * n, np); /* Hinv symmetric: row i = column i */
+    return IPMCCTL_QP_OK;
+}
+
+int ipmcctl_qp_solve(int n, int m, const double* H, const double* g, const double* A, const double* lb,
+                     const double* ub, const double* lbA, const double* ubA, int max_iter, double* z,
+                     int* iterations)
+{
+    ActiveSet S; /* not cleared: q counts what is set */
+    double np[MAXN], v[MAXN], dz[MAXN], r[MAXN], bp = 0.0;
+    S.P = (Problem){n, m, A, lb, ub, lbA, ubA};
+    S.q = 0;
+    int it = 0, p, rc = start(&S, H, g, z);
+    *iterations = 0;
+    if (rc != IPMCCTL_QP_OK) return rc;
+    while ((p = most_violated(&S, z, np, &bp)) >= 0) {
+        for (int i = 0; i < n; ++i) v[i] = dot(n, S.Hinv + i * n, np); /* Hinv symmetric: row i = column i */
         double full = dot(n, np, v), up = 0.0;
         for (;;) {
             if (++it > max_iter) { *iterations = it; return IPMCCTL_QP_MAX_ITER; }
-            /* r = (N' H^-1 N)^-1 N' H^-1 n_p, dz = H^-1 n_p - H^-1 N r */
-            for (int a = 0; a < q; ++a) {
-                rhs[a] = dot(n, NA[a], v);
-                for (int b2 = 0; b2 < q; ++b2) M[a + b2 * q] = dot(n, NA[a], HN[b2]);
-            }
-            if (q > 0) {
-                if (!cholesky(q, M, LM)) { *iterations = it; return IPMCCTL_QP_INFEASIBLE; }
-                chol_solve(q, LM, rhs, r);
-            }
-            memcpy(dz, v, sizeof(double) * (size_t)n);
-            for (int a = 0; a < q; ++a)
-                for (int i = 0; i < n; ++i) dz[i] -= HN[a][i] * r[a];
+            if (!step_direction(&S, v, dz, r)) { *iterations = it; return IPMCCTL_QP_INFEASIBLE; }
             double t1 = HUGE_VAL, t2 = HUGE_VAL;
             int l = -1;
-            for (int a = 0; a < q; ++a)
-                if (r[a] > 0.0 && u[a] / r[a] < t1) { t1 = u[a] / r[a]; l = a; }
+            for (int a = 0; a < S.q; ++a)
+                if (r[a] > 0.0 && S.u[a] / r[a] < t1) { t1 = S.u[a] / r[a]; l = a; }
             double zn = dot(n, dz, np);
             if (zn > 1e-14 * full) t2 = -(dot(n, np, z) - bp) / zn;
             if (isinf(t1) && isinf(t2)) { *iterations = it; return IPMCCTL_QP_INFEASIBLE; }
             double t = t2 < t1 ? t2 : t1;
             if (!isinf(t2))
                 for (int i = 0; i < n; ++i) z[i] += t * dz[i];
-            for (int a = 0; a < q; ++a) u[a] -= t * r[a];
+            for (int a = 0; a < S.q; ++a) S.u[a] -= t * r[a];
             up += t;
             if (t2 <= t1) { /* full step: p joins the active set */
-                act[q] = p;
-                u[q] = up;
-                memcpy(NA[q], np, sizeof(double) * (size_t)n);
-                memcpy(HN[q], v, sizeof(double) * (size_t)n);
-                ++q;
+                add_active(&S, p, up, np, v);
                 break;
             }
-            /* partial step: constraint l leaves the active set, p is tried again */
-            for (int a = l; a + 1 < q; ++a) {
-                act[a] = act[a + 1];
-                u[a] = u[a + 1];
-                memcpy(NA[a], NA[a + 1], sizeof(double) * (size_t)n);
-                memcpy(HN[a], HN[a + 1], sizeof(double) * (size_t)n);
-            }
-            --q;
+            drop_active(&S, l); /* partial step: constraint l leaves the active set, p is tried again */
         }
     }
     *iterations = it;
