@@ -1,6 +1,7 @@
 """Build the FMUs of this project into dist/: python build_fmu.py [--params params.json] [--dest DIR] [--platforms].
 
-IPMC.fmu (pythonfmu), IPMC_native.fmu (C generated from models/), IPMC3.fmu (its FMI 3.0 twin), VoltageDriver.fmu, LaserSensor.fmu and their
+IPMC.fmu (pythonfmu), IPMC_native.fmu (C generated from models/), IPMC3.fmu (its FMI 3.0 twin), VoltageDriver.fmu,
+LaserSensor.fmu and their
 native twins, IPMC_MPC.fmu and ipmc_controller/, the open-loop and closed-loop SSPs.  The work is done by
 `fmu_src.build`; `ipmc build` calls the same.
 """
@@ -11,7 +12,15 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-from ipmc_fmu.fmu_src.build import build_all, build_driver, build_fmi3, build_ipmc, build_native, build_sensor, default_dist
+from ipmc_fmu.fmu_src.build import (
+    build_all,
+    build_driver,
+    build_fmi3,
+    build_ipmc,
+    build_native,
+    build_sensor,
+    default_dist,
+)
 
 __all__ = ["build_all", "build_driver", "build_fmi3", "build_ipmc", "build_native", "build_sensor", "main"]
 

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-
 from ipmc_fmu import build_fmu
 from ipmc_fmu.controller.experiments.closed_loop import R_SHUNT, parse_mismatch, run
 from ipmc_fmu.models import IPMCParams
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def realtime_median(dist: Path, T: float, plant: str, compile_flag: str, repeats: int = 3) -> float:
@@ -84,7 +84,8 @@ def main() -> int:
                   f"x{factors['native']:.1f} (ratio {factors['native'] / factors['python']:.2f})")
         s_py = run(dist, controller="pid", scenario="sine", duration=T).summary
         s_c = run(dist, controller="pid", scenario="sine", duration=T, plant="native").summary
-        print(f"\nplant FMU in the loop (PID, a continuous control law): IPMC.fmu x{s_py['realtime_factor']:.1f} real time,"
+        print(f"\nplant FMU in the loop (PID, a continuous control law): IPMC.fmu x{s_py['realtime_factor']:.1f} "
+              "real time,"
               f" IPMC_native.fmu x{s_c['realtime_factor']:.1f}; rms {s_py['rms_error_m'] * 1e6:.4f} vs"
               f" {s_c['rms_error_m'] * 1e6:.4f} um")
         print("\nbaselines on the sine, nominal:")

@@ -18,13 +18,13 @@ from pathlib import Path
 from typing import Dict, List, Tuple
 
 import numpy as np
+from bench_fmu import unpack  # benchmarks/ is this script's folder
 
-ROOT = Path(__file__).resolve().parent.parent
-
-from bench_fmu import unpack  # noqa: E402  (benchmarks/ is this script's folder)
 from ipmc_fmu.controller.experiments.closed_loop import tracking_rms
 from ipmc_fmu.fmu_src.build.ipmc_native import fmi_header_dir
 from ipmc_fmu.models.experiments import NOMINAL_BENCH, SINE_AMPLITUDE, SINE_FREQUENCY
+
+ROOT = Path(__file__).resolve().parent.parent
 
 # (component, FMU, start values): the stepping order of `ipmc control` with the controller as an FMU
 LOOP = [("mpc", "IPMC_MPC", {"scenario": 2}), ("driver", "VoltageDriver_native", NOMINAL_BENCH["driver"]),

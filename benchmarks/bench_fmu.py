@@ -4,7 +4,8 @@ usage: python benchmarks/bench_fmu.py [--steps N] [--repeats R]
 
 Prints medians over R repeats of N steps (1 ms communication step) and ratios within this one run:
 * floors: an empty pythonfmu FMU ('plain' as pythonfmu builds it, the C host needs LD_PRELOAD=libpython;
-  'ours' packaged like IPMC.fmu, on this project's C front and Python back end) and a minimal native FMU (one state, one output: a casadi-generated
+  'ours' packaged like IPMC.fmu, on this project's C front and Python back end) and a minimal native FMU (one state,
+  one output: a casadi-generated
   step and a minimal wrapper, compiled like IPMC_native);
 * recording: the cost of reading i and y_tip after every step against reading every output
   (i, y_tip, slope_tip, y_profile[1..10], v_shunt, V_applied) in fmpy (FMU2Slave's calls), through the
@@ -30,12 +31,12 @@ import zipfile
 from functools import partial
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-
 from ipmc_fmu import build_fmu
+from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
 from ipmc_fmu.fmu_src.build.documentation import documentation_html
 from ipmc_fmu.fmu_src.build.python_fmu import package_fmu
-from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
+
+ROOT = Path(__file__).resolve().parent.parent
 
 ALL_OUTPUTS = ["i", "y_tip", "slope_tip"] + [f"y_profile[{k}]" for k in range(1, 11)] + ["v_shunt", "V_applied"]
 
@@ -232,11 +233,13 @@ def report(N: int, R: int, fm: dict, ch: dict, fm_ratio: dict, rec: dict, floor:
           f"{'IPMC/ours':>9s} {'IPMC/native':>11s} {'native/minimal':>14s}")
     for host, cc in (("fmpy", fm), ("C host", ch)):
         mini = cc.get("minimal")
-        print(f"{host:7s} {cc['plain'] * us:11.3f} {cc['front'] * us:10.3f} {cc['IPMC'] * us:8.3f} {cc['native'] * us:8.3f} "
+        print(f"{host:7s} {cc['plain'] * us:11.3f} {cc['front'] * us:10.3f} {cc['IPMC'] * us:8.3f} "
+              f"{cc['native'] * us:8.3f} "
               f"{(mini or float('nan')) * us:8.3f} {cc['IPMC'] / cc['front']:9.2f} {cc['IPMC'] / cc['native']:11.1f} "
               f"{(cc['native'] / mini) if mini else float('nan'):14.2f}")
     print(f"IPMC.fmu against the empty pythonfmu FMU in fmpy, median of the {R} repeats' own ratios (the FMUs take "
-          f"turns within each repeat): x{fm_ratio['plain']:.2f} the plain one, x{fm_ratio['front']:.2f} the one packaged "
+          f"turns within each repeat): x{fm_ratio['plain']:.2f} the plain one, x{fm_ratio['front']:.2f} the one "
+          "packaged "
           "like IPMC.fmu (this project's front)")
     print("steps per second (C host, reading i and y_tip): "
           f"IPMC.fmu {1 / ch['IPMC']:,.0f}, IPMC_native.fmu {1 / ch['native']:,.0f}")
@@ -280,7 +283,7 @@ def main() -> int:
             return c_cost(d, ident, guid, vrs, N, R, exe, outputs, preload=libpython if name == "plain" else "")
 
         fm, fm_samples = fmpy_interleaved({"plain": plain, "front": empty, "IPMC": ipmc, "native": native}, N, R)
-        fm_ratio = {floor: statistics.median(a / b for a, b in zip(fm_samples["IPMC"], fm_samples[floor]))
+        fm_ratio = {floor: statistics.median(a / b for a, b in zip(fm_samples["IPMC"], fm_samples[floor], strict=True))
                     for floor in ("plain", "front")}
         ch = {name: c(name) for name in ("plain", "front", "IPMC", "native", "minimal")}
         # recording: both readings on one instance, in alternating blocks; the ratio is the median over repeats

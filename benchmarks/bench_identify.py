@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 from ipmc_fmu.controller.identification.fit import Record, fit, step_sequence
 from ipmc_fmu.models import IPMCParams
 from ipmc_fmu.models.trajectory import simulate_record

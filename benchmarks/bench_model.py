@@ -9,7 +9,6 @@ import argparse
 import statistics
 import time
 
-
 import casadi as ca
 
 from ipmc_fmu.models import IPMCParams, rhs

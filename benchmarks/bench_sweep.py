@@ -11,7 +11,6 @@ import statistics
 import tempfile
 from pathlib import Path
 
-
 from ipmc_fmu import build_fmu
 from ipmc_fmu.controller.experiments.sweep import CampaignSettings, ClusterSettings, sweep
 

@@ -13,10 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-
 from ipmc_fmu import build_fmu
-from ipmc_fmu.controller.experiments.closed_loop import run
 from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
+from ipmc_fmu.controller.experiments.closed_loop import run
 from ipmc_fmu.models import IPMCParams
 from ipmc_fmu.models.trajectory import simulate_record
 from ipmc_fmu.models.variants import VARIANT_IDS, VARIANTS, chapter4_tip, load_fitted
@@ -74,7 +73,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         dist = Path(tmp)
         build_fmu.build_all(dist)
-        print("| variant | parameters | fit (3 steps) | 171.4 mV step | 150 mV sine | FMU step [us] | MPC sine RMS [um] |")
+        print("| variant | parameters | fit (3 steps) | 171.4 mV step | 150 mV sine | FMU step [us] "
+              "| MPC sine RMS [um] |")
         print("|---|---|---|---|---|---|---|")
         for name, vid in VARIANT_IDS.items():
             cost = step_cost(dist / "IPMC.fmu", vid) * 1e6
@@ -87,7 +87,8 @@ def main() -> int:
             else:
                 v, par = VARIANTS[name], fitted[name]["params"]
                 fit = f"{100 * fitted[name]['fit_error']:.2f} %"
-                e_step = np.sqrt(np.mean((v.response(np.full(n, 0.1714), step["i"], dt, par, p.L) - step["y_tip"]) ** 2))
+                y_step = v.response(np.full(n, 0.1714), step["i"], dt, par, p.L)
+                e_step = np.sqrt(np.mean((y_step - step["y_tip"]) ** 2))
                 e_step /= step["y_tip"].max()
                 e_sine = np.sqrt(np.mean((v.response(sine_V, sine["i"], dt, par, p.L) - sine["y_tip"]) ** 2))
                 e_sine /= np.abs(sine["y_tip"]).max()

@@ -16,7 +16,6 @@ import math
 
 import numpy as np
 
-
 from ipmc_fmu.controller.control import scenarios
 from ipmc_fmu.controller.control.controllers import PIDController, PIDGains
 from ipmc_fmu.models.parameters import IPMCParams

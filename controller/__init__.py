@@ -15,6 +15,7 @@ from .identification import FitResult, Record, fit, load_record
 
 __all__ = [
     "EKF", "EKFConfig", "FMUError", "FMUInstance", "FitResult", "MPC", "MPCConfig", "MPCController", "Master",
-    "OpenLoopController", "PIDController", "PredictionModel", "Record", "RunSettings", "ControlRun", "SystemDescription",
+    "OpenLoopController", "PIDController", "PredictionModel", "Record", "RunSettings", "ControlRun",
+    "SystemDescription",
     "fit", "load_record", "run",
 ]

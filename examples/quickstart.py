@@ -36,7 +36,7 @@ print(f"tip after 20 s: {step['y_tip'][-1] * 1e3:.3f} mm")
 
 # %%
 t = np.arange(0.0, 10.0, 1e-3)
-signal = np.array(list(zip(t, 0.150 * np.sin(2 * np.pi * 0.6 * t))), dtype=[("time", float), ("V", float)])
+signal = np.array(list(zip(t, 0.150 * np.sin(2 * np.pi * 0.6 * t), strict=True)), dtype=[("time", float), ("V", float)])
 sine = simulate_fmu(IPMC, stop_time=10.0, output_interval=1e-2, input=signal)
 fig, ax = plt.subplots(figsize=(7, 2.5))
 ax.plot(sine["time"], sine["y_tip"] * 1e3)
@@ -56,7 +56,7 @@ from ipmc_fmu.models import IPMCParams
 dt, T = 1e-3, 20.0
 V = step_sequence(seed=1, duration=T, dt=dt, amplitude=0.3)
 truth = {"r_0": 110.0, "C_0": 0.05}
-inputs = np.array(list(zip(np.arange(len(V)) * dt, V)), dtype=[("time", float), ("V", float)])
+inputs = np.array(list(zip(np.arange(len(V)) * dt, V, strict=True)), dtype=[("time", float), ("V", float)])
 lab = simulate_fmu(IPMC, stop_time=T, step_size=dt, output_interval=dt, input=inputs, start_values=truth)
 rng = np.random.default_rng(0)
 i_meas = lab["i"][1:] + 0.01 * np.max(np.abs(lab["i"])) * rng.normal(size=len(lab["i"]) - 1)

@@ -35,7 +35,8 @@ SENSOR_PARAMETERS: Dict[str, ParamSpec] = {
 }
 
 SENSOR_INTEGERS: Dict[str, IntegerSpec] = {
-    "response_model": IntegerSpec(LAG, DEAD_TIME, "1 = first-order lag (90 % of a step after response_time), 2 = dead time"),
+    "response_model": IntegerSpec(LAG, DEAD_TIME,
+                                  "1 = first-order lag (90 % of a step after response_time), 2 = dead time"),
     "seed": IntegerSpec(0, 2**31 - 1, "seed of the noise generator (same seed, same noise)"),
 }
 

@@ -89,7 +89,7 @@ def large_slope(xi: Any, K0: Any) -> Any:
 def large_profile_unit(xi: Any, K0: Any) -> Any:
     """y(x)/L of the exact-curvature profile at xi = x/L (Gauss-Legendre quadrature of the slope)."""
     acc = 0.0
-    for node, weight in zip(_GL_X, _GL_W):
+    for node, weight in zip(_GL_X, _GL_W, strict=True):
         acc = acc + weight * large_slope(node * xi, K0)
     return acc * xi
 
@@ -121,7 +121,7 @@ def load_number_for_tip(y_tip: Any, L: Any, iterations: int = 12) -> Any:
         K0 = u / root
         g = 0.0
         dg = 0.0
-        for node, weight in zip(_GL_X, _GL_W):
+        for node, weight in zip(_GL_X, _GL_W, strict=True):
             s = K0 * (1.0 - (1.0 - node) ** 3)
             c = 1.0 - s * s
             g = g + weight * s / o.sqrt(c)

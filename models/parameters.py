@@ -126,7 +126,8 @@ def check_parameter(name: str, value: Any, spec: ParamSpec | None = None) -> Non
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"parameter {name} = {value!r} is not a number; allowed range {allowed_range(spec)} {spec.unit}") from None
+        raise ValueError(f"parameter {name} = {value!r} is not a number; allowed range {allowed_range(spec)} "
+                         f"{spec.unit}") from None
     bad = not math.isfinite(v) or v > spec.hi or (v <= spec.lo if spec.lo_open else v < spec.lo)
     if bad:
         raise ValueError(f"parameter {name} = {v!r} {spec.unit} is outside the allowed range {allowed_range(spec)}")
@@ -137,7 +138,8 @@ def check_integer(name: str, value: Any, spec: IntegerSpec) -> int:
     try:
         v = int(value)
     except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"parameter {name} = {value!r} is not an integer; allowed range [{spec.lo}, {spec.hi}]") from None
+        raise ValueError(f"parameter {name} = {value!r} is not an integer; allowed range "
+                         f"[{spec.lo}, {spec.hi}]") from None
     if v != value or not spec.lo <= v <= spec.hi:
         raise ValueError(f"parameter {name} = {value!r} is outside the allowed range [{spec.lo}, {spec.hi}]")
     return v

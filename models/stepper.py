@@ -78,7 +78,7 @@ def substep_coefficients(p: Any, h: Any, omega: Any = None, h_max: Any = None) -
     Phi, G0, G1 = foh([[0.0, 1.0], [-om * om, -2.0 * p.zeta * om]], [0.0, om * om], h, h_max)
     beam = (Phi[0][0], Phi[0][1], G0[0], G1[0], Phi[1][0], Phi[1][1], G0[1], G1[1])
     if is_symbolic(p.beam):
-        beam = tuple(o.where(p.beam, v, held) for v, held in zip(beam, hold))
+        beam = tuple(o.where(p.beam, v, held) for v, held in zip(beam, hold, strict=True))
     return electrical + beam
 
 

@@ -122,7 +122,8 @@ def _beam_coefficients(p: IPMCParams, dt: float, omega: float):
 
 
 def beam_response(y_qs: np.ndarray, dt: float, p: IPMCParams, omega: float = None) -> np.ndarray:
-    """First-mode tip response to the quasi-static tip sampled at dt (first-order hold, from rest); y_qs may be (n, m)."""
+    """First-mode tip response to the quasi-static tip sampled at dt (first-order hold, from rest); y_qs: (n,) or
+    (n, m)."""
     from scipy.signal import lfilter
 
     om = float(mode_frequency(p.E, p.rho, p.L, p.h)) if omega is None else omega

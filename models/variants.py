@@ -112,7 +112,7 @@ def _diag(values: Sequence[Any]) -> list:
 
 def _kanno(p, L):  # four first-order lags g_j / (1 + s tau_j)
     g, tau = p[:4], p[4:]
-    return _diag([-1.0 / t for t in tau]), [gj / t for gj, t in zip(g, tau)], [1.0] * 4
+    return _diag([-1.0 / t for t in tau]), [gj / t for gj, t in zip(g, tau, strict=True)], [1.0] * 4
 
 
 def _xiao(p, L):  # curvature K: dK/dt = (K_v V - K) / tau, y = K L^2 / 2
@@ -174,7 +174,7 @@ def variant_update(name: str, x: Sequence[Any], V: Any, i: Any, dt: Any,
 
 
 def _unpack(v: Variant, th: np.ndarray) -> list:
-    return [math.exp(x) if lg else x for x, lg in zip(th, v.log_params)]
+    return [math.exp(x) if lg else x for x, lg in zip(th, v.log_params, strict=True)]
 
 
 def fit_variant(name: str, records: Sequence[Tuple[np.ndarray, np.ndarray, np.ndarray]], dt: float,
@@ -189,7 +189,7 @@ def fit_variant(name: str, records: Sequence[Tuple[np.ndarray, np.ndarray, np.nd
         p = _unpack(v, th)
         return np.concatenate([(v.response(V, i, dt, p, L) - y) / scale for V, i, y in records])
 
-    th0 = np.array([math.log(g) if lg else g for g, lg in zip(v.guess, v.log_params)])
+    th0 = np.array([math.log(g) if lg else g for g, lg in zip(v.guess, v.log_params, strict=True)])
     best = least_squares(residual, th0, method="trf", xtol=1e-10, ftol=1e-10, max_nfev=300)
     err = float(np.sqrt(np.mean(best.fun**2)))
     return _unpack(v, best.x), err

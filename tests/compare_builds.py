@@ -5,7 +5,8 @@
 Every FMU (and every FMU inside an SSP) is compared member by member: modelDescription.xml with the guid and
 the generation date masked, binaries with the FMU's guid masked, everything else byte for byte; `--rename`
 maps member paths, and text inside the members, of both builds to one form (a moved file); a binary
-that differs by its GUID differs by its GNU build-id (ELF) or checksum (PE) too, which are masked with it.  Then each FMU runs its default
+that differs by its GUID differs by its GNU build-id (ELF) or checksum (PE) too, which are masked with it.  Then each
+FMU runs its default
 experiment in fmpy (the plants under the 171.4 mV step, the instruments under their own waveforms) and each
 SSP its own in fmpy.ssp, and the two builds' outputs must be the same bits.  Exit status 1 on any difference.
 """

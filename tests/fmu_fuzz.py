@@ -18,8 +18,9 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
+
+from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance  # noqa: E402
 
 FMU = os.environ["IPMC_FMU"]
 KIND = os.environ.get("IPMC_FUZZ_KIND", "IPMC").replace("_native", "")  # a native twin has its Python FMU's interface
@@ -64,7 +65,8 @@ PARAMS = {
     "IPMC_MPC": {"amplitude": st.floats(-3e-3, 3e-3), "frequency": st.floats(0, 5), "V_max": st.floats(1e-3, 10),
                  "du_max": st.floats(1e-3, 10), "y_max": st.floats(1e-4, 0.1)},
 }[KIND]
-INTEGERS = {"IPMC": {"specimen": (0, 4), "variant": (-1, 6)}, "LaserSensor": {"response_model": (0, 3), "seed": (-1, 5)},
+INTEGERS = {"IPMC": {"specimen": (0, 4), "variant": (-1, 6)},
+            "LaserSensor": {"response_model": (0, 3), "seed": (-1, 5)},
             "VoltageDriver": {"mode": (-1, 4), "bits": (0, 33)}, "IPMC_MPC": {"scenario": (-1, 3)}}[KIND]
 # the controller solves a QP per 1 ms sample: its steps stay short
 H_MAX = {"VoltageDriver": 0.05, "IPMC_MPC": 0.01}.get(KIND, 1.0)
@@ -181,7 +183,7 @@ class FMUMachine(RuleBasedStateMachine):
     @invariant()
     def outputs_finite(self):
         values = SLAVE.get(OUTPUTS)
-        assert all(math.isfinite(v) for v in values), dict(zip(OUTPUTS, values))
+        assert all(math.isfinite(v) for v in values), dict(zip(OUTPUTS, values, strict=True))
 
 
 FMUMachine.TestCase.settings = settings(max_examples=int(os.environ.get("IPMC_FUZZ_EXAMPLES", "600")),

@@ -36,7 +36,8 @@ positive = st.floats(1e-9, 1e9)
 PARAMS = {"R_p": positive, "r_0": positive, "r_1": st.floats(0, 1e3), "beta_r": st.floats(1e-3, 1e3),
           "C_0": positive, "c_1": st.floats(0, 1e3), "beta_c": st.floats(1e-3, 1e3), "R_series": st.floats(0, 1e4),
           "k_y": st.floats(-1e3, 1e3), "E": positive, "rho": positive, "zeta": st.floats(0, 10),
-          "L": st.floats(1e-4, 1.0), "h": st.floats(1e-6, 1e-2), "w": st.floats(1e-4, 1.0), "V_max": st.floats(1e-3, 10)}
+          "L": st.floats(1e-4, 1.0), "h": st.floats(1e-6, 1e-2), "w": st.floats(1e-4, 1.0),
+          "V_max": st.floats(1e-3, 10)}
 
 
 @st.composite

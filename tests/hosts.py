@@ -43,7 +43,8 @@ def c_host(tmp_path: Path) -> Path:
 
 def host_rows(stdout: str) -> np.ndarray:
     """The host's printed rows (t, outputs...) without its timing line."""
-    return np.array([[float(v) for v in ln.split()] for ln in stdout.splitlines() if not ln.startswith(("ns_", "rss_"))])
+    return np.array([[float(v) for v in ln.split()] for ln in stdout.splitlines()
+                     if not ln.startswith(("ns_", "rss_"))])
 
 
 def run_c_host(exe: Path, fmu_dir: Path, ident: str, guid: str, vr_in: str, value: float, dt: float, steps: int,
@@ -129,7 +130,8 @@ def ssp_trajectory(ssp: Path, host: str, stop: float, comp: str, var: str) -> np
 
 
 def omsimulator() -> str:
-    """OMSimulator 2.1.3's executable: $IPMC_OMSIMULATOR, on PATH, or where its source build installs it ('' if none)."""
+    """OMSimulator 2.1.3's executable: $IPMC_OMSIMULATOR, on PATH, or where its source build installs it ('' if
+    none)."""
     import os
     import shutil
 

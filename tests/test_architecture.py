@@ -96,7 +96,7 @@ def test_the_rule_catches_a_violation():
 
 
 def test_every_c_table_of_the_fmus_comes_from_one_generator():
-    """Only fmu_src/build/front_tables.py writes C defines and tables: the FMU builders describe theirs as Python values."""
+    """Only fmu_src/build/front_tables.py writes C defines and tables: the builders describe theirs as Python values."""
     writers = []
     for path in sorted((ROOT / "fmu_src").rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):

@@ -12,9 +12,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from hosts import (SSP_HOST_MODULES, c_host, libcosim_last, omsimulator, omsimulator_run, run_c_host,
-                   ssp_host_missing, unpack)
+from hosts import (
+    SSP_HOST_MODULES,
+    c_host,
+    libcosim_last,
+    omsimulator,
+    omsimulator_run,
+    run_c_host,
+    ssp_host_missing,
+    unpack,
+)
 
 from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
 from ipmc_fmu.models.laser_sensor import LaserSensor, SensorParams
@@ -200,8 +207,8 @@ def test_ssp_runs_both_thesis_experiments(fmu_dir):
 
 
 def test_ipmc_simulate_writes_csv_and_png_matching_the_ssp(fmu_dir, tmp_path):
-    from ipmc_fmu.controller.experiments.open_loop import simulate
     from ipmc_fmu.controller.cli.main import main
+    from ipmc_fmu.controller.experiments.open_loop import simulate
     from ipmc_fmu.controller.reporting.results import read_csv
 
     assert main(["--dist", str(fmu_dir), "simulate", "--bench", "step", "--duration", "2", "--out",
@@ -243,7 +250,7 @@ def test_several_bench_instances_in_one_process_stay_independent(fmu_dir, name, 
         alone.append(drive(s, inp, signal, 1e-3, [out]))
         s.close()
     together = [FMUInstance(fmu_dir / f"{name}.fmu", f"t{k}") for k in range(len(starts))]
-    for s, st in zip(together, starts):
+    for s, st in zip(together, starts, strict=True):
         s.initialize(start_values=st)
     res = [np.empty((len(signal), 1)) for _ in together]
     for j, v in enumerate(signal):
@@ -251,7 +258,7 @@ def test_several_bench_instances_in_one_process_stay_independent(fmu_dir, name, 
             res[k][j] = drive(s, inp, [v], 1e-3, [out])[0]
     for s in together:
         s.close()
-    for a, b in zip(alone, res):
+    for a, b in zip(alone, res, strict=True):
         assert np.array_equal(a, b)
     assert len({float(r[-1, 0]) for r in res}) > 1
 

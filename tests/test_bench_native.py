@@ -30,7 +30,7 @@ def _drive(path, start: dict, inp: str, outs, values, steps) -> np.ndarray:
         (s.setInteger if isinstance(v, int) else s.setReal)([vr[k]], [v])
     s.exitInitializationMode()
     rows, t = [], 0.0
-    for x, h in zip(values, steps):
+    for x, h in zip(values, steps, strict=True):
         s.setReal([vr[inp]], [x])
         s.doStep(t, h)
         t += h

@@ -276,7 +276,8 @@ def test_ctrl_c_in_a_sweep_prints_one_line(tmp_path, fmu_dir):
 
 
 def test_build_for_every_platform_without_zig_says_how_to_get_it_and_builds_nothing(tmp_path):
-    code = ("import sys; import ipmc_fmu.fmu_src.build.platforms as pl; pl.zig = lambda: None; from ipmc_fmu.controller.cli.main import main; "
+    code = ("import sys; import ipmc_fmu.fmu_src.build.platforms as pl; pl.zig = lambda: None; "
+            "from ipmc_fmu.controller.cli.main import main; "
             f"sys.exit(main(['--dist', {str(tmp_path / 'd')!r}, 'build', '--platforms', 'all']))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr

@@ -13,10 +13,10 @@ from io import BytesIO
 
 import numpy as np
 import pytest
+from hosts import SSP_HOST_MODULES, omsimulator, omsimulator_run, ssp_host_missing, ssp_trajectory
 
 from ipmc_fmu.controller.experiments.closed_loop import run, tracking_rms
 from ipmc_fmu.fmu_src.build.ssp import CLOSED_LOOP_FILES, closed_loop_bench, start_values
-from hosts import SSP_HOST_MODULES, omsimulator, omsimulator_run, ssp_host_missing, ssp_trajectory
 from ipmc_fmu.models.experiments import CLOSED_LOOP
 
 SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
@@ -37,8 +37,9 @@ def test_the_closed_loop_ssp_holds_the_four_fmus_wired_in_a_loop_with_the_bench_
     ssd = read_ssd(str(path), validate=True)  # against the SSP 1.0 schema
     assert sorted(c.name for c in ssd.system.elements) == ["driver", "ipmc", "mpc", "sensor"]
     links = {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections}
-    assert links == {("mpc", "V_cmd", "driver", "V_cmd"), ("driver", "V", "ipmc", "V"), ("ipmc", "y_tip", "sensor", "y"),
-                     ("sensor", "y_meas", "mpc", "y_meas"), ("ipmc", "v_shunt", "mpc", "v_shunt")}
+    assert links == {("mpc", "V_cmd", "driver", "V_cmd"), ("driver", "V", "ipmc", "V"),
+                     ("ipmc", "y_tip", "sensor", "y"), ("sensor", "y_meas", "mpc", "y_meas"),
+                     ("ipmc", "v_shunt", "mpc", "v_shunt")}
     bench = closed_loop_bench(scenario)
     with zipfile.ZipFile(path) as z:
         root = ET.fromstring(z.read("SystemStructure.ssd"))

@@ -8,7 +8,7 @@ from ipmc_fmu.controller.compiled import cache
 from ipmc_fmu.controller.control import scenarios
 from ipmc_fmu.controller.control.compiled_functions import CompiledFunction, InterpretedFunction, compile_functions
 from ipmc_fmu.controller.control.estimator import EKF
-from ipmc_fmu.controller.control.mpc import MPC, MPCConfig, Y_SCALE, _spd_solve
+from ipmc_fmu.controller.control.mpc import MPC, Y_SCALE, MPCConfig, _spd_solve
 from ipmc_fmu.controller.control.prediction import augmented, prediction
 from ipmc_fmu.controller.cosim import fast_loop
 from ipmc_fmu.controller.experiments.closed_loop import R_SHUNT, run
@@ -111,7 +111,7 @@ def test_compiled_and_interpreted_functions_agree_to_the_last_bits():
     for _ in range(20):
         args = (rng.normal(size=6) * [1e-4, 0.3, 0.3, 1e-5, 1e-3, 1e-2], rng.uniform(-4, 4, 20),
                 rng.uniform(-0.5, 0.5, 3), rng.normal() * 1e-5)
-        for c, s in zip(fns["g"](*args), slow(*args)):
+        for c, s in zip(fns["g"](*args), slow(*args), strict=True):
             assert np.allclose(c, s, rtol=1e-14, atol=0)
 
 
@@ -179,7 +179,7 @@ def test_two_controllers_of_different_configurations_in_one_process_keep_their_o
         args = (np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3]), np.linspace(-1, 1, N), np.zeros(3), 0.0,
                 np.full(N, 1e-3), 0.1, np.array([mpc.cfg.V_max, mpc.cfg.du_max, mpc.cfg.y_max]))
         ref = InterpretedFunction(mpc.iteration_function)(*args)
-        for c, s in zip(mpc.iteration(*args), ref):
+        for c, s in zip(mpc.iteration(*args), ref, strict=True):
             assert c.shape == s.shape and np.allclose(c, s, rtol=1e-12, atol=1e-300)
 
 
@@ -199,7 +199,7 @@ def test_a_long_horizon_iteration_in_numpy_matches_the_generated_one(monkeypatch
     a = np.ones(symbolic.model.n_a)
     for _ in range(3):
         args = (x0, rng.normal(0, 0.5, N), a, 1e-5, 1e-3 * np.sin(np.arange(N) * 0.05), 0.2, np.array([4.0, 0.5, 1e-2]))
-        for s, n in zip(symbolic.iteration(*args), numeric.iteration(*args)):
+        for s, n in zip(symbolic.iteration(*args), numeric.iteration(*args), strict=True):
             np.testing.assert_allclose(n, s, rtol=1e-9, atol=1e-12)
 
 

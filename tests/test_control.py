@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from ipmc_fmu.controller.control import scenarios
-from ipmc_fmu.controller.experiments.closed_loop import R_SHUNT, bench_system, parse_mismatch, run
-from ipmc_fmu.controller.cosim.master import Master, SystemDescription
 from ipmc_fmu.controller.control.mpc import MPC
 from ipmc_fmu.controller.control.prediction import PredictionModel
+from ipmc_fmu.controller.cosim.master import Master, SystemDescription
+from ipmc_fmu.controller.experiments.closed_loop import R_SHUNT, bench_system, parse_mismatch, run
 from ipmc_fmu.models import IPMCParams
 from ipmc_fmu.models.stepper import PlantStepper
 

@@ -246,7 +246,8 @@ CELL_CHILD = """
 
 
 def test_a_failure_only_the_python_slave_detects_is_fmi2error_for_that_call_only(lowpass_fmu):
-    """The slave refuses an input value inside its setter (pythonfmu would report fmi2OK): the error cell of the Python back end."""
+    """The slave refuses an input value inside its setter (pythonfmu would report fmi2OK): the Python back end's error
+    cell."""
     out = run_child(lowpass_fmu, CELL_CHILD)
     assert out["set_refused"][0] == 3 and "outside the filter's range" in out["set_refused"][1], out
     assert out["get_after"][0] == 0 and out["u"] == 0.0  # the next call is fine; nothing was set

@@ -13,10 +13,10 @@ import textwrap
 import urllib.parse
 
 import pytest
-
 from hosts import c_host, unpack
 
-KINDS = {"IPMC": ("V", "0.1714", "y_tip"), "LaserSensor": ("y", "0.001", "y_meas"), "VoltageDriver": ("V_cmd", "0.5", "V")}
+KINDS = {"IPMC": ("V", "0.1714", "y_tip"), "LaserSensor": ("y", "0.001", "y_meas"),
+         "VoltageDriver": ("V_cmd", "0.5", "V")}
 
 
 def _host(exe, folder, kind, guid, vrs, uri=None):

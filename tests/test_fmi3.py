@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
+
 from ipmc_fmu.models.mechanical import N_PROFILE
 
 
@@ -90,7 +90,8 @@ def test_ipmc3_gives_ipmc_natives_numbers_bit_for_bit(fmu_dir):
 
 def test_fmpy_simulates_ipmc3_with_an_input_and_records_the_array(fmu_dir, tmp_path):
     t = np.linspace(0.0, 2.0, 201)
-    signal = np.array(list(zip(t, 1.0 * np.sin(2 * np.pi * 0.6 * t))), dtype=[("time", float), ("V", float)])
+    signal = np.array(list(zip(t, 1.0 * np.sin(2 * np.pi * 0.6 * t), strict=True)),
+                      dtype=[("time", float), ("V", float)])
     res = simulate_fmu(str(fmu_dir / "IPMC3.fmu"), stop_time=2.0, output_interval=1e-3, input=signal,
                        output=["y_tip", "i", "y_profile"], start_values={"R_series": 10.0})
     ref = simulate_fmu(str(fmu_dir / "IPMC_native.fmu"), stop_time=2.0, output_interval=1e-3, input=signal,
@@ -361,8 +362,9 @@ def test_two_copies_of_ipmc3_link_into_one_program_with_fmi3_function_prefix(fmu
     for prefix in ("a_", "b_"):
         for c_file in files:
             obj = tmp_path / f"{prefix}{c_file.stem}.o"
-            subprocess.run(["cc", "-std=c99", "-c", "-O1", f"-DFMI3_FUNCTION_PREFIX={prefix}", "-DCASADI_SYMBOL_EXPORT=",
-                            f"-I{src / 'sources'}", "-o", str(obj), str(c_file)], check=True)
+            subprocess.run(["cc", "-std=c99", "-c", "-O1", f"-DFMI3_FUNCTION_PREFIX={prefix}",
+                            "-DCASADI_SYMBOL_EXPORT=", f"-I{src / 'sources'}", "-o", str(obj), str(c_file)],
+                           check=True)
             objects.append(str(obj))
     (tmp_path / "main.c").write_text(FMI3_COPIES_MAIN)
     exe = tmp_path / "copies"

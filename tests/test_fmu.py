@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hosts import c_host, libcosim_last, run_c_host, unpack
 
 from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
-from hosts import c_host, libcosim_last, run_c_host, unpack
 from ipmc_fmu.models import IPMCParams, specimen
 from ipmc_fmu.models.stepper import PlantStepper
 
@@ -51,13 +51,15 @@ def test_validates_clean_with_units_and_initial_unknowns(ipmc_fmu):
     assert cs.get("needsExecutionTool") == "false"
     for flag in ("canGetAndSetFMUstate", "canSerializeFMUstate", "canHandleVariableCommunicationStepSize"):
         assert cs.get(flag) == "true"
-    units = {sv.get("name"): sv.find("Real").get("unit") for sv in root.iter("ScalarVariable") if sv.find("Real") is not None}
-    assert (units["V"], units["i"], units["y_tip"], units["v_shunt"], units["R_p"], units["C_0"]) == ("V", "A", "m", "V", "Ohm", "F")
+    units = {sv.get("name"): sv.find("Real").get("unit") for sv in root.iter("ScalarVariable")
+             if sv.find("Real") is not None}
+    assert [units[n] for n in ("V", "i", "y_tip", "v_shunt", "R_p", "C_0")] == ["V", "A", "m", "V", "Ohm", "F"]
     assert all(sv.get("description") for sv in root.iter("ScalarVariable"))
     assert len(root.find("ModelStructure/InitialUnknowns")) >= 10
     de = root.find("DefaultExperiment")
     assert (float(de.get("startTime")), float(de.get("stopTime"))) == (0.0, 40.0)
-    assert {"documentation/index.html", "resources/ipmc_fmu/models/plant.py", "resources/ipmc_fmu/fmu_src/slaves/guarded_slave.py", "binaries/linux64/IPMC.so"} <= names
+    assert {"documentation/index.html", "resources/ipmc_fmu/models/plant.py",
+            "resources/ipmc_fmu/fmu_src/slaves/guarded_slave.py", "binaries/linux64/IPMC.so"} <= names
     with zipfile.ZipFile(ipmc_fmu) as z:
         doc = z.read("documentation/index.html").decode()
     assert "R_p" in doc and "(3.19)" in doc and "V_max" in doc
@@ -156,7 +158,7 @@ def test_eight_instances_are_independent(ipmc_fmu):
         assert r.returncode == 0, r.stderr[-2000:]
         alone.append(np.array(json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])))
     together = [FMUInstance(ipmc_fmu, f"together{k}") for k in range(8)]
-    for s, pset in zip(together, PARAM_SETS):
+    for s, pset in zip(together, PARAM_SETS, strict=True):
         s.initialize(start_values=pset)
     outs = [np.empty((300, 2)) for _ in together]
     for n in range(300):  # interleaved stepping in this one process
@@ -166,7 +168,7 @@ def test_eight_instances_are_independent(ipmc_fmu):
             outs[k][n] = s.get(["i", "y_tip"])
     for s in together:
         s.close()
-    for a, b in zip(alone, outs):
+    for a, b in zip(alone, outs, strict=True):
         assert np.array_equal(a, b)
     assert len({round(o[-1, 1], 12) for o in outs}) == 8  # the parameter sets really differ
 
@@ -209,10 +211,11 @@ def test_overvoltage_applies_v_max_and_warns(ipmc_fmu):
     s.close()
 
 
-@pytest.mark.parametrize("name,value,text", [("R_p", -1.0, "R_p = -1.0 Ohm is outside the allowed range [1e-06, 1e+12]"),
-                                             ("r_1", -0.2, "r_1 = -0.2 1 is outside the allowed range [0, 1e+06]"),
-                                             ("L", 0.0, "L = 0.0 m is outside the allowed range [0.0001, 1]"),
-                                             ("specimen", 7, "specimen = 7 is outside the allowed range [1, 3]")])
+@pytest.mark.parametrize("name,value,text", [
+    ("R_p", -1.0, "R_p = -1.0 Ohm is outside the allowed range [1e-06, 1e+12]"),
+    ("r_1", -0.2, "r_1 = -0.2 1 is outside the allowed range [0, 1e+06]"),
+    ("L", 0.0, "L = 0.0 m is outside the allowed range [0.0001, 1]"),
+    ("specimen", 7, "specimen = 7 is outside the allowed range [1, 3]")])
 def test_invalid_parameter_fails_initialisation_with_its_range(ipmc_fmu, name, value, text):
     s = FMUInstance(ipmc_fmu, "bad")
     with pytest.raises(FMUError) as err:
@@ -265,7 +268,8 @@ def test_runs_in_a_fresh_venv_with_only_fmpy_and_numpy(ipmc_fmu, tmp_path):
     listed = subprocess.run([str(py), "-m", "pip", "list", "--format=freeze"], capture_output=True, text=True).stdout
     assert "casadi" not in listed and "pythonfmu" not in listed and "scipy" not in listed
     script = (f"from fmpy import simulate_fmu\n"
-              f"r = simulate_fmu({str(ipmc_fmu)!r}, stop_time=4.0, output_interval=1e-3, start_values={{'V': {V_STEP}}})\n"
+              f"r = simulate_fmu({str(ipmc_fmu)!r}, stop_time=4.0, output_interval=1e-3, "
+              f"start_values={{'V': {V_STEP}}})\n"
               f"print(r['i'][-1], r['y_tip'][-1])\n")
     r = subprocess.run([str(py), "-c", script], capture_output=True, text=True, timeout=600, cwd=tmp_path,
                        env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")})
@@ -337,7 +341,8 @@ def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(ipmc_fm
 
 
 def test_profile_outputs_follow_the_exact_large_deflection_profile_of_the_tip(ipmc_fmu):
-    """y_profile[k] and slope_tip (evaluated by the Python back end's generated C) against the model's exact profile (Newton +
+    """y_profile[k] and slope_tip (evaluated by the Python back end's generated C) against the model's exact profile
+    (Newton +
     quadrature) for the tip the FMU reports, at small and large deflection, and the same profile on floats."""
     from ipmc_fmu.models.mechanical import N_PROFILE, fixed_point_profile, profile_for_tip
 
@@ -393,14 +398,19 @@ def test_inputs_held_and_outputs_published_by_the_python_back_end_keep_every_cal
     s.initialize(start_values={"R_series": 4.7})
     slave = _slave_object("IPMC", "held")
     calls = {"set_real": 0, "get_real": 0, "do_step": 0}
+    def counting(name):
+        method = getattr(slave, name)
+
+        def counted(*args):
+            calls[name] += 1
+            return method(*args)
+        return counted
+
     for name in calls:
-        def counted(*args, _f=getattr(slave, name), _n=name):
-            calls[_n] += 1
-            return _f(*args)
-        setattr(slave, name, counted)
+        setattr(slave, name, counting(name))
     vin = s.vr(["V"])
     rows = []
-    for k, v in enumerate(volts[:100]):
+    for v in volts[:100]:
         s.set_real_vr(vin, [v])
         s.step(1e-3)
         rows.append(s.get(names))

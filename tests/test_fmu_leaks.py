@@ -7,7 +7,6 @@ import sys
 import textwrap
 
 import pytest
-
 from hosts import c_host, unpack
 
 CYCLES = 2000

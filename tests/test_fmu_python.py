@@ -1,4 +1,5 @@
-"""The Python FMUs (IPMC, LaserSensor, VoltageDriver) choose their Python: built in one venv that is then deleted, it runs in a C host against a second venv
+"""The Python FMUs (IPMC, LaserSensor, VoltageDriver) choose their Python: built in one venv that is then deleted, it
+runs in a C host against a second venv
 named by IPMC_PYTHON (numpy loaded from there); a venv without numpy, a missing path or a Python without libpython
 give NULL with a message naming what is missing, the interpreter and the paths it tried."""
 from __future__ import annotations
@@ -13,11 +14,11 @@ from pathlib import Path
 import numpy
 import numpy as np
 import pytest
-
 from hosts import c_host, host_rows, unpack
 
 ROOT = Path(__file__).resolve().parent.parent
-KINDS = {"IPMC": ("V", "0.1714", "y_tip"), "LaserSensor": ("y", "0.001", "y_meas"), "VoltageDriver": ("V_cmd", "0.5", "V")}
+KINDS = {"IPMC": ("V", "0.1714", "y_tip"), "LaserSensor": ("y", "0.001", "y_meas"),
+         "VoltageDriver": ("V_cmd", "0.5", "V")}
 
 
 def _venv(path: Path, *flags: str) -> Path:
@@ -26,7 +27,8 @@ def _venv(path: Path, *flags: str) -> Path:
 
 
 def _site(venv: Path) -> Path:
-    out = subprocess.run([str(venv / "bin" / "python"), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+    out = subprocess.run([str(venv / "bin" / "python"), "-c",
+                          "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                          capture_output=True, text=True, check=True)
     return Path(out.stdout.strip())
 
@@ -67,8 +69,9 @@ def test_ipmc_python_selects_the_interpreter_and_missing_pieces_are_named(tmp_pa
         folder = tmp_path / kind
         guid, vrs = unpack(dist / f"{kind}.fmu", folder)
 
-        def host(python: str):
-            env = {"PATH": "/usr/bin:/bin", "HOST_PRINT_MAPS": "multiarray", **({"IPMC_PYTHON": python} if python else {})}
+        def host(python: str, folder=folder, kind=kind, guid=guid, vrs=vrs, inp=inp, value=value, out=out):
+            env = {"PATH": "/usr/bin:/bin", "HOST_PRINT_MAPS": "multiarray",
+                   **({"IPMC_PYTHON": python} if python else {})}
             return subprocess.run([str(exe), str(folder), kind, guid, vrs[inp], value, "0.001", "200", vrs[out]],
                                   capture_output=True, text=True, env=env, timeout=300)
 

@@ -10,7 +10,6 @@ import subprocess
 
 import numpy as np
 import pytest
-
 from fmpy import simulate_fmu
 from hosts import fmusim
 

@@ -176,7 +176,12 @@ def _coordinates_of(p: IPMCParams, omega: float) -> np.ndarray:
 
 def test_record_jacobian_matches_central_differences_of_the_simulation():
     from ipmc_fmu.models.mechanical import mode_frequency
-    from ipmc_fmu.models.trajectory import JACOBIAN_COORDINATES, beam_response, simulate_record, simulate_record_jacobian
+    from ipmc_fmu.models.trajectory import (
+        JACOBIAN_COORDINATES,
+        beam_response,
+        simulate_record,
+        simulate_record_jacobian,
+    )
 
     p = IPMCParams().replace(r_1=0.3, c_1=0.2, zeta=0.08)
     dt, V = 1e-3, step_sequence(3, 4.0, 1e-3)
@@ -186,7 +191,7 @@ def test_record_jacobian_matches_central_differences_of_the_simulation():
     assert np.array_equal(out["i"], ref["i"]) and np.array_equal(out["y_tip"], ref["y_tip"])
 
     def sim(theta):
-        vals = {n: (v if n == "k_y" else float(np.exp(v))) for n, v in zip(JACOBIAN_COORDINATES, theta)}
+        vals = {n: (v if n == "k_y" else float(np.exp(v))) for n, v in zip(JACOBIAN_COORDINATES, theta, strict=True)}
         omega = vals.pop("omega")
         q = p.replace(**vals)
         e = simulate_record(V, dt, q.replace(beam=False))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ipmc_fmu.models import IPMCParams, algebraic, rhs, steady_state, specimen
+from ipmc_fmu.models import IPMCParams, algebraic, rhs, specimen, steady_state
 from ipmc_fmu.models import electrical as el
 from ipmc_fmu.models import mechanical as me
 from ipmc_fmu.models.parameters import PARAMETERS, check_voltage
@@ -109,9 +109,9 @@ def test_beam_mode_overshoots_then_settles_to_the_same_value():
 
 def test_mode_frequency_matches_euler_bernoulli_and_the_simulation():
     p = P
-    I = p.w * p.h**3 / 12
+    I_area = p.w * p.h**3 / 12  # the section's second moment of area
     A = p.w * p.h
-    f_formula = 1.875**2 / (2 * math.pi * p.L**2) * math.sqrt(p.E * I / (p.rho * A))
+    f_formula = 1.875**2 / (2 * math.pi * p.L**2) * math.sqrt(p.E * I_area / (p.rho * A))
     omega = me.mode_frequency(p.E, p.rho, p.L, p.h)
     assert omega / (2 * math.pi) == pytest.approx(f_formula, rel=2e-4)  # 1.875 vs 1.87510407
     # free vibration of the simulated tip: displace the mode and let it ring (V = 0)
@@ -225,8 +225,9 @@ def test_float_numpy_and_casadi_agree():
 
 @pytest.mark.parametrize(
     "name,value,fragment",
-    [("R_p", -1.0, "[1e-06, 1e+12]"), ("r_0", 0.0, "[1e-06, 1e+12]"), ("C_0", -0.1, "[1e-12, 1e+06]"), ("L", 0.0, "[0.0001, 1]"),
-     ("h", -2e-4, "[1e-06, 0.01]"), ("r_1", -0.5, "[0, 1e+06]"), ("c_1", -1e-3, "[0, 1e+06]"), ("E", float("nan"), "[1000, 1e+13]")],
+    [("R_p", -1.0, "[1e-06, 1e+12]"), ("r_0", 0.0, "[1e-06, 1e+12]"), ("C_0", -0.1, "[1e-12, 1e+06]"),
+     ("L", 0.0, "[0.0001, 1]"), ("h", -2e-4, "[1e-06, 0.01]"), ("r_1", -0.5, "[0, 1e+06]"),
+     ("c_1", -1e-3, "[0, 1e+06]"), ("E", float("nan"), "[1000, 1e+13]")],
 )
 def test_invalid_parameters_are_named_with_value_and_range(name, value, fragment):
     with pytest.raises(ValueError) as err:
@@ -292,15 +293,15 @@ def test_stepper_matches_solve_ivp_on_the_plant_rhs_for_arbitrary_input():
     x = np.array(REST)
     for k in range(len(t_grid) - 1):  # zero-order hold like the FMU, one solve per held interval
         Vk = V_of_t(t_grid[k])
-        sol = solve_ivp(lambda t, xx: rhs(list(xx), Vk, p), (t_grid[k], t_grid[k + 1]), x, rtol=1e-10,
+        sol = solve_ivp(lambda t, xx, Vk=Vk: rhs(list(xx), Vk, p), (t_grid[k], t_grid[k + 1]), x, rtol=1e-10,
                         atol=1e-14, method="LSODA")
         x = sol.y[:, -1]
         if (k + 1) % 100 == 0:
             ys.append(x.copy())
     ref = np.array(ys)
     ours = out[::100]
-    y_ref = np.array([algebraic(list(r), V_of_t(t), p).y_tip for r, t in zip(ref, out[::100, 0])])
-    i_ref = np.array([algebraic(list(r), V_of_t(t - dt), p).i for r, t in zip(ref, out[::100, 0])])
+    y_ref = np.array([algebraic(list(r), V_of_t(t), p).y_tip for r, t in zip(ref, out[::100, 0], strict=True)])
+    i_ref = np.array([algebraic(list(r), V_of_t(t - dt), p).i for r, t in zip(ref, out[::100, 0], strict=True)])
     assert np.max(np.abs(ours[:, 2] - y_ref)) < 1e-4 * np.max(np.abs(y_ref))
     assert np.max(np.abs(ours[1:, 1] - i_ref[1:])) < 1e-4 * np.max(np.abs(i_ref))
 
@@ -328,7 +329,8 @@ MODEL_FUNCTIONS = {
     "mechanical.conductance_work_rate": (lambda V, m: me.conductance_work_rate(V, m, P),
                                          lambda r: (r.uniform(-2, 2), r.uniform(-1, 1))),
     "mechanical.second_moment_per_area": (me.second_moment_per_area, lambda r: (r.uniform(1e-4, 1e-3),)),
-    "mechanical.bending_stiffness": (me.bending_stiffness, lambda r: (r.uniform(1e8, 1e9), 0.01, r.uniform(1e-4, 1e-3))),
+    "mechanical.bending_stiffness": (me.bending_stiffness,
+                                     lambda r: (r.uniform(1e8, 1e9), 0.01, r.uniform(1e-4, 1e-3))),
     "mechanical.mode_frequency": (me.mode_frequency, lambda r: (r.uniform(1e8, 1e9), 1980.0, r.uniform(0.01, 0.04),
                                                                 2e-4)),
     "mechanical.beam_rhs": (lambda *a: me.beam_rhs(*a)[1], lambda r: (r.uniform(-1e-3, 1e-3), r.uniform(-0.1, 0.1),
@@ -388,7 +390,8 @@ def test_expm_and_zoh_agree_with_scipy_on_numpy_and_casadi():
         ref = scipy_expm(M)
         assert np.allclose(expm(M), ref, rtol=1e-10, atol=1e-14 * np.abs(ref).max())
         S = ca.SX.sym("M", 4, 4)
-        assert np.allclose(np.array(ca.Function("e", [S], [expm(S)])(M)), ref, rtol=1e-10, atol=1e-14 * np.abs(ref).max())
+        assert np.allclose(np.array(ca.Function("e", [S], [expm(S)])(M)), ref, rtol=1e-10,
+                           atol=1e-14 * np.abs(ref).max())
     A, B, h = [[0.0, 1.0], [-400.0, -4.0]], [0.0, 400.0], 0.013
     Ad, Bd = zoh(A, B, h)
     Ad_s, Bd_s, *_ = cont2discrete((np.array(A), np.array(B).reshape(2, 1), np.eye(2), np.zeros((2, 1))), h)

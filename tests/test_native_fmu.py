@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hosts import c_host, host_rows, libcosim_last, run_c_host, unpack
 
 from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
-from hosts import c_host, host_rows, libcosim_last, run_c_host, unpack
 from ipmc_fmu.models.parameters import IPMCParams
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -260,7 +260,8 @@ def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(native)
     negative[r_p:r_p + 8] = struct.pack("<d", -5.0)
     flipped = bytearray(good)
     flipped[20] ^= 0x01
-    bad = {"short": good[:-1], "long": good + b"\0", "tag": b"XPMCNST" + good[7:], "version": good[:7] + b"\x02" + good[8:],
+    bad = {"short": good[:-1], "long": good + b"\0", "tag": b"XPMCNST" + good[7:],
+           "version": good[:7] + b"\x02" + good[8:],
            "checksum": bytes(flipped), "nan": resealed, "state 1e300": reseal(bytes(huge)),
            "R_p < 0": reseal(bytes(negative))}
     for what, blob in bad.items():
@@ -292,14 +293,14 @@ def test_reset_and_fifty_independent_instances(native):
         alone.append(_drive(x, [volts[k]] * 100, 1e-3, ("i", "y_tip")))
         x.close()
     many = [FMUInstance(native, f"many{k}") for k in range(50)]
-    for x, st in zip(many, starts):
+    for x, st in zip(many, starts, strict=True):
         x.initialize(start_values=st)
     outs = [np.empty((100, 2)) for _ in many]
     for n in range(100):  # interleaved in one process
         for k, x in enumerate(many):
             outs[k][n] = _drive(x, [volts[k]], 1e-3, ("i", "y_tip"))[0]
     _close(*many)
-    assert all(np.array_equal(a, b) for a, b in zip(alone, outs))
+    assert all(np.array_equal(a, b) for a, b in zip(alone, outs, strict=True))
     assert len({round(o[-1, 1], 15) for o in outs}) == 50
 
 
@@ -352,7 +353,8 @@ s.fmu.freeInstance()
 def test_bad_calls_give_errors_like_the_python_fmu(ipmc_fmu, native):
     c = child(native, BAD_CALLS)
     assert c["step_before_init"][0] == 3 and "before the FMU was initialised" in c["step_before_init"][1]
-    assert c["init_range"][0] == 3 and "R_p = -1.0 Ohm is outside the allowed range [1e-06, 1e+12]" in c["init_range"][1]
+    assert c["init_range"][0] == 3
+    assert "R_p = -1.0 Ohm is outside the allowed range [1e-06, 1e+12]" in c["init_range"][1]
     assert c["nan"][0] == 3 and "not finite" in c["nan"][1] and c["inf"][0] == 3
     assert c["clamped"] == [1.0] and c["warnings"] == 1
     assert c["time_gap"][0] == 3 and "does not continue" in c["time_gap"][1]
@@ -486,7 +488,8 @@ def test_closed_loop_on_the_native_plant(fmu_dir):
 
     kw = dict(scenario="sine", duration=3.0, progress=False)
     # a continuous control law: the loop on either plant is the same trajectory
-    py, c = closed_loop.run(fmu_dir, controller="pid", **kw), closed_loop.run(fmu_dir, controller="pid", plant="native", **kw)
+    py = closed_loop.run(fmu_dir, controller="pid", **kw)
+    c = closed_loop.run(fmu_dir, controller="pid", plant="native", **kw)
     assert c.summary["plant"] == "native" and c.summary["completed"]
     assert _rel(c.columns["y_tip"][:, None], py.columns["y_tip"][:, None]) < TOL
     mpc = closed_loop.run(fmu_dir, controller="mpc", plant="native", **kw)

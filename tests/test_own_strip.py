@@ -92,7 +92,7 @@ def test_control_with_params_runs_the_strip_and_records_what_ran(strip_dist, str
     assert s["parameters"]["values"]["r_0"] == 118.0 and s["mismatch"] == {"r_0": pytest.approx(1.1 * 118.0)}
     manifest = read_manifest(strip_dist)["files"]
     assert set(s["fmus"]) == {"driver", "ipmc", "sensor"}
-    for comp, entry in s["fmus"].items():
+    for entry in s["fmus"].values():
         assert manifest[entry["file"]]["sha256"] == entry["sha256"] and manifest[entry["file"]]["guid"] == entry["guid"]
 
 

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hosts import HOST_C, host_rows, run_c_host, unpack, unpack3
 
 from ipmc_fmu.fmu_src.build.platforms import ZIG_TARGETS, mach_o_architectures, mach_o_exports, zig
-from hosts import HOST_C, host_rows, run_c_host, unpack, unpack3
 
 NATIVE = {"IPMC_native": ("V", 0.1714, ["i", "y_tip", "v_shunt"]), "IPMC_MPC": ("y_meas", 1e-3, ["V_cmd", "t_sample"]),
           "VoltageDriver_native": ("V_cmd", 1.234, ["V"]), "LaserSensor_native": ("y", 2e-3, ["y_meas", "v_out"])}

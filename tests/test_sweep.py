@@ -12,8 +12,8 @@ import pytest
 pytest.importorskip("dask.distributed")
 pytestmark = [pytest.mark.slow, pytest.mark.cluster]  # each test starts a dask LocalCluster
 
-from ipmc_fmu.controller.reporting.results import read_csv  # noqa: E402
 from ipmc_fmu.controller.experiments.sweep import CampaignSettings, ClusterSettings, draw, parse_spread, sweep  # noqa: E402
+from ipmc_fmu.controller.reporting.results import read_csv  # noqa: E402
 from ipmc_fmu.models import IPMCParams  # noqa: E402
 
 SPREAD = {"r_0": 0.2, "C_0": 0.2, "k_y": 0.1}

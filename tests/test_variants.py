@@ -67,7 +67,7 @@ def test_the_fmu_stepping_of_each_variant_equals_its_record_response(name):
     s = simulate_record(V, DT, p)
     ref = VARIANTS[name].response(V, s["i"], DT, params, p.L)
     st = VariantStepper(name, params, p.L)
-    ys = [st.step(v, i, DT) for v, i in zip(V, s["i"])]
+    ys = [st.step(v, i, DT) for v, i in zip(V, s["i"], strict=True)]
     assert np.max(np.abs(np.array(ys) - ref)) <= 1e-8 * np.max(np.abs(ref))  # two exact discretisations
 
 

@@ -170,9 +170,8 @@ def cmd_identify(args) -> int:
 
 def cmd_sweep(args) -> int:
     """ipmc sweep ... (Monte Carlo closed-loop campaign on dask)."""
-    from ipmc_fmu.controller.experiments.sweep import CampaignSettings, ClusterSettings, parse_spread, sweep
-
     from ipmc_fmu.controller.experiments.closed_loop import RunSettings, check_settings
+    from ipmc_fmu.controller.experiments.sweep import CampaignSettings, ClusterSettings, parse_spread, sweep
 
     strip = strip_of(args)
     campaign = CampaignSettings(samples=args.samples, spread=parse_spread(args.spread), seed=args.seed,

@@ -7,13 +7,10 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-from ipmc_fmu.models.variants import VARIANT_IDS
-
-from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
-
-from ipmc_fmu.controller.cosim.master import INTERRUPT
 from ipmc_fmu.controller.cli.commands import cmd_build, cmd_control, cmd_demo, cmd_identify, cmd_simulate, cmd_sweep
-
+from ipmc_fmu.controller.cosim.master import INTERRUPT
+from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
+from ipmc_fmu.models.variants import VARIANT_IDS
 
 PARAMS_HELP = "params.json (from `ipmc identify`): the strip of the plant FMU, the MPC and the EKF (default: Table 1)"
 DIST_HELP = "folder of the FMUs (built there when missing or stale)"
@@ -152,7 +149,8 @@ def _control(sub) -> None:
                             "(default: python)")
         c.add_argument("--coupling", choices=["gauss-seidel", "jacobi"], default=None,
                        help="how the master steps the bench: gauss-seidel (no delay inside the loop, default) or "
-                            "jacobi (one communication step per connection, as the SSP hosts step; the MPC predicts over those "
+                            "jacobi (one communication step per connection, as the SSP hosts step; the MPC predicts "
+                            "over those "
                             "delays, as IPMC_MPC.fmu does in the closed-loop SSPs)")
         c.set_defaults(func=cmd_control if name == "control" else cmd_demo)
 

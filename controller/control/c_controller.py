@@ -19,10 +19,10 @@ import casadi as ca
 import numpy as np
 
 from ipmc_fmu.controller.compiled.cache import load_library
-from ipmc_fmu.controller.control.compiled_functions import PREFIX, _dense_named
 from ipmc_fmu.controller.control import scenarios
+from ipmc_fmu.controller.control.compiled_functions import PREFIX, _dense_named
 from ipmc_fmu.controller.control.estimator import EKF, EKFConfig, LoopDelays
-from ipmc_fmu.controller.control.mpc import EXCESS_TOL, MPC, MPCConfig, OUTPUT_BIND_FRACTION, SYMBOLIC_QP_MAX, Y_SCALE
+from ipmc_fmu.controller.control.mpc import EXCESS_TOL, MPC, OUTPUT_BIND_FRACTION, SYMBOLIC_QP_MAX, Y_SCALE, MPCConfig
 from ipmc_fmu.models.parameters import IPMCParams
 
 CSRC = Path(__file__).resolve().parent / "csrc"
@@ -57,7 +57,8 @@ def _config_header(mpc: MPC, ekf: EKF, p: IPMCParams, functions: Dict[str, ca.Fu
         f"#define IPMCCTL_NB {len(c.blocks)}", f"#define IPMCCTL_BLOCKS {{{', '.join(str(b) for b in c.blocks)}}}",
         f"#define IPMCCTL_V_MAX {_c(c.V_max)}", f"#define IPMCCTL_DU_MAX {_c(c.du_max)}",
         f"#define IPMCCTL_Y_MAX {_c(c.y_max)}", f"#define IPMCCTL_Y_SCALE {_c(Y_SCALE)}",
-        f"#define IPMCCTL_EXCESS_TOL {_c(EXCESS_TOL)}", f"#define IPMCCTL_OUTPUT_BIND_FRACTION {_c(OUTPUT_BIND_FRACTION)}",
+        f"#define IPMCCTL_EXCESS_TOL {_c(EXCESS_TOL)}",
+        f"#define IPMCCTL_OUTPUT_BIND_FRACTION {_c(OUTPUT_BIND_FRACTION)}",
         "/* the sine scenario of controller/control/scenarios.py */",
         f"#define IPMCCTL_SINE_AMPLITUDE {_c(scenarios.SINE_AMPLITUDE)}",
         f"#define IPMCCTL_SINE_FREQUENCY {_c(scenarios.SINE_FREQUENCY)}",
@@ -154,10 +155,11 @@ class CController:
         """Solves, constrained solves, failures and QP iterations so far."""
         vals = [ctypes.c_long() for _ in range(4)]
         self._lib.ipmcctl_counters(self._mem, *[ctypes.byref(v) for v in vals])
-        return dict(zip(("solves", "constrained", "failures", "qp_iterations"), (v.value for v in vals)))
+        return dict(zip(("solves", "constrained", "failures", "qp_iterations"), (v.value for v in vals), strict=True))
 
 
-LIBRARY_README = """ipmc_controller: the IPMC tip-deflection controller (EKF + MPC) of ipmc-fmu as plain C99 (libc, libm).
+LIBRARY_README = """ipmc_controller: the IPMC tip-deflection controller (EKF + MPC) of ipmc-fmu as plain C99 (libc,
+libm).
 
   ipmc_controller.h      the API (one call per sample: ipmcctl_step)
   ipmc_controller.c      the sample: filter, real-time iteration, constrained QP

@@ -63,7 +63,7 @@ class CompiledFunction:
         self._lib = lib  # the library lives as long as a function of it
 
     def __call__(self, *args) -> tuple:
-        for buf, value in zip(self.inputs, args):
+        for buf, value in zip(self.inputs, args, strict=True):
             buf[...] = value
         if self._fn(self._arg, self._res, self._iw, self._w, 0):
             raise RuntimeError(f"generated function {self.name} failed")
@@ -80,7 +80,7 @@ class InterpretedFunction:
         res = self._f(*args)
         res = res if isinstance(res, (tuple, list)) else (res,)
         out = []
-        for r, (rows, cols) in zip(res, self._shape.outs):
+        for r, (rows, cols) in zip(res, self._shape.outs, strict=True):
             a = np.asarray(ca.densify(r) if isinstance(r, ca.DM) else r, dtype=float)
             out.append(a.reshape(rows * cols) if cols == 1 else np.asfortranarray(a.reshape(rows, cols)))
         return tuple(out)

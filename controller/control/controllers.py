@@ -10,7 +10,7 @@ import numpy as np
 from ipmc_fmu.controller.compiled.cache import enabled
 from ipmc_fmu.controller.control import c_controller
 from ipmc_fmu.controller.control.estimator import EKF, EKFConfig, LoopDelays
-from ipmc_fmu.controller.control.mpc import MPC, MPCConfig, SYMBOLIC_QP_MAX, solve_time_summary
+from ipmc_fmu.controller.control.mpc import MPC, SYMBOLIC_QP_MAX, MPCConfig, solve_time_summary
 from ipmc_fmu.models.parameters import IPMCParams
 
 
@@ -88,7 +88,7 @@ class MPCController:
                 "constrained_solves": n["constrained"]}
 
 
-@dataclass
+@dataclass(frozen=True)
 class PIDGains:
     """PID gains on the tip error in m (V/m, V/(m s), V s/m) and the derivative filter.
 

@@ -19,7 +19,7 @@ from ipmc_fmu.controller.control.compiled_functions import compile_functions
 from ipmc_fmu.controller.control.prediction import PredictionModel, augmented, augmented_flow
 
 
-@dataclass
+@dataclass(frozen=True)
 class EKFConfig:
     """Noise levels (standard deviations per sample)."""
 
@@ -68,7 +68,8 @@ def _filter_functions(model: PredictionModel, Q: np.ndarray, R: np.ndarray, a_li
     # process noise of that part, and the update by one of the two measurements when they are of different ages
     dt, fd = ca.SX.sym("dt"), augmented_flow(model)
     z_dt, A_dt = fd(z, u, dt)
-    functions["ekf_advance"] = ca.Function("ekf_advance", [z, P, u, dt], [z_dt, A_dt @ P @ A_dt.T + Q * (dt / model.Ts)])
+    functions["ekf_advance"] = ca.Function("ekf_advance", [z, P, u, dt],
+                                           [z_dt, A_dt @ P @ A_dt.T + Q * (dt / model.Ts)])
     for name, row, meas in (("ekf_update_y", 0, y), ("ekf_update_i", 1, i)):
         functions[name] = ca.Function(name, [z, P, u, meas], list(update(z, P, row)))
     return functions

@@ -224,7 +224,8 @@ class MPC:
             N = self.T.shape[1]
             rows = 2 * self.cfg.N if key else self.cfg.N
             with quiet_stdout():  # qpOASES prints its licence banner on first use
-                qp = ca.conic(f"mpc_qp{rows}", "qpoases", {"h": ca.Sparsity.dense(N, N), "a": ca.Sparsity.dense(rows, N)},
+                qp = ca.conic(f"mpc_qp{rows}", "qpoases",
+                              {"h": ca.Sparsity.dense(N, N), "a": ca.Sparsity.dense(rows, N)},
                               {"printLevel": "none", "sparse": False, "error_on_fail": False,
                                "terminationTolerance": 1e-13, "boundTolerance": 1e-13})
                 qp(h=np.eye(N), g=np.zeros(N), a=np.zeros((rows, N)), lbx=-np.ones(N), ubx=np.ones(N),

@@ -38,7 +38,8 @@ def _library() -> Optional[ctypes.CDLL]:
         if lib is not None:
             lib.ipmcloop_run.restype = c_long
             lib.ipmcloop_run.argtypes = [c_void_p, c_int, c_void_p, c_long, c_long, c_double, c_int, c_void_p,
-                                         c_void_p, c_long, c_void_p, POINTER(c_int), POINTER(c_int), POINTER(c_int), c_int]
+                                         c_void_p, c_long, c_void_p, POINTER(c_int), POINTER(c_int), POINTER(c_int),
+                                         c_int]
         _LIB.append(lib)
     return _LIB[0]
 
@@ -57,7 +58,7 @@ class CompiledLoop:
         self.slaves = [s for s, *_ in steps]
         self._keep = []  # the arrays the C structures point into
         comps = (_Component * len(steps))()
-        for c, (s, setter, src, getter, out_slots) in zip(comps, steps):
+        for c, (s, setter, src, getter, out_slots) in zip(comps, steps, strict=True):
             fmu = s.fmu
             c.component = fmu.component
             c.set_real, c.get_real = _address(fmu, "fmi2SetReal"), _address(fmu, "fmi2GetReal")

@@ -6,9 +6,9 @@ The master and the tests talk to every FMU through this class: it speaks FMI onl
 from __future__ import annotations
 
 import shutil
+import tempfile
 import zipfile
 from ctypes import c_double, c_uint
-import tempfile
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 

@@ -33,7 +33,6 @@ import numpy as np
 from ipmc_fmu.controller.cosim.fast_loop import compiled_loop
 from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
 
-
 # Set by the command line's SIGINT handler.  Python code inside an in-process FMU (pythonfmu) swallows a
 # KeyboardInterrupt raised there, so the master also checks this flag after every step.
 INTERRUPT = threading.Event()
@@ -252,7 +251,7 @@ class Master:
         for s, _, _, getter, out_slots in plan.steps:
             s.initialize(0.0, stop_time, self.start[s.name])
             if getter:
-                for j, v in zip(out_slots, getter.get()):
+                for j, v in zip(out_slots, getter.get(), strict=True):
                     plan.values[j] = v
 
 
@@ -294,7 +293,7 @@ class _Loop:
     def sample(self, t: float) -> None:
         """Call the controller on the measured inputs (`apply` sets its command)."""
         plan, values = self.plan, self.plan.values
-        meas = {name: float(values[j]) for name, j in zip(plan.in_names, plan.in_slots)}
+        meas = {name: float(values[j]) for name, j in zip(plan.in_names, plan.in_slots, strict=True)}
         tc = time.perf_counter()
         self.command = float(self.controller(t, meas))
         # the controller's own solve time if it reports one (MPC), else the whole call
@@ -319,14 +318,14 @@ class _Loop:
         """Step k: from k h to (k + 1) h (communication points free of accumulated rounding)."""
         plan, values, t = self.plan, self.plan.values, k * h
         for group in self.groups:
-            for s, setter, src, _, _ in group:
+            for _, setter, src, _, _ in group:
                 if setter:
                     setter.set([values[j] for j in src])
             for s, *_ in group:
                 s.fast_step(t, h)
-            for s, _, _, getter, out_slots in group:
+            for _, _, _, getter, out_slots in group:
                 if getter:
-                    for j, v in zip(out_slots, getter.get()):
+                    for j, v in zip(out_slots, getter.get(), strict=True):
                         values[j] = v
         self.time_col[k] = t + h
         for r, j in enumerate(plan.rec_slots):

@@ -1,10 +1,10 @@
 """Closed-loop runs: the bench FMUs + a controller, metrics, result files (`ipmc control`)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
@@ -14,8 +14,8 @@ import numpy as np
 from ipmc_fmu.controller.control import scenarios
 from ipmc_fmu.controller.control.controllers import MPCController, OpenLoopController, PIDController
 from ipmc_fmu.controller.control.estimator import LoopDelays
-from ipmc_fmu.controller.cosim.master import COUPLINGS, Master, SystemDescription
 from ipmc_fmu.controller.control.mpc import MPCConfig
+from ipmc_fmu.controller.cosim.master import COUPLINGS, Master, SystemDescription
 from ipmc_fmu.controller.reporting.plots import plot_control, plot_overlay
 from ipmc_fmu.controller.reporting.results import write_csv, write_json
 from ipmc_fmu.models.experiments import NOMINAL_BENCH, R_SHUNT, jacobi_delays  # noqa: F401 (R_SHUNT re-exported)

@@ -13,7 +13,8 @@ from ipmc_fmu.controller.reporting.results import write_csv
 from ipmc_fmu.models.experiments import EXPERIMENTS, STEP_SIZE
 
 
-def simulate(ssp: Path, experiment: str, stop_time: float = None, step_size: float = STEP_SIZE) -> Dict[str, np.ndarray]:
+def simulate(ssp: Path, experiment: str, stop_time: float = None,
+             step_size: float = STEP_SIZE) -> Dict[str, np.ndarray]:
     """Run a thesis experiment's SSP (its driver starts in the waveform) with fmpy.ssp.simulate_ssp, as shipped."""
     from fmpy.ssp.simulation import simulate_ssp
 

@@ -288,7 +288,7 @@ def _run_on_cluster(fmu_dir, out: Path, campaign: CampaignSettings, cluster: Clu
         futures = [client.submit(run_sample, j, params[j], fmus, campaign,
                                  key=f"ipmc-sample-{campaign.seed}-{j}-{time.time_ns()}", retries=1, pure=False)
                    for j in todo]
-        index_of = {f.key: j for f, j in zip(futures, todo)}
+        index_of = {f.key: j for f, j in zip(futures, todo, strict=True)}
         bar = _Bar(campaign.samples, cluster.progress)
         bar.update(len(done))
         for fut in as_completed(futures):
@@ -329,7 +329,8 @@ def finish(out: Path, done: Dict[int, dict], campaign: CampaignSettings, ran: in
     stored = json.loads((out / CAMPAIGN_FILE).read_text())
     summary = {"parameters": stored["parameters"], "fmus": stored["fmus"],
                "samples": campaign.samples, "completed": len(rows), "ok": len(ok), "failures": len(rows) - len(ok),
-               "seed": campaign.seed, "spread": dict(campaign.spread), "distribution": "uniform factor in [1 - REL, 1 + REL] on the nominal",
+               "seed": campaign.seed, "spread": dict(campaign.spread),
+               "distribution": "uniform factor in [1 - REL, 1 + REL] on the nominal",
                "ran_this_call": ran, "wall_s_this_call": wall,
                "samples_per_s_this_call": ran / wall if wall > 0 and ran else None, "percentiles": pct,
                "failed": [{"sample": r["sample"], "error": r["error"]} for r in rows if r["status"] != "ok"]}
@@ -340,9 +341,9 @@ def finish(out: Path, done: Dict[int, dict], campaign: CampaignSettings, ran: in
 
 
 def _plot(path: Path, ok: List[dict], names: List[str]) -> Path:
-    from ipmc_fmu.controller.reporting.plots import save_figure
-
     import matplotlib
+
+    from ipmc_fmu.controller.reporting.plots import save_figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

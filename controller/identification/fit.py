@@ -40,8 +40,7 @@ import numpy as np
 from ipmc_fmu.models.mechanical import BETA1_L, mode_frequency
 from ipmc_fmu.models.parameters import IPMCParams
 from ipmc_fmu.models.params_file import params_document
-from ipmc_fmu.models.trajectory import JACOBIAN_COORDINATES, beam_response, simulate_record, \
-    simulate_record_jacobian
+from ipmc_fmu.models.trajectory import JACOBIAN_COORDINATES, beam_response, simulate_record, simulate_record_jacobian
 
 ELECTRICAL = ("R_p", "r_0", "r_1", "beta_r", "C_0", "c_1", "beta_c")
 LOG_BOUNDS = {"R_p": (1e-2, 1e7), "r_0": (1e-2, 1e7), "r_1": (1e-6, 1e3), "beta_r": (1e-4, 1e3),
@@ -177,7 +176,7 @@ def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid:
     scale = relative_to or [1.0] * k
     warn = [f"{nm} is not identifiable from these data (95 % interval {est[nm].ci95[0]:.3g} .. "
             f"{est[nm].ci95[1]:.3g}); a longer record or more voltage levels would pin it down"
-            for nm, sdj, sc in zip(names, sd, scale) if not Z95 * sdj < 0.2 * sc]
+            for nm, sdj, sc in zip(names, sd, scale, strict=True) if not Z95 * sdj < 0.2 * sc]
     return est, corr, warn
 
 
@@ -220,7 +219,7 @@ class _Problem:
 
     def params(self, theta: np.ndarray) -> Tuple[IPMCParams, float]:
         """(parameters, mode frequency omega) of a full coordinate vector."""
-        vals = {n: float(np.exp(v)) for n, v in zip(ELECTRICAL, theta[:K_Y])}
+        vals = {n: float(np.exp(v)) for n, v in zip(ELECTRICAL, theta[:K_Y], strict=True)}
         return dataclasses.replace(self.base, **vals, k_y=float(theta[K_Y]), zeta=float(np.exp(theta[9])),
                                    beam="y" in self.sigma), float(np.exp(theta[8]))
 
@@ -297,7 +296,7 @@ class _Problem:
     def pooled_rms(self, residual: np.ndarray) -> Dict[str, float]:
         """Per channel, the RMS of the unweighted residuals over all samples of all records."""
         n = sum(len(r.i) for r in self.records)
-        return {c: float(np.sqrt(sum(len(r.i) * v**2 for r, v in zip(self.records, per)) / n))
+        return {c: float(np.sqrt(sum(len(r.i) * v**2 for r, v in zip(self.records, per, strict=True)) / n))
                 for c, per in self.channel_rms(residual).items()}
 
 
@@ -398,11 +397,12 @@ def _mode_grid(records, elec: _Problem) -> Tuple[np.ndarray, List[float]]:
 
     def cost(log_om: float, zeta: float) -> Tuple[float, float, float, float]:
         q = p.replace(zeta=zeta, beam=True)
-        resp = [beam_response(u, r.dt, q, omega=math.exp(log_om)) for u, r in zip(unit, records)]
-        num = sum(float(f @ r.y) * w for f, r, w in zip(resp, records, weight))
-        den = sum(float(f @ f) * w for f, w in zip(resp, weight))
+        resp = [beam_response(u, r.dt, q, omega=math.exp(log_om)) for u, r in zip(unit, records, strict=True)]
+        num = sum(float(f @ r.y) * w for f, r, w in zip(resp, records, weight, strict=True))
+        den = sum(float(f @ f) * w for f, w in zip(resp, weight, strict=True))
         k = num / den if den > 0 else 0.0
-        return sum(float(np.sum((k * f - r.y) ** 2)) * w for f, r, w in zip(resp, records, weight)), k, log_om, zeta
+        cost = sum(float(np.sum((k * f - r.y) ** 2)) * w for f, r, w in zip(resp, records, weight, strict=True))
+        return cost, k, log_om, zeta
 
     theta = elec.theta.copy()
     centre, step = theta[8], math.log(2.0) / 8
@@ -432,7 +432,7 @@ def warn_broken(warnings: List[str]) -> bool:
 def _trajectory_warnings(records, sigma, weighted_residual) -> List[str]:
     """Warnings when the best fit leaves a residual far above the records' noise, with where it starts."""
     out, pos = [], 0
-    for r, s in zip(records, sigma):
+    for r, s in zip(records, sigma, strict=True):
         res = weighted_residual[pos:pos + len(r.i)] * s
         pos += len(r.i)
         noise = s + 1e-3 * float(np.max(np.abs(r.i)))  # the white noise seen in the data, or 0.1 %

@@ -63,7 +63,7 @@ def _cell(v) -> str:
 def write_csv(path: Path, columns: Dict[str, Sequence]) -> Path:
     """Write equal-length columns as CSV with a header row (numbers, or quoted text)."""
     names = list(columns)
-    rows = zip(*[list(columns[n]) for n in names]) if names else []
+    rows = zip(*[list(columns[n]) for n in names], strict=True) if names else []
     lines = [",".join(names)] + [",".join(_cell(v) for v in row) for row in rows]
     _atomic_write(path, "\n".join(lines) + "\n")
     return Path(path)

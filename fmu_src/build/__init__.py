@@ -12,8 +12,18 @@ front_tables.py    every C table of the fronts and back ends; function_prefix.py
 platforms.py       the binaries for each platform; archive.py: reproducible archives and GUIDs
 documentation.py, model_description.py, manifest.py (dist/manifest.json), sources.py (where the C and slaves are)
 """
-from .dist import (ALL_FILES, build_all, build_driver, build_fmi3, build_ipmc, build_native, build_sensor,
-                   default_dist, ensure_built, replaced_parameters)
+from .dist import (
+                   ALL_FILES,
+                   build_all,
+                   build_driver,
+                   build_fmi3,
+                   build_ipmc,
+                   build_native,
+                   build_sensor,
+                   default_dist,
+                   ensure_built,
+                   replaced_parameters,
+)
 
 __all__ = ["ALL_FILES", "build_all", "build_driver", "build_fmi3", "build_ipmc", "build_native", "build_sensor",
            "default_dist", "ensure_built", "replaced_parameters"]

@@ -4,7 +4,8 @@ An FMU of this kind is a list of variables (`Var`, in value-reference order) and
 fmu_src/c/native/fmi2_cs_backend.h (size of its state, initialisation, one communication step) on an array of every
 variable (fmu_src/c/native/array_backend.c keeps it).  From the one list this module writes modelDescription.xml and
 describes the model's start values and parameter ranges, from which fmu_src/build/front_tables.py writes the front's
-table (fmi2_vars.h) and `fmi2_cs_vars.h`.  Front, array back end and model compile into one library for linux64 (and win64
+table (fmi2_vars.h) and `fmi2_cs_vars.h`.  Front, array back end and model compile into one library for linux64 (and
+win64
 with MinGW-w64) that needs libc and libm only.
 IPMC_MPC.fmu (the controller), VoltageDriver_native.fmu and LaserSensor_native.fmu are built this way.
 """
@@ -18,10 +19,10 @@ from typing import Dict, List, NamedTuple, Optional, Sequence
 from xml.sax.saxutils import quoteattr
 
 from .archive import guid_of
-from .sources import FRONT, NATIVE
 from .front_tables import Column, Tables, write_tables
-from .ipmc_native import FMI_HEADERS, fmi_header_dir, pack
 from .function_prefix import prefixed_binaries
+from .ipmc_native import FMI_HEADERS, fmi_header_dir, pack
+from .sources import FRONT, NATIVE
 
 FRONT_FILES = [FRONT / n for n in ("fmi2_front.c", "fmi2_backend.h", "fmi2_prefix.h")] + [NATIVE / "array_backend.c"]
 CS_BACKEND_H = NATIVE / "fmi2_cs_backend.h"
@@ -130,7 +131,8 @@ def model_description(fmu: NativeFMU, guid: str, c_files: Sequence[str]) -> str:
 def backend_tables(fmu: NativeFMU) -> Tables:
     """fmi2_cs_vars.h: the model's value references by name, units, start values and parameter ranges."""
     vs = fmu.variables
-    return Tables(VARS_HEADER, "fmu_src/build/array_fmu.py", defines=[(f"VR_{v.name.upper()}", vr) for vr, v in enumerate(vs)],
+    return Tables(VARS_HEADER, "fmu_src/build/array_fmu.py",
+                  defines=[(f"VR_{v.name.upper()}", vr) for vr, v in enumerate(vs)],
                   columns=[Column("char* const", "VAR_UNITS", {v.name: v.unit for v in vs}, ""),
                            Column("double", "VAR_START", {v.name: float(v.start or 0.0) for v in vs}, 0.0),
                            Column("double", "VAR_LO", {v.name: -math.inf if v.lo is None else float(v.lo) for v in vs}),

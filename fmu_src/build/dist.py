@@ -15,8 +15,7 @@ from . import documentation as doc
 from .manifest import beside, manifest_parameters, read_manifest, stale_files, write_manifest
 from .python_fmu import package_fmu
 from .sources import SLAVES
-from .ssp import (CLOSED_LOOP_FILES, SSP_FILES, closed_loop_bench, driver_defaults, start_values, write_ssp,
-                  write_ssps)
+from .ssp import CLOSED_LOOP_FILES, SSP_FILES, closed_loop_bench, driver_defaults, start_values, write_ssp, write_ssps
 
 Params = Union[ParameterSet, Path, str, None]  # a parameter set, a params.json, or None for Table 1
 # the controller's C sources for a parameter set (name -> text), handed in by the composition root: the FMU side
@@ -108,7 +107,8 @@ def _bench_fmu(script: str, ident: str, title: str, summary: str, model_module: 
 def build_sensor(dest_dir: Path, defaults: Optional[dict] = None) -> Path:
     """LaserSensor.fmu (OMRON Z4M-W40); defaults: other start values of its parameters."""
     return _bench_fmu("laser_sensor.py", "LaserSensor", "LaserSensor.fmu: OMRON Z4M-W40 laser displacement sensor",
-                      "Input: the true deflection y. Output: the reading y_meas, the analog voltage v_out and in_range.",
+                      "Input: the true deflection y. Output: the reading y_meas, the analog voltage v_out and "
+                      "in_range.",
                       "ipmc_fmu.models.laser_sensor", dest_dir, defaults)
 
 

@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Dict, List, Sequence
 
 from .front_tables import C, Tables, render
-from .sources import FRONT
 from .platforms import binaries, object_files
+from .sources import FRONT
 
 HEADERS = {"2": "fmi2_names.h", "3": "fmi3_names.h"}  # FMI version -> the header of the renames
 IDENTIFIER = re.compile(r"[A-Za-z_]\w*")

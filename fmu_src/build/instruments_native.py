@@ -19,9 +19,9 @@ import casadi as ca
 from ipmc_fmu.models import laser_sensor, voltage_driver
 from ipmc_fmu.models.parameters import IntegerSpec, ParamSpec
 
+from .array_fmu import NativeFMU, Var, build, documentation
 from .front_tables import Tables, render
 from .sources import NATIVE
-from .array_fmu import NativeFMU, Var, build, documentation
 
 DRIVER_IDENT, SENSOR_IDENT = "VoltageDriver_native", "LaserSensor_native"
 NATIVE_BENCH_FILES = (f"{DRIVER_IDENT}.fmu", f"{SENSOR_IDENT}.fmu")
@@ -59,7 +59,8 @@ def _generated(stem: str, functions: List[ca.Function], constants: Dict[str, flo
     return out
 
 
-def _parameters(specs: Dict[str, ParamSpec], ints: Dict[str, IntegerSpec], defaults, start: Dict[str, float]) -> List[Var]:
+def _parameters(specs: Dict[str, ParamSpec], ints: Dict[str, IntegerSpec], defaults,
+                start: Dict[str, float]) -> List[Var]:
     values = {**dataclasses.asdict(defaults), **start}
     out = [Var(n, "Real", "parameter", "fixed", s.unit, float(values[n]), s.description, s.lo, s.hi, s.lo_open)
            for n, s in specs.items()]
@@ -76,8 +77,8 @@ def driver_fmu(start: Optional[Dict[str, float]] = None) -> NativeFMU:
     io = voltage_driver.DRIVER_IO
     vars_ = [Var("V_cmd", "Real", "input", "continuous", io["V_cmd"][0], 0.0, io["V_cmd"][1]),
              Var("V", "Real", "output", "continuous", io["V"][0], None, io["V"][1])]
-    vars_ += _parameters(voltage_driver.DRIVER_PARAMETERS, voltage_driver.DRIVER_INTEGERS, voltage_driver.DriverParams(),
-                         start or {})
+    vars_ += _parameters(voltage_driver.DRIVER_PARAMETERS, voltage_driver.DRIVER_INTEGERS,
+                         voltage_driver.DriverParams(), start or {})
     return NativeFMU(DRIVER_IDENT, vars_, "Voltage driver (native C): DAC update rate, resolution, saturation, slew "
                      "rate; step/sine/square waveforms", 1.0, 1e-3)
 

@@ -17,8 +17,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Dict, List, Optional
 
+from .array_fmu import NativeFMU, Var, documentation
+from .array_fmu import build as build_native_fmu
 from .sources import NATIVE
-from .array_fmu import NativeFMU, Var, build as build_native_fmu, documentation
 
 BACKEND = NATIVE / "ipmc_mpc_backend.c"
 IDENT = "IPMC_MPC"
@@ -52,7 +53,8 @@ def variables(config: Dict[str, float], start: Dict[str, float]) -> List[Var]:
         Var("R_series", "Real", "parameter", "fixed", "Ohm", config["R_series"],
             "series resistor of the bench; > 0: the current is measured by v_shunt", 0.0, INF),
         Var("Ts", "Real", "local", "constant", "s", config["Ts"], "sample time (fixed at build time)"),
-        Var("N", "Integer", "local", "constant", "", config["N"], "prediction horizon in samples (fixed at build time)"),
+        Var("N", "Integer", "local", "constant", "", config["N"],
+            "prediction horizon in samples (fixed at build time)"),
         Var("t_sample", "Real", "output", "discrete", "s", None, "time of the last sample (0 before the first)"),
         Var("solves", "Integer", "output", "discrete", "", None, "samples computed so far"),
         Var("solver_failures", "Integer", "output", "discrete", "", None,
@@ -76,7 +78,8 @@ def config_of(files: Dict[str, str]) -> Dict[str, float]:
     out = {}
     for line in files["ipmcctl_config.h"].splitlines():
         parts = line.split()
-        if len(parts) >= 3 and parts[0] == "#define" and parts[1].startswith("IPMCCTL_") and not parts[2].startswith("{"):
+        if (len(parts) >= 3 and parts[0] == "#define" and parts[1].startswith("IPMCCTL_")
+                and not parts[2].startswith("{")):
             try:
                 out[parts[1][len("IPMCCTL_"):]] = float(parts[2])
             except ValueError:

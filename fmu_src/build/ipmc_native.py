@@ -18,17 +18,18 @@ import zipfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Union
 
-from . import plant_codegen as cg
-from .archive import Archive, guid_of, without_guid
-from .function_prefix import prefixed_binaries
-from .front_tables import C, Column, Tables, write_tables
-from .model_description import scalar_variables
-from .sources import FRONT, NATIVE
 from ipmc_fmu.models.mechanical import N_PROFILE
 from ipmc_fmu.models.parameters import PARAMETERS, allowed_range
 from ipmc_fmu.models.specimens import TABLE_2, specimen
 from ipmc_fmu.models.stepper import COEFF_REUSE, FINE_SPAN, H_MAX, N_COEFFS, N_FINE
 from ipmc_fmu.models.variants import VARIANT_IDS, VARIANT_STATES, VARIANTS, load_fitted
+
+from . import plant_codegen as cg
+from .archive import Archive, guid_of, without_guid
+from .front_tables import C, Column, Tables, write_tables
+from .function_prefix import prefixed_binaries
+from .model_description import scalar_variables
+from .sources import FRONT, NATIVE
 
 BACKEND = NATIVE / "ipmc_backend.c"
 FRONT_FILES = ("fmi2_front.c", "fmi2_backend.h", "fmi2_prefix.h")  # the one front
@@ -120,7 +121,8 @@ def backend_tables(model_description: bytes, build_defaults: Dict[str, float]) -
         ("MAX_VARIANT_PARAMS", max_vp), ("MAX_VARIANT_STATES", max(1, max(VARIANT_STATES.values()))),
         ("MAX_VARIANT_MODEL", max(1, max(cg.model_size(n) for n in order if n != "physics"))),
         *[(f"P_{n.upper()}", pn.index(n)) for n in ("L", "V_max", "zeta", "R_series")]]
-    return Tables("ipmcn_vars.h", "fmu_src/build/ipmc_native.py", defines=defines, columns=[_variables(model_description)],
+    return Tables("ipmcn_vars.h", "fmu_src/build/ipmc_native.py", defines=defines,
+                  columns=[_variables(model_description)],
                   arrays=_parameter_tables(build_defaults) + _variant_tables(order, max_vp))
 
 
@@ -203,7 +205,8 @@ def build(ipmc_fmu: Path, dest_dir: Path, doc_html: str, build_defaults: Optiona
         tmp = Path(work or tmp)
         src = tmp / "sources"
         guid = generate_sources(src, md, build_defaults)
-        libs = prefixed_binaries(src, tmp, IDENT, {"fmi2_front": "-O2", "ipmc_backend": "-O2", **cg.GENERATED}, platforms, log)
+        levels = {"fmi2_front": "-O2", "ipmc_backend": "-O2", **cg.GENERATED}
+        libs = prefixed_binaries(src, tmp, IDENT, levels, platforms, log)
         return pack(Path(dest_dir) / f"{IDENT}.fmu", native_model_description(md, guid), IDENT, libs, src, doc_html)
 
 

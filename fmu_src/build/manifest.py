@@ -3,7 +3,8 @@
     {"parameters": {"source": ..., "sha256": ..., "values": {...}}, "source_sha256": ...,
      "files": {"IPMC.fmu": {"sha256": ..., "guid": ...}, ...}}
 
-`source_sha256` hashes the files that go into the FMUs (models/, fmu_src/, controller/control/) and the versions of the packages
+`source_sha256` hashes the files that go into the FMUs (models/, fmu_src/, controller/control/) and the versions of
+the packages
 that build them; a folder built from other source is stale and rebuilt.  A folder built for other parameters is
 never replaced by a command that merely needs FMUs: it builds beside it (`beside`).
 """

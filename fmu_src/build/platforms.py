@@ -21,7 +21,9 @@ import struct
 import subprocess
 import sys
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Union
+from typing import Callable, Dict, List, Optional, Sequence, Union
+
+from .object_cache import compile_object
 
 MINGW = "x86_64-w64-mingw32-gcc"
 PLATFORM_CHOICES = ("host", "all")
@@ -66,13 +68,13 @@ def compile_library(src: Path, out: Path, compiler: Compiler, windows: bool = Fa
     levels = levels or {}
     objects = [str(obj) for obj in object_files(out, levels)]
     try:
-        for (stem, level), obj in zip(levels.items(), objects):
-            subprocess.run([*cc, "-c", level, *flags, "-o", obj, str(src / f"{stem}.c")], check=True,
-                           capture_output=True, text=True)
+        side_by_side([lambda stem=stem, level=level, obj=obj: compile_object(cc, [level, *flags], src / f"{stem}.c",
+                                                                              Path(obj))
+                      for (stem, level), obj in zip(levels.items(), objects, strict=True)])
         # MinGW's ld stamps the DLL with the time and bases it on a hash of the output's path: neither, so that
         # the same sources give the same bytes
-        libs = (["-static-libgcc", "-Wl,--no-insert-timestamp", "-Wl,--disable-auto-image-base"] if windows and not target
-                else ([] if windows or macos else ["-lm"]))
+        libs = (["-static-libgcc", "-Wl,--no-insert-timestamp", "-Wl,--disable-auto-image-base"]
+                if windows and not target else ([] if windows or macos else ["-lm"]))
         subprocess.run([*cc, "-shared", "-o", str(out), *objects, *libs], check=True, capture_output=True, text=True)
     except FileNotFoundError:
         raise RuntimeError(f"no C compiler '{cc[0]}' found") from None
@@ -130,6 +132,16 @@ def mach_o_exports(data: bytes) -> Dict[str, List[str]]:
     return {CPU_TYPES.get(cputype, "?"): out}
 
 
+def side_by_side(jobs: Sequence[Callable[[], object]]) -> list:
+    """Run independent jobs on every core; their results in order, the first failure raised."""
+    if len(jobs) < 2:
+        return [job() for job in jobs]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
+        return [done.result() for done in [pool.submit(job) for job in jobs]]
+
+
 def require(platforms: str) -> None:
     """ValueError for an unknown choice, RuntimeError naming the fix when "all" lacks zig: before any work."""
     if platforms not in PLATFORM_CHOICES:
@@ -146,12 +158,13 @@ def binaries(src: Path, work: Path, ident: str, levels: Dict[str, str], platform
     out: Dict[str, Path] = {}
     if platforms == "host":
         out["linux64"] = work / f"{ident}.so"
-        compile_library(src, out["linux64"], os.environ.get("CC", "cc"), False, levels)
+        jobs = [lambda: compile_library(src, out["linux64"], os.environ.get("CC", "cc"), False, levels)]
         if have_mingw():
             out["win64"] = work / f"{ident}.dll"
-            compile_library(src, out["win64"], MINGW, True, levels)
+            jobs.append(lambda: compile_library(src, out["win64"], MINGW, True, levels))
         else:
             log(f"note: {MINGW} not found (Debian package gcc-mingw-w64-x86-64): {ident}.fmu has no win64 binary")
+        side_by_side(jobs)
         return out
     cc = zig()
     jobs = []  # (library, compiler, windows, target): independent, so they run side by side
@@ -164,11 +177,8 @@ def binaries(src: Path, work: Path, ident: str, levels: Dict[str, str], platform
             jobs.append((out[folder], cc, folder == "win64", targets[0]))
         else:
             jobs += [(work / folder / f"{ident}-{t}{suffix}", cc, False, t) for t in targets]
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
-        for done in [pool.submit(compile_library, src, lib, comp, win, levels, t) for lib, comp, win, t in jobs]:
-            done.result()  # the first failure is raised here
+    side_by_side([lambda lib=lib, comp=comp, win=win, t=t: compile_library(src, lib, comp, win, levels, t)
+                  for lib, comp, win, t in jobs])
     targets, suffix = ZIG_TARGETS["darwin64"]
     universal([work / "darwin64" / f"{ident}-{t}{suffix}" for t in targets], out["darwin64"])
     return out

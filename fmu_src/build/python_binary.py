@@ -13,6 +13,8 @@ from pathlib import Path
 
 from .front_tables import C, Column, Tables, write_tables
 from .model_description import scalar_variables, value_references
+from .object_cache import compile_object
+from .platforms import side_by_side
 from .sources import FRONT, PYTHON
 
 # the one front, and the Python FMUs' back end: the slave's calls, the slave object, the libpython loader
@@ -102,15 +104,19 @@ def compile_python_binary(dest: Path, error_vr: int, model_description: bytes, p
         from .plant_codegen import generate_profile
 
         sources.append(str(generate_profile(gen, PROFILE_PREFIX)))
-    cmd = [
-        cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", f"-I{gen}", f"-I{PYTHON}", f"-I{FRONT}",
-        f"-I{fmi_header_dir()}", "-o", str(dest), *sources, "-ldl", "-lm",
+    flags = [
+        "-fPIC", "-O2", "-fvisibility=hidden", f"-I{gen}", f"-I{PYTHON}", f"-I{FRONT}", f"-I{fmi_header_dir()}",
         f'-DIPMC_LIBPYTHON="{libpython_candidates()}"', f"-DIPMC_ERROR_VR={error_vr}",
-        f'-DIPMC_PYTHONHOME="{sys.base_prefix}"', f'-DIPMC_PY_VERSION="{sys.version_info.major}.{sys.version_info.minor}"',
+        f'-DIPMC_PYTHONHOME="{sys.base_prefix}"',
+        f'-DIPMC_PY_VERSION="{sys.version_info.major}.{sys.version_info.minor}"',
         '-DCASADI_SYMBOL_EXPORT=__attribute__((visibility("hidden")))',
     ]
+    objects = [gen / f"{Path(f).stem}.o" for f in sources]
     try:
-        subprocess.run(cmd, check=True, capture_output=True, text=True)
+        side_by_side([lambda f=f, o=o: compile_object([cc], flags, Path(f), o)
+                      for f, o in zip(sources, objects, strict=True)])
+        subprocess.run([cc, "-shared", "-o", str(dest), *map(str, objects), "-ldl", "-lm"], check=True,
+                       capture_output=True, text=True)
     except FileNotFoundError:
         raise RuntimeError(f"no C compiler '{cc}' found; install gcc (apt-get install gcc) or set CC") from None
     except subprocess.CalledProcessError as err:

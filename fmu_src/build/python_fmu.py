@@ -16,12 +16,11 @@ import zipfile
 from pathlib import Path
 from typing import Callable, List, Optional
 
+from .archive import Archive, guid_of, with_guid, without_guid
 from .documentation import VarMeta, variables_of
 from .model_description import value_references
-from .archive import Archive, guid_of, with_guid, without_guid
-from .sources import SLAVES
 from .python_binary import SOURCES, compile_python_binary, python_paths
-
+from .sources import SLAVES
 
 
 def models_dir() -> Path:

@@ -17,8 +17,9 @@ from pathlib import Path
 from typing import Dict, List, NamedTuple, Tuple
 from xml.sax.saxutils import quoteattr
 
-from .archive import Archive
 from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS, NOMINAL_BENCH, STEP_SIZE, jacobi_delays
+
+from .archive import Archive
 
 SSP_FILES = {"step": "OpenLoopBench.ssp", "sine": "OpenLoopBench_sine.ssp"}
 CLOSED_LOOP_FILES = {"step": "ClosedLoop_step.ssp", "sine": "ClosedLoop_sine.ssp"}

@@ -48,11 +48,12 @@ def ensure_numpy_path() -> None:
 
 ensure_numpy_path()
 
+from xml.etree.ElementTree import Element, SubElement  # noqa: E402
+
 from pythonfmu import Fmi2Causality, Fmi2Variability  # noqa: E402
 from pythonfmu import Fmi2Slave as _PythonFmuSlave  # noqa: E402
 from pythonfmu.enums import Fmi2Status  # noqa: E402
 from pythonfmu.variables import Boolean, Integer, Real  # noqa: E402
-from xml.etree.ElementTree import Element, SubElement  # noqa: E402
 
 # SI base-unit exponents (kg, m, s, A) of every unit used in an FMU interface.
 BASE_UNITS = {
@@ -215,7 +216,7 @@ class GuardedSlave(_PythonFmuSlave):
         if x is None or not x.pending.value:
             return
         x.pending.value = 0
-        for vr, value in zip(x.vr_in, x.inputs[:]):
+        for vr, value in zip(x.vr_in, x.inputs[:], strict=True):
             self.vars[vr].setter(value)
 
     def _publish(self) -> None:

@@ -11,12 +11,11 @@ import math
 import operator
 import os
 
+from pythonfmu import default_experiment, enums, variables
+
 # classes only through their modules: the loader takes the deepest Fmi2Slave subclass among this module's names
 from ipmc_fmu.fmu_src.slaves import guarded_slave
 from ipmc_fmu.fmu_src.slaves.guarded_slave import PRIVATE_VR_BASE
-
-from pythonfmu import default_experiment, enums, variables
-
 from ipmc_fmu.models import parameters, stepper, variants
 from ipmc_fmu.models.mechanical import N_PROFILE, fixed_point_profile, mode_frequency
 from ipmc_fmu.models.parameters import PARAMETERS, check_integer
@@ -28,8 +27,8 @@ VARIANT_NAMES = {v: k for k, v in VARIANT_IDS.items()}
 VARIANT_DOC = "tip model: " + ", ".join(f"{v} = {k}" for k, v in VARIANT_IDS.items()) + " (docs/models.md)"
 
 INTEGER_PARAMS = {  # the one place of their ranges: registration, validation and modelDescription.xml
-    "specimen": parameters.IntegerSpec(1, len(SPECIMENS), "specimen of Table 2: "
-                            + ", ".join(f"{k + 1} = {s} ({TABLE_2[s][0] * 100:g} cm)" for k, s in enumerate(SPECIMENS))),
+    "specimen": parameters.IntegerSpec(1, len(SPECIMENS), "specimen of Table 2: " + ", ".join(
+        f"{k + 1} = {s} ({TABLE_2[s][0] * 100:g} cm)" for k, s in enumerate(SPECIMENS))),
     "variant": parameters.IntegerSpec(0, max(VARIANT_NAMES), VARIANT_DOC),
 }
 

@@ -1,10 +1,9 @@
 """FMI 2.0 co-simulation slave of the laser displacement sensor: maps FMI variables to models.laser_sensor."""
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
 # classes only through their modules: the loader takes the deepest Fmi2Slave subclass among this module's names
-from ipmc_fmu.fmu_src.slaves import guarded_slave
-
 from pythonfmu import default_experiment, enums, variables
 
+from ipmc_fmu.fmu_src.slaves import guarded_slave
 from ipmc_fmu.models import laser_sensor
 from ipmc_fmu.models.laser_sensor import SENSOR_INTEGERS, SENSOR_PARAMETERS
 
@@ -35,7 +34,8 @@ class LaserSensor(guarded_slave.GuardedSlave):
         self._real("v_out", causality.output, cont, getter=lambda: self._reading[1])
         self.register_variable(variables.Boolean("in_range", causality=causality.output,
                                                  variability=enums.Fmi2Variability.discrete,
-                                                 description="false while the deflection is outside the measuring range",
+                                                 description="false while the deflection is outside the "
+                                                             "measuring range",
                                                  getter=lambda: self._reading[2]))
         self.register_parameters()
 

@@ -1,10 +1,9 @@
 """FMI 2.0 co-simulation slave of the voltage driver (DAQ analog output / function generator)."""
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
 # classes only through their modules: the loader takes the deepest Fmi2Slave subclass among this module's names
-from ipmc_fmu.fmu_src.slaves import guarded_slave
-
 from pythonfmu import default_experiment, enums
 
+from ipmc_fmu.fmu_src.slaves import guarded_slave
 from ipmc_fmu.models import voltage_driver
 from ipmc_fmu.models.voltage_driver import DRIVER_INTEGERS, DRIVER_PARAMETERS
 

@@ -8,11 +8,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ipmc_fmu.fmu_src.slaves.guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
-
 from pythonfmu import Fmi2Causality, Fmi2Variability
 from pythonfmu.variables import Real
 
+from ipmc_fmu.fmu_src.slaves.guarded_slave import GuardedSlave as Fmi2Slave  # the name pythonfmu's loader looks for
 from ipmc_fmu.models.parameters import ParamSpec, check_parameter
 
 SPECS = {"tau": ParamSpec("s", 0.0, True, 1e3, "time constant"),

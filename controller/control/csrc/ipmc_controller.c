@@ -143,13 +143,6 @@ static int all_finite(const double* v, int n)
     return 1;
 }
 
-static double max_abs(const double* v, int n)
-{
-    double m = 0.0;
-    for (int k = 0; k < n; ++k) m = fabs(v[k]) > m ? fabs(v[k]) : m;
-    return m;
-}
-
 /* max_k |Y_k + (J delta)_k| */
 static double predicted_peak(const ipmcctl* c, const double* delta)
 {

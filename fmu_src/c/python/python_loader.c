@@ -112,10 +112,10 @@ static int load_named_python(void)
         void* py = dlopen(lib, RTLD_NOW | RTLD_GLOBAL);
         if (py == NULL) continue;
         set_program_name(py, exe);
-        snprintf(chosen, sizeof chosen, "%s (IPMC_PYTHON)", exe);
+        snprintf(chosen, sizeof chosen, "%.4000s (IPMC_PYTHON)", exe);
         return 1;
     }
-    snprintf(load_error, sizeof load_error, "IPMC_PYTHON=%s: no libpython%s.so in %s/lib; this FMU embeds Python %s "
+    snprintf(load_error, sizeof load_error, "IPMC_PYTHON=%.500s: no libpython%s.so in %.500s/lib; this FMU embeds Python %s "
              "and needs that Python built as a shared library (Debian/Ubuntu: apt install libpython%s)", v,
              IPMC_PY_VERSION, base, IPMC_PY_VERSION, IPMC_PY_VERSION);
     return 0;
@@ -150,7 +150,7 @@ static int resolve(void)
 {
 #define R(field, name)                                                                                     \
     if ((*(void**)&api.field = sym(name)) == NULL) {                                                      \
-        snprintf(load_error, sizeof load_error, "the Python runtime (%s) lacks %s", chosen, name);         \
+        snprintf(load_error, sizeof load_error, "the Python runtime (%.1000s) lacks %s", chosen, name);         \
         return 0;                                                                                          \
     }
     R(GILState_Ensure, "PyGILState_Ensure") R(GILState_Release, "PyGILState_Release")
@@ -171,7 +171,7 @@ static int resolve(void)
 #undef R
     PyObj** kbi = (PyObj**)sym("PyExc_KeyboardInterrupt");
     if (kbi == NULL || *kbi == NULL) {
-        snprintf(load_error, sizeof load_error, "the Python runtime (%s) lacks PyExc_KeyboardInterrupt", chosen);
+        snprintf(load_error, sizeof load_error, "the Python runtime (%.1000s) lacks PyExc_KeyboardInterrupt", chosen);
         return 0;
     }
     api.KeyboardInterrupt = *kbi;
@@ -186,14 +186,14 @@ static int start(void)
     void (*init)(int) = (void (*)(int))sym("Py_InitializeEx");
     void* (*save)(void) = (void* (*)(void))sym("PyEval_SaveThread");
     if (is_init == NULL || init == NULL || save == NULL) {
-        snprintf(load_error, sizeof load_error, "the Python runtime (%s) cannot be started (no Py_InitializeEx)",
+        snprintf(load_error, sizeof load_error, "the Python runtime (%.1000s) cannot be started (no Py_InitializeEx)",
                  chosen);
         return 0;
     }
     if (is_init()) return 1;
     init(0);
     if (!is_init()) {
-        snprintf(load_error, sizeof load_error, "Python %s (%s) did not start", IPMC_PY_VERSION, chosen);
+        snprintf(load_error, sizeof load_error, "Python %s (%.1000s) did not start", IPMC_PY_VERSION, chosen);
         return 0;
     }
     save();
