@@ -284,3 +284,21 @@ def test_build_for_every_platform_without_zig_says_how_to_get_it_and_builds_noth
     assert r.stderr.strip() == ("ipmc: error: --platforms all cross-compiles with zig: install it with "
                                 "`pip install ziglang` (or `pip install ipmc-fmu[platforms]`)")
     assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize("args,fragments", [
+    (("control", "--duration", "10s"), ["argument --duration: invalid float value: '10s'", "--duration 10"]),
+    (("control", "--sample-time", "10ms"), ["'10ms'", "plain numbers in s: --sample-time 0.01"]),
+    (("control", "--scenario", "ramp"), ["invalid choice: 'ramp'", "'step', 'sine', 'file'"]),
+    (("control", "--scenario", "sin"), ["invalid choice: 'sin'", "did you mean sine?"]),
+    (("sweep", "--samples", "2"), ["sweep: the following arguments are required: --spread"]),
+    (("sweep", "--samples", "2", "--sprad", "r_0=0.1"), ["did you mean --spread (for --sprad)?"]),
+    (("control", "--horizn", "5"), ["control: unrecognized arguments: --horizn 5", "did you mean --horizon?"]),
+    (("control", "--seed", "x"), ["invalid int value: 'x'", "whole number"]),
+    (("contrl",), ["invalid choice: 'contrl'", "did you mean control?"]),
+])
+def test_a_usage_mistake_is_one_line_that_says_what_was_meant(tmp_path, args, fragments):
+    """argparse's own errors (a number with a unit, an unknown choice or option, a missing one), as one line."""
+    r = ipmc(*args, cwd=tmp_path)
+    refused(r, *fragments)
+    assert "usage:" not in r.stderr and not list(tmp_path.iterdir())  # nothing built, run or written

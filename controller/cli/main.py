@@ -28,9 +28,81 @@ class _Help(argparse.HelpFormatter):
         return text
 
 
+class _Parser(argparse.ArgumentParser):
+    """Every usage mistake is one line, `ipmc: error: ...`, with what was meant where it can be guessed (exit 2)."""
+
+    commands: dict = {}  # subcommand name -> its parser, for the options a mistyped one may have meant
+    argv: List[str] = []
+
+    def error(self, message: str):  # argparse's own: the usage, then the message
+        raise SystemExit(_usage_error(self, message))
+
+    def parse_args(self, args=None, namespace=None):
+        _Parser.argv = list(sys.argv[1:] if args is None else args)
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            target = self.commands.get(getattr(ns, "command", None), self)
+            raise SystemExit(_usage_error(target, f"unrecognized arguments: {' '.join(extras)}"))
+        return ns
+
+
+def _options(parser: argparse.ArgumentParser) -> List[str]:
+    return [o for a in parser._actions for o in a.option_strings]
+
+
+def _usage_error(parser: argparse.ArgumentParser, message: str) -> int:
+    """Print argparse's complaint as one line with a hint; the exit status of a usage mistake."""
+    import difflib
+    import re
+
+    hint = ""
+    unknown = re.match(r"unrecognized arguments: (.*)", message)
+    if message.startswith("the following arguments are required"):  # perhaps because one was mistyped
+        typed = [w.split("=")[0] for w in _Parser.argv
+                 if w.startswith("--") and w.split("=")[0] not in _options(parser)]
+        close = [m for w in typed for m in difflib.get_close_matches(w, _options(parser), n=1, cutoff=0.6)]
+        hint = f"; did you mean {' or '.join(close)} (for {' '.join(typed)})?" if close else ""
+    if unknown:
+        words = [w.split("=")[0] for w in unknown.group(1).split() if w.startswith("-")]
+        close = [m for w in words for m in difflib.get_close_matches(w, _options(parser), n=1, cutoff=0.6)]
+        hint = f"; did you mean {' or '.join(close)}?" if close else f"; `{parser.prog} --help` lists the options"
+    choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+    if choice:
+        choices = [c.strip(" '") for c in choice.group(2).split(",")]
+        close = difflib.get_close_matches(choice.group(1), choices, n=1, cutoff=0.5)
+        hint = f"; did you mean {close[0]}?" if close else ""
+    number = re.search(r"argument (\S+): invalid (float|int) value: '([^']*)'", message)
+    if number:
+        hint = _number_hint(number.group(1), number.group(2), number.group(3))
+    print(f"ipmc: error: {parser.prog.replace('ipmc ', '') + ': ' if parser.prog != 'ipmc' else ''}{message}{hint}",
+          file=sys.stderr)
+    return 2
+
+
+SI_PREFIX = {"": 1.0, "m": 1e-3, "u": 1e-6, "µ": 1e-6, "n": 1e-9, "k": 1e3}
+
+
+def _number_hint(option: str, kind: str, text: str) -> str:
+    """What to write instead of a number with a unit (10ms, 3 mm): the value in the option's SI unit."""
+    import re
+
+    unit = {"--duration": "s", "--sample-time": "s"}.get(option, "")
+    m = re.fullmatch(r"\s*([-+]?[0-9.]+(?:[eE][-+]?[0-9]+)?)\s*(k|m|u|µ|n)?(s|m|V|Hz)?\s*", text)
+    if kind == "float" and m and (m.group(2) or m.group(3)):
+        try:
+            value = float(m.group(1)) * SI_PREFIX[m.group(2) or ""]
+        except ValueError:
+            value = None
+        si = m.group(3) or unit
+        if value is not None:
+            return f"; values are plain numbers in {si or 'SI units'}: {option} {value:g}"
+    return f"; give a plain {'number' if kind == 'float' else 'whole number'}{f' in {unit}' if unit else ''}"
+
+
 def _sub(sub, name: str, helptext: str) -> argparse.ArgumentParser:
     """A subcommand that also takes the global --dist (before or after its name)."""
     p = sub.add_parser(name, help=helptext, description=helptext, formatter_class=_Help)
+    _Parser.commands[name] = p
     p.add_argument("--dist", default=argparse.SUPPRESS, help=DIST_HELP + " (default: ./dist)")
     return p
 
@@ -39,11 +111,10 @@ def parser() -> argparse.ArgumentParser:
     """The argument parser of `ipmc`."""
     from ipmc_fmu.controller.reporting.results import project_version
 
-    ap = argparse.ArgumentParser(prog="ipmc", description="IPMC actuator FMUs and model-predictive control",
-                                 formatter_class=_Help)
+    ap = _Parser(prog="ipmc", description="IPMC actuator FMUs and model-predictive control", formatter_class=_Help)
     ap.add_argument("--version", action="version", version=f"ipmc {project_version()}")
     ap.add_argument("--dist", default="dist", help=DIST_HELP)
-    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
     _build_and_bench(sub)
     _identify(sub)
