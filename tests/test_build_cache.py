@@ -1,4 +1,4 @@
-"""The build: reproducible (the same source, the same bytes), its object cache exact, its C warnings errors when strict."""
+"""The build: reproducible (the same source, the same bytes), its object cache exact, strict C warnings errors."""
 from __future__ import annotations
 
 import subprocess

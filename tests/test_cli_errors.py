@@ -146,14 +146,24 @@ def test_an_unreachable_reference_is_flagged_and_short_runs_have_metrics(tmp_pat
 
 
 @pytest.mark.slow
-def test_ctrl_c_prints_one_line(tmp_path, fmu_dir):
-    p = subprocess.Popen([IPMC, "--dist", str(fmu_dir), "control", "--duration", "600", "--no-progress",
-                          "--out", str(tmp_path / "o")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6)
+def test_ctrl_c_keeps_what_ran_marked_incomplete_and_prints_one_line(tmp_path, fmu_dir):
+    """Ctrl-C during a 600 s run, once the loop has started (its progress bar says so, no clock decides)."""
+    p = subprocess.Popen([IPMC, "--dist", str(fmu_dir), "control", "--duration", "600", "--out", str(tmp_path / "o")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen = ""
+    while "mpc sine [" not in seen and p.poll() is None:
+        seen += p.stderr.read(1)
     p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=60)
-    assert p.returncode == 130, (p.returncode, err[-2000:])
-    assert err.strip().splitlines()[-1] == "ipmc: interrupted" and "Traceback" not in err
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, (p.returncode, (seen + err)[-2000:])
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("ipmc: interrupted: interrupted (Ctrl-C) at t = ") and "Traceback" not in err, err[-2000:]
+    assert "results.csv, summary.json, control.png" in last and "completed false" in last
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["completed"] is False and s["interrupted"] is True and 0 < s["duration_s"] < 600
+    rows = (tmp_path / "o" / "results.csv").read_text().strip().splitlines()
+    assert len(rows) - 1 == round(s["duration_s"] / 1e-3)  # every step that ran, and only those
+    assert float(rows[-1].split(",")[0]) == pytest.approx(s["duration_s"])
 
 
 @pytest.mark.slow

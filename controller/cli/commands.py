@@ -85,6 +85,7 @@ def _um(v) -> str:
 
 def cmd_control(args) -> int:
     """ipmc control ... (closed loop through the FMUs)."""
+    from ipmc_fmu.controller.cosim.master import RunInterrupted
     from ipmc_fmu.controller.experiments.closed_loop import check_settings, compare, run, write_run
     from ipmc_fmu.controller.reporting.results import check_output_dir
 
@@ -108,8 +109,14 @@ def cmd_control(args) -> int:
         print(table.read_text())
         print(f"wrote {table}")
         return 0
-    r = run(fmu_dir, settings)
-    paths = write_run(r, Path(args.out), f"{args.controller}: {args.scenario}")
+    try:
+        r = run(fmu_dir, settings)
+    except RunInterrupted as stop:  # what ran is kept, marked as the part it is
+        paths = write_run(stop.partial, out, f"{args.controller}: {args.scenario} (interrupted)")
+        print(f"ipmc: interrupted: {stop.partial.summary['error']}; {', '.join(p.name for p in paths.values() if p)} "
+              f"in {out} hold the part that ran (summary.json: completed false, interrupted true)", file=sys.stderr)
+        return 130
+    paths = write_run(r, out, f"{args.controller}: {args.scenario}")
     s = r.summary
     print(f"{args.controller} on {args.scenario}: rms error {_um(s['rms_error_m'])} um, "
           f"max {_um(s['max_abs_error_m'])} um, V_peak {s['V_peak']:.3f} V, "

@@ -128,6 +128,14 @@ class RunResult:
     steps: int
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run: still a KeyboardInterrupt (a caller's loop stops), with the part that ran as `partial`."""
+
+    def __init__(self, partial) -> None:
+        super().__init__("interrupted")
+        self.partial = partial
+
+
 class Master:
     """Gauss-Seidel co-simulation of the FMUs of a system description."""
 
@@ -185,7 +193,7 @@ class Master:
         cols = {"time": np.zeros(n), **{k: rec[j] for j, k in enumerate(names)}}
         for k in ["y_ref", "V_cmd", "solve_ms"]:
             cols[k] = np.full(n, np.nan)
-        error, done = None, 0
+        error, done, interrupted = None, 0, False
         t0 = time.perf_counter()
         try:
             self._initialize(plan, n * h)  # the stop time of the steps taken (no FMU steps past it)
@@ -210,16 +218,21 @@ class Master:
                     progress(done, n)
                 if INTERRUPT.is_set():
                     raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            interrupted = True  # `done` counts the steps recorded whole: the columns up to it are consistent
         except FMUError as err:
-            if INTERRUPT.is_set():
-                raise KeyboardInterrupt from None
-            error = str(err)
+            interrupted = INTERRUPT.is_set()
+            error = None if interrupted else str(err)
         finally:
             wall = time.perf_counter() - t0
             self.close()
         if progress:
             progress(done, n)
-        return RunResult({k: v[:done] for k, v in cols.items()}, error, wall, done)
+        result = RunResult({k: v[:done] for k, v in cols.items()}, error, wall, done)
+        if interrupted:
+            result.error = f"interrupted (Ctrl-C) at t = {done * h:g} s of {n * h:g} s"
+            raise RunInterrupted(result)
+        return result
 
     def _plan(self, with_controller: bool) -> "_Plan":
         """Value table, per-component I/O arrays and the slots of the recorded and measured variables."""

@@ -15,7 +15,7 @@ from ipmc_fmu.controller.control import scenarios
 from ipmc_fmu.controller.control.controllers import MPCController, OpenLoopController, PIDController
 from ipmc_fmu.controller.control.estimator import LoopDelays
 from ipmc_fmu.controller.control.mpc import MPCConfig
-from ipmc_fmu.controller.cosim.master import COUPLINGS, Master, SystemDescription
+from ipmc_fmu.controller.cosim.master import COUPLINGS, Master, RunInterrupted, SystemDescription
 from ipmc_fmu.controller.reporting.plots import plot_control, plot_overlay
 from ipmc_fmu.controller.reporting.results import write_csv, write_json
 from ipmc_fmu.models.experiments import NOMINAL_BENCH, R_SHUNT, jacobi_delays  # noqa: F401 (R_SHUNT re-exported)
@@ -68,6 +68,7 @@ class Progress:
 
     def __init__(self, label: str, enabled: bool = True) -> None:
         self.label, self.enabled, self.t0, self.shown = label, enabled, time.perf_counter(), False
+        self.ended = False
 
     def __call__(self, done: int, total: int) -> None:
         if not self.enabled or (not self.shown and time.perf_counter() - self.t0 < 1.0):
@@ -76,9 +77,17 @@ class Progress:
         frac = done / max(total, 1)
         bar = "#" * int(30 * frac)
         sys.stderr.write(f"\r{self.label} [{bar:<30s}] {100 * frac:5.1f}%")
-        if done >= total:
+        self.ended = done >= total
+        if self.ended:
             sys.stderr.write("\n")
         sys.stderr.flush()
+
+    def end(self) -> None:
+        """End the bar's line where the run stopped before its end (what is printed next starts a line)."""
+        if self.shown and not self.ended:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+            self.ended = True
 
 
 SETTLE_WINDOW = 1.0  # s left out of the metrics (the start-up transient), or half of a shorter run
@@ -233,9 +242,16 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
     except BaseException:
         master.close()
         raise
-    res = master.run(duration, ctrl, ctrl.sample_time, scen.reference,
-                     Progress(f"{st.controller} {st.scenario}", st.progress))
-    return ControlRun(res.columns, _summary(st, ctrl, res, nominal, fmus))
+    bar = Progress(f"{st.controller} {st.scenario}", st.progress)
+    try:
+        res = master.run(duration, ctrl, ctrl.sample_time, scen.reference, bar)
+    except RunInterrupted as stop:  # the part that ran, summarised as such, goes with the interrupt
+        bar.end()
+        part = stop.partial
+        summary = _summary(st, ctrl, part, nominal, fmus)
+        summary["interrupted"] = True
+        raise RunInterrupted(ControlRun(part.columns, summary)) from None
+    return ControlRun(res.columns, {**_summary(st, ctrl, res, nominal, fmus), "interrupted": False})
 
 
 def _summary(st: RunSettings, ctrl, res, nominal: IPMCParams, fmus: Dict[str, dict]) -> dict:
