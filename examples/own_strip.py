@@ -3,10 +3,12 @@
 # A "lab" strip whose parameters differ from Table 1 by 20-40 % is recorded on the realistic bench (the driver's
 # 16-bit DAC, the laser sensor's 2 ms lag, 10 um resolution and 5 um noise, the current through the 10 Ohm shunt
 # with 0.5 % noise), identified, built as FMUs and controlled by the MPC with `--params`: plant FMU, prediction
-# model and EKF all from the identified parameters.  Run: `python examples/own_strip.py` (writes ./own_strip/).
+# model and EKF all from the identified parameters.  Run: `python examples/own_strip.py`; it writes into a folder
+# of its own outside the checkout, ~/ipmc-fmu-examples/own_strip (or $IPMC_EXAMPLES_DIR/own_strip).
 
 # %%
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -16,10 +18,13 @@ from ipmc_fmu.controller.cosim.master import Master
 from ipmc_fmu.controller.experiments.closed_loop import R_SHUNT, bench_system
 from ipmc_fmu.controller.identification.fit import step_sequence
 from ipmc_fmu.controller.reporting.results import write_csv
+from ipmc_fmu.fmu_src.build import ensure_built
 from ipmc_fmu.models import IPMCParams
 
-OUT = Path("own_strip")
-OUT.mkdir(exist_ok=True)
+WORK = Path(os.environ.get("IPMC_EXAMPLES_DIR") or Path.home() / "ipmc-fmu-examples")
+OUT = WORK / "own_strip"
+OUT.mkdir(parents=True, exist_ok=True)
+TABLE_1_DIST = ensure_built(WORK / "dist")  # the bench of Table 1, on which the lab strip is recorded
 T1 = IPMCParams()
 LAB_STRIP = {"R_p": 1.3 * T1.R_p, "r_0": 1.25 * T1.r_0, "r_1": 1.4 * T1.r_1, "beta_r": 0.7 * T1.beta_r,
              "C_0": 0.75 * T1.C_0, "c_1": 1.3 * T1.c_1, "beta_c": 0.65 * T1.beta_c, "k_y": 1.3 * T1.k_y,
@@ -39,7 +44,7 @@ class Waveform:
 def lab_record(seed: int, duration: float, path: Path) -> Path:
     """One experiment on the realistic bench; the CSV holds what a lab measures (docs/model.md, "Identification")."""
     rng = np.random.default_rng(seed)
-    master = Master(bench_system(realistic=True, seed=seed), fmu_dir=Path("dist"),
+    master = Master(bench_system(realistic=True, seed=seed), fmu_dir=TABLE_1_DIST,
                     start_overrides={"ipmc": LAB_STRIP})
     res = master.run(duration, Waveform(seed, duration), 1e-3)
     c = res.columns
@@ -77,7 +82,8 @@ for label, extra in runs.items():
 # ## The nominal bench (Table 1 strip, Table 1 controller) for comparison
 
 # %%
-assert ipmc(["control", "--scenario", "sine", "--no-progress", "--out", str(OUT / "control_nominal")]) == 0
+assert ipmc(["--dist", str(TABLE_1_DIST), "control", "--scenario", "sine", "--no-progress", "--out",
+             str(OUT / "control_nominal")]) == 0
 nominal = json.loads((OUT / "control_nominal" / "summary.json").read_text())["rms_error_m"]
 mine = json.loads((OUT / "control" / "summary.json").read_text())["rms_error_m"]
 print(f"nominal bench RMS {nominal * 1e6:.2f} um; your strip {mine * 1e6:.2f} um ({mine / nominal:.2f}x)")

@@ -3,19 +3,22 @@
 # Build the FMUs, simulate IPMC.fmu with fmpy (the thesis's 171.4 mV step and its 150 mV / 0.6 Hz sine),
 # identify the parameters from a synthetic record, and close the loop with the MPC from Python.
 # The same steps run without Jupyter: `python examples/quickstart.py` (it writes PNGs instead).
+# Everything goes to a folder of its own outside the checkout: ~/ipmc-fmu-examples (or $IPMC_EXAMPLES_DIR).
 
 # %%
+import os
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 from fmpy import simulate_fmu
 
-from ipmc_fmu import build_fmu
+from ipmc_fmu.fmu_src.build import ensure_built
 
-DIST = Path("dist")
-if not (DIST / "IPMC_native.fmu").is_file():
-    build_fmu.build_all(DIST)  # IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu, LaserSensor.fmu, the two bench SSPs
+WORK = Path(os.environ.get("IPMC_EXAMPLES_DIR") or Path.home() / "ipmc-fmu-examples")
+OUT = WORK / "quickstart"
+OUT.mkdir(parents=True, exist_ok=True)
+DIST = ensure_built(WORK / "dist")  # IPMC.fmu, IPMC_native.fmu, VoltageDriver.fmu, LaserSensor.fmu, the bench SSPs
 IPMC = str(DIST / "IPMC.fmu")
 
 # %% [markdown]
@@ -62,7 +65,7 @@ rng = np.random.default_rng(0)
 i_meas = lab["i"][1:] + 0.01 * np.max(np.abs(lab["i"])) * rng.normal(size=len(lab["i"]) - 1)
 y_meas = lab["y_tip"][1:] + 0.01 * np.max(np.abs(lab["y_tip"])) * rng.normal(size=len(lab["y_tip"]) - 1)
 n = len(i_meas)
-record = Record(Path("synthetic.csv"), lab["time"][1:], V[:n], i_meas, y_meas, dt)
+record = Record(OUT / "synthetic.csv", lab["time"][1:], V[:n], i_meas, y_meas, dt)
 result = fit([record], guess=IPMCParams())
 for name in ("r_0", "C_0"):
     e = result.estimates[name]
@@ -94,11 +97,10 @@ print(f"RMS tracking error {loop.summary['rms_error_m'] * 1e6:.2f} um, "
 
 # %%
 from ipmc_fmu.controller.reporting.results import write_json
-from ipmc_fmu.fmu_src.build import ensure_built
 from ipmc_fmu.models.params_file import parameter_set
 
-write_json(Path("params.json"), result.to_json([record.path]))
-strip = parameter_set(Path("params.json"))
+write_json(OUT / "params.json", result.to_json([record.path]))
+strip = parameter_set(OUT / "params.json")
 mine = run(ensure_built(DIST, strip), RunSettings(scenario="sine", controller="mpc", duration=5.0, params=strip))
 print(f"your strip: RMS tracking error {mine.summary['rms_error_m'] * 1e6:.2f} um with parameters "
       f"{mine.summary['parameters']['sha256'][:12]} on {mine.summary['fmus']['ipmc']['file']} "
@@ -107,5 +109,5 @@ print(f"your strip: RMS tracking error {mine.summary['rms_error_m'] * 1e6:.2f} u
 # %%
 if __name__ == "__main__" and "ipykernel" not in __import__("sys").modules:
     for k in plt.get_fignums():
-        plt.figure(k).savefig(f"quickstart_{k}.png", dpi=90)
-    print("wrote", ", ".join(f"quickstart_{k}.png" for k in plt.get_fignums()))
+        plt.figure(k).savefig(OUT / f"quickstart_{k}.png", dpi=90)
+    print(f"wrote {OUT}/" + ", ".join(f"quickstart_{k}.png" for k in plt.get_fignums()))

@@ -1,4 +1,5 @@
-"""The examples cannot rot: the notebook is executed (nbclient) and the script run, each in an empty folder."""
+"""The examples cannot rot: the notebook is executed (nbclient) and the script run, each from an empty folder that
+they leave empty (they write into $IPMC_EXAMPLES_DIR, ~/ipmc-fmu-examples by default); the notebook is the script's."""
 from __future__ import annotations
 
 import shutil
@@ -12,31 +13,54 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture()
-def workdir(tmp_path, fmu_dir):
-    shutil.copytree(fmu_dir, tmp_path / "dist")  # the examples build into ./dist when it is missing
-    return tmp_path
+def workdir(tmp_path, fmu_dir, monkeypatch):
+    """(an empty folder to run from, the examples' own folder holding the session's FMUs in dist/)."""
+    own = tmp_path / "examples_out"
+    shutil.copytree(fmu_dir, own / "dist")  # the examples build into their dist/ what is missing there
+    monkeypatch.setenv("IPMC_EXAMPLES_DIR", str(own))
+    (tmp_path / "cwd").mkdir()
+    return tmp_path / "cwd", own
+
+
+def test_the_notebook_is_the_scripts():
+    """examples/quickstart.ipynb is examples/quickstart.py's cells (python examples/notebook.py writes it)."""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("notebook", ROOT / "examples" / "notebook.py")
+    notebook = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(notebook)
+    script = (ROOT / "examples" / "quickstart.py").read_text(encoding="utf-8")
+    shipped = json.loads((ROOT / "examples" / "quickstart.ipynb").read_text(encoding="utf-8"))
+    assert shipped == notebook.notebook(script)
+    assert sum(c["cell_type"] == "code" for c in shipped["cells"]) == script.count("# %%\n")
 
 
 @pytest.mark.slow
 def test_quickstart_notebook_executes(workdir):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
+    cwd, own = workdir
     nb = nbformat.read(ROOT / "examples" / "quickstart.ipynb", as_version=4)
     nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
-                            resources={"metadata": {"path": str(workdir)}}).execute()
+                            resources={"metadata": {"path": str(cwd)}}).execute()
     text = "\n".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert "tip after 20 s: 4.4" in text and "r_0: 1" in text and "RMS tracking error" in text
     assert "your strip: RMS tracking error" in text
     images = sum("image/png" in o.get("data", {}) for c in nb.cells for o in c.get("outputs", []))
     assert images >= 3  # the plots are inline
+    assert not list(cwd.iterdir()) and (own / "quickstart" / "params.json").is_file()
 
 
 @pytest.mark.slow
 def test_quickstart_script_runs_without_jupyter(workdir):
+    cwd, own = workdir
     r = subprocess.run([sys.executable, str(ROOT / "examples" / "quickstart.py")], capture_output=True, text=True,
-                       cwd=workdir, timeout=600, env={"PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"})
+                       cwd=cwd, timeout=600, env={"PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg",
+                                                  "IPMC_EXAMPLES_DIR": str(own)})
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "C_0: 0.05" in r.stdout and (workdir / "quickstart_1.png").is_file()
+    assert "C_0: 0.05" in r.stdout and (own / "quickstart" / "quickstart_1.png").is_file()
+    assert not list(cwd.iterdir())  # nothing where it was started from
     assert "your strip: RMS tracking error" in r.stdout
 
 

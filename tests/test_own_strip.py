@@ -152,12 +152,16 @@ def test_a_sweep_refuses_to_resume_on_other_fmus_or_parameters(strip_dist, strip
 @pytest.mark.slow
 def test_own_strip_example_identifies_builds_and_controls_the_strip(tmp_path, fmu_dir):
     """examples/own_strip.py end to end: tracking within 1.5x of the nominal bench, the summary names what ran."""
-    shutil.copytree(fmu_dir, tmp_path / "dist")
+    own, cwd = tmp_path / "examples_out", tmp_path / "cwd"
+    shutil.copytree(fmu_dir, own / "dist")
+    cwd.mkdir()
     r = subprocess.run([sys.executable, str(ROOT / "examples" / "own_strip.py")], capture_output=True, text=True,
-                       cwd=tmp_path, timeout=1200, env={"PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg",
-                                                        "PYTHONPATH": str(ROOT), "HOME": str(Path.home())})
+                       cwd=cwd, timeout=1200, env={"PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg",
+                                                   "PYTHONPATH": str(ROOT), "HOME": str(Path.home()),
+                                                   "IPMC_EXAMPLES_DIR": str(own)})
     assert r.returncode == 0, r.stderr[-3000:]
-    out = tmp_path / "own_strip"
+    assert not list(cwd.iterdir())  # nothing where it was started from
+    out = own / "own_strip"
     mine = json.loads((out / "control" / "summary.json").read_text())
     nominal = json.loads((out / "control_nominal" / "summary.json").read_text())
     assert mine["rms_error_m"] <= 1.5 * nominal["rms_error_m"], (mine["rms_error_m"], nominal["rms_error_m"])
