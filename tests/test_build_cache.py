@@ -80,3 +80,40 @@ def test_a_build_of_the_same_source_is_the_same_bytes_compiled_afresh(fmu_dir, t
     with zipfile.ZipFile(out / "IPMC.fmu") as z:  # no clock in it: one fixed date, no generation date
         assert {i.date_time for i in z.infolist()} == {(1980, 1, 1, 0, 0, 0)}
         assert b"generationDateAndTime" not in z.read("modelDescription.xml")
+
+
+def _ipmc(*args):
+    import sys
+
+    return subprocess.run([str(Path(sys.executable).parent / "ipmc"), *map(str, args)], capture_output=True,
+                          text=True, timeout=1200)
+
+
+@pytest.mark.slow
+def test_ipmc_build_builds_only_what_changed_and_the_same_bytes_again(tmp_path):
+    dist = tmp_path / "dist"
+    assert _ipmc("--dist", dist, "build").returncode == 0
+    first = {p.name: file_sha256(p) for p in dist.iterdir() if p.is_file()}
+    again = _ipmc("--dist", dist, "build")
+    assert again.returncode == 0 and "up to date" in again.stdout and "built" not in again.stdout, again.stdout
+    (dist / "LaserSensor.fmu").unlink()
+    (dist / "IPMC3.fmu").write_bytes(b"changed by hand")
+    r = _ipmc("--dist", dist, "build")
+    assert r.returncode == 0, r.stderr
+    assert sorted(ln.split("/")[-1] for ln in r.stdout.splitlines() if ln.startswith("built ")) == [
+        "IPMC3.fmu", "LaserSensor.fmu"]
+    assert {p.name: file_sha256(p) for p in dist.iterdir() if p.is_file()} == first  # manifest.json included
+
+
+@pytest.mark.slow
+def test_control_with_params_builds_only_the_fmus_the_run_uses(tmp_path):
+    params = tmp_path / "params.json"
+    params.write_text('{"parameters": {"r_0": 120.0}}')
+    r = _ipmc("--dist", tmp_path / "d", "control", "--params", params, "--duration", "0.05", "--no-progress",
+              "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr[-2000:]
+    built = sorted(p.name for p in (tmp_path / "d").iterdir())
+    assert built == ["IPMC.fmu", "LaserSensor.fmu", "VoltageDriver.fmu", "manifest.json"], built
+    r = _ipmc("--dist", tmp_path / "d", "control", "--params", params, "--plant", "native", "--duration", "0.05",
+              "--no-progress", "--out", tmp_path / "o2")
+    assert r.returncode == 0 and "building IPMC_native.fmu into" in r.stderr, r.stderr[-2000:]

@@ -14,12 +14,23 @@ COMPARED = ("mpc", "pid", "open-loop")
 COMPARE_FILES = ("comparison.md", "compare.png")
 
 
-def fmus_for(args, params) -> Path:
-    """The folder of FMUs built for params (dist, or beside it), building what is missing or stale."""
+def fmus_for(args, params, needs=None) -> Path:
+    """The folder of FMUs built for params (dist, or beside it), building what of `needs` (default: every file) is
+    missing or stale."""
     from ipmc_fmu.controller.experiments.closed_loop import controller_sources
     from ipmc_fmu.fmu_src.build import ensure_built
 
-    return ensure_built(Path(args.dist), params, log=lambda m: print(m, file=sys.stderr), controller=controller_sources)
+    return ensure_built(Path(args.dist), params, log=lambda m: print(m, file=sys.stderr), controller=controller_sources,
+                        needs=needs)
+
+
+def run_needs(settings) -> list:
+    """The project's FMUs a closed-loop run loads from --dist: the bench's, or those a system description names."""
+    from ipmc_fmu.controller.experiments.closed_loop import bench_system
+    from ipmc_fmu.fmu_src.build.dist import ALL_FILES, CONTROLLER_FILES
+
+    system = settings.system or bench_system(settings.realistic, settings.seed, settings.plant, settings.coupling)
+    return [c["fmu"] for c in system.components if c["fmu"] in ALL_FILES + CONTROLLER_FILES]
 
 
 def strip_of(args):
@@ -33,13 +44,19 @@ def cmd_build(args) -> int:
     """ipmc build [--params params.json]."""
     from ipmc_fmu.controller.experiments.closed_loop import controller_sources
     from ipmc_fmu.fmu_src.build import build_all, replaced_parameters
+    from ipmc_fmu.fmu_src.build.dist import files_to_build, stale
 
     params = strip_of(args)
     dist = Path(args.dist)
     other = replaced_parameters(dist, params)
     if other:
         print(f"ipmc: replacing the FMUs of {other} in {dist} with those of {params.label()}", file=sys.stderr)
-    for path in build_all(dist, params, controller=controller_sources, platforms=args.platforms):
+    names = files_to_build(controller_sources)
+    todo = None if args.force else stale(dist, params, names, args.platforms)
+    if todo == []:
+        print(f"ipmc: the {len(names)} files in {dist} are up to date for {params.label()} (--force builds them again)")
+        return 0
+    for path in build_all(dist, params, controller=controller_sources, platforms=args.platforms, only=todo):
         print(f"built {path}")
     return 0
 
@@ -55,7 +72,7 @@ def cmd_simulate(args) -> int:
         raise ValueError(f"--duration = {d!r} s is outside the allowed range (0, {MAX_DURATION:g}] s")
     check_output_dir(Path(args.out), ("results.csv", "summary.json", "bench.png"))
     params = strip_of(args)
-    folder = fmus_for(args, params)
+    folder = fmus_for(args, params, [SSP_FILES[args.bench]])
     for path in run_bench(folder / SSP_FILES[args.bench], args.bench, Path(args.out), args.duration,
                           params.record()).values():
         print(f"wrote {path}")
@@ -103,7 +120,7 @@ def cmd_control(args) -> int:
         print(f"ipmc: note: --horizon {N}: each MPC sample solves a {N} x {N} QP in numpy (milliseconds; the "
               f"default horizon of 20 takes about 0.05 ms) and the first use compiles a longer prediction",
               file=sys.stderr)
-    fmu_dir = fmus_for(args, settings.params)
+    fmu_dir = fmus_for(args, settings.params, None if args.command == "demo" else run_needs(settings))
     if getattr(args, "compare", False):
         table = compare(fmu_dir, Path(args.out), settings)
         print(table.read_text())
@@ -191,7 +208,8 @@ def cmd_sweep(args) -> int:
     from ipmc_fmu.controller.reporting.results import check_output_dir
 
     check_output_dir(Path(args.out), SWEEP_FILES)
-    summary = sweep(fmus_for(args, strip), Path(args.out), campaign, cluster)
+    summary = sweep(fmus_for(args, strip, run_needs(RunSettings(realistic=args.realistic, seed=args.seed))),
+                    Path(args.out), campaign, cluster)
     p = summary["percentiles"].get("rms_error_m", {})
     print(f"{summary['ok']}/{summary['samples']} samples ok, {summary['failures']} failed; RMS error p50 "
           f"{p.get('p50', float('nan')) * 1e6:.2f} um, p95 {p.get('p95', float('nan')) * 1e6:.2f} um")

@@ -154,6 +154,9 @@ def _build_and_bench(sub) -> None:
                    help="binaries of the native FMUs: host = this machine (and win64 with MinGW-w64), all = Linux "
                         "x86-64 and aarch64 (glibc >= 2.17), Windows x64, macOS x86-64 + arm64, cross-compiled with "
                         "zig (pip install ziglang; about 4 minutes)")
+    b.add_argument("--force", action="store_true",
+                   help="build every file again (by default only what is missing, changed or built from other "
+                        "source, parameters or platforms)")
     b.set_defaults(func=cmd_build)
 
     s = _sub(sub, "simulate", "run a thesis open-loop experiment on the bench SSP (fmpy)")

@@ -119,11 +119,16 @@ def build_driver(dest_dir: Path, defaults: Optional[dict] = None) -> Path:
                       "ipmc_fmu.models.voltage_driver", dest_dir, defaults)
 
 
-def build_ssps(dest_dir: Path) -> List[Path]:
-    """The open-loop bench SSPs, one per thesis experiment, each with a driver starting in its waveform."""
+def build_ssp(dest_dir: Path, experiment: str) -> Path:
+    """The open-loop bench SSP of one thesis experiment (from IPMC.fmu and LaserSensor.fmu in dest_dir), its
+    driver starting in the experiment's waveform."""
     with tempfile.TemporaryDirectory(prefix="ipmc_ssp_") as tmp:
-        drivers = {e: build_driver(Path(tmp) / e, driver_defaults(e)) for e in SSP_FILES}
-        return write_ssps(dest_dir, drivers)
+        return write_ssps(dest_dir, {experiment: build_driver(Path(tmp), driver_defaults(experiment))})[0]
+
+
+def build_ssps(dest_dir: Path) -> List[Path]:
+    """The open-loop bench SSPs, one per thesis experiment."""
+    return [build_ssp(dest_dir, e) for e in SSP_FILES]
 
 
 def build_controller(dest_dir: Path, files: Dict[str, str], platforms: str = "host") -> Path:
@@ -137,9 +142,9 @@ def build_controller(dest_dir: Path, files: Dict[str, str], platforms: str = "ho
     return ipmc_mpc.build(files, Path(dest_dir), platforms=platforms)
 
 
-def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str], log: Callable = print,
-                           platforms: str = "host") -> List[Path]:
-    """ClosedLoop_step.ssp and ClosedLoop_sine.ssp: the nominal bench, IPMC_MPC.fmu closing the loop.
+def build_closed_loop_ssp(dest_dir: Path, params: Params, files: Dict[str, str], scenario: str,
+                          log: Callable = print, platforms: str = "host") -> Path:
+    """ClosedLoop_<scenario>.ssp: the nominal bench, IPMC_MPC.fmu closing the loop.
 
     Every FMU inside is native (no Python needed to run them): copies built with the bench's start values
     (models.experiments.NOMINAL_BENCH) and, for IPMC_MPC, the scenario's reference generator.
@@ -150,18 +155,60 @@ def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str]
     params = as_parameter_set(params)
     with tempfile.TemporaryDirectory(prefix="ipmc_closed_loop_") as tmp:
         tmp = Path(tmp)
-        bench = closed_loop_bench("sine")  # the instruments and the plant are those of every scenario
+        bench = closed_loop_bench(scenario)
         plant_start = start_values(bench, "ipmc")
         ipmc = build_ipmc(tmp / "python", params, plant_start)
         fmus = {"ipmc": build_native(tmp, ipmc, params, log, plant_start, platforms),
                 "driver": build_driver_native(tmp, start_values(bench, "driver"), log, platforms=platforms),
-                "sensor": build_sensor_native(tmp, start_values(bench, "sensor"), log, platforms=platforms)}
-        out = []
-        for scenario, ssp_name in CLOSED_LOOP_FILES.items():
-            bench = closed_loop_bench(scenario)
-            fmus["mpc"] = ipmc_mpc.build(files, tmp / scenario, start_values(bench, "mpc"), log, platforms=platforms)
-            out.append(write_ssp(Path(dest_dir) / ssp_name, bench, scenario, fmus))
-        return out
+                "sensor": build_sensor_native(tmp, start_values(bench, "sensor"), log, platforms=platforms),
+                "mpc": ipmc_mpc.build(files, tmp / scenario, start_values(bench, "mpc"), log, platforms=platforms)}
+        return write_ssp(Path(dest_dir) / CLOSED_LOOP_FILES[scenario], bench, scenario, fmus)
+
+
+def build_closed_loop_ssps(dest_dir: Path, params: Params, files: Dict[str, str], log: Callable = print,
+                           platforms: str = "host") -> List[Path]:
+    """ClosedLoop_step.ssp and ClosedLoop_sine.ssp."""
+    return [build_closed_loop_ssp(dest_dir, params, files, sc, log, platforms) for sc in CLOSED_LOOP_FILES]
+
+
+# the files a build of each file reads from the folder it builds into
+INPUTS = {"IPMC_native.fmu": ("IPMC.fmu",), "IPMC3.fmu": ("IPMC.fmu",),
+          **{ssp: ("IPMC.fmu", "LaserSensor.fmu") for ssp in SSP_FILES.values()}}
+# files whose binaries depend on --platforms (the Python FMUs are linux64 only)
+NATIVE_FILES = ("IPMC_native.fmu", "IPMC3.fmu", *NATIVE_BENCH_FILES, *CONTROLLER_FILES)
+
+
+def _builders(dest: Path, params: ParameterSet, log: Callable, platforms: str,
+              controller: Optional[ControllerSources]) -> Dict[str, tuple]:
+    """file -> (what the log says, the call that builds it and returns the paths written), in build order."""
+    from .instruments_native import build_driver_native, build_sensor_native
+
+    sources: Dict[str, Dict[str, str]] = {}
+
+    def controller_files() -> Dict[str, str]:  # generated once per build, for the FMU and the SSPs
+        if "files" not in sources:
+            sources["files"] = controller(params)
+        return sources["files"]
+
+    return {
+        "IPMC.fmu": ("IPMC.fmu (pythonfmu)", lambda: [build_ipmc(dest, params)]),
+        "IPMC_native.fmu": ("IPMC_native.fmu (casadi C code, cc, MinGW-w64)",
+                            lambda: [build_native(dest, dest / "IPMC.fmu", params, log, platforms=platforms)]),
+        "IPMC3.fmu": ("IPMC3.fmu (IPMC_native's C behind an FMI 3.0 front)",
+                      lambda: [build_fmi3(dest, dest / "IPMC.fmu", params, log, platforms=platforms)]),
+        "VoltageDriver.fmu": ("VoltageDriver.fmu", lambda: [build_driver(dest)]),
+        "LaserSensor.fmu": ("LaserSensor.fmu", lambda: [build_sensor(dest)]),
+        "VoltageDriver_native.fmu": ("VoltageDriver_native.fmu",
+                                     lambda: [build_driver_native(dest, log=log, platforms=platforms)]),
+        "LaserSensor_native.fmu": ("LaserSensor_native.fmu",
+                                   lambda: [build_sensor_native(dest, log=log, platforms=platforms)]),
+        **{ssp: (ssp, lambda e=e: [build_ssp(dest, e)]) for e, ssp in SSP_FILES.items()},
+        CONTROLLER_FMU: (f"{CONTROLLER_FMU} and {CONTROLLER_LIBRARY}/ (the controller as C)",
+                         lambda: [build_controller(dest, controller_files(), platforms)]),
+        **{ssp: (f"{ssp} (copies of the native FMUs with the bench's start values)",
+                 lambda sc=sc: [build_closed_loop_ssp(dest, params, controller_files(), sc, log, platforms)])
+           for sc, ssp in CLOSED_LOOP_FILES.items()},
+    }
 
 
 def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Callable = print,
@@ -169,10 +216,12 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
               platforms: str = "host") -> List[Path]:
     """Every FMU of the project and the bench SSPs into dest_dir (default ./dist), with its manifest; their paths.
 
-    only: the files to build (what `ensure_built` found missing or stale); the others are left as they are.
-    controller: the controller's C sources for a parameter set; given, IPMC_MPC.fmu and ipmc_controller/ too.
-    platforms: the native FMUs' binaries, "host" (this machine, and win64 with MinGW-w64) or "all"
-    (fmu_src.platforms: Linux x86-64 and aarch64 for glibc >= 2.17, Windows, macOS universal).
+    only: the files to build (what `stale` found missing or stale); the others are left as they are, and a file
+    another one is built from (IPMC.fmu for IPMC_native, the bench FMUs for the SSPs) is built too only where it is
+    itself stale.  Builds are reproducible, so a file built again from the same source is the same bytes.
+    controller: the controller's C sources for a parameter set; given, IPMC_MPC.fmu, ipmc_controller/ and the
+    closed-loop SSPs too.  platforms: the native FMUs' binaries, "host" (this machine, and win64 with MinGW-w64) or
+    "all" (build/platforms.py: Linux x86-64 and aarch64 for glibc >= 2.17, Windows, macOS universal).
     """
     from .platforms import require
 
@@ -180,42 +229,21 @@ def build_all(dest_dir: Optional[Path] = None, params: Params = None, log: Calla
     dest_dir = Path(dest_dir) if dest_dir is not None else default_dist()
     params = as_parameter_set(params)
     todo = set(files_to_build(controller) if only is None else only)
-    if "IPMC.fmu" in todo:
-        todo |= {"IPMC_native.fmu", "IPMC3.fmu"}
-    if todo & {"IPMC.fmu", *BENCH_FILES}:
-        todo |= set(SSP_FILES.values())  # the SSPs carry copies of the three FMUs
-    built = []
-    if "IPMC.fmu" in todo:
-        log(f"build: IPMC.fmu (pythonfmu) into {dest_dir} ...")
-        built.append(build_ipmc(dest_dir, params))
-    if "IPMC_native.fmu" in todo:
-        log("build: IPMC_native.fmu (casadi C code, cc, MinGW-w64; about 20 s) ...")
-        built.append(build_native(dest_dir, dest_dir / "IPMC.fmu", params, log, platforms=platforms))
-    if "IPMC3.fmu" in todo:
-        log("build: IPMC3.fmu (IPMC_native's C behind an FMI 3.0 front; about 20 s) ...")
-        built.append(build_fmi3(dest_dir, dest_dir / "IPMC.fmu", params, log, platforms=platforms))
-    if todo - set(PLANT_FILES):
-        log(f"build: {', '.join(n for n in ALL_FILES if n in todo and n not in PLANT_FILES)} ...")
-    if "VoltageDriver.fmu" in todo:
-        built.append(build_driver(dest_dir))
-    if "LaserSensor.fmu" in todo:
-        built.append(build_sensor(dest_dir))
-    if todo & set(NATIVE_BENCH_FILES):
-        from .instruments_native import build_driver_native, build_sensor_native
-
-        built += [build_driver_native(dest_dir, log=log, platforms=platforms),
-                  build_sensor_native(dest_dir, log=log, platforms=platforms)]
-    if todo & set(SSP_FILES.values()):
-        built += build_ssps(dest_dir)
-    if controller is not None and todo & {"IPMC.fmu", *NATIVE_BENCH_FILES, *CONTROLLER_FILES}:
-        files = controller(params)  # the closed-loop SSPs carry copies of every FMU: built with them
-        log(f"build: {CONTROLLER_FMU} and {CONTROLLER_LIBRARY}/ (the controller as C; about 15 s) ...")
-        built.append(build_controller(dest_dir, files, platforms))
-        log(f"build: {', '.join(CLOSED_LOOP_FILES.values())} (copies of the FMUs with the bench's start values; "
-            f"about 40 s) ...")
-        built += build_closed_loop_ssps(dest_dir, params, files, log, platforms)
-    write_manifest(dest_dir, params, built)
+    inputs = {i for name in todo for i in INPUTS.get(name, ())} - todo
+    stale_inputs = stale(dest_dir, params, sorted(inputs), platforms)
+    todo |= set(inputs if stale_inputs is None else stale_inputs)
+    built: List[Path] = []
+    for name, (label, make) in _builders(dest_dir, params, log, platforms, controller).items():
+        if name in todo and (controller is not None or name not in CONTROLLER_FILES):
+            log(f"build: {label} into {dest_dir} ...")
+            built += make()
+    write_manifest(dest_dir, params, built, platforms)
     return built
+
+
+def stale(folder: Path, params: Params, names: List[str], platforms: str = "host") -> Optional[List[str]]:
+    """Which of names must be built in folder for params and platforms (None: the folder holds another set)."""
+    return stale_files(folder, as_parameter_set(params), names, platforms, NATIVE_FILES)
 
 
 def replaced_parameters(dist: Path, params: Params = None) -> Optional[str]:
@@ -227,26 +255,27 @@ def replaced_parameters(dist: Path, params: Params = None) -> Optional[str]:
 
 
 def ensure_built(dist: Path, params: Params = None, log: Callable = print,
-                 controller: Optional[ControllerSources] = None) -> Path:
+                 controller: Optional[ControllerSources] = None, needs: Optional[List[str]] = None) -> Path:
     """The folder holding FMUs built from this source for params: dist, or beside it if dist holds another set.
 
-    Builds only what is missing or stale there; never replaces FMUs built for other parameters.
+    needs: the files the caller uses (default: a complete build); builds only those of them that are missing or
+    stale there (and what they are built from); never replaces FMUs built for other parameters.
     """
     params = as_parameter_set(params)
     folder = Path(dist)
-    names = files_to_build(controller)
-    todo = stale_files(folder, params, names)
+    names = list(needs) if needs is not None else files_to_build(controller)
+    todo = stale(folder, params, names)
     if todo is None:
         other = manifest_parameters(folder)
         folder = beside(folder, params)
-        todo = stale_files(folder, params, names)
+        todo = stale(folder, params, names)
         if todo is None:
             raise ValueError(f"{folder} holds FMUs of {manifest_parameters(folder)}, not of {params.label()}; "
                              f"remove it or use another --dist")
         if todo:
             log(f"ipmc: {dist} holds the FMUs of {other}; building those of {params.label()} beside them in "
                 f"{folder}")
-    if controller is not None and CONTROLLER_FMU not in todo and not (folder / CONTROLLER_LIBRARY).is_dir():
+    if CONTROLLER_FMU in names and CONTROLLER_FMU not in todo and not (folder / CONTROLLER_LIBRARY).is_dir():
         todo.append(CONTROLLER_FMU)  # the library folder goes with the FMU
     if todo:
         log(f"building {', '.join(todo)} into {folder}")

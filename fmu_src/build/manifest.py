@@ -1,12 +1,13 @@
 """dist/manifest.json: which parameters and which source built each FMU of a folder, and what is stale there.
 
     {"parameters": {"source": ..., "sha256": ..., "values": {...}}, "source_sha256": ...,
-     "files": {"IPMC.fmu": {"sha256": ..., "guid": ...}, ...}}
+     "files": {"IPMC.fmu": {"sha256": ..., "guid": ..., "source_sha256": ..., "platforms": "host"}, ...}}
 
-`source_sha256` hashes the files that go into the FMUs (models/, fmu_src/, controller/control/) and the versions of
-the packages
-that build them; a folder built from other source is stale and rebuilt.  A folder built for other parameters is
-never replaced by a command that merely needs FMUs: it builds beside it (`beside`).
+`source_sha256` hashes the files that go into the FMUs (models/, fmu_src/, controller/control/) and the versions
+of the packages that build them; each file records the source and the platforms it was built from, and a file
+built from other source, changed since, or missing is stale (built again: the same bytes where the source is the
+same).  A folder built for other parameters is never replaced by a command that merely needs FMUs: it builds
+beside it (`beside`).
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import re
 import zipfile
 from functools import lru_cache
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence
 
 from ipmc_fmu.models.params_file import ParameterSet
 
@@ -45,9 +46,10 @@ def fmu_guid(path: Path) -> Optional[str]:
     return m.group(1) if m else None
 
 
-def file_record(path: Path) -> dict:
-    """{"sha256": ..., "guid": ...} of one built file."""
-    return {"sha256": file_sha256(path), "guid": fmu_guid(path)}
+def file_record(path: Path, platforms: str = "host") -> dict:
+    """{"sha256", "guid", "source_sha256", "platforms"} of one built file."""
+    return {"sha256": file_sha256(path), "guid": fmu_guid(path), "source_sha256": source_sha256(),
+            "platforms": platforms}
 
 
 @lru_cache(maxsize=1)
@@ -78,12 +80,13 @@ def read_manifest(folder: Path) -> Optional[dict]:
     return data if isinstance(data, dict) and isinstance(data.get("files"), dict) else None
 
 
-def write_manifest(folder: Path, params: ParameterSet, files: List[Path]) -> Path:
+def write_manifest(folder: Path, params: ParameterSet, files: List[Path], platforms: str = "host") -> Path:
     """Record the parameters, the source and every file built into folder (written atomically)."""
     folder = Path(folder)
     old = read_manifest(folder)
-    entries = dict(old["files"]) if old and _same_build(old, params) else {}
-    entries.update({Path(f).name: file_record(Path(f)) for f in files})
+    same = old and old.get("parameters", {}).get("sha256") == params.sha256
+    entries = {n: e for n, e in old["files"].items() if (folder / n).exists()} if same else {}
+    entries.update({Path(f).name: file_record(Path(f), platforms) for f in files})
     doc = {"parameters": params.record(), "source_sha256": source_sha256(), "files": dict(sorted(entries.items()))}
     part = folder / (MANIFEST + ".partial")
     part.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
@@ -91,13 +94,21 @@ def write_manifest(folder: Path, params: ParameterSet, files: List[Path]) -> Pat
     return folder / MANIFEST
 
 
-def _same_build(manifest: dict, params: ParameterSet) -> bool:
-    return (manifest.get("parameters", {}).get("sha256") == params.sha256
-            and manifest.get("source_sha256") == source_sha256())
+def _fresh(folder: Path, name: str, entry: Optional[dict], default_source: Optional[str], platforms: str,
+           native: Sequence[str]) -> bool:
+    """True if the recorded file is there unchanged, from this source, for these platforms."""
+    if entry is None or not (folder / name).is_file() or file_sha256(folder / name) != entry.get("sha256"):
+        return False
+    if entry.get("source_sha256", default_source) != source_sha256():
+        return False
+    return not (platforms == "all" and name in native and entry.get("platforms") != "all")
 
 
-def stale_files(folder: Path, params: ParameterSet, names: List[str]) -> Optional[List[str]]:
-    """Which of names must be (re)built in folder for params; None if the folder holds another parameter set."""
+def stale_files(folder: Path, params: ParameterSet, names: List[str], platforms: str = "host",
+                native: Sequence[str] = ()) -> Optional[List[str]]:
+    """Which of names must be (re)built in folder for params; None if the folder holds another parameter set.
+
+    native: the names whose binaries depend on the platforms (built for "host", they are stale for "all")."""
     folder = Path(folder)
     manifest = read_manifest(folder)
     present = [n for n in names if (folder / n).exists()]
@@ -105,11 +116,9 @@ def stale_files(folder: Path, params: ParameterSet, names: List[str]) -> Optiona
         return list(names) if not present else None  # FMUs of unknown parameters: not ours to replace
     if manifest.get("parameters", {}).get("sha256") != params.sha256:
         return None
-    if manifest.get("source_sha256") != source_sha256():
-        return list(names)
     files: Dict[str, dict] = manifest["files"]
-    return [n for n in names if n not in files or not (folder / n).is_file()
-            or file_sha256(folder / n) != files[n].get("sha256")]
+    return [n for n in names
+            if not _fresh(folder, n, files.get(n), manifest.get("source_sha256"), platforms, native)]
 
 
 def manifest_parameters(folder: Path) -> str:

@@ -183,12 +183,11 @@ def write_ssp(path: Path, bench: Bench, experiment: str, fmus: Dict[str, Path]) 
 
 
 def write_ssps(dist: Path, drivers: Dict[str, Path]) -> List[Path]:
-    """Write dist/<SSP_FILES[e]> for each experiment e from the FMUs in dist and drivers[e] (its driver FMU)."""
+    """Write dist/<SSP_FILES[e]> for each experiment e of drivers from the FMUs in dist and drivers[e] (its driver)."""
     dist = Path(dist)
     out = []
-    for experiment, ssp_name in SSP_FILES.items():
+    for experiment, driver in drivers.items():
         bench = open_loop_bench(experiment)
-        fmus = {name: drivers[experiment] if name == "driver" else dist / fmu
-                for name, (fmu, _) in bench.components.items()}
-        out.append(write_ssp(dist / ssp_name, bench, experiment, fmus))
+        fmus = {name: driver if name == "driver" else dist / fmu for name, (fmu, _) in bench.components.items()}
+        out.append(write_ssp(dist / SSP_FILES[experiment], bench, experiment, fmus))
     return out
