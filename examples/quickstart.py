@@ -101,7 +101,9 @@ from ipmc_fmu.models.params_file import parameter_set
 
 write_json(OUT / "params.json", result.to_json([record.path]))
 strip = parameter_set(OUT / "params.json")
-mine = run(ensure_built(DIST, strip), RunSettings(scenario="sine", controller="mpc", duration=5.0, params=strip))
+bench = ["IPMC.fmu", "VoltageDriver.fmu", "LaserSensor.fmu"]  # what the run loads: built for the strip
+mine = run(ensure_built(DIST, strip, needs=bench), RunSettings(scenario="sine", controller="mpc", duration=5.0,
+                                                                params=strip))
 print(f"your strip: RMS tracking error {mine.summary['rms_error_m'] * 1e6:.2f} um with parameters "
       f"{mine.summary['parameters']['sha256'][:12]} on {mine.summary['fmus']['ipmc']['file']} "
       f"{mine.summary['fmus']['ipmc']['sha256'][:12]}")

@@ -25,7 +25,11 @@ def test_wheel_in_a_fresh_venv_builds_and_runs_from_an_empty_folder(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     work = tmp_path / "empty"
     work.mkdir()
-    env = {"PATH": f"{venv / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path), "MPLBACKEND": "Agg"}
+    from ipmc_fmu.controller.compiled.cache import cache_dir
+
+    # the outer compiler caches (objects, the controller's libraries): the same compilers, the same objects
+    env = {"PATH": f"{venv / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path), "MPLBACKEND": "Agg",
+           "IPMC_CACHE_DIR": str(cache_dir())}
     import zipfile
 
     tops = {n.split("/")[0] for n in zipfile.ZipFile(wheel).namelist() if ".dist-info/" not in n}
