@@ -39,10 +39,10 @@ def _package(path: Path) -> str:
     return rel.parts[0]
 
 
-def _absolute_imports(path: Path):
+def _absolute_imports(path: Path, text: str = None):
     """Every module a file imports (from-imports as module.name), relative imports resolved."""
     module = ".".join((NAMESPACE,) + path.relative_to(ROOT).with_suffix("").parts)
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(ast.parse(path.read_text() if text is None else text)):
         if isinstance(node, ast.Import):
             yield from (a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -55,9 +55,9 @@ def _absolute_imports(path: Path):
             yield from (f"{source}.{a.name}" for a in node.names)  # the package's own __init__ counts as its name
 
 
-def _imports(path: Path):
+def _imports(path: Path, text: str = None):
     """The project modules a file imports, without the namespace (models..., controller..., fmu_src...)."""
-    for mod in _absolute_imports(path):
+    for mod in _absolute_imports(path, text):
         if mod and mod.startswith(NAMESPACE + "."):
             yield mod[len(NAMESPACE) + 1:]
 
@@ -85,14 +85,11 @@ def test_the_project_is_imported_through_its_one_namespace_only():
 
 
 def test_the_rule_catches_a_violation():
-    bad = ROOT / "controller" / "cosim" / "_tmp_violation.py"
-    bad.write_text("from ipmc_fmu.controller.control.mpc import MPC\n")
-    try:
-        pkg = _package(bad)
-        assert pkg == "controller.cosim"
-        assert not all(m.startswith(ALLOWED[pkg]) for m in _imports(bad))
-    finally:
-        bad.unlink()
+    bad = ROOT / "controller" / "cosim" / "_a_violation.py"  # checked as if it were there: nothing is written
+    pkg = _package(bad)
+    assert pkg == "controller.cosim"
+    text = "from ipmc_fmu.controller.control.mpc import MPC\n"
+    assert not all(m.startswith(ALLOWED[pkg]) for m in _imports(bad, text))
 
 
 def test_every_c_table_of_the_fmus_comes_from_one_generator():
@@ -136,11 +133,8 @@ def test_nothing_the_fmus_carry_or_load_uses_the_build():
 
 
 def test_the_rule_catches_a_slave_that_imports_the_build():
-    bad = ROOT / "fmu_src" / "slaves" / "_tmp_violation.py"
-    bad.write_text("from ipmc_fmu.fmu_src.build.dist import build_all\n")
-    try:
-        pkg = _package(bad)
-        assert pkg == "fmu_src.slaves"
-        assert not all(m.startswith(ALLOWED[pkg]) for m in _imports(bad))
-    finally:
-        bad.unlink()
+    bad = ROOT / "fmu_src" / "slaves" / "_a_violation.py"
+    pkg = _package(bad)
+    assert pkg == "fmu_src.slaves"
+    text = "from ipmc_fmu.fmu_src.build.dist import build_all\n"
+    assert not all(m.startswith(ALLOWED[pkg]) for m in _imports(bad, text))
