@@ -98,3 +98,20 @@ def test_the_closed_loop_ssp_runs_as_shipped_in_omsimulator(fmu_dir, python_runs
     times, y = t[last][1:], table[last, head.index("ipmc.y_tip")][1:]  # without t = 0
     assert np.allclose(times, python_runs[(scenario, "jacobi")].columns["time"], rtol=0, atol=1e-9)
     _check_host("OMSimulator", y, scenario, python_runs)
+
+
+@pytest.mark.slow
+def test_fmpy_ssp_labels_each_step_with_its_start_time_as_the_readme_says(fmu_dir):
+    """The README's note for scoring a closed-loop SSP run in fmpy.ssp: rows at the step's start, 1 s by default."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    path = str(fmu_dir / CLOSED_LOOP_FILES["sine"])
+    assert len(simulate_ssp(path, step_size=1e-3)["time"]) == 1000  # its own default stop time, not the SSP's
+    r = simulate_ssp(path, stop_time=CLOSED_LOOP["sine"]["stop_time"], step_size=1e-3)
+    t, y = r["time"], r["ipmc.y_tip"]
+    from ipmc_fmu.controller.control.scenarios import sine as sine_scenario
+
+    sine = sine_scenario().reference
+    naive = tracking_rms(t, y, np.array([sine(v) for v in t]))
+    aligned = tracking_rms(t + 1e-3, y, np.array([sine(v + 1e-3) for v in t]))
+    assert naive == pytest.approx(7.9e-6, abs=0.1e-6) and aligned == pytest.approx(0.230e-6, abs=0.005e-6)

@@ -94,3 +94,48 @@ def test_ipmc_python_selects_the_interpreter_and_missing_pieces_are_named(tmp_pa
         r = host(str(fake))
         assert r.returncode == 4 and "no libpython" in r.stderr, (kind, r.stderr)
 
+
+
+def _other_pythons() -> list:
+    """CPython interpreters of another minor version than this one (PATH, pyenv), one per version."""
+    import glob
+
+    found = {}
+    for minor in range(10, 15):
+        if minor == sys.version_info.minor:
+            continue
+        names = sorted(glob.glob(str(Path.home() / f".pyenv/versions/3.{minor}.*/bin/python3.{minor}")))
+        names += [shutil.which(f"python3.{minor}") or ""]
+        for exe in filter(None, names):  # a pyenv shim on PATH may name no installed version: it must run
+            r = subprocess.run([exe, "-c", "import venv"], capture_output=True, timeout=60)
+            if r.returncode == 0:
+                found[minor] = exe
+                break
+    return list(found.values())
+
+
+@pytest.mark.slow
+@pytest.mark.network
+def test_a_python_host_of_another_minor_version_runs_the_python_fmus(ipmc_fmu, tmp_path):
+    """Built on this Python, IPMC.fmu runs in fmpy on another CPython >= 3.10 (the README's table says so)."""
+    others = _other_pythons()
+    if not others:
+        print("SKIP reason: no CPython of another minor version (python3.1X on PATH or in ~/.pyenv)")
+        pytest.skip("no CPython of another minor version on this machine")
+    code = ("import sys; from fmpy import simulate_fmu; r = simulate_fmu(sys.argv[1], stop_time=2.0, "
+            "start_values={'V': 0.1714}); print('TIP', repr(float(r['y_tip'][-1])))")
+    from fmpy import simulate_fmu
+
+    here = float(simulate_fmu(str(ipmc_fmu), stop_time=2.0, start_values={"V": 0.1714})["y_tip"][-1])
+    for exe in others[-1:]:  # the newest other version: each costs a venv with numpy and fmpy from PyPI
+        venv = tmp_path / Path(exe).name
+        subprocess.run([exe, "-m", "venv", str(venv)], check=True, timeout=300)
+        r = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", "numpy", "fmpy"],
+                           capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, r.stderr[-2000:]
+        r = subprocess.run([str(venv / "bin" / "python"), "-c", code, str(ipmc_fmu)], capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, (exe, r.stderr[-3000:])
+        tip = float(r.stdout.split("TIP")[1])
+        print(f"{exe}: y_tip(2 s) = {tip!r}, here {here!r}")
+        assert tip == pytest.approx(here, rel=1e-12) and tip > 1e-3, exe

@@ -8,8 +8,10 @@ from pathlib import Path
 from typing import List, Optional
 
 from ipmc_fmu.controller.cli.commands import cmd_build, cmd_control, cmd_demo, cmd_identify, cmd_simulate, cmd_sweep
+from ipmc_fmu.controller.control.mpc import MPCConfig
 from ipmc_fmu.controller.cosim.master import INTERRUPT
 from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
+from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS
 from ipmc_fmu.models.variants import VARIANT_IDS
 
 PARAMS_HELP = "params.json (from `ipmc identify`): the strip of the plant FMU, the MPC and the EKF (default: Table 1)"
@@ -129,7 +131,8 @@ def _run_options(c: argparse.ArgumentParser, out: str, choose: bool = True) -> N
         _choices(c)
     c.add_argument("--params", type=Path, help=PARAMS_HELP)
     c.add_argument("--duration", type=float, default=None,
-                   help="run length in s (default: the scenario's, 20 s sine, 3 s step)")
+                   help=f"run length in s (default: the scenario's, {CLOSED_LOOP['sine']['stop_time']:g} s sine, "
+                        f"{CLOSED_LOOP['step']['stop_time']:g} s step, a reference file's last time)")
     c.add_argument("--realistic", action="store_true",
                    help="the bench's real instruments: sensor lag 2 ms, 10 um resolution, 5 um noise (seeded), "
                         "16-bit DAC")
@@ -164,7 +167,9 @@ def _build_and_bench(sub) -> None:
                    help="the 171.4 mV step (Fig. 25) or the 150 mV / 0.6 Hz sine (Figs. 26-27)")
     s.add_argument("--params", type=Path, help="params.json (from `ipmc identify`): the strip of the bench's plant "
                                                "FMU (default: Table 1)")
-    s.add_argument("--duration", type=float, default=None, help="stop time in s (default: the thesis's, 20 s)")
+    s.add_argument("--duration", type=float, default=None,
+                   help=f"stop time in s (default: the experiment's, {EXPERIMENTS['step']['stop_time']:g} s step, "
+                        f"{EXPERIMENTS['sine']['stop_time']:g} s sine)")
     s.add_argument("--out", default="out/simulate", help="output folder for results.csv, summary.json, bench.png")
     s.set_defaults(func=cmd_simulate)
 
@@ -211,9 +216,10 @@ def _control(sub) -> None:
         c.add_argument("--mismatch", nargs="+", action="extend", default=None, metavar="NAME=FACTOR",
                        help="scale the bench plant's parameters from the strip's; the controller keeps the strip's "
                             "model")
-        c.add_argument("--horizon", type=int, default=None, help="MPC horizon in samples, 1 .. 200 (default: 20)")
+        c.add_argument("--horizon", type=int, default=None,
+                       help=f"MPC horizon in samples, 1 .. 200 (default: {MPCConfig.N})")
         c.add_argument("--sample-time", type=float, default=None,
-                       help="controller sample time in s, a multiple of 1 ms up to 1 s (default: 0.01)")
+                       help=f"controller sample time in s, a multiple of 1 ms up to 1 s (default: {MPCConfig.Ts:g})")
         c.add_argument("--prediction-model", default=None, choices=list(VARIANT_IDS),
                        help="the MPC's prediction model (the plant stays the physics FMU; default: physics); "
                             "docs/models.md")
@@ -262,7 +268,8 @@ def check_arguments(args) -> None:
             raise ValueError(f"{', '.join(given)} apply to the built-in bench only; with --system {args.system} "
                              f"set the plant and its start values in the system description")
     args.mismatch = args.mismatch or []
-    args.horizon = 20 if args.horizon is None else args.horizon
+    args.horizon = MPCConfig.N if args.horizon is None else args.horizon
+    args.sample_time = MPCConfig.Ts if args.sample_time is None else args.sample_time
     args.prediction_model = args.prediction_model or "physics"
     args.plant = args.plant or "python"
     args.coupling = args.coupling or "gauss-seidel"
