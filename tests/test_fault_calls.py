@@ -310,6 +310,8 @@ def test_a_python_fmu_with_a_missing_or_damaged_slave_module_is_refused_with_a_m
 
 INTERRUPT_CHILD = """
     import os, signal, threading
+    # an interactive host's Ctrl-C: a child of a shell's background job starts with SIGINT ignored
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     h, n = 1e-3, {steps}
     vin, vy = s.vr([{inp!r}]), s.vr([{out!r}])
     def setup():

@@ -62,13 +62,15 @@ def test_a_current_folder_is_not_rebuilt_and_a_missing_file_is_rebuilt_alone(str
     dist = tmp_path / "dist"
     shutil.copytree(strip_dist, dist)
     before = {n: file_sha256(dist / n) for n in ALL_FILES}
+    written = {n: (dist / n).stat().st_mtime_ns for n in ALL_FILES}
     logged = []
     assert ensure_built(dist, strip_params, log=logged.append) == dist and not logged
     (dist / "LaserSensor.fmu").unlink()
     assert ensure_built(dist, strip_params, log=logged.append) == dist
-    after = {n: file_sha256(dist / n) for n in ALL_FILES}
-    rebuilt = sorted(n for n in ALL_FILES if before[n] != after[n])
-    assert rebuilt == ["LaserSensor.fmu", "OpenLoopBench.ssp", "OpenLoopBench_sine.ssp"], rebuilt  # SSPs hold a copy
+    rebuilt = sorted(n for n in ALL_FILES if (dist / n).stat().st_mtime_ns != written[n])
+    # built again, it is the same bytes: the SSPs that hold a copy of it are current and stay as they were
+    assert rebuilt == ["LaserSensor.fmu"], rebuilt
+    assert {n: file_sha256(dist / n) for n in ALL_FILES} == before
 
 
 def test_fmus_of_other_parameters_are_never_replaced_but_built_beside(strip_dist, tmp_path):
@@ -142,7 +144,8 @@ def test_a_sweep_refuses_to_resume_on_other_fmus_or_parameters(strip_dist, strip
     assert main(["--dist", str(strip_dist), *args, "--params", str(strip_params)]) == 0
     stored = json.loads((tmp_path / "sw" / "campaign.json").read_text())
     assert stored["parameters"]["sha256"] == parameter_set(strip_params).sha256
-    assert stored["fmus"]["IPMC.fmu"] == read_manifest(strip_dist)["files"]["IPMC.fmu"]  # SHA-256 and GUID
+    recorded = read_manifest(strip_dist)["files"]["IPMC.fmu"]
+    assert stored["fmus"]["IPMC.fmu"] == {k: recorded[k] for k in ("sha256", "guid")}
     rows = [json.loads(f.read_text()) for f in sorted((tmp_path / "sw" / "samples").glob("*.json"))]
     assert all(abs(r["r_0"] / 118.0 - 1) <= 0.1 for r in rows)  # the spread is around the strip
     assert main(["--dist", str(fmu_dir), *args[:4], "4", *args[5:]]) == 2  # Table 1 FMUs and parameters: refused
