@@ -185,6 +185,7 @@ PREFIX_CASES = {"IPMC_native": ("V", "y_tip", 0.1714, 1e-3), "IPMC_MPC": ("y_ref
                 "VoltageDriver_native": ("V_cmd", "V", 0.2, 1e-4), "LaserSensor_native": ("y", "y_meas", 1e-3, 1e-4)}
 
 
+@pytest.mark.slow  # compiles the large generated C several times (~40 s cold)
 def test_two_copies_of_every_native_fmu_link_into_one_program_with_function_prefixes(fmu_dir, tmp_path):
     """The shipped sources take FMI2_FUNCTION_PREFIX (FMI 2.0, 2.1.2) for every external name, the casadi-generated
     functions too: two copies of each native FMI 2.0 FMU, compiled with a_<FMU>_ and b_<FMU>_, link into one C

@@ -63,6 +63,7 @@ def test_without_the_cache_nothing_is_kept(cache, tmp_path, monkeypatch):
     assert (tmp_path / "a.o").is_file() and not cache.exists()
 
 
+@pytest.mark.slow  # compiles every FMU without the object cache
 def test_a_build_of_the_same_source_is_the_same_bytes_compiled_afresh(fmu_dir, tmp_path, monkeypatch):
     """IPMC.fmu, VoltageDriver_native.fmu and the open-loop SSPs built again, every object compiled anew."""
     from ipmc_fmu.fmu_src.build import dist

@@ -161,6 +161,7 @@ def test_the_mpc_fmu_validates_and_declares_its_units(fmu_dir):
     assert "samples at Ts whatever the communication step" in md.description
 
 
+@pytest.mark.slow  # compiles the large generated C several times (~40 s cold)
 @needs_cc
 def test_the_library_example_closes_the_loop_with_cc_alone(fmu_dir, tmp_path):
     """dist/ipmc_controller/ and the native plant's sources: the README's one cc line builds it; it tracks the sine."""

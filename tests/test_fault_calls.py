@@ -319,10 +319,14 @@ INTERRUPT_CHILD = """
         f.enterInitializationMode()
         f.exitInitializationMode()
     setup()
-    def sender():  # 20 Ctrl-Cs to this process while it steps
-        for _ in range(20):
+    sent = [0]
+    def landed():
+        return any("interrupted" in m for _, _, m in list(s.log))
+    def sender():  # Ctrl-Cs to this process while it steps: 20, and more until one landed in the FMU's Python
+        while sent[0] < 20 or (sent[0] < 400 and not landed()):
             threading.Event().wait(0.01)
             os.kill(os.getpid(), signal.SIGINT)
+            sent[0] += 1
     th = threading.Thread(target=sender)
     th.start()
     interrupts, errors, k = 0, [], 0
@@ -342,6 +346,7 @@ INTERRUPT_CHILD = """
     th.join()
     messages = [m for lv, _, m in s.log if "interrupted" in m]
     out["interrupts"], out["errors"], out["messages"] = interrupts, sorted(set(errors)), len(messages)
+    out["sent"] = sent[0]
     out["y_after"] = f.getReal(vy)[0]
     out["k"] = k
     f.reset()
@@ -357,12 +362,13 @@ OUTPUT = {"IPMC": "y_tip", "LaserSensor": "y_meas", "VoltageDriver": "V"}
 
 @pytest.mark.parametrize("kind", list(OUTPUT))
 def test_ctrl_c_while_a_python_fmu_steps_abandons_the_call_and_leaves_the_instance_usable(fmu_dir, kind):
-    """20 SIGINTs to an fmpy host while a Python FMU steps: each one reaches the host as its KeyboardInterrupt,
+    """SIGINTs to an fmpy host while a Python FMU steps (20, and more until one lands in the FMU's Python, however
+    busy the machine): each one reaches the host as its KeyboardInterrupt,
     a call it lands in fails with fmi2Error (never fmi2Fatal), and the instance goes on to the numbers of a run
     without interrupts."""
     out = run_child(fmu_dir / f"{kind}.fmu", INTERRUPT_CHILD, steps=3000, inp=INPUT[kind], out=OUTPUT[kind],
                     value=0.1 if kind != "LaserSensor" else 1e-3)
-    assert out["interrupts"] == 20, out  # every Ctrl-C is the host's, whether it landed in the FMU or not
+    assert out["interrupts"] == out["sent"] >= 20, out  # every Ctrl-C is the host's, in the FMU or not
     assert set(out["errors"]) <= {3}, out  # fmi2Error only
     assert out["messages"] >= 1, out  # some landed inside the FMU's Python (it spends most of the time there)
     assert out["y_after"] == out["y_reference"], out

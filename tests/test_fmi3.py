@@ -346,6 +346,7 @@ int main(int argc, char** argv)
 """
 
 
+@pytest.mark.slow  # compiles the large generated C several times (~40 s cold)
 def test_two_copies_of_ipmc3_link_into_one_program_with_fmi3_function_prefix(fmu_dir, tmp_path):
     """IPMC3's shipped sources take FMI3_FUNCTION_PREFIX for every external name (its inner FMI 2.0 front and the
     casadi-generated functions too): two copies, a_ and b_, link into one C program and give IPMC_native's y_tip."""

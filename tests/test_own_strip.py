@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shared_build
 
 from ipmc_fmu.controller.cli.main import main
 from ipmc_fmu.fmu_src.build import ALL_FILES, ensure_built
@@ -34,10 +35,11 @@ def strip_params(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def strip_dist(tmp_path_factory, fmu_dir, strip_params) -> Path:
     """A dist holding the Table 1 FMUs and, after `ipmc build --params`, the strip's."""
-    dist = tmp_path_factory.mktemp("both") / "dist"
-    shutil.copytree(fmu_dir, dist)
-    assert main(["--dist", str(dist), "build", "--params", str(strip_params)]) == 0
-    return dist
+    def make(dist: Path) -> None:
+        shutil.copytree(fmu_dir, dist, dirs_exist_ok=True)
+        assert main(["--dist", str(dist), "build", "--params", str(strip_params)]) == 0
+
+    return shared_build(tmp_path_factory, "strip_dist", make)  # once for every worker of the run; tests only read it
 
 
 def _ipmc_default(fmu: Path, name: str) -> float:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shared_build
 from hosts import HOST_C, host_rows, run_c_host, unpack, unpack3
 
 from ipmc_fmu.fmu_src.build.platforms import ZIG_TARGETS, mach_o_architectures, mach_o_exports, zig
@@ -34,13 +35,14 @@ def every_platform(fmu_dir, tmp_path_factory) -> Path:
     from ipmc_fmu.fmu_src.build import dist as build
     from ipmc_fmu.fmu_src.build.instruments_native import build_driver_native, build_sensor_native
 
-    out = tmp_path_factory.mktemp("every_platform")
-    build.build_native(out, fmu_dir / "IPMC.fmu", platforms="all")
-    build.build_fmi3(out, fmu_dir / "IPMC.fmu", platforms="all")
-    build.build_controller(out, controller_sources(build.as_parameter_set(None)), platforms="all")
-    build_driver_native(out, platforms="all")
-    build_sensor_native(out, platforms="all")
-    return out
+    def make(out: Path) -> None:
+        build.build_native(out, fmu_dir / "IPMC.fmu", platforms="all")
+        build.build_fmi3(out, fmu_dir / "IPMC.fmu", platforms="all")
+        build.build_controller(out, controller_sources(build.as_parameter_set(None)), platforms="all")
+        build_driver_native(out, platforms="all")
+        build_sensor_native(out, platforms="all")
+
+    return shared_build(tmp_path_factory, "every_platform", make)  # once for every worker of the run
 
 
 @pytest.mark.slow
