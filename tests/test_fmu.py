@@ -58,8 +58,12 @@ def test_validates_clean_with_units_and_initial_unknowns(ipmc_fmu):
     assert len(root.find("ModelStructure/InitialUnknowns")) >= 10
     de = root.find("DefaultExperiment")
     assert (float(de.get("startTime")), float(de.get("stopTime"))) == (0.0, 40.0)
-    assert {"documentation/index.html", "resources/ipmc_fmu/models/plant.py",
-            "resources/ipmc_fmu/fmu_src/slaves/guarded_slave.py", "binaries/linux64/IPMC.so"} <= names
+    tag = next(n for n in names if n.startswith("resources/ipmc_fmu_")).split("/")[1][len("ipmc_fmu_"):]
+    assert len(tag) == 12 and all(c in "0123456789abcdef" for c in tag)  # the build's renaming: isolation.py
+    assert {"documentation/index.html", f"resources/ipmc_fmu_{tag}/models/plant.py", f"resources/ipmc_{tag}.py",
+            f"resources/ipmc_fmu_{tag}/fmu_src/slaves/guarded_slave.py", f"resources/pythonfmu_{tag}/__init__.py",
+            "binaries/linux64/IPMC.so"} <= names
+    assert not any(n.startswith(("resources/ipmc_fmu/", "resources/pythonfmu/")) for n in names)
     with zipfile.ZipFile(ipmc_fmu) as z:
         doc = z.read("documentation/index.html").decode()
     assert "R_p" in doc and "(3.19)" in doc and "V_max" in doc

@@ -1,6 +1,7 @@
 """Package one pythonfmu slave as an FMU: pythonfmu's build, with this project's C front and documentation.
 
-pythonfmu packs the slave module and ipmc_fmu/{models, fmu_src/slaves/guarded_slave.py} into resources/; the
+pythonfmu packs the slave module and ipmc_fmu/{models, fmu_src/slaves/guarded_slave.py} into resources/ (renamed
+`ipmc_fmu_<tag>`, `pythonfmu_<tag>`: fmu_src/build/isolation.py); the
 slave's own `to_xml` writes units, limits and InitialUnknowns.  This module replaces pythonfmu's binary by the
 one front (fmu_src/c/front/fmi2_front.c) with the Python back end (python_backend.c, python_slave.c,
 python_loader.c: C only, glibc 2.17) as
@@ -18,6 +19,7 @@ from typing import Callable, List, Optional
 
 from .archive import Archive, guid_of, with_guid, without_guid
 from .documentation import VarMeta, variables_of
+from .isolation import isolate
 from .model_description import value_references
 from .python_binary import SOURCES, compile_python_binary, python_paths
 from .sources import SLAVES
@@ -73,16 +75,14 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
         tmp = Path(tmp)
         paths_file = tmp / "python_paths.txt"
         paths_file.write_text("\n".join(python_paths()) + "\n", encoding="utf-8")
-        # A unique module name per build: pythonfmu imports the slave by module name, and two FMUs
-        # in one process (two specimens, a fitted and a default IPMC.fmu) must not share one module.
+        # a provisional module name; isolate() renames it after what the resources hold
         tag = hashlib.sha1(script.read_bytes() + repr(sorted((newargs or {}).items())).encode()).hexdigest()[:10]
         src = tmp / "src"
         src.mkdir()
         unique = src / f"{script.stem}_{tag}.py"
         shutil.copy2(script, unique)
-        # resources/ipmc_fmu/: the one import name of the project, as installed (docs/architecture.md), with the
-        # models package and the slaves' base class; ipmc_fmu and ipmc_fmu/fmu_src stay namespace portions
-        # (no __init__.py), so that where the project is installed its own packages take precedence
+        # resources/ipmc_fmu/: the models package and the slaves' base class under the project's import name
+        # (docs/architecture.md), renamed ipmc_fmu_<tag> by isolate() below
         package = tmp / "ipmc_fmu"
         shutil.copytree(models_dir(), package / "models", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
         (package / "fmu_src" / "slaves").mkdir(parents=True)
@@ -91,6 +91,7 @@ def package_fmu(script: Path, model_identifier: str, documentation: Callable[[Va
         with zipfile.ZipFile(raw) as zin:
             members = {i.filename: zin.read(i.filename) for i in zin.infolist() if not i.is_dir()
                        and not i.filename.startswith(("binaries/", "documentation/"))}
+        members = isolate(members)  # names of its own for the Python it carries (fmu_src/build/isolation.py)
         xml = members.pop("modelDescription.xml")
         guid = guid_of(without_guid(xml), *(name.encode() + b"\0" + members[name] for name in sorted(members)),
                        *(f.read_bytes() for f in SOURCES), f"profile={profile_in_c}")

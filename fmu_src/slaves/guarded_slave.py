@@ -34,7 +34,8 @@ def ensure_numpy_path() -> None:
         pass
     if os.environ.get("IPMC_PYTHON"):  # the user's choice of Python: its own paths only (the FMU's C says what fails)
         return
-    # in an FMU this file is resources/ipmc_fmu/fmu_src/slaves/guarded_slave.py; the list is resources/python_paths.txt
+    # in an FMU this file is resources/ipmc_fmu_<tag>/fmu_src/slaves/guarded_slave.py;
+    # the list is resources/python_paths.txt
     resources = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     try:
         with open(os.path.join(resources, "python_paths.txt"), encoding="utf-8") as fh:

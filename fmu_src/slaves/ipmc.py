@@ -1,8 +1,8 @@
 """FMI 2.0 co-simulation slave of the IPMC plant: maps FMI variables to `models/` calls.
 
-This module, guarded_slave.py and the `models` package travel inside the FMU's
-resources/ (as resources/ipmc_fmu/).  Nothing here computes physics: the state equations, the stepping
-and the deflection profile are those of `models`.
+This module, guarded_slave.py and the `models` package travel inside the FMU's resources/ (as
+resources/ipmc_fmu_<tag>/, fmu_src/build/isolation.py).  Nothing here computes physics: the state equations, the
+stepping and the deflection profile are those of `models`.
 """
 # no "from __future__" import: `build_fmu.py --params` has pythonfmu prepend code to this file
 import dataclasses
@@ -151,7 +151,7 @@ class IPMC(guarded_slave.GuardedSlave):
         if var:  # a literature / chapter-4 tip model instead of the physics tip law (docs/models.md)
             name = VARIANT_NAMES[var]
             # read from this instance's own resources: several FMUs in one process share imported modules
-            here = os.path.join(self.resources, "ipmc_fmu", "models") if self.resources else None
+            here = os.path.join(self.resources, *parameters.__name__.split(".")[:-1]) if self.resources else None
             params = [] if name == "chapter4" else load_fitted(SPECIMENS[self._param_getter("specimen")() - 1],
                                                                here)[name]["params"]
             self._variant = variants.VariantStepper(name, params, p.L)

@@ -10,6 +10,7 @@
 
 #include <dirent.h>
 #include <dlfcn.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -200,8 +201,12 @@ static int start(void)
     return 1;
 }
 
+/* the first loads from several threads at once: one starts Python, the others wait for it */
+static pthread_mutex_t runtime_lock = PTHREAD_MUTEX_INITIALIZER;
+
 const PyApi* python_runtime(char* why, size_t size)
 {
+    pthread_mutex_lock(&runtime_lock);
     if (!api_ready) {
         if (load_python() && start() && resolve()) {
             /* stay mapped until exit: unloading this FMU must not unload code an interpreter thread may run */
@@ -211,9 +216,10 @@ const PyApi* python_runtime(char* why, size_t size)
             api_ready = 1;
         }
     }
-    if (api_ready) return &api;
-    snprintf(why, size, "%s", load_error);
-    return NULL;
+    int ready = api_ready;
+    if (!ready) snprintf(why, size, "%s", load_error);
+    pthread_mutex_unlock(&runtime_lock);
+    return ready ? &api : NULL;
 }
 
 void python_pin_thread(void)
@@ -245,6 +251,9 @@ static const char* DIAGNOSIS =
     "        lacks.append('the slave module cannot be imported (%s: %s)' % (type(e).__name__, e))\n"
     "    finally:\n"
     "        sys.path.remove(folder)\n"
+    "        for name, mod in list(sys.modules.items()):\n"
+    "            if (getattr(mod, '__file__', None) or '').startswith(os.path.join(folder, '')):\n"
+    "                del sys.modules[name]\n"
     "report = '; '.join(lacks) or 'the slave class could not be created'\n"
     "report += '; Python %s, prefix %s; sys.path = %s' % (sys.version.split()[0], sys.prefix, sys.path)\n";
 

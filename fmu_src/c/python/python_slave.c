@@ -4,6 +4,7 @@
 #define _GNU_SOURCE
 #include "python_slave.h"
 
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -33,25 +34,91 @@ typedef struct {
     PyObj* obj; /* what _get_fmu_state or _fmu_state_from_bytes returned */
 } PyState;
 
-/* Run once per process: the slave class of a module (the subclass of pythonfmu's Fmi2Slave deepest below it,
- * as pythonfmu chooses), made with pythonfmu's keyword arguments.  The folder goes on sys.path once. */
+/* Run once per process: make(folder, ...) is the slave class of a module (the subclass of pythonfmu's Fmi2Slave
+ * deepest below it, as pythonfmu chooses), made with pythonfmu's keyword arguments; release(folder) ends one
+ * instance of that folder.  The build gives an FMU's packages names of their own (fmu_src/build/isolation.py), so
+ * FMUs and host never share a module unless they carry the same bytes; when a folder's last instance is freed,
+ * every module loaded from it leaves sys.modules and the folder leaves sys.path (the directories the FMUs added
+ * for numpy, resources/python_paths.txt, leave when no FMU is left).  The freed folder's modules are kept aside
+ * (stash) while the folder exists: a host that instantiates and frees in a loop does not import them afresh each
+ * time (which would grow its memory), and they go when the folder is deleted.  One lock serialises make and release:
+ * threads instantiating at once must not both take a folder for new. */
 static const char* BOOTSTRAP =
-    "import sys, importlib\n"
-    "def make(folder, module, name, visible):\n"
-    "    if folder not in sys.path:\n"
+    "import sys, os, importlib, threading\n"
+    "lock = threading.RLock()\n"
+    "live = {}\n"
+    "stash = {}\n"
+    "extra = []\n"
+    "def from_folder(mod, root):\n"
+    "    try:\n"
+    "        f = getattr(mod, '__file__', None)\n"
+    "        if f:\n"
+    "            return f.startswith(root)\n"
+    "        return any(str(p).startswith(root) for p in list(getattr(mod, '__path__', None) or []))\n"
+    "    except Exception:\n"
+    "        return False\n"
+    "def purge(folder, keep=False):\n"
+    "    live.pop(folder, None)\n"
+    "    root = os.path.join(folder, '')\n"
+    "    doomed = [name for name, mod in list(sys.modules.items()) if mod is not None and from_folder(mod, root)]\n"
+    "    mods = {name: sys.modules.pop(name) for name in doomed if name in sys.modules}\n"
+    "    if keep:\n"
+    "        stash[folder] = mods\n"
+    "    gone = [folder] + (extra if not live else [])\n"
+    "    for p in gone:\n"
+    "        while p in sys.path:\n"
+    "            sys.path.remove(p)\n"
+    "        sys.path_importer_cache.pop(p, None)\n"
+    "    if not live:\n"
+    "        del extra[:]\n"
+    "    importlib.invalidate_caches()\n"
+    "def make(folder, module, name, visible, new):\n"
+    "    with lock:\n"
+    "        return made(folder, module, name, visible, new)\n"
+    "def made(folder, module, name, visible, new):\n"
+    "    kept = stash.pop(folder, None)\n"
+    "    for gone in [f for f in stash if not os.path.isdir(f)]:\n"
+    "        del stash[gone]\n"
+    "    first = folder not in live\n"
+    "    if first:\n"
+    "        live[folder] = 0\n"
+    "        before = set(sys.path)\n"
     "        sys.path.insert(0, folder)\n"
-    "    mod = importlib.import_module(module)\n"
-    "    best, depth = None, 0\n"
-    "    for value in list(vars(mod).values()):\n"
-    "        if isinstance(value, type):\n"
-    "            names = [c.__name__ for c in value.__mro__]\n"
-    "            if 'Fmi2Slave' in names and names.index('Fmi2Slave') > depth:\n"
-    "                best, depth = value, names.index('Fmi2Slave')\n"
-    "    if best is None:\n"
-    "        raise ImportError('module %s defines no subclass of pythonfmu.Fmi2Slave' % module)\n"
-    "    return best(instance_name=name, resources=folder, visible=bool(visible))\n";
+    "        if kept and module in kept:\n"
+    "            for name, mod in kept.items():\n"
+    "                sys.modules.setdefault(name, mod)\n"
+    "    try:\n"
+    "        try:\n"
+    "            mod = importlib.import_module(module)\n"
+    "        finally:\n"
+    "            if first:\n"
+    "                extra.extend(p for p in sys.path if p not in before and p != folder and p not in extra)\n"
+    "        best, depth = None, 0\n"
+    "        for value in list(vars(mod).values()):\n"
+    "            if isinstance(value, type):\n"
+    "                names = [c.__name__ for c in value.__mro__]\n"
+    "                if 'Fmi2Slave' in names and names.index('Fmi2Slave') > depth:\n"
+    "                    best, depth = value, names.index('Fmi2Slave')\n"
+    "        if best is None:\n"
+    "            raise ImportError('module %s defines no subclass of pythonfmu.Fmi2Slave' % module)\n"
+    "        slave = best(instance_name=name, resources=folder, visible=bool(visible))\n"
+    "    except BaseException:\n"
+    "        if live.get(folder) == 0:\n"
+    "            purge(folder)\n"
+    "        raise\n"
+    "    if new:\n"
+    "        live[folder] += 1\n"
+    "    return slave\n"
+    "def release(folder):\n"
+    "    with lock:\n"
+    "        if folder in live:\n"
+    "            live[folder] -= 1\n"
+    "            if live[folder] <= 0:\n"
+    "                purge(folder, keep=True)\n";
 
-static PyObj* make_fn = NULL; /* BOOTSTRAP's make, for the life of the process */
+static PyObj* make_fn = NULL;    /* BOOTSTRAP's make, for the life of the process */
+static PyObj* release_fn = NULL; /* and its release */
+static pthread_mutex_t boot_lock = PTHREAD_MUTEX_INITIALIZER; /* the first instantiations, from several threads */
 
 static void say(PySlave* s, int status, const char* fmt, ...)
 {
@@ -180,8 +247,19 @@ static int end(PySlave* s, int gil, int status)
 }
 #define END(s, status) return end((s), gil_, (status))
 
-/* a new slave object into s->obj (the old one dropped): 1, or 0 with why */
-static int create(PySlave* s, char* why, size_t size)
+/* folder's instance count down by one (BOOTSTRAP's release), under the GIL */
+static void release_folder(PySlave* s)
+{
+    PyObj* args = pack(s->P, 1, s->P->Unicode_FromString(s->folder));
+    PyObj* r = args && release_fn ? s->P->Object_Call(release_fn, args, NULL) : NULL;
+    if (r) s->P->DecRef(r);
+    if (args) s->P->DecRef(args);
+    s->P->Err_Clear();
+}
+
+/* a new slave object into s->obj (the old one dropped), counted as a new instance of its folder when is_new:
+ * 1, or 0 with why */
+static int create(PySlave* s, int is_new, char* why, size_t size)
 {
     const PyApi* P = s->P;
     PyObj* r = NULL;
@@ -194,14 +272,15 @@ static int create(PySlave* s, char* why, size_t size)
     if (f) fclose(f);
     module[n] = 0;
     module[strcspn(module, "\r\n ")] = 0;
-    PyObj* args = pack(P, 4, P->Unicode_FromString(s->folder), P->Unicode_FromString(module),
-                       P->Unicode_FromString(s->name), P->Long_FromLong(s->visible));
+    PyObj* args = pack(P, 5, P->Unicode_FromString(s->folder), P->Unicode_FromString(module),
+                       P->Unicode_FromString(s->name), P->Long_FromLong(s->visible), P->Long_FromLong(is_new));
     if (args != NULL) {
         r = P->Object_Call(make_fn, args, NULL);
         P->DecRef(args);
     }
     if (r != NULL) queue = call(s, "fmi2Instantiate", r, "_get_log_queue", NULL);
     if (r == NULL || queue == NULL) {
+        int made = r != NULL;
         PyObj *type = NULL, *value = NULL, *tb = NULL;
         P->Err_Fetch(&type, &value, &tb);
         char tvalue[1500] = "the slave's log queue is missing";
@@ -212,6 +291,7 @@ static int create(PySlave* s, char* why, size_t size)
         if (tb) P->DecRef(tb);
         if (r) P->DecRef(r);
         P->Err_Clear();
+        if (made && is_new) release_folder(s);
         return 0;
     }
     if (s->obj) P->DecRef(s->obj);
@@ -219,6 +299,31 @@ static int create(PySlave* s, char* why, size_t size)
     s->obj = r;
     s->queue = queue;
     return 1;
+}
+
+/* BOOTSTRAP run once per process (make_fn, release_fn): 1, or 0 with why.  The lock is taken before the GIL, so
+ * that threads instantiating their first FMU at once wait for one another outside Python. */
+static int bootstrap(const PyApi* P, char* why, size_t size)
+{
+    pthread_mutex_lock(&boot_lock);
+    if (make_fn == NULL) {
+        int gil = P->GILState_Ensure();
+        PyObj* g = P->Dict_New();
+        if (g != NULL) {
+            P->Dict_SetItemString(g, "__builtins__", P->Eval_GetBuiltins());
+            PyObj* r = P->Run_StringFlags(BOOTSTRAP, 257 /* Py_file_input */, g, g, NULL);
+            if (r) P->DecRef(r);
+            release_fn = P->Dict_GetItemString(g, "release"); /* borrowed from g, which is kept for good */
+            make_fn = release_fn ? P->Dict_GetItemString(g, "make") : NULL;
+            if (make_fn == NULL) P->DecRef(g);
+        }
+        P->Err_Clear();
+        P->GILState_Release(gil);
+    }
+    int ok = make_fn != NULL;
+    pthread_mutex_unlock(&boot_lock);
+    if (!ok) snprintf(why, size, "the embedded Python could not run the slave's loader");
+    return ok;
 }
 
 PySlave* pyslave_new(const char* folder, const char* instance_name, int visible, PySlaveLog log, void* ctx,
@@ -237,23 +342,10 @@ PySlave* pyslave_new(const char* folder, const char* instance_name, int visible,
     s->visible = visible;
     s->log = log;
     s->ctx = ctx;
+    int ok = s->folder != NULL && s->name != NULL && bootstrap(P, why, size);
     int gil = P->GILState_Ensure();
-    int ok = s->folder != NULL && s->name != NULL;
-    if (ok && make_fn == NULL) {
-        PyObj* g = P->Dict_New();
-        if (g != NULL) {
-            P->Dict_SetItemString(g, "__builtins__", P->Eval_GetBuiltins());
-            PyObj* r = P->Run_StringFlags(BOOTSTRAP, 257 /* Py_file_input */, g, g, NULL);
-            if (r) P->DecRef(r);
-            make_fn = P->Dict_GetItemString(g, "make"); /* borrowed from g, which is kept for good */
-            if (make_fn == NULL) P->DecRef(g);
-        }
-        P->Err_Clear();
-        if (make_fn == NULL) snprintf(why, size, "the embedded Python could not run the slave's loader");
-        ok = make_fn != NULL;
-    }
     s->empty = ok ? P->Tuple_New(0) : NULL;
-    ok = ok && s->empty != NULL && create(s, why, size);
+    ok = ok && s->empty != NULL && create(s, 1, why, size);
     if (!ok && s->empty) P->DecRef(s->empty);
     end(s, gil, 0);
     if (!ok) {
@@ -272,6 +364,7 @@ void pyslave_free(PySlave* s)
     if (s->obj) s->P->DecRef(s->obj);
     if (s->queue) s->P->DecRef(s->queue);
     if (s->empty) s->P->DecRef(s->empty);
+    release_folder(s);
     end(s, gil_, 0);
     free(s->folder);
     free(s->name);
@@ -282,7 +375,7 @@ int pyslave_reset(PySlave* s)
 {
     char why[1600];
     BEGIN(s);
-    if (create(s, why, sizeof why)) END(s, ST_OK);
+    if (create(s, 0, why, sizeof why)) END(s, ST_OK);
     say(s, ST_ERROR, "fmi2Reset: the slave could not be made again (%s); the instance is as it was", why);
     END(s, ST_ERROR);
 }
