@@ -21,9 +21,11 @@ WAVEFORMS = {"external": EXTERNAL, "step": STEP, "sine": SINE, "square": SQUARE}
 
 DRIVER_PARAMETERS: Dict[str, ParamSpec] = {
     "V_sat": ParamSpec("V", 0.0, True, 1e3, "output saturation: |V| <= V_sat"),
-    "dac_range": ParamSpec("V", 0.0, True, 1e3, "DAC full scale: codes span [-dac_range, dac_range]"),
-    "update_rate": ParamSpec("Hz", 0.0, True, 1e9, "DAC update rate (zero-order hold between updates)"),
-    "slew_rate": ParamSpec("V/s", 0.0, True, 1e12, "largest rate of change of the output"),
+    # lower bounds of a real DAC: a full scale of 1 uV, an update every 1000 s, 1 nV/s; below them the LSB
+    # (2 dac_range / 2^bits), the update period or the full-scale slew time is no longer a finite number
+    "dac_range": ParamSpec("V", 1e-6, False, 1e3, "DAC full scale: codes span [-dac_range, dac_range]"),
+    "update_rate": ParamSpec("Hz", 1e-3, False, 1e9, "DAC update rate (zero-order hold between updates)"),
+    "slew_rate": ParamSpec("V/s", 1e-9, False, 1e12, "largest rate of change of the output"),
     "amplitude": ParamSpec("V", -1e3, False, 1e3, "waveform amplitude (step height)"),
     "frequency": ParamSpec("Hz", 0.0, False, 1e6, "waveform frequency (sine, square)"),
     "offset": ParamSpec("V", -1e3, False, 1e3, "waveform offset"),

@@ -64,3 +64,51 @@ def lowpass_fmu(fmu_dir) -> Path:
 def ipmc_fmu(fmu_dir) -> Path:
     """Path of a freshly built IPMC.fmu."""
     return fmu_dir / "IPMC.fmu"
+
+
+# The longest tests (or modules whose tests share one long fixture), with their cold-cache seconds on a 2-core
+# machine: started first, spread over the workers, so that none of them is the last thing a worker runs.
+HEAVY = {
+    "tests/test_platforms.py": 230,  # the five-platform build (zig), then its tests, on one worker
+    "tests/test_packaging.py::test_wheel_in_a_fresh_venv": 120,
+    "tests/test_own_strip.py": 110,  # the strip's build, then its tests
+    "tests/test_identification.py::test_intervals_hold_the_truth": 71,
+    "tests/test_bench_native.py::test_two_copies_of_every_native_fmu": 53,
+    "tests/test_controller_c.py::test_the_library_example": 50,
+    "tests/test_fmu_fuzz.py": 200,
+    "tests/test_fmi3.py::test_two_copies_of_ipmc3": 36,
+    "tests/test_fmu.py::test_runs_in_a_fresh_venv": 30,
+    "tests/test_fmu_python.py::test_a_python_host_of_another_minor_version": 29,
+    "tests/test_identification.py::test_round_trip": 26,
+    "tests/test_examples.py": 40,
+    "tests/test_fmu_leaks.py": 60,
+    "tests/test_fmu_isolation.py": 50,
+}
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """With parallel workers, order the run so that each worker's first share starts with long tests of its own."""
+    workers = config.getoption("numprocesses", None) if config.pluginmanager.has_plugin("xdist") else None
+    if not workers or str(workers) in ("0", "None"):
+        return
+    try:
+        k = max(2, int(workers))
+    except (TypeError, ValueError):  # "auto", "logical": one per core, as xdist counts them
+        import os
+
+        k = max(2, len(os.sched_getaffinity(0)))
+    groups = {key: [it for it in items if it.nodeid.startswith(key)] for key in HEAVY}
+    taken = {id(it) for g in groups.values() for it in g}
+    buckets, load = [[] for _ in range(k)], [0.0] * k
+    for key in sorted(HEAVY, key=HEAVY.get, reverse=True):  # longest first, each to the least loaded worker
+        b = load.index(min(load))
+        buckets[b] += groups[key]
+        load[b] += HEAVY[key]
+    rest = [it for it in items if id(it) not in taken]
+    size = -(-len(items) // k)
+    for bucket in buckets:  # then the rest, in collection order, to even the initial shares' lengths
+        need = max(0, size - len(bucket))
+        bucket += rest[:need]
+        del rest[:need]
+    buckets[-1] += rest
+    items[:] = [it for bucket in buckets for it in bucket]

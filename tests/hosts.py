@@ -17,21 +17,33 @@ ROOT = Path(__file__).resolve().parent.parent
 HOST_C = ROOT / "tests" / "c_host" / "host.c"
 
 
+def describe(fmu: Path) -> Tuple[str, Dict[str, str]]:
+    """An FMI 2.0 FMU's (GUID, {variable name: value reference}), without extracting it."""
+    with zipfile.ZipFile(fmu) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    return root.get("guid"), {sv.get("name"): sv.get("valueReference") for sv in root.iter("ScalarVariable")}
+
+
+def describe3(fmu: Path) -> Tuple[str, Dict[str, str]]:
+    """An FMI 3.0 FMU's (instantiation token, {variable name: value reference}), without extracting it."""
+    with zipfile.ZipFile(fmu) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    return root.get("instantiationToken"), {el.get("name"): el.get("valueReference")
+                                            for el in root.find("ModelVariables")}
+
+
 def unpack(fmu: Path, dest: Path) -> Tuple[str, Dict[str, str]]:
     """Extract an FMU; (GUID, {variable name: value reference})."""
     with zipfile.ZipFile(fmu) as z:
         z.extractall(dest)
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    return root.get("guid"), {sv.get("name"): sv.get("valueReference") for sv in root.iter("ScalarVariable")}
+    return describe(fmu)
 
 
 def unpack3(fmu: Path, dest: Path) -> Tuple[str, Dict[str, str]]:
     """Extract an FMI 3.0 FMU; (instantiation token, {variable name: value reference})."""
     with zipfile.ZipFile(fmu) as z:
         z.extractall(dest)
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    return root.get("instantiationToken"), {el.get("name"): el.get("valueReference")
-                                            for el in root.find("ModelVariables")}
+    return describe3(fmu)
 
 
 def c_host(tmp_path: Path) -> Path:

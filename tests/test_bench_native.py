@@ -130,7 +130,7 @@ FAULTS = textwrap.dedent("""
 
 @pytest.mark.parametrize("ident,expected", [
     ("VoltageDriver_native", ["parameter bits = 0 is outside the allowed range [1, 32]",
-                              "parameter update_rate = -1 Hz is outside the allowed range (0, 1e+09]",
+                              "parameter update_rate = -1 Hz is outside the allowed range [0.001, 1e+09]",
                               "parameter mode = 9 is outside the allowed range [0, 3]", "V_cmd = nan is not finite",
                               "fmi2DoStep called before the FMU was initialised", "V_sat = inf"]),
     ("LaserSensor_native", ["noise_sigma = 1e-06 m: LaserSensor_native has no noise generator",
@@ -228,3 +228,47 @@ def test_two_copies_of_every_native_fmu_link_into_one_program_with_function_pref
         assert expected != 0.0, ident  # the run moves the output
         for copy in ("a", "b"):
             assert float(got[f"{copy}_{ident}_"]) == expected, (ident, copy, got, expected)
+
+
+TWIN_CHILD = textwrap.dedent("""
+    import sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi1 import FMICallException
+    path, name, value = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="x")
+    s.instantiate(loggingOn=True)  # fmpy's logger prints the FMU's messages
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    try:
+        s.setReal([vr[name]], [value])
+        s.exitInitializationMode()
+        s.setReal([vr["V_cmd"]], [0.5])
+        s.doStep(0.0, 1e-3)
+        print("ACCEPTED", repr(s.getReal([vr["V"]])[0]))
+    except FMICallException as e:
+        print("REFUSED", e.status)
+""")
+
+
+@pytest.mark.slow  # two child processes per case
+@pytest.mark.parametrize("name,value", [("dac_range", 5e-324), ("update_rate", 5e-324), ("slew_rate", 5e-324),
+                                        ("dac_range", 1e-6), ("update_rate", 1e-3), ("slew_rate", 1e-9)])
+def test_the_driver_twins_refuse_a_parameter_that_cannot_work_alike_and_agree_at_its_bound(fmu_dir, name, value):
+    """A DAC full scale, update rate or slew rate so small that the LSB, the update period or the slew time is
+    not a finite number: both twins refuse it (fmi2Error, the parameter named); at the declared bound both run
+    and give the same voltage."""
+    got = []
+    for ident in ("VoltageDriver", "VoltageDriver_native"):
+        r = subprocess.run([sys.executable, "-c", TWIN_CHILD, str(fmu_dir / f"{ident}.fmu"), name, repr(value)],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
+        got.append((r.stdout.strip().splitlines()[-1], r.stdout))
+    if value == 5e-324:
+        for ident, (line, out) in zip(("VoltageDriver", "VoltageDriver_native"), got, strict=True):
+            assert line == "REFUSED 3" and f"{name} = 5e-324" in out.replace("4.94066e-324", "5e-324"), (ident, out)
+    else:
+        assert got[0][0].startswith("ACCEPTED") and got[0][0] == got[1][0], got

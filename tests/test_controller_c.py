@@ -116,20 +116,24 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
         md = read_model_description({str(fmu_dir / "IPMC_MPC.fmu")!r})
         vr = {{v.name: v.valueReference for v in md.modelVariables}}
         where = extract({str(fmu_dir / "IPMC_MPC.fmu")!r})
-        for case in ("scenario", "limits", "nan", "delays", "negative delay"):
+        for case in ("scenario", "limits", "nan", "delays", "negative delay", "tiny R_series", "frequency"):
             s = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier="IPMC_MPC", instanceName="x")
             s.instantiate(loggingOn=True)
             s.setupExperiment(startTime=0.0)
             s.enterInitializationMode()
-            if case == "scenario":
-                s.setInteger([vr["scenario"]], [7])
-            if case == "limits":
-                s.setReal([vr["du_max"]], [-1.0])
-            if case == "delays":
-                s.setReal([vr["delay_u"], vr["delay_y"]], [0.008, 0.005])
-            if case == "negative delay":
-                s.setReal([vr["delay_i"]], [-1e-3])
             try:
+                if case == "scenario":
+                    s.setInteger([vr["scenario"]], [7])
+                if case == "limits":
+                    s.setReal([vr["du_max"]], [-1.0])
+                if case == "delays":
+                    s.setReal([vr["delay_u"], vr["delay_y"]], [0.008, 0.005])
+                if case == "negative delay":
+                    s.setReal([vr["delay_i"]], [-1e-3])
+                if case == "tiny R_series":
+                    s.setReal([vr["R_series"]], [5e-324])
+                if case == "frequency":
+                    s.setReal([vr["frequency"]], [1e308])
                 s.exitInitializationMode()
                 if case == "nan":
                     s.setReal([vr["y_meas"]], [float("nan")])
@@ -147,7 +151,63 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
     assert "REFUSED nan" in out and "y_meas = nan is not finite" in out
     assert "REFUSED delays" in out and "delay_u + delay_y = 0.013 s" in out and "Ts = 0.01 s" in out
     assert "REFUSED negative delay" in out and "delay_i = -0.001" in out
+    assert "REFUSED tiny R_series" in out and "R_series = 4.94066e-324 Ohm: must be 0" in out
+    assert "REFUSED frequency" in out and "parameter frequency = 1e+308 Hz is outside the allowed range" in out
     assert "NOT REFUSED" not in r.stdout and r.stdout.strip().endswith("ALIVE")
+
+
+CLOCK_CHILD = textwrap.dedent("""
+    import json, sys
+    from fmpy import read_model_description, extract, simulate_fmu
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi1 import FMICallException
+    fmu = sys.argv[1]
+    md = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu), modelIdentifier="IPMC_MPC", instanceName="x")
+    s.instantiate(loggingOn=True)  # fmpy's logger prints the FMU's messages
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    out = {}
+    try:
+        s.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.02)
+        out["long_step"] = "OK"
+    except FMICallException as e:
+        out["long_step"] = e.status
+    out["solves_after_refusal"] = s.getInteger([vr["solves"]])[0]
+    t, h, steps = 0.0, 1e-3, 120000  # a host that adds up its time: t += h, 120 s
+    for _ in range(steps):
+        s.setReal([vr["y_meas"]], [1e-3])
+        s.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        t += h
+    out["solves"] = s.getInteger([vr["solves"]])[0]
+    s.terminate()
+    s.freeInstance()
+    r = simulate_fmu(fmu, output=["solves", "t_sample"])  # its DefaultExperiment, fmpy's defaults
+    out["default_solves"], out["default_stop"] = float(r["solves"][-1]), float(r["time"][-1])
+    out["default_step"] = float(r["time"][1] - r["time"][0])
+    print(json.dumps(out))
+""")
+
+
+@pytest.mark.slow  # 120000 steps through fmpy
+def test_the_mpc_fmu_refuses_a_step_longer_than_ts_and_takes_every_sample_of_a_summing_host_clock(fmu_dir):
+    """A communication step longer than Ts is fmi2Error naming both (nothing sampled; the instance goes on); a host
+    that adds up its time (t += 1 ms over 120 s, off the sample instants by its round-off) gets all 12000 samples;
+    `fmpy simulate` on the FMU's DefaultExperiment steps by Ts and samples every one."""
+    import json
+
+    r = subprocess.run([sys.executable, "-c", CLOCK_CHILD, str(fmu_dir / "IPMC_MPC.fmu")], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["long_step"] == 3, out  # fmi2Error
+    assert "0.02 s is longer than IPMC_MPC's sample time Ts = 0.01 s" in r.stdout, r.stdout[-2000:]
+    assert out["solves_after_refusal"] == 0.0
+    assert out["solves"] == 12000, out
+    assert out["default_step"] == pytest.approx(0.01) and out["default_stop"] == pytest.approx(10.0), out
+    assert out["default_solves"] == 1000, out
 
 
 def test_the_mpc_fmu_validates_and_declares_its_units(fmu_dir):

@@ -114,6 +114,7 @@ def alone(fmu_dir) -> Dict[str, List[str]]:
     return {kind: child([probe(fmu_dir / f"{kind}.fmu", kind)], "seq")["out"][0] for kind in PROBES}
 
 
+@pytest.mark.slow  # a dozen child processes
 @pytest.mark.parametrize("mode", ["seq", "sim"])
 def test_every_ordered_pair_of_the_python_fmus_in_one_fmpy_process_gives_each_its_own_bits(fmu_dir, alone, mode):
     """LaserSensor then VoltageDriver (the README's first notebook) and every other order, one after the other (the
@@ -162,6 +163,7 @@ def _rebuilt(fmu: Path, dest: Path, patch) -> Path:
     return out
 
 
+@pytest.mark.slow  # a dozen child processes
 def test_an_ipmc_fmu_of_other_code_beside_the_current_one_computes_with_its_own(fmu_dir, alone, tmp_path):
     """A copy of IPMC.fmu whose models differ (here its tip law scaled by 1.25, as another version of the project
     would differ) loaded with the current one, at once and one after the other: each gives its own numbers."""
@@ -181,6 +183,7 @@ def test_an_ipmc_fmu_of_other_code_beside_the_current_one_computes_with_its_own(
         assert rep["out"] == [other_alone, alone["IPMC"]], mode
 
 
+@pytest.mark.slow  # a dozen child processes
 def test_two_ipmc_fmus_of_different_parameter_sets_at_once(fmu_dir, alone, tmp_path):
     """IPMC.fmu built for another strip (other defaults) beside the Table 1 one: each its own numbers."""
     from ipmc_fmu.fmu_src.build.dist import build_ipmc
@@ -192,6 +195,7 @@ def test_two_ipmc_fmus_of_different_parameter_sets_at_once(fmu_dir, alone, tmp_p
     assert rep["out"] == [alone["IPMC"], other_alone]
 
 
+@pytest.mark.slow  # a dozen child processes
 def test_simulate_ssp_after_a_plain_simulate_fmu(fmu_dir):
     """fmpy's simulate_ssp of the open-loop bench (its three Python FMUs) in a process that ran IPMC.fmu before
     gives the bench's numbers of a fresh process."""
@@ -239,6 +243,7 @@ def _c_run(exe: Path, mode: str, specs: List[str]) -> List[str]:
     return [float(line.split()[1]).hex() for line in r.stdout.splitlines()]
 
 
+@pytest.mark.slow  # a dozen child processes
 @pytest.mark.parametrize("mode", ["seq", "sim"])
 def test_every_ordered_pair_of_the_python_fmus_in_one_c_host_gives_each_its_own_bits(fmu_dir, alone, shared_host,
                                                                                      tmp_path, mode):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import shared_build
-from hosts import HOST_C, host_rows, run_c_host, unpack, unpack3
+from hosts import HOST_C, describe, describe3, host_rows, run_c_host, unpack, unpack3
 
 from ipmc_fmu.fmu_src.build.platforms import ZIG_TARGETS, mach_o_architectures, mach_o_exports, zig
 
@@ -41,6 +41,10 @@ def every_platform(fmu_dir, tmp_path_factory) -> Path:
         build.build_controller(out, controller_sources(build.as_parameter_set(None)), platforms="all")
         build_driver_native(out, platforms="all")
         build_sensor_native(out, platforms="all")
+        # extracted once here: tests on other workers run these binaries while one would extract them again
+        for ident in NATIVE:
+            unpack(out / f"{ident}.fmu", out / ident)
+        unpack3(out / "IPMC3.fmu", out / "IPMC3")
 
     return shared_build(tmp_path_factory, "every_platform", make)  # once for every worker of the run
 
@@ -49,7 +53,6 @@ def every_platform(fmu_dir, tmp_path_factory) -> Path:
 def test_every_native_fmu_carries_the_five_platforms_and_linux_needs_glibc_2_17_at_most(every_platform):
     for ident in NATIVE:
         folder = every_platform / ident
-        unpack(every_platform / f"{ident}.fmu", folder)
         found = sorted(p.relative_to(folder / "binaries").as_posix() for p in (folder / "binaries").rglob("*.*"))
         assert found == sorted(f"{f}/{ident}{suffix}" for f, (_, suffix) in ZIG_TARGETS.items()), (ident, found)
         for platform in ("linux64", "aarch64-linux"):
@@ -78,7 +81,6 @@ FMI3_TUPLES = {"x86_64-linux": ".so", "aarch64-linux": ".so", "x86_64-windows": 
 @pytest.mark.slow
 def test_ipmc3_carries_the_five_fmi3_platform_tuples_exporting_fmi3_only(every_platform):
     folder = every_platform / "IPMC3"
-    unpack(every_platform / "IPMC3.fmu", folder)
     found = sorted(p.relative_to(folder / "binaries").as_posix() for p in (folder / "binaries").rglob("*.*"))
     assert found == sorted(f"{t}/IPMC3{suffix}" for t, suffix in FMI3_TUPLES.items()), found
     for t in ("x86_64-linux", "aarch64-linux"):
@@ -113,7 +115,7 @@ def test_the_aarch64_binaries_give_the_x86_64_numbers_under_qemu(every_platform,
     subprocess.run(["cc", "-O2", "-o", str(x86), str(HOST_C), "-ldl"], check=True)
     for ident, (inp, value, outs) in NATIVE.items():
         folder = every_platform / ident
-        guid, vrs = unpack(every_platform / f"{ident}.fmu", folder)
+        guid, vrs = describe(every_platform / f"{ident}.fmu")
         args = [str(folder), ident, guid, vrs[inp], str(value), "1e-3", "2000", *[vrs[o] for o in outs]]
         want = run_c_host(x86, folder, ident, guid, vrs[inp], value, 1e-3, 2000, [vrs[o] for o in outs])
         r = subprocess.run([qemu, "-L", str(sysroot), str(arm), *args], capture_output=True, text=True, timeout=600)
@@ -136,7 +138,7 @@ def test_ipmc3s_aarch64_binary_gives_ipmc_natives_numbers_under_qemu(every_platf
                     str(host3), "-ldl"], check=True, capture_output=True)
     subprocess.run(["cc", "-O2", "-o", str(x86), str(host3), "-ldl"], check=True)
     folder = every_platform / "IPMC3"
-    token, vrs = unpack3(every_platform / "IPMC3.fmu", folder)
+    token, vrs = describe3(every_platform / "IPMC3.fmu")
     outs = [vrs[o] for o in ("i", "y_tip", "v_shunt")]
     args = [str(folder), "IPMC3", token, vrs["V"], "0.1714", "1e-3", "2000", *outs]
     want = run_c_host(x86, folder, "IPMC3", token, vrs["V"], 0.1714, 1e-3, 2000, outs)
@@ -145,7 +147,7 @@ def test_ipmc3s_aarch64_binary_gives_ipmc_natives_numbers_under_qemu(every_platf
     got = host_rows(r.stdout)
     assert got.shape == want.shape and np.array_equal(got, want), got - want
     native = every_platform / "IPMC_native"
-    guid, nvrs = unpack(every_platform / "IPMC_native.fmu", native)
+    guid, nvrs = describe(every_platform / "IPMC_native.fmu")
     x86_2 = tmp_path / "host-x86_64"
     subprocess.run(["cc", "-O2", "-o", str(x86_2), str(HOST_C), "-ldl"], check=True)
     ref = run_c_host(x86_2, native, "IPMC_native", guid, nvrs["V"], 0.1714, 1e-3, 2000,

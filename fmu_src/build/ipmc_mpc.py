@@ -44,14 +44,16 @@ def variables(config: Dict[str, float], start: Dict[str, float]) -> List[Var]:
             "reference: 0 = input y_ref, 1 = step of height amplitude at t = 0, 2 = sine amplitude sin(2 pi f t)",
             0, 2),
         Var("amplitude", "Real", "parameter", "fixed", "m", s["amplitude"], "step height or sine amplitude", -INF, INF),
-        Var("frequency", "Real", "parameter", "fixed", "Hz", s["frequency"], "sine frequency", 0.0, INF),
+        Var("frequency", "Real", "parameter", "fixed", "Hz", s["frequency"],
+            "sine frequency, up to the controller's Nyquist frequency 1 / (2 Ts)", 0.0, 0.5 / config["Ts"]),
         Var("V_max", "Real", "parameter", "fixed", "V", config["V_max"], "voltage limit |u| <= V_max", 0.0, INF, True),
         Var("du_max", "Real", "parameter", "fixed", "V", config["du_max"], "limit of the change per sample", 0.0, INF,
             True),
         Var("y_max", "Real", "parameter", "fixed", "m", config["y_max"], "output limit |y| <= y_max (sensor range)",
             0.0, INF, True),
         Var("R_series", "Real", "parameter", "fixed", "Ohm", config["R_series"],
-            "series resistor of the bench; > 0: the current is measured by v_shunt", 0.0, INF),
+            "series resistor of the bench: 0, the current is the input i; >= 1e-6, it is v_shunt / R_series",
+            0.0, INF),
         Var("Ts", "Real", "local", "constant", "s", config["Ts"], "sample time (fixed at build time)"),
         Var("N", "Integer", "local", "constant", "", config["N"],
             "prediction horizon in samples (fixed at build time)"),
@@ -68,9 +70,6 @@ def variables(config: Dict[str, float], start: Dict[str, float]) -> List[Var]:
             "loop delay: time from the sample until the plant receives V_cmd (two communication steps through a "
             "driver with a Jacobi master); delay_u + delay_y and delay_u + delay_i must not exceed Ts", 0.0, INF),
     ]
-
-
-COMM_STEP = 1e-3
 
 
 def config_of(files: Dict[str, str]) -> Dict[str, float]:
@@ -100,8 +99,11 @@ def build(files: Dict[str, str], dest_dir: Path, start: Optional[Dict[str, float
     config = config_of(files)
     desc = (f"EKF + real-time-iteration MPC of the IPMC tip deflection (ipmc-fmu), horizon {config['N']} samples "
             f"of Ts = {config['Ts']} s. It samples at Ts whatever the communication step: at the first step "
-            f"starting at or after each sample instant it reads its inputs and holds V_cmd until the next one.")
-    fmu = NativeFMU(IDENT, variables(config, start or {}), desc, 20.0, COMM_STEP)
+            f"starting at or after each sample instant it reads its inputs and holds V_cmd until the next one; "
+            f"a communication step longer than Ts is refused.")
+    # the default experiment steps by Ts over 1000 samples: fmpy simulate then keeps that step (it doubles a
+    # default step until the run has at most 1000 of them, and a step longer than Ts is refused)
+    fmu = NativeFMU(IDENT, variables(config, start or {}), desc, 1000 * config["Ts"], config["Ts"])
     # the C of the library folder, without its example program and README
     sources = {k: v for k, v in files.items() if k.endswith((".c", ".h")) and k != EXAMPLE_NAME}
     sources[BACKEND.name] = BACKEND.read_text(encoding="utf-8")

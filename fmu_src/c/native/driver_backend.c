@@ -59,7 +59,10 @@ int backend_init(void* b, double* v, double t0, char* msg, size_t size)
     d->limit = fmin(v[VR_V_SAT], v[VR_DAC_RANGE]);
     d->period = 1.0 / v[VR_UPDATE_RATE];
     d->rate = v[VR_SLEW_RATE];
-    d->settle = (long long)ceil(2.0 * d->limit / d->rate / d->period) + 2;
+    /* updates to follow a full-scale change: capped (a slow slew), which changes nothing, as at most
+     * IPMCD_MAX_UPDATES updates are stepped through */
+    double settle = ceil(2.0 * d->limit / d->rate / d->period) + 2.0;
+    d->settle = settle < 1e15 ? (long long)settle : (long long)1e15;
     d->external = v[VR_MODE] == IPMCD_EXTERNAL;
     double wave[5] = {v[VR_MODE], v[VR_AMPLITUDE], v[VR_FREQUENCY], v[VR_OFFSET], v[VR_START_TIME]};
     memcpy(d->wave, wave, sizeof wave);

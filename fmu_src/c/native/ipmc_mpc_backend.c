@@ -18,7 +18,6 @@
 typedef struct {
     double t_start;
     long k_next; /* index of the next sample instant */
-    int warned_long_step;
     double ref[MAX_HORIZON];
 } Mpc; /* followed by the controller's bytes (ipmcctl_size()) */
 
@@ -46,6 +45,12 @@ int backend_init(void* b, double* v, double t0, char* msg, size_t size)
         snprintf(msg, size, "the loop delays delay_u + delay_y = %g s and delay_u + delay_i = %g s must not exceed "
                  "the sample time Ts = %g s", v[VR_DELAY_U] + v[VR_DELAY_Y], v[VR_DELAY_U] + v[VR_DELAY_I],
                  ipmcctl_sample_time());
+        return BACKEND_ERROR;
+    }
+    double R = v[VR_R_SERIES];
+    if (R != 0.0 && !(R >= 1e-6)) { /* v_shunt / R would overflow on any measurement */
+        snprintf(msg, size, "parameter R_series = %g Ohm: must be 0 (the current is the input i) or at least 1e-6 Ohm "
+                 "(the current is v_shunt / R_series)", R);
         return BACKEND_ERROR;
     }
     v[VR_V_CMD] = v[VR_SOLVES] = v[VR_SOLVER_FAILURES] = 0.0;
@@ -79,18 +84,20 @@ static int sample(Mpc* m, ipmcctl* ctl, double* v, double t, char* msg, size_t s
 int backend_step(void* b, double* v, double t, double h, char* msg, size_t size)
 {
     Mpc* m = (Mpc*)b;
-    double Ts = ipmcctl_sample_time(), eps = 1e-9 * Ts;
+    /* round-off of a host's clock: the front accepts a communication point within 1e-9 |t| of the last step's end,
+     * and a host that adds up its steps (t += h) is that far from the sample instants after a long run */
+    double Ts = ipmcctl_sample_time(), eps = 1e-9 * (Ts + fabs(t));
+    if (h > Ts + eps) {
+        snprintf(msg, size, "the communication step %g s is longer than IPMC_MPC's sample time Ts = %g s: it would "
+                 "sample once per step, not every Ts; step by Ts or less (its DefaultExperiment's stepSize; fmpy "
+                 "simulate: --output-interval %g)", h, Ts, Ts);
+        return BACKEND_ERROR;
+    }
     if (t >= m->t_start + (double)m->k_next * Ts - eps) {
         int rc = sample(m, controller(b), v, t, msg, size);
         if (rc != BACKEND_OK) return rc;
         long k = (long)floor((t - m->t_start + eps) / Ts) + 1; /* the next instant after t */
         m->k_next = k > m->k_next + 1 ? k : m->k_next + 1;
-    }
-    if (h > Ts + eps && !m->warned_long_step) {
-        m->warned_long_step = 1;
-        snprintf(msg, size, "communication step %g s is longer than the sample time %g s: the controller samples "
-                 "once per step", h, Ts);
-        return BACKEND_WARNING;
     }
     return BACKEND_OK;
 }
