@@ -166,7 +166,8 @@ STOP_CHILD = """
     f.setupExperiment(None, 0.0)  # no stop time after fmi2Reset unless set again
     f.enterInitializationMode()
     f.exitInitializationMode()
-    status("no_stop", f.doStep, 0.0, 1.0)
+    f.doStep(0.0, 0.01)  # steps up to IPMC_MPC's sample time, which refuses longer ones
+    status("no_stop", f.doStep, 0.01, 0.01)  # past the former stop time
 """
 
 
