@@ -246,16 +246,18 @@ def test_the_library_example_closes_the_loop_with_cc_alone(fmu_dir, tmp_path):
     assert out[out.index("failures") + 1] == "0"
 
 
-def _delayed_loop(ctl, p, samples: int, d_y: int = 1, d_u: int = 2) -> tuple:
+def _delayed_loop(ctl, p, samples: int, d_y: int = 1, d_u: int = 2, fault=None) -> tuple:
     """The bench's loop written out, as a Jacobi master runs it at 1 ms: the reading d_y ms old, the current
-    fresh, the command reaching the plant d_u ms after the sample (PlantStepper, the FMUs' scheme)."""
+    fresh, the command reaching the plant d_u ms after the sample (PlantStepper, the FMUs' scheme); fault(t,
+    readings) may change what the controller reads."""
     st = PlantStepper(p)
     y_hist, V, pending, us, err = [0.0] * (d_y + 1), 0.0, {}, [], []
     out = st.outputs(0.0)
     for k in range(samples * 10):
         t = k * 1e-3
         if k % 10 == 0:
-            u = ctl(t, {"y_meas": y_hist[-1 - d_y], "v_shunt": out.i * p.R_series})
+            readings = {"y_meas": y_hist[-1 - d_y], "v_shunt": out.i * p.R_series}
+            u = ctl(t, fault(t, readings) if fault else readings)
             us.append(u)
             pending[k + d_u] = u
         V = pending.pop(k, V)
@@ -291,6 +293,94 @@ def test_the_c_controller_and_the_python_classes_compensate_the_same_loop_delays
           f"no delay {undelayed * 1e6:.3f} um")
     assert abs(rms_c - undelayed) < 0.1e-6
     assert rms_plain > 3 * rms_c
+
+
+@needs_cc
+@pytest.mark.parametrize("reading,value", [("y_meas", 1e3), ("v_shunt", 1e3), ("y_meas", 0.05)])
+def test_an_absurd_reading_is_set_aside_and_the_loop_tracks_on_in_c_and_in_python(monkeypatch, reading, value):
+    """50 ms of y_meas = 1 km or 5 cm, or v_shunt = 1 kV, mid-sine: the C library and the Python path set the five
+    samples aside (five solver failures, no filter restart), and from the sample after it the voltages are those
+    of the run without the fault, in both (the same voltages, C and Python)."""
+    from ipmc_fmu.controller.control import controllers, scenarios
+    from ipmc_fmu.controller.control.mpc import MPCConfig
+    from ipmc_fmu.models.experiments import R_SHUNT
+    from ipmc_fmu.models.parameters import IPMCParams
+
+    def fault(t, readings):
+        return {**readings, reading: value} if 1.0 <= t < 1.05 - 1e-9 else readings
+
+    p, ref = IPMCParams(R_series=R_SHUNT), scenarios.sine().reference
+    runs = {}
+    for path in ("c", "python"):
+        if path == "python":
+            monkeypatch.setattr(controllers, "enabled", lambda: False)
+        for label, f in (("clean", None), ("fault", fault)):
+            ctl = controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max))
+            assert (ctl.c is not None) == (path == "c")
+            runs[path, label] = (_delayed_loop(ctl, p, 200, 0, 0, f)[0], ctl.summary())
+    for path in ("c", "python"):
+        (clean, s0), (faulty, s1) = runs[path, "clean"], runs[path, "fault"]
+        assert s0["solver_failures"] == 0 and s1["solver_failures"] == 5 and s1["filter_restarts"] == 0, (path, s1)
+        assert np.array_equal(clean[:100], faulty[:100])  # before the fault
+        assert np.max(np.abs(faulty[105:] - clean[105:])) < 1e-3, path  # from the first sample after: 0.1 mV
+    assert np.max(np.abs(runs["c", "fault"][0] - runs["python", "fault"][0])) <= 1e-6
+
+
+LOOP_CHILD = textwrap.dedent("""
+    import json, sys
+    from fmpy import read_model_description, extract
+    from fmpy.fmi2 import FMU2Slave
+    dist, reading, value = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    def open_(name, start):
+        path = dist + "/" + name + ".fmu"
+        md = read_model_description(path)
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=name, instanceName=name)
+        s.instantiate(loggingOn=True)  # fmpy's logger prints the FMU's messages
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        for k, v in start.items():
+            (s.setInteger if isinstance(v, int) else s.setReal)([vr[k]], [v])
+        s.exitInitializationMode()
+        return s, vr
+    mpc, mv = open_("IPMC_MPC", {"scenario": 2})
+    plant, pv = open_("IPMC_native", {"R_series": 10.0})  # the bench's shunt, which IPMC_MPC's model has
+    y, vs, volts = 0.0, 0.0, []
+    for k in range(2000):  # Gauss-Seidel at 1 ms: the controller, then the plant
+        t = k * 1e-3
+        read = {"y_meas": y, "v_shunt": vs}
+        if reading in read and 1.0 <= t < 1.05 - 1e-9:
+            read[reading] = value
+        mpc.setReal([mv["y_meas"], mv["v_shunt"]], [read["y_meas"], read["v_shunt"]])
+        mpc.doStep(t, 1e-3)
+        V = mpc.getReal([mv["V_cmd"]])[0]
+        volts.append(V)
+        plant.setReal([pv["V"]], [V])
+        plant.doStep(t, 1e-3)
+        y, vs = plant.getReal([pv["y_tip"], pv["v_shunt"]])
+    print(json.dumps({"V": volts, "failures": mpc.getInteger([mv["solver_failures"]])[0]}))
+""")
+
+
+@pytest.mark.slow  # three fmpy loops of 2000 steps
+def test_the_mpc_fmu_sets_an_absurd_reading_aside_says_so_once_and_tracks_on(fmu_dir):
+    """IPMC_MPC.fmu wired by hand to IPMC_native.fmu: 50 ms of y_meas = 1 km or v_shunt = 1 kV cost five solver
+    failures and one warning, and from the sample after them the voltages are those of the clean run."""
+    import json
+
+    runs = {}
+    for reading, value in (("none", 0.0), ("y_meas", 1e3), ("v_shunt", 1e3)):
+        r = subprocess.run([sys.executable, "-c", LOOP_CHILD, str(fmu_dir), reading, repr(value)],
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr[-3000:]
+        out = json.loads(r.stdout.strip().splitlines()[-1])
+        runs[reading, value] = (np.array(out["V"]), out["failures"], r.stdout.count("set aside while it lasts"))
+    clean = runs["none", 0.0][0]
+    assert runs["none", 0.0][1:] == (0, 0)
+    for key in (("y_meas", 1e3), ("v_shunt", 1e3)):
+        volts, failures, warnings = runs[key]
+        assert failures == 5 and warnings == 1, (key, failures, warnings)
+        assert np.max(np.abs(volts[1050:] - clean[1050:])) < 1e-3, key
 
 
 def test_loop_delays_out_of_range_are_refused_with_the_limit():

@@ -22,7 +22,16 @@ from ipmc_fmu.controller.compiled.cache import load_library
 from ipmc_fmu.controller.control import scenarios
 from ipmc_fmu.controller.control.compiled_functions import PREFIX, _dense_named
 from ipmc_fmu.controller.control.estimator import EKF, EKFConfig, LoopDelays
-from ipmc_fmu.controller.control.mpc import EXCESS_TOL, MPC, OUTPUT_BIND_FRACTION, SYMBOLIC_QP_MAX, Y_SCALE, MPCConfig
+from ipmc_fmu.controller.control.mpc import (
+    EXCESS_TOL,
+    IMPLAUSIBLE,
+    MPC,
+    OUTPUT_BIND_FRACTION,
+    RESTART_AFTER,
+    SYMBOLIC_QP_MAX,
+    Y_SCALE,
+    MPCConfig,
+)
 from ipmc_fmu.models.parameters import IPMCParams
 
 CSRC = Path(__file__).resolve().parent / "csrc"
@@ -59,6 +68,7 @@ def _config_header(mpc: MPC, ekf: EKF, p: IPMCParams, functions: Dict[str, ca.Fu
         f"#define IPMCCTL_Y_MAX {_c(c.y_max)}", f"#define IPMCCTL_Y_SCALE {_c(Y_SCALE)}",
         f"#define IPMCCTL_EXCESS_TOL {_c(EXCESS_TOL)}",
         f"#define IPMCCTL_OUTPUT_BIND_FRACTION {_c(OUTPUT_BIND_FRACTION)}",
+        f"#define IPMCCTL_RESTART_AFTER {RESTART_AFTER}", f"#define IPMCCTL_IMPLAUSIBLE {_c(IMPLAUSIBLE)}",
         "/* the sine scenario of controller/control/scenarios.py */",
         f"#define IPMCCTL_SINE_AMPLITUDE {_c(scenarios.SINE_AMPLITUDE)}",
         f"#define IPMCCTL_SINE_FREQUENCY {_c(scenarios.SINE_FREQUENCY)}",
@@ -114,6 +124,8 @@ def load(files: Dict[str, str]) -> Optional[ctypes.CDLL]:
     lib.ipmcctl_state.restype = P
     lib.ipmcctl_plan.restype = P
     lib.ipmcctl_state.argtypes = lib.ipmcctl_plan.argtypes = [ctypes.c_void_p]
+    lib.ipmcctl_restarts.restype = ctypes.c_long
+    lib.ipmcctl_restarts.argtypes = [ctypes.c_void_p]
     lib.ipmcctl_sample_time.restype = ctypes.c_double
     return lib
 
@@ -152,10 +164,11 @@ class CController:
         return np.ctypeslib.as_array(self._lib.ipmcctl_plan(self._mem), (self.N,)).copy()
 
     def counters(self) -> Dict[str, int]:
-        """Solves, constrained solves, failures and QP iterations so far."""
+        """Solves, constrained solves, failures, QP iterations and filter restarts so far."""
         vals = [ctypes.c_long() for _ in range(4)]
         self._lib.ipmcctl_counters(self._mem, *[ctypes.byref(v) for v in vals])
-        return dict(zip(("solves", "constrained", "failures", "qp_iterations"), (v.value for v in vals), strict=True))
+        n = dict(zip(("solves", "constrained", "failures", "qp_iterations"), (v.value for v in vals), strict=True))
+        return {**n, "restarts": int(self._lib.ipmcctl_restarts(self._mem))}
 
 
 LIBRARY_README = """ipmc_controller: the IPMC tip-deflection controller (EKF + MPC) of ipmc-fmu as plain C99 (libc,

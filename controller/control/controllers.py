@@ -10,7 +10,14 @@ import numpy as np
 from ipmc_fmu.controller.compiled.cache import enabled
 from ipmc_fmu.controller.control import c_controller
 from ipmc_fmu.controller.control.estimator import EKF, EKFConfig, LoopDelays
-from ipmc_fmu.controller.control.mpc import MPC, SYMBOLIC_QP_MAX, MPCConfig, solve_time_summary
+from ipmc_fmu.controller.control.mpc import (
+    IMPLAUSIBLE,
+    MPC,
+    RESTART_AFTER,
+    SYMBOLIC_QP_MAX,
+    MPCConfig,
+    solve_time_summary,
+)
 from ipmc_fmu.models.parameters import IPMCParams
 
 
@@ -42,6 +49,8 @@ class MPCController:
         if self.c is None:
             self.mpc = MPC(p, cfg, variant=prediction_model, variant_params=vparams)
             self.ekf = EKF(self.mpc.model, ekf_cfg)
+            self._start = (self.ekf.z.copy(), self.ekf.P.copy())  # where the filter starts again when lost
+        self.failed_in_row, self.restarts = 0, 0
         self.sample_time = cfg.Ts
         self.u = 0.0
         self.started = False
@@ -68,6 +77,12 @@ class MPCController:
                 return self.u
             self.u = u
             return u
+        if self._implausible(meas["y_meas"], self.current(meas)):  # set aside, as the C controller does
+            if self.started:
+                self.ekf.advance(self.u, Ts)
+            self.u = self.mpc.hold(self.u)
+            self.last_solve_ms = self.mpc.stats.solve_s[-1] * 1e3
+            return self.u
         if self.delays.any:
             self.ekf.delayed_step(self.u, meas["y_meas"], self.current(meas), Ts, self.delays, not self.started)
         elif self.started:
@@ -75,17 +90,33 @@ class MPCController:
         else:
             self.ekf.update(meas["y_meas"], self.current(meas), self.u)
         self.started = True
+        failures = self.mpc.stats.failures
         self.u = self.mpc.control(self.ekf.x, self.ekf.a, self.ekf.d, ref, self.u)
         self.last_solve_ms = self.mpc.stats.solve_s[-1] * 1e3
+        self._restart_if_lost(self.mpc.stats.failures == failures)
         return self.u
+
+    def _implausible(self, y: float, i: float) -> bool:
+        """A reading no strip on the bench gives (mpc.IMPLAUSIBLE)."""
+        R = self.p.R_series
+        return abs(y) > IMPLAUSIBLE * self.cfg.y_max or (R > 0.0 and abs(i) > IMPLAUSIBLE * self.cfg.V_max / R)
+
+    def _restart_if_lost(self, ok: bool) -> None:
+        """The filter from its start after RESTART_AFTER failed samples in a row or a non-finite estimate (as C)."""
+        self.failed_in_row = 0 if ok else self.failed_in_row + 1
+        if self.failed_in_row < RESTART_AFTER and np.all(np.isfinite(self.ekf.z)) and np.all(np.isfinite(self.ekf.P)):
+            return
+        self.ekf.z, self.ekf.P = self._start[0].copy(), self._start[1].copy()
+        self.started, self.failed_in_row = False, 0
+        self.restarts += 1
 
     def summary(self) -> dict:
         """Solver statistics."""
         if self.c is None:
-            return self.mpc.summary()
+            return {**self.mpc.summary(), "filter_restarts": self.restarts}
         n = self.c.counters()
         return {**solve_time_summary(self.solve_s), "solver_failures": n["failures"] + self.bad_inputs,
-                "constrained_solves": n["constrained"]}
+                "constrained_solves": n["constrained"], "filter_restarts": n["restarts"]}
 
 
 @dataclass(frozen=True)

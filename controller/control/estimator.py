@@ -164,6 +164,10 @@ class EKF:
             ti = done
         self._advance(u, Ts - ti)
 
+    def advance(self, u: float, dt: float) -> None:
+        """Advance the estimate over dt with u held, no measurement (a reading set aside; the C's advance)."""
+        self._advance(u, dt)
+
     def _advance(self, u: float, dt: float) -> None:
         if dt > 0.0:
             self.z, self.P = self._fn["ekf_advance"](self.z, self.P, u, dt)

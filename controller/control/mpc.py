@@ -40,7 +40,16 @@ from ipmc_fmu.models.parameters import IPMCParams
 Y_SCALE = 1e-3  # tracking error is weighted in mm
 EXCESS_TOL = 1e-9  # an unconstrained step exceeding no limit by more than this is the solution
 OUTPUT_BIND_FRACTION = 0.9  # the output rows join the QP at once when the step comes this near y_max
-# (both also in the C controller, through its generated ipmcctl_config.h)
+# After this many failed samples in a row (or a non-finite estimate) the filter starts again from the next
+# measurements, as at the first sample: an absurd reading (1 km for 50 ms) leaves an estimate from which no
+# plan is feasible, and the controller would otherwise hold the shifted plan for ever.
+RESTART_AFTER = 5
+# A reading beyond IMPLAUSIBLE x y_max (y_max is the sensor's range, which the sensor cannot exceed), or a shunt
+# current beyond IMPLAUSIBLE x V_max / R_series (more than the driver can push through the shunt alone), is no
+# strip's on the bench: it is set aside (the filter predicts over the sample, the shifted plan applies, a solver
+# failure).  Taken in, 50 ms of a 5 cm reading ruin the tracking for seconds.
+IMPLAUSIBLE = 2.0
+# (all four also in the C controller, through its generated ipmcctl_config.h)
 
 
 @contextlib.contextmanager
@@ -276,6 +285,14 @@ class MPC:
                 U, ok = np.concatenate([self.U[1:], self.U[-1:]]), False
         except (RuntimeError, np.linalg.LinAlgError):
             U, ok = np.concatenate([self.U[1:], self.U[-1:]]), False
+        return self._apply(U, ok, u_prev, t0)
+
+    def hold(self, u_prev: float) -> float:
+        """The shifted previous plan (a sample whose reading was set aside), counted as a failure."""
+        return self._apply(np.concatenate([self.U[1:], self.U[-1:]]), False, u_prev, time.perf_counter())
+
+    def _apply(self, U: np.ndarray, ok: bool, u_prev: float, t0: float) -> float:
+        """Count the solve, clip the plan to the limits and keep it; its first voltage."""
         self.stats.solves += 1
         if not ok:
             self.stats.failures += 1

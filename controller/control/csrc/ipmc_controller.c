@@ -24,7 +24,8 @@ struct ipmcctl {
     int started, delayed;
     double V_max, du_max, y_max;
     double d_y, d_i, d_u;      /* loop delays (s): ages of y_meas and i_meas, delay of the command */
-    long solves, constrained, failures, qp_iterations;
+    long solves, constrained, failures, qp_iterations, restarts;
+    int failed_in_row;         /* samples in a row that applied the shifted plan */
     /* scratch of one sample (part of the struct so that a copy is the whole state and nothing is allocated) */
     double z1[NZ], P1[NZ * NZ], U0[N], Uu[N], Y[N], J[N * N], H[N * N], g[N], rate0[N], excess[3];
     casadi_int iw[IPMCCTL_IW_SIZE + 1];
@@ -214,11 +215,35 @@ static int constrained_step(ipmcctl* c, double* delta)
     return 1;
 }
 
-int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, double* u)
+/* The filter starts again from the next measurements, as at the first sample, after IPMCCTL_RESTART_AFTER failed
+ * samples in a row or with a non-finite estimate (controller/control/mpc.py RESTART_AFTER says why) */
+static void restart_if_lost(ipmcctl* c, int ok)
 {
-    if (!isfinite(y_meas) || !isfinite(i_meas) || !ref || !all_finite(ref, N)) return IPMCCTL_BAD_INPUT;
-    /* the filter: predict with the command held over the last sample, then update (only update at the first);
-     * with loop delays, the compensated sequence (a failed call leaves the estimate where it had come) */
+    c->failed_in_row = ok ? 0 : c->failed_in_row + 1;
+    if (c->failed_in_row < IPMCCTL_RESTART_AFTER && all_finite(c->z, NZ) && all_finite(c->P, NZ * NZ)) return;
+    memcpy(c->z, IPMCCTL_Z0, sizeof c->z);
+    memcpy(c->P, IPMCCTL_P0, sizeof c->P);
+    c->started = 0;
+    c->failed_in_row = 0;
+    c->restarts++;
+}
+
+long ipmcctl_restarts(const ipmcctl* c) { return c->restarts; }
+
+/* A reading no strip on the bench gives (controller/control/mpc.py IMPLAUSIBLE) is set aside: the filter only
+ * predicts over the sample, and the shifted plan applies */
+static int implausible(const ipmcctl* c, double y, double i)
+{
+    return fabs(y) > IPMCCTL_IMPLAUSIBLE * c->y_max ||
+           (IPMCCTL_R_SERIES > 0.0 && fabs(i) > IPMCCTL_IMPLAUSIBLE * c->V_max / IPMCCTL_R_SERIES);
+}
+
+/* The filter: predict with the command held over the last sample, then update (only update at the first); with
+ * loop delays, the compensated sequence (a failed call leaves the estimate where it had come).  0, 1 if a call
+ * failed, -1 if the reading was set aside. */
+static int filter(ipmcctl* c, double y_meas, double i_meas)
+{
+    if (implausible(c, y_meas, i_meas)) return c->started && advance(c, IPMCCTL_TS) ? 1 : -1;
     int bad;
     if (c->delayed) {
         bad = delayed_filter(c, y_meas, i_meas);
@@ -232,11 +257,20 @@ int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, do
         }
     }
     c->started = 1;
+    return bad;
+}
+int ipmcctl_restart_after(void) { return IPMCCTL_RESTART_AFTER; }
+double ipmcctl_implausible(void) { return IPMCCTL_IMPLAUSIBLE; }
+
+int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, double* u)
+{
+    if (!isfinite(y_meas) || !isfinite(i_meas) || !ref || !all_finite(ref, N)) return IPMCCTL_BAD_INPUT;
+    int bad = filter(c, y_meas, i_meas);
     /* the MPC: one Gauss-Newton step from the shifted plan */
     double d = c->z[IPMCCTL_NX + IPMCCTL_NA], lim[3] = {c->V_max, c->du_max, c->y_max}, U[N], delta[N];
     const casadi_real* a2[IPMCCTL_ARG_SIZE] = {c->z, c->U, c->z + IPMCCTL_NX, &d, ref, &c->u, lim};
     casadi_real* r2[IPMCCTL_RES_SIZE] = {c->U0, c->Uu, c->Y, c->J, c->H, c->g, c->rate0, c->excess};
-    int ok = !bad && !ipmcctl_mpc_iteration(a2, r2, c->iw, c->w, 0);
+    int ok = bad == 0 && !ipmcctl_mpc_iteration(a2, r2, c->iw, c->w, 0);
     if (ok) {
         memcpy(U, c->Uu, sizeof U);
         if (!(c->excess[0] <= TOL && c->excess[1] <= TOL && c->excess[2] <= TOL)) {
@@ -253,11 +287,12 @@ int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, do
     }
     c->solves++;
     if (!ok) c->failures++;
+    if (bad >= 0) restart_if_lost(c, ok); /* a reading set aside does not count towards a restart */
     for (int k = 0; k < N; ++k) U[k] = U[k] > c->V_max ? c->V_max : (U[k] < -c->V_max ? -c->V_max : U[k]);
     double lo = c->u - c->du_max, hi = c->u + c->du_max;
     U[0] = U[0] > hi ? hi : (U[0] < lo ? lo : U[0]);
     memcpy(c->U, U, sizeof U);
     c->u = U[0];
     *u = U[0];
-    return ok ? IPMCCTL_OK : IPMCCTL_SOLVER_FAILED;
+    return bad < 0 ? IPMCCTL_SET_ASIDE : (ok ? IPMCCTL_OK : IPMCCTL_SOLVER_FAILED);
 }

@@ -18,6 +18,7 @@
 #define IPMCCTL_OK 0
 #define IPMCCTL_SOLVER_FAILED 1 /* the shifted previous plan was applied (counted); the loop goes on */
 #define IPMCCTL_BAD_INPUT 2     /* a non-finite measurement or reference: nothing changed, u not written */
+#define IPMCCTL_SET_ASIDE 3     /* a reading beyond the bench's (IPMCCTL_IMPLAUSIBLE): the shifted plan (counted) */
 #define IPMCCTL_BAD_LIMITS 3
 #define IPMCCTL_BAD_DELAYS 4
 
@@ -39,6 +40,12 @@ int ipmcctl_state_size(void);              /* length of the filter's state z = [
 const double* ipmcctl_state(const ipmcctl* c);  /* the filter's estimate z */
 const double* ipmcctl_plan(const ipmcctl* c);   /* the current plan U (horizon samples, V) */
 void ipmcctl_counters(const ipmcctl* c, long* solves, long* constrained, long* failures, long* qp_iterations);
+/* times the filter started again from the measurements (lost: IPMCCTL_RESTART_AFTER failed samples in a row, or a
+ * non-finite estimate) */
+long ipmcctl_restarts(const ipmcctl* c);
+int ipmcctl_restart_after(void);
+/* readings beyond this many y_max (or V_max / R_series for the current) are set aside */
+double ipmcctl_implausible(void);
 
 /* the built-in references: 1 = step of height a at t >= 0, 2 = sine a sin(2 pi f t) (thesis section 5.5) */
 double ipmcctl_reference(int scenario, double a, double f, double t);

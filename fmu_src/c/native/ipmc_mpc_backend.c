@@ -18,6 +18,7 @@
 typedef struct {
     double t_start;
     long k_next; /* index of the next sample instant */
+    int aside;   /* the last sample's reading was set aside */
     double ref[MAX_HORIZON];
 } Mpc; /* followed by the controller's bytes (ipmcctl_size()) */
 
@@ -68,7 +69,10 @@ static int sample(Mpc* m, ipmcctl* ctl, double* v, double t, char* msg, size_t s
         for (int k = 0; k < N; ++k) m->ref[k] = v[VR_Y_REF];
     else
         ipmcctl_preview(sc, v[VR_AMPLITUDE], v[VR_FREQUENCY], t - m->t_start + v[VR_DELAY_U], m->ref);
-    if (ipmcctl_step(ctl, v[VR_Y_MEAS], i, m->ref, &u) == IPMCCTL_BAD_INPUT) {
+    long restarts = ipmcctl_restarts(ctl);
+    int rc = ipmcctl_step(ctl, v[VR_Y_MEAS], i, m->ref, &u), was_aside = m->aside;
+    m->aside = rc == IPMCCTL_SET_ASIDE;
+    if (rc == IPMCCTL_BAD_INPUT) {
         snprintf(msg, size, "a non-finite measurement (y_meas = %g m, current = %g A) or reference", v[VR_Y_MEAS], i);
         return BACKEND_ERROR;
     }
@@ -78,6 +82,19 @@ static int sample(Mpc* m, ipmcctl* ctl, double* v, double t, char* msg, size_t s
     v[VR_T_SAMPLE] = t;
     v[VR_SOLVES] = (double)solves;
     v[VR_SOLVER_FAILURES] = (double)failures;
+    if (m->aside && !was_aside) { /* the first of a run of them */
+        double f = ipmcctl_implausible();
+        snprintf(msg, size, "at t = %g s the reading y_meas = %g m, current = %g A is beyond what the bench can give "
+                 "(%g y_max = %g m, %g V_max / R_series): set aside while it lasts, the plan held (solver_failures "
+                 "counts each sample)", t, v[VR_Y_MEAS], i, f, f * v[VR_Y_MAX], f);
+        return BACKEND_WARNING;
+    }
+    if (ipmcctl_restarts(ctl) > restarts) {
+        snprintf(msg, size, "at t = %g s the filter had lost the strip (its estimate non-finite, or no feasible plan in "
+                 "%d samples: an absurd measurement?) and starts again from the measurements; solver_failures = %ld",
+                 t, ipmcctl_restart_after(), failures);
+        return BACKEND_WARNING;
+    }
     return BACKEND_OK;
 }
 
@@ -95,9 +112,10 @@ int backend_step(void* b, double* v, double t, double h, char* msg, size_t size)
     }
     if (t >= m->t_start + (double)m->k_next * Ts - eps) {
         int rc = sample(m, controller(b), v, t, msg, size);
-        if (rc != BACKEND_OK) return rc;
+        if (rc == BACKEND_ERROR) return rc; /* nothing sampled: the next step tries again */
         long k = (long)floor((t - m->t_start + eps) / Ts) + 1; /* the next instant after t */
         m->k_next = k > m->k_next + 1 ? k : m->k_next + 1;
+        return rc; /* a warning: sampled, and said */
     }
     return BACKEND_OK;
 }
