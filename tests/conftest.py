@@ -89,8 +89,8 @@ HEAVY = {
 def pytest_collection_modifyitems(config, items) -> None:
     """With parallel workers, order the run so that each worker's first share starts with long tests of its own."""
     workers = config.getoption("numprocesses", None) if config.pluginmanager.has_plugin("xdist") else None
-    if not workers or str(workers) in ("0", "None"):
-        return
+    if not workers or str(workers) in ("0", "None") or config.getoption("markexpr", ""):
+        return  # one process, or a selection (the inner loop leaves the long tests out): collection order
     try:
         k = max(2, int(workers))
     except (TypeError, ValueError):  # "auto", "logical": one per core, as xdist counts them

@@ -117,6 +117,7 @@ def test_guess_errors_exit_2(files, tmp_path):
             "r_0 = -5.0 Ohm is outside the allowed range")
 
 
+@pytest.mark.slow  # ~3-6 s: the full suite's
 def test_repeated_flags_are_kept_and_a_name_twice_is_refused(tmp_path, fmu_dir):
     r = ipmc("--dist", fmu_dir, "control", "--controller", "pid", "--duration", "0.2", "--no-progress",
                 "--mismatch", "r_0=1.2", "--mismatch", "C_0=1.1", "--out", tmp_path / "o")

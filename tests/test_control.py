@@ -193,6 +193,7 @@ def test_ipmc_control_writes_results_summary_and_plot(fmu_dir, tmp_path):
     assert (out / "control.png").stat().st_size > 10000
 
 
+@pytest.mark.slow  # ~3-6 s: the full suite's
 def test_ipmc_control_compare_writes_a_table(fmu_dir, tmp_path):
     from ipmc_fmu.controller.cli.main import main
 

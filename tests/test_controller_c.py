@@ -295,6 +295,7 @@ def test_the_c_controller_and_the_python_classes_compensate_the_same_loop_delays
     assert rms_plain > 3 * rms_c
 
 
+@pytest.mark.slow  # twelve 2 s loops, four in Python
 @needs_cc
 @pytest.mark.parametrize("reading,value", [("y_meas", 1e3), ("v_shunt", 1e3), ("y_meas", 0.05)])
 def test_an_absurd_reading_is_set_aside_and_the_loop_tracks_on_in_c_and_in_python(monkeypatch, reading, value):

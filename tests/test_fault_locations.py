@@ -174,6 +174,7 @@ MANY = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # ~3-6 s: the full suite's
 @pytest.mark.parametrize("kind", sorted(KINDS))
 def test_two_hundred_instances_from_a_non_ascii_folder_reuse_one_alias_and_one_path_entry(fmu_dir, tmp_path, kind):
     tmpdir = tmp_path / "tmp"

@@ -279,6 +279,7 @@ def test_every_parameter_has_a_spec_and_its_default_is_in_range():
         specimen(s).validated()  # every specimen's defaults are inside the declared ranges
 
 
+@pytest.mark.slow  # ~3-6 s: the full suite's
 def test_stepper_matches_solve_ivp_on_the_plant_rhs_for_arbitrary_input():
     """The FMU's exponential integrator against scipy on models.plant.rhs (series resistor, beam, sine)."""
     p = P.replace(R_series=10.0, zeta=0.3)

@@ -274,6 +274,7 @@ def test_serialised_state_is_validated_and_a_refused_one_changes_nothing(native)
     _close(s, twin)
 
 
+@pytest.mark.slow  # ~3-6 s: the full suite's
 def test_reset_and_fifty_independent_instances(native):
     s = FMUInstance(native, "reset")
     s.initialize(start_values={"specimen": 2})

@@ -36,8 +36,8 @@ def test_chapter4_coefficients_are_the_published_ones():
 REPORTED_STEP_ERROR = {"kanno": 0.0003, "xiao": 0.010, "mallavarapu_leo": 0.010, "asaka": 0.011, "chapter4": 0.14}
 
 
-# kanno's four-pole fit takes ~15 s: in the full suite, not the inner loop
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "kanno" else n
+# kanno's four-pole fit takes ~15 s, mallavarapu_leo's ~4 s: in the full suite, not the inner loop
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in ("kanno", "mallavarapu_leo") else n
                                   for n in sorted(VARIANTS)])
 def test_each_variant_reproduces_the_physics_step_within_its_error(step_records, name):
     v = VARIANTS[name]
