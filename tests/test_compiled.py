@@ -58,9 +58,10 @@ def test_the_mpc_iteration_is_the_gauss_newton_step_of_its_prediction():
     x0 = np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3])
     U_prev, a, d = rng.uniform(-1, 1, N), np.array([0.1, -0.2, 0.05]), 2e-5
     ref, u_prev = rng.uniform(-2e-3, 2e-3, N), 0.3
-    U0, U, Y, J, H, g, rate0, excess = mpc.iteration(x0, U_prev, a, d, ref, u_prev, [cfg.V_max, cfg.du_max, cfg.y_max])
+    U0, U, Y, J, H, g, rate0, excess = mpc.iteration(x0, U_prev, a, d, ref, u_prev, [cfg.V_max, cfg.du_max, cfg.y_max],
+                                                      P.R_series)
     assert np.array_equal(U0, np.r_[U_prev[1:], U_prev[-1]])
-    Yp, hp = (np.asarray(v).ravel() for v in prediction(mpc.model, N)(x0, U0, a, d))
+    Yp, hp = (np.asarray(v).ravel() for v in prediction(mpc.model, N)(x0, U0, a, d, P.R_series))
     assert np.allclose(Y, Yp / Y_SCALE, rtol=1e-12, atol=0)
     lag = np.subtract.outer(np.arange(N), np.arange(N))
     assert np.allclose(J, np.where(lag >= 0, hp[np.clip(lag, 0, N - 1)], 0.0) / Y_SCALE, rtol=1e-12, atol=0)
@@ -86,9 +87,9 @@ def test_the_filter_step_is_the_extended_kalman_filter_written_out():
     ekf.P = Pm = np.diag(np.diag(ekf.P)) + A0 @ A0.T
     u, y, i = 0.4, 3e-4, 2e-3
     ekf.predict_update(u, y, i)
-    zf, A = (np.asarray(v) for v in f(z, u))
+    zf, A = (np.asarray(v) for v in f(z, u, P.R_series))
     zf, Pf = zf.ravel(), A @ Pm @ A.T + ekf.Q
-    hv, H = (np.asarray(v) for v in h(zf, u))
+    hv, H = (np.asarray(v) for v in h(zf, u, P.R_series))
     S = H @ Pf @ H.T + ekf.R
     K = np.linalg.solve(S, H @ Pf).T
     zu = zf + K @ (np.array([y, i]) - hv.ravel())
@@ -110,7 +111,7 @@ def test_compiled_and_interpreted_functions_agree_to_the_last_bits():
     rng = np.random.default_rng(2)
     for _ in range(20):
         args = (rng.normal(size=6) * [1e-4, 0.3, 0.3, 1e-5, 1e-3, 1e-2], rng.uniform(-4, 4, 20),
-                rng.uniform(-0.5, 0.5, 3), rng.normal() * 1e-5)
+                rng.uniform(-0.5, 0.5, 3), rng.normal() * 1e-5, rng.choice([0.0, 10.0, 33.0]))
         for c, s in zip(fns["g"](*args), slow(*args), strict=True):
             assert np.allclose(c, s, rtol=1e-14, atol=0)
 
@@ -177,7 +178,7 @@ def test_two_controllers_of_different_configurations_in_one_process_keep_their_o
     for mpc in (a, b):
         N = mpc.cfg.N
         args = (np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3]), np.linspace(-1, 1, N), np.zeros(3), 0.0,
-                np.full(N, 1e-3), 0.1, np.array([mpc.cfg.V_max, mpc.cfg.du_max, mpc.cfg.y_max]))
+                np.full(N, 1e-3), 0.1, np.array([mpc.cfg.V_max, mpc.cfg.du_max, mpc.cfg.y_max]), mpc.R_series)
         ref = InterpretedFunction(mpc.iteration_function)(*args)
         for c, s in zip(mpc.iteration(*args), ref, strict=True):
             assert c.shape == s.shape and np.allclose(c, s, rtol=1e-12, atol=1e-300)
@@ -198,7 +199,8 @@ def test_a_long_horizon_iteration_in_numpy_matches_the_generated_one(monkeypatch
     x0 = np.zeros(symbolic.model.n_x)
     a = np.ones(symbolic.model.n_a)
     for _ in range(3):
-        args = (x0, rng.normal(0, 0.5, N), a, 1e-5, 1e-3 * np.sin(np.arange(N) * 0.05), 0.2, np.array([4.0, 0.5, 1e-2]))
+        args = (x0, rng.normal(0, 0.5, N), a, 1e-5, 1e-3 * np.sin(np.arange(N) * 0.05), 0.2, np.array([4.0, 0.5, 1e-2]),
+                p.R_series)
         for s, n in zip(symbolic.iteration(*args), numeric.iteration(*args), strict=True):
             np.testing.assert_allclose(n, s, rtol=1e-9, atol=1e-12)
 

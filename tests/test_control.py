@@ -25,19 +25,23 @@ def late_rms(cols, t0=1.0):
     return float(np.sqrt(np.mean((cols["y_tip"][m] - cols["y_ref"][m]) ** 2)))
 
 
-def test_prediction_model_is_the_plant_model():
-    """The casadi discretisation of models.plant agrees with the FMU's integrator of the same equations."""
-    p = NOMINAL
-    model = PredictionModel.build(p, 0.01)
-    st = PlantStepper(p)
+@pytest.mark.parametrize("R_series", [0.0, R_SHUNT, 40.0])
+def test_prediction_model_is_the_plant_model(R_series):
+    """The casadi discretisation of models.plant agrees with the FMU's integrator of the same equations.
+
+    The model is built for the bench's shunt and told the series resistance at run time, as IPMC_MPC.fmu is.
+    """
+    model = PredictionModel.build(NOMINAL, 0.01)
+    st = PlantStepper(NOMINAL.replace(R_series=R_series))
     x = np.zeros(6)
     for k in range(300):
         u = 1.5 * math.sin(2 * math.pi * 0.6 * k * 0.01)
-        x = np.asarray(model.step(x, u, np.zeros(model.n_a))).ravel()
+        x = np.asarray(model.step(x, u, np.zeros(model.n_a), R_series)).ravel()
         for _ in range(10):
             a = st.advance(u, 1e-3)
-    y_model = float(model.outputs(x, u, np.zeros(model.n_a))[0])
+    y_model, i_model = np.asarray(model.outputs(x, u, np.zeros(model.n_a), R_series)).ravel()
     assert y_model == pytest.approx(a.y_tip, rel=2e-3)
+    assert i_model == pytest.approx(a.i, rel=2e-3)
     assert np.allclose(x[:4], st.x[:4], rtol=1e-3, atol=1e-9)
 
 

@@ -17,8 +17,9 @@ from ipmc_fmu.controller.experiments.closed_loop import bench_system, run
 from ipmc_fmu.models.stepper import PlantStepper
 
 needs_cc = pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
-SCENARIOS = {"sine": ({"scenario": 2, "amplitude": 3e-3, "frequency": 0.6}, 20.0),
-             "step": ({"scenario": 1, "amplitude": 4.5e-3}, 5.0)}
+# IPMC_MPC.fmu's start values on the bench: the reference and the bench's shunt (the FMU's default is the plant's 0)
+SCENARIOS = {"sine": ({"scenario": 2, "amplitude": 3e-3, "frequency": 0.6, "R_series": 10.0}, 20.0),
+             "step": ({"scenario": 1, "amplitude": 4.5e-3, "R_series": 10.0}, 5.0)}
 
 
 def _qp_library():
@@ -344,8 +345,8 @@ LOOP_CHILD = textwrap.dedent("""
             (s.setInteger if isinstance(v, int) else s.setReal)([vr[k]], [v])
         s.exitInitializationMode()
         return s, vr
-    mpc, mv = open_("IPMC_MPC", {"scenario": 2})
-    plant, pv = open_("IPMC_native", {"R_series": 10.0})  # the bench's shunt, which IPMC_MPC's model has
+    mpc, mv = open_("IPMC_MPC", {"scenario": 2, "R_series": 10.0})  # the bench's shunt, on both
+    plant, pv = open_("IPMC_native", {"R_series": 10.0})
     y, vs, volts = 0.0, 0.0, []
     for k in range(2000):  # Gauss-Seidel at 1 ms: the controller, then the plant
         t = k * 1e-3

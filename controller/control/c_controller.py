@@ -127,6 +127,9 @@ def load(files: Dict[str, str]) -> Optional[ctypes.CDLL]:
     lib.ipmcctl_restarts.restype = ctypes.c_long
     lib.ipmcctl_restarts.argtypes = [ctypes.c_void_p]
     lib.ipmcctl_sample_time.restype = ctypes.c_double
+    lib.ipmcctl_set_series_resistance.argtypes = [ctypes.c_void_p, ctypes.c_double]
+    lib.ipmcctl_series_resistance.restype = ctypes.c_double
+    lib.ipmcctl_series_resistance.argtypes = [ctypes.c_void_p]
     return lib
 
 

@@ -37,18 +37,18 @@ class EKFConfig:
 
 
 def _filter_functions(model: PredictionModel, Q: np.ndarray, R: np.ndarray, a_limit: float) -> dict:
-    """The filter's predict, update and predict-then-update as casadi functions of (z, P, u, y, i)."""
+    """The filter's predict, update and predict-then-update as casadi functions of (z, P, u, y, i, R_series)."""
     fz, hz = augmented(model)
     n, nx, na = len(Q), model.n_x, model.n_a
     z, P = ca.SX.sym("z", n), ca.SX.sym("P", n, n)
-    u, y, i = ca.SX.sym("u"), ca.SX.sym("y"), ca.SX.sym("i")
+    u, y, i, r = ca.SX.sym("u"), ca.SX.sym("y"), ca.SX.sym("i"), ca.SX.sym("R_series")
 
     def predict(z, P):  # time update with the input held over one sample
-        z_next, A = fz(z, u)
+        z_next, A = fz(z, u, r)
         return z_next, A @ P @ A.T + Q
 
     def update(z, P, row=None):  # measurement update with the sensor reading and the shunt current (or one)
-        h, H = hz(z, u)
+        h, H = hz(z, u, r)
         m, Rm = ca.vertcat(y, i), ca.DM(R)
         if row is not None:
             h, H, m, Rm = h[row], H[row, :], m[row], Rm[row, row]
@@ -60,18 +60,18 @@ def _filter_functions(model: PredictionModel, Q: np.ndarray, R: np.ndarray, a_li
         I_KH = ca.DM.eye(n) - K @ H
         return z, I_KH @ P @ I_KH.T + K @ Rm @ K.T  # Joseph form: stays symmetric positive
 
-    ins = [z, P, u, y, i]
+    ins = [z, P, u, y, i, r]
     functions = {"ekf_predict": ca.Function("ekf_predict", ins, list(predict(z, P))),
                  "ekf_update": ca.Function("ekf_update", ins, list(update(z, P))),
                  "ekf_step": ca.Function("ekf_step", ins, list(update(*predict(z, P))))}
     # the loop-delay compensation (docs/model.md B3): the time update over a part dt of a sample, with the
     # process noise of that part, and the update by one of the two measurements when they are of different ages
     dt, fd = ca.SX.sym("dt"), augmented_flow(model)
-    z_dt, A_dt = fd(z, u, dt)
-    functions["ekf_advance"] = ca.Function("ekf_advance", [z, P, u, dt],
+    z_dt, A_dt = fd(z, u, dt, r)
+    functions["ekf_advance"] = ca.Function("ekf_advance", [z, P, u, dt, r],
                                            [z_dt, A_dt @ P @ A_dt.T + Q * (dt / model.Ts)])
     for name, row, meas in (("ekf_update_y", 0, y), ("ekf_update_i", 1, i)):
-        functions[name] = ca.Function(name, [z, P, u, meas], list(update(z, P, row)))
+        functions[name] = ca.Function(name, [z, P, u, meas, r], list(update(z, P, row)))
     return functions
 
 
@@ -121,6 +121,7 @@ class EKF:
         self.Q = np.diag(np.square(np.r_[cfg.q_charge, cfg.q_state, cfg.q_state, cfg.q_w, q_tip,
                                          np.full(na, cfg.q_a), cfg.q_d]))
         self.R = np.diag(np.square([cfg.sigma_y, cfg.sigma_i]))
+        self.R_series = float(model.p.R_series)  # the model's series resistance, an input of every function
         self.functions = _filter_functions(model, self.Q, self.R, cfg.a_limit)
         # one generated C library per filter (compiled once into the user cache), casadi without a compiler
         if compile_code:
@@ -128,15 +129,15 @@ class EKF:
 
     def predict(self, u: float) -> None:
         """Time update with the input held over one sample."""
-        self.z, self.P = self._fn["ekf_predict"](self.z, self.P, u, 0.0, 0.0)
+        self.z, self.P = self._fn["ekf_predict"](self.z, self.P, u, 0.0, 0.0, self.R_series)
 
     def update(self, y_meas: float, i_meas: float, u: float) -> None:
         """Measurement update with the sensor reading and the shunt current."""
-        self.z, self.P = self._fn["ekf_update"](self.z, self.P, u, y_meas, i_meas)
+        self.z, self.P = self._fn["ekf_update"](self.z, self.P, u, y_meas, i_meas, self.R_series)
 
     def predict_update(self, u: float, y_meas: float, i_meas: float) -> None:
         """predict(u), then update(y_meas, i_meas, u), in one call."""
-        self.z, self.P = self._fn["ekf_step"](self.z, self.P, u, y_meas, i_meas)
+        self.z, self.P = self._fn["ekf_step"](self.z, self.P, u, y_meas, i_meas, self.R_series)
 
     def delayed_step(self, u: float, y_meas: float, i_meas: float, Ts: float, delays: LoopDelays,
                      first: bool) -> None:
@@ -159,7 +160,7 @@ class EKF:
             done = 0.0
             for at, name, value in sorted(order, key=lambda e: e[0]):
                 self._advance(u, at - done)
-                self.z, self.P = self._fn[name](self.z, self.P, u, value)
+                self.z, self.P = self._fn[name](self.z, self.P, u, value, self.R_series)
                 done = at
             ti = done
         self._advance(u, Ts - ti)
@@ -170,7 +171,7 @@ class EKF:
 
     def _advance(self, u: float, dt: float) -> None:
         if dt > 0.0:
-            self.z, self.P = self._fn["ekf_advance"](self.z, self.P, u, dt)
+            self.z, self.P = self._fn["ekf_advance"](self.z, self.P, u, dt, self.R_series)
 
     @property
     def x(self) -> np.ndarray:

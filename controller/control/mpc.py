@@ -118,21 +118,22 @@ def _spd_solve(H, b):
 SYMBOLIC_QP_MAX = 40  # horizons up to this have the QP and its solve as generated C; beyond, numpy (see _Iteration)
 
 
-def _predict(model: PredictionModel, N: int, D: np.ndarray, x0, Up, a, d, u_prev):
+def _predict(model: PredictionModel, N: int, D: np.ndarray, x0, Up, a, d, u_prev, r):
     """The warm start U0, the prediction Y, its sensitivities J (in Y_SCALE units) and U0's input changes."""
     G = prediction(model, N)
     U0 = ca.vertcat(Up[1:], Up[N - 1])
-    Y, h = G(x0, U0, a, d)
+    Y, h = G(x0, U0, a, d, r)
     e0 = ca.DM.zeros(N)
     e0[0] = 1.0
     return U0, Y / Y_SCALE, h / Y_SCALE, D @ U0 - e0 * u_prev
 
 
 def _prediction_function(model: PredictionModel, c: "MPCConfig", D: np.ndarray) -> ca.Function:
-    """(x0, U_prev, a, d, u_prev) -> (U0, Y, h, rate0): the part of an iteration that is O(N) in symbols."""
+    """(x0, U_prev, a, d, u_prev, R_series) -> (U0, Y, h, rate0): the part of an iteration that is O(N) in symbols."""
     x0, Up, a = ca.SX.sym("x0", model.n_x), ca.SX.sym("U", c.N), ca.SX.sym("a", model.n_a)
-    d, u_prev = ca.SX.sym("d"), ca.SX.sym("u_prev")
-    return ca.Function("mpc_prediction", [x0, Up, a, d, u_prev], list(_predict(model, c.N, D, x0, Up, a, d, u_prev)))
+    d, u_prev, r = ca.SX.sym("d"), ca.SX.sym("u_prev"), ca.SX.sym("R_series")
+    return ca.Function("mpc_prediction", [x0, Up, a, d, u_prev, r],
+                       list(_predict(model, c.N, D, x0, Up, a, d, u_prev, r)))
 
 
 class _Iteration:
@@ -146,9 +147,9 @@ class _Iteration:
         self.predict, self.c, self.W, self.D = predict, c, W, D
         self.R = c.r_u * np.eye(c.N) + c.r_du * (D.T @ D)
 
-    def __call__(self, x0, Up, a, d, ref, u_prev, lim):
+    def __call__(self, x0, Up, a, d, ref, u_prev, lim, r):
         c, W, D = self.c, self.W, self.D
-        U0, Y, h, rate0 = self.predict(x0, Up, a, d, u_prev)
+        U0, Y, h, rate0 = self.predict(x0, Up, a, d, u_prev, r)
         N = c.N
         idx = np.subtract.outer(np.arange(N), np.arange(N))
         J = np.where(idx >= 0, h[np.clip(idx, 0, N - 1)], 0.0)  # dY_k/dU_j ~ h_(k-j)
@@ -163,19 +164,20 @@ class _Iteration:
 
 
 def _iteration(model: PredictionModel, c: "MPCConfig", W: np.ndarray, D: np.ndarray) -> ca.Function:
-    """(x0, U_prev, a, d, y_ref, u_prev, limits) -> (U0, U, Y, J, H, g, rate0, excess): a Gauss-Newton step.
+    """(x0, U_prev, a, d, y_ref, u_prev, limits, R_series) -> (U0, U, Y, J, H, g, rate0, excess): a Gauss-Newton step.
 
     U0 is the shifted previous plan (the warm start), Y the nonlinear prediction from it and J its
     sensitivities (both in Y_SCALE units), H and g the QP in the moves delta = U - U0, rate0 the input
     changes of U0, U the unconstrained minimiser and excess how far it exceeds the three constraints
     (|U| <= V_max, |rate| <= du_max, |Y| <= y_max, limits = [V_max, du_max, y_max]; <= 0 where it holds).
-    The limits are an input, so that the C controller (controller.control.c_controller) can change them at run
-    time; the weights, horizon and sample time are structure of the generated code.
+    The limits and the series resistance are inputs, so that the C controller (controller.control.c_controller)
+    can change them at run time; the weights, horizon and sample time are structure of the generated code.
     """
     N = c.N
     x0, Up, a = ca.SX.sym("x0", model.n_x), ca.SX.sym("U", N), ca.SX.sym("a", model.n_a)
     d, ref, u_prev, lim = ca.SX.sym("d"), ca.SX.sym("y_ref", N), ca.SX.sym("u_prev"), ca.SX.sym("limits", 3)
-    U0, Y, h, rate0 = _predict(model, N, D, x0, Up, a, d, u_prev)
+    r = ca.SX.sym("R_series")
+    U0, Y, h, rate0 = _predict(model, N, D, x0, Up, a, d, u_prev, r)
     J = ca.SX.zeros(N, N)
     for k in range(N):
         for j in range(k + 1):
@@ -187,7 +189,7 @@ def _iteration(model: PredictionModel, c: "MPCConfig", W: np.ndarray, D: np.ndar
     U = U0 + delta
     excess = ca.vertcat(ca.mmax(ca.fabs(U)) - lim[0], ca.mmax(ca.fabs(rate0 + D @ delta)) - lim[1],
                         ca.mmax(ca.fabs(Y + J @ delta)) * Y_SCALE - lim[2])
-    return ca.Function("mpc_iteration", [x0, Up, a, d, ref, u_prev, lim], [U0, U, Y, J, H, g, rate0, excess])
+    return ca.Function("mpc_iteration", [x0, Up, a, d, ref, u_prev, lim, r], [U0, U, Y, J, H, g, rate0, excess])
 
 
 class MPC:
@@ -216,6 +218,7 @@ class MPC:
                                         cfg, self.W, self.D)
         self.U = np.zeros(N)
         self.limits = np.array([cfg.V_max, cfg.du_max, cfg.y_max])  # the iteration's limits input
+        self.R_series = float(p.R_series)  # and its series resistance
         self.stats = MPCStats()
         self._qp = {}
         if sum(cfg.blocks) != N:
@@ -245,7 +248,8 @@ class MPC:
     def _solve_fast(self, x0, a, d, y_ref, u_prev):
         c = self.cfg
         tol = EXCESS_TOL
-        U0, U, Y, J, H, g, rate0, excess = self.iteration(x0, self.U, a, d, y_ref, u_prev, self.limits)
+        U0, U, Y, J, H, g, rate0, excess = self.iteration(x0, self.U, a, d, y_ref, u_prev, self.limits,
+                                                          self.R_series)
         if np.all(excess <= tol):  # no constraint binds: the unconstrained step is the solution
             return U, True
         delta, D = U - U0, self.D

@@ -11,6 +11,10 @@ RK4 on `models.plant.electrical_part_rhs`.  This module adds what the estimator 
   parameter positive), estimated online by the EKF;
 * an output offset d (random walk): y_meas = y_tip(x; a) + d.
 Together they are the unknown disturbance Delta of thesis (4.17).
+
+The series resistance R_series (shunt + clamp contact, section 5.3) is an input of every function, not a
+constant of the generated code: the C controller and IPMC_MPC.fmu take it at run time (its parameter
+R_series), so that one build predicts for the bench it is told about.
 """
 from __future__ import annotations
 
@@ -56,10 +60,10 @@ class PredictionModel:
     p: IPMCParams
     Ts: float
     adapted: Tuple[str, ...]
-    step: ca.Function  # (x, u, a) -> x_next
-    outputs: ca.Function  # (x, u, a) -> [y_tip, i]
+    step: ca.Function  # (x, u, a, R_series) -> x_next
+    outputs: ca.Function  # (x, u, a, R_series) -> [y_tip, i]
     n_sub: int
-    flow: ca.Function  # (x, u, a, dt) -> x after dt <= Ts with u held: the loop-delay compensation's prediction
+    flow: ca.Function  # (x, u, a, dt, R_series) -> x after dt <= Ts with u held: the loop-delay compensation's
     n_x: int = N_STATES
     variant: str = "physics"
 
@@ -86,25 +90,33 @@ class PredictionModel:
                                  f"r_1, c_1, beta_r, beta_c")
         n = substeps(p, Ts)
         x = ca.SX.sym("x", N_STATES)
-        u, dt = ca.SX.sym("u"), ca.SX.sym("dt")
+        u, dt, r = ca.SX.sym("u"), ca.SX.sym("dt"), ca.SX.sym("R_series")
         a = ca.SX.sym("a", len(adapted))
-        ps = dataclasses.replace(p, **{name: getattr(p, name) * ca.exp(a[j]) for j, name in enumerate(adapted)})
+        ps = _symbolic_params(p, adapted, a, r)
         omega = float(mode_frequency(p.E, p.rho, p.L, p.h))
 
         def advance(h, h_max=None):  # n sub-steps of length h of the plant's scheme, u held
             c = substep_coefficients(ps, h, omega, h_max)
             xs = [x[k] for k in range(N_STATES)]
             y = quasi_static_at(xs, ps)  # then carried, as PlantStepper does: substep returns it at its end
-            for _ in range(n):
-                xs, y = substep(xs, y, u, ps, c, h, p.R_series != 0.0)
+            for _ in range(n):  # with the corrector: it changes nothing when R_series = 0 (V_s = V exactly)
+                xs, y = substep(xs, y, u, ps, c, h, True)
             return ca.vertcat(*xs)
 
         alg = algebraic([x[k] for k in range(N_STATES)], u, ps)
-        step = ca.Function("step", [x, u, a], [advance(Ts / n)], ["x", "u", "a"], ["x_next"])
-        outputs = ca.Function("outputs", [x, u, a], [ca.vertcat(alg.y_tip, alg.i)], ["x", "u", "a"], ["y"])
+        step = ca.Function("step", [x, u, a, r], [advance(Ts / n)], ["x", "u", "a", "R_series"], ["x_next"])
+        outputs = ca.Function("outputs", [x, u, a, r], [ca.vertcat(alg.y_tip, alg.i)], ["x", "u", "a", "R_series"],
+                              ["y"])
         # over dt <= Ts the same n sub-steps, of dt / n, bounded by Ts / n (a fixed count of squarings)
-        flow = ca.Function("flow", [x, u, a, dt], [advance(dt / n, Ts / n)], ["x", "u", "a", "dt"], ["x_next"])
+        flow = ca.Function("flow", [x, u, a, dt, r], [advance(dt / n, Ts / n)], ["x", "u", "a", "dt", "R_series"],
+                           ["x_next"])
         return cls(p, Ts, adapted, step, outputs, n, flow)
+
+
+def _symbolic_params(p: IPMCParams, adapted: Sequence[str], a, r) -> IPMCParams:
+    """p with factors exp(a_j) on the adapted parameters and the symbol r as R_series."""
+    factors = {name: getattr(p, name) * ca.exp(a[j]) for j, name in enumerate(adapted)}
+    return dataclasses.replace(p, R_series=r, **factors)
 
 
 def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name: str, vp: Sequence[float]):
@@ -120,9 +132,9 @@ def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name
     n_sub = max(1, math.ceil(Ts / 5e-3 - 1e-9))
     h = Ts / n_sub
     x = ca.SX.sym("x", n_e + VARIANT_STATES[name])
-    u = ca.SX.sym("u")
+    u, r = ca.SX.sym("u"), ca.SX.sym("R_series")
     a = ca.SX.sym("a", len(adapted))
-    ps = dataclasses.replace(p, **{n: getattr(p, n) * ca.exp(a[j]) for j, n in enumerate(adapted)})
+    ps = _symbolic_params(p, adapted, a, r)
     A, B, c = (ca.DM(m) for m in v.state_space(vp, p.L))
 
     def elec(xx):
@@ -145,8 +157,8 @@ def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name
         x_next = ca.vertcat(xe, ca.DM(Ad) @ z + ca.DM(Bd) * u)
     tip = ca.dot(c, z)
     _, alg = elec(x)
-    step = ca.Function("step", [x, u, a], [x_next], ["x", "u", "a"], ["x_next"])
-    outputs = ca.Function("outputs", [x, u, a], [ca.vertcat(tip, alg.i)], ["x", "u", "a"], ["y"])
+    step = ca.Function("step", [x, u, a, r], [x_next], ["x", "u", "a", "R_series"], ["x_next"])
+    outputs = ca.Function("outputs", [x, u, a, r], [ca.vertcat(tip, alg.i)], ["x", "u", "a", "R_series"], ["y"])
 
     def f_all(xx):  # the whole state in continuous time, for the flow over a part of a sample
         return f(xx) if current_driven else ca.vertcat(f(xx[:n_e]), A @ xx[n_e:] + B * u)
@@ -154,35 +166,35 @@ def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name
     rho = float(np.max(np.abs(np.linalg.eigvals(np.asarray(A))))) if A.numel() else 0.0
     n_flow = max(n_sub, math.ceil(Ts * rho / 0.5 - 1e-9))  # RK4 stable and accurate on the fastest mode
     dt = ca.SX.sym("dt")
-    flow = ca.Function("flow", [x, u, a, dt], [rk4(f_all, x, dt / n_flow, n_flow)], ["x", "u", "a", "dt"],
-                       ["x_next"])
+    flow = ca.Function("flow", [x, u, a, dt, r], [rk4(f_all, x, dt / n_flow, n_flow)],
+                       ["x", "u", "a", "dt", "R_series"], ["x_next"])
     return cls(p, Ts, adapted, step, outputs, n_sub, flow, int(x.numel()), name)
 
 
 def augmented(model: PredictionModel) -> Tuple[ca.Function, ca.Function]:
-    """EKF functions on z = [x, a, d]: (z, u) -> (z_next, A) and (z, u) -> (h, H), h = [y_meas, i]."""
+    """EKF functions on z = [x, a, d]: (z, u, R) -> (z_next, A) and (z, u, R) -> (h, H), h = [y_meas, i]."""
     na, nx = model.n_a, model.n_x
     z = ca.SX.sym("z", nx + na + 1)
-    u = ca.SX.sym("u")
+    u, r = ca.SX.sym("u"), ca.SX.sym("R_series")
     x, a, d = z[:nx], z[nx:nx + na], z[nx + na]
-    z_next = ca.vertcat(model.step(x, u, a), a, d)
-    y = model.outputs(x, u, a)
+    z_next = ca.vertcat(model.step(x, u, a, r), a, d)
+    y = model.outputs(x, u, a, r)
     h = ca.vertcat(y[0] + d, y[1])
-    fz = ca.Function("ekf_f", [z, u], [z_next, ca.jacobian(z_next, z)])
-    hz = ca.Function("ekf_h", [z, u], [h, ca.jacobian(h, z)])
+    fz = ca.Function("ekf_f", [z, u, r], [z_next, ca.jacobian(z_next, z)])
+    hz = ca.Function("ekf_h", [z, u, r], [h, ca.jacobian(h, z)])
     return fz, hz
 
 
 def augmented_flow(model: PredictionModel) -> ca.Function:
-    """The EKF's time update over a part dt of a sample: (z, u, dt) -> (z after dt, its Jacobian)."""
+    """The EKF's time update over a part dt of a sample: (z, u, dt, R) -> (z after dt, its Jacobian)."""
     na, nx = model.n_a, model.n_x
-    z, u, dt = ca.SX.sym("z", nx + na + 1), ca.SX.sym("u"), ca.SX.sym("dt")
-    z_next = ca.vertcat(model.flow(z[:nx], u, z[nx:nx + na], dt), z[nx:])
-    return ca.Function("ekf_flow", [z, u, dt], [z_next, ca.jacobian(z_next, z)])
+    z, u, dt, r = ca.SX.sym("z", nx + na + 1), ca.SX.sym("u"), ca.SX.sym("dt"), ca.SX.sym("R_series")
+    z_next = ca.vertcat(model.flow(z[:nx], u, z[nx:nx + na], dt, r), z[nx:])
+    return ca.Function("ekf_flow", [z, u, dt, r], [z_next, ca.jacobian(z_next, z)])
 
 
 def prediction(model: PredictionModel, N: int) -> ca.Function:
-    """(x0, U, a, d) -> (Y, h): the nonlinear prediction and the impulse response of its linearisation.
+    """(x0, U, a, d, R_series) -> (Y, h): the nonlinear prediction and the impulse response of its linearisation.
 
     Y_k is the predicted sensor reading at the end of sample k (after U_k was held
     over it), from the nonlinear model.  h_m = c A^m B is the Markov parameter of
@@ -193,20 +205,20 @@ def prediction(model: PredictionModel, N: int) -> ca.Function:
     x0 = ca.SX.sym("x0", model.n_x)
     U = ca.SX.sym("U", N)
     a = ca.SX.sym("a", model.n_a)
-    d = ca.SX.sym("d")
+    d, r = ca.SX.sym("d"), ca.SX.sym("R_series")
     xk = x0
     ys = []
     for k in range(N):
-        xk = model.step(xk, U[k], a)
-        ys.append(model.outputs(xk, U[k], a)[0] + d)
-    x_next = model.step(x0, U[0], a)
+        xk = model.step(xk, U[k], a, r)
+        ys.append(model.outputs(xk, U[k], a, r)[0] + d)
+    x_next = model.step(x0, U[0], a, r)
     A = ca.jacobian(x_next, x0)
     B = ca.jacobian(x_next, U[0])
     xs = ca.SX.sym("xs", model.n_x)  # output row c at the predicted next state
-    c = ca.substitute(ca.jacobian(model.outputs(xs, U[0], a)[0], xs), xs, x_next)
+    c = ca.substitute(ca.jacobian(model.outputs(xs, U[0], a, r)[0], xs), xs, x_next)
     hs, v = [], B
     for _ in range(N):
         hs.append(c @ v)
         v = A @ v
-    return ca.Function("prediction", [x0, U, a, d], [ca.vertcat(*ys), ca.vertcat(*hs)],
-                       ["x0", "U", "a", "d"], ["Y", "h"])
+    return ca.Function("prediction", [x0, U, a, d, r], [ca.vertcat(*ys), ca.vertcat(*hs)],
+                       ["x0", "U", "a", "d", "R_series"], ["Y", "h"])

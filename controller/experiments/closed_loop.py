@@ -213,10 +213,14 @@ MAX_HORIZON = 200  # samples: the dense QP is N x N; 200 keeps one solve in mill
 
 
 def controller_sources(params: ParameterSet) -> Dict[str, str]:
-    """The C controller (dist/ipmc_controller/, IPMC_MPC.fmu) of `run`'s MPC for this strip on the bench."""
+    """The C controller (dist/ipmc_controller/, IPMC_MPC.fmu) of `run`'s MPC for this strip.
+
+    Its series resistance defaults to the strip's (the plant FMUs' default); the closed-loop SSPs set the bench's
+    shunt on both, as `run` does.
+    """
     from ipmc_fmu.controller.control.c_controller import LIBRARY_README, generate_sources
 
-    files = generate_sources(params.params().replace(R_series=R_SHUNT), RunSettings().mpc)
+    files = generate_sources(params.params(), RunSettings().mpc)
     return {**files, "README.txt": LIBRARY_README}
 
 

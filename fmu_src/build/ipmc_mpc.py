@@ -33,12 +33,15 @@ def variables(config: Dict[str, float], start: Dict[str, float]) -> List[Var]:
     s = {"scenario": SCENARIOS["input"], "amplitude": config["sine_amplitude"], "frequency": config["sine_frequency"],
          **start}
     return [
-        Var("y_meas", "Real", "input", "continuous", "m", 0.0, "sensor reading of the tip deflection"),
+        Var("y_meas", "Real", "input", "continuous", "m", 0.0,
+            "sensor reading of the tip deflection: connect always (a sensor's y_meas, or the plant's y_tip)"),
         Var("v_shunt", "Real", "input", "continuous", "V", 0.0,
-            "voltage over the series (shunt) resistor; the current is v_shunt / R_series when R_series > 0"),
-        Var("i", "Real", "input", "continuous", "A", 0.0, "the strip's current, used when R_series = 0"),
+            "voltage over the series (shunt) resistor: connect when R_series > 0 (the plant's v_shunt); the "
+            "current is v_shunt / R_series"),
+        Var("i", "Real", "input", "continuous", "A", 0.0,
+            "the strip's current: connect when R_series = 0 (the plant's i)"),
         Var("y_ref", "Real", "input", "continuous", "m", 0.0,
-            "reference deflection (scenario = 0: held over the horizon at each sample)"),
+            "reference deflection: connect when scenario = 0 (held over the horizon at each sample)"),
         Var("V_cmd", "Real", "output", "discrete", "V", None, "voltage command, held for one sample time"),
         Var("scenario", "Integer", "parameter", "fixed", "", s["scenario"],
             "reference: 0 = input y_ref, 1 = step of height amplitude at t = 0, 2 = sine amplitude sin(2 pi f t)",
@@ -51,9 +54,10 @@ def variables(config: Dict[str, float], start: Dict[str, float]) -> List[Var]:
             True),
         Var("y_max", "Real", "parameter", "fixed", "m", config["y_max"], "output limit |y| <= y_max (sensor range)",
             0.0, INF, True),
-        Var("R_series", "Real", "parameter", "fixed", "Ohm", config["R_series"],
-            "series resistor of the bench: 0, the current is the input i; >= 1e-6, it is v_shunt / R_series",
-            0.0, INF),
+        Var("R_series", "Real", "parameter", "fixed", "Ohm", s.get("R_series", config["R_series"]),
+            "series resistance between the driver and the strip, as the plant's R_series (the default is the plant "
+            "FMUs'): the model predicts through it; 0, the current is the input i; >= 1e-6, it is "
+            "v_shunt / R_series", 0.0, INF),
         Var("Ts", "Real", "local", "constant", "s", config["Ts"], "sample time (fixed at build time)"),
         Var("N", "Integer", "local", "constant", "", config["N"],
             "prediction horizon in samples (fixed at build time)"),

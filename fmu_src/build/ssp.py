@@ -74,7 +74,8 @@ def mpc_start(scenario: str) -> Dict[str, float]:
     kind, amplitude, frequency = CLOSED_LOOP[scenario]["reference"]
     delays = {f"delay_{k}": v for k, v in jacobi_delays(COMM_STEP).items() if v}  # every SSP host steps Jacobi
     return {"scenario": MPC_SCENARIOS[kind], "amplitude": amplitude,
-            **({"frequency": frequency} if kind == "sine" else {}), **delays}
+            **({"frequency": frequency} if kind == "sine" else {}), **delays,
+            "R_series": NOMINAL_BENCH["ipmc"]["R_series"]}  # the controller predicts through the bench's shunt
 
 
 def closed_loop_bench(scenario: str) -> Bench:

@@ -23,6 +23,7 @@ struct ipmcctl {
     double U[N], u;            /* plan and the command applied now */
     int started, delayed;
     double V_max, du_max, y_max;
+    double r_series;           /* the model's series resistance (Ohm): an input of every generated function */
     double d_y, d_i, d_u;      /* loop delays (s): ages of y_meas and i_meas, delay of the command */
     long solves, constrained, failures, qp_iterations, restarts;
     int failed_in_row;         /* samples in a row that applied the shifted plan */
@@ -35,7 +36,7 @@ struct ipmcctl {
 size_t ipmcctl_size(void) { return sizeof(ipmcctl); }
 int ipmcctl_horizon(void) { return N; }
 double ipmcctl_sample_time(void) { return IPMCCTL_TS; }
-double ipmcctl_series_resistance(void) { return IPMCCTL_R_SERIES; }
+double ipmcctl_series_resistance(const ipmcctl* c) { return c->r_series; }
 int ipmcctl_state_size(void) { return NZ; }
 const double* ipmcctl_state(const ipmcctl* c) { return c->z; }
 const double* ipmcctl_plan(const ipmcctl* c) { return c->U; }
@@ -56,6 +57,14 @@ void ipmcctl_init(ipmcctl* c)
     c->V_max = IPMCCTL_V_MAX;
     c->du_max = IPMCCTL_DU_MAX;
     c->y_max = IPMCCTL_Y_MAX;
+    c->r_series = IPMCCTL_R_SERIES;
+}
+
+int ipmcctl_set_series_resistance(ipmcctl* c, double R_series)
+{
+    if (!(R_series >= 0.0) || !isfinite(R_series) || c->started) return IPMCCTL_BAD_SERIES;
+    c->r_series = R_series;
+    return IPMCCTL_OK;
 }
 
 int ipmcctl_set_limits(ipmcctl* c, double V_max, double du_max, double y_max)
@@ -84,7 +93,7 @@ int ipmcctl_set_delays(ipmcctl* c, double d_y, double d_i, double d_u)
 static int advance(ipmcctl* c, double dt)
 {
     if (!(dt > 0.0)) return 0;
-    const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, &dt};
+    const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, &dt, &c->r_series};
     casadi_real* res[IPMCCTL_RES_SIZE] = {c->z1, c->P1};
     if (ipmcctl_ekf_advance(arg, res, c->iw, c->w, 0)) return 1;
     memcpy(c->z, c->z1, sizeof c->z);
@@ -95,7 +104,9 @@ static int advance(ipmcctl* c, double dt)
 /* z, P <- the measurement update by y and i (which < 0), y only (0) or i only (1); 1 on failure */
 static int update(ipmcctl* c, int which, double y, double i)
 {
-    const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, which == 1 ? &i : &y, &i};
+    /* (z, P, u, y, i, R) for both measurements, (z, P, u, y or i, R) for one */
+    const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, which == 1 ? &i : &y,
+                                                which < 0 ? &i : &c->r_series, &c->r_series};
     casadi_real* res[IPMCCTL_RES_SIZE] = {c->z1, c->P1};
     int bad = which < 0 ? ipmcctl_ekf_update(arg, res, c->iw, c->w, 0)
                         : (which == 0 ? ipmcctl_ekf_update_y : ipmcctl_ekf_update_i)(arg, res, c->iw, c->w, 0);
@@ -235,7 +246,7 @@ long ipmcctl_restarts(const ipmcctl* c) { return c->restarts; }
 static int implausible(const ipmcctl* c, double y, double i)
 {
     return fabs(y) > IPMCCTL_IMPLAUSIBLE * c->y_max ||
-           (IPMCCTL_R_SERIES > 0.0 && fabs(i) > IPMCCTL_IMPLAUSIBLE * c->V_max / IPMCCTL_R_SERIES);
+           (c->r_series > 0.0 && fabs(i) > IPMCCTL_IMPLAUSIBLE * c->V_max / c->r_series);
 }
 
 /* The filter: predict with the command held over the last sample, then update (only update at the first); with
@@ -248,7 +259,7 @@ static int filter(ipmcctl* c, double y_meas, double i_meas)
     if (c->delayed) {
         bad = delayed_filter(c, y_meas, i_meas);
     } else {
-        const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, &y_meas, &i_meas};
+        const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, &y_meas, &i_meas, &c->r_series};
         casadi_real* res[IPMCCTL_RES_SIZE] = {c->z1, c->P1};
         bad = c->started ? ipmcctl_ekf_step(arg, res, c->iw, c->w, 0) : ipmcctl_ekf_update(arg, res, c->iw, c->w, 0);
         if (!bad) {
@@ -268,7 +279,7 @@ int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, do
     int bad = filter(c, y_meas, i_meas);
     /* the MPC: one Gauss-Newton step from the shifted plan */
     double d = c->z[IPMCCTL_NX + IPMCCTL_NA], lim[3] = {c->V_max, c->du_max, c->y_max}, U[N], delta[N];
-    const casadi_real* a2[IPMCCTL_ARG_SIZE] = {c->z, c->U, c->z + IPMCCTL_NX, &d, ref, &c->u, lim};
+    const casadi_real* a2[IPMCCTL_ARG_SIZE] = {c->z, c->U, c->z + IPMCCTL_NX, &d, ref, &c->u, lim, &c->r_series};
     casadi_real* r2[IPMCCTL_RES_SIZE] = {c->U0, c->Uu, c->Y, c->J, c->H, c->g, c->rate0, c->excess};
     int ok = bad == 0 && !ipmcctl_mpc_iteration(a2, r2, c->iw, c->w, 0);
     if (ok) {

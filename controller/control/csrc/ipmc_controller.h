@@ -7,7 +7,8 @@
  *   u       the voltage to apply now and hold for one sample time (V).
  * With loop delays (ipmcctl_set_delays) u is the voltage for the sample starting when it reaches the plant.
  * Horizon, sample time, weights and the model's parameters are fixed when the sources are generated
- * (`ipmc build`, from the parameter set it was given); the limits can be changed between samples.
+ * (`ipmc build`, from the parameter set it was given); the limits can be changed between samples, and the series
+ * resistance of the bench (shunt + contact, which the model predicts with) before the first.
  * Generated sources: ipmcctl_generated.c/.h (casadi, from the models/ equations), ipmcctl_config.h.
  */
 #ifndef IPMC_CONTROLLER_H
@@ -21,6 +22,7 @@
 #define IPMCCTL_SET_ASIDE 3     /* a reading beyond the bench's (IPMCCTL_IMPLAUSIBLE): the shifted plan (counted) */
 #define IPMCCTL_BAD_LIMITS 3
 #define IPMCCTL_BAD_DELAYS 4
+#define IPMCCTL_BAD_SERIES 5
 
 typedef struct ipmcctl ipmcctl;
 
@@ -31,11 +33,14 @@ int ipmcctl_set_limits(ipmcctl* c, double V_max, double du_max, double y_max); /
  * long after it the plant receives u.  All >= 0, d_u + d_y <= Ts, d_u + d_i <= Ts; 0 (the default) with a
  * Gauss-Seidel master.  The filter then predicts over them, and ref[k] must be y_ref(t + d_u + (k + 1) Ts). */
 int ipmcctl_set_delays(ipmcctl* c, double d_y, double d_i, double d_u);
+/* The series resistance R_series >= 0 (Ohm) between the driver and the strip, before the first step (default: the
+ * parameter set's, IPMCCTL_R_SERIES): the model predicts the current and the terminal voltage through it. */
+int ipmcctl_set_series_resistance(ipmcctl* c, double R_series);
 int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, double* u);
 
 int ipmcctl_horizon(void);                 /* N samples */
 double ipmcctl_sample_time(void);          /* Ts (s) */
-double ipmcctl_series_resistance(void);    /* R_series (Ohm) of the model: i = v_shunt / R_series */
+double ipmcctl_series_resistance(const ipmcctl* c); /* R_series (Ohm) the model predicts with */
 int ipmcctl_state_size(void);              /* length of the filter's state z = [x, a, d] */
 const double* ipmcctl_state(const ipmcctl* c);  /* the filter's estimate z */
 const double* ipmcctl_plan(const ipmcctl* c);   /* the current plan U (horizon samples, V) */

@@ -54,6 +54,10 @@ int backend_init(void* b, double* v, double t0, char* msg, size_t size)
                  "(the current is v_shunt / R_series)", R);
         return BACKEND_ERROR;
     }
+    if (ipmcctl_set_series_resistance(controller(b), R) != IPMCCTL_OK) {
+        snprintf(msg, size, "parameter R_series = %g Ohm must be finite", R);
+        return BACKEND_ERROR;
+    }
     v[VR_V_CMD] = v[VR_SOLVES] = v[VR_SOLVER_FAILURES] = 0.0;
     v[VR_T_SAMPLE] = 0.0; /* before the first sample */
     m->t_start = t0;
