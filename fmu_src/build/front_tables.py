@@ -96,9 +96,14 @@ def front_header(model_description: bytes, resources: bool) -> str:
     for vr, (sv, typ) in by_vr.items():
         cell[vr] = (typ.tag[0], CAUSALITY_LETTERS[sv.get("causality", "local")],
                     sv.get("variability", "continuous") in ("fixed", "constant"), sv.get("name"))
+    me = []  # an FMU with the Model Exchange interface: its sizes (fmi2_front.c compiles its ME calls)
+    if root.find("ModelExchange") is not None:
+        n_states = len(root.findall("ModelStructure/Derivatives/Unknown"))
+        me = [("FRONT_MODEL_EXCHANGE", 1), ("FRONT_N_STATES", n_states),
+              ("FRONT_N_EVENT_INDICATORS", int(root.get("numberOfEventIndicators", "0")))]
     return render(Tables(HEADER, "fmu_src/build/front_tables.py from the model description", defines=[
         ("FRONT_NAME", root.find("CoSimulation").get("modelIdentifier")), ("FRONT_GUID", root.get("guid")),
-        ("FRONT_RESOURCES", int(resources)), ("N_VARS", n)], arrays=[
+        ("FRONT_RESOURCES", int(resources)), ("N_VARS", n), *me], arrays=[
         ("char", "VAR_TYPE[N_VARS]", [Char(c[0]) if c[0] != "\0" else C("'\\0'") for c in cell]),
         ("char", "VAR_CAUSALITY[N_VARS]", [Char(c[1]) for c in cell]),
         ("char", "VAR_FIXED[N_VARS]", [c[2] for c in cell]),

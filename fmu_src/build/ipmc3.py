@@ -181,7 +181,7 @@ BUILD_DESCRIPTION = ipmc_native.build_description(
 def generate_sources(src: Path, md2: bytes, build_defaults: Dict[str, float]) -> bytes:
     """Every source of IPMC3 in src; its modelDescription.xml."""
     guid = ipmc_native.generate_sources(src, md2, build_defaults)
-    md3, variables, time_vr = model_description(ipmc_native.native_model_description(md2, guid))
+    md3, variables, time_vr = model_description(ipmc_native.native_model_description(md2, guid, False))
     headers = ipmc_native.fmi_header_dir()
     for h in FMI3_HEADERS:
         shutil.copy2(headers / h, src / h)

@@ -52,6 +52,11 @@ def _kind(name: str) -> tuple:
              "variant": ("K_VARIANT", 0), "fmu_error": ("K_FMU_ERROR", 0), "f_mode": ("K_F_MODE", 0)}
     if name in fixed:
         return fixed[name]
+    states = [st[0] for st in STATES]
+    if name in states:
+        return "K_STATE", states.index(name)
+    if name.startswith("der(") and name[4:-1] in states:
+        return "K_DERIVATIVE", states.index(name[4:-1])
     if name in cg.OUTPUT_NAMES:
         return "K_OUTPUT", cg.OUTPUT_NAMES.index(name)
     if name in cg.PARAM_NAMES:
@@ -95,7 +100,7 @@ def _variant_tables(order: List[str], max_vp: int) -> list:
         fitted = load_fitted(s)
         values = [[float(v) for v in fitted[n]["params"]] if n in VARIANTS else [] for n in order]
         rows.append([v + [0.0] * (max_vp - len(v)) for v in values])
-    works = [f"{cg.PREFIX}{f}_work" for f in ("coeffs", "substep", "outputs", "yqs", "profile", "fixed")]
+    works = [f"{cg.PREFIX}{f}_work" for f in ("coeffs", "substep", "outputs", "yqs", "profile", "fixed", "rhs")]
     works += [f"{cg.PREFIX}{k}_{n}_work" for n in order if n != "physics" for k in ("vmodel", "vstep")]
     return [
         ("double", "VARIANT_PARAMS[N_SPECIMENS][N_VARIANTS][MAX_VARIANT_PARAMS]", rows),
@@ -120,29 +125,83 @@ def backend_tables(model_description: bytes, build_defaults: Dict[str, float]) -
         ("FINE_SPAN", float(FINE_SPAN)), ("N_SPECIMENS", len(TABLE_2)), ("N_VARIANTS", len(order)),
         ("MAX_VARIANT_PARAMS", max_vp), ("MAX_VARIANT_STATES", max(1, max(VARIANT_STATES.values()))),
         ("MAX_VARIANT_MODEL", max(1, max(cg.model_size(n) for n in order if n != "physics"))),
-        *[(f"P_{n.upper()}", pn.index(n)) for n in ("L", "V_max", "zeta", "R_series")]]
+        *[(f"P_{n.upper()}", pn.index(n)) for n in ("L", "V_max", "zeta", "R_series", "C_0", "r_0", "r_1")]]
     return Tables("ipmcn_vars.h", "fmu_src/build/ipmc_native.py", defines=defines,
                   columns=[_variables(model_description)],
                   arrays=_parameter_tables(build_defaults) + _variant_tables(order, max_vp))
 
 
-def native_model_description(model_description: bytes, guid: str) -> bytes:
-    """IPMC.fmu's modelDescription.xml with this FMU's identifier, GUID and source files."""
+# The Model Exchange interface's continuous states x.<models.plant.STATE_NAMES> and their derivatives: name,
+# unit, derivative's unit, description; value references after IPMC.fmu's variables
+STATES = (("x.q", "C", "A", "charge of the capacitor C, v_C = q / C (3.10)"),
+          ("x.m_r", "1", "1/s", "migration state of R_s (gen. 3.8)"),
+          ("x.m_c", "1", "1/s", "migration state of C (gen. 3.9)"),
+          ("x.w", "A", "A/s", "accumulated series-conductance change (gen. 3.19)"),
+          ("x.eta", "m", "m/s", "tip deflection of the first bending mode"),
+          ("x.eta_dot", "m/s", "m/s2", "velocity of the first bending mode"))
+N_EVENT_INDICATORS = 1  # m_r: d|m_r|/dt in the conductance work changes sign where m_r crosses 0 (docs/model.md N8)
+UNITS = {"C": {"A": "1", "s": "1"}, "A": {"A": "1"}, "A/s": {"A": "1", "s": "-1"}, "1": {}, "1/s": {"s": "-1"},
+         "m": {"m": "1"}, "m/s": {"m": "1", "s": "-1"}, "m/s2": {"m": "1", "s": "-2"}}
+
+
+def _interface(parent: ET.Element, tag: str, ident: str, extra: Dict[str, str]) -> ET.Element:
+    """The <CoSimulation> or <ModelExchange> element of a native plant FMU, with its source files."""
+    el = parent.find(tag)
+    if el is None:
+        el = ET.Element(tag)
+        parent.insert(list(parent).index(parent.find("CoSimulation")), el)  # ModelExchange comes first
+    el.attrib.clear()
+    el.set("modelIdentifier", ident)
+    el.set("needsExecutionTool", "false")
+    for flag in ("canGetAndSetFMUstate", "canSerializeFMUstate", "canNotUseMemoryManagementFunctions"):
+        el.set(flag, "true")
+    el.attrib.update(extra)
+    for child in list(el):
+        el.remove(child)
+    files = ET.SubElement(el, "SourceFiles")
+    for name in SOURCES:
+        ET.SubElement(files, "File", name=name)
+    return el
+
+
+def _add_states(root: ET.Element) -> None:
+    """The continuous states, their derivatives, and the model structure Model Exchange asks for."""
+    variables = root.find("ModelVariables")
+    n = len(list(variables))
+    units = root.find("UnitDefinitions")
+    known = {u.get("name") for u in units}
+    for unit, base in UNITS.items():
+        if unit not in known:
+            ET.SubElement(ET.SubElement(units, "Unit", name=unit), "BaseUnit", base)
+    for k, (name, unit, _, doc) in enumerate(STATES):
+        sv = ET.SubElement(variables, "ScalarVariable", name=name, valueReference=str(n + k), description=doc,
+                           causality="local", variability="continuous", initial="exact")
+        ET.SubElement(sv, "Real", start="0", unit=unit)
+    for k, (name, _, unit, _) in enumerate(STATES):
+        sv = ET.SubElement(variables, "ScalarVariable", name=f"der({name})", valueReference=str(n + len(STATES) + k),
+                           description=f"derivative of {name}", causality="local", variability="continuous")
+        ET.SubElement(sv, "Real", derivative=str(n + k + 1), unit=unit)
+    structure = root.find("ModelStructure")
+    derivatives = ET.Element("Derivatives")
+    structure.insert(1, derivatives)  # Outputs, Derivatives, InitialUnknowns
+    for k in range(len(STATES)):
+        ET.SubElement(derivatives, "Unknown", index=str(n + len(STATES) + k + 1))
+        ET.SubElement(structure.find("InitialUnknowns"), "Unknown", index=str(n + len(STATES) + k + 1))
+    root.set("numberOfEventIndicators", str(N_EVENT_INDICATORS))
+
+
+def native_model_description(model_description: bytes, guid: str, model_exchange: bool = True) -> bytes:
+    """IPMC.fmu's modelDescription.xml with this FMU's identifier, GUID and source files (and Model Exchange)."""
     root = ET.fromstring(model_description)
     root.set("modelName", IDENT)
     root.set("guid", guid)
     root.set("description", root.get("description", "") + " (native C build, no Python needed)")
-    cs = root.find("CoSimulation")
-    cs.set("modelIdentifier", IDENT)
-    for flag in ("canHandleVariableCommunicationStepSize", "canGetAndSetFMUstate", "canSerializeFMUstate",
-                 "canNotUseMemoryManagementFunctions"):
-        cs.set(flag, "true")
-    cs.set("needsExecutionTool", "false")
-    for child in list(cs):
-        cs.remove(child)
-    files = ET.SubElement(cs, "SourceFiles")
-    for name in SOURCES:
-        ET.SubElement(files, "File", name=name)
+    if model_exchange:
+        _interface(root, "ModelExchange", IDENT, {"completedIntegratorStepNotNeeded": "true"})
+        _add_states(root)
+    _interface(root, "CoSimulation", IDENT, {"canHandleVariableCommunicationStepSize": "true",
+                                             "canInterpolateInputs": "false",
+                                             "canBeInstantiatedOnlyOncePerProcess": "false"})
     ET.indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
 
@@ -187,8 +246,8 @@ def generate_sources(dest: Path, model_description: bytes, build_defaults: Dict[
     guid = guid_of(*((dest / name).read_bytes() for name in (*SOURCES, *FRONT_FILES)),
                    without_guid(model_description),  # IPMC.fmu's interface, not its GUID
                    json.dumps(build_defaults, sort_keys=True))
-    write_tables(dest, native_model_description(model_description, guid), False,
-                 [backend_tables(model_description, build_defaults)])
+    native = native_model_description(model_description, guid)
+    write_tables(dest, native, False, [backend_tables(native, build_defaults)])
     (dest / "buildDescription.xml").write_text(BUILD_DESCRIPTION, encoding="utf-8")
     return guid
 

@@ -19,7 +19,7 @@ import casadi as ca
 
 from ipmc_fmu.models.mechanical import N_PROFILE, fixed_point_profile, mode_frequency
 from ipmc_fmu.models.parameters import IPMCParams
-from ipmc_fmu.models.plant import N_STATES, algebraic
+from ipmc_fmu.models.plant import N_STATES, algebraic, rhs
 from ipmc_fmu.models.stepper import N_COEFFS, quasi_static_at, substep, substep_coefficients
 from ipmc_fmu.models.variants import VARIANT_IDS, VARIANT_STATES, VARIANTS, discrete_model, variant_update
 
@@ -54,7 +54,20 @@ def _plant_functions() -> List[ca.Function]:
     profile = profile_function(PREFIX)
     fixed = ca.Function(PREFIX + "fixed", [pv], [ca.vertcat(mode_frequency(p.E, p.rho, p.L, p.h) / (2 * ca.pi),
                                                          *[p.L * (k + 1) / N_PROFILE for k in range(N_PROFILE)])])
-    return [coeffs, sub, outputs, yqs, profile, fixed]
+    return [coeffs, sub, outputs, yqs, profile, fixed, derivatives_function(pv, x, V)]
+
+
+def derivatives_function(pv: ca.SX, x: ca.SX, V: ca.SX) -> ca.Function:
+    """<prefix>rhs(x, V, p) -> dx/dt of `models.plant.rhs`: the Model Exchange interface's derivatives.
+
+    beam is a symbol here: without the bending mode eta and eta_dot stand still (the tip is y_qs), as in the
+    co-simulation step.
+    """
+    p = _symbolic_params(pv)
+    with_mode = dataclasses.replace(IPMCParams(), beam=True, **{n: getattr(p, n) for n in PARAM_NAMES if n != "beam"})
+    dx = rhs([x[k] for k in range(N_STATES)], V, with_mode)
+    dx = [*dx[:4], *(ca.if_else(p.beam, d, 0.0) for d in dx[4:])]
+    return ca.Function(PREFIX + "rhs", [x, V, pv], [ca.vertcat(*dx)])
 
 
 def profile_function(prefix: str) -> ca.Function:
@@ -120,7 +133,7 @@ def model_size(name: str) -> int:
 
 # Hot functions run every step and get -O2; the setup functions (matrix exponentials, once per
 # step length) are long straight-line code that -O1 compiles in half the time at no cost per step.
-HOT = ("substep", "outputs", "yqs", "profile", "vstep_")
+HOT = ("substep", "outputs", "yqs", "profile", "vstep_", "rhs")
 GENERATED = {"ipmcn_model": "-O2", "ipmcn_setup": "-O1"}  # file stem -> optimisation level
 
 

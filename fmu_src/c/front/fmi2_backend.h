@@ -21,7 +21,7 @@
 enum { BE_OK = 0, BE_WARNING = 1, BE_DISCARD = 2, BE_ERROR = 3 };
 
 /* the call order the front keeps; a back end's FMU state stores the one it was taken in */
-enum { MODE_INSTANTIATED = 1, MODE_INIT = 2, MODE_STEP = 4, MODE_TERMINATED = 8 };
+enum { MODE_INSTANTIATED = 1, MODE_INIT = 2, MODE_STEP = 4, MODE_TERMINATED = 8, MODE_EVENT = 16, MODE_CONT = 32 };
 
 typedef struct Front Front; /* the instance, opaque to the back end */
 
@@ -62,5 +62,16 @@ void be_free_state(void* b, void* state);
 int be_state_size(void* b, const void* state, size_t* size);
 int be_serialize(void* b, const void* state, char bytes[], size_t size);
 int be_deserialize(void* b, const char bytes[], size_t size, void** state);
+
+/* Model Exchange (a back end whose FMU declares it; the front compiles these calls with FRONT_MODEL_EXCHANGE):
+ * the instance was made for it; the time; the continuous states, set and read; their derivatives, the event
+ * indicators and the states' nominal values.  Array lengths are the FMU's, checked by the front; states finite. */
+void be_me_instantiated(void* b);
+int be_me_set_time(void* b, double t);
+int be_me_set_states(void* b, const double x[], size_t n);
+int be_me_get_states(void* b, double x[], size_t n);
+int be_me_derivatives(void* b, double dx[], size_t n);
+int be_me_event_indicators(void* b, double z[], size_t n);
+int be_me_nominals(void* b, double x[], size_t n);
 
 #endif

@@ -23,7 +23,8 @@
 
 #define MAGIC_LIVE 0x46524e54u /* "FRNT" */
 #define MAGIC_DEAD 0xdeadbeefu
-#define ANY_MODE (MODE_INSTANTIATED | MODE_INIT | MODE_STEP | MODE_TERMINATED)
+#define ANY_MODE (MODE_INSTANTIATED | MODE_INIT | MODE_STEP | MODE_TERMINATED | MODE_EVENT | MODE_CONT)
+#define RUNNING (MODE_STEP | MODE_EVENT | MODE_CONT) /* after initialisation, before fmi2Terminate */
 
 struct Front {
     uint32_t magic; /* MAGIC_LIVE while the instance exists: a second fmi2FreeInstance is detected while the
@@ -36,11 +37,16 @@ struct Front {
     int t_free;                /* after a restored FMU state, any communication point is accepted */
     int stop_defined;          /* fmi2SetupExperiment's stop time: an experiment setting, not part of a state */
     double t_stop;
+    int me;            /* instantiated for Model Exchange (FRONT_MODEL_EXCHANGE): modes MODE_EVENT, MODE_CONT */
+    double t_event;    /* Model Exchange: the time of the last event; fmi2SetTime may not go before it */
     void* be;
 };
 
 int front_mode(const Front* f) { return f->mode; }
-double front_time(const Front* f) { return f->mode == MODE_STEP || f->mode == MODE_TERMINATED ? f->t : f->t_start; }
+double front_time(const Front* f)
+{
+    return f->mode & (RUNNING | MODE_TERMINATED) ? f->t : f->t_start;
+}
 
 /* The host's logger with the formatted text.  The logger is printf-like, but many hosts print the format as it
  * is: the text goes as the format with every '%' doubled, so that both kinds of host show it right. */
@@ -190,10 +196,19 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     tmp.log_warnings = 1; /* errors and warnings until the host says otherwise */
     tmp.log_all = loggingOn ? 1 : 0;
     tmp.mode = MODE_INSTANTIATED;
+#ifdef FRONT_MODEL_EXCHANGE
+    if (type != fmi2CoSimulation && type != fmi2ModelExchange) {
+        fail(&tmp, "fmi2Instantiate: fmuType = %d is neither fmi2ModelExchange (0) nor fmi2CoSimulation (1)",
+             (int)type);
+        return NULL;
+    }
+    tmp.me = type == fmi2ModelExchange;
+#else
     if (type != fmi2CoSimulation) {
         fail(&tmp, "fmi2Instantiate: %s supports co-simulation only (fmuType = %d)", FRONT_NAME, (int)type);
         return NULL;
     }
+#endif
     if (!guid || strcmp(guid, FRONT_GUID) != 0) {
         fail(&tmp, "fmi2Instantiate: GUID %.200s does not match this FMU's %s (a modelDescription.xml of another "
              "build?)", guid ? guid : "(null)", FRONT_GUID);
@@ -215,6 +230,9 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         free(f);
         return NULL;
     }
+#ifdef FRONT_MODEL_EXCHANGE
+    if (f->me) be_me_instantiated(f->be);
+#endif
     f->magic = MAGIC_LIVE;
     return f;
 }
@@ -279,8 +297,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
     BEGIN("fmi2ExitInitializationMode", MODE_INIT, "without fmi2EnterInitializationMode, or twice");
     int st = be_exit_init(f->be, f->t_start);
     if (st < BE_DISCARD) { /* a failed initialisation stays in initialisation mode: fix the parameters, retry */
-        f->mode = MODE_STEP;
-        f->t = f->t_start;
+        f->mode = f->me ? MODE_EVENT : MODE_STEP; /* Model Exchange starts in event mode */
+        f->t = f->t_event = f->t_start;
         f->t_free = 0;
     }
     return status_of(st);
@@ -288,7 +306,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
 
 fmi2Status fmi2Terminate(fmi2Component comp)
 {
-    BEGIN("fmi2Terminate", MODE_STEP, "is allowed only after initialisation");
+    BEGIN("fmi2Terminate", RUNNING, "is allowed only after initialisation");
     int st = be_terminate(f->be);
     if (st < BE_DISCARD) f->mode = MODE_TERMINATED;
     return status_of(st);
@@ -311,6 +329,8 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
 {
     BEGIN("fmi2DoStep", ANY_MODE, "");
     (void)noSetPrior;
+    if (f->me) return fail(f, "fmi2DoStep: the instance was made for Model Exchange (fmuType = fmi2ModelExchange); "
+                           "the host integrates it");
     if (f->mode == MODE_TERMINATED) return fail(f, "fmi2DoStep called after fmi2Terminate");
     if (f->mode != MODE_STEP) return fail(f, "fmi2DoStep called before the FMU was initialised successfully");
     if (!(h > 0.0) || !isfinite(h)) return fail(f, "fmi2DoStep: step size %.17g s must be finite and > 0", h);
@@ -369,7 +389,7 @@ static int check_refs(Front* f, const char* fn, char type, const fmi2ValueRefere
             fail(f, "%s: %s cannot be set after fmi2Terminate; nothing was set", fn, VAR_NAME[vr[k]]);
             return 0;
         }
-        if (cause == 'p' && VAR_FIXED[vr[k]] && f->mode == MODE_STEP) {
+        if (cause == 'p' && VAR_FIXED[vr[k]] && (f->mode & RUNNING)) {
             fail(f, "%s: parameter %s is fixed after initialisation (set it before fmi2ExitInitializationMode, or "
                  "fmi2Reset); nothing was set", fn, VAR_NAME[vr[k]]);
             return 0;
@@ -441,8 +461,12 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
     int st = be_set_state(f->be, state, &mode, &t);
     if (st >= BE_DISCARD) return fmi2Error;
     if (isfinite(t)) f->t = t;
-    /* the call order goes on from the mode the state was taken in */
+    /* the call order goes on from the mode the state was taken in (Model Exchange: event mode, at its time) */
     f->mode = (mode & ANY_MODE) && !(mode & (mode - 1)) ? mode : MODE_STEP;
+    if (f->me && f->mode == MODE_STEP) {
+        f->mode = MODE_EVENT;
+        f->t_event = f->t;
+    }
     f->t_free = 1; /* a restored state may continue from any communication point */
     return status_of(st);
 }
@@ -540,6 +564,125 @@ NO_STATUS(fmi2GetStatus, fmi2Status)
 NO_STATUS(fmi2GetIntegerStatus, fmi2Integer)
 NO_STATUS(fmi2GetBooleanStatus, fmi2Boolean)
 NO_STATUS(fmi2GetStringStatus, fmi2String)
+
+
+/* ---------------- Model Exchange (an FMU whose modelDescription declares it) ---------------- */
+
+#ifdef FRONT_MODEL_EXCHANGE
+#define ME_RUNNING (MODE_EVENT | MODE_CONT)
+#define ME_READ (MODE_INIT | MODE_EVENT | MODE_CONT | MODE_TERMINATED)
+
+/* the first lines of a Model Exchange call: as BEGIN, and refused on an instance made for co-simulation */
+#define BEGIN_ME(name, mask, rule)                                                                     \
+    BEGIN(name, mask, rule);                                                                           \
+    if (!f->me) return fail(f, "%s: the instance was made for co-simulation (fmuType = fmi2CoSimulation); "   \
+                            "Model Exchange calls need fmi2ModelExchange", fn_name);
+
+/* an array argument of the FMU's length n_fmu: 1, or 0 after logging why */
+static int me_array(Front* f, const char* fn, const void* a, size_t n, size_t n_fmu, const char* what)
+{
+    if (n != n_fmu) {
+        fail(f, "%s: %zu %s, but this FMU has %zu; nothing was done", fn, n, what, n_fmu);
+        return 0;
+    }
+    if (n > 0 && a == NULL) {
+        fail(f, "%s: NULL array for %zu %s", fn, n, what);
+        return 0;
+    }
+    return 1;
+}
+
+fmi2Status fmi2EnterEventMode(fmi2Component comp)
+{
+    BEGIN_ME("fmi2EnterEventMode", ME_RUNNING, "is allowed only after initialisation, before fmi2Terminate");
+    f->mode = MODE_EVENT;
+    f->t_event = f->t;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo* info)
+{
+    BEGIN_ME("fmi2NewDiscreteStates", MODE_EVENT, "is allowed only in event mode");
+    if (info == NULL) return fail(f, "fmi2NewDiscreteStates: NULL fmi2EventInfo pointer");
+    /* the plant has no discrete states and no time events: nothing changes at an event */
+    info->newDiscreteStatesNeeded = fmi2False;
+    info->terminateSimulation = fmi2False;
+    info->nominalsOfContinuousStatesChanged = fmi2False;
+    info->valuesOfContinuousStatesChanged = fmi2False;
+    info->nextEventTimeDefined = fmi2False;
+    info->nextEventTime = 0.0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp)
+{
+    BEGIN_ME("fmi2EnterContinuousTimeMode", MODE_EVENT, "is allowed only in event mode");
+    f->mode = MODE_CONT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean* enterEventMode, fmi2Boolean* terminateSimulation)
+{
+    BEGIN_ME("fmi2CompletedIntegratorStep", MODE_CONT, "is allowed only in continuous-time mode");
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (enterEventMode == NULL || terminateSimulation == NULL)
+        return fail(f, "fmi2CompletedIntegratorStep: NULL enterEventMode or terminateSimulation pointer");
+    *enterEventMode = fmi2False;
+    *terminateSimulation = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real t)
+{
+    BEGIN_ME("fmi2SetTime", ME_RUNNING, "is allowed only after initialisation, before fmi2Terminate");
+    if (!isfinite(t)) return fail(f, "fmi2SetTime: time %g s is not finite", t);
+    if (t < f->t_event - 1e-9 * fmax(1.0, fabs(f->t_event)))
+        return fail(f, "fmi2SetTime: time %.17g s goes back before the last event or the start, %.17g s (restore an "
+                    "FMU state to go back in time); the instance is unchanged", t, f->t_event);
+    int st = be_me_set_time(f->be, t);
+    if (st < BE_DISCARD) f->t = t;
+    return status_of(st);
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_t nx)
+{
+    BEGIN_ME("fmi2SetContinuousStates", ME_RUNNING, "is allowed only after initialisation, before fmi2Terminate");
+    if (!me_array(f, fn_name, x, nx, FRONT_N_STATES, "states")) return fmi2Error;
+    for (size_t k = 0; k < nx; ++k)
+        if (!isfinite(x[k]))
+            return fail(f, "fmi2SetContinuousStates: state %zu = %g is not finite; nothing was set", k, x[k]);
+    return status_of(be_me_set_states(f->be, x, nx));
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx)
+{
+    BEGIN_ME("fmi2GetContinuousStates", ME_READ, "is allowed only from initialisation on");
+    if (!me_array(f, fn_name, x, nx, FRONT_N_STATES, "states")) return fmi2Error;
+    return status_of(be_me_get_states(f->be, x, nx));
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real dx[], size_t nx)
+{
+    BEGIN_ME("fmi2GetDerivatives", ME_READ, "is allowed only from initialisation on");
+    if (!me_array(f, fn_name, dx, nx, FRONT_N_STATES, "derivatives")) return fmi2Error;
+    return status_of(be_me_derivatives(f->be, dx, nx));
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real z[], size_t ni)
+{
+    BEGIN_ME("fmi2GetEventIndicators", ME_READ, "is allowed only from initialisation on");
+    if (!me_array(f, fn_name, z, ni, FRONT_N_EVENT_INDICATORS, "event indicators")) return fmi2Error;
+    return status_of(be_me_event_indicators(f->be, z, ni));
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx)
+{
+    BEGIN_ME("fmi2GetNominalsOfContinuousStates", ANY_MODE, "");
+    if (!me_array(f, fn_name, x, nx, FRONT_N_STATES, "nominals")) return fmi2Error;
+    return status_of(be_me_nominals(f->be, x, nx));
+}
+#endif
 
 #ifndef FMI2_FUNCTION_PREFIX
 #pragma GCC visibility pop

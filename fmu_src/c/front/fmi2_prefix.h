@@ -76,6 +76,26 @@
 #define fmi2GetBooleanStatus FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2GetBooleanStatus)
 #undef fmi2GetStringStatus
 #define fmi2GetStringStatus FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2GetStringStatus)
+#undef fmi2EnterEventMode
+#define fmi2EnterEventMode FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2EnterEventMode)
+#undef fmi2NewDiscreteStates
+#define fmi2NewDiscreteStates FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2NewDiscreteStates)
+#undef fmi2EnterContinuousTimeMode
+#define fmi2EnterContinuousTimeMode FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2EnterContinuousTimeMode)
+#undef fmi2CompletedIntegratorStep
+#define fmi2CompletedIntegratorStep FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2CompletedIntegratorStep)
+#undef fmi2SetTime
+#define fmi2SetTime FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2SetTime)
+#undef fmi2SetContinuousStates
+#define fmi2SetContinuousStates FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2SetContinuousStates)
+#undef fmi2GetDerivatives
+#define fmi2GetDerivatives FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2GetDerivatives)
+#undef fmi2GetEventIndicators
+#define fmi2GetEventIndicators FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2GetEventIndicators)
+#undef fmi2GetContinuousStates
+#define fmi2GetContinuousStates FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2GetContinuousStates)
+#undef fmi2GetNominalsOfContinuousStates
+#define fmi2GetNominalsOfContinuousStates FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, fmi2GetNominalsOfContinuousStates)
 /* and every other external name of the front and its back ends (fmi2_backend.h, native/fmi2_cs_backend.h), so that
  * nothing of two FMUs' sources collides; a native FMU's other external names (the casadi-generated functions)
  * are renamed by its generated fmi2_names.h (fmu_src/build/function_prefix.py) */
@@ -104,6 +124,13 @@
 #define be_state_size FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_state_size)
 #define be_serialize FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_serialize)
 #define be_deserialize FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_deserialize)
+#define be_me_instantiated FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_instantiated)
+#define be_me_set_time FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_set_time)
+#define be_me_set_states FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_set_states)
+#define be_me_get_states FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_get_states)
+#define be_me_derivatives FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_derivatives)
+#define be_me_event_indicators FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_event_indicators)
+#define be_me_nominals FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_nominals)
 #define backend_size FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, backend_size)
 #define backend_check FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, backend_check)
 #define backend_init FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, backend_init)

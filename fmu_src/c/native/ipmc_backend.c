@@ -24,7 +24,7 @@
 /* what a variable of the table is; the generated table below refers to these */
 enum Kind {
     K_INPUT_V, K_OUTPUT, K_V_APPLIED, K_V_SHUNT, K_PROFILE, K_SLOPE, K_OVERVOLTAGE,
-    K_PARAM, K_SPECIMEN, K_VARIANT, K_FMU_ERROR, K_X_PROFILE, K_F_MODE
+    K_PARAM, K_SPECIMEN, K_VARIANT, K_FMU_ERROR, K_X_PROFILE, K_F_MODE, K_STATE, K_DERIVATIVE
 };
 typedef struct { int kind; int index; } VarInfo; /* by value reference; names and types: fmi2_vars.h */
 typedef int (*casadi_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
@@ -68,6 +68,8 @@ typedef struct {
     double vmodel_dt, vmodel[MAX_VARIANT_MODEL];
     int vmodel_valid;
     int fmu_error; /* the fmu_error output: the last initialisation or step failed */
+    int me;        /* instantiated for Model Exchange: the host integrates x */
+    int dirty;     /* Model Exchange: V or x changed since the outputs were computed */
     casadi_int* iw;
     casadi_real* w;
 } Ipmc;
@@ -262,6 +264,12 @@ int be_exit_init(void* b, double t0)
     double p[N_PARAMS];
     effective_params(c, p);
     if (!check_params(c, p)) return BE_ERROR; /* stays in initialisation mode: fix and retry */
+    if (c->me && c->s.variant != 0) {
+        ipmc_fail(c, "fmi2ExitInitializationMode: variant = %d (%s): Model Exchange has the physics tip model "
+                  "(variant = 0) only; the tip-model variants are discrete-time models, run them in co-simulation",
+                  c->s.variant, c->s.variant > 0 && c->s.variant < N_VARIANTS ? VARIANT_NAMES[c->s.variant] : "?");
+        return BE_ERROR;
+    }
     State before = c->s;
     memcpy(c->s.p, p, sizeof p);
     memset(c->s.x, 0, sizeof c->s.x);
@@ -386,20 +394,113 @@ int be_do_step(void* b, double t, double h)
     return BE_OK;
 }
 
+/* ---------------- Model Exchange (the host integrates x; docs/model.md N8) ---------------- */
+
+/* |x| of any state of this model in SI units is far below this (charges in C, migration states ~1, the
+ * conductance change in V/Ohm, m, m/s): a larger value is not a state of the plant, whatever its checksum */
+#define STATE_BOUND 1e30
+static int bounded(const double* x, int n);
+
+void be_me_instantiated(void* b) { ((Ipmc*)b)->me = 1; }
+
+/* outputs, V_applied and the overvoltage flag at the host's x and V (after initialisation) */
+static void me_refresh(Ipmc* c)
+{
+    if (!c->me || !c->dirty || !(c->s.mode == M_STEP || c->s.mode == M_TERMINATED)) return;
+    limit(c, c->s.V, &c->s.V_applied, &c->s.over);
+    refresh(c);
+    c->dirty = 0;
+}
+
+int be_me_set_time(void* b, double t)
+{
+    ((Ipmc*)b)->s.t = t; /* the plant does not depend on time itself */
+    return BE_OK;
+}
+
+int be_me_set_states(void* b, const double x[], size_t n)
+{
+    Ipmc* c = (Ipmc*)b;
+    if (!bounded(x, (int)n)) {
+        ipmc_fail(c, "fmi2SetContinuousStates: a state beyond %g in magnitude is not a state of this plant; nothing "
+                  "was set", STATE_BOUND);
+        return BE_ERROR;
+    }
+    memcpy(c->s.x, x, n * sizeof x[0]);
+    c->dirty = 1;
+    return BE_OK;
+}
+
+int be_me_get_states(void* b, double x[], size_t n)
+{
+    memcpy(x, ((Ipmc*)b)->s.x, n * sizeof x[0]);
+    return BE_OK;
+}
+
+int be_me_derivatives(void* b, double dx[], size_t n)
+{
+    Ipmc* c = (Ipmc*)b;
+    double d[N_X];
+    if (!(c->s.mode == M_STEP || c->s.mode == M_TERMINATED)) { /* at rest under V = 0 before initialisation */
+        for (size_t k = 0; k < n; ++k) dx[k] = 0.0;
+        return BE_OK;
+    }
+    me_refresh(c);
+    call(c, ipmcn_rhs, c->s.x, &c->s.V_applied, c->s.p, 0, 0, 0, d, 0); /* models.plant.rhs */
+    if (!all_finite(d, N_X)) {
+        char xs[6][40];
+        for (int k = 0; k < N_X; ++k) repr(c->s.x[k], xs[k], sizeof xs[k]);
+        ipmc_fail(c, "fmi2GetDerivatives: the derivatives are not finite at x = (%s, %s, %s, %s, %s, %s); the states "
+                  "lie outside the model's range", xs[0], xs[1], xs[2], xs[3], xs[4], xs[5]);
+        return BE_ERROR;
+    }
+    memcpy(dx, d, n * sizeof d[0]);
+    return BE_OK;
+}
+
+int be_me_event_indicators(void* b, double z[], size_t n)
+{
+    if (n > 0) z[0] = ((Ipmc*)b)->s.x[1]; /* m_r: where d|m_r|/dt, and with it dw/dt, changes sign */
+    return BE_OK;
+}
+
+int be_me_nominals(void* b, double x[], size_t n)
+{
+    Ipmc* c = (Ipmc*)b;
+    double p[N_PARAMS];
+    effective_params(c, p);
+    const double* pp = c->s.mode == M_STEP || c->s.mode == M_TERMINATED ? c->s.p : p;
+    double f = c->s.mode == M_STEP || c->s.mode == M_TERMINATED ? c->fixed[0] : 10.0;
+    double nominal[N_X] = {pp[P_C_0] * pp[P_V_MAX], 1.0, 1.0, pp[P_V_MAX] * pp[P_R_1] / pp[P_R_0], 1e-3,
+                           1e-3 * 2.0 * 3.14159265358979323846 * f};
+    for (size_t k = 0; k < n; ++k) x[k] = isfinite(nominal[k]) && nominal[k] > 0.0 ? nominal[k] : 1.0;
+    return BE_OK;
+}
+
 /* ---------------- values ---------------- */
 
 int be_get_real(void* b, const unsigned vr[], size_t n, double value[])
 {
     Ipmc* c = (Ipmc*)b;
-    double p[N_PARAMS];
+    double p[N_PARAMS], dx[N_X];
     const double* pp = c->s.p;
     if (c->s.mode == M_INSTANTIATED || c->s.mode == M_INIT) {
         effective_params(c, p);
         pp = p;
     }
+    me_refresh(c);
     for (size_t k = 0; k < n; ++k) {
         const VarInfo* vi = &VARS[vr[k]];
         switch (vi->kind) {
+        case K_STATE: value[k] = c->s.x[vi->index]; break;
+        case K_DERIVATIVE:
+            if (pp != c->s.p) {
+                value[k] = 0.0; /* at rest before initialisation */
+            } else {
+                if (be_me_derivatives(b, dx, N_X) != BE_OK) return BE_ERROR;
+                value[k] = dx[vi->index];
+            }
+            break;
         case K_INPUT_V: value[k] = c->s.V; break;
         case K_OUTPUT: value[k] = c->out[vi->index]; break;
         case K_V_APPLIED: value[k] = c->s.V_applied; break;
@@ -445,6 +546,7 @@ int be_get_integer(void* b, const unsigned vr[], size_t n, int value[])
 int be_get_boolean(void* b, const unsigned vr[], size_t n, int value[])
 {
     Ipmc* c = (Ipmc*)b;
+    me_refresh(c);
     double p[N_PARAMS];
     effective_params(c, p);
     for (size_t k = 0; k < n; ++k) {
@@ -462,6 +564,7 @@ int be_set_real(void* b, const unsigned vr[], size_t n, const double value[])
         const VarInfo* vi = &VARS[vr[k]];
         if (vi->kind == K_INPUT_V) {
             c->s.V = value[k];
+            c->dirty = c->me; /* Model Exchange: the outputs follow the input at once */
         } else if (vi->kind == K_PARAM) {
             c->s.pset[vi->index] = value[k];
             c->s.pset_flag[vi->index] = 1;
@@ -492,9 +595,6 @@ int be_set_boolean(void* b, const unsigned vr[], size_t n, const int value[])
 
 /* ---------------- FMU states ---------------- */
 
-/* |x| of any state of this model in SI units is far below this (charges in C, migration states ~1, the
- * conductance change in V/Ohm, m, m/s): a larger value is not a state of the plant, whatever its checksum */
-#define STATE_BOUND 1e30
 
 static int bounded(const double* x, int n)
 {
@@ -571,6 +671,7 @@ int be_set_state(void* b, const void* state, int* mode, double* time)
         }
     }
     apply_state(c, s);
+    c->dirty = 1;
     *mode = 1 << c->s.mode;
     *time = c->s.mode == M_STEP || c->s.mode == M_TERMINATED ? c->s.t : NAN;
     return BE_OK;
