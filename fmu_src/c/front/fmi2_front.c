@@ -573,10 +573,11 @@ NO_STATUS(fmi2GetStringStatus, fmi2String)
 #define ME_READ (MODE_INIT | MODE_EVENT | MODE_CONT | MODE_TERMINATED)
 
 /* the first lines of a Model Exchange call: as BEGIN, and refused on an instance made for co-simulation */
-#define BEGIN_ME(name, mask, rule)                                                                     \
-    BEGIN(name, mask, rule);                                                                           \
+#define BEGIN_ME(name, mask, rule)                                                                        \
+    BEGIN(name, ANY_MODE, "");                                                                            \
     if (!f->me) return fail(f, "%s: the instance was made for co-simulation (fmuType = fmi2CoSimulation); "   \
-                            "Model Exchange calls need fmi2ModelExchange", fn_name);
+                            "Model Exchange calls need fmi2ModelExchange", fn_name);                      \
+    if (!(f->mode & (mask))) return fail(f, "%s %s", fn_name, rule);
 
 /* an array argument of the FMU's length n_fmu: 1, or 0 after logging why */
 static int me_array(Front* f, const char* fn, const void* a, size_t n, size_t n_fmu, const char* what)

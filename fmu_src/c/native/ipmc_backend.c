@@ -403,13 +403,22 @@ static int bounded(const double* x, int n);
 
 void be_me_instantiated(void* b) { ((Ipmc*)b)->me = 1; }
 
-/* outputs, V_applied and the overvoltage flag at the host's x and V (after initialisation) */
-static void me_refresh(Ipmc* c)
+/* outputs, V_applied and the overvoltage flag at the host's x and V (after initialisation); 0 after logging why
+ * if the outputs are not finite there */
+static int me_refresh(Ipmc* c, const char* fn)
 {
-    if (!c->me || !c->dirty || !(c->s.mode == M_STEP || c->s.mode == M_TERMINATED)) return;
+    if (!c->me || !c->dirty || !(c->s.mode == M_STEP || c->s.mode == M_TERMINATED)) return 1;
     limit(c, c->s.V, &c->s.V_applied, &c->s.over);
     refresh(c);
+    if (!all_finite(c->out, N_OUTPUTS)) {
+        char xs[6][40];
+        for (int k = 0; k < N_X; ++k) repr(c->s.x[k], xs[k], sizeof xs[k]);
+        ipmc_fail(c, "%s: the outputs are not finite at the states x = (%s, %s, %s, %s, %s, %s) the host set; they lie "
+                  "outside the model's range", fn, xs[0], xs[1], xs[2], xs[3], xs[4], xs[5]);
+        return 0;
+    }
     c->dirty = 0;
+    return 1;
 }
 
 int be_me_set_time(void* b, double t)
@@ -445,7 +454,7 @@ int be_me_derivatives(void* b, double dx[], size_t n)
         for (size_t k = 0; k < n; ++k) dx[k] = 0.0;
         return BE_OK;
     }
-    me_refresh(c);
+    if (!me_refresh(c, "fmi2GetDerivatives")) return BE_ERROR;
     call(c, ipmcn_rhs, c->s.x, &c->s.V_applied, c->s.p, 0, 0, 0, d, 0); /* models.plant.rhs */
     if (!all_finite(d, N_X)) {
         char xs[6][40];
@@ -488,7 +497,7 @@ int be_get_real(void* b, const unsigned vr[], size_t n, double value[])
         effective_params(c, p);
         pp = p;
     }
-    me_refresh(c);
+    if (!me_refresh(c, "fmi2GetReal")) return BE_ERROR;
     for (size_t k = 0; k < n; ++k) {
         const VarInfo* vi = &VARS[vr[k]];
         switch (vi->kind) {
@@ -546,7 +555,7 @@ int be_get_integer(void* b, const unsigned vr[], size_t n, int value[])
 int be_get_boolean(void* b, const unsigned vr[], size_t n, int value[])
 {
     Ipmc* c = (Ipmc*)b;
-    me_refresh(c);
+    if (!me_refresh(c, "fmi2GetBoolean")) return BE_ERROR;
     double p[N_PARAMS];
     effective_params(c, p);
     for (size_t k = 0; k < n; ++k) {
