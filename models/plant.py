@@ -73,6 +73,13 @@ def rhs(x: Sequence[Any], V: Any, p: IPMCParams, omega: Any = None) -> Tuple[Any
     return dq, dm_r, dm_c, dw, deta, deta_dot
 
 
+def state_nominals(p: IPMCParams) -> Tuple[Any, ...]:
+    """Typical magnitudes of the states: a host's solver scales its tolerances with them (Model Exchange)."""
+    # q ~ C_0 V_max, the migration states ~1, w ~ V_max r_1 / r_0 (gen. 3.19 from rest), the tip ~1 mm
+    om = mode_frequency(p.E, p.rho, p.L, p.h)
+    return (p.C_0 * p.V_max, 1.0, 1.0, p.V_max * p.r_1 / p.r_0, 1e-3, 1e-3 * om)
+
+
 def steady_state(V: float, p: IPMCParams) -> Tuple[float, ...]:
     """Equilibrium reached from rest under a constant V (closed form; needs R_series = 0)."""
     if p.R_series != 0.0:

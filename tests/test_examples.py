@@ -73,7 +73,12 @@ def test_the_readme_interface_table_is_the_fmus_model_description(fmu_dir):
     shown = text.split(README_BEGIN, 1)[1].split(README_END, 1)[0].strip()
     for fmu in ("IPMC.fmu", "IPMC_native.fmu"):  # one interface (regenerate: python -m fmu_src.documentation)
         with zipfile.ZipFile(fmu_dir / fmu) as z:
-            assert shown == interface_markdown(z.read("modelDescription.xml")), fmu
+            table = interface_markdown(z.read("modelDescription.xml"))
+        # IPMC_native's Model Exchange states and derivatives follow: the README's Model Exchange paragraph
+        rows = [r for r in table.splitlines() if not r.startswith(("| `x.", "| `der(x."))]
+        assert shown == "\n".join(rows), fmu
+    for name in ("x.q", "x.m_r", "x.m_c", "x.w", "x.eta", "x.eta_dot"):
+        assert f"`{name}`" in text
 
 
 def test_the_readme_fmpy_lines_write_a_result(fmu_dir, tmp_path):

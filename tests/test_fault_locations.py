@@ -104,8 +104,8 @@ def test_a_null_logger_is_tolerated(fmu_dir, kind):
 
 @pytest.mark.parametrize("kind", sorted(KINDS) + ["IPMC_native"])
 def test_model_exchange_is_refused_and_any_instance_name_works(fmu_dir, tmp_path, kind):
-    """fmuType Model Exchange (or any other value): NULL with a message; a NULL or non-UTF-8 instanceName: the
-    FMU runs (pythonfmu threw std::logic_error on NULL, a SIGABRT of the host)."""
+    """fmuType Model Exchange where not offered (or any other value): NULL with a message; a NULL or non-UTF-8
+    instanceName: the FMU runs (pythonfmu threw std::logic_error on NULL, a SIGABRT of the host)."""
     exe = c_host(tmp_path)
     ident = "IPMC_native" if kind == "IPMC_native" else kind
     folder = tmp_path / "fmu"
@@ -119,10 +119,13 @@ def test_model_exchange_is_refused_and_any_instance_name_works(fmu_dir, tmp_path
 
     reference = host()
     assert reference.returncode == 0, reference.stderr[-2000:]
-    for fmu_type in ("0", "7"):
+    # IPMC_native offers Model Exchange too (tests/test_model_exchange.py): only an unknown fmuType is refused
+    for fmu_type in ("7",) if kind == "IPMC_native" else ("0", "7"):
         r = host(HOST_FMU_TYPE=fmu_type)
         assert r.returncode == 4 and "instantiate failed" in r.stderr, (fmu_type, r.returncode, r.stderr[-2000:])
-        assert f"co-simulation only (fmuType = {fmu_type})" in r.stderr, r.stderr[-2000:]
+        expected = ("is neither fmi2ModelExchange (0) nor fmi2CoSimulation (1)" if kind == "IPMC_native" else
+                    f"co-simulation only (fmuType = {fmu_type})")
+        assert expected in r.stderr, r.stderr[-2000:]
     for name in ("NULL", "BAD"):
         r = host(HOST_INSTANCE_NAME=name)
         assert r.returncode == 0, (name, r.returncode, r.stderr[-2000:])

@@ -71,7 +71,7 @@ def test_ipmc3_validates_and_declares_the_profile_as_arrays(fmu_dir):
     assert by_name["V"].unit == "V" and by_name["i"].unit == "A" and by_name["y_tip"].unit == "m"
     native = {v.name: v for v in read_model_description(str(fmu_dir / "IPMC_native.fmu")).modelVariables}
     for name, v in native.items():  # every scalar keeps its value reference, causality and start
-        if "[" not in name:
+        if "[" not in name and not name.startswith(("x.", "der(x.")):  # IPMC3 offers co-simulation only
             assert by_name[name].valueReference == v.valueReference and by_name[name].causality == v.causality
             assert by_name[name].start == v.start, name
     with zipfile.ZipFile(path) as z:

@@ -90,9 +90,18 @@ def test_same_interface_as_ipmc_fmu_and_validates(ipmc_fmu, native):
     def table(root):
         return [canonical(sv) for sv in root.iter("ScalarVariable")]
 
-    assert table(c) == table(py)  # names, vrs, causality, variability, units, starts, min/max, descriptions
-    assert canonical(c.find("UnitDefinitions")) == canonical(py.find("UnitDefinitions"))
-    assert canonical(c.find("ModelStructure")) == canonical(py.find("ModelStructure"))
+    n = len(table(py))
+    assert table(c)[:n] == table(py)  # names, vrs, causality, variability, units, starts, min/max, descriptions
+    extra = [sv.get("name") for sv in c.iter("ScalarVariable")][n:]  # and its Model Exchange states
+    assert extra == [f"{p}x.{s}{q}" for p, q in (("", ""), ("der(", ")")) for s in
+                     ("q", "m_r", "m_c", "w", "eta", "eta_dot")]
+    units_c = {u.get("name"): canonical(u) for u in c.find("UnitDefinitions")}
+    assert all(units_c[u.get("name")] == canonical(u) for u in py.find("UnitDefinitions"))  # and the states' units
+    assert canonical(c.find("ModelStructure/Outputs")) == canonical(py.find("ModelStructure/Outputs"))
+    ders = [int(u.get("index")) for u in c.find("ModelStructure/Derivatives")]
+    assert ders == list(range(n + 7, n + 13))  # der(x.q) .. der(x.eta_dot), 1-based
+    initial = [int(u.get("index")) for u in c.find("ModelStructure/InitialUnknowns")]
+    assert initial == [int(u.get("index")) for u in py.find("ModelStructure/InitialUnknowns")] + ders
     with zipfile.ZipFile(native) as z:
         names = set(z.namelist())
         doc = z.read("documentation/index.html").decode()

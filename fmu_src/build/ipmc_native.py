@@ -100,7 +100,8 @@ def _variant_tables(order: List[str], max_vp: int) -> list:
         fitted = load_fitted(s)
         values = [[float(v) for v in fitted[n]["params"]] if n in VARIANTS else [] for n in order]
         rows.append([v + [0.0] * (max_vp - len(v)) for v in values])
-    works = [f"{cg.PREFIX}{f}_work" for f in ("coeffs", "substep", "outputs", "yqs", "profile", "fixed", "rhs")]
+    plant = ("coeffs", "substep", "outputs", "yqs", "profile", "fixed", "rhs", "nominals")
+    works = [f"{cg.PREFIX}{f}_work" for f in plant]
     works += [f"{cg.PREFIX}{k}_{n}_work" for n in order if n != "physics" for k in ("vmodel", "vstep")]
     return [
         ("double", "VARIANT_PARAMS[N_SPECIMENS][N_VARIANTS][MAX_VARIANT_PARAMS]", rows),
@@ -125,7 +126,7 @@ def backend_tables(model_description: bytes, build_defaults: Dict[str, float]) -
         ("FINE_SPAN", float(FINE_SPAN)), ("N_SPECIMENS", len(TABLE_2)), ("N_VARIANTS", len(order)),
         ("MAX_VARIANT_PARAMS", max_vp), ("MAX_VARIANT_STATES", max(1, max(VARIANT_STATES.values()))),
         ("MAX_VARIANT_MODEL", max(1, max(cg.model_size(n) for n in order if n != "physics"))),
-        *[(f"P_{n.upper()}", pn.index(n)) for n in ("L", "V_max", "zeta", "R_series", "C_0", "r_0", "r_1")]]
+        *[(f"P_{n.upper()}", pn.index(n)) for n in ("L", "V_max", "zeta", "R_series")]]
     return Tables("ipmcn_vars.h", "fmu_src/build/ipmc_native.py", defines=defines,
                   columns=[_variables(model_description)],
                   arrays=_parameter_tables(build_defaults) + _variant_tables(order, max_vp))

@@ -19,7 +19,7 @@ import casadi as ca
 
 from ipmc_fmu.models.mechanical import N_PROFILE, fixed_point_profile, mode_frequency
 from ipmc_fmu.models.parameters import IPMCParams
-from ipmc_fmu.models.plant import N_STATES, algebraic, rhs
+from ipmc_fmu.models.plant import N_STATES, algebraic, rhs, state_nominals
 from ipmc_fmu.models.stepper import N_COEFFS, quasi_static_at, substep, substep_coefficients
 from ipmc_fmu.models.variants import VARIANT_IDS, VARIANT_STATES, VARIANTS, discrete_model, variant_update
 
@@ -54,7 +54,8 @@ def _plant_functions() -> List[ca.Function]:
     profile = profile_function(PREFIX)
     fixed = ca.Function(PREFIX + "fixed", [pv], [ca.vertcat(mode_frequency(p.E, p.rho, p.L, p.h) / (2 * ca.pi),
                                                          *[p.L * (k + 1) / N_PROFILE for k in range(N_PROFILE)])])
-    return [coeffs, sub, outputs, yqs, profile, fixed, derivatives_function(pv, x, V)]
+    nominals = ca.Function(PREFIX + "nominals", [pv], [ca.vertcat(*state_nominals(p))])
+    return [coeffs, sub, outputs, yqs, profile, fixed, derivatives_function(pv, x, V), nominals]
 
 
 def derivatives_function(pv: ca.SX, x: ca.SX, V: ca.SX) -> ca.Function:

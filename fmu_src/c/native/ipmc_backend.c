@@ -479,9 +479,8 @@ int be_me_nominals(void* b, double x[], size_t n)
     double p[N_PARAMS];
     effective_params(c, p);
     const double* pp = c->s.mode == M_STEP || c->s.mode == M_TERMINATED ? c->s.p : p;
-    double f = c->s.mode == M_STEP || c->s.mode == M_TERMINATED ? c->fixed[0] : 10.0;
-    double nominal[N_X] = {pp[P_C_0] * pp[P_V_MAX], 1.0, 1.0, pp[P_V_MAX] * pp[P_R_1] / pp[P_R_0], 1e-3,
-                           1e-3 * 2.0 * 3.14159265358979323846 * f};
+    double nominal[N_X];
+    call(c, ipmcn_nominals, pp, 0, 0, 0, 0, 0, nominal, 0); /* models.plant.state_nominals */
     for (size_t k = 0; k < n; ++k) x[k] = isfinite(nominal[k]) && nominal[k] > 0.0 ? nominal[k] : 1.0;
     return BE_OK;
 }
