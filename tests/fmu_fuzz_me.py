@@ -1,8 +1,9 @@
-"""Property-based driving of IPMC_native.fmu's Model Exchange interface (run in a child process by
-test_fmu_fuzz.py): random sequences of the Model Exchange calls, in FMI order or not, with states, times and
-array lengths of any kind, inputs, parameter sets, FMU states saved and restored, terminate and reset.
+"""Property-based driving of the Model Exchange interface of IPMC_native.fmu (FMI 2.0) and IPMC3.fmu (FMI 3.0;
+IPMC_FMI=3), run in a child process by test_fmu_fuzz.py: random sequences of the Model Exchange calls, in FMI order
+or not, with states, times and array lengths of any kind, inputs, parameter sets, FMU states saved and restored,
+terminate and reset.
 
-Properties: every status is fmi2OK, fmi2Warning or fmi2Error (never fmi2Fatal); what must fail fails (a wrong
+Properties: every status is OK, Warning, Discard or Error (never Fatal); what must fail fails (a wrong
 array length, a non-finite state or time, a call on the wrong mode); outputs read successfully are finite; and the
 process never crashes (the parent checks the exit status).
 """
@@ -15,17 +16,36 @@ import os
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
+from fmpy.fmi3 import FMU3Model
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
 FMU = os.environ["IPMC_FMU"]
+FMI3 = os.environ.get("IPMC_FMI") == "3"
 MD = read_model_description(FMU)
 VR = {v.name: v.valueReference for v in MD.modelVariables}
 N_X, N_Z = len(MD.derivatives), MD.numberOfEventIndicators
-OUTPUTS = [VR[n] for n in ("i", "y_tip", "v_shunt", "V_applied", "v_C", "R_s", "C", "y_profile[10]")]
-SLAVE = FMU2Model(guid=MD.guid, unzipDirectory=extract(FMU), modelIdentifier="IPMC_native", instanceName="me-fuzz")
+OUTPUTS = [VR[n] for n in ("i", "y_tip", "v_shunt", "V_applied", "v_C", "R_s", "C", "y_profile[10]" if not FMI3
+                           else "slope_tip")]
+SLAVE = (FMU3Model if FMI3 else FMU2Model)(guid=MD.guid, unzipDirectory=extract(FMU), instanceName="me-fuzz",
+                                           modelIdentifier=MD.modelExchange.modelIdentifier)
 SLAVE.instantiate(loggingOn=False)
+# the calls of either FMI version: name here -> fmpy's method
+CALLS = {"derivatives": "getContinuousStateDerivatives" if FMI3 else "getDerivatives",
+         "discrete": "updateDiscreteStates" if FMI3 else "newDiscreteStates"}
+
+
+def set_real(vr, values):
+    return SLAVE.setFloat64(vr, values) if FMI3 else SLAVE.setReal(vr, values)
+
+
+def get_outputs():
+    if FMI3:
+        return SLAVE.getFloat64(OUTPUTS, nValues=len(OUTPUTS))
+    out = (ctypes.c_double * len(OUTPUTS))()
+    SLAVE.fmi2GetReal(SLAVE.component, (ctypes.c_uint * len(OUTPUTS))(*OUTPUTS), len(OUTPUTS), out)
+    return list(out)
 
 anything = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-2, 2), st.floats(-1e-3, 1e-3))
 lengths = st.sampled_from([N_X, N_X, N_X, 0, N_X - 1, N_X + 1])
@@ -50,11 +70,14 @@ class MEMachine(RuleBasedStateMachine):
                 variant=st.sampled_from([0, 0, 0, 1, 3]))
     def start(self, params, variant):
         attempt(SLAVE.reset)
-        attempt(SLAVE.setupExperiment, None, 0.0)
-        attempt(SLAVE.enterInitializationMode)
+        if FMI3:
+            attempt(SLAVE.enterInitializationMode, None, 0.0)
+        else:
+            attempt(SLAVE.setupExperiment, None, 0.0)
+            attempt(SLAVE.enterInitializationMode)
         for name, value in params.items():
-            attempt(SLAVE.setReal, [VR[name]], [value])
-        attempt(SLAVE.setInteger, [VR["variant"]], [variant])
+            attempt(set_real, [VR[name]], [value])
+        attempt(SLAVE.setInt32 if FMI3 else SLAVE.setInteger, [VR["variant"]], [variant])
         self.running = attempt(SLAVE.exitInitializationMode)
         assert not (self.running and variant != 0)  # the variants are refused in Model Exchange
         self.saved = None
@@ -69,44 +92,44 @@ class MEMachine(RuleBasedStateMachine):
         ok = attempt(SLAVE.setContinuousStates, (ctypes.c_double * len(values))(*values), n)
         assert not ok or (n == N_X and all(math.isfinite(v) for v in values[:n]))
 
-    @rule(which=st.sampled_from(["getDerivatives", "getContinuousStates", "getEventIndicators",
+    @rule(which=st.sampled_from(["derivatives", "getContinuousStates", "getEventIndicators",
                                  "getNominalsOfContinuousStates"]), n=lengths)
     def read(self, which, n):
         out = (ctypes.c_double * (N_X + 1))()
-        ok = attempt(getattr(SLAVE, which), out, n)
+        ok = attempt(getattr(SLAVE, CALLS.get(which, which)), out, n)
         size = N_Z if which == "getEventIndicators" else N_X
         assert not ok or n == size, (which, n)
         if ok:
             assert all(math.isfinite(v) for v in out[:n]), (which, list(out))
 
-    @rule(call=st.sampled_from(["enterEventMode", "newDiscreteStates", "enterContinuousTimeMode",
+    @rule(call=st.sampled_from(["enterEventMode", "discrete", "enterContinuousTimeMode",
                                 "completedIntegratorStep", "terminate", "enterInitializationMode",
                                 "exitInitializationMode"]))
     def mode_change(self, call):
-        attempt(getattr(SLAVE, call))
+        attempt(getattr(SLAVE, CALLS.get(call, call)))
 
     @rule(V=anything)
     def set_input(self, V):
-        ok = attempt(SLAVE.setReal, [VR["V"]], [V])
+        ok = attempt(set_real, [VR["V"]], [V])
         assert not (ok and not math.isfinite(V))
 
     @rule()
     def save(self):
         state = ctypes.c_void_p()
-        if attempt(SLAVE.fmi2GetFMUstate, SLAVE.component, ctypes.byref(state)):
+        get = SLAVE.fmi3GetFMUState if FMI3 else SLAVE.fmi2GetFMUstate
+        if attempt(get, SLAVE.component, ctypes.byref(state)):
             self.saved = state
 
     @rule()
     def restore(self):
         if self.saved is not None:
-            attempt(SLAVE.fmi2SetFMUstate, SLAVE.component, self.saved)
+            attempt(SLAVE.fmi3SetFMUState if FMI3 else SLAVE.fmi2SetFMUstate, SLAVE.component, self.saved)
 
     @invariant()
     def outputs_finite_when_read(self):
-        out = (ctypes.c_double * len(OUTPUTS))()
-        if attempt(SLAVE.fmi2GetReal, SLAVE.component, (ctypes.c_uint * len(OUTPUTS))(*OUTPUTS), len(OUTPUTS),
-                   out):
-            assert all(math.isfinite(v) for v in out), list(out)
+        out = []
+        if attempt(lambda: out.extend(get_outputs())):
+            assert all(math.isfinite(v) for v in out), out
 
 
 MEMachine.TestCase.settings = settings(max_examples=int(os.environ.get("IPMC_FUZZ_EXAMPLES", "600")),

@@ -1,4 +1,5 @@
-"""IPMC3.fmu: the native plant as an FMI 3.0 co-simulation FMU, against IPMC_native.fmu (FMI 2.0, the same C)."""
+"""IPMC3.fmu: the native plant as an FMI 3.0 FMU, against IPMC_native.fmu (FMI 2.0, the same C); its Model
+Exchange interface is tested in test_model_exchange.py."""
 from __future__ import annotations
 
 import contextlib
@@ -71,7 +72,7 @@ def test_ipmc3_validates_and_declares_the_profile_as_arrays(fmu_dir):
     assert by_name["V"].unit == "V" and by_name["i"].unit == "A" and by_name["y_tip"].unit == "m"
     native = {v.name: v for v in read_model_description(str(fmu_dir / "IPMC_native.fmu")).modelVariables}
     for name, v in native.items():  # every scalar keeps its value reference, causality and start
-        if "[" not in name and not name.startswith(("x.", "der(x.")):  # IPMC3 offers co-simulation only
+        if "[" not in name and not name.startswith("der(x."):  # FMI 3.0 refers to states by value reference
             assert by_name[name].valueReference == v.valueReference and by_name[name].causality == v.causality
             assert by_name[name].start == v.start, name
     with zipfile.ZipFile(path) as z:
@@ -154,7 +155,7 @@ print("float32", status("fmi3GetFloat32", refs, ctypes.c_size_t(0), None, ctypes
 print("event", status("fmi3EnterEventMode"))
 me = lib.fmi3InstantiateModelExchange
 me.restype = ctypes.c_void_p
-print("me", me(b"y", md.guid.encode(), None, False, False, None, s.logMessage))
+print("me", me(b"y", b"{not-this-fmu}", None, False, False, None, s.logMessage))
 s.doStep(0.0, 1e-3)
 s.terminate()
 s.freeInstance()
@@ -178,8 +179,8 @@ def test_ipmc3_refuses_bad_calls_with_messages_in_a_child(fmu_dir):
     assert "NULL pointer for eventHandlingNeeded" in msgs
     assert "fmi3SetFloat64: V = nan is not finite" in msgs and "fmi2" not in msgs
     assert "time is the independent variable" in msgs
-    assert "IPMC3 has no Float32 variables" in msgs and "IPMC3 has no event mode" in msgs
-    assert "no Model Exchange interface" in msgs
+    assert "fmi3InstantiateModelExchange" in msgs and "{not-this-fmu}" in msgs
+    assert "IPMC3 has no Float32 variables" in msgs and "IPMC3 has no event mode in co-simulation" in msgs
     assert r.stdout.strip().endswith("ALIVE")
 
 

@@ -1,14 +1,14 @@
-"""Build IPMC3.fmu: the native plant as an FMI 3.0 co-simulation FMU.
+"""Build IPMC3.fmu: the native plant as an FMI 3.0 FMU, co-simulation and Model Exchange.
 
 The library is IPMC_native's C (the same generated sources, `ipmc_native.generate_sources`) behind the FMI 3.0
-front fmu_src/c/front/fmi3_front.c, which maps each FMI 3.0 call onto the FMI 2.0 call of that C: the two FMUs
-give the same numbers by construction.  The model description is IPMC_native's, written the FMI 3.0 way: Float64,
-Int32 and Boolean variables with the same value references, the deflection profile `y_profile` and its
-abscissae `x_profile` as one array variable each (value reference: their first element's), and the independent
-variable `time`.  Binaries: `binaries/x86_64-linux` (and `x86_64-windows` with MinGW-w64) by default; with
-platforms "all" the five FMI 3.0 platform tuples the Reference FMUs ship (x86_64/aarch64-linux, x86_64-windows,
-x86_64/aarch64-darwin).
-"""
+front fmu_src/c/front/fmi3_front.c, which maps each FMI 3.0 call onto the FMI 2.0 call of that C: the two FMUs give
+the same numbers by construction. The model description is IPMC_native's, written the FMI 3.0 way: Float64, Int32
+and Boolean variables with the same value references, the deflection profile `y_profile` and its abscissae
+`x_profile` as one array variable each (value reference: their first element's), and the independent variable
+`time`; Model Exchange's continuous states x.* and their derivatives der(x.*) (the FMI 3.0 way: `derivative` is the
+state's value reference) and the event indicator x.m_r. Binaries: `binaries/x86_64-linux` (and `x86_64-windows`
+with MinGW-w64) by default; with platforms "all" the five FMI 3.0 platform tuples the Reference FMUs ship
+(x86_64/aarch64-linux, x86_64-windows, x86_64/aarch64-darwin)."""
 from __future__ import annotations
 
 import re
@@ -38,7 +38,12 @@ DARWIN = {"x86_64-macos": "x86_64-darwin", "aarch64-macos": "aarch64-darwin"}
 IMPLEMENTED = {"GetVersion", "SetDebugLogging", "InstantiateCoSimulation", "FreeInstance", "EnterInitializationMode",
                "ExitInitializationMode", "Terminate", "Reset", "DoStep", "GetFloat64", "SetFloat64", "GetInt32",
                "SetInt32", "GetBoolean", "SetBoolean", "GetFMUState", "SetFMUState", "FreeFMUState",
-               "SerializedFMUStateSize", "SerializeFMUState", "DeserializeFMUState"}
+               "SerializedFMUStateSize", "SerializeFMUState", "DeserializeFMUState",
+               # Model Exchange, onto the FMI 2.0 side's
+               "InstantiateModelExchange", "EnterEventMode", "UpdateDiscreteStates", "EnterContinuousTimeMode",
+               "CompletedIntegratorStep", "SetTime", "SetContinuousStates", "GetContinuousStates",
+               "GetContinuousStateDerivatives", "GetEventIndicators", "GetNominalsOfContinuousStates",
+               "GetNumberOfContinuousStates", "GetNumberOfEventIndicators"}
 ARRAY = re.compile(r"^(\w+)\[(\d+)\]$")
 
 
@@ -73,6 +78,10 @@ def model_description(md2_bytes: bytes) -> Tuple[bytes, List[dict], int]:
         "description": md2.get("description", "").replace("(native C build", "(FMI 3.0, native C build"),
         "author": md2.get("author", ""), "version": md2.get("version", ""), "generationTool": "ipmc-fmu",
         "variableNamingConvention": "structured"})
+    ET.SubElement(root, "ModelExchange", {
+        "modelIdentifier": IDENT, "canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
+        "canBeInstantiatedOnlyOncePerProcess": "false", "needsExecutionTool": "false",
+        "needsCompletedIntegratorStep": "false"})
     ET.SubElement(root, "CoSimulation", {
         "modelIdentifier": IDENT, "canHandleVariableCommunicationStepSize": "true", "canGetAndSetFMUState": "true",
         "canSerializeFMUState": "true", "canBeInstantiatedOnlyOncePerProcess": "false", "needsExecutionTool": "false",
@@ -92,6 +101,10 @@ def model_description(md2_bytes: bytes) -> Tuple[bytes, List[dict], int]:
     mv = ET.SubElement(root, "ModelVariables")
     ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(time_vr), "causality": "independent",
                                   "variability": "continuous", "description": "simulation time", "unit": "s"})
+    by_index = {}  # FMI 2.0 index (1-based) -> FMI 3.0 value reference
+    for k, sv in enumerate(md2.iter("ScalarVariable"), start=1):
+        vr2 = int(sv.get("valueReference"))
+        by_index[k] = next(v["vr"] for v in variables if v["vr"] <= vr2 < v["vr"] + v["count"])
     for v in variables:
         attrs = {"name": v["name"], "valueReference": str(v["vr"]), **v["attrs"]}
         if v["description"]:
@@ -99,21 +112,22 @@ def model_description(md2_bytes: bytes) -> Tuple[bytes, List[dict], int]:
         for k in ("unit", "min", "max", "start", "nominal"):
             if k in v["type_attrs"]:
                 attrs[k] = v["type_attrs"][k]
+        if "derivative" in v["type_attrs"]:  # FMI 2.0: the state's index; FMI 3.0: its value reference
+            attrs["derivative"] = str(by_index[int(v["type_attrs"]["derivative"])])
         el = ET.SubElement(mv, TYPES[v["type"]][0], attrs)
         if v["array"]:
             ET.SubElement(el, "Dimension", start=str(v["count"]))
     ms = ET.SubElement(root, "ModelStructure")
-    by_index = {}  # FMI 2.0 index (1-based) -> FMI 3.0 value reference
-    for k, sv in enumerate(md2.iter("ScalarVariable"), start=1):
-        vr2 = int(sv.get("valueReference"))
-        by_index[k] = next(v["vr"] for v in variables if v["vr"] <= vr2 < v["vr"] + v["count"])
-    for section, tag in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
+    for section, tag in (("Outputs", "Output"), ("Derivatives", "ContinuousStateDerivative"),
+                         ("InitialUnknowns", "InitialUnknown")):
         seen = []
         for u in md2.findall(f"ModelStructure/{section}/Unknown"):
             vr3 = by_index[int(u.get("index"))]
             if vr3 not in seen:
                 seen.append(vr3)
                 ET.SubElement(ms, tag, valueReference=str(vr3))
+    for name in ipmc_native.EVENT_INDICATORS:
+        ET.SubElement(ms, "EventIndicator", valueReference=str(next(v["vr"] for v in variables if v["name"] == name)))
     ET.indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8"), variables, time_vr
 
@@ -124,6 +138,8 @@ def variables_tables(variables: List[dict], time_vr: int) -> Tables:
     rows.append((C(f"{time_vr}u"), Char("R"), C("0u"), 1))  # time
     return Tables("fmi3_vars.h", "fmu_src/build/ipmc3.py from IPMC_native's model description",
                   defines=[("F3_NAME", IDENT), ("F3_TIME_VR", C(f"{time_vr}u")),
+                           ("F3_N_STATES", len(ipmc_native.STATES)),
+                           ("F3_N_EVENT_INDICATORS", len(ipmc_native.EVENT_INDICATORS)),
                            ("F3_MAX_COUNT", max(v["count"] for v in variables))],
                   preamble=["typedef struct { fmi3ValueReference vr; char type; fmi2ValueReference vr2; size_t count; }"
                             " F3Var;"],
@@ -132,20 +148,23 @@ def variables_tables(variables: List[dict], time_vr: int) -> Tables:
 
 def _why(name: str) -> str:
     if name.startswith(("Get", "Set")) and any(name.endswith(t) for t in (
-            "Float32", "Int8", "Int16", "Int64", "String", "Binary", "Clock")):
+            "Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64", "String", "Binary",
+            "Clock")):
         kind = name[3:]
         return f"{IDENT} has no {kind} variables"
-    if name in ("EnterEventMode", "EnterStepMode", "UpdateDiscreteStates", "EvaluateDiscreteStates"):
-        return f"{IDENT} has no event mode (hasEventMode = false)"
+    if name == "EnterStepMode":
+        return f"{IDENT} has no event mode in co-simulation (hasEventMode = false)"
+    if name == "EvaluateDiscreteStates":
+        return f"{IDENT} has no clocked partitions to evaluate"
     if name in ("GetDirectionalDerivative", "GetAdjointDerivative", "GetOutputDerivatives"):
         return f"{IDENT} provides no derivatives"
     if name in ("GetNumberOfVariableDependencies", "GetVariableDependencies"):
         return f"{IDENT} declares no dependencies (each output may depend on every input)"
     if name in ("EnterConfigurationMode", "ExitConfigurationMode") or "Interval" in name or "Shift" in name:
         return f"{IDENT} has no structural parameters and no clocks"
-    if name == "ActivateModelPartition":
+    if name in ("ActivateModelPartition", "InstantiateScheduledExecution"):
         return f"{IDENT} is not a scheduled-execution FMU"
-    return f"{IDENT} is a co-simulation FMU; it has no Model Exchange interface"
+    raise ValueError(f"fmi3{name}: no reason written for refusing it (fmu_src/build/ipmc3.py _why)")
 
 
 def unsupported_source(function_types_h: str) -> str:
@@ -181,7 +200,7 @@ BUILD_DESCRIPTION = ipmc_native.build_description(
 def generate_sources(src: Path, md2: bytes, build_defaults: Dict[str, float]) -> bytes:
     """Every source of IPMC3 in src; its modelDescription.xml."""
     guid = ipmc_native.generate_sources(src, md2, build_defaults)
-    md3, variables, time_vr = model_description(ipmc_native.native_model_description(md2, guid, False))
+    md3, variables, time_vr = model_description(ipmc_native.native_model_description(md2, guid))
     headers = ipmc_native.fmi_header_dir()
     for h in FMI3_HEADERS:
         shutil.copy2(headers / h, src / h)

@@ -140,7 +140,8 @@ STATES = (("x.q", "C", "A", "charge of the capacitor C, v_C = q / C (3.10)"),
           ("x.w", "A", "A/s", "accumulated series-conductance change (gen. 3.19)"),
           ("x.eta", "m", "m/s", "tip deflection of the first bending mode"),
           ("x.eta_dot", "m/s", "m/s2", "velocity of the first bending mode"))
-N_EVENT_INDICATORS = 1  # m_r: d|m_r|/dt in the conductance work changes sign where m_r crosses 0 (docs/model.md N8)
+# m_r: d|m_r|/dt in the conductance work changes sign where m_r crosses 0 (docs/model.md N8)
+EVENT_INDICATORS = ("x.m_r",)
 UNITS = {"C": {"A": "1", "s": "1"}, "A": {"A": "1"}, "A/s": {"A": "1", "s": "-1"}, "1": {}, "1/s": {"s": "-1"},
          "m": {"m": "1"}, "m/s": {"m": "1", "s": "-1"}, "m/s2": {"m": "1", "s": "-2"}}
 
@@ -188,7 +189,7 @@ def _add_states(root: ET.Element) -> None:
     for k in range(len(STATES)):
         ET.SubElement(derivatives, "Unknown", index=str(n + len(STATES) + k + 1))
         ET.SubElement(structure.find("InitialUnknowns"), "Unknown", index=str(n + len(STATES) + k + 1))
-    root.set("numberOfEventIndicators", str(N_EVENT_INDICATORS))
+    root.set("numberOfEventIndicators", str(len(EVENT_INDICATORS)))
 
 
 def native_model_description(model_description: bytes, guid: str, model_exchange: bool = True) -> bytes:

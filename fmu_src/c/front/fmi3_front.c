@@ -5,8 +5,9 @@
  * fmi3* functions only.  Every FMI 3.0 call maps onto the FMI 2.0 call that does the same work, so the two FMUs
  * give the same numbers by construction; what FMI 3.0 adds is here: arrays (the deflection profile and its
  * abscissae as one variable each, fmi3_vars.h), the independent variable `time`, fmi3Boolean <-> fmi2Boolean,
- * and the checks of the arguments FMI 3.0 adds (value counts, output pointers of fmi3DoStep).  The calls a
- * co-simulation FMU without event mode, clocks or derivatives does not serve are in fmi3_unsupported.c
+ * and the checks of the arguments FMI 3.0 adds (value counts, output pointers of fmi3DoStep).  Model Exchange
+ * (fmi3InstantiateModelExchange) maps onto the FMI 2.0 side's Model Exchange calls the same way.  The calls an
+ * FMU without clocks, co-simulation event mode or derivatives does not serve are in fmi3_unsupported.c
  * (generated from the standard's header): each returns fmi3Error with a message.
  */
 #include <stdarg.h>
@@ -27,6 +28,7 @@ typedef struct {
     fmi3InstanceEnvironment env;
     fmi3LogMessageCallback log;
     double time;
+    int me; /* made by fmi3InstantiateModelExchange */
 } Front;
 
 static fmi3Status status3(fmi2Status s) { return s == fmi2Pending ? fmi3Error : (fmi3Status)s; }
@@ -49,7 +51,8 @@ static const char* RENAMED[][2] = {
     {"fmi2GetFMUstate", "fmi3GetFMUState"}, {"fmi2SetFMUstate", "fmi3SetFMUState"},
     {"fmi2FreeFMUstate", "fmi3FreeFMUState"}, {"fmi2SerializedFMUstateSize", "fmi3SerializedFMUStateSize"},
     {"fmi2SerializeFMUstate", "fmi3SerializeFMUState"}, {"fmi2DeSerializeFMUstate", "fmi3DeserializeFMUState"},
-    {"fmi2Instantiate", "fmi3InstantiateCoSimulation"},
+    {"fmi2Instantiate", "fmi3InstantiateCoSimulation"}, {"fmi2NewDiscreteStates", "fmi3UpdateDiscreteStates"},
+    {"fmi2GetDerivatives", "fmi3GetContinuousStateDerivatives"},
 };
 
 /* the FMI 2.0 side's messages (printf-like, as its hosts expect) to the FMI 3.0 callback (plain text), with
@@ -73,6 +76,7 @@ static void inner_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Stat
         const char* to = NULL;
         for (size_t k = 0; k < sizeof RENAMED / sizeof RENAMED[0]; ++k)
             if (strlen(RENAMED[k][0]) == n && strncmp(p, RENAMED[k][0], n) == 0) to = RENAMED[k][1];
+        if (f->me && to && strcmp(to, "fmi3InstantiateCoSimulation") == 0) to = "fmi3InstantiateModelExchange";
         int w = to ? snprintf(out + o, sizeof out - o, "%s", to)
                    : snprintf(out + o, sizeof out - o, "fmi3%.*s", (int)(n - 4), p + 4);
         o = w < 0 ? o : (o + (size_t)w < sizeof out ? o + (size_t)w : sizeof out - 1);
@@ -95,6 +99,28 @@ static Front* live(fmi3Instance instance)
 
 const char* fmi3GetVersion(void) { return fmi3Version; }
 
+/* an instance of either interface over an FMI 2.0 instance of the same type; NULL after a logged message */
+static Front* instantiate(fmi3String instanceName, fmi3String instantiationToken, fmi2Type type, fmi3Boolean visible,
+                          fmi3Boolean loggingOn, fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage)
+{
+    Front* f = (Front*)calloc(1, sizeof *f);
+    if (!f) return NULL;
+    f->env = env;
+    f->log = logMessage;
+    f->me = type == fmi2ModelExchange;
+    f->cb.logger = inner_logger;
+    f->cb.allocateMemory = calloc;
+    f->cb.freeMemory = free;
+    f->cb.componentEnvironment = f;
+    f->inner = fmi2Instantiate(instanceName, type, instantiationToken, "", &f->cb, visible, loggingOn);
+    if (!f->inner) {
+        free(f);
+        return NULL;
+    }
+    f->magic = MAGIC;
+    return f;
+}
+
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                          fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
@@ -106,28 +132,25 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
 {
     (void)earlyReturnAllowed; (void)requiredIntermediateVariables; (void)intermediateUpdate;
     (void)resourcePath; /* the model needs no resources */
-    Front* f = (Front*)calloc(1, sizeof *f);
-    if (!f) return NULL;
-    f->env = instanceEnvironment;
-    f->log = logMessage;
-    if (eventModeUsed) { /* allowed: this FMU has no events, so the host never enters event mode */ }
+    (void)eventModeUsed; /* allowed: this FMU has no events in co-simulation, so the host never enters event mode */
     if (nRequiredIntermediateVariables > 0) {
-        say(f, fmi3Error, "fmi3InstantiateCoSimulation: " F3_NAME " provides no intermediate update "
+        const Front tmp = {.env = instanceEnvironment, .log = logMessage};
+        say(&tmp, fmi3Error, "fmi3InstantiateCoSimulation: " F3_NAME " provides no intermediate update "
             "(providesIntermediateUpdate = false); %zu variables were required", nRequiredIntermediateVariables);
-        free(f);
         return NULL;
     }
-    f->cb.logger = inner_logger;
-    f->cb.allocateMemory = calloc;
-    f->cb.freeMemory = free;
-    f->cb.componentEnvironment = f;
-    f->inner = fmi2Instantiate(instanceName, fmi2CoSimulation, instantiationToken, "", &f->cb, visible, loggingOn);
-    if (!f->inner) {
-        free(f);
-        return NULL;
-    }
-    f->magic = MAGIC;
-    return f;
+    return instantiate(instanceName, instantiationToken, fmi2CoSimulation, visible, loggingOn, instanceEnvironment,
+                       logMessage);
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage)
+{
+    (void)resourcePath;
+    return instantiate(instanceName, instantiationToken, fmi2ModelExchange, visible, loggingOn, instanceEnvironment,
+                       logMessage);
 }
 
 void fmi3FreeInstance(fmi3Instance instance)
@@ -355,6 +378,135 @@ fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], 
 {
     ENTER(fmi3SetBoolean);
     return set_ints(f, "fmi3SetBoolean", 'B', vr, nvr, values, nValues, fmi2SetBoolean, bool_at);
+}
+
+/* ---- Model Exchange: the FMI 2.0 side's calls, refused here on a co-simulation instance ---- */
+
+#define ENTER_ME(name)                                                                                         \
+    ENTER(name);                                                                                               \
+    if (!f->me) {                                                                                              \
+        say(f, fmi3Error, #name ": the instance was made by fmi3InstantiateCoSimulation; Model Exchange calls "    \
+            "need fmi3InstantiateModelExchange");                                                              \
+        return fmi3Error;                                                                                      \
+    }
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance)
+{
+    ENTER(fmi3EnterEventMode);
+    if (!f->me) { /* co-simulation: hasEventMode = false */
+        say(f, fmi3Error, "fmi3EnterEventMode: " F3_NAME " has no event mode in co-simulation (hasEventMode = "
+            "false)");
+        return fmi3Error;
+    }
+    return status3(fmi2EnterEventMode(f->inner));
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean* discreteStatesNeedUpdate,
+                                    fmi3Boolean* terminateSimulation, fmi3Boolean* nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean* valuesOfContinuousStatesChanged, fmi3Boolean* nextEventTimeDefined,
+                                    fmi3Float64* nextEventTime)
+{
+    ENTER_ME(fmi3UpdateDiscreteStates);
+    if (!discreteStatesNeedUpdate || !terminateSimulation || !nominalsOfContinuousStatesChanged ||
+        !valuesOfContinuousStatesChanged || !nextEventTimeDefined || !nextEventTime) {
+        say(f, fmi3Error, "fmi3UpdateDiscreteStates: a NULL output pointer (all six are required)");
+        return fmi3Error;
+    }
+    fmi2EventInfo info;
+    fmi2Status s = fmi2NewDiscreteStates(f->inner, &info);
+    if (s > fmi2Warning) return status3(s);
+    *discreteStatesNeedUpdate = info.newDiscreteStatesNeeded ? fmi3True : fmi3False;
+    *terminateSimulation = info.terminateSimulation ? fmi3True : fmi3False;
+    *nominalsOfContinuousStatesChanged = info.nominalsOfContinuousStatesChanged ? fmi3True : fmi3False;
+    *valuesOfContinuousStatesChanged = info.valuesOfContinuousStatesChanged ? fmi3True : fmi3False;
+    *nextEventTimeDefined = info.nextEventTimeDefined ? fmi3True : fmi3False;
+    *nextEventTime = info.nextEventTime;
+    return status3(s);
+}
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
+{
+    ENTER_ME(fmi3EnterContinuousTimeMode);
+    return status3(fmi2EnterContinuousTimeMode(f->inner));
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean* enterEventMode, fmi3Boolean* terminateSimulation)
+{
+    ENTER_ME(fmi3CompletedIntegratorStep);
+    if (!enterEventMode || !terminateSimulation) {
+        say(f, fmi3Error, "fmi3CompletedIntegratorStep: NULL enterEventMode or terminateSimulation pointer");
+        return fmi3Error;
+    }
+    fmi2Boolean event = fmi2False, stop = fmi2False;
+    fmi2Status s = fmi2CompletedIntegratorStep(f->inner, noSetFMUStatePriorToCurrentPoint ? fmi2True : fmi2False,
+                                               &event, &stop);
+    *enterEventMode = event ? fmi3True : fmi3False;
+    *terminateSimulation = stop ? fmi3True : fmi3False;
+    return status3(s);
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
+{
+    ENTER_ME(fmi3SetTime);
+    fmi2Status s = fmi2SetTime(f->inner, time);
+    if (s <= fmi2Warning) f->time = time;
+    return status3(s);
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates)
+{
+    ENTER_ME(fmi3SetContinuousStates);
+    return status3(fmi2SetContinuousStates(f->inner, continuousStates, nContinuousStates));
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates)
+{
+    ENTER_ME(fmi3GetContinuousStates);
+    return status3(fmi2GetContinuousStates(f->inner, continuousStates, nContinuousStates));
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nContinuousStates)
+{
+    ENTER_ME(fmi3GetContinuousStateDerivatives);
+    return status3(fmi2GetDerivatives(f->inner, derivatives, nContinuousStates));
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators)
+{
+    ENTER_ME(fmi3GetEventIndicators);
+    return status3(fmi2GetEventIndicators(f->inner, eventIndicators, nEventIndicators));
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates)
+{
+    ENTER_ME(fmi3GetNominalsOfContinuousStates);
+    return status3(fmi2GetNominalsOfContinuousStates(f->inner, nominals, nContinuousStates));
+}
+
+/* the sizes of the model description's ModelStructure (fmi3_vars.h) */
+static fmi3Status number_of(Front* f, const char* fn, size_t* out, size_t n)
+{
+    if (!out) {
+        say(f, fmi3Error, "%s: NULL output pointer", fn);
+        return fmi3Error;
+    }
+    *out = n;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t* nContinuousStates)
+{
+    ENTER_ME(fmi3GetNumberOfContinuousStates);
+    return number_of(f, "fmi3GetNumberOfContinuousStates", nContinuousStates, F3_N_STATES);
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t* nEventIndicators)
+{
+    ENTER_ME(fmi3GetNumberOfEventIndicators);
+    return number_of(f, "fmi3GetNumberOfEventIndicators", nEventIndicators, F3_N_EVENT_INDICATORS);
 }
 
 /* ---- FMU state: the FMI 2.0 side's, with the time of this front ---- */
