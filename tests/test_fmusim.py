@@ -1,4 +1,6 @@
-"""IPMC_native.fmu (FMI 2.0) and IPMC3.fmu (FMI 3.0) in fmusim, the simulator of modelica/Reference-FMUs.
+"""IPMC_native.fmu (FMI 2.0) and IPMC3.fmu (FMI 3.0) in fmusim, the simulator of modelica/Reference-FMUs: the
+co-simulation interface against fmpy's numbers, the Model Exchange interface (fmusim's CVode) against the
+co-simulation interface at the same instants.
 
 fmusim is built from the Reference FMUs' source (tag v0.0.39, the last with it; libxml2, zlib/minizip and
 sundials from the distribution); where it is absent ($IPMC_FMUSIM, PATH, /opt/fmusim) the tests skip.
@@ -14,12 +16,15 @@ from fmpy import simulate_fmu
 from hosts import fmusim
 
 
-def _fmusim(fmu, out, stop=2.0, variables=("y_tip", "i")) -> dict:
+def _fmusim(fmu, out, stop=2.0, variables=("y_tip", "i"), interface="cs", extra=("--start-value", "V", "0.1714",
+            "--start-value", "R_series", "10")) -> dict:
     exe = fmusim()
     if not exe:
         pytest.skip("fmusim is not installed (build it from modelica/Reference-FMUs v0.0.39, or set IPMC_FMUSIM)")
-    args = [exe, "--interface-type", "cs", "--stop-time", str(stop), "--output-interval", "1e-3",
-            "--start-value", "V", "0.1714", "--start-value", "R_series", "10", "--output-file", str(out)]
+    args = [exe, "--interface-type", interface, "--stop-time", str(stop), "--output-interval", "1e-3",
+            "--output-file", str(out), *extra]
+    if interface == "me":
+        args += ["--solver", "cvode", "--tolerance", "1e-10"]
     for v in variables:
         args += ["--output-variable", v]
     r = subprocess.run(args + [str(fmu)], capture_output=True, text=True, timeout=300)
@@ -46,3 +51,45 @@ def test_fmusim_gives_ipmc3_and_ipmc_native_the_same_bits(fmu_dir, tmp_path):
     a = _fmusim(fmu_dir / "IPMC3.fmu", tmp_path / "a.csv")
     b = _fmusim(fmu_dir / "IPMC_native.fmu", tmp_path / "b.csv")
     assert np.array_equal(a["y_tip"], b["y_tip"]) and np.array_equal(a["i"], b["i"])
+
+
+def _at_the_same_instants(me: dict, cs: np.ndarray, names=("y_tip", "i")) -> dict:
+    """ME's error relative to the peak of CS, at each CS instant fmusim recorded (its first row there: the value
+    before an event at that instant)."""
+    at = np.minimum(np.searchsorted(me["time"], cs["time"] - 1e-9), len(me["time"]) - 1)
+    same = np.abs(me["time"][at] - cs["time"]) < 1e-9
+    # fmusim records a state event within its closeness tolerance of an output instant in that instant's place
+    assert same.mean() > 0.999, same.mean()
+    return {n: np.max(np.abs(me[n][at][same] - cs[n][same])) / np.max(np.abs(cs[n])) for n in names}
+
+
+@pytest.mark.parametrize("ident", ["IPMC_native", "IPMC3"])
+def test_fmusim_integrates_the_model_exchange_step_as_the_co_simulation_steps_it(fmu_dir, tmp_path, ident):
+    """The 171.4 mV step, 40 s: fmusim's CVode (rtol 1e-10) within 1e-6 of the co-simulation FMU's peak."""
+    me = _fmusim(fmu_dir / f"{ident}.fmu", tmp_path / "me.csv", stop=40.0, interface="me",
+                 extra=("--start-value", "V", "0.1714"))
+    cs = simulate_fmu(str(fmu_dir / f"{ident}.fmu"), fmi_type="CoSimulation", stop_time=40.0, output_interval=1e-3,
+                      start_values={"V": 0.1714}, output=["y_tip", "i"])
+    errors = _at_the_same_instants(me, cs)
+    assert max(errors.values()) < 1e-6, errors
+    assert me["y_tip"][-1] == pytest.approx(4.4998e-3, rel=1e-4)
+
+
+@pytest.mark.slow  # 2000 input events: ~3 s each
+@pytest.mark.parametrize("ident", ["IPMC_native", "IPMC3"])
+def test_fmusim_integrates_the_model_exchange_sine_as_the_co_simulation_steps_it(fmu_dir, tmp_path, ident):
+    """The 150 mV, 0.6 Hz sine held every 10 ms (an input event each), 20 s: within 1e-5 of the peak.  The FMU
+    asks for a restart of the integrator at each jump of its right-hand side (N8); fmusim restarts only then."""
+    hold, T = 1e-2, 20.0
+    tk = np.arange(0.0, T, hold)
+    times = np.repeat(np.r_[tk, T], 2)[1:-1]
+    volts = np.repeat(0.15 * np.sin(2 * np.pi * 0.6 * tk), 2)
+    with open(tmp_path / "in.csv", "w") as fh:
+        fh.write('"time","V"\n' + "".join(f"{float(t)!r},{float(v)!r}\n" for t, v in zip(times, volts, strict=True)))
+    me = _fmusim(fmu_dir / f"{ident}.fmu", tmp_path / "me.csv", stop=T, interface="me",
+                 extra=("--input-file", str(tmp_path / "in.csv")))
+    signal = np.array(list(zip(times, volts, strict=True)), dtype=[("time", float), ("V", float)])
+    cs = simulate_fmu(str(fmu_dir / f"{ident}.fmu"), fmi_type="CoSimulation", input=signal, stop_time=T,
+                      output_interval=1e-3, output=["y_tip", "i"])
+    errors = _at_the_same_instants(me, cs)
+    assert max(errors.values()) < 1e-5, errors

@@ -65,7 +65,7 @@ int be_deserialize(void* b, const char bytes[], size_t size, void** state);
 
 /* Model Exchange (a back end whose FMU declares it; the front compiles these calls with FRONT_MODEL_EXCHANGE):
  * the instance was made for it; the time; the continuous states, set and read; their derivatives, the event
- * indicators and the states' nominal values.  Array lengths are the FMU's, checked by the front; states finite. */
+ * indicators and the states' nominal values; at an event, whether the right-hand side jumped since the last.  Array lengths are the FMU's, checked by the front; states finite. */
 void be_me_instantiated(void* b);
 int be_me_set_time(void* b, double t);
 int be_me_set_states(void* b, const double x[], size_t n);
@@ -73,5 +73,6 @@ int be_me_get_states(void* b, double x[], size_t n);
 int be_me_derivatives(void* b, double dx[], size_t n);
 int be_me_event_indicators(void* b, double z[], size_t n);
 int be_me_nominals(void* b, double x[], size_t n);
+int be_me_restart(void* b);
 
 #endif

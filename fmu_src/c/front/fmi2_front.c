@@ -605,11 +605,12 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo* info)
 {
     BEGIN_ME("fmi2NewDiscreteStates", MODE_EVENT, "is allowed only in event mode");
     if (info == NULL) return fail(f, "fmi2NewDiscreteStates: NULL fmi2EventInfo pointer");
-    /* the plant has no discrete states and no time events: nothing changes at an event */
+    /* the plant has no discrete states and no time events; where its right-hand side jumped (a new input, a kink)
+     * the states keep their values, but the host's integrator must restart: FMI's one flag that says so */
     info->newDiscreteStatesNeeded = fmi2False;
     info->terminateSimulation = fmi2False;
     info->nominalsOfContinuousStatesChanged = fmi2False;
-    info->valuesOfContinuousStatesChanged = fmi2False;
+    info->valuesOfContinuousStatesChanged = be_me_restart(f->be) ? fmi2True : fmi2False;
     info->nextEventTimeDefined = fmi2False;
     info->nextEventTime = 0.0;
     return fmi2OK;

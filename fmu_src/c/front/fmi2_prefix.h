@@ -131,6 +131,7 @@
 #define be_me_derivatives FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_derivatives)
 #define be_me_event_indicators FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_event_indicators)
 #define be_me_nominals FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_nominals)
+#define be_me_restart FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, be_me_restart)
 #define backend_size FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, backend_size)
 #define backend_check FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, backend_check)
 #define backend_init FMI2_PREFIX_PASTE(FMI2_FUNCTION_PREFIX, backend_init)

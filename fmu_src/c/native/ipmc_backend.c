@@ -70,6 +70,8 @@ typedef struct {
     int fmu_error; /* the fmu_error output: the last initialisation or step failed */
     int me;        /* instantiated for Model Exchange: the host integrates x */
     int dirty;     /* Model Exchange: V or x changed since the outputs were computed */
+    double V_event; /* Model Exchange: V_applied and the sign of m_r at the last event (be_me_restart) */
+    int m_r_sign;
     casadi_int* iw;
     casadi_real* w;
 } Ipmc;
@@ -465,6 +467,20 @@ int be_me_derivatives(void* b, double dx[], size_t n)
     }
     memcpy(dx, d, n * sizeof d[0]);
     return BE_OK;
+}
+
+/* 1 if the right-hand side jumped since the last event: V_applied changed (the host set another input) or m_r
+ * changed sign (dw/dt's kink); the host's integrator must restart there (docs/model.md N8) */
+int be_me_restart(void* b)
+{
+    Ipmc* c = (Ipmc*)b;
+    if (!(c->s.mode == M_STEP || c->s.mode == M_TERMINATED)) return 0;
+    limit(c, c->s.V, &c->s.V_applied, &c->s.over);
+    const int sign = (c->s.x[1] > 0) - (c->s.x[1] < 0);
+    const int jumped = c->s.V_applied != c->V_event || (sign != c->m_r_sign && sign != 0);
+    c->V_event = c->s.V_applied;
+    c->m_r_sign = sign != 0 ? sign : c->m_r_sign;
+    return jumped;
 }
 
 int be_me_event_indicators(void* b, double z[], size_t n)
