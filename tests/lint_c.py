@@ -66,6 +66,7 @@ def standalone_checks(dist: Path, work: Path) -> List[Sequence[str]]:
         [cc, *STRICT, "-c", str(ROOT / "tests/c_host/host.c")],
         [cc, *STRICT, "-c", str(ROOT / "tests/c_host/host3.c")],
         [cc, *STRICT, "-c", str(ROOT / "tests/c_host/shared_host.c")],
+        [cc, *STRICT, "-fPIC", f"-I{fmi}", "-c", str(ROOT / "tests/fmus/sine_source.c")],
         [cc, *STRICT, f"-I{fmi}", "-c", str(ROOT / "benchmarks/c/closed_loop_host.c")],
         [cc, *STRICT, "-DCASADI_SYMBOL_EXPORT=", f"-I{minimal}", "-c", str(ROOT / "benchmarks/minimal_native.c")],
     ]
