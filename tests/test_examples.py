@@ -2,6 +2,7 @@
 they leave empty (they write into $IPMC_EXAMPLES_DIR, ~/ipmc-fmu-examples by default); the notebook is the script's."""
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -124,3 +125,22 @@ def test_the_readme_python_imports_work():
     assert len(lines) >= 3, lines
     for line in lines:
         exec(compile(line, "README.md", "exec"), {})
+
+
+def test_every_mark_of_the_readme_host_table_is_a_test_that_exists():
+    """The README's table of hosts: each [n] is a note naming test functions of tests/, and each of those exists."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text[text.index("## Which host runs which FMU"):text.index("<!-- /hosts -->")]
+    table = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    notes = dict(re.findall(r"^(\d+)\. (.*(?:\n {3,}.*)*)", section.split("<!-- hosts")[1], flags=re.M))
+    assert table and notes
+    for row in table:
+        for mark in re.findall(r"\[(\d+)\]", row):
+            assert mark in notes, (row, mark)
+    for n, note in notes.items():
+        refs = re.findall(r"`(test_\w+\.py)::(test_\w+)`", note)
+        refs += [(refs[0][0], f) for f in re.findall(r"`(test_\w+)`", note)] if refs else []
+        assert refs, (n, note)
+        for path, function in refs:
+            source = (Path(__file__).parent / path).read_text(encoding="utf-8")
+            assert f"def {function}(" in source, (n, path, function)

@@ -93,3 +93,23 @@ def test_fmusim_integrates_the_model_exchange_sine_as_the_co_simulation_steps_it
                       output_interval=1e-3, output=["y_tip", "i"])
     errors = _at_the_same_instants(me, cs)
     assert max(errors.values()) < 1e-5, errors
+
+
+# every other FMU of the project in fmusim's co-simulation: an input held, the outputs against fmpy's
+OTHERS = {"IPMC": ("V", "0.1714", ("y_tip", "i")), "LaserSensor": ("y", "0.002", ("y_meas", "v_out")),
+          "VoltageDriver": ("V_cmd", "0.5", ("V",)), "LaserSensor_native": ("y", "0.002", ("y_meas", "v_out")),
+          "VoltageDriver_native": ("V_cmd", "0.5", ("V",)), "IPMC_MPC": ("y_meas", "0.001", ("V_cmd",))}
+
+
+@pytest.mark.parametrize("ident", sorted(OTHERS))
+def test_fmusim_runs_every_other_fmu_with_fmpys_numbers(fmu_dir, tmp_path, ident):
+    name, value, outputs = OTHERS[ident]
+    got = _fmusim(fmu_dir / f"{ident}.fmu", tmp_path / "out.csv", stop=0.5, variables=outputs,
+                  extra=("--start-value", name, value))
+    ref = simulate_fmu(str(fmu_dir / f"{ident}.fmu"), stop_time=0.5, output_interval=1e-3, step_size=1e-3,
+                       start_values={name: float(value)}, output=list(outputs))
+    n = min(len(got["time"]), len(ref))
+    assert n >= 500
+    for out in outputs:
+        assert np.allclose(got[out][:n], ref[out][:n], rtol=1e-9, atol=1e-15), (out, got[out][:5], ref[out][:5])
+    assert any(np.any(got[out][:n] != 0.0) for out in outputs)  # the FMU computed something
