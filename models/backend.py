@@ -36,7 +36,7 @@ MATH = SimpleNamespace(
     fmax=max,
     where=lambda c, a, b: a if c else b,
     sin=math.sin,
-    floor=lambda x: float(math.floor(x)),
+    floor=lambda x: float(math.floor(x)) if math.isfinite(x) else x,  # IEEE: floor(+-inf) = +-inf, as in C
 )
 
 NUMPY = SimpleNamespace(

@@ -57,7 +57,8 @@ EXACT_STEPS = 2.0**52  # a reading of more resolution steps than this is not qua
 def lag(z, y, dt, response_time):
     """The first-order lag after dt with y held (exact; 90 % of a step after response_time; none at 0)."""
     o = ops(z, y, dt, response_time)
-    tau = o.where(response_time > 0.0, response_time, 1.0) / LN10
+    # a response time so short that tau underflows to 0 (5e-324 s) is a lag of none: exp(-dt / tau) = 0
+    tau = o.fmax(o.where(response_time > 0.0, response_time, 1.0) / LN10, 5e-324)
     return o.where(response_time > 0.0, y + (z - y) * o.exp(-dt / tau), y)
 
 
