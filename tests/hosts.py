@@ -164,6 +164,19 @@ def fmusim() -> str:
     return ""
 
 
+def fmu_checker() -> str:
+    """The FMU Compliance Checker (modelica-tools/FMUComplianceChecker with FMI Library 2.0.3, built from source):
+    $IPMC_FMUCHECK, on PATH as fmuCheck.linux64, or /opt/fmuchecker ('' if none)."""
+    import os
+    import shutil
+
+    for cand in (os.environ.get("IPMC_FMUCHECK"), shutil.which("fmuCheck.linux64"),
+                 "/opt/fmuchecker/fmuCheck.linux64"):
+        if cand and Path(cand).is_file():
+            return cand
+    return ""
+
+
 OMS_SCRIPT = """oms_setCommandLineOption("--suppressPath=true")
 model = oms_importFile("{ssp}")
 oms_setResultFile(model, "{csv}", 100)
