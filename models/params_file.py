@@ -76,6 +76,29 @@ class ParameterSet:
         return f"{self.source} (parameters {self.sha256[:12]})"
 
 
+def as_parameter_set(strip: Any, source: str = "parameters given from Python") -> ParameterSet:
+    """A ParameterSet from what a user has at hand: a ParameterSet, model parameters (e.g. `fit(...).params`), a
+    dict of values over Table 1, or the path of a params.json."""
+    if isinstance(strip, ParameterSet):
+        return strip
+    if isinstance(strip, (str, Path)):
+        return parameter_set(Path(strip))
+    if isinstance(strip, IPMCParams):
+        values = {name: float(getattr(strip, name)) for name in PARAMETERS}
+    elif isinstance(strip, dict):
+        unknown = sorted(set(strip) - set(PARAMETERS))
+        if unknown:
+            raise ValueError(f"params: {', '.join(unknown)} are not parameters of the strip (known: "
+                             f"{', '.join(PARAMETERS)})")
+        defaults = IPMCParams()
+        values = {name: float(strip.get(name, getattr(defaults, name))) for name in PARAMETERS}
+    else:
+        raise TypeError(f"params = {strip!r}: give a ParameterSet, IPMCParams (e.g. fit(...).params), a dict of "
+                        f"values or the path of a params.json")
+    IPMCParams().replace(**values)  # a set that the model accepts as a whole
+    return ParameterSet(values, source)
+
+
 def parameter_set(path: Optional[Path] = None) -> ParameterSet:
     """The strip of a params.json (the values it gives over Table 1), or Table 1 itself without a file."""
     defaults = IPMCParams()

@@ -180,3 +180,16 @@ def test_own_strip_example_identifies_builds_and_controls_the_strip(tmp_path, fm
     # with the RK4 prediction; the nominal bench's 0.26 um is now too tight a yardstick for a mismatched plant)
     assert true_strip["rms_error_m"] < 1e-6, true_strip["rms_error_m"]
     assert np.isfinite(mine["rms_error_m"])
+
+
+def test_a_fits_parameters_go_straight_into_a_run(strip_dist, strip_params):
+    """RunSettings(params=fit(...).params): model parameters (or a dict, or a params.json path) are the strip."""
+    from ipmc_fmu.controller.experiments.closed_loop import RunSettings, run
+
+    want = parameter_set(strip_params).sha256
+    for given in (IPMCParams().replace(**STRIP), dict(STRIP), strip_params):
+        assert RunSettings(params=given).strip().sha256 == want, given
+    result = run(strip_dist, RunSettings(duration=0.5, params=IPMCParams().replace(**STRIP)))
+    assert result.summary["parameters"]["sha256"] == want
+    with pytest.raises(TypeError, match="fit\\(...\\).params"):
+        RunSettings(params=42)

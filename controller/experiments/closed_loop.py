@@ -20,7 +20,7 @@ from ipmc_fmu.controller.reporting.plots import plot_control, plot_overlay
 from ipmc_fmu.controller.reporting.results import write_csv, write_json
 from ipmc_fmu.models.experiments import NOMINAL_BENCH, R_SHUNT, jacobi_delays  # noqa: F401 (R_SHUNT re-exported)
 from ipmc_fmu.models.parameters import IPMCParams, check_parameter, parse_assignments
-from ipmc_fmu.models.params_file import ParameterSet, parameter_set
+from ipmc_fmu.models.params_file import ParameterSet, as_parameter_set, parameter_set
 
 COMM_STEP = 1e-3
 NOISE_SIGMA = 5e-6
@@ -167,13 +167,19 @@ class RunSettings:
     progress: bool = False  # a progress bar on stderr
     prediction_model: str = "physics"  # the MPC's tip model (models.variants)
     plant: str = "python"  # python (IPMC.fmu) or native (IPMC_native.fmu), for the default bench
-    params: Optional[ParameterSet] = None  # the strip (plant FMUs built for it, MPC, EKF); None: Table 1
+    # the strip (plant FMUs built for it, MPC, EKF): a ParameterSet, IPMCParams (`fit(...).params`), a dict of
+    # values or a params.json path; None: Table 1
+    params: Optional[ParameterSet] = None
     # gauss-seidel: no delay inside the loop; jacobi: one step per connection, as fmpy.ssp, libcosim, Ecos and
     # OMSimulator step (the closed-loop SSPs)
     coupling: str = "gauss-seidel"
     # the MPC predicts over the bench's Jacobi delays (models.experiments.jacobi_delays), as IPMC_MPC.fmu in the
     # closed-loop SSPs; False shows what the delays cost uncompensated.  A --system's loop is not known: none.
     compensate_delays: bool = True
+
+    def __post_init__(self) -> None:
+        if self.params is not None:
+            self.params = as_parameter_set(self.params)
 
     def strip(self) -> ParameterSet:
         """The parameter set of the run."""
