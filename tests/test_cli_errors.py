@@ -247,7 +247,8 @@ def test_an_output_file_that_is_a_folder_is_found_before_the_build(tmp_path):
 def test_a_malformed_csv_is_one_line_naming_the_line(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("time,V,i\n0,0.1,0.001\n0.001,0.1\n0.002,0.1,0.001\n")
-    refused(ipmc("identify", bad, "--out", tmp_path / "p.json"), "malformed CSV: line 3 (got 2 columns instead of 3)")
+    refused(ipmc("identify", bad, "--out", tmp_path / "p.json"), "bad.csv, data row 2: 2 cells, but the header names 3 "
+            "columns (time, V, i")
 
 
 def test_version_and_help_with_defaults_and_units():

@@ -171,7 +171,14 @@ def cmd_identify(args) -> int:
     if not 1 <= args.max_evaluations <= 100000:
         raise ValueError(f"--max-evaluations = {args.max_evaluations!r} is outside the allowed range [1, 100000]")
     guess = IPMCParams().replace(**read_params(args.guess)) if args.guess else None
-    records = [load_record(p) for p in args.data]
+    from ipmc_fmu.controller.identification.lab_records import QUANTITIES, UNITS, parse_assignments
+
+    columns = parse_assignments(args.columns, "--columns", dict.fromkeys(QUANTITIES))
+    units = parse_assignments(args.units, "--units", UNITS)
+    records = [load_record(p, columns, units) for p in args.data]
+    for r in records:
+        for note in r.notes:
+            print(f"identify: {note}", file=sys.stderr)
     print(f"identify: fitting {sum(len(r.i) for r in records)} samples of {len(records)} record(s)", file=sys.stderr)
     result = fit(records, guess, max_evaluations=args.max_evaluations, log=lambda m: print(m, file=sys.stderr))
     for name, e in result.estimates.items():

@@ -76,29 +76,32 @@ class Record:
     i: np.ndarray  # measured at t_k + dt (end of the interval)
     y: Optional[np.ndarray]
     dt: float
+    notes: List[str] = field(default_factory=list)  # how the file was read (separator, units, columns)
 
 
-def load_record(path: Path) -> Record:
-    """Read and check one CSV; errors name the file and the data row."""
-    from ipmc_fmu.controller.reporting.results import read_csv
+def load_record(path: Path, columns: Optional[Dict[str, str]] = None,
+                units: Optional[Dict[str, str]] = None) -> Record:
+    """Read and check one lab record (controller.identification.lab_records: separator, decimal comma, units in
+    the header or given, another column's name); errors name the file once, the data row and what is wrong."""
+    from ipmc_fmu.controller.identification.lab_records import check_units, read_lab_record
 
     path = Path(path)
     if not path.is_file() and not path.is_dir():
         raise FileNotFoundError(f"data file {path} does not exist")
     try:
-        data = read_csv(path)
+        lab = read_lab_record(path, columns, units)
     except ValueError as err:
-        raise ValueError(f"data file {path}: {err}") from None
-    names = tuple(data)
-    missing = [c for c in ("time", "V", "i") if c not in names]
-    if missing:
-        raise ValueError(f"data file {path}: missing column(s) {', '.join(missing)} (found: {', '.join(names)}); "
-                         f"required: time (s), V (V), i (A), optional y_tip (m)")
-    cols = ["time", "V", "i"] + (["y_tip"] if "y_tip" in names else [])
+        text = str(err)
+        raise ValueError(text if text.startswith(str(path)) else f"data file {path}: {text}") from None
+    data = lab.columns
+    cols = ["time", "V", "i"] + (["y_tip"] if "y_tip" in data else [])
     for c in cols:
         bad = np.nonzero(~np.isfinite(data[c]))[0]
         if bad.size:
-            raise ValueError(f"data file {path}, data row {bad[0] + 1}: column {c} is not a finite number")
+            row, cell = lab.text.get(c, (int(bad[0]) + 1, None))
+            what = f"{cell!r} is not a number" if cell is not None and row == int(bad[0]) + 1 else \
+                "is not a finite number"
+            raise ValueError(f"data file {path}, data row {int(bad[0]) + 1}: column {c} {what}")
     t = data["time"]
     if t.size < MIN_SAMPLES:
         raise ValueError(f"data file {path}: {t.size} rows; at least {MIN_SAMPLES} samples are needed to identify "
@@ -107,15 +110,18 @@ def load_record(path: Path) -> Record:
     if np.any(dts <= 0):
         row = int(np.argmax(dts <= 0)) + 2
         raise ValueError(f"data file {path}, data row {row}: time {float(t[row - 1])!r} s does not increase")
+    check_units(path, t, data["V"], data["i"], data.get("y_tip"), frozenset(lab.stated))
     dt = float(np.median(dts))
     off = np.nonzero(np.abs(dts - dt) > 0.01 * dt)[0]
     if off.size:
         raise ValueError(f"data file {path}, data row {int(off[0]) + 2}: sampling is not uniform (step "
-                         f"{float(dts[off[0]])!r} s, median {dt!r} s); resample the record to a fixed rate")
+                         f"{float(dts[off[0]])!r} s, median {dt!r} s); ipmc identify needs a fixed rate: resample "
+                         f"the record onto a uniform time grid first")
     if np.all(data["V"] == 0):
         raise ValueError(f"data file {path}: the voltage is zero throughout; nothing moves, nothing to identify")
     # the sample at t_k is the response at the end of the interval over which V[k-1] was held
-    return Record(path, t[1:], data["V"][:-1], data["i"][1:], data["y_tip"][1:] if "y_tip" in names else None, dt)
+    y = data["y_tip"][1:] if "y_tip" in data else None
+    return Record(path, t[1:], data["V"][:-1], data["i"][1:], y, dt, lab.notes)
 
 
 @dataclass

@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import warnings
 from pathlib import Path
 from typing import Dict, Sequence
 
@@ -70,32 +69,11 @@ def write_csv(path: Path, columns: Dict[str, Sequence]) -> Path:
 
 
 def read_csv(path: Path) -> Dict[str, np.ndarray]:
-    """Read the numeric columns of a CSV with a header row (text cells are NaN); ValueError if it holds no data."""
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{path} is a folder, not a CSV file")
-    with open(path, encoding="utf-8-sig", errors="replace") as fh:  # -sig: Excel's "CSV UTF-8" starts with a BOM
-        header = fh.readline()
-    names = [n.strip().strip('"') for n in header.strip().split(",")] if header.strip() else []
-    if not names or not any(names):
-        raise ValueError(f"{path} is empty: a header row (e.g. time,V,i) and data rows are needed")
-    try:  # numeric files: numpy's fast parser (2 million rows in seconds)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "input contained no data": reported below
-            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
-    except ValueError:
-        try:
-            gen = np.genfromtxt(path, delimiter=",", names=True, encoding="utf-8-sig")
-        except ValueError as err:  # numpy lists every bad line: the first one is the message
-            lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
-            first = next((ln for ln in lines if ln.startswith("Line #")), lines[-1] if lines else "unreadable")
-            raise ValueError(f"{path}: malformed CSV: {first.replace('Line #', 'line ')}") from None
-        data = np.column_stack([np.atleast_1d(gen[n]) for n in gen.dtype.names]) if gen.size else np.empty((0, 0))
-    if data.size == 0 or data.shape[0] == 0:
-        raise ValueError(f"{path} has a header but no data rows")
-    if data.shape[1] != len(names):
-        raise ValueError(f"{path}: {len(names)} column names but {data.shape[1]} columns of data")
-    return {n: data[:, k] for k, n in enumerate(names)}
+    """Read the numeric columns of a CSV with a header row (text cells are NaN; the separator and a decimal comma
+    are detected, controller.reporting.lab_csv); ValueError if it holds no data."""
+    from ipmc_fmu.controller.reporting.lab_csv import read_table
+
+    return read_table(path).columns
 
 
 def write_json(path: Path, obj: dict) -> Path:

@@ -1,0 +1,107 @@
+"""The files labs write (issue #32 point 4): examples/ holds one record in each layout, each read to the same SI
+numbers; a unit read wrongly, a malformed cell or a wrong column map is one line naming the file once, the row and
+what to state."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ipmc_fmu.controller.cli.main import main
+from ipmc_fmu.controller.identification.fit import load_record
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+LAYOUTS = {  # file: (--columns, --units, what the reader says)
+    "lab_record_units.csv": ({}, {}, "time is column 't [ms]', in ms (from the header)"),
+    "lab_record_excel.csv": ({}, {}, "read with separator ';', decimal comma"),
+    "lab_record_daq.tsv": ({"time": "t_s", "V": "u_cmd", "i": "I_shunt", "y_tip": "laser"}, {"y_tip": "mm"},
+                           "y_tip is column 'laser', in mm (from --units)"),
+}
+
+
+@pytest.fixture(scope="module")
+def plain():
+    return load_record(EXAMPLES / "lab_record.csv")
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_every_layout_of_examples_reads_to_the_same_si_record(plain, name):
+    columns, units, said = LAYOUTS[name]
+    r = load_record(EXAMPLES / name, columns, units)
+    assert any(said in note for note in r.notes), r.notes
+    assert r.dt == pytest.approx(plain.dt, rel=1e-12) and len(r.t) == len(plain.t)
+    for k in ("t", "V", "i", "y"):
+        a, b = getattr(r, k), getattr(plain, k)
+        assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b)), k
+
+
+def test_ipmc_identify_states_how_it_read_the_file(tmp_path, capsys):
+    out = tmp_path / "params.json"
+    code = main(["identify", str(EXAMPLES / "lab_record_daq.tsv"), "--columns",
+                 "time=t_s,V=u_cmd,i=I_shunt,y_tip=laser", "--units", "y_tip=mm", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 0 and out.is_file(), err
+    assert "identify: lab_record_daq.tsv: read with separator tab, decimal point" in err
+    assert "identify: lab_record_daq.tsv: V is column 'u_cmd'" in err
+
+
+def _write(path: Path, header: str, rows) -> Path:
+    path.write_text(header + "\n" + "".join(",".join(repr(float(v)) for v in r) + "\n" for r in rows), encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("scale,header,message", [
+    ((1e3, 1, 1, 1), "time,V,i,y_tip", None),  # time in ms, 3000 rows: 100 minutes at 2 s is a possible record
+    ((1, 1, 1e3, 1), "time,V,i,y_tip", "below any strip's (1 to 20000 Ohm): if i is in mA, say so (--units i=mA"),
+    ((1, 1e3, 1, 1), "time,V,i,y_tip", "above any strip's (1 to 20000 Ohm): if V is in mV or i in uA"),
+    ((1, 1, 1, 1e6), "time,V,i,y_tip", "more than a strip bends: if it is in um or mm, say so (--units y_tip=um"),
+])
+def test_a_unit_read_wrongly_is_caught_and_the_unit_to_state_named(tmp_path, plain, scale, header, message):
+    rows = np.column_stack([np.r_[0.0, plain.t], np.r_[plain.V, plain.V[-1]], np.r_[0.0, plain.i],
+                            np.r_[0.0, plain.y]]) * np.array(scale)
+    path = _write(tmp_path / "rec.csv", header, rows)
+    if message is None:
+        load_record(path)
+        return
+    with pytest.raises(ValueError) as err:
+        load_record(path)
+    assert message in str(err.value) and str(err.value).count(str(path)) == 1, err.value
+
+
+def test_a_long_record_with_its_time_in_ms_is_caught(tmp_path):
+    n = 60_000
+    t = np.arange(n) * 1.0  # 1 kHz, time in ms read as s: a 1 s step over 16.7 h
+    V = np.where(t % 2000 < 1000, 0.2, -0.2)
+    path = _write(tmp_path / "long.csv", "time,V,i", np.column_stack([t, V, V / 300.0]))
+    with pytest.raises(ValueError, match=r"a sample step of 1 s over 60000 rows \(16.7 h\): if time is in ms, say "
+                                         r"so \(--units time=ms"):
+        load_record(path)
+
+
+@pytest.mark.parametrize("text,columns,units,message", [
+    ("time;V;i\n0;0,1;0,001\n0,002;0,1;abc\n", {}, {}, "data row 2: column i 'abc' is not a number"),
+    ("time,V,i\n0,0,1,0,001\n", {}, {}, "decimal commas with ',' as separator?"),
+    ("t,u,I_shunt\n0,0.1,0.001\n", {"i": "current"}, {}, "--columns i=current: the file has no column 'current' "
+                                                         "(its columns: t, u, I_shunt)"),
+    ("t [ms],V,i\n0,0.1,0.001\n", {}, {"time": "s"}, "--units time=s, but its column 't [ms]' says ms"),
+    ("t [min],V,i\n0,0.1,0.001\n", {}, {}, "unit 'min' of time is not one of s, ms, us"),
+    ("time,voltage,V,i\n0,0.1,0.1,0.001\n", {}, {}, "columns 'voltage' and 'V' are both V; name the one to use"),
+    ("time,V\n0,0.1\n", {}, {}, "missing column(s) i (found: time, V)"),
+])
+def test_a_file_that_is_still_wrong_is_one_line_naming_it_once(tmp_path, text, columns, units, message):
+    path = tmp_path / "bad.csv"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ValueError) as err:
+        load_record(path, columns, units)
+    said = str(err.value)
+    assert message in said and said.count(str(path)) == 1 and "\n" not in said, said
+
+
+def test_a_unit_stated_is_taken_as_it_is(tmp_path, plain):
+    """A dry strip of 30 kOhm is no misread unit once the units are stated."""
+    rows = np.column_stack([np.r_[0.0, plain.t], np.r_[plain.V, plain.V[-1]], np.r_[0.0, plain.i] / 1e3])
+    path = _write(tmp_path / "dry.csv", "time,V,i", rows)
+    with pytest.raises(ValueError, match="above any strip's"):
+        load_record(path)
+    assert load_record(path, units={"V": "V", "i": "A"}).i[-1] == pytest.approx(plain.i[-1] / 1e3)
