@@ -312,3 +312,51 @@ def test_intervals_hold_the_truth_in_at_least_88_percent_of_40_random_strips(ipm
     assert all(c >= 36 for c in covered.values()), covered  # 88 % of 40 is 35.2
     # the errors scatter around zero in units of their own reported standard deviation
     assert all(abs(np.mean(v)) < 0.5 for v in z.values()), {n: np.mean(v) for n, v in z.items()}
+
+
+def test_the_model_check_passes_the_models_own_record():
+    """examples/lab_record.csv is the model's response with white noise: both channels' residuals are white."""
+    res = fit([load_record(Path(__file__).resolve().parent.parent / "examples" / "lab_record.csv")])
+    assert [(w.channel, w.white) for w in res.model_check] == [("i", True), ("y_tip", True)], res.model_check
+    assert not [w for w in res.warnings if w.startswith("model check")]
+    doc = res.to_json([])
+    assert doc["model_check"][1]["channel"] == "y_tip" and doc["model_check"][1]["lags"] == 20
+
+
+def _lowpass(x: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    from scipy.signal import lfilter
+
+    a = np.exp(-dt / tau)
+    return lfilter([1 - a], [1, -a], x)
+
+
+@pytest.mark.slow
+def test_the_model_check_warns_on_a_strip_the_model_cannot_describe(ipmc_fmu, tmp_path):
+    """The physics model's record with a slow back-relaxation of the tip that the test adds (the deflection creeps
+    back by 30 % with a 5 s time constant): the deflection's residuals are not white, and the fit says so."""
+    from ipmc_fmu.controller.reporting.results import read_csv
+
+    path = make_record(ipmc_fmu, TABLE_1, 5, tmp_path / "rec.csv")
+    cols = read_csv(path)
+    cols["y_tip"] = cols["y_tip"] - 0.3 * _lowpass(cols["y_tip"], 1e-3, 5.0)
+    res = fit([load_record(write_csv(tmp_path / "relaxing.csv", cols))])
+    # the joint fit bends the electrical parameters towards the creep too: both channels fail
+    assert [w.channel for w in res.model_check if not w.white] == ["i", "y_tip"], res.model_check
+    said = [w for w in res.warnings if w.startswith("model check: the y_tip residuals of relaxing.csv are not white")]
+    assert said and "a process of the strip the model lacks" in said[0], res.warnings
+
+
+@pytest.mark.slow
+def test_the_model_check_warns_on_coloured_sensor_noise(ipmc_fmu, tmp_path):
+    """The model's own record, its deflection noise low-passed by a 2 ms sensor: coloured, and said to be."""
+    from ipmc_fmu.controller.reporting.results import read_csv
+
+    path = make_record(ipmc_fmu, TABLE_1, 6, tmp_path / "rec.csv", noise=0.0)
+    cols = read_csv(path)
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0, 0.01 * np.sqrt(np.mean(cols["y_tip"] ** 2)), len(cols["y_tip"]))
+    cols["y_tip"] = cols["y_tip"] + _lowpass(noise, 1e-3, 2e-3) * 2.0
+    cols["i"] = cols["i"] + rng.normal(0, 0.01 * np.sqrt(np.mean(cols["i"] ** 2)), len(cols["i"]))
+    res = fit([load_record(write_csv(tmp_path / "lagged.csv", cols))])
+    assert [w.channel for w in res.model_check if not w.white] == ["y_tip"], res.model_check
+    assert any("coloured measurement noise" in w for w in res.warnings), res.warnings

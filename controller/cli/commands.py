@@ -185,6 +185,9 @@ def cmd_identify(args) -> int:
         print(f"{name:8s} {e.value:12.6g}   95 % [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]")
     for k, v in result.residual_rms.items():
         print(f"residual RMS {k}: {v:.4g}")
+    for w in result.model_check:
+        print(f"model check {w.record} {w.channel}: Ljung-Box Q = {w.Q:.4g} over {w.lags} lags, p = "
+              f"{w.p_value:.2g}: {'white' if w.white else 'NOT white'}")
     for w in result.warnings:
         print(f"warning: {w}")
     if not result.converged and not args.keep_partial:

@@ -145,6 +145,7 @@ class FitResult:
     converged: bool = True
     evaluations: int = 0
     seconds: float = 0.0  # reported on the console only: params.json holds nothing that depends on the clock
+    model_check: list = field(default_factory=list)  # model_check.Whiteness per record and channel
 
     def to_json(self, sources: Sequence[Path]) -> dict:
         """params.json layout (FMU parameter names)."""
@@ -152,7 +153,8 @@ class FitResult:
                                {k: e.ci95 for k, e in self.estimates.items()}, derived=self.derived,
                                residual_rms=self.residual_rms, correlation=self.correlation, warnings=self.warnings,
                                converged=self.converged, model_evaluations=self.evaluations,
-                               sources=[str(s) for s in sources])
+                               sources=[str(s) for s in sources],
+                               model_check=[w.as_json() for w in self.model_check])
 
 
 def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid: np.ndarray, transforms,
@@ -326,9 +328,22 @@ def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mecha
                                         y=None if r.y is None else r.y[:keep]) for r in records],
                    guess, fit_mechanics, max_evaluations, log)
         if warm.converged and not warn_broken(warm.warnings):
-            return _fit(records, warm.params.replace(R_series=0.0), fit_mechanics, max_evaluations, log, t0, base,
-                        warm.evaluations, warm_start=True)
-    return _fit(records, base, fit_mechanics, max_evaluations, log, t0, base, 0, warm_start=False)
+            return _checked(records, _fit(records, warm.params.replace(R_series=0.0), fit_mechanics, max_evaluations,
+                                          log, t0, base, warm.evaluations, warm_start=True))
+    return _checked(records, _fit(records, base, fit_mechanics, max_evaluations, log, t0, base, 0, warm_start=False))
+
+
+def _checked(records: Sequence[Record], result: FitResult) -> FitResult:
+    """The result with the model check of its residuals (model_check.py) and its warnings."""
+    from ipmc_fmu.controller.identification.model_check import model_check
+
+    p = result.params.replace(R_series=0.0)
+    sims = [simulate_record(r.V, r.dt, p.replace(beam=p.beam and r.y is not None)) for r in records]
+    with_y = "y_tip_m" in result.residual_rms
+    result.model_check, warnings = model_check(
+        [r if with_y else dataclasses.replace(r, y=None) for r in records], sims)
+    result.warnings += warnings
+    return result
 
 
 def _fit(records, start: IPMCParams, fit_mechanics, max_evaluations, log, t0, base, evaluations,

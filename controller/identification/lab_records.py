@@ -135,6 +135,6 @@ def check_units(path: Path, t: np.ndarray, V: np.ndarray, i: np.ndarray, y: Opti
             raise ValueError(f"{path}: V / i is {R:.3g} Ohm, above any strip's ({RESISTANCE[0]:g} to "
                              f"{RESISTANCE[1]:g} Ohm): if V is in mV or i in uA, say so (--units V=mV or "
                              f"--units i=uA); if they are V and A, state it (--units V=V,i=A)")
-    if "y_tip" not in stated and y is not None and np.max(np.abs(y)) > 0.1:
+    if "y_tip" not in stated and y is not None and np.max(np.abs(y)) > 1.0:  # a strip is centimetres long
         raise ValueError(f"{path}: y_tip reaches {np.max(np.abs(y)):.3g} m, more than a strip bends: if it is in "
                          f"um or mm, say so (--units y_tip=um, or a column named y_tip [um])")

@@ -68,6 +68,21 @@ def _variables(md2: ET.Element) -> List[dict]:
     return out
 
 
+def _model_structure(root: ET.Element, md2: ET.Element, variables: List[dict], by_index: Dict[int, int]) -> None:
+    """IPMC_native's ModelStructure the FMI 3.0 way: value references, and x.m_r as the event indicator."""
+    ms = ET.SubElement(root, "ModelStructure")
+    for section, tag in (("Outputs", "Output"), ("Derivatives", "ContinuousStateDerivative"),
+                         ("InitialUnknowns", "InitialUnknown")):
+        seen = []
+        for u in md2.findall(f"ModelStructure/{section}/Unknown"):
+            vr3 = by_index[int(u.get("index"))]
+            if vr3 not in seen:
+                seen.append(vr3)
+                ET.SubElement(ms, tag, valueReference=str(vr3))
+    for name in ipmc_native.EVENT_INDICATORS:
+        ET.SubElement(ms, "EventIndicator", valueReference=str(next(v["vr"] for v in variables if v["name"] == name)))
+
+
 def model_description(md2_bytes: bytes) -> Tuple[bytes, List[dict], int]:
     """IPMC3's modelDescription.xml from IPMC_native's; its variables and the value reference of `time`."""
     md2 = ET.fromstring(md2_bytes)
@@ -117,17 +132,7 @@ def model_description(md2_bytes: bytes) -> Tuple[bytes, List[dict], int]:
         el = ET.SubElement(mv, TYPES[v["type"]][0], attrs)
         if v["array"]:
             ET.SubElement(el, "Dimension", start=str(v["count"]))
-    ms = ET.SubElement(root, "ModelStructure")
-    for section, tag in (("Outputs", "Output"), ("Derivatives", "ContinuousStateDerivative"),
-                         ("InitialUnknowns", "InitialUnknown")):
-        seen = []
-        for u in md2.findall(f"ModelStructure/{section}/Unknown"):
-            vr3 = by_index[int(u.get("index"))]
-            if vr3 not in seen:
-                seen.append(vr3)
-                ET.SubElement(ms, tag, valueReference=str(vr3))
-    for name in ipmc_native.EVENT_INDICATORS:
-        ET.SubElement(ms, "EventIndicator", valueReference=str(next(v["vr"] for v in variables if v["name"] == name)))
+    _model_structure(root, md2, variables, by_index)
     ET.indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8"), variables, time_vr
 
