@@ -105,3 +105,27 @@ def test_a_unit_stated_is_taken_as_it_is(tmp_path, plain):
     with pytest.raises(ValueError, match="above any strip's"):
         load_record(path)
     assert load_record(path, units={"V": "V", "i": "A"}).i[-1] == pytest.approx(plain.i[-1] / 1e3)
+
+
+def test_a_record_that_does_not_start_from_rest_is_refused_with_why(tmp_path):
+    from ipmc_fmu.controller.reporting.results import read_csv, write_csv
+
+    cols = read_csv(EXAMPLES / "lab_record.csv")
+    keep = cols["time"] >= 2.0  # its first 2 s cut off: the strip is bent at the record's first sample
+    cut = {k: v[keep] for k, v in cols.items()}
+    cut["time"] = cut["time"] - cut["time"][0]
+    path = write_csv(tmp_path / "cut.csv", cut)
+    with pytest.raises(ValueError, match="the record does not start from rest: y_tip = .* m at t = 0 s"):
+        load_record(path)
+
+
+def test_the_mechanical_stage_never_skips_without_saying_so(tmp_path):
+    from ipmc_fmu.controller.identification.fit import fit
+    from ipmc_fmu.controller.reporting.results import read_csv, write_csv
+
+    cols = read_csv(EXAMPLES / "lab_record.csv")
+    del cols["y_tip"]
+    bare = load_record(write_csv(tmp_path / "no_y.csv", cols))
+    res = fit([load_record(EXAMPLES / "lab_record.csv"), bare])
+    said = [w for w in res.warnings if w.startswith("the deflection was not fitted")]
+    assert said and "no_y.csv has no y_tip column" in said[0] and "k_y, E and zeta keep" in said[0], res.warnings

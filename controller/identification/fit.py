@@ -119,6 +119,14 @@ def load_record(path: Path, columns: Optional[Dict[str, str]] = None,
                          f"the record onto a uniform time grid first")
     if np.all(data["V"] == 0):
         raise ValueError(f"data file {path}: the voltage is zero throughout; nothing moves, nothing to identify")
+    if "y_tip" in data:  # a strip at rest has no deflection, whatever the first voltage: the tip cannot jump
+        y = data["y_tip"]
+        rest = 5.0 * noise_level(y) + 0.01 * float(np.max(np.abs(y)))
+        if abs(float(y[0])) > rest:
+            raise ValueError(f"data file {path}: the record does not start from rest: y_tip = {float(y[0]):.3g} m at "
+                             f"t = {float(t[0]):.4g} s (a strip at rest is within {rest:.2g} m of 0 there); the model "
+                             f"starts from rest, so record from before the first voltage, or cut the record where "
+                             f"the strip rests")
     # the sample at t_k is the response at the end of the interval over which V[k-1] was held
     y = data["y_tip"][1:] if "y_tip" in data else None
     return Record(path, t[1:], data["V"][:-1], data["i"][1:], y, dt, lab.notes)
@@ -359,7 +367,9 @@ def _fit(records, start: IPMCParams, fit_mechanics, max_evaluations, log, t0, ba
     if log:
         log(f"identify: electrical parameters after {evaluations} model evaluations")
     warn = _trajectory_warnings(records, sigma["i"], sol.fun)
-    with_y = with_y and not warn_broken(warn)
+    skipped = _mechanics_skipped(records, fit_mechanics, warn_broken(warn))
+    with_y = with_y and not skipped
+    warn += [skipped] if skipped else []
     if not with_y:
         est, corr, stat_warn = _statistics(ELECTRICAL, sol.x, sol.jac.T, sol.fun, [np.exp] * len(ELECTRICAL))
         rms = {"i_A": elec.pooled_rms(sol.fun)["i"]}
@@ -391,6 +401,22 @@ def _fit(records, start: IPMCParams, fit_mechanics, max_evaluations, log, t0, ba
     rms = {"i_A": pooled["i"], "y_tip_m": pooled["y"]}
     return _result(p.replace(E=float(E)), est, corr, rms, warn + stat_warn, derived, converged, evaluations, t0,
                    max_evaluations)
+
+
+def _mechanics_skipped(records, fit_mechanics: bool, broken: bool) -> str:
+    """Why the deflection of records that have one is not fitted ('' if it is, or if none has one)."""
+    have = [r.path.name for r in records if r.y is not None]
+    if not have or not fit_mechanics:
+        return ""
+    keep = "k_y, E and zeta keep their starting values"
+    if broken:
+        return f"the deflection was not fitted, since a record does not follow one trajectory (above): {keep}"
+    lacking = [r.path.name for r in records if r.y is None]
+    if lacking:
+        return (f"the deflection was not fitted: {', '.join(lacking)} {'has' if len(lacking) == 1 else 'have'} no "
+                f"y_tip column, and the mechanical stage fits every record's: {keep} (fit the records with a "
+                f"deflection on their own for them)")
+    return ""
 
 
 def _result(p, est, corr, rms, warn, derived, converged, evaluations, t0, max_evaluations) -> FitResult:
