@@ -360,3 +360,25 @@ def test_the_model_check_warns_on_coloured_sensor_noise(ipmc_fmu, tmp_path):
     res = fit([load_record(write_csv(tmp_path / "lagged.csv", cols))])
     assert [w.channel for w in res.model_check if not w.white] == ["y_tip"], res.model_check
     assert any("coloured measurement noise" in w for w in res.warnings), res.warnings
+
+
+def test_a_readings_offset_is_fitted_without_bias_when_asked_and_named_when_not(tmp_path):
+    """examples/lab_record.csv with the laser reading 30 um high and the current 0.1 mA high."""
+    from ipmc_fmu.controller.reporting.results import read_csv
+
+    clean_path = Path(__file__).resolve().parent.parent / "examples" / "lab_record.csv"
+    cols = read_csv(clean_path)
+    cols["y_tip"], cols["i"] = cols["y_tip"] + 30e-6, cols["i"] + 1e-4
+    path = write_csv(tmp_path / "offset.csv", cols)
+    clean = fit([load_record(clean_path)])
+    asked = fit([load_record(path)], fit_offsets=True)
+    for name, e in clean.estimates.items():  # the same strip as from the clean record, within its intervals
+        half = (e.ci95[1] - e.ci95[0]) / 2
+        assert abs(asked.estimates[name].value - e.value) < half, (name, asked.estimates[name], e)
+    got = asked.offsets["offset.csv"]
+    assert got["y_tip_m"].ci95[0] <= 30e-6 <= got["y_tip_m"].ci95[1], got
+    assert got["i_A"].ci95[0] <= 1e-4 <= got["i_A"].ci95[1], got
+    assert all(w.white for w in asked.model_check) and not asked.warnings, asked.warnings
+    assert asked.to_json([])["offsets"]["offset.csv"]["y_tip_m"]["value"] == got["y_tip_m"].value
+    unasked = fit([load_record(path)])
+    assert any("an offset of the reading (fit it with --fit-offsets)" in w for w in unasked.warnings), unasked.warnings

@@ -180,9 +180,13 @@ def cmd_identify(args) -> int:
         for note in r.notes:
             print(f"identify: {note}", file=sys.stderr)
     print(f"identify: fitting {sum(len(r.i) for r in records)} samples of {len(records)} record(s)", file=sys.stderr)
-    result = fit(records, guess, max_evaluations=args.max_evaluations, log=lambda m: print(m, file=sys.stderr))
+    result = fit(records, guess, max_evaluations=args.max_evaluations, log=lambda m: print(m, file=sys.stderr),
+                 fit_offsets=args.fit_offsets)
     for name, e in result.estimates.items():
         print(f"{name:8s} {e.value:12.6g}   95 % [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]")
+    for name, chans in result.offsets.items():
+        for k, e in chans.items():
+            print(f"offset {name} {k}: {e.value:.4g}   95 % [{e.ci95[0]:.4g}, {e.ci95[1]:.4g}]")
     for k, v in result.residual_rms.items():
         print(f"residual RMS {k}: {v:.4g}")
     for w in result.model_check:

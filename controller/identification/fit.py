@@ -154,6 +154,7 @@ class FitResult:
     evaluations: int = 0
     seconds: float = 0.0  # reported on the console only: params.json holds nothing that depends on the clock
     model_check: list = field(default_factory=list)  # model_check.Whiteness per record and channel
+    offsets: Dict[str, Dict[str, Estimate]] = field(default_factory=dict)  # record -> i_A / y_tip_m, if fitted
 
     def to_json(self, sources: Sequence[Path]) -> dict:
         """params.json layout (FMU parameter names)."""
@@ -162,7 +163,9 @@ class FitResult:
                                residual_rms=self.residual_rms, correlation=self.correlation, warnings=self.warnings,
                                converged=self.converged, model_evaluations=self.evaluations,
                                sources=[str(s) for s in sources],
-                               model_check=[w.as_json() for w in self.model_check])
+                               model_check=[w.as_json() for w in self.model_check],
+                               **({"offsets": {name: {k: {"value": e.value, "ci95": e.ci95} for k, e in chans.items()}
+                                               for name, chans in self.offsets.items()}} if self.offsets else {}))
 
 
 def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid: np.ndarray, transforms,
@@ -228,8 +231,11 @@ class _Problem:
     """Weighted residuals of the records and their exact Jacobian, over a subset of the 10 coordinates."""
 
     def __init__(self, records: Sequence[Record], base: IPMCParams, theta: np.ndarray, free: Sequence[int],
-                 sigma: Dict[str, List[float]]) -> None:
+                 sigma: Dict[str, List[float]], offsets: bool = False) -> None:
         self.records, self.base, self.theta, self.free, self.sigma = records, base, np.array(theta), list(free), sigma
+        # with offsets, each record's channel carries a constant of its own, eliminated in closed form (variable
+        # projection): the residual and the Jacobian rows are centred, the optimal offset is their mean
+        self.offsets = offsets
         self.channels = [c for c in ("i", "y") if c in sigma]
         self.evaluations = 0
 
@@ -259,9 +265,11 @@ class _Problem:
             for c in self.channels:
                 s = self.sigma[c][k]
                 sim, meas = (out["i"], r.i) if c == "i" else (out["y_tip"], r.y)
-                res.append((sim - meas) / s)
+                e = (sim - meas) / s
+                res.append(e - e.mean() if self.offsets else e)
                 if with_jacobian:
-                    jac.append((Ji if c == "i" else Jy)[self.free] / s)
+                    J = (Ji if c == "i" else Jy)[self.free] / s
+                    jac.append(J - J.mean(axis=1, keepdims=True) if self.offsets else J)
         self.evaluations += 1
         return (np.concatenate(res), np.hstack(jac)) if with_jacobian else np.concatenate(res)
 
@@ -324,9 +332,19 @@ def _coordinates(p: IPMCParams) -> np.ndarray:
 WARM_SAMPLES = 200_000  # records longer than this in all are first fitted on their first samples (a warm start)
 
 
+@dataclass(frozen=True)
+class FitOptions:
+    """What a fit estimates besides the electrical parameters."""
+
+    mechanics: bool = True  # k_y, the bending mode's frequency (E) and damping, from the deflection
+    offsets: bool = False  # a constant offset of each record's current and deflection readings
+
+
 def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mechanics: bool = True,
-        max_evaluations: int = MAX_EVALUATIONS, log=None) -> FitResult:
-    """Fit the electrical (and, with y_tip, the mechanical) parameters to the records jointly."""
+        max_evaluations: int = MAX_EVALUATIONS, log=None, fit_offsets: bool = False) -> FitResult:
+    """Fit the electrical (and, with y_tip, the mechanical) parameters to the records jointly (and, with
+    fit_offsets, each record's reading offsets)."""
+    options = FitOptions(fit_mechanics, fit_offsets)
     t0 = time.perf_counter()
     base = (guess or IPMCParams()).replace(R_series=0.0)
     total = sum(len(r.i) for r in records)
@@ -334,40 +352,52 @@ def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mecha
     if total > WARM_SAMPLES and keep >= MIN_SAMPLES:  # the same fit on the records' beginnings: a start
         warm = fit([dataclasses.replace(r, t=r.t[:keep], V=r.V[:keep], i=r.i[:keep],
                                         y=None if r.y is None else r.y[:keep]) for r in records],
-                   guess, fit_mechanics, max_evaluations, log)
+                   guess, fit_mechanics, max_evaluations, log, fit_offsets)
         if warm.converged and not warn_broken(warm.warnings):
-            return _checked(records, _fit(records, warm.params.replace(R_series=0.0), fit_mechanics, max_evaluations,
-                                          log, t0, base, warm.evaluations, warm_start=True))
-    return _checked(records, _fit(records, base, fit_mechanics, max_evaluations, log, t0, base, 0, warm_start=False))
+            return _checked(records, _fit(records, warm.params.replace(R_series=0.0), options, max_evaluations,
+                                          log, t0, base, warm.evaluations, warm_start=True), options)
+    return _checked(records, _fit(records, base, options, max_evaluations, log, t0, base, 0, warm_start=False),
+                    options)
 
 
-def _checked(records: Sequence[Record], result: FitResult) -> FitResult:
-    """The result with the model check of its residuals (model_check.py) and its warnings."""
+def _checked(records: Sequence[Record], result: FitResult, options: FitOptions) -> FitResult:
+    """The result with the fitted offsets, the model check of its residuals (model_check.py) and its warnings."""
     from ipmc_fmu.controller.identification.model_check import model_check
 
     p = result.params.replace(R_series=0.0)
     sims = [simulate_record(r.V, r.dt, p.replace(beam=p.beam and r.y is not None)) for r in records]
     with_y = "y_tip_m" in result.residual_rms
+    if options.offsets:  # the mean misfit of each channel, with its white-noise 95 % interval
+        for r, sim in zip(records, sims, strict=True):
+            chans = {}
+            for key, meas, name in (("i_A", r.i, "i"), ("y_tip_m", r.y if with_y else None, "y_tip")):
+                if meas is None:
+                    continue
+                e = meas - sim[name]
+                c, half = float(np.mean(e)), Z95 * float(np.std(e)) / math.sqrt(len(e))
+                chans[key] = Estimate(c, [c - half, c + half])
+                sim[name] = sim[name] + c
+            result.offsets[r.path.name] = chans
     result.model_check, warnings = model_check(
         [r if with_y else dataclasses.replace(r, y=None) for r in records], sims)
     result.warnings += warnings
     return result
 
 
-def _fit(records, start: IPMCParams, fit_mechanics, max_evaluations, log, t0, base, evaluations,
+def _fit(records, start: IPMCParams, options: FitOptions, max_evaluations, log, t0, base, evaluations,
          warm_start: bool) -> FitResult:
     """The stages of `fit` from start (a warm start goes straight to the joint fit)."""
     sigma = {"i": [noise_level(r.i) for r in records]}
     # stage 1: the electrical parameters on the current
-    elec = _Problem(records, start, _coordinates(start), ELECTRICAL_COLUMNS, sigma)
-    with_y = fit_mechanics and all(r.y is not None for r in records)
+    elec = _Problem(records, start, _coordinates(start), ELECTRICAL_COLUMNS, sigma, options.offsets)
+    with_y = options.mechanics and all(r.y is not None for r in records)
     sol = elec.solve(max_evaluations if not (warm_start and with_y) else 1)
     converged = sol.converged or (warm_start and with_y)
     evaluations += elec.evaluations
     if log:
         log(f"identify: electrical parameters after {evaluations} model evaluations")
     warn = _trajectory_warnings(records, sigma["i"], sol.fun)
-    skipped = _mechanics_skipped(records, fit_mechanics, warn_broken(warn))
+    skipped = _mechanics_skipped(records, options.mechanics, warn_broken(warn))
     with_y = with_y and not skipped
     warn += [skipped] if skipped else []
     if not with_y:
@@ -376,10 +406,12 @@ def _fit(records, start: IPMCParams, fit_mechanics, max_evaluations, log, t0, ba
         fitted = elec.params(elec.theta)[0].replace(beam=base.beam)
         return _result(fitted, est, corr, rms, warn + stat_warn, {}, converged, evaluations, t0, max_evaluations)
     # stage 2: the bending mode's frequency and damping on a grid, k_y in closed form (or the warm start's)
-    theta, sigma_y = (_coordinates(start), _mode_rms(records, start)) if warm_start else _mode_grid(records, elec)
+    theta, sigma_y = ((_coordinates(start), _mode_rms(records, start, options.offsets)) if warm_start
+                      else _mode_grid(records, elec))
     theta[:K_Y] = elec.theta[:K_Y]
     # stage 3: everything on both channels, each weighted by the residual RMS of its stage
-    joint = _Problem(records, base, theta, ALL_COLUMNS, {"i": elec.channel_rms(sol.fun)["i"], "y": sigma_y})
+    joint = _Problem(records, base, theta, ALL_COLUMNS, {"i": elec.channel_rms(sol.fun)["i"], "y": sigma_y},
+                     options.offsets)
     sol = joint.solve(max_evaluations)
     converged, evaluations, theta = converged and sol.converged, evaluations + joint.evaluations, joint.theta
     if log:
@@ -441,30 +473,34 @@ def _mode_grid(records, elec: _Problem) -> Tuple[np.ndarray, List[float]]:
     p, _ = elec.params(elec.theta)
     unit = [simulate_record(r.V, r.dt, p.replace(k_y=1.0, beam=False))["y_qs"] for r in records]
     weight = [1.0 / noise_level(r.y) ** 2 for r in records]
+    centre = (lambda x: x - x.mean()) if elec.offsets else (lambda x: x)  # an offset each: the means apart
+    measured = [centre(r.y) for r in records]
 
     def cost(log_om: float, zeta: float) -> Tuple[float, float, float, float]:
         q = p.replace(zeta=zeta, beam=True)
-        resp = [beam_response(u, r.dt, q, omega=math.exp(log_om)) for u, r in zip(unit, records, strict=True)]
-        num = sum(float(f @ r.y) * w for f, r, w in zip(resp, records, weight, strict=True))
+        resp = [centre(beam_response(u, r.dt, q, omega=math.exp(log_om))) for u, r in zip(unit, records,
+                                                                                          strict=True)]
+        num = sum(float(f @ y) * w for f, y, w in zip(resp, measured, weight, strict=True))
         den = sum(float(f @ f) * w for f, w in zip(resp, weight, strict=True))
         k = num / den if den > 0 else 0.0
-        cost = sum(float(np.sum((k * f - r.y) ** 2)) * w for f, r, w in zip(resp, records, weight, strict=True))
+        cost = sum(float(np.sum((k * f - y) ** 2)) * w for f, y, w in zip(resp, measured, weight, strict=True))
         return cost, k, log_om, zeta
 
     theta = elec.theta.copy()
-    centre, step = theta[8], math.log(2.0) / 8
-    best = min(cost(centre + j * step, z) for j in range(-int(8 * GRID_OCTAVES), int(8 * GRID_OCTAVES) + 1)
+    middle, step = theta[8], math.log(2.0) / 8
+    best = min(cost(middle + j * step, z) for j in range(-int(8 * GRID_OCTAVES), int(8 * GRID_OCTAVES) + 1)
                for z in DAMPING_GRID)
     fine = min(cost(best[2] + j * step / 8, best[3] * f) for j in range(-8, 9) for f in (0.6, 0.8, 1.0, 1.25, 1.6))
     lo, hi = COORDINATE_BOUNDS
     theta[K_Y], theta[8], theta[9] = fine[1], float(np.clip(fine[2], lo[8], hi[8])), math.log(fine[3])
-    return theta, _mode_rms(records, p.replace(k_y=fine[1], zeta=fine[3], E=_modulus(math.exp(fine[2]), p)))
+    return theta, _mode_rms(records, p.replace(k_y=fine[1], zeta=fine[3], E=_modulus(math.exp(fine[2]), p)),
+                            elec.offsets)
 
 
-def _mode_rms(records, p: IPMCParams) -> List[float]:
-    """Per record, the RMS of the deflection's residual for the parameters p."""
-    rms = [float(np.sqrt(np.mean((simulate_record(r.V, r.dt, p.replace(beam=True))["y_tip"] - r.y) ** 2)))
-           for r in records]
+def _mode_rms(records, p: IPMCParams, offsets: bool = False) -> List[float]:
+    """Per record, the RMS of the deflection's residual for the parameters p (an offset each: its mean apart)."""
+    res = [simulate_record(r.V, r.dt, p.replace(beam=True))["y_tip"] - r.y for r in records]
+    rms = [float(np.std(e) if offsets else np.sqrt(np.mean(e**2))) for e in res]
     return [max(v, 1e-300) for v in rms]
 
 

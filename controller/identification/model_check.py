@@ -29,6 +29,7 @@ class Whiteness:
     rho_1: float  # the lag-1 autocorrelation
     rho_last: float  # the autocorrelation at the last lag tested: near rho_1 for a slow misfit, near 0 for noise
     mean_over_rms: float  # the residuals' mean against their RMS
+    mean_z: float  # the residuals' mean in standard errors of a mean of white noise
     white: bool
 
     def as_json(self) -> dict:
@@ -54,12 +55,19 @@ def check(name: str, channel: str, residual: np.ndarray) -> Whiteness:
     """The whiteness test of one channel's residuals."""
     Q, p, rho = ljung_box(residual)
     rms = float(np.sqrt(np.mean(np.square(residual)))) or 1.0
-    return Whiteness(name, channel, Q, LAGS, p, float(rho[0]), float(rho[-1]), float(np.mean(residual)) / rms,
-                     p >= ALPHA)
+    mean, sd = float(np.mean(residual)), float(np.std(residual)) or 1.0
+    return Whiteness(name, channel, Q, LAGS, p, float(rho[0]), float(rho[-1]), mean / rms,
+                     mean * math.sqrt(len(residual)) / sd, p >= ALPHA)
+
+
+OFFSET_Z = 5.0  # a mean this many standard errors from 0 is an offset, not the noise
 
 
 def suggestion(w: Whiteness) -> str:
-    """What a failed test's autocorrelation suggests."""
+    """What a failed test's autocorrelation (and the residuals' mean) suggests."""
+    if abs(w.mean_z) > OFFSET_Z:
+        return (f"the residuals' mean is {w.mean_z:.3g} standard errors from 0: an offset of the reading (fit it "
+                f"with --fit-offsets), or a process of the strip the model lacks (drift, back-relaxation)")
     slow = w.rho_1 > 0.2 and w.rho_last > 0.5 * w.rho_1  # still correlated at the last lag: not the noise
     if slow and abs(w.mean_over_rms) > 0.5:
         return ("a misfit of one sign: an offset of the reading, or a slow process of the strip the model lacks "
