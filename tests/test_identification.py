@@ -382,3 +382,25 @@ def test_a_readings_offset_is_fitted_without_bias_when_asked_and_named_when_not(
     assert asked.to_json([])["offsets"]["offset.csv"]["y_tip_m"]["value"] == got["y_tip_m"].value
     unasked = fit([load_record(path)])
     assert any("an offset of the reading (fit it with --fit-offsets)" in w for w in unasked.warnings), unasked.warnings
+
+
+def test_a_sensor_delay_is_fitted_without_bias_when_asked(tmp_path):
+    """examples/lab_record.csv with its deflection read 4 ms late (two samples): --fit-delay finds the delay within
+    its interval and the clean record's parameters within theirs; without it the model check points to a lag."""
+    from ipmc_fmu.controller.reporting.results import read_csv
+
+    clean_path = Path(__file__).resolve().parent.parent / "examples" / "lab_record.csv"
+    cols = read_csv(clean_path)
+    cols["y_tip"] = np.r_[0.0, 0.0, cols["y_tip"][:-2]]  # whole samples: the noise stays white
+    path = write_csv(tmp_path / "late.csv", cols)
+    clean = fit([load_record(clean_path)])
+    asked = fit([load_record(path)], fit_delay=True)
+    assert asked.delay.ci95[0] <= 4e-3 <= asked.delay.ci95[1], asked.delay
+    for name, e in clean.estimates.items():
+        half = (e.ci95[1] - e.ci95[0]) / 2
+        assert abs(asked.estimates[name].value - e.value) < half, (name, asked.estimates[name], e)
+    # (c_1's interval widens a little with the delay free: it may be said to be loose, at the limit)
+    assert not [w for w in asked.warnings if w.startswith("model check") or "delay" in w], asked.warnings
+    assert asked.to_json([])["channel_delay_s"]["value"] == asked.delay.value
+    unasked = fit([load_record(path)])
+    assert any("fit it with --fit-delay" in w for w in unasked.warnings), unasked.warnings

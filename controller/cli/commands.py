@@ -181,9 +181,12 @@ def cmd_identify(args) -> int:
             print(f"identify: {note}", file=sys.stderr)
     print(f"identify: fitting {sum(len(r.i) for r in records)} samples of {len(records)} record(s)", file=sys.stderr)
     result = fit(records, guess, max_evaluations=args.max_evaluations, log=lambda m: print(m, file=sys.stderr),
-                 fit_offsets=args.fit_offsets)
+                 fit_offsets=args.fit_offsets, fit_delay=args.fit_delay)
     for name, e in result.estimates.items():
         print(f"{name:8s} {e.value:12.6g}   95 % [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]")
+    if result.delay is not None:
+        e = result.delay
+        print(f"delay of y_tip behind i: {e.value:.4g} s   95 % [{e.ci95[0]:.4g}, {e.ci95[1]:.4g}]")
     for name, chans in result.offsets.items():
         for k, e in chans.items():
             print(f"offset {name} {k}: {e.value:.4g}   95 % [{e.ci95[0]:.4g}, {e.ci95[1]:.4g}]")

@@ -189,6 +189,9 @@ def _identify(sub) -> None:
     i.add_argument("--fit-offsets", action="store_true",
                    help="also fit a constant offset of each record's current and deflection readings (a sensor's "
                         "zero, an amplifier's offset), reported with 95 %% intervals")
+    i.add_argument("--fit-delay", action="store_true",
+                   help="also fit a delay of the deflection channel behind the current (a sensor's lag, up to "
+                        "50 ms), reported with its 95 %% interval")
     i.add_argument("--columns", help="the file's names of the columns, e.g. time=t,V=u_cmd,i=I_shunt,y_tip=laser "
                                      "(default: time, V, i, y_tip, or t, u, current, y)")
     i.add_argument("--units", help="units of the columns, e.g. time=ms,i=mA,y_tip=um (time: s ms us; V: V mV; i: "

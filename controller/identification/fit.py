@@ -37,6 +37,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ipmc_fmu.controller.identification.channel_delay import delayed
 from ipmc_fmu.models.mechanical import BETA1_L, mode_frequency
 from ipmc_fmu.models.parameters import IPMCParams
 from ipmc_fmu.models.params_file import params_document
@@ -155,6 +156,7 @@ class FitResult:
     seconds: float = 0.0  # reported on the console only: params.json holds nothing that depends on the clock
     model_check: list = field(default_factory=list)  # model_check.Whiteness per record and channel
     offsets: Dict[str, Dict[str, Estimate]] = field(default_factory=dict)  # record -> i_A / y_tip_m, if fitted
+    delay: Optional[Estimate] = None  # s, the deflection channel's delay behind the current, if fitted
 
     def to_json(self, sources: Sequence[Path]) -> dict:
         """params.json layout (FMU parameter names)."""
@@ -165,7 +167,9 @@ class FitResult:
                                sources=[str(s) for s in sources],
                                model_check=[w.as_json() for w in self.model_check],
                                **({"offsets": {name: {k: {"value": e.value, "ci95": e.ci95} for k, e in chans.items()}
-                                               for name, chans in self.offsets.items()}} if self.offsets else {}))
+                                               for name, chans in self.offsets.items()}} if self.offsets else {}),
+                               **({"channel_delay_s": {"value": self.delay.value, "ci95": self.delay.ci95}}
+                                  if self.delay else {}))
 
 
 def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid: np.ndarray, transforms,
@@ -203,11 +207,13 @@ MAX_EVALUATIONS = 300  # model evaluations per stage of the fit: a count, never 
 K_Y = JACOBIAN_COORDINATES.index("k_y")
 ELECTRICAL_COLUMNS = list(range(len(ELECTRICAL)))
 ALL_COLUMNS = list(range(len(JACOBIAN_COORDINATES)))
-# bounds of the fitted coordinates: logarithms of the physical ranges, k_y itself
+DELAY = len(JACOBIAN_COORDINATES)  # the coordinate after the model's: the deflection channel's delay (s)
+MAX_DELAY = 0.05  # s: a sensor lag of more than this is not a lag
+# bounds of the fitted coordinates: logarithms of the physical ranges, k_y itself, the delay
 COORDINATE_BOUNDS = ([math.log(LOG_BOUNDS[n][0]) for n in ELECTRICAL] + [-1e4, math.log(2 * math.pi * 0.01),
-                                                                          math.log(1e-4)],
+                                                                          math.log(1e-4), -MAX_DELAY],
                      [math.log(LOG_BOUNDS[n][1]) for n in ELECTRICAL] + [1e4, math.log(2 * math.pi * 1e5),
-                                                                         math.log(10.0)])
+                                                                         math.log(10.0), MAX_DELAY])
 
 
 def noise_level(x: np.ndarray) -> float:
@@ -255,13 +261,18 @@ class _Problem:
         """Weighted residuals at x (and their Jacobian in the free coordinates)."""
         p, om = self.params(self.full(np.asarray(x, dtype=float)))
         res, jac = [], []
+        delay = float(self.full(np.asarray(x, dtype=float))[DELAY])
         for k, r in enumerate(self.records):
             if with_jacobian:
                 out, Ji, Jy = simulate_record_jacobian(r.V, r.dt, p, om)
+                Ji = np.vstack([Ji, np.zeros((1, Ji.shape[1]))])  # the current has no delay
+                if "y" in self.channels:
+                    (out["y_tip"], dy), (Jy, _) = delayed(out["y_tip"], delay, r.dt), delayed(Jy, delay, r.dt)
+                    Jy = np.vstack([Jy, dy])
             else:
                 out = simulate_record(r.V, r.dt, p.replace(beam=False))
                 if "y" in self.channels:
-                    out["y_tip"] = beam_response(out["y_qs"], r.dt, p, omega=om)
+                    out["y_tip"] = delayed(beam_response(out["y_qs"], r.dt, p, omega=om), delay, r.dt)[0]
             for c in self.channels:
                 s = self.sigma[c][k]
                 sim, meas = (out["i"], r.i) if c == "i" else (out["y_tip"], r.y)
@@ -326,7 +337,8 @@ class _Problem:
 
 def _coordinates(p: IPMCParams) -> np.ndarray:
     omega = float(mode_frequency(p.E, p.rho, p.L, p.h))
-    return np.r_[np.log([getattr(p, n) for n in ELECTRICAL]), p.k_y, math.log(omega), math.log(max(p.zeta, 1e-4))]
+    return np.r_[np.log([getattr(p, n) for n in ELECTRICAL]), p.k_y, math.log(omega), math.log(max(p.zeta, 1e-4)),
+                 0.0]  # no delay
 
 
 WARM_SAMPLES = 200_000  # records longer than this in all are first fitted on their first samples (a warm start)
@@ -338,13 +350,15 @@ class FitOptions:
 
     mechanics: bool = True  # k_y, the bending mode's frequency (E) and damping, from the deflection
     offsets: bool = False  # a constant offset of each record's current and deflection readings
+    delay: bool = False  # a delay of the deflection channel behind the current (a sensor's lag)
 
 
 def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mechanics: bool = True,
-        max_evaluations: int = MAX_EVALUATIONS, log=None, fit_offsets: bool = False) -> FitResult:
+        max_evaluations: int = MAX_EVALUATIONS, log=None, fit_offsets: bool = False,
+        fit_delay: bool = False) -> FitResult:
     """Fit the electrical (and, with y_tip, the mechanical) parameters to the records jointly (and, with
-    fit_offsets, each record's reading offsets)."""
-    options = FitOptions(fit_mechanics, fit_offsets)
+    fit_offsets, each record's reading offsets; with fit_delay, the deflection channel's delay)."""
+    options = FitOptions(fit_mechanics, fit_offsets, fit_delay)
     t0 = time.perf_counter()
     base = (guess or IPMCParams()).replace(R_series=0.0)
     total = sum(len(r.i) for r in records)
@@ -352,7 +366,7 @@ def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mecha
     if total > WARM_SAMPLES and keep >= MIN_SAMPLES:  # the same fit on the records' beginnings: a start
         warm = fit([dataclasses.replace(r, t=r.t[:keep], V=r.V[:keep], i=r.i[:keep],
                                         y=None if r.y is None else r.y[:keep]) for r in records],
-                   guess, fit_mechanics, max_evaluations, log, fit_offsets)
+                   guess, fit_mechanics, max_evaluations, log, fit_offsets, fit_delay)
         if warm.converged and not warn_broken(warm.warnings):
             return _checked(records, _fit(records, warm.params.replace(R_series=0.0), options, max_evaluations,
                                           log, t0, base, warm.evaluations, warm_start=True), options)
@@ -367,6 +381,9 @@ def _checked(records: Sequence[Record], result: FitResult, options: FitOptions) 
     p = result.params.replace(R_series=0.0)
     sims = [simulate_record(r.V, r.dt, p.replace(beam=p.beam and r.y is not None)) for r in records]
     with_y = "y_tip_m" in result.residual_rms
+    for r, sim in zip(records, sims, strict=True):
+        if result.delay is not None:
+            sim["y_tip"] = delayed(sim["y_tip"], result.delay.value, r.dt)[0]
     if options.offsets:  # the mean misfit of each channel, with its white-noise 95 % interval
         for r, sim in zip(records, sims, strict=True):
             chans = {}
@@ -410,7 +427,8 @@ def _fit(records, start: IPMCParams, options: FitOptions, max_evaluations, log, 
                       else _mode_grid(records, elec))
     theta[:K_Y] = elec.theta[:K_Y]
     # stage 3: everything on both channels, each weighted by the residual RMS of its stage
-    joint = _Problem(records, base, theta, ALL_COLUMNS, {"i": elec.channel_rms(sol.fun)["i"], "y": sigma_y},
+    free = ALL_COLUMNS + ([DELAY] if options.delay else [])
+    joint = _Problem(records, base, theta, free, {"i": elec.channel_rms(sol.fun)["i"], "y": sigma_y},
                      options.offsets)
     sol = joint.solve(max_evaluations)
     converged, evaluations, theta = converged and sol.converged, evaluations + joint.evaluations, joint.theta
@@ -421,18 +439,22 @@ def _fit(records, start: IPMCParams, options: FitOptions, max_evaluations, log, 
     weights = np.concatenate([np.full(len(r.i), joint.sigma[c][k] / sigma[c][k])
                               for k, r in enumerate(records) for c in joint.channels])
     sol = _Solution(sol.x, sol.fun * weights, sol.jac * weights, sol.converged)
-    names = list(ELECTRICAL) + ["k_y", "f_mode", "zeta"]
-    transforms = [np.exp] * 7 + [lambda v: v, lambda v: np.exp(v) / (2 * math.pi), np.exp]
-    est, corr, stat_warn = _statistics(names, sol.x, sol.jac.T, sol.fun, transforms,
-                                       relative_to=[1.0] * 7 + [max(abs(sol.x[K_Y]), 1e-30), 1.0, 1.0])
+    names = list(ELECTRICAL) + ["k_y", "f_mode", "zeta"] + (["delay_s"] if options.delay else [])
+    transforms = [np.exp] * 7 + [lambda v: v, lambda v: np.exp(v) / (2 * math.pi), np.exp, lambda v: v]
+    scales = [1.0] * 7 + [max(abs(sol.x[K_Y]), 1e-30), 1.0, 1.0, max(abs(sol.x[-1]), min(r.dt for r in records))]
+    est, corr, stat_warn = _statistics(names, sol.x, sol.jac.T, sol.fun, transforms[:len(names)],
+                                       relative_to=scales[:len(names)])
     p, om = joint.params(theta)
     E = _modulus(om, base)
     E_ci = sorted(_modulus(2 * math.pi * f, base) for f in est["f_mode"].ci95)
     derived = {"f_mode_Hz": est.pop("f_mode").value, "rho_assumed": base.rho}
+    delay = est.pop("delay_s", None)
     est["E"] = Estimate(float(E), [float(v) for v in E_ci])
     rms = {"i_A": pooled["i"], "y_tip_m": pooled["y"]}
-    return _result(p.replace(E=float(E)), est, corr, rms, warn + stat_warn, derived, converged, evaluations, t0,
-                   max_evaluations)
+    result = _result(p.replace(E=float(E)), est, corr, rms, warn + stat_warn, derived, converged, evaluations, t0,
+                     max_evaluations)
+    result.delay = delay
+    return result
 
 
 def _mechanics_skipped(records, fit_mechanics: bool, broken: bool) -> str:

@@ -75,8 +75,8 @@ def suggestion(w: Whiteness) -> str:
     if slow:
         return ("a slowly varying misfit: a process of the strip the model lacks (back-relaxation, drift, "
                 "hysteresis) or another model structure")
-    return ("coloured measurement noise (a sensor's low-pass, an amplifier's filter, mains hum): the 95 % "
-            "intervals assume white noise and are then too narrow")
+    return ("coloured measurement noise or a sensor's lag (a delay: fit it with --fit-delay; a low-pass, an "
+            "amplifier's filter, mains hum): the 95 % intervals assume white noise and are then too narrow")
 
 
 def model_check(records: Sequence, simulated: Sequence[dict]) -> Tuple[List[Whiteness], List[str]]:
