@@ -20,7 +20,8 @@ REQUIRED = {"simulate": ["--bench", "step"], "identify": ["x.csv"], "sweep": ["-
 
 # what an option left unset means, as the code that reads it decides (checked in the test below)
 UNSET = {"params": "Table 1", "guess": "Table 1", "workers": "one per core", "scheduler": "a LocalCluster",
-         "system": "the bench"}
+         "system": "the bench", "columns": "time, V, i, y_tip, or t, u, current, y",
+         "units": "SI, or the unit in the header, e.g. time_ms, i [mA]"}
 
 
 def test_what_an_unset_option_means():
@@ -32,6 +33,10 @@ def test_what_an_unset_option_means():
     assert parameter_set(None).source == TABLE_1_SOURCE and TABLE_1_SOURCE.startswith(UNSET["params"])
     assert "LocalCluster(n_workers=cluster.workers or os.cpu_count()" in inspect.getsource(sweep)
     assert "if cluster.scheduler" in inspect.getsource(sweep)
+    from ipmc_fmu.controller.identification.lab_records import ALIASES, UNITS
+
+    assert {ALIASES[n] for n in ("t", "u", "current", "y")} == {"time", "V", "i", "y_tip"}  # found without a map
+    assert all(next(iter(u.values())) == 1.0 for u in UNITS.values())  # no unit stated: SI
 
 
 def _commands():
