@@ -129,3 +129,50 @@ def test_the_mechanical_stage_never_skips_without_saying_so(tmp_path):
     res = fit([load_record(EXAMPLES / "lab_record.csv"), bare])
     said = [w for w in res.warnings if w.startswith("the deflection was not fitted")]
     assert said and "no_y.csv has no y_tip column" in said[0] and "k_y, E and zeta keep" in said[0], res.warnings
+
+
+@pytest.fixture(scope="module")
+def clean_fit(plain):
+    from ipmc_fmu.controller.identification.fit import fit
+
+    return fit([plain])
+
+
+def _fits_like_the_clean_record(clean, record):
+    from ipmc_fmu.controller.identification.fit import fit
+
+    res = fit([record])
+    for name, e in clean.estimates.items():
+        assert abs(res.estimates[name].value - e.value) < (e.ci95[1] - e.ci95[0]) / 2, (name, res.estimates[name], e)
+    assert not res.warnings, res.warnings
+
+
+def test_dropped_samples_fit_like_the_uniform_record(tmp_path, clean_fit):
+    from ipmc_fmu.controller.reporting.results import read_csv, write_csv
+
+    cols = read_csv(EXAMPLES / "lab_record.csv")
+    drop = np.sort(np.random.default_rng(4).choice(np.arange(10, len(cols["time"]) - 10), 12, replace=False))
+    keep = np.ones(len(cols["time"]), dtype=bool)
+    keep[drop] = False
+    r = load_record(write_csv(tmp_path / "dropped.csv", {k: v[keep] for k, v in cols.items()}))
+    assert int(np.sum(~r.observed)) == 12 and any("12 dropped sample(s)" in n for n in r.notes), r.notes
+    _fits_like_the_clean_record(clean_fit, r)
+
+
+@pytest.mark.parametrize("jitter", [0.01, 0.04])
+def test_a_jittered_clock_fits_like_the_uniform_record(tmp_path, clean_fit, jitter):
+    from ipmc_fmu.controller.reporting.results import read_csv, write_csv
+
+    cols = read_csv(EXAMPLES / "lab_record.csv")
+    dt = float(cols["time"][1] - cols["time"][0])
+    cols["time"] = cols["time"] + np.random.default_rng(5).uniform(-jitter, jitter, len(cols["time"])) * dt
+    _fits_like_the_clean_record(clean_fit, load_record(write_csv(tmp_path / "jittered.csv", cols)))
+
+
+def test_a_clock_off_its_grid_is_refused_with_where(tmp_path):
+    from ipmc_fmu.controller.reporting.results import read_csv, write_csv
+
+    cols = read_csv(EXAMPLES / "lab_record.csv")
+    cols["time"][100] += 0.4 * (cols["time"][1] - cols["time"][0])
+    with pytest.raises(ValueError, match=r"data row 101: sampling is not uniform .* more than 5% of it"):
+        load_record(write_csv(tmp_path / "off.csv", cols))

@@ -78,6 +78,14 @@ class Record:
     y: Optional[np.ndarray]
     dt: float
     notes: List[str] = field(default_factory=list)  # how the file was read (separator, units, columns)
+    observed: Optional[np.ndarray] = None  # False where a sample was dropped (i and y interpolated there, unused)
+
+    def mask(self) -> np.ndarray:
+        """1 where i and y were measured, 0 where the sample was dropped."""
+        return np.ones(len(self.i)) if self.observed is None else self.observed.astype(float)
+
+
+JITTER = 0.05  # of the sample step: the largest deviation of a sample's time from the uniform grid taken as it
 
 
 def load_record(path: Path, columns: Optional[Dict[str, str]] = None,
@@ -113,11 +121,18 @@ def load_record(path: Path, columns: Optional[Dict[str, str]] = None,
         raise ValueError(f"data file {path}, data row {row}: time {float(t[row - 1])!r} s does not increase")
     check_units(path, t, data["V"], data["i"], data.get("y_tip"), frozenset(lab.stated))
     dt = float(np.median(dts))
-    off = np.nonzero(np.abs(dts - dt) > 0.01 * dt)[0]
+    steps = np.maximum(np.rint(dts / dt), 1.0)  # a step of m sample steps: m - 1 samples dropped there
+    grid = np.r_[0.0, np.cumsum(steps)]
+    dt, t0 = (float(v) for v in np.polyfit(grid, t, 1))  # the uniform grid nearest the sample times
+    # a clock whose samples lie within JITTER of a uniform grid is taken as uniform: the response moves by less
+    # than that fraction of one step's change (a step ends a little early or late, the next one starts so)
+    off = np.nonzero(np.abs(t - t0 - grid * dt) > JITTER * dt)[0]
     if off.size:
-        raise ValueError(f"data file {path}, data row {int(off[0]) + 2}: sampling is not uniform (step "
-                         f"{float(dts[off[0]])!r} s, median {dt!r} s); ipmc identify needs a fixed rate: resample "
-                         f"the record onto a uniform time grid first")
+        raise ValueError(f"data file {path}, data row {int(off[0]) + 1}: sampling is not uniform (t = "
+                         f"{float(t[off[0]])!r} s is {float(t[off[0]] - t0 - grid[off[0]] * dt)!r} s off the grid "
+                         f"of the record's mean step {dt!r} s, more than {JITTER:.0%} of it); ipmc identify takes a "
+                         f"fixed rate, a clock jittered within {JITTER:.0%} of its step, and dropped samples: "
+                         f"resample the record onto a uniform time grid first")
     if np.all(data["V"] == 0):
         raise ValueError(f"data file {path}: the voltage is zero throughout; nothing moves, nothing to identify")
     if "y_tip" in data:  # a strip at rest has no deflection, whatever the first voltage: the tip cannot jump
@@ -129,8 +144,21 @@ def load_record(path: Path, columns: Optional[Dict[str, str]] = None,
                              f"starts from rest, so record from before the first voltage, or cut the record where "
                              f"the strip rests")
     # the sample at t_k is the response at the end of the interval over which V[k-1] was held
+    notes, observed = lab.notes, None
+    if np.any(steps > 1):  # the full grid: V held over a gap, i and y not observed inside it
+        where = np.r_[0, np.cumsum(steps)].astype(int)
+        full = np.arange(where[-1] + 1)
+        observed = np.zeros(len(full), dtype=bool)
+        observed[where] = True
+        data = {k: np.interp(full, where, v) for k, v in data.items() if k != "V"} | {
+            "V": np.repeat(data["V"][:-1], steps.astype(int)).tolist() + [float(data["V"][-1])]}
+        data["V"] = np.asarray(data["V"])
+        notes = notes + [f"{path.name}: {int(np.sum(steps - 1))} dropped sample(s) (steps of {int(steps.max())} "
+                         f"sample steps at most): the voltage held over each gap, the samples inside it not used"]
+        observed = observed[1:]
+    t = t0 + np.arange(int(grid[-1]) + 1) * dt  # the grid's times
     y = data["y_tip"][1:] if "y_tip" in data else None
-    return Record(path, t[1:], data["V"][:-1], data["i"][1:], y, dt, lab.notes)
+    return Record(path, t[1:], data["V"][:-1], data["i"][1:], y, dt, notes, observed)
 
 
 @dataclass
@@ -276,11 +304,12 @@ class _Problem:
             for c in self.channels:
                 s = self.sigma[c][k]
                 sim, meas = (out["i"], r.i) if c == "i" else (out["y_tip"], r.y)
-                e = (sim - meas) / s
-                res.append(e - e.mean() if self.offsets else e)
+                w = r.mask()  # a dropped sample: no residual
+                e = (sim - meas) / s * w
+                res.append((e - w * (e.sum() / w.sum())) if self.offsets else e)
                 if with_jacobian:
-                    J = (Ji if c == "i" else Jy)[self.free] / s
-                    jac.append(J - J.mean(axis=1, keepdims=True) if self.offsets else J)
+                    J = (Ji if c == "i" else Jy)[self.free] / s * w
+                    jac.append((J - np.outer(J.sum(axis=1) / w.sum(), w)) if self.offsets else J)
         self.evaluations += 1
         return (np.concatenate(res), np.hstack(jac)) if with_jacobian else np.concatenate(res)
 
@@ -324,7 +353,8 @@ class _Problem:
         pos = 0
         for k, r in enumerate(self.records):
             for c in self.channels:
-                out[c].append(float(np.sqrt(np.mean(residual[pos:pos + len(r.i)] ** 2))) * self.sigma[c][k])
+                out[c].append(float(np.sqrt(np.sum(residual[pos:pos + len(r.i)] ** 2) / r.mask().sum()))
+                              * self.sigma[c][k])
                 pos += len(r.i)
         return out
 
@@ -390,7 +420,7 @@ def _checked(records: Sequence[Record], result: FitResult, options: FitOptions) 
             for key, meas, name in (("i_A", r.i, "i"), ("y_tip_m", r.y if with_y else None, "y_tip")):
                 if meas is None:
                     continue
-                e = meas - sim[name]
+                e = (meas - sim[name])[r.mask() > 0]
                 c, half = float(np.mean(e)), Z95 * float(np.std(e)) / math.sqrt(len(e))
                 chans[key] = Estimate(c, [c - half, c + half])
                 sim[name] = sim[name] + c

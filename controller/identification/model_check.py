@@ -85,6 +85,8 @@ def model_check(records: Sequence, simulated: Sequence[dict]) -> Tuple[List[Whit
     for r, sim in zip(records, simulated, strict=True):
         channels = [("i", r.i - sim["i"])] + ([("y_tip", r.y - sim["y_tip"])] if r.y is not None else [])
         for channel, res in channels:
+            if getattr(r, "observed", None) is not None:  # the dropped samples left out
+                res = res[r.observed]
             w = check(r.path.name, channel, res)
             checks.append(w)
             if not w.white:
