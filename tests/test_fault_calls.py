@@ -330,21 +330,31 @@ INTERRUPT_CHILD = """
             sent[0] += 1
     th = threading.Thread(target=sender)
     th.start()
-    interrupts, errors, k = 0, [], 0
-    while k < n or th.is_alive():
-        try:
-            f.setReal(vin, [{value!r}])
-            f.doStep(k * h, h)
-            k += 1
+    interrupts, errors, k, running = 0, [], 0, True
+    while running:
+        try:  # the loop's test inside the try: an interrupt may land anywhere
+            running = k < n or th.is_alive()
+            if running:
+                f.setReal(vin, [{value!r}])
+                f.doStep(k * h, h)
+                k += 1
         except KeyboardInterrupt:
             interrupts += 1
+            running = True
         except FMICallException as err:
             errors.append(err.status)
         try:  # an interrupt may land between a step and the count: the FMU's own time says where it is
             k = int(round(f.getRealStatus(2) / h))
         except KeyboardInterrupt:
             interrupts += 1
-    th.join()
+            running = True
+    while True:  # the last Ctrl-C is handled when the main thread next looks, perhaps only now
+        try:
+            th.join()
+            threading.Event().wait(0.1)
+            break
+        except KeyboardInterrupt:
+            interrupts += 1
     messages = [m for lv, _, m in s.log if "interrupted" in m]
     out["interrupts"], out["errors"], out["messages"] = interrupts, sorted(set(errors)), len(messages)
     out["sent"] = sent[0]

@@ -88,6 +88,43 @@ class Record:
 JITTER = 0.05  # of the sample step: the largest deviation of a sample's time from the uniform grid taken as it
 
 
+def _sample_grid(path: Path, t: np.ndarray, dts: np.ndarray) -> Tuple[float, float, np.ndarray]:
+    """(step, start, steps between rows) of the uniform grid nearest the sample times; ValueError off it."""
+    dt = float(np.median(dts))
+    steps = np.maximum(np.rint(dts / dt), 1.0)  # a step of m sample steps: m - 1 samples dropped there
+    grid = np.r_[0.0, np.cumsum(steps)]
+    dt, t0 = (float(v) for v in np.polyfit(grid, t, 1))  # the uniform grid nearest the sample times
+    # a clock whose samples lie within JITTER of a uniform grid is taken as uniform: the response moves by less
+    # than that fraction of one step's change (a step ends a little early or late, the next one starts so)
+    off = np.nonzero(np.abs(t - t0 - grid * dt) > JITTER * dt)[0]
+    if off.size:
+        raise ValueError(f"data file {path}, data row {int(off[0]) + 1}: sampling is not uniform (t = "
+                         f"{float(t[off[0]])!r} s is {float(t[off[0]] - t0 - grid[off[0]] * dt)!r} s off the grid "
+                         f"of the record's mean step {dt!r} s, more than {JITTER:.0%} of it); ipmc identify takes a "
+                         f"fixed rate, a clock jittered within {JITTER:.0%} of its step, and dropped samples: "
+                         f"resample the record onto a uniform time grid first")
+    return dt, t0, steps
+
+
+def _dropped_samples_back(path: Path, data: Dict[str, np.ndarray], steps: np.ndarray, t0: float, dt: float,
+                          notes: List[str]):
+    """(times, columns, notes, observed) on the full grid: V held over a gap, i and y not observed inside it."""
+    observed = None
+    if np.any(steps > 1):  # the full grid: V held over a gap, i and y not observed inside it
+        where = np.r_[0, np.cumsum(steps)].astype(int)
+        full = np.arange(where[-1] + 1)
+        observed = np.zeros(len(full), dtype=bool)
+        observed[where] = True
+        data = {k: np.interp(full, where, v) for k, v in data.items() if k != "V"} | {
+            "V": np.repeat(data["V"][:-1], steps.astype(int)).tolist() + [float(data["V"][-1])]}
+        data["V"] = np.asarray(data["V"])
+        notes = notes + [f"{path.name}: {int(np.sum(steps - 1))} dropped sample(s) (steps of {int(steps.max())} "
+                         f"sample steps at most): the voltage held over each gap, the samples inside it not used"]
+        observed = observed[1:]
+    t = t0 + np.arange(int(np.sum(steps)) + 1) * dt  # the grid's times
+    return t, data, notes, observed
+
+
 def load_record(path: Path, columns: Optional[Dict[str, str]] = None,
                 units: Optional[Dict[str, str]] = None) -> Record:
     """Read and check one lab record (controller.identification.lab_records: separator, decimal comma, units in
@@ -120,19 +157,7 @@ def load_record(path: Path, columns: Optional[Dict[str, str]] = None,
         row = int(np.argmax(dts <= 0)) + 2
         raise ValueError(f"data file {path}, data row {row}: time {float(t[row - 1])!r} s does not increase")
     check_units(path, t, data["V"], data["i"], data.get("y_tip"), frozenset(lab.stated))
-    dt = float(np.median(dts))
-    steps = np.maximum(np.rint(dts / dt), 1.0)  # a step of m sample steps: m - 1 samples dropped there
-    grid = np.r_[0.0, np.cumsum(steps)]
-    dt, t0 = (float(v) for v in np.polyfit(grid, t, 1))  # the uniform grid nearest the sample times
-    # a clock whose samples lie within JITTER of a uniform grid is taken as uniform: the response moves by less
-    # than that fraction of one step's change (a step ends a little early or late, the next one starts so)
-    off = np.nonzero(np.abs(t - t0 - grid * dt) > JITTER * dt)[0]
-    if off.size:
-        raise ValueError(f"data file {path}, data row {int(off[0]) + 1}: sampling is not uniform (t = "
-                         f"{float(t[off[0]])!r} s is {float(t[off[0]] - t0 - grid[off[0]] * dt)!r} s off the grid "
-                         f"of the record's mean step {dt!r} s, more than {JITTER:.0%} of it); ipmc identify takes a "
-                         f"fixed rate, a clock jittered within {JITTER:.0%} of its step, and dropped samples: "
-                         f"resample the record onto a uniform time grid first")
+    dt, t0, steps = _sample_grid(path, t, dts)
     if np.all(data["V"] == 0):
         raise ValueError(f"data file {path}: the voltage is zero throughout; nothing moves, nothing to identify")
     if "y_tip" in data:  # a strip at rest has no deflection, whatever the first voltage: the tip cannot jump
@@ -144,19 +169,7 @@ def load_record(path: Path, columns: Optional[Dict[str, str]] = None,
                              f"starts from rest, so record from before the first voltage, or cut the record where "
                              f"the strip rests")
     # the sample at t_k is the response at the end of the interval over which V[k-1] was held
-    notes, observed = lab.notes, None
-    if np.any(steps > 1):  # the full grid: V held over a gap, i and y not observed inside it
-        where = np.r_[0, np.cumsum(steps)].astype(int)
-        full = np.arange(where[-1] + 1)
-        observed = np.zeros(len(full), dtype=bool)
-        observed[where] = True
-        data = {k: np.interp(full, where, v) for k, v in data.items() if k != "V"} | {
-            "V": np.repeat(data["V"][:-1], steps.astype(int)).tolist() + [float(data["V"][-1])]}
-        data["V"] = np.asarray(data["V"])
-        notes = notes + [f"{path.name}: {int(np.sum(steps - 1))} dropped sample(s) (steps of {int(steps.max())} "
-                         f"sample steps at most): the voltage held over each gap, the samples inside it not used"]
-        observed = observed[1:]
-    t = t0 + np.arange(int(grid[-1]) + 1) * dt  # the grid's times
+    t, data, notes, observed = _dropped_samples_back(path, data, steps, t0, dt, lab.notes)
     y = data["y_tip"][1:] if "y_tip" in data else None
     return Record(path, t[1:], data["V"][:-1], data["i"][1:], y, dt, notes, observed)
 
