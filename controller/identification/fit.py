@@ -198,6 +198,7 @@ class FitResult:
     model_check: list = field(default_factory=list)  # model_check.Whiteness per record and channel
     offsets: Dict[str, Dict[str, Estimate]] = field(default_factory=dict)  # record -> i_A / y_tip_m, if fitted
     delay: Optional[Estimate] = None  # s, the deflection channel's delay behind the current, if fitted
+    effective_samples: float = float("nan")  # independent samples the intervals' covariance found in the data
 
     def to_json(self, sources: Sequence[Path]) -> dict:
         """params.json layout (FMU parameter names)."""
@@ -205,7 +206,7 @@ class FitResult:
                                {k: e.ci95 for k, e in self.estimates.items()}, derived=self.derived,
                                residual_rms=self.residual_rms, correlation=self.correlation, warnings=self.warnings,
                                converged=self.converged, model_evaluations=self.evaluations,
-                               sources=[str(s) for s in sources],
+                               sources=[str(s) for s in sources], effective_samples=self.effective_samples,
                                model_check=[w.as_json() for w in self.model_check],
                                **({"offsets": {name: {k: {"value": e.value, "ci95": e.ci95} for k, e in chans.items()}
                                                for name, chans in self.offsets.items()}} if self.offsets else {}),
@@ -214,25 +215,33 @@ class FitResult:
 
 
 def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid: np.ndarray, transforms,
-                relative_to=None):
-    """Estimates with linearised 95 % intervals, the correlation matrix and identifiability warnings.
+                relative_to=None, segments: Optional[Sequence[int]] = None):
+    """Estimates with linearised 95 % intervals, the correlation matrix, identifiability warnings and the
+    effective number of independent samples.
 
+    The covariance is the sandwich A^-1 Omega A^-1 (A = J'J) with Omega from batch means of the scores J_t r_t
+    over blocks longer than the residuals' correlation (docs/model.md I4): honest under noise that is not
+    white or not of constant variance; the interval's quantile is Student's t with the blocks' degrees of freedom.
     transforms[j] maps the fitted coordinate to the parameter; relative_to[j] (optional) is the scale
-    against which a coordinate's standard deviation is judged (default 1: log coordinates).
+    against which a coordinate's standard deviation is judged (default 1: log coordinates); segments are the
+    lengths of the residual's records and channels (default: one).
     """
+    from ipmc_fmu.controller.identification.covariance import sandwich
+
     n, k = jac.shape
-    s2 = float(resid @ resid) / max(n - k, 1)
-    try:
-        cov = s2 * np.linalg.inv(jac.T @ jac)
-    except np.linalg.LinAlgError:
-        cov = np.full((k, k), np.inf)
+    robust, quantile, cov = sandwich(jac, resid, list(segments or [n]))
     sd = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
+    # each interval is the wider of the white-noise one and the sandwich's: never narrower than before
+    half = np.maximum(Z95 * sd, quantile * np.sqrt(np.clip(np.diag(robust), 0, np.inf)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.diag(cov) / np.diag(robust)
+    effective = float(n * np.nanmedian(ratio)) if np.all(np.isfinite(robust)) else float("nan")
     est = {}
     for j, nm in enumerate(names):
         f = transforms[j]
         with np.errstate(over="ignore"):  # an unbounded interval is reported as such
-            est[nm] = Estimate(float(f(theta[j])), sorted([float(f(theta[j] - Z95 * sd[j])),
-                                                           float(f(theta[j] + Z95 * sd[j]))]))
+            est[nm] = Estimate(float(f(theta[j])), sorted([float(f(theta[j] - half[j])),
+                                                           float(f(theta[j] + half[j]))]))
     with np.errstate(invalid="ignore", divide="ignore"):
         c = cov / np.outer(sd, sd)
     corr = {a: {b: (float(c[i, j]) if np.isfinite(c[i, j]) else None) for j, b in enumerate(names)}
@@ -240,8 +249,8 @@ def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid:
     scale = relative_to or [1.0] * k
     warn = [f"{nm} is not identifiable from these data (95 % interval {est[nm].ci95[0]:.3g} .. "
             f"{est[nm].ci95[1]:.3g}); a longer record or more voltage levels would pin it down"
-            for nm, sdj, sc in zip(names, sd, scale, strict=True) if not Z95 * sdj < 0.2 * sc]
-    return est, corr, warn
+            for nm, hj, sc in zip(names, half, scale, strict=True) if not hj < 0.2 * sc]
+    return est, corr, warn, effective
 
 
 MAX_EVALUATIONS = 300  # model evaluations per stage of the fit: a count, never a time
@@ -461,10 +470,13 @@ def _fit(records, start: IPMCParams, options: FitOptions, max_evaluations, log, 
     with_y = with_y and not skipped
     warn += [skipped] if skipped else []
     if not with_y:
-        est, corr, stat_warn = _statistics(ELECTRICAL, sol.x, sol.jac.T, sol.fun, [np.exp] * len(ELECTRICAL))
+        est, corr, stat_warn, effective = _statistics(ELECTRICAL, sol.x, sol.jac.T, sol.fun, [np.exp] * len(ELECTRICAL),
+                                                      segments=[len(r.i) for r in records])
         rms = {"i_A": elec.pooled_rms(sol.fun)["i"]}
         fitted = elec.params(elec.theta)[0].replace(beam=base.beam)
-        return _result(fitted, est, corr, rms, warn + stat_warn, {}, converged, evaluations, t0, max_evaluations)
+        result = _result(fitted, est, corr, rms, warn + stat_warn, {}, converged, evaluations, t0, max_evaluations)
+        result.effective_samples = effective
+        return result
     # stage 2: the bending mode's frequency and damping on a grid, k_y in closed form (or the warm start's)
     theta, sigma_y = ((_coordinates(start), _mode_rms(records, start, options.offsets)) if warm_start
                       else _mode_grid(records, elec))
@@ -485,8 +497,9 @@ def _fit(records, start: IPMCParams, options: FitOptions, max_evaluations, log, 
     names = list(ELECTRICAL) + ["k_y", "f_mode", "zeta"] + (["delay_s"] if options.delay else [])
     transforms = [np.exp] * 7 + [lambda v: v, lambda v: np.exp(v) / (2 * math.pi), np.exp, lambda v: v]
     scales = [1.0] * 7 + [max(abs(sol.x[K_Y]), 1e-30), 1.0, 1.0, max(abs(sol.x[-1]), min(r.dt for r in records))]
-    est, corr, stat_warn = _statistics(names, sol.x, sol.jac.T, sol.fun, transforms[:len(names)],
-                                       relative_to=scales[:len(names)])
+    est, corr, stat_warn, effective = _statistics(names, sol.x, sol.jac.T, sol.fun, transforms[:len(names)],
+                                                  relative_to=scales[:len(names)],
+                                                  segments=[len(r.i) for r in records for _ in joint.channels])
     p, om = joint.params(theta)
     E = _modulus(om, base)
     E_ci = sorted(_modulus(2 * math.pi * f, base) for f in est["f_mode"].ci95)
@@ -496,7 +509,7 @@ def _fit(records, start: IPMCParams, options: FitOptions, max_evaluations, log, 
     rms = {"i_A": pooled["i"], "y_tip_m": pooled["y"]}
     result = _result(p.replace(E=float(E)), est, corr, rms, warn + stat_warn, derived, converged, evaluations, t0,
                      max_evaluations)
-    result.delay = delay
+    result.delay, result.effective_samples = delay, effective
     return result
 
 
