@@ -404,3 +404,40 @@ def test_a_sensor_delay_is_fitted_without_bias_when_asked(tmp_path):
     assert asked.to_json([])["channel_delay_s"]["value"] == asked.delay.value
     unasked = fit([load_record(path)])
     assert any("fit it with --fit-delay" in w for w in unasked.warnings), unasked.warnings
+
+
+def _coloured_record(j: int, T: float = 20.0, dt: float = 1e-3):
+    """Strip j of draw_truth, its 20 s response (models.trajectory) with 1 % noise low-passed at 20 ms on both
+    channels plus a 50 Hz tone of 0.5 % (a laser's filter and mains hum)."""
+    from scipy.signal import lfilter
+
+    from ipmc_fmu.controller.identification.fit import Record
+    from ipmc_fmu.models.trajectory import simulate_record
+
+    truth, rng = draw_truth(np.random.default_rng(500 + j)), np.random.default_rng(900 + j)
+    V = step_sequence(700 + j, T, dt)
+    out = simulate_record(V, dt, IPMCParams().replace(**truth))
+    t = np.arange(1, len(V) + 1) * dt
+    a = np.exp(-dt / 20e-3)
+
+    def noisy(x):
+        w = lfilter([1 - a], [1, -a], rng.normal(0, 1, len(x)))
+        s = np.sqrt(np.mean(x**2))
+        return x + 0.01 * s * w / np.std(w) + 0.005 * s * np.sin(2 * np.pi * 50 * t + rng.uniform(0, 2 * np.pi))
+
+    return truth, Record(Path(f"coloured{j}.csv"), t, V, noisy(out["i"]), noisy(out["y_tip"]), dt)
+
+
+@pytest.mark.slow
+def test_intervals_under_coloured_noise_follow_the_noise_not_the_white_formula():
+    """20 seeded strips with 20 ms-correlated noise and mains hum: the sandwich intervals (docs/model.md I4) hold
+    the truth in at least 70 % of fits for every parameter (measured 75-95 %; the white-noise formula held it in
+    0-40 %), and the fit finds far fewer independent samples than it has."""
+    covered = {n: 0 for n in FITTED}
+    for j in range(20):
+        truth, record = _coloured_record(j)
+        res = fit([record])
+        for n in FITTED:
+            covered[n] += res.estimates[n].ci95[0] <= truth[n] <= res.estimates[n].ci95[1]
+        assert res.effective_samples < 0.1 * 2 * len(record.i), res.effective_samples  # two channels
+    assert all(c >= 14 for c in covered.values()), covered
