@@ -348,13 +348,16 @@ INTERRUPT_CHILD = """
         except KeyboardInterrupt:
             interrupts += 1
             running = True
-    while True:  # the last Ctrl-C is handled when the main thread next looks, perhaps only now
+    late = [0]  # a Ctrl-C still pending when the sender ends: counted by this handler, whenever it runs
+    while True:
         try:
-            th.join()
-            threading.Event().wait(0.1)
+            signal.signal(signal.SIGINT, lambda *_: late.__setitem__(0, late[0] + 1))
             break
         except KeyboardInterrupt:
             interrupts += 1
+    th.join()  # every os.kill returned before the sender ended: its signal is pending or handled by now
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # a call: the pending handlers run before it returns
+    interrupts += late[0]
     messages = [m for lv, _, m in s.log if "interrupted" in m]
     out["interrupts"], out["errors"], out["messages"] = interrupts, sorted(set(errors)), len(messages)
     out["sent"] = sent[0]
