@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from fmpy.fmi1 import FMICallException  # noqa: E402
+from hosts import nonfatal_call  # noqa: E402
 
 from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance  # noqa: E402
 
@@ -145,12 +145,7 @@ class FMUMachine(RuleBasedStateMachine):
 
     def _raw(self, fn, *args):
         """A call straight to the FMU: any FMI status but fmi2Fatal (fmpy raises for Discard and Error)."""
-        try:
-            fn(*args)
-            return True
-        except FMICallException as err:
-            assert err.status in (2, 3), err
-            return False
+        return nonfatal_call(fn, *args)[0]
 
     @rule(call=st.sampled_from(["setup", "enter", "exit", "terminate"]))
     def out_of_order(self, call):

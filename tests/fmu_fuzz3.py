@@ -12,8 +12,8 @@ import math
 import os
 
 from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave
+from hosts import nonfatal_call as call
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
@@ -45,15 +45,6 @@ def param_sets(draw):
     """A few parameters, each either from its valid range or any float at all."""
     names = draw(st.lists(st.sampled_from(sorted(PARAMS)), max_size=5, unique=True))
     return {n: draw(PARAMS[n]) if draw(st.booleans()) else draw(anything) for n in names}
-
-
-def call(fn, *args, **kw):
-    """(True, result) or (False, None) for fmi3Error/Discard; fmi3Fatal fails the property."""
-    try:
-        return True, fn(*args, **kw)
-    except FMICallException as err:
-        assert err.status in (2, 3), err
-        return False, None
 
 
 class FMI3Machine(RuleBasedStateMachine):

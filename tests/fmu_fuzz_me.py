@@ -14,9 +14,9 @@ import math
 import os
 
 from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Model
+from hosts import nonfatal_call
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
@@ -54,13 +54,8 @@ PARAMS = {"R_p": st.floats(1e-9, 1e9), "r_0": st.floats(1e-9, 1e9), "C_0": st.fl
 
 
 def attempt(fn, *args) -> bool:
-    """True if the call succeeded; an error status must be fmi2Discard or fmi2Error, never fmi2Fatal."""
-    try:
-        fn(*args)
-        return True
-    except FMICallException as err:
-        assert err.status in (2, 3), err
-        return False
+    """True if the call succeeded; an error status must be Discard or Error, never Fatal."""
+    return nonfatal_call(fn, *args)[0]
 
 
 class MEMachine(RuleBasedStateMachine):

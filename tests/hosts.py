@@ -17,6 +17,18 @@ ROOT = Path(__file__).resolve().parent.parent
 HOST_C = ROOT / "tests" / "c_host" / "host.c"
 
 
+def nonfatal_call(fn, *args, **kw) -> Tuple[bool, object]:
+    """(True, result), or (False, None) where fmpy raised for fmiDiscard or fmiError: a call may fail, but never
+    with Fatal (the call-sequence fuzz drivers' property)."""
+    from fmpy.fmi1 import FMICallException
+
+    try:
+        return True, fn(*args, **kw)
+    except FMICallException as err:
+        assert err.status in (2, 3), err
+        return False, None
+
+
 def describe(fmu: Path) -> Tuple[str, Dict[str, str]]:
     """An FMI 2.0 FMU's (GUID, {variable name: value reference}), without extracting it."""
     with zipfile.ZipFile(fmu) as z:

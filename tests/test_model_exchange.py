@@ -87,16 +87,35 @@ def test_the_sine_integrated_by_the_host_is_the_co_simulation_sine(fmu_dir, iden
         assert error < 1e-5, (name, error)
 
 
-FAULTS = textwrap.dedent(r"""
+# the lines both fault children begin with: the FMU, its messages, a call's outcome, a call from the library
+CHILD_PRELUDE = textwrap.dedent(r"""
     import ctypes, json, math, sys
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
-    from fmpy.fmi2 import FMU2Model, FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
     path = sys.argv[1]
     md = read_model_description(path)
     where = extract(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     messages, results = [], {}
+
+    def attempt(label, call):
+        before = len(messages)
+        try:
+            call()
+            results[label] = ("ok", "")
+        except FMICallException as e:
+            results[label] = (int(e.status), messages[before] if len(messages) > before else "")
+
+    def raw(fmu, name, argtypes, *args):  # a call fmpy does not offer, or with NULL pointers: from the library
+        fn = getattr(fmu.dll, name)
+        fn.argtypes, fn.restype = [ctypes.c_void_p, *argtypes], ctypes.c_int
+        status = fn(fmu.component, *args)
+        if status:
+            raise FMICallException(name, status)
+""")
+
+FAULTS = CHILD_PRELUDE + textwrap.dedent(r"""
+    from fmpy.fmi2 import FMU2Model, FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
     def logger(component, name, status, category, message):
         messages.append(message.decode())
@@ -113,21 +132,6 @@ FAULTS = textwrap.dedent(r"""
         for k, v in start.items():
             (f.setInteger if isinstance(v, int) else f.setReal)([vr[k]], [v])
         return f
-
-    def attempt(label, call):
-        before = len(messages)
-        try:
-            call()
-            results[label] = ("ok", "")
-        except FMICallException as e:
-            results[label] = (int(e.status), messages[before] if len(messages) > before else "")
-
-    def raw(fmu, name, argtypes, *args):  # a call fmpy does not offer on this kind of instance: from the library
-        fn = getattr(fmu.dll, name)
-        fn.argtypes, fn.restype = [ctypes.c_void_p, *argtypes], ctypes.c_int
-        status = fn(fmu.component, *args)
-        if status:
-            raise FMICallException(name, status)
 
     D6 = ctypes.c_double * 6
     x, z = D6(), (ctypes.c_double * 1)()
@@ -224,16 +228,8 @@ def me_faults(fmu_dir):
     return results
 
 
-FAULTS3 = textwrap.dedent(r"""
-    import ctypes, json, sys
-    from fmpy import extract, read_model_description
-    from fmpy.fmi1 import FMICallException
+FAULTS3 = CHILD_PRELUDE + textwrap.dedent(r"""
     from fmpy.fmi3 import FMU3Model, FMU3Slave
-    path = sys.argv[1]
-    md = read_model_description(path)
-    where = extract(path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    messages, results = [], {}
 
     def log(env, status, category, message):
         messages.append(message.decode())
@@ -245,21 +241,6 @@ FAULTS3 = textwrap.dedent(r"""
         for k, v in start.items():
             (f.setInt32 if isinstance(v, int) else f.setFloat64)([vr[k]], [v])
         return f
-
-    def attempt(label, call):
-        before = len(messages)
-        try:
-            call()
-            results[label] = ("ok", "")
-        except FMICallException as e:
-            results[label] = (int(e.status), messages[before] if len(messages) > before else "")
-
-    def raw(fmu, name, argtypes, *args):  # straight from the library, NULL pointers included
-        fn = getattr(fmu.dll, name)
-        fn.argtypes, fn.restype = [ctypes.c_void_p, *argtypes], ctypes.c_int
-        status = fn(fmu.component, *args)
-        if status:
-            raise FMICallException(name, status)
 
     D6 = ctypes.c_double * 6
     x = D6()
