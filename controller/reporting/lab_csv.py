@@ -27,8 +27,13 @@ class Table:
 
     def dialect(self) -> str:
         """How the file was read, in words (for the command's output)."""
-        sep = {",": "','", ";": "';'", "\t": "tab", " ": "blanks"}[self.separator]
-        return f"separator {sep}, decimal {'comma' if self.decimal == ',' else 'point'}"
+        return dialect(self.separator, self.decimal)
+
+
+def dialect(separator: str, decimal: str) -> str:
+    """A separator and a decimal mark in words."""
+    sep = {",": "','", ";": "';'", "\t": "tab", " ": "blanks"}[separator]
+    return f"separator {sep}, decimal {'comma' if decimal == ',' else 'point'}"
 
 
 def _split(line: str, sep: str) -> List[str]:
@@ -90,7 +95,7 @@ def read_table(path: Path) -> Table:
             cells = _split(line, sep)
             if len(cells) != len(names):
                 raise ValueError(f"{path}, data row {k}: {len(cells)} cells, but the header names {len(names)} "
-                                 f"columns ({', '.join(names)}; {_words(sep, decimal)})")
+                                 f"columns ({', '.join(names)}; {dialect(sep, decimal)})")
             row = []
             for name, cell in zip(names, cells, strict=True):
                 value = cell.replace(",", ".") if decimal == "," else cell
@@ -108,6 +113,3 @@ def read_table(path: Path) -> Table:
         table.notes.append(f"{path.name}: read with {table.dialect()}")
     return table
 
-
-def _words(sep: str, decimal: str) -> str:
-    return Table({}, sep, decimal).dialect()
