@@ -209,6 +209,35 @@ def cmd_identify(args) -> int:
     return 0
 
 
+def cmd_design(args) -> int:
+    """ipmc design --duration 60 --V-max 0.3 --rate 1000 --out exp.csv [--params params.json]."""
+    from ipmc_fmu.controller.identification.design import PARAMETERS, DesignLimits, design, write_design
+    from ipmc_fmu.controller.reporting.results import check_output_file
+    from ipmc_fmu.models.params_file import read_params
+
+    check_output_file(Path(args.out))
+    strip = IPMCParams().replace(**read_params(args.params)) if args.params else IPMCParams()
+    limits = DesignLimits(args.duration, args.rate, args.V_max, args.slew, args.y_max, args.noise_i, args.noise_y)
+    d = design(strip, limits, args.seed)
+    print(f"design: {limits.duration:g} s at {limits.rate:g} Hz within +-{limits.V_max:g} V and {limits.slew:g} V/s, "
+          f"predicted |y_tip| <= {limits.y_max * 1e3:g} mm, white noise of {limits.noise_i:g} A and "
+          f"{limits.noise_y:g} m assumed, for {args.params or 'Table 1'}; {d.evaluations} model evaluations")
+    kinds = list(d.half_widths)
+    print("predicted 95 % half-width, % of the value")
+    print(f"{'parameter':10s}" + "".join(f"{k:>14s}" for k in kinds))
+    for name in PARAMETERS:
+        print(f"{name:10s}" + "".join(f"{_percent(d.half_widths[k][name]):>14s}" for k in kinds))
+    print(f"{'peak y_tip':10s}" + "".join(f"{d.peak_deflection[k] * 1e3:>11.3g} mm" for k in kinds))
+    write_design(Path(args.out), d)
+    print(f"wrote {args.out} ({len(d.V)} samples): drive the strip with it, record time, V, i, y_tip and fit them "
+          f"with `ipmc identify`")
+    return 0
+
+
+def _percent(rel: float) -> str:
+    return "not determined" if not rel < 10.0 else f"{100 * rel:.3g}"
+
+
 def cmd_sweep(args) -> int:
     """ipmc sweep ... (Monte Carlo closed-loop campaign on dask)."""
     from ipmc_fmu.controller.experiments.closed_loop import RunSettings, check_settings

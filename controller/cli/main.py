@@ -7,9 +7,18 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-from ipmc_fmu.controller.cli.commands import cmd_build, cmd_control, cmd_demo, cmd_identify, cmd_simulate, cmd_sweep
+from ipmc_fmu.controller.cli.commands import (
+    cmd_build,
+    cmd_control,
+    cmd_demo,
+    cmd_design,
+    cmd_identify,
+    cmd_simulate,
+    cmd_sweep,
+)
 from ipmc_fmu.controller.control.mpc import MPCConfig
 from ipmc_fmu.controller.cosim.master import INTERRUPT
+from ipmc_fmu.controller.identification.design import DesignLimits
 from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
 from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS
 from ipmc_fmu.models.variants import VARIANT_IDS
@@ -120,6 +129,7 @@ def parser() -> argparse.ArgumentParser:
 
     _build_and_bench(sub)
     _identify(sub)
+    _design(sub)
     _sweep(sub)
     _control(sub)
     return ap
@@ -198,6 +208,29 @@ def _identify(sub) -> None:
                                    "A mA uA; y_tip: m mm um; default: SI, or the unit in the header, e.g. time_ms, "
                                    "i [mA])")
     i.set_defaults(func=cmd_identify)
+
+
+def _design(sub) -> None:
+    d = _sub(sub, "design", "write a voltage record for the lab that pins the strip's parameters down (D-optimal) "
+                            "and print each parameter's predicted 95 % interval beside a plain step's")
+    lim = DesignLimits()
+    d.add_argument("--duration", type=float, default=lim.duration, help="record length in s, 1 .. 3600")
+    d.add_argument("--rate", type=float, default=lim.rate, help="sample rate in Hz, 10 .. 100000")
+    d.add_argument("--V-max", dest="V_max", type=float, default=lim.V_max,
+                   help="largest |V| in V, up to the strip's V_max")
+    d.add_argument("--slew", type=float, default=lim.slew,
+                   help="largest rate of change of V in V/s (the MPC's 0.5 V per 10 ms)")
+    d.add_argument("--y-max", dest="y_max", type=float, default=lim.y_max,
+                   help="largest predicted |y_tip| in m (the laser sensor's half range)")
+    d.add_argument("--noise-i", dest="noise_i", type=float, default=lim.noise_i,
+                   help="white noise of the current reading assumed, in A")
+    d.add_argument("--noise-y", dest="noise_y", type=float, default=lim.noise_y,
+                   help="white noise of the deflection reading assumed, in m")
+    d.add_argument("--params", type=Path, help="params.json (e.g. from `ipmc identify`): the strip the record is "
+                                               "designed for (default: Table 1)")
+    d.add_argument("--seed", type=int, default=1, help=f"seed of the search, 0 .. {SEED_MAX}")
+    d.add_argument("--out", default="experiment.csv", help="CSV to write: columns time (s), V (V)")
+    d.set_defaults(func=cmd_design)
 
 
 def _sweep(sub) -> None:
