@@ -176,3 +176,107 @@ def test_a_clock_off_its_grid_is_refused_with_where(tmp_path):
     cols["time"][100] += 0.4 * (cols["time"][1] - cols["time"][0])
     with pytest.raises(ValueError, match=r"data row 101: sampling is not uniform .* more than 5% of it"):
         load_record(write_csv(tmp_path / "off.csv", cols))
+
+
+STRIP = dict(R_p=500.0, r_0=120.0, r_1=0.25, beta_r=0.5, C_0=0.02, c_1=0.3, beta_c=1.2, k_y=1.5, zeta=0.05,
+             E=400e6)
+
+
+def _through_fmu(fmu: Path, V: np.ndarray, dt: float, seed: int) -> dict:
+    """STRIP driven by V through IPMC.fmu from rest, i and y_tip with white noise of 10 uA and 5 um (seeded)."""
+    from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
+
+    s = FMUInstance(fmu, f"lab{seed}")
+    s.initialize(start_values={**STRIP, "V": V[0]})
+    vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
+    out = np.zeros((len(V), 2))
+    out[0] = s.get_real_vr(vout)
+    for j in range(len(V) - 1):
+        s.set_real_vr(vin, [V[j]])
+        s.step(dt)
+        out[j + 1] = s.get_real_vr(vout)
+    s.close()
+    rng = np.random.default_rng(seed)
+    return {"time": np.arange(len(V)) * dt, "V": V, "i": out[:, 0] + rng.normal(0, 1e-5, len(V)),
+            "y_tip": out[:, 1] + rng.normal(0, 5e-6, len(V))}
+
+
+def _cut(cols: dict, start: int) -> dict:
+    cut = {k: v[start:] for k, v in cols.items()}
+    cut["time"] = cut["time"] - cut["time"][0]
+    return cut
+
+
+@pytest.fixture(scope="module")
+def held_then_stepped(ipmc_fmu):
+    """15 s of 0.2 V from rest, then 25 s of steps within +-0.3 V, at 1 kHz."""
+    from ipmc_fmu.controller.identification.fit import step_sequence
+
+    return _through_fmu(ipmc_fmu, np.r_[np.full(15000, 0.2), step_sequence(3, 25.0, 1e-3, 0.3)], 1e-3, 1)
+
+
+def test_a_record_cut_inside_a_hold_is_fitted_with_its_initial_state(tmp_path, held_then_stepped, capsys):
+    """Its first 10 s cut off: refused as not at rest, with the hint; with --initial-state fit, the 10 s of 0.2 V
+    found within its interval and every parameter within 1.5 of its half-widths of the strip."""
+    import json
+
+    from ipmc_fmu.controller.reporting.results import write_csv
+
+    path = write_csv(tmp_path / "cut.csv", _cut(held_then_stepped, 10000))
+    with pytest.raises(ValueError, match=r"does not start from rest.*\(--initial-state fit\)"):
+        load_record(path)
+    out = tmp_path / "params.json"
+    assert main(["identify", str(path), "--initial-state", "fit", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "initial state of cut.csv: as after 0.2 V held from rest for " in text, text
+    doc = json.loads(out.read_text())
+    held = doc["initial_state"]["cut.csv"]
+    assert held["held_V"] == 0.2 and held["held_s"]["ci95"][0] <= 10.0 <= held["held_s"]["ci95"][1], held
+    for name, truth in STRIP.items():
+        e = doc["parameters"][name]
+        assert abs(e["value"] - truth) <= 1.5 * (e["ci95"][1] - e["ci95"][0]) / 2, (name, e, truth)
+    assert not doc["warnings"], doc["warnings"]
+
+
+def test_a_record_from_rest_keeps_its_fit_with_initial_state_fit(tmp_path, held_then_stepped):
+    from ipmc_fmu.controller.identification.fit import fit
+    from ipmc_fmu.controller.reporting.results import write_csv
+
+    r = load_record(write_csv(tmp_path / "full.csv", held_then_stepped))
+    at_rest, fitted = fit([r]), fit([r], initial_state="fit")
+    (volts, held), = fitted.initial_state.values()
+    assert held.ci95[0] == 0.0 and held.value < 0.01, held
+    for name, e in at_rest.estimates.items():
+        assert abs(fitted.estimates[name].value - e.value) < 0.2 * (e.ci95[1] - e.ci95[0]) / 2, name
+
+
+def test_a_start_outside_the_family_is_named_not_fitted_silently(tmp_path, held_then_stepped):
+    """Cut inside the steps, the state is no hold's: the fit says so and what to do."""
+    from ipmc_fmu.controller.identification.fit import NOT_A_HOLD, fit
+    from ipmc_fmu.controller.reporting.results import write_csv
+
+    r = load_record(write_csv(tmp_path / "steps.csv", _cut(held_then_stepped, 25000)), initial_state="fit")
+    res = fit([r], initial_state="fit")
+    assert any(NOT_A_HOLD in w for w in res.warnings), res.warnings
+
+
+@pytest.mark.slow
+def test_a_10_khz_record_is_decimated_by_the_stated_rule_only_when_asked(ipmc_fmu, tmp_path):
+    """A 10 kHz record of steps held over whole 1 ms steps: fitted as it is (the note names --decimate), or decimated
+    by 10 when asked, which fits like the same experiment recorded at 1 kHz, within its intervals."""
+    from ipmc_fmu.controller.identification.fit import fit, step_sequence
+    from ipmc_fmu.controller.reporting.results import write_csv
+
+    V = step_sequence(8, 12.0, 1e-3, 0.3)
+    fast = load_record(write_csv(tmp_path / "fast.csv", _through_fmu(ipmc_fmu, np.repeat(V, 10), 1e-4, 2)))
+    assert fast.dt == pytest.approx(1e-4) and any("--decimate 10 fits it at about 1 kHz" in n for n in fast.notes)
+    slow = load_record(write_csv(tmp_path / "fast.csv", _through_fmu(ipmc_fmu, np.repeat(V, 10), 1e-4, 2)),
+                       decimate=10)
+    said = [n for n in slow.notes if "decimated by 10 as asked" in n]
+    assert said and "V the mean over each new step" in said[0] and "within 0 of" in said[0], slow.notes
+    assert slow.dt == pytest.approx(1e-3) and len(slow.i) == len(V) - 1
+    reference = fit([load_record(write_csv(tmp_path / "khz.csv", _through_fmu(ipmc_fmu, V, 1e-3, 3)))])
+    res = fit([slow])
+    for name, e in reference.estimates.items():
+        assert e.ci95[0] - (e.ci95[1] - e.ci95[0]) / 2 <= res.estimates[name].value <= e.ci95[1] + (
+            e.ci95[1] - e.ci95[0]) / 2, (name, res.estimates[name], e)

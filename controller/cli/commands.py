@@ -175,18 +175,23 @@ def cmd_identify(args) -> int:
 
     columns = parse_assignments(args.columns, "--columns", dict.fromkeys(QUANTITIES))
     units = parse_assignments(args.units, "--units", UNITS)
-    records = [load_record(p, columns, units) for p in args.data]
+    if not 1 <= args.decimate <= 1000:
+        raise ValueError(f"--decimate = {args.decimate!r} is outside the allowed range [1, 1000]")
+    records = [load_record(p, columns, units, args.decimate, args.initial_state) for p in args.data]
     for r in records:
         for note in r.notes:
             print(f"identify: {note}", file=sys.stderr)
     print(f"identify: fitting {sum(len(r.i) for r in records)} samples of {len(records)} record(s)", file=sys.stderr)
     result = fit(records, guess, max_evaluations=args.max_evaluations, log=lambda m: print(m, file=sys.stderr),
-                 fit_offsets=args.fit_offsets, fit_delay=args.fit_delay)
+                 fit_offsets=args.fit_offsets, fit_delay=args.fit_delay, initial_state=args.initial_state)
     for name, e in result.estimates.items():
         print(f"{name:8s} {e.value:12.6g}   95 % [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]")
     if result.delay is not None:
         e = result.delay
         print(f"delay of y_tip behind i: {e.value:.4g} s   95 % [{e.ci95[0]:.4g}, {e.ci95[1]:.4g}]")
+    for name, (volts, e) in result.initial_state.items():
+        print(f"initial state of {name}: as after {volts:.4g} V held from rest for {e.value:.4g} s   95 % "
+              f"[{e.ci95[0]:.4g}, {e.ci95[1]:.4g}]")
     for name, chans in result.offsets.items():
         for k, e in chans.items():
             print(f"offset {name} {k}: {e.value:.4g}   95 % [{e.ci95[0]:.4g}, {e.ci95[1]:.4g}]")

@@ -207,6 +207,13 @@ def _identify(sub) -> None:
     i.add_argument("--units", help="units of the columns, e.g. time=ms,i=mA,y_tip=um (time: s ms us; V: V mV; i: "
                                    "A mA uA; y_tip: m mm um; default: SI, or the unit in the header, e.g. time_ms, "
                                    "i [mA])")
+    i.add_argument("--decimate", type=int, default=1,
+                   help="keep every N-th sample (i and y_tip there, V the mean over each new step), 1 .. 1000: a "
+                        "10 kHz record fitted at 1 kHz with 10; 1 fits every sample")
+    i.add_argument("--initial-state", dest="initial_state", choices=["rest", "fit"], default="rest",
+                   help="rest: every record starts from rest (one that does not is refused); fit: each record's "
+                        "initial state is estimated, as its first voltage held from rest for a fitted time (a "
+                        "record whose first seconds were cut off)")
     i.set_defaults(func=cmd_identify)
 
 

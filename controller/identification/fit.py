@@ -79,10 +79,23 @@ class Record:
     dt: float
     notes: List[str] = field(default_factory=list)  # how the file was read (separator, units, columns)
     observed: Optional[np.ndarray] = None  # False where a sample was dropped (i and y interpolated there, unused)
+    prehold: int = 0  # samples of V[0] held from rest before the record (its initial state; --initial-state fit)
 
     def mask(self) -> np.ndarray:
         """1 where i and y were measured, 0 where the sample was dropped."""
         return np.ones(len(self.i)) if self.observed is None else self.observed.astype(float)
+
+    def voltage(self) -> np.ndarray:
+        """The voltage the model is driven with from rest: V[0] held for `prehold` samples, then the record's."""
+        return np.r_[np.full(self.prehold, self.V[0]), self.V] if self.prehold else self.V
+
+    def response(self, p: IPMCParams, omega: Optional[float] = None) -> Dict[str, np.ndarray]:
+        """The model's i, y_qs and y_tip over the record (after its pre-hold) for p (omega: the mode's, if not
+        p's)."""
+        out = simulate_record(self.voltage(), self.dt, p.replace(beam=False))
+        if p.beam:
+            out["y_tip"] = beam_response(out["y_qs"], self.dt, p, omega=omega)
+        return {k: v[self.prehold:] for k, v in out.items()}
 
 
 JITTER = 0.05  # of the sample step: the largest deviation of a sample's time from the uniform grid taken as it
@@ -125,10 +138,11 @@ def _dropped_samples_back(path: Path, data: Dict[str, np.ndarray], steps: np.nda
     return t, data, notes, observed
 
 
-def load_record(path: Path, columns: Optional[Dict[str, str]] = None,
-                units: Optional[Dict[str, str]] = None) -> Record:
+def load_record(path: Path, columns: Optional[Dict[str, str]] = None, units: Optional[Dict[str, str]] = None,
+                decimate: int = 1, initial_state: str = "rest") -> Record:
     """Read and check one lab record (controller.identification.lab_records: separator, decimal comma, units in
-    the header or given, another column's name); errors name the file once, the data row and what is wrong."""
+    the header or given, another column's name; decimated by `decimate` if asked; initial_state "rest" refuses a
+    record whose deflection does not start at rest); errors name the file once, the data row and what is wrong."""
     from ipmc_fmu.controller.identification.lab_records import check_units, read_lab_record
 
     path = Path(path)
@@ -160,18 +174,50 @@ def load_record(path: Path, columns: Optional[Dict[str, str]] = None,
     dt, t0, steps = _sample_grid(path, t, dts)
     if np.all(data["V"] == 0):
         raise ValueError(f"data file {path}: the voltage is zero throughout; nothing moves, nothing to identify")
-    if "y_tip" in data:  # a strip at rest has no deflection, whatever the first voltage: the tip cannot jump
-        y = data["y_tip"]
-        rest = 5.0 * noise_level(y) + 0.01 * float(np.max(np.abs(y)))
-        if abs(float(y[0])) > rest:
-            raise ValueError(f"data file {path}: the record does not start from rest: y_tip = {float(y[0]):.3g} m at "
-                             f"t = {float(t[0]):.4g} s (a strip at rest is within {rest:.2g} m of 0 there); the model "
-                             f"starts from rest, so record from before the first voltage, or cut the record where "
-                             f"the strip rests")
+    if "y_tip" in data and initial_state == "rest":
+        _check_rest(path, t, data["y_tip"])
     # the sample at t_k is the response at the end of the interval over which V[k-1] was held
     t, data, notes, observed = _dropped_samples_back(path, data, steps, t0, dt, lab.notes)
+    if decimate > 1:
+        t, data, observed, notes = _decimated(path, t, data, observed, decimate, notes)
+        dt *= decimate
+    elif dt < 1.0 / HIGH_RATE:
+        notes = notes + [f"{path.name}: sampled at {1 / dt:.4g} Hz, fitted at that rate; --decimate "
+                         f"{max(2, int(round(1e-3 / dt)))} fits it at about 1 kHz, that many times faster"]
     y = data["y_tip"][1:] if "y_tip" in data else None
     return Record(path, t[1:], data["V"][:-1], data["i"][1:], y, dt, notes, observed)
+
+
+HIGH_RATE = 4000.0  # Hz: above this a record is fitted as it is but the note says how to decimate it
+
+
+def _check_rest(path: Path, t: np.ndarray, y: np.ndarray) -> None:
+    """ValueError if the deflection does not start at rest (a strip at rest cannot jump, whatever the voltage)."""
+    rest = 5.0 * noise_level(y) + 0.01 * float(np.max(np.abs(y)))
+    if abs(float(y[0])) > rest:
+        raise ValueError(f"data file {path}: the record does not start from rest: y_tip = {float(y[0]):.3g} m at "
+                         f"t = {float(t[0]):.4g} s (a strip at rest is within {rest:.2g} m of 0 there); record from "
+                         f"before the first voltage, cut the record where the strip rests, or fit its initial state "
+                         f"(--initial-state fit)")
+
+
+def _decimated(path: Path, t: np.ndarray, data: Dict[str, np.ndarray], observed: Optional[np.ndarray], n: int,
+               notes: List[str]):
+    """Every n-th row kept: i and y sampled there, V the mean over each new step (held as the model holds it)."""
+    rows = (len(t) - 1) // n  # whole new steps
+    if rows < MIN_SAMPLES:
+        raise ValueError(f"data file {path}: --decimate {n} leaves {rows} samples; at least {MIN_SAMPLES} are needed")
+    blocks = data["V"][:rows * n].reshape(rows, n)
+    change = np.ptp(blocks, axis=1)
+    out = {k: v[:rows * n + 1:n] for k, v in data.items() if k != "V"}
+    out["V"] = np.r_[blocks.mean(axis=1), data["V"][rows * n]]
+    if observed is not None:
+        observed = observed[n - 1:rows * n:n]
+    dt = float(t[n] - t[0])
+    notes = notes + [f"{path.name}: decimated by {n} as asked: {1 / dt:.4g} Hz, i and y_tip every {n}th sample, V "
+                     f"the mean over each new step of {dt:.4g} s (exact where V is constant over it; it changes "
+                     f"within {int(np.count_nonzero(change))} of {rows} steps, by up to {float(change.max()):.3g} V)"]
+    return t[:rows * n + 1:n], out, observed, notes
 
 
 @dataclass
@@ -199,6 +245,7 @@ class FitResult:
     offsets: Dict[str, Dict[str, Estimate]] = field(default_factory=dict)  # record -> i_A / y_tip_m, if fitted
     delay: Optional[Estimate] = None  # s, the deflection channel's delay behind the current, if fitted
     effective_samples: float = float("nan")  # independent samples the intervals' covariance found in the data
+    initial_state: Dict[str, Tuple[float, Estimate]] = field(default_factory=dict)  # record -> (V held, s held)
 
     def to_json(self, sources: Sequence[Path]) -> dict:
         """params.json layout (FMU parameter names)."""
@@ -211,7 +258,10 @@ class FitResult:
                                **({"offsets": {name: {k: {"value": e.value, "ci95": e.ci95} for k, e in chans.items()}
                                                for name, chans in self.offsets.items()}} if self.offsets else {}),
                                **({"channel_delay_s": {"value": self.delay.value, "ci95": self.delay.ci95}}
-                                  if self.delay else {}))
+                                  if self.delay else {}),
+                               **({"initial_state": {name: {"held_V": v, "held_s": {"value": e.value, "ci95": e.ci95}}
+                                                     for name, (v, e) in self.initial_state.items()}}
+                                  if self.initial_state else {}))
 
 
 def _statistics(names: Sequence[str], theta: np.ndarray, jac: np.ndarray, resid: np.ndarray, transforms,
@@ -259,6 +309,8 @@ ELECTRICAL_COLUMNS = list(range(len(ELECTRICAL)))
 ALL_COLUMNS = list(range(len(JACOBIAN_COORDINATES)))
 DELAY = len(JACOBIAN_COORDINATES)  # the coordinate after the model's: the deflection channel's delay (s)
 MAX_DELAY = 0.05  # s: a sensor lag of more than this is not a lag
+PREHOLD = DELAY + 1  # the first record's pre-hold coordinate, log(1 + samples / PREHOLD_SCALE) (initial_state.py)
+PREHOLD_SCALE = 10.0
 # bounds of the fitted coordinates: logarithms of the physical ranges, k_y itself, the delay
 COORDINATE_BOUNDS = ([math.log(LOG_BOUNDS[n][0]) for n in ELECTRICAL] + [-1e4, math.log(2 * math.pi * 0.01),
                                                                           math.log(1e-4), -MAX_DELAY],
@@ -288,7 +340,11 @@ class _Problem:
 
     def __init__(self, records: Sequence[Record], base: IPMCParams, theta: np.ndarray, free: Sequence[int],
                  sigma: Dict[str, List[float]], offsets: bool = False) -> None:
-        self.records, self.base, self.theta, self.free, self.sigma = records, base, np.array(theta), list(free), sigma
+        self.records, self.base, self.free, self.sigma = records, base, list(free), sigma
+        # a pre-hold coordinate per record after the model's and the delay (used when free: --initial-state fit)
+        self.theta = np.r_[np.asarray(theta, dtype=float)[:PREHOLD],
+                           [math.log1p(r.prehold / PREHOLD_SCALE) for r in records]]
+        self.preholds = any(j >= PREHOLD for j in self.free)
         # with offsets, each record's channel carries a constant of its own, eliminated in closed form (variable
         # projection): the residual and the Jacobian rows are centred, the optimal offset is their mean
         self.offsets = offsets
@@ -309,20 +365,11 @@ class _Problem:
 
     def residual(self, x: np.ndarray, with_jacobian: bool = False):
         """Weighted residuals at x (and their Jacobian in the free coordinates)."""
-        p, om = self.params(self.full(np.asarray(x, dtype=float)))
+        th = self.full(np.asarray(x, dtype=float))
+        p, om = self.params(th)
         res, jac = [], []
-        delay = float(self.full(np.asarray(x, dtype=float))[DELAY])
         for k, r in enumerate(self.records):
-            if with_jacobian:
-                out, Ji, Jy = simulate_record_jacobian(r.V, r.dt, p, om)
-                Ji = np.vstack([Ji, np.zeros((1, Ji.shape[1]))])  # the current has no delay
-                if "y" in self.channels:
-                    (out["y_tip"], dy), (Jy, _) = delayed(out["y_tip"], delay, r.dt), delayed(Jy, delay, r.dt)
-                    Jy = np.vstack([Jy, dy])
-            else:
-                out = simulate_record(r.V, r.dt, p.replace(beam=False))
-                if "y" in self.channels:
-                    out["y_tip"] = delayed(beam_response(out["y_qs"], r.dt, p, omega=om), delay, r.dt)[0]
+            out, Ji, Jy = self._response(k, r, th, p, om, with_jacobian)
             for c in self.channels:
                 s = self.sigma[c][k]
                 sim, meas = (out["i"], r.i) if c == "i" else (out["y_tip"], r.y)
@@ -335,18 +382,47 @@ class _Problem:
         self.evaluations += 1
         return (np.concatenate(res), np.hstack(jac)) if with_jacobian else np.concatenate(res)
 
+    def _response(self, k: int, r: Record, th: np.ndarray, p: IPMCParams, om: float, with_jacobian: bool):
+        """(i and y_tip of record k, their Jacobians in every coordinate or None); with free pre-holds, linear in
+        the pre-hold between whole samples (the Jacobian in the parameters from the lower one)."""
+        delay = float(th[DELAY])
+        u = PREHOLD_SCALE * math.expm1(th[PREHOLD + k]) if self.preholds else float(r.prehold)
+        m = int(math.floor(u + 1e-12))
+        rec = r if m == r.prehold else dataclasses.replace(r, prehold=m)
+        out, Ji, Jy = _simulated(rec, p, om, delay, "y" in self.channels, with_jacobian)
+        if not self.preholds:
+            return out, Ji, Jy
+        nxt = _simulated(dataclasses.replace(r, prehold=m + 1), p, om, delay, "y" in self.channels, False)[0]
+        diff = {c: nxt[c] - out[c] for c in out}
+        out = {c: out[c] + (u - m) * diff[c] for c in out}
+        if with_jacobian:  # rows for the pre-hold coordinates: record k's alone moves its residuals
+            du = PREHOLD_SCALE * math.exp(th[PREHOLD + k])
+            rows = np.zeros((len(self.records), len(r.i)))
+            rows[k] = diff["i"] * du
+            Ji = np.vstack([Ji, rows])
+            if Jy is not None:
+                rows = np.zeros_like(rows)
+                rows[k] = diff["y_tip"] * du
+                Jy = np.vstack([Jy, rows])
+        return out, Ji, Jy
+
     def solve(self, max_evaluations: int) -> "_Solution":
         """Levenberg-Marquardt within the bounds from the current coordinates (limits count evaluations)."""
-        lo, hi = (np.array(b)[self.free] for b in COORDINATE_BOUNDS)
+        lo, hi = (b[self.free] for b in self.bounds())
         x = np.clip(self.theta[self.free], lo + 1e-9, hi - 1e-9)
         r, J = self.residual(x, True)
         cost, lam, converged = float(r @ r), None, False
+        held = np.array([j >= PREHOLD for j in self.free])
         while self.evaluations < max_evaluations:
             A, g = J @ J.T, J @ r  # J: a row per free coordinate
-            D = np.full(len(x), max(float(np.max(np.diag(A))), 1e-300))  # the log coordinates share one scale
+            D = np.full(len(x), max(float(np.max(np.diag(A)[~held])), 1e-300))  # the log coordinates' one scale
+            D[held] = np.maximum(np.diag(A)[held], 1e-300)  # a pre-hold's own: its curvature is not theirs
             lam = 1e-3 if lam is None else lam
+            # a pre-hold at its bound that the gradient pushes beyond it is held there: the others' step without it
+            move = ~(held & (((x <= lo + 1e-9) & (g > 0)) | ((x >= hi - 1e-9) & (g < 0))))
+            step = np.zeros_like(x)
             try:
-                step = np.linalg.solve(A + lam * np.diag(D), -g)
+                step[move] = np.linalg.solve((A + lam * np.diag(D))[np.ix_(move, move)], -g[move])
             except np.linalg.LinAlgError:
                 step = np.full_like(x, np.nan)
             xn = np.clip(x + step, lo, hi)
@@ -369,6 +445,13 @@ class _Problem:
         self.theta = self.full(x)
         return _Solution(x, r, J, converged)
 
+    def bounds(self) -> Tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of every coordinate (a pre-hold from none to MAX_PREHOLD_S)."""
+        from ipmc_fmu.controller.identification.initial_state import MAX_PREHOLD_S
+
+        top = [math.log1p(MAX_PREHOLD_S / r.dt / PREHOLD_SCALE) for r in self.records]
+        return (np.r_[COORDINATE_BOUNDS[0], np.zeros(len(top))], np.r_[COORDINATE_BOUNDS[1], top])
+
     def channel_rms(self, residual: np.ndarray) -> Dict[str, List[float]]:
         """Per channel and record, the RMS of the unweighted residuals."""
         out = {c: [] for c in self.channels}
@@ -387,6 +470,24 @@ class _Problem:
                 for c, per in self.channel_rms(residual).items()}
 
 
+def _simulated(r: Record, p: IPMCParams, om: float, delay: float, with_y: bool, with_jacobian: bool):
+    """(i and y_tip over the record after its pre-hold, d/d(model coordinates, delay) of each or None)."""
+    m = r.prehold  # the model runs from rest through the pre-hold; its residuals start with the record
+    if not with_jacobian:
+        out = simulate_record(r.voltage(), r.dt, p.replace(beam=False))
+        sim = {"i": out["i"][m:]}
+        if with_y:
+            sim["y_tip"] = delayed(beam_response(out["y_qs"], r.dt, p, omega=om), delay, r.dt)[0][m:]
+        return sim, None, None
+    out, Ji, Jy = simulate_record_jacobian(r.voltage(), r.dt, p, om)
+    Ji = np.vstack([Ji, np.zeros((1, Ji.shape[1]))])[:, m:]  # the current has no delay
+    sim = {"i": out["i"][m:]}
+    if with_y:
+        (y, dy), (Jy, _) = delayed(out["y_tip"], delay, r.dt), delayed(Jy, delay, r.dt)
+        sim["y_tip"], Jy = y[m:], np.vstack([Jy, dy])[:, m:]
+    return sim, Ji, Jy if with_y else None
+
+
 def _coordinates(p: IPMCParams) -> np.ndarray:
     omega = float(mode_frequency(p.E, p.rho, p.L, p.h))
     return np.r_[np.log([getattr(p, n) for n in ELECTRICAL]), p.k_y, math.log(omega), math.log(max(p.zeta, 1e-4)),
@@ -403,27 +504,46 @@ class FitOptions:
     mechanics: bool = True  # k_y, the bending mode's frequency (E) and damping, from the deflection
     offsets: bool = False  # a constant offset of each record's current and deflection readings
     delay: bool = False  # a delay of the deflection channel behind the current (a sensor's lag)
+    initial_state: bool = False  # each record's initial state (its first voltage held from rest for a time)
 
 
 def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mechanics: bool = True,
         max_evaluations: int = MAX_EVALUATIONS, log=None, fit_offsets: bool = False,
-        fit_delay: bool = False) -> FitResult:
+        fit_delay: bool = False, initial_state: str = "rest") -> FitResult:
     """Fit the electrical (and, with y_tip, the mechanical) parameters to the records jointly (and, with
-    fit_offsets, each record's reading offsets; with fit_delay, the deflection channel's delay)."""
-    options = FitOptions(fit_mechanics, fit_offsets, fit_delay)
+    fit_offsets, each record's reading offsets; with fit_delay, the deflection channel's delay; with
+    initial_state "fit", each record's initial state, initial_state.py)."""
+    if initial_state not in ("rest", "fit"):
+        raise ValueError(f"initial_state = {initial_state!r}; give 'rest' or 'fit'")
+    options = FitOptions(fit_mechanics, fit_offsets, fit_delay, initial_state == "fit")
+    prior = 0
+    if options.initial_state and not any(r.prehold for r in records):  # a start for each record's pre-hold
+        from ipmc_fmu.controller.identification.initial_state import choose_preholds
+
+        records, prior = choose_preholds(records, (guess or IPMCParams()).replace(R_series=0.0))
     t0 = time.perf_counter()
     base = (guess or IPMCParams()).replace(R_series=0.0)
     total = sum(len(r.i) for r in records)
     keep = WARM_SAMPLES // len(records)
     if total > WARM_SAMPLES and keep >= MIN_SAMPLES:  # the same fit on the records' beginnings: a start
         warm = fit([dataclasses.replace(r, t=r.t[:keep], V=r.V[:keep], i=r.i[:keep],
-                                        y=None if r.y is None else r.y[:keep]) for r in records],
-                   guess, fit_mechanics, max_evaluations, log, fit_offsets, fit_delay)
+                                        y=None if r.y is None else r.y[:keep],
+                                        observed=None if r.observed is None else r.observed[:keep])
+                    for r in records], guess, fit_mechanics, max_evaluations, log, fit_offsets, fit_delay,
+                   initial_state)
         if warm.converged and not warn_broken(warm.warnings):
-            return _checked(records, _fit(records, warm.params.replace(R_series=0.0), options, max_evaluations,
-                                          log, t0, base, warm.evaluations, warm_start=True), options)
-    return _checked(records, _fit(records, base, options, max_evaluations, log, t0, base, 0, warm_start=False),
+            return _checked(records, _fit(_held_as(records, warm), warm.params.replace(R_series=0.0), options,
+                                          max_evaluations, log, t0, base, prior + warm.evaluations,
+                                          warm_start=True), options)
+    return _checked(records, _fit(records, base, options, max_evaluations, log, t0, base, prior, warm_start=False),
                     options)
+
+
+def _held_as(records: Sequence[Record], result: FitResult) -> List[Record]:
+    """The records with the pre-holds a fit found (unchanged where it found none)."""
+    held = {name: e.value for name, (_, e) in result.initial_state.items()}
+    return [dataclasses.replace(r, prehold=int(round(held[r.path.name] / r.dt))) if r.path.name in held else r
+            for r in records]
 
 
 def _checked(records: Sequence[Record], result: FitResult, options: FitOptions) -> FitResult:
@@ -431,7 +551,8 @@ def _checked(records: Sequence[Record], result: FitResult, options: FitOptions) 
     from ipmc_fmu.controller.identification.model_check import model_check
 
     p = result.params.replace(R_series=0.0)
-    sims = [simulate_record(r.V, r.dt, p.replace(beam=p.beam and r.y is not None)) for r in records]
+    records = _held_as(records, result)
+    sims = [r.response(p.replace(beam=p.beam and r.y is not None)) for r in records]
     with_y = "y_tip_m" in result.residual_rms
     for r, sim in zip(records, sims, strict=True):
         if result.delay is not None:
@@ -457,50 +578,67 @@ def _fit(records, start: IPMCParams, options: FitOptions, max_evaluations, log, 
          warm_start: bool) -> FitResult:
     """The stages of `fit` from start (a warm start goes straight to the joint fit)."""
     sigma = {"i": [noise_level(r.i) for r in records]}
-    # stage 1: the electrical parameters on the current
-    elec = _Problem(records, start, _coordinates(start), ELECTRICAL_COLUMNS, sigma, options.offsets)
+    holds = list(range(PREHOLD, PREHOLD + len(records))) if options.initial_state else []
+    # stage 1: the electrical parameters (and pre-holds) on the current
+    elec = _Problem(records, start, _coordinates(start), ELECTRICAL_COLUMNS + holds, sigma, options.offsets)
     with_y = options.mechanics and all(r.y is not None for r in records)
     sol = elec.solve(max_evaluations if not (warm_start and with_y) else 1)
     converged = sol.converged or (warm_start and with_y)
     evaluations += elec.evaluations
+    records = _with_preholds(records, elec.theta) if holds else records
     if log:
         log(f"identify: electrical parameters after {evaluations} model evaluations")
-    warn = _trajectory_warnings(records, sigma["i"], sol.fun)
+    warn = _trajectory_warnings(records, sigma["i"], sol.fun, options.initial_state)
     skipped = _mechanics_skipped(records, options.mechanics, warn_broken(warn))
     with_y = with_y and not skipped
     warn += [skipped] if skipped else []
     if not with_y:
-        est, corr, stat_warn, effective = _statistics(ELECTRICAL, sol.x, sol.jac.T, sol.fun, [np.exp] * len(ELECTRICAL),
-                                                      segments=[len(r.i) for r in records])
+        names = list(ELECTRICAL) + [_prehold_name(r) for r in records][:len(holds)]
+        est, corr, stat_warn, effective = _statistics(names, sol.x, sol.jac.T, sol.fun,
+                                                      [np.exp] * 7 + [_prehold_seconds(r) for r in records][
+                                                          :len(holds)], segments=[len(r.i) for r in records])
         rms = {"i_A": elec.pooled_rms(sol.fun)["i"]}
         fitted = elec.params(elec.theta)[0].replace(beam=base.beam)
         result = _result(fitted, est, corr, rms, warn + stat_warn, {}, converged, evaluations, t0, max_evaluations)
         result.effective_samples = effective
-        return result
+        return _initial_states(result, records)
     # stage 2: the bending mode's frequency and damping on a grid, k_y in closed form (or the warm start's)
     theta, sigma_y = ((_coordinates(start), _mode_rms(records, start, options.offsets)) if warm_start
                       else _mode_grid(records, elec))
     theta[:K_Y] = elec.theta[:K_Y]
     # stage 3: everything on both channels, each weighted by the residual RMS of its stage
-    free = ALL_COLUMNS + ([DELAY] if options.delay else [])
+    free = ALL_COLUMNS + ([DELAY] if options.delay else []) + holds
     joint = _Problem(records, base, theta, free, {"i": elec.channel_rms(sol.fun)["i"], "y": sigma_y},
                      options.offsets)
     sol = joint.solve(max_evaluations)
-    converged, evaluations, theta = converged and sol.converged, evaluations + joint.evaluations, joint.theta
+    converged, evaluations = converged and sol.converged, evaluations + joint.evaluations
     if log:
         log(f"identify: all parameters after {evaluations} model evaluations")
-    # the intervals with each channel's noise as the joint fit leaves it
+    result = _joint_result(joint, sol, options, warn, converged, evaluations, t0, max_evaluations)
+    return _initial_states(result, _with_preholds(records, joint.theta) if holds else records)
+
+
+def _joint_result(joint: "_Problem", sol: _Solution, options: FitOptions, warn, converged, evaluations, t0,
+                  max_evaluations) -> FitResult:
+    """The joint fit's estimates and intervals, with each channel's noise as the fit leaves it."""
+    records, base = joint.records, joint.base
     sigma, pooled = joint.channel_rms(sol.fun), joint.pooled_rms(sol.fun)
     weights = np.concatenate([np.full(len(r.i), joint.sigma[c][k] / sigma[c][k])
                               for k, r in enumerate(records) for c in joint.channels])
     sol = _Solution(sol.x, sol.fun * weights, sol.jac * weights, sol.converged)
-    names = list(ELECTRICAL) + ["k_y", "f_mode", "zeta"] + (["delay_s"] if options.delay else [])
-    transforms = [np.exp] * 7 + [lambda v: v, lambda v: np.exp(v) / (2 * math.pi), np.exp, lambda v: v]
-    scales = [1.0] * 7 + [max(abs(sol.x[K_Y]), 1e-30), 1.0, 1.0, max(abs(sol.x[-1]), min(r.dt for r in records))]
-    est, corr, stat_warn, effective = _statistics(names, sol.x, sol.jac.T, sol.fun, transforms[:len(names)],
-                                                  relative_to=scales[:len(names)],
+    holds = joint.preholds
+    names = (list(ELECTRICAL) + ["k_y", "f_mode", "zeta"] + (["delay_s"] if options.delay else [])
+             + ([_prehold_name(r) for r in records] if holds else []))
+    transforms = ([np.exp] * 7 + [lambda v: v, lambda v: np.exp(v) / (2 * math.pi), np.exp]
+                  + ([lambda v: v] if options.delay else [])
+                  + ([_prehold_seconds(r) for r in records] if holds else []))
+    scales = ([1.0] * 7 + [max(abs(sol.x[K_Y]), 1e-30), 1.0, 1.0]
+              + ([max(abs(sol.x[DELAY]), min(r.dt for r in records))] if options.delay else [])
+              + [1.0] * (len(records) if holds else 0))
+    est, corr, stat_warn, effective = _statistics(names, sol.x, sol.jac.T, sol.fun, transforms,
+                                                  relative_to=scales,
                                                   segments=[len(r.i) for r in records for _ in joint.channels])
-    p, om = joint.params(theta)
+    p, om = joint.params(joint.theta)
     E = _modulus(om, base)
     E_ci = sorted(_modulus(2 * math.pi * f, base) for f in est["f_mode"].ci95)
     derived = {"f_mode_Hz": est.pop("f_mode").value, "rho_assumed": base.rho}
@@ -510,6 +648,33 @@ def _fit(records, start: IPMCParams, options: FitOptions, max_evaluations, log, 
     result = _result(p.replace(E=float(E)), est, corr, rms, warn + stat_warn, derived, converged, evaluations, t0,
                      max_evaluations)
     result.delay, result.effective_samples = delay, effective
+    return result
+
+
+def _prehold_name(r: Record) -> str:
+    return f"the initial state of {r.path.name}"
+
+
+def _prehold_seconds(r: Record):
+    """The pre-hold coordinate of r in seconds."""
+    return lambda v: PREHOLD_SCALE * np.expm1(v) * r.dt
+
+
+def _with_preholds(records, theta: np.ndarray) -> List[Record]:
+    """The records with the pre-holds of theta, to the nearest sample."""
+    return [dataclasses.replace(r, prehold=int(round(PREHOLD_SCALE * math.expm1(theta[PREHOLD + k]))))
+            for k, r in enumerate(records)]
+
+
+def _initial_states(result: FitResult, records) -> FitResult:
+    """The pre-holds' estimates moved from the parameters' to result.initial_state (record -> (V held, s))."""
+    names = {_prehold_name(r) for r in records}
+    result.correlation = {a: {b: v for b, v in row.items() if b not in names}
+                          for a, row in result.correlation.items() if a not in names}
+    for r in records:
+        e = result.estimates.pop(_prehold_name(r), None)
+        if e is not None:  # a hold cannot last less than no time
+            result.initial_state[r.path.name] = (float(r.V[0]), Estimate(e.value, [max(e.ci95[0], 0.0), e.ci95[1]]))
     return result
 
 
@@ -549,15 +714,15 @@ def _mode_grid(records, elec: _Problem) -> Tuple[np.ndarray, List[float]]:
     """Coordinates with the best (k_y, omega, zeta) of a coarse-to-fine grid, k_y by linear least squares; the
     deflection's residual RMS per record there."""
     p, _ = elec.params(elec.theta)
-    unit = [simulate_record(r.V, r.dt, p.replace(k_y=1.0, beam=False))["y_qs"] for r in records]
+    unit = [simulate_record(r.voltage(), r.dt, p.replace(k_y=1.0, beam=False))["y_qs"] for r in records]
     weight = [1.0 / noise_level(r.y) ** 2 for r in records]
     centre = (lambda x: x - x.mean()) if elec.offsets else (lambda x: x)  # an offset each: the means apart
     measured = [centre(r.y) for r in records]
 
     def cost(log_om: float, zeta: float) -> Tuple[float, float, float, float]:
         q = p.replace(zeta=zeta, beam=True)
-        resp = [centre(beam_response(u, r.dt, q, omega=math.exp(log_om))) for u, r in zip(unit, records,
-                                                                                          strict=True)]
+        resp = [centre(beam_response(u, r.dt, q, omega=math.exp(log_om))[r.prehold:])
+                for u, r in zip(unit, records, strict=True)]
         num = sum(float(f @ y) * w for f, y, w in zip(resp, measured, weight, strict=True))
         den = sum(float(f @ f) * w for f, w in zip(resp, weight, strict=True))
         k = num / den if den > 0 else 0.0
@@ -577,7 +742,7 @@ def _mode_grid(records, elec: _Problem) -> Tuple[np.ndarray, List[float]]:
 
 def _mode_rms(records, p: IPMCParams, offsets: bool = False) -> List[float]:
     """Per record, the RMS of the deflection's residual for the parameters p (an offset each: its mean apart)."""
-    res = [simulate_record(r.V, r.dt, p.replace(beam=True))["y_tip"] - r.y for r in records]
+    res = [r.response(p.replace(beam=True))["y_tip"] - r.y for r in records]
     rms = [float(np.std(e) if offsets else np.sqrt(np.mean(e**2))) for e in res]
     return [max(v, 1e-300) for v in rms]
 
@@ -590,7 +755,7 @@ def warn_broken(warnings: List[str]) -> bool:
     return any(BROKEN in w for w in warnings)
 
 
-def _trajectory_warnings(records, sigma, weighted_residual) -> List[str]:
+def _trajectory_warnings(records, sigma, weighted_residual, initial_state: bool = False) -> List[str]:
     """Warnings when the best fit leaves a residual far above the records' noise, with where it starts."""
     out, pos = [], 0
     for r, s in zip(records, sigma, strict=True):
@@ -601,17 +766,25 @@ def _trajectory_warnings(records, sigma, weighted_residual) -> List[str]:
         if rms > 5 * noise:
             # at a constant voltage the model's current is continuous: a jump there is where the record breaks
             jumps = np.nonzero((np.abs(np.diff(r.i)) > 20 * noise) & (np.diff(r.V) == 0))[0]
+            start = None
             if jumps.size:
                 where = (f"the record breaks near t = {float(r.t[jumps[0] + 1]):.4g} s (the current jumps at a "
                          f"constant voltage there, and at {jumps.size - 1} more places)")
             else:
                 window = max(1, len(res) // 200)
                 smooth = np.convolve(np.abs(res), np.ones(window) / window, mode="same")
-                where = f"the misfit starts near t = {float(r.t[int(np.argmax(smooth > 5 * noise))]):.4g} s"
+                start = int(np.argmax(smooth > 5 * noise))
+                where = f"the misfit starts near t = {float(r.t[start]):.4g} s"
+            at_start = initial_state and start is not None and float(r.t[start] - r.t[0]) <= 0.01
             out.append(f"{r.path.name} {BROKEN} of the model: residual RMS {rms:.3g} A against a noise of about "
-                       f"{noise:.2g} A; {where}. A file that joins separate experiments (each from rest) is not one "
-                       f"record: give each experiment its own file")
+                       f"{noise:.2g} A; {where}. {NOT_A_HOLD if at_start else JOINED}")
     return out
+
+
+JOINED = ("A file that joins separate experiments (each from rest) is not one record: give each experiment its own "
+          "file")
+NOT_A_HOLD = ("Its start is not the state of a constant voltage held from rest, the initial states --initial-state "
+              "fit covers: cut the record where the strip rests or at the end of a hold")
 
 
 def plot_fit(records: Sequence[Record], result: FitResult, path: Path) -> Path:
@@ -622,7 +795,7 @@ def plot_fit(records: Sequence[Record], result: FitResult, path: Path) -> Path:
     plt, fig, axes = new_figure(4 if has_y else 2)
     p = result.params
     for r in records:
-        sim = simulate_record(r.V, r.dt, p)
+        sim = r.response(p)
         axes[0].plot(r.t, r.i * 1e3, ".", ms=1, alpha=0.4, label=f"{r.path.name} data")
         axes[0].plot(r.t, sim["i"] * 1e3, label=f"{r.path.name} model")
         axes[1].plot(r.t, (r.i - sim["i"]) * 1e3, lw=0.5)
