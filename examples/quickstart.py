@@ -107,6 +107,10 @@ mine = run(ensure_built(DIST, strip, needs=bench), RunSettings(scenario="sine", 
 print(f"your strip: RMS tracking error {mine.summary['rms_error_m'] * 1e6:.2f} um with parameters "
       f"{mine.summary['parameters']['sha256'][:12]} on {mine.summary['fmus']['ipmc']['file']} "
       f"{mine.summary['fmus']['ipmc']['sha256'][:12]}")
+s = mine.summary  # what this strip can follow: the command's saturation and the largest sine at 0.6 Hz
+print(f"  command at +-V_max in {100 * s['saturated_fraction']:.0f} % of the samples (reachable below "
+      f"{100 * s['saturation_limit']:.0f} %); at 0.6 Hz it follows a sine of at most "
+      f"{s['follow_amplitude_m'] * 1e3:.3g} mm; reachable: {s['reachable']}")
 
 # %%
 if __name__ == "__main__" and "ipykernel" not in __import__("sys").modules:

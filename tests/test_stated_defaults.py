@@ -21,7 +21,10 @@ REQUIRED = {"simulate": ["--bench", "step"], "identify": ["x.csv"], "sweep": ["-
 # what an option left unset means, as the code that reads it decides (checked in the test below)
 UNSET = {"params": "Table 1", "guess": "Table 1", "workers": "one per core", "scheduler": "a LocalCluster",
          "system": "the bench", "columns": "time, V, i, y_tip, or t, u, current, y",
-         "units": "SI, or the unit in the header, e.g. time_ms, i [mA]"}
+         "units": "SI, or the unit in the header, e.g. time_ms, i [mA]",
+         "amplitude": f"{SINE_AMPLITUDE:g}", "frequency": f"{SINE_FREQUENCY:g}", "step_height": f"{STEP_HEIGHT:g}",
+         "V_max": "the strip's V_max", **{k: f"{getattr(MPCConfig, k):g}" for k in ("du_max", "q", "q_v", "r_u",
+                                                                                   "r_du")}}
 
 
 def test_what_an_unset_option_means():
@@ -37,6 +40,15 @@ def test_what_an_unset_option_means():
 
     assert {ALIASES[n] for n in ("t", "u", "current", "y")} == {"time", "V", "i", "y_tip"}  # found without a map
     assert all(next(iter(u.values())) == 1.0 for u in UNITS.values())  # no unit stated: SI
+    from ipmc_fmu.controller.cli.commands import run_settings
+    from ipmc_fmu.controller.control import scenarios
+
+    sine, step = scenarios.make("sine"), scenarios.make("step")  # what an unset shape runs
+    assert (f"{sine.amplitude:g}", f"{sine.frequency:g}", f"{step.amplitude:g}") == (
+        UNSET["amplitude"], UNSET["frequency"], UNSET["step_height"])
+    settings = run_settings(_parsed("control"))  # an unset MPC limit or weight: the strip's, MPCConfig's
+    assert settings.mpc.V_max == settings.strip().params().V_max
+    assert all(f"{getattr(settings.mpc, k):g}" == UNSET[k] for k in ("du_max", "q", "q_v", "r_u", "r_du"))
 
 
 def _commands():
@@ -45,12 +57,17 @@ def _commands():
     return ap, sub.choices
 
 
-def _effective(name: str) -> dict:
-    """The settings a bare `ipmc NAME` runs with (after check_arguments resolves what the parser leaves None)."""
+def _parsed(name: str):
+    """The arguments of a bare `ipmc NAME` (after check_arguments resolves what the parser leaves None)."""
     ap, _ = _commands()
     args = ap.parse_args([name, *REQUIRED.get(name, [])])
     check_arguments(args)
-    return vars(args)
+    return args
+
+
+def _effective(name: str) -> dict:
+    """The settings a bare `ipmc NAME` runs with."""
+    return vars(_parsed(name))
 
 
 def _duration_defaults(name: str) -> dict:

@@ -87,8 +87,11 @@ def run_settings(args):
 
     strip = strip_of(args)
     Ts = MPCConfig.Ts if args.sample_time is None else args.sample_time
-    cfg = MPCConfig(N=args.horizon, Ts=Ts, V_max=strip.params().V_max)
-    return RunSettings(scenario=args.scenario, controller=args.controller, duration=args.duration,
+    given = {k: getattr(args, k) for k in ("du_max", "q", "q_v", "r_u", "r_du") if getattr(args, k) is not None}
+    cfg = MPCConfig(N=args.horizon, Ts=Ts, V_max=strip.params().V_max if args.V_max is None else args.V_max, **given)
+    shape = {k: getattr(args, k, None) for k in ("amplitude", "frequency", "step_height")}
+    return RunSettings(**shape, warn=lambda text: print(f"ipmc: warning: {text}", file=sys.stderr),
+                       scenario=args.scenario, controller=args.controller, duration=args.duration,
                        realistic=args.realistic, mismatch=parse_mismatch(args.mismatch, strip.params()), mpc=cfg,
                        reference_file=getattr(args, "reference", None),
                        system=SystemDescription.load(args.system) if args.system else None, seed=args.seed,
@@ -142,20 +145,33 @@ def cmd_control(args) -> int:
         if p:
             print(f"wrote {p}")
     if s.get("reachable") is False:
-        print(f"ipmc: warning: the reference is out of reach: it asks for more than {s['reach_m'] * 1e3:.3g} mm "
-              f"(the settled tip at V_max = {settings.mpc.V_max:g} V, within the sensor range "
-              f"+-{settings.mpc.y_max * 1e3:g} mm). The command saturates "
-              f"{100 * s['saturated_fraction']:.0f} % of the time ({s['solver_failures']} solver failures); "
-              f"summary.json records reachable: false", file=sys.stderr)
+        print(f"ipmc: warning: {out_of_reach(s, settings)}; summary.json records reachable: false", file=sys.stderr)
     if s["error"]:
         print(f"ipmc: run stopped early: {s['error']}", file=sys.stderr)
         return 1
     return 0
 
 
+def out_of_reach(s: dict, settings) -> str:
+    """Why a finished run's reference was more than the strip could follow, and what it can follow."""
+    sat = (f"the command was at +-{settings.mpc.V_max:g} V in {100 * s['saturated_fraction']:.0f} % of the "
+           f"samples (the limit for a reachable reference: {100 * s['saturation_limit']:.0f} %; "
+           f"{s.get('solver_failures', 0)} solver failures)")
+    from ipmc_fmu.controller.experiments.closed_loop import sine_advice
+
+    ref = s["reference"]
+    if ref["kind"] == "sine":
+        return (f"the reference is out of reach: {sat}; "
+                f"{sine_advice(ref['amplitude_m'], ref['frequency_Hz'], s['follow_amplitude_m'])}")
+    return (f"the reference is out of reach: it asks for more than {s['reach_m'] * 1e3:.3g} mm (the settled tip at "
+            f"V_max = {settings.mpc.V_max:g} V, within the sensor range +-{settings.mpc.y_max * 1e3:g} mm) or for "
+            f"faster moves than the command gives: {sat}")
+
+
 def cmd_demo(args) -> int:
     """The README's main job: build the FMUs (what is missing or stale), run the MPC on the sine scenario."""
     args.scenario, args.controller, args.compare, args.reference = "sine", "mpc", False, None
+    args.amplitude = args.frequency = args.step_height = None
     return cmd_control(args)
 
 
@@ -245,14 +261,18 @@ def _percent(rel: float) -> str:
 
 def cmd_sweep(args) -> int:
     """ipmc sweep ... (Monte Carlo closed-loop campaign on dask)."""
+    from ipmc_fmu.controller.control.scenarios import reference_table
     from ipmc_fmu.controller.experiments.closed_loop import RunSettings, check_settings
     from ipmc_fmu.controller.experiments.sweep import CampaignSettings, ClusterSettings, parse_spread, sweep
 
     strip = strip_of(args)
+    shape = {k: getattr(args, k) for k in ("amplitude", "frequency", "step_height")}
+    table = reference_table(args.reference) if args.reference is not None else None
     campaign = CampaignSettings(samples=args.samples, spread=parse_spread(args.spread), seed=args.seed,
                                 scenario=args.scenario, controller=args.controller, duration=args.duration,
-                                realistic=args.realistic, params=strip)
-    check_settings(RunSettings(scenario=campaign.scenario, controller=campaign.controller, duration=campaign.duration))
+                                realistic=args.realistic, params=strip, reference=table, **shape)
+    check_settings(RunSettings(scenario=campaign.scenario, controller=campaign.controller, duration=campaign.duration,
+                               reference_file=table, params=strip, **shape))
     cluster = ClusterSettings(scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress,
                               restart=args.restart)
     from ipmc_fmu.controller.experiments.sweep import SWEEP_FILES

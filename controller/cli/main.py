@@ -20,7 +20,7 @@ from ipmc_fmu.controller.control.mpc import MPCConfig
 from ipmc_fmu.controller.cosim.master import INTERRUPT
 from ipmc_fmu.controller.identification.design import DesignLimits
 from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
-from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS
+from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS, SINE_AMPLITUDE, SINE_FREQUENCY, STEP_HEIGHT
 from ipmc_fmu.models.variants import VARIANT_IDS
 
 PARAMS_HELP = "params.json (from `ipmc identify`): the strip of the plant FMU, the MPC and the EKF (default: Table 1)"
@@ -155,6 +155,14 @@ def _choices(c: argparse.ArgumentParser) -> None:
     c.add_argument("--scenario", choices=["step", "sine", "file"], default=None,
                    help="reference to track: the 4.5 mm step, the 3 mm / 0.6 Hz sine, or --reference's file "
                         "(default: sine)")
+    c.add_argument("--reference", type=Path,
+                   help="CSV with columns time (s), y_ref (m): the reference instead of --scenario")
+    c.add_argument("--amplitude", type=float, default=None,
+                   help=f"the sine's amplitude in m (default: {SINE_AMPLITUDE:g})")
+    c.add_argument("--frequency", type=float, default=None,
+                   help=f"the sine's frequency in Hz, below half the sample rate (default: {SINE_FREQUENCY:g})")
+    c.add_argument("--step-height", dest="step_height", type=float, default=None,
+                   help=f"the step's height in m (default: {STEP_HEIGHT:g})")
     c.add_argument("--controller", choices=["mpc", "pid", "open-loop"], default=None,
                    help="controller (default: mpc)")
 
@@ -258,8 +266,6 @@ def _control(sub) -> None:
         c = _sub(sub, name, helptext)
         if name == "control":
             _run_options(c, "out/control")
-            c.add_argument("--reference", type=Path,
-                           help="CSV with columns time (s), y_ref (m): the reference instead of --scenario")
             c.add_argument("--compare", action="store_true",
                            help="run mpc, pid and open-loop; write comparison.md (um) and compare.png")
         else:
@@ -271,6 +277,18 @@ def _control(sub) -> None:
                        help=f"MPC horizon in samples, 1 .. 200 (default: {MPCConfig.N})")
         c.add_argument("--sample-time", type=float, default=None,
                        help=f"controller sample time in s, a multiple of 1 ms up to 1 s (default: {MPCConfig.Ts:g})")
+        cfg = MPCConfig()
+        for option, dest, value, what in (("--V-max", "V_max", None, "the command's limit in V, up to the strip's "
+                                                                       "V_max (default: the strip's V_max)"),
+                                          ("--du-max", "du_max", cfg.du_max, "the command's largest change per "
+                                                                             "sample in V"),
+                                          ("--q", "q", cfg.q, "MPC weight per mm^2 of tracking error"),
+                                          ("--q-v", "q_v", cfg.q_v, "MPC weight per mm^2 of change of the tracking "
+                                                                    "error between samples"),
+                                          ("--r-u", "r_u", cfg.r_u, "MPC weight per V^2 of command"),
+                                          ("--r-du", "r_du", cfg.r_du, "MPC weight per V^2 of change per sample")):
+            c.add_argument(option, dest=dest, type=float, default=None,
+                           help=what if value is None else f"{what} (default: {value:g})")
         c.add_argument("--prediction-model", default=None, choices=list(VARIANT_IDS),
                        help="the MPC's prediction model (the plant stays the physics FMU; default: physics); "
                             "docs/models.md")
@@ -306,7 +324,8 @@ def check_arguments(args) -> None:
         args.controller = args.controller or "mpc"
     if args.command not in ("control", "demo"):
         return
-    mpc_only = {"--horizon": args.horizon, "--prediction-model": args.prediction_model}
+    mpc_only = {"--horizon": args.horizon, "--prediction-model": args.prediction_model, "--du-max": args.du_max,
+                "--q": args.q, "--q-v": args.q_v, "--r-u": args.r_u, "--r-du": args.r_du}
     if getattr(args, "controller", "mpc") != "mpc":
         given = [k for k, v in mpc_only.items() if v is not None]
         if given:

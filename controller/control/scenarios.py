@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 
@@ -13,22 +13,25 @@ from ipmc_fmu.models.experiments import CLOSED_LOOP, SINE_AMPLITUDE, SINE_FREQUE
 
 @dataclass
 class Scenario:
-    """A reference y_ref(t) and its default duration."""
+    """A reference y_ref(t), its default duration and what it is (kind, amplitude or height, frequency)."""
 
     name: str
     reference: Callable[[float], float]
     duration: float
+    amplitude: Optional[float] = None  # m: the sine's amplitude, the step's height
+    frequency: Optional[float] = None  # Hz: the sine's
 
 
-def step() -> Scenario:
-    """4.5 mm step at t = 0."""
-    return Scenario("step", lambda t: STEP_HEIGHT if t >= 0.0 else 0.0, CLOSED_LOOP["step"]["stop_time"])
+def step(height: float = STEP_HEIGHT) -> Scenario:
+    """A step of `height` (default the thesis's 4.5 mm) at t = 0."""
+    return Scenario("step", lambda t: height if t >= 0.0 else 0.0, CLOSED_LOOP["step"]["stop_time"], height)
 
 
-def sine() -> Scenario:
-    """3 mm, 0.6 Hz sine for 20 s."""
-    return Scenario("sine", lambda t: SINE_AMPLITUDE * math.sin(2 * math.pi * SINE_FREQUENCY * t),
-                    CLOSED_LOOP["sine"]["stop_time"])
+def sine(amplitude: float = SINE_AMPLITUDE, frequency: float = SINE_FREQUENCY) -> Scenario:
+    """A sine of `amplitude` and `frequency` (default the thesis's 3 mm, 0.6 Hz) for 20 s."""
+    w = 2 * math.pi * frequency
+    return Scenario("sine", lambda t: amplitude * math.sin(w * t), CLOSED_LOOP["sine"]["stop_time"], amplitude,
+                    frequency)
 
 
 _FILES: dict = {}  # (path, size, mtime) -> Scenario: a large reference is read once per process
@@ -88,14 +91,41 @@ def _interpolator(t: np.ndarray, y: np.ndarray) -> Callable[[float], float]:
     return reference
 
 
-def make(name: str, reference: Optional[Path] = None) -> Scenario:
-    """Scenario by name: step, sine or file."""
+def make(name: str, reference=None, amplitude: Optional[float] = None,
+         frequency: Optional[float] = None, step_height: Optional[float] = None) -> Scenario:
+    """Scenario by name: step (of step_height), sine (of amplitude, frequency; None: the thesis's) or file
+    (reference: a CSV's path, or its reference_table)."""
+    given = {"--amplitude": amplitude, "--frequency": frequency, "--step-height": step_height}
+    applies = {"step": ("--step-height",), "sine": ("--amplitude", "--frequency"), "file": ()}
+    if name not in applies:
+        raise ValueError(f"scenario {name!r} is unknown; choose step, sine or file")
+    wrong = [k for k, v in given.items() if v is not None and k not in applies[name]]
+    if wrong:
+        raise ValueError(f"{', '.join(wrong)} {'does' if len(wrong) == 1 else 'do'} not apply to the {name} scenario "
+                         f"(--amplitude and --frequency are the sine's, --step-height the step's)")
+    for option, value, lo, hi, unit in (("--amplitude", amplitude, 0.0, 1.0, "m"),
+                                        ("--frequency", frequency, 0.0, 1000.0, "Hz"),
+                                        ("--step-height", step_height, -1.0, 1.0, "m")):
+        if value is not None and not (math.isfinite(value) and lo < value <= hi and value != 0.0):
+            raise ValueError(f"{option} = {value!r} {unit} is outside the allowed range ({lo:g}, {hi:g}] {unit}"
+                             + (" and not 0" if lo < 0 else ""))
     if name == "step":
-        return step()
+        return step(STEP_HEIGHT if step_height is None else step_height)
     if name == "sine":
-        return sine()
-    if name == "file":
-        if reference is None:
-            raise ValueError("--scenario file needs --reference ref.csv")
-        return from_file(reference)
-    raise ValueError(f"scenario {name!r} is unknown; choose step, sine or file")
+        return sine(SINE_AMPLITUDE if amplitude is None else amplitude,
+                    SINE_FREQUENCY if frequency is None else frequency)
+    if reference is None:
+        raise ValueError("--scenario file needs --reference ref.csv")
+    if isinstance(reference, tuple):  # (times, values) as read from a file elsewhere (a sweep's workers)
+        return Scenario("file", _interpolator(np.asarray(reference[0]), np.asarray(reference[1])),
+                        float(reference[0][-1]))
+    return from_file(reference)
+
+
+def reference_table(path: Path) -> Tuple[Tuple[float, ...], Tuple[float, ...]]:
+    """(times, y_ref) of a reference file, checked, as plain tuples (picklable, hashable: sent to workers)."""
+    from ipmc_fmu.controller.reporting.results import read_csv
+
+    from_file(path)  # every check of the file, with its messages
+    cols = read_csv(path)
+    return tuple(float(v) for v in cols["time"]), tuple(float(v) for v in cols["y_ref"])

@@ -7,7 +7,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from ipmc_fmu.controller.control.controllers import MPCController, OpenLoopContr
 from ipmc_fmu.controller.control.estimator import LoopDelays
 from ipmc_fmu.controller.control.mpc import MPCConfig
 from ipmc_fmu.controller.cosim.master import COUPLINGS, Master, RunInterrupted, SystemDescription
+from ipmc_fmu.controller.experiments.reach import SATURATED, SATURATION_LIMIT, SaturationWatch, follow_amplitude, reach
 from ipmc_fmu.controller.reporting.plots import plot_control, plot_overlay
 from ipmc_fmu.controller.reporting.results import write_csv, write_json
 from ipmc_fmu.models.experiments import NOMINAL_BENCH, R_SHUNT, jacobi_delays  # noqa: F401 (R_SHUNT re-exported)
@@ -93,13 +94,6 @@ class Progress:
 SETTLE_WINDOW = 1.0  # s left out of the metrics (the start-up transient), or half of a shorter run
 
 
-def reach(nominal: IPMCParams) -> float:
-    """The largest settled tip deflection of the nominal strip at V_max (m): beyond it a reference is out of reach."""
-    from ipmc_fmu.models.stepper import PlantStepper
-
-    return abs(PlantStepper(nominal).advance(nominal.V_max, 1e4).y_tip)  # bounded time for any step
-
-
 def settled_error(t: np.ndarray, y: np.ndarray, ref: np.ndarray) -> Tuple[float, np.ndarray]:
     """(where the metrics start, y - ref from there): after SETTLE_WINDOW, or the second half of a shorter run."""
     start = min(SETTLE_WINDOW, 0.5 * float(t[-1]))
@@ -111,7 +105,8 @@ def tracking_rms(t: np.ndarray, y: np.ndarray, ref: np.ndarray) -> float:
     return float(np.sqrt(np.mean(settled_error(t, y, ref)[1] ** 2)))
 
 
-def metrics(cols: Dict[str, np.ndarray], scenario: str, wall_s: float, V_max: float = IPMCParams().V_max) -> dict:
+def metrics(cols: Dict[str, np.ndarray], scenario: str, wall_s: float, V_max: float = IPMCParams().V_max,
+            step_height: float = scenarios.STEP_HEIGHT) -> dict:
     """Tracking metrics against the true tip deflection, after the start-up window."""
     t, y, ref = cols["time"], cols["y_tip"], cols["y_ref"]
     if not len(t):
@@ -122,9 +117,9 @@ def metrics(cols: Dict[str, np.ndarray], scenario: str, wall_s: float, V_max: fl
     out = {"rms_error_m": rms, "max_abs_error_m": float(np.max(np.abs(err))),
            "V_peak": float(np.max(np.abs(cols["V"]))), "duration_s": float(t[-1]),
            "realtime_factor": float(t[-1] / wall_s) if wall_s > 0 else 0.0, "metrics_from_s": start,
-           "saturated_fraction": float(np.mean(np.abs(cols["V_cmd"]) >= 0.99 * V_max))}
+           "saturated_fraction": float(np.mean(np.abs(cols["V_cmd"]) >= SATURATED * V_max))}
     if scenario == "step":
-        target = scenarios.STEP_HEIGHT
+        target = step_height
         outside = np.nonzero(np.abs(y - target) > 0.02 * target)[0]
         out["settling_time_s"] = float(t[outside[-1]]) if outside.size else 0.0
         out["overshoot_frac"] = float(max(0.0, np.max(y) / target - 1.0))
@@ -161,7 +156,7 @@ class RunSettings:
     realistic: bool = False  # sensor lag, quantisation and noise (seeded)
     mismatch: Dict[str, float] = field(default_factory=dict)  # plant start values that differ from the nominal
     mpc: MPCConfig = field(default_factory=lambda: MPCConfig(V_max=IPMCParams().V_max))
-    reference_file: Optional[Path] = None  # CSV time, y_ref for scenario "file"
+    reference_file: Optional[Path] = None  # CSV time, y_ref for scenario "file" (or its scenarios.reference_table)
     system: Optional[SystemDescription] = None  # None: the bench of `bench_system`
     seed: int = 1  # of the sensor noise
     progress: bool = False  # a progress bar on stderr
@@ -176,6 +171,11 @@ class RunSettings:
     # the MPC predicts over the bench's Jacobi delays (models.experiments.jacobi_delays), as IPMC_MPC.fmu in the
     # closed-loop SSPs; False shows what the delays cost uncompensated.  A --system's loop is not known: none.
     compensate_delays: bool = True
+    # the reference's shape (None: the thesis's 3 mm / 0.6 Hz sine, 4.5 mm step)
+    amplitude: Optional[float] = None  # m, of the sine
+    frequency: Optional[float] = None  # Hz, of the sine
+    step_height: Optional[float] = None  # m, of the step
+    warn: Optional[Callable[[str], None]] = None  # told during the run when the command saturates too often
 
     def __post_init__(self) -> None:
         if self.params is not None:
@@ -193,7 +193,7 @@ def check_settings(st: RunSettings) -> scenarios.Scenario:
     """The scenario of valid settings; ValueError naming the value and its limit otherwise (before any work)."""
     if st.controller not in ("mpc", "pid", "open-loop"):
         raise ValueError(f"controller {st.controller!r} is unknown; choose mpc, pid or open-loop")
-    scen = scenarios.make(st.scenario, st.reference_file)
+    scen = scenarios.make(st.scenario, st.reference_file, st.amplitude, st.frequency, st.step_height)
     duration = scen.duration if st.duration is None else st.duration
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and 0 < duration <= MAX_DURATION):
         what = "--duration" if st.duration is not None else f"the {st.scenario} scenario's length"
@@ -208,6 +208,10 @@ def check_settings(st: RunSettings) -> scenarios.Scenario:
         raise ValueError(f"{what} = {duration!r} s is shorter than one controller sample ({Ts:g} s)")
     if not (isinstance(N, int) and 1 <= N <= MAX_HORIZON):
         raise ValueError(f"--horizon = {N!r} samples is outside the allowed range [1, {MAX_HORIZON}]")
+    if scen.frequency is not None and not scen.frequency < 0.5 / Ts:
+        raise ValueError(f"--frequency = {scen.frequency!r} Hz is not below half the controller's sample rate "
+                         f"({0.5 / Ts:g} Hz at --sample-time {Ts:g} s)")
+    check_mpc_limits(st.mpc, st.strip().params().V_max)
     if st.plant not in PLANT_FMUS:
         raise ValueError(f"plant {st.plant!r} is unknown; choose one of {', '.join(PLANT_FMUS)}")
     if st.coupling not in COUPLINGS:
@@ -216,6 +220,19 @@ def check_settings(st: RunSettings) -> scenarios.Scenario:
 
 
 MAX_HORIZON = 200  # samples: the dense QP is N x N; 200 keeps one solve in milliseconds
+
+
+def check_mpc_limits(cfg: MPCConfig, strip_V_max: float) -> None:
+    """ValueError naming an MPC weight or limit outside its range (V_max at most the strip's)."""
+    for option, value, lo, hi, closed in (("--V-max", cfg.V_max, 0.0, strip_V_max, False),
+                                          ("--du-max", cfg.du_max, 0.0, 1e3, False),
+                                          ("--q", cfg.q, 0.0, 1e12, False), ("--q-v", cfg.q_v, 0.0, 1e12, True),
+                                          ("--r-u", cfg.r_u, 0.0, 1e12, True), ("--r-du", cfg.r_du, 0.0, 1e12, True)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and (lo <= value if closed else lo < value)
+                and value <= hi):
+            limit = " (the strip's V_max)" if option == "--V-max" else ""
+            raise ValueError(f"{option} = {value!r} is outside the allowed range {'[' if closed else '('}{lo:g}, "
+                             f"{hi:g}]{limit}")
 
 
 def controller_sources(params: ParameterSet) -> Dict[str, str]:
@@ -253,30 +270,75 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
         master.close()
         raise
     bar = Progress(f"{st.controller} {st.scenario}", st.progress)
+    watch = SaturationWatch(ctrl, st.mpc.V_max, _interrupting(bar, st.warn), lambda: what_it_can_follow(scen, nominal,
+                                                                                                       st.mpc))
     try:
-        res = master.run(duration, ctrl, ctrl.sample_time, scen.reference, bar)
+        res = master.run(duration, watch, ctrl.sample_time, scen.reference, bar)
     except RunInterrupted as stop:  # the part that ran, summarised as such, goes with the interrupt
         bar.end()
         part = stop.partial
-        summary = _summary(st, ctrl, part, nominal, fmus)
+        summary = _summary(st, scen, ctrl, part, nominal, fmus)
         summary["interrupted"] = True
         raise RunInterrupted(ControlRun(part.columns, summary)) from None
-    return ControlRun(res.columns, {**_summary(st, ctrl, res, nominal, fmus), "interrupted": False})
+    return ControlRun(res.columns, {**_summary(st, scen, ctrl, res, nominal, fmus), "interrupted": False})
 
 
-def _summary(st: RunSettings, ctrl, res, nominal: IPMCParams, fmus: Dict[str, dict]) -> dict:
+def _interrupting(bar: Progress, warn: Optional[Callable[[str], None]]) -> Optional[Callable[[str], None]]:
+    """warn, after ending the progress bar's line (the bar starts a new one after it)."""
+    if warn is None:
+        return None
+
+    def told(text: str) -> None:
+        if bar.shown and not bar.ended:
+            sys.stderr.write("\n")
+        warn(text)
+    return told
+
+
+def sine_advice(amplitude: float, frequency: float, top: float) -> str:
+    """What to change when a sine of amplitude (m) at frequency saturates a strip that follows at most top (m)."""
+    asked = f"asked: {amplitude * 1e3:.3g} mm"
+    if amplitude <= top:
+        asked += ", within it, but tracking it from rest needs the command at its limit"
+    return (f"at {frequency:g} Hz this strip follows a sine of at most {top * 1e3:.3g} mm in steady state at V_max "
+            f"({asked}); lower --amplitude or --frequency, or raise --V-max")
+
+
+def what_it_can_follow(scen: scenarios.Scenario, nominal: IPMCParams, cfg: MPCConfig) -> str:
+    """What the strip can follow of this reference's kind, in words (for the saturation warnings)."""
+    limit = nominal.replace(V_max=cfg.V_max)
+    if scen.name == "sine":
+        top = min(follow_amplitude(limit, scen.frequency), cfg.y_max)
+        return sine_advice(scen.amplitude, scen.frequency, top)
+    top = min(reach(limit), cfg.y_max)
+    return (f"the strip settles at most {top * 1e3:.3g} mm from rest; the reference asks for faster or larger "
+            f"moves than the command can give")
+
+
+def _summary(st: RunSettings, scen: scenarios.Scenario, ctrl, res, nominal: IPMCParams,
+             fmus: Dict[str, dict]) -> dict:
     summary = {"scenario": st.scenario, "controller": st.controller, "realistic": st.realistic,
                "mismatch": dict(st.mismatch), "sample_time_s": ctrl.sample_time, "horizon": st.mpc.N,
                "prediction_model": st.prediction_model, "plant": st.plant,
                "coupling": (st.system.coupling if st.system else st.coupling),
                "loop_delays_s": dataclasses.asdict(getattr(ctrl, "delays", LoopDelays())),
                "completed": res.error is None, "error": res.error,
-               **metrics(res.columns, st.scenario, res.wall_s, st.mpc.V_max), **ctrl.summary(),
-               "parameters": st.strip().record(), "fmus": fmus}
+               **metrics(res.columns, st.scenario, res.wall_s, st.mpc.V_max, scen.amplitude or 0.0),
+               **ctrl.summary(), "parameters": st.strip().record(), "fmus": fmus,
+               "reference": {"kind": scen.name, **({"height_m": scen.amplitude} if scen.name == "step" else {}),
+                             **({"amplitude_m": scen.amplitude, "frequency_Hz": scen.frequency}
+                                if scen.name == "sine" else {})},
+               "mpc": {k: getattr(st.mpc, k) for k in ("q", "q_v", "r_u", "r_du", "V_max", "du_max")}}
     ref = res.columns["y_ref"]
+    limit = nominal.replace(V_max=st.mpc.V_max)
     # the settled tip at V_max, within the sensor's range that the MPC keeps the output in
-    summary["reach_m"] = min(reach(nominal.replace(V_max=st.mpc.V_max)), st.mpc.y_max)
-    summary["reachable"] = bool(not np.any(np.abs(ref[np.isfinite(ref)]) > summary["reach_m"]))
+    summary["reach_m"] = min(reach(limit), st.mpc.y_max)
+    within = not np.any(np.abs(ref[np.isfinite(ref)]) > summary["reach_m"])
+    if scen.name == "sine":  # a sine beyond what V_max drives at its frequency cannot be followed
+        summary["follow_amplitude_m"] = min(follow_amplitude(limit, scen.frequency), st.mpc.y_max)
+        within = within and scen.amplitude <= summary["follow_amplitude_m"]
+    summary["saturation_limit"] = SATURATION_LIMIT
+    summary["reachable"] = bool(within and not summary.get("saturated_fraction", 0.0) > SATURATION_LIMIT)
     if st.controller != "mpc":  # the solve time column holds the controller's own computing time
         s = res.columns["solve_ms"][~np.isnan(res.columns["solve_ms"])]
         s = s if s.size else np.zeros(1)

@@ -72,6 +72,10 @@ class CampaignSettings:
     duration: Optional[float] = None  # s per run; None: the scenario's
     realistic: bool = False
     params: Optional[ParameterSet] = None  # the strip the spread is drawn around (and the controller's); Table 1
+    amplitude: Optional[float] = None  # m, of the sine (None: the thesis's)
+    frequency: Optional[float] = None  # Hz, of the sine
+    step_height: Optional[float] = None  # m, of the step
+    reference: Optional[tuple] = None  # (times, y_ref) of --reference's file (scenarios.reference_table)
 
     def strip(self) -> ParameterSet:
         """The campaign's nominal parameter set."""
@@ -87,7 +91,16 @@ class CampaignSettings:
         """What makes two campaigns the same one (all but the sample count), with the project version."""
         return {"seed": self.seed, "spread": dict(sorted(self.spread.items())), "scenario": self.scenario,
                 "controller": self.controller, "duration": self.duration, "realistic": self.realistic,
-                "version": project_version(), "parameters": self.strip().record()}
+                "version": project_version(), "parameters": self.strip().record(), **self.shape()}
+
+    def shape(self) -> dict:
+        """The reference's shape as given (a file's table by its SHA-256)."""
+        import hashlib
+
+        out = {k: getattr(self, k) for k in ("amplitude", "frequency", "step_height") if getattr(self, k) is not None}
+        if self.reference is not None:
+            out["reference_sha256"] = hashlib.sha256(repr(self.reference).encode()).hexdigest()
+        return out
 
 
 @dataclass(frozen=True)
@@ -147,7 +160,9 @@ def run_sample(index: int, params: Dict[str, float], fmus, campaign: CampaignSet
         try:
             r = run(fmu_dir, scenario=campaign.scenario, controller=campaign.controller,
                     duration=campaign.duration, realistic=campaign.realistic, mismatch=params,
-                    seed=campaign.seed + index, params=campaign.strip())
+                    seed=campaign.seed + index, params=campaign.strip(), amplitude=campaign.amplitude,
+                    frequency=campaign.frequency, step_height=campaign.step_height,
+                    reference_file=campaign.reference)
             s = r.summary
             status = "ok" if s["completed"] else "failed"
             row = {"sample": index, **params, **{m: s.get(m) for m in METRICS}, "wall_s": time.perf_counter() - t0,
