@@ -132,11 +132,11 @@ def cmd_control(args) -> int:
     try:
         r = run(fmu_dir, settings)
     except RunInterrupted as stop:  # what ran is kept, marked as the part it is
-        paths = write_run(stop.partial, out, f"{args.controller}: {args.scenario} (interrupted)")
+        paths = write_run(stop.partial, out)
         print(f"ipmc: interrupted: {stop.partial.summary['error']}; {', '.join(p.name for p in paths.values() if p)} "
               f"in {out} hold the part that ran (summary.json: completed false, interrupted true)", file=sys.stderr)
         return 130
-    paths = write_run(r, out, f"{args.controller}: {args.scenario}")
+    paths = write_run(r, out)
     s = r.summary
     print(f"{args.controller} on {args.scenario}: rms error {_um(s['rms_error_m'])} um, "
           f"max {_um(s['max_abs_error_m'])} um, V_peak {s['V_peak']:.3f} V, "

@@ -18,6 +18,7 @@ from ipmc_fmu.controller.control.mpc import (
     MPCConfig,
     solve_time_summary,
 )
+from ipmc_fmu.controller.control.prediction import adapted_for
 from ipmc_fmu.models.parameters import IPMCParams
 
 
@@ -32,7 +33,7 @@ class MPCController:
     def __init__(self, p: IPMCParams, reference: Callable[[float], float], cfg: MPCConfig,
                  ekf_cfg: EKFConfig = EKFConfig(), prediction_model: str = "physics",
                  delays: LoopDelays = LoopDelays()) -> None:
-        self.p, self.reference, self.cfg = p, reference, cfg
+        self.p, self.reference, self.cfg, self.prediction_model = p, reference, cfg, prediction_model
         self.delays = delays.validated(cfg.Ts)
         vparams = ()
         if prediction_model not in ("physics", "chapter4"):
@@ -111,12 +112,20 @@ class MPCController:
         self.restarts += 1
 
     def summary(self) -> dict:
-        """Solver statistics."""
+        """Solver statistics and what the filter adapted (its final estimate)."""
         if self.c is None:
-            return {**self.mpc.summary(), "filter_restarts": self.restarts}
+            return {**self.mpc.summary(), "filter_restarts": self.restarts, **self.adapted()}
         n = self.c.counters()
         return {**solve_time_summary(self.solve_s), "solver_failures": n["failures"] + self.bad_inputs,
-                "constrained_solves": n["constrained"], "filter_restarts": n["restarts"]}
+                "constrained_solves": n["constrained"], "filter_restarts": n["restarts"], **self.adapted()}
+
+    def adapted(self) -> dict:
+        """The adapted parameters' final factors and values, and the output offset (m) the filter ends with."""
+        z = self.c.z if self.c is not None else np.asarray(self.ekf.z, dtype=float).ravel()
+        names = adapted_for("physics" if self.prediction_model == "chapter4" else self.prediction_model)
+        a, d = z[len(z) - 1 - len(names):len(z) - 1], float(z[-1])
+        return {"adapted": {n: {"factor": float(np.exp(v)), "value": float(getattr(self.p, n) * np.exp(v))}
+                            for n, v in zip(names, a, strict=True)}, "output_offset_m": d}
 
 
 @dataclass(frozen=True)

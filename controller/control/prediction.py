@@ -82,7 +82,7 @@ class PredictionModel:
         """
         p = p.validated()
         if variant != "physics":
-            return _build_variant(cls, p, Ts, tuple(a for a in adapted if a != "k_y"), variant, variant_params)
+            return _build_variant(cls, p, Ts, adapted_for(variant, adapted), variant, variant_params)
         adapted = tuple(adapted)
         for name in adapted:
             if name not in ("r_0", "C_0", "k_y", "R_p", "r_1", "c_1", "beta_r", "beta_c"):
@@ -111,6 +111,11 @@ class PredictionModel:
         flow = ca.Function("flow", [x, u, a, dt, r], [advance(dt / n, Ts / n)], ["x", "u", "a", "dt", "R_series"],
                            ["x_next"])
         return cls(p, Ts, adapted, step, outputs, n, flow)
+
+
+def adapted_for(variant: str, adapted: Sequence[str] = DEFAULT_ADAPTED) -> Tuple[str, ...]:
+    """The parameters a prediction model adapts: a literature tip model has no k_y of the physics model's."""
+    return tuple(adapted) if variant == "physics" else tuple(a for a in adapted if a != "k_y")
 
 
 def _symbolic_params(p: IPMCParams, adapted: Sequence[str], a, r) -> IPMCParams:

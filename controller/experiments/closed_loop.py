@@ -17,7 +17,7 @@ from ipmc_fmu.controller.control.estimator import LoopDelays
 from ipmc_fmu.controller.control.mpc import MPCConfig
 from ipmc_fmu.controller.cosim.master import COUPLINGS, Master, RunInterrupted, SystemDescription
 from ipmc_fmu.controller.experiments.reach import SATURATED, SATURATION_LIMIT, SaturationWatch, follow_amplitude, reach
-from ipmc_fmu.controller.reporting.plots import plot_control, plot_overlay
+from ipmc_fmu.controller.reporting.plots import plot_control, plot_overlay, windows_rms
 from ipmc_fmu.controller.reporting.results import write_csv, write_json
 from ipmc_fmu.models.experiments import NOMINAL_BENCH, R_SHUNT, jacobi_delays  # noqa: F401 (R_SHUNT re-exported)
 from ipmc_fmu.models.parameters import IPMCParams, check_parameter, parse_assignments
@@ -338,6 +338,10 @@ def _summary(st: RunSettings, scen: scenarios.Scenario, ctrl, res, nominal: IPMC
         summary["follow_amplitude_m"] = min(follow_amplitude(limit, scen.frequency), st.mpc.y_max)
         within = within and scen.amplitude <= summary["follow_amplitude_m"]
     summary["saturation_limit"] = SATURATION_LIMIT
+    if scen.name == "sine" and len(res.columns["time"]):  # the error per period: does it settle, or grow?
+        cols = res.columns
+        summary["rms_error_per_period_m"] = windows_rms(cols["time"], cols["y_tip"] - cols["y_ref"],
+                                                        1.0 / scen.frequency)[1].tolist()
     summary["reachable"] = bool(within and not summary.get("saturated_fraction", 0.0) > SATURATION_LIMIT)
     if st.controller != "mpc":  # the solve time column holds the controller's own computing time
         s = res.columns["solve_ms"][~np.isnan(res.columns["solve_ms"])]
@@ -347,12 +351,27 @@ def _summary(st: RunSettings, scen: scenarios.Scenario, ctrl, res, nominal: IPMC
     return summary
 
 
-def write_run(r: ControlRun, out: Path, title: str) -> Dict[str, Path]:
-    """results.csv, summary.json and control.png in out."""
+def run_title(summary: dict) -> str:
+    """What ran, in a plot's title: controller, reference, plant, instruments, mismatch, prediction model."""
+    ref = summary.get("reference", {"kind": summary["scenario"]})
+    what = {"sine": lambda: f"{ref['amplitude_m'] * 1e3:.3g} mm / {ref['frequency_Hz']:g} Hz sine",
+            "step": lambda: f"{ref['height_m'] * 1e3:.3g} mm step"}.get(ref["kind"], lambda: "reference file")()
+    mismatch = ", ".join(f"{k} x{v / summary['parameters']['values'][k]:.3g}" if k in summary['parameters'].get(
+        'values', {}) else k for k, v in summary["mismatch"].items()) or "none"
+    model = summary.get("prediction_model", "physics")
+    return (f"{summary['controller']} on the {what}{' (interrupted)' if summary.get('interrupted') else ''}\n"
+            f"plant {summary['plant']}, {'realistic' if summary['realistic'] else 'ideal'} instruments, mismatch "
+            f"{mismatch}" + (f", prediction model {model}" if summary["controller"] == "mpc" else ""))
+
+
+def write_run(r: ControlRun, out: Path, title: Optional[str] = None) -> Dict[str, Path]:
+    """results.csv, summary.json and control.png in out (its title: run_title of the summary unless given)."""
     out = Path(out)
     csv = write_csv(out / "results.csv", {k: r.columns[k] for k in CSV_COLUMNS})
     js = write_json(out / "summary.json", r.summary)
-    png = plot_control(r.columns, out / "control.png", title) if len(r.columns["time"]) else None
+    freq = r.summary.get("reference", {}).get("frequency_Hz")
+    png = (plot_control(r.columns, out / "control.png", title or run_title(r.summary), 1.0 / freq if freq else None)
+           if len(r.columns["time"]) else None)
     return {"csv": csv, "summary": js, "png": png}
 
 
@@ -361,7 +380,7 @@ def compare(fmu_dir: Path, out: Path, settings: RunSettings) -> Path:
     runs = {}
     for kind in ("mpc", "pid", "open-loop"):
         r = run(fmu_dir, settings, controller=kind)
-        write_run(r, Path(out) / kind, f"{kind}: {settings.scenario}")
+        write_run(r, Path(out) / kind)
         runs[kind] = r
     keys = ["rms_error_m", "max_abs_error_m", "V_peak", "solve_ms_median", "solve_ms_p99", "solver_failures",
             "realtime_factor"]
