@@ -91,6 +91,7 @@ def run_settings(args):
     cfg = MPCConfig(N=args.horizon, Ts=Ts, V_max=strip.params().V_max if args.V_max is None else args.V_max, **given)
     shape = {k: getattr(args, k, None) for k in ("amplitude", "frequency", "step_height")}
     return RunSettings(**shape, warn=lambda text: print(f"ipmc: warning: {text}", file=sys.stderr),
+                       learn=args.learn == "on",
                        scenario=args.scenario, controller=args.controller, duration=args.duration,
                        realistic=args.realistic, mismatch=parse_mismatch(args.mismatch, strip.params()), mpc=cfg,
                        reference_file=getattr(args, "reference", None),

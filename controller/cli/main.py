@@ -289,6 +289,11 @@ def _control(sub) -> None:
                                           ("--r-du", "r_du", cfg.r_du, "MPC weight per V^2 of change per sample")):
             c.add_argument(option, dest=dest, type=float, default=None,
                            help=what if value is None else f"{what} (default: {value:g})")
+        c.add_argument("--learn", choices=["off", "on"], default="off",
+                       help="on: the MPC learns a periodic reference's repeating error in its first 5 harmonics and "
+                            "moves the reference it tracks by it (docs/model.md C5; for a prediction model that is "
+                            "wrong, e.g. kanno: 557 -> 67 um; on the physics model it costs about 0.6 um of noise); "
+                            "idle for references with no period")
         c.add_argument("--prediction-model", default=None, choices=list(VARIANT_IDS),
                        help="the MPC's prediction model (the plant stays the physics FMU; default: physics); "
                             "docs/models.md")
@@ -325,6 +330,7 @@ def check_arguments(args) -> None:
     if args.command not in ("control", "demo"):
         return
     mpc_only = {"--horizon": args.horizon, "--prediction-model": args.prediction_model, "--du-max": args.du_max,
+                "--learn": "on" if args.learn == "on" else None,
                 "--q": args.q, "--q-v": args.q_v, "--r-u": args.r_u, "--r-du": args.r_du}
     if getattr(args, "controller", "mpc") != "mpc":
         given = [k for k, v in mpc_only.items() if v is not None]

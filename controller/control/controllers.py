@@ -32,8 +32,9 @@ class MPCController:
 
     def __init__(self, p: IPMCParams, reference: Callable[[float], float], cfg: MPCConfig,
                  ekf_cfg: EKFConfig = EKFConfig(), prediction_model: str = "physics",
-                 delays: LoopDelays = LoopDelays()) -> None:
+                 delays: LoopDelays = LoopDelays(), learning=None) -> None:
         self.p, self.reference, self.cfg, self.prediction_model = p, reference, cfg, prediction_model
+        self.learning = learning  # learning.HarmonicLearning for a periodic reference, or None
         self.delays = delays.validated(cfg.Ts)
         vparams = ()
         if prediction_model not in ("physics", "chapter4"):
@@ -67,7 +68,11 @@ class MPCController:
     def __call__(self, t: float, meas: Dict[str, float]) -> float:
         Ts, N = self.cfg.Ts, self.cfg.N
         t_u = t + self.delays.u  # the plan starts when the command reaches the plant
-        ref = [self.reference(t_u + (k + 1) * Ts) for k in range(N)]
+        if self.learning is None:
+            ref = [self.reference(t_u + (k + 1) * Ts) for k in range(N)]
+        else:  # the reference moved by what the layer learned of the error the loop leaves (learning.py)
+            self.learning.observe(t, self.reference(t) - meas["y_meas"])
+            ref = [self.reference(tk) + self.learning.correction(tk) for tk in (t_u + (k + 1) * Ts for k in range(N))]
         if self.c is not None:
             t0 = time.perf_counter()
             u, status = self.c.step(meas["y_meas"], self.current(meas), ref)
@@ -114,10 +119,14 @@ class MPCController:
     def summary(self) -> dict:
         """Solver statistics and what the filter adapted (its final estimate)."""
         if self.c is None:
-            return {**self.mpc.summary(), "filter_restarts": self.restarts, **self.adapted()}
+            return {**self.mpc.summary(), "filter_restarts": self.restarts, **self.adapted(), **self._learned()}
         n = self.c.counters()
         return {**solve_time_summary(self.solve_s), "solver_failures": n["failures"] + self.bad_inputs,
-                "constrained_solves": n["constrained"], "filter_restarts": n["restarts"], **self.adapted()}
+                "constrained_solves": n["constrained"], "filter_restarts": n["restarts"], **self.adapted(),
+                **self._learned()}
+
+    def _learned(self) -> dict:
+        return self.learning.summary() if self.learning is not None else {"learning": None}
 
     def adapted(self) -> dict:
         """The adapted parameters' final factors and values, and the output offset (m) the filter ends with."""

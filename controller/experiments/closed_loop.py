@@ -135,10 +135,14 @@ class ControlRun:
 
 
 def make_controller(kind: str, p: IPMCParams, scen: scenarios.Scenario, cfg: MPCConfig, duration: float,
-                    prediction_model: str = "physics", delays: LoopDelays = LoopDelays()):
-    """Controller object by name (mpc, pid, open-loop); the MPC predicts over the loop's delays."""
+                    prediction_model: str = "physics", delays: LoopDelays = LoopDelays(), learn: bool = False):
+    """Controller object by name (mpc, pid, open-loop); the MPC predicts over the loop's delays (and, with learn,
+    learns a periodic reference's correction: controller.control.learning)."""
     if kind == "mpc":
-        return MPCController(p, scen.reference, cfg, prediction_model=prediction_model, delays=delays)
+        from ipmc_fmu.controller.control.learning import for_reference
+
+        return MPCController(p, scen.reference, cfg, prediction_model=prediction_model, delays=delays,
+                             learning=for_reference(scen.frequency) if learn else None)
     if kind == "pid":
         return PIDController(scen.reference, cfg.Ts, cfg.V_max)
     if kind == "open-loop":
@@ -176,6 +180,7 @@ class RunSettings:
     frequency: Optional[float] = None  # Hz, of the sine
     step_height: Optional[float] = None  # m, of the step
     warn: Optional[Callable[[str], None]] = None  # told during the run when the command saturates too often
+    learn: bool = False  # the MPC learns a periodic reference's correction (controller.control.learning)
 
     def __post_init__(self) -> None:
         if self.params is not None:
@@ -265,7 +270,8 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
     master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(st.mismatch)})
     try:
         fmus = master.fmus()
-        ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model, loop_delays(st))
+        ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model, loop_delays(st),
+                               st.learn)
     except BaseException:
         master.close()
         raise
