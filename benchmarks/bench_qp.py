@@ -113,8 +113,8 @@ def gi_library() -> ctypes.CDLL:
     subprocess.run(["cc", "-O2", "-std=c99", "-fPIC", "-shared", f"-I{QP_C}", "-o", str(lib), str(folder / "timed.c"),
                     str(QP_C / "ipmcctl_qp.c"), "-lm"], check=True)
     gi = ctypes.CDLL(str(lib))
-    P, I = ctypes.POINTER(ctypes.c_double), ctypes.c_int
-    gi.timed.argtypes = [I, I] + [P] * 7 + [I, P, ctypes.POINTER(I), P]
+    P, Int = ctypes.POINTER(ctypes.c_double), ctypes.c_int
+    gi.timed.argtypes = [Int, Int] + [P] * 7 + [Int, P, ctypes.POINTER(Int), P]
     return gi
 
 
