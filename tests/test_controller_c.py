@@ -70,6 +70,55 @@ def test_the_qp_solver_reports_an_infeasible_problem_and_a_non_convex_one():
     assert _solve(lib, -np.eye(2), g, A, [-1, -1], [1, 1], [-1.0], [1.0])[0] == 3
 
 
+@needs_cc
+def test_the_qp_solver_answers_only_qps_that_have_an_answer(fmu_dir, monkeypatch):
+    """QPs of a closed loop whose tip runs past the sensor's range (a strip twice as stiff as the model's, half as
+    damped, stepped to 9.9 mm with a slow command): every one the solver answers keeps every constraint, and every
+    one it calls infeasible is (scipy's HiGHS on the constraints alone); where qpOASES answers, the same answer."""
+    from scipy.optimize import linprog
+
+    from ipmc_fmu.controller.control import mpc as mpc_module
+    from ipmc_fmu.controller.control.mpc import MPCConfig
+    from ipmc_fmu.controller.experiments.closed_loop import RunSettings
+    from ipmc_fmu.models import IPMCParams
+
+    lib = _qp_library()  # compiled before the run turns compiling off
+    monkeypatch.setenv("IPMC_COMPILE", "0")  # the Python path: its QPs pass through _qp_solver, recorded here
+    kept, original = [], mpc_module.MPC._qp_solver
+
+    def recording(self, with_outputs):
+        qp = original(self, with_outputs)
+
+        def call(**kw):
+            sol = qp(**kw)
+            kept.append(({k: np.array(v, dtype=float) for k, v in kw.items()}, qp.stats()["success"],
+                         np.asarray(sol["x"], dtype=float).ravel()))
+            return sol
+        call.stats = qp.stats
+        return call
+    monkeypatch.setattr(mpc_module.MPC, "_qp_solver", recording)
+    p0 = IPMCParams()
+    run(fmu_dir, RunSettings(scenario="step", step_height=9.9e-3, duration=3.0, mpc=MPCConfig(du_max=0.01),
+                                mismatch={"k_y": 2.0 * p0.k_y, "zeta": 0.4 * p0.zeta}))
+    infeasible = 0
+    assert len(kept) > 200
+    for q, qpoases_ok, ref in kept:
+        rc, z = _solve(lib, q["h"], q["g"], q["a"], q["lbx"], q["ubx"], q["lba"], q["uba"])
+        assert rc in (0, 1), rc
+        if rc == 0:
+            ax = q["a"] @ z
+            worst = max(np.max(q["lbx"] - z), np.max(z - q["ubx"]), np.max(q["lba"] - ax), np.max(ax - q["uba"]))
+            assert worst <= 1e-7, worst
+            if qpoases_ok:
+                assert np.max(np.abs(z - ref)) <= 1e-6 * max(1.0, np.max(np.abs(ref)))
+        else:
+            infeasible += 1
+            lp = linprog(np.zeros(len(q["g"])), A_ub=np.vstack([q["a"], -q["a"]]), b_ub=np.r_[q["uba"], -q["lba"]],
+                         bounds=list(zip(q["lbx"], q["ubx"], strict=True)), method="highs")
+            assert lp.status == 2, lp.message  # HiGHS: infeasible too
+    assert infeasible > 10  # the loop did reach QPs without an answer
+
+
 def _closed_loop_with_the_fmu(fmu_dir: Path, start: dict, stop: float, step: float = 1e-3) -> dict:
     """The nominal bench with IPMC_MPC.fmu stepped first in place of the master's controller."""
     d = bench_system(False, 1, "native").to_dict()

@@ -4,7 +4,10 @@
  * dropping active ones whose multiplier would turn negative; every iterate is optimal for the constraints
  * active so far, so it ends on the true active set.  The step directions are solved afresh from the active
  * normals each iteration (n <= 40: a few microseconds), not updated by Givens rotations: simpler to get right,
- * and exact to rounding.  All work arrays are on the stack; no allocation.
+ * and exact to rounding.  A constraint that depends on the active ones (its direction's part outside their span
+ * is rounding) gets no primal step, and the answer is checked against every constraint before it is returned:
+ * an infeasible QP is reported as such, never answered (benchmarks/bench_qp.py found 121 of 10^5 closed-loop QPs
+ * answered with constraints broken by up to 1.3 before).  All work arrays are on the stack; no allocation.
  */
 #include "ipmcctl_qp.h"
 
@@ -12,6 +15,8 @@
 #include <string.h>
 
 #define MAXN IPMCCTL_QP_MAX_N
+#define DEPENDENT 1e-12 /* n_p' dz below this fraction of n_p' H^-1 n_p: n_p depends on the active normals */
+#define FEASIBLE 1e-9   /* a constraint holds within this (relative to 1 + |bound|) */
 
 /* L L' = M (n x n column-major, lower triangle used); 0 if M is not positive definite */
 static int cholesky(int n, const double* M, double* L)
@@ -150,6 +155,15 @@ static void drop_active(ActiveSet* S, int l)
     --S->q;
 }
 
+/* 1 if z breaks any constraint, active ones included, by more than rounding: never an answer that does not hold */
+static int violated(const Problem* P, const double* z)
+{
+    double normal[MAXN], b;
+    for (int j = 0; j < 2 * (P->n + P->m); ++j)
+        if (constraint(P, j, normal, &b) && dot(P->n, normal, z) - b < -FEASIBLE * (1.0 + fabs(b))) return 1;
+    return 0;
+}
+
 /* the checks, H^-1 and the unconstrained minimiser z = -H^-1 g: IPMCCTL_QP_OK or why not */
 static int start(ActiveSet* S, const double* H, const double* g, double* z)
 {
@@ -192,8 +206,10 @@ int ipmcctl_qp_solve(int n, int m, const double* H, const double* g, const doubl
             int l = -1;
             for (int a = 0; a < S.q; ++a)
                 if (r[a] > 0.0 && S.u[a] / r[a] < t1) { t1 = S.u[a] / r[a]; l = a; }
+            /* a primal step only where n_p has a part outside the active normals' span that is not rounding:
+             * a step of 1e12 along a direction of 1e-12 would break the active constraints it should keep */
             double zn = dot(n, dz, np);
-            if (zn > 1e-14 * full) t2 = -(dot(n, np, z) - bp) / zn;
+            if (zn > DEPENDENT * full) t2 = -(dot(n, np, z) - bp) / zn;
             if (isinf(t1) && isinf(t2)) { *iterations = it; return IPMCCTL_QP_INFEASIBLE; }
             double t = t2 < t1 ? t2 : t1;
             if (!isinf(t2))
@@ -210,5 +226,5 @@ int ipmcctl_qp_solve(int n, int m, const double* H, const double* g, const doubl
     *iterations = it;
     for (int i = 0; i < n; ++i)
         if (!isfinite(z[i])) return IPMCCTL_QP_INFEASIBLE;
-    return IPMCCTL_QP_OK;
+    return violated(&S.P, z) ? IPMCCTL_QP_INFEASIBLE : IPMCCTL_QP_OK;
 }
