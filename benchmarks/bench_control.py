@@ -96,7 +96,32 @@ def main() -> int:
         s = run(dist, controller="open-loop", scenario="sine", duration=T, realistic=True,
                 mismatch=parse_mismatch(["r_0=1.2", "C_0=1.2", "k_y=1.2"], nominal)).summary
         print(f"  open-loop, realistic x1.2: rms {s['rms_error_m'] * 1e6:9.2f} um")
+        robustness(dist, T, nominal)
     return 0
+
+
+# issue #33's table (20 s sine, --realistic): the figure it measured, then this checkout's without and with --learn
+ISSUE_33 = (("the same strip", {}, "physics", 3.12),
+            ("R_p x0.8, r_0 x1.15, C_0 x0.85, k_y x1.25", {"R_p": 0.8, "r_0": 1.15, "C_0": 0.85, "k_y": 1.25},
+             "physics", 18.9),
+            ("--prediction-model xiao", {}, "xiao", 402.0), ("--prediction-model kanno", {}, "kanno", 557.0))
+
+
+def robustness(dist: Path, T: float, nominal: IPMCParams) -> None:
+    """The MPC on plants its model does not describe: RMS over the run and over its last five periods."""
+    print("\nthe MPC on a strip it does not know (sine, realistic; RMS in um over the run / its last five periods):")
+    print(f"  {'plant against the controller':44s} {'at #33':>8s} {'learn off':>17s} {'learn on':>17s}")
+    for label, factors, model, issue in ISSUE_33:
+        mismatch = parse_mismatch([f"{k}={v}" for k, v in factors.items()], nominal)
+        cells = []
+        for learn in (False, True):
+            r = run(dist, controller="mpc", scenario="sine", duration=T, realistic=True, mismatch=mismatch,
+                    prediction_model=model, learn=learn)
+            t, c = r.columns["time"], r.columns
+            last = t >= t[-1] - 5 / 0.6
+            tail = float(np.sqrt(np.mean((c["y_tip"][last] - c["y_ref"][last]) ** 2)))
+            cells.append(f"{r.summary['rms_error_m'] * 1e6:8.2f} / {tail * 1e6:6.2f}")
+        print(f"  {label:44s} {issue:8.2f} {cells[0]:>17s} {cells[1]:>17s}")
 
 
 if __name__ == "__main__":
