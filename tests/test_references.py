@@ -67,10 +67,9 @@ def test_a_strip_weaker_than_table_1_is_told_what_it_can_follow(fmu_dir):
     weak = {**{k: getattr(IPMCParams(), k) for k in ("k_y", "r_0")}}
     weak = {"k_y": weak["k_y"] * 0.5, "r_0": weak["r_0"] * 2.0, "V_max": 2.0}
     told = []
-    r = run(fmu_dir, RunSettings(params=weak, duration=4.0, warn=told.append,
-                                 mpc=RunSettings().mpc.__class__(V_max=2.0)))
+    r = run(fmu_dir, RunSettings(params=weak, duration=4.0, warn=told.append))  # the MPC at the strip's 2 V
     s = r.summary
-    assert s["reach_m"] > 0.003 and s["follow_amplitude_m"] < 0.003
+    assert s["mpc"]["V_max"] == 2.0 and s["reach_m"] > 0.003 and s["follow_amplitude_m"] < 0.003
     assert s["reachable"] is False and told and "lower --amplitude or --frequency, or raise --V-max" in told[0]
 
 

@@ -159,7 +159,7 @@ class RunSettings:
     duration: Optional[float] = None  # s; None: the scenario's own length
     realistic: bool = False  # sensor lag, quantisation and noise (seeded)
     mismatch: Dict[str, float] = field(default_factory=dict)  # plant start values that differ from the nominal
-    mpc: MPCConfig = field(default_factory=lambda: MPCConfig(V_max=IPMCParams().V_max))
+    mpc: Optional[MPCConfig] = None  # None: MPCConfig's defaults with the strip's V_max
     reference_file: Optional[Path] = None  # CSV time, y_ref for scenario "file" (or its scenarios.reference_table)
     system: Optional[SystemDescription] = None  # None: the bench of `bench_system`
     seed: int = 1  # of the sensor noise
@@ -185,6 +185,8 @@ class RunSettings:
     def __post_init__(self) -> None:
         if self.params is not None:
             self.params = as_parameter_set(self.params)
+        if self.mpc is None:
+            self.mpc = MPCConfig(V_max=self.strip().params().V_max)
 
     def strip(self) -> ParameterSet:
         """The parameter set of the run."""
