@@ -88,16 +88,21 @@ def main() -> int:
               "real time,"
               f" IPMC_native.fmu x{s_c['realtime_factor']:.1f}; rms {s_py['rms_error_m'] * 1e6:.4f} vs"
               f" {s_c['rms_error_m'] * 1e6:.4f} um")
-        print("\nbaselines on the sine, nominal:")
-        for kind in ("open-loop", "pid"):
-            s = run(dist, controller=kind, scenario="sine", duration=T).summary
-            print(f"  {kind:10s} rms {s['rms_error_m'] * 1e6:9.2f} um, max {s['max_abs_error_m'] * 1e6:9.2f} um, "
-                  f"V_peak {s['V_peak']:.3f} V")
-        s = run(dist, controller="open-loop", scenario="sine", duration=T, realistic=True,
-                mismatch=parse_mismatch(["r_0=1.2", "C_0=1.2", "k_y=1.2"], nominal)).summary
-        print(f"  open-loop, realistic x1.2: rms {s['rms_error_m'] * 1e6:9.2f} um")
+        baselines(dist, T, nominal)
         robustness(dist, T, nominal)
     return 0
+
+
+def baselines(dist: Path, T: float, nominal: IPMCParams) -> None:
+    """Open loop and PID on the sine."""
+    print("\nbaselines on the sine, nominal:")
+    for kind in ("open-loop", "pid"):
+        s = run(dist, controller=kind, scenario="sine", duration=T).summary
+        print(f"  {kind:10s} rms {s['rms_error_m'] * 1e6:9.2f} um, max {s['max_abs_error_m'] * 1e6:9.2f} um, "
+              f"V_peak {s['V_peak']:.3f} V")
+    s = run(dist, controller="open-loop", scenario="sine", duration=T, realistic=True,
+            mismatch=parse_mismatch(["r_0=1.2", "C_0=1.2", "k_y=1.2"], nominal)).summary
+    print(f"  open-loop, realistic x1.2: rms {s['rms_error_m'] * 1e6:9.2f} um")
 
 
 # issue #33's table (20 s sine, --realistic): the figure it measured, then this checkout's without and with --learn
