@@ -14,7 +14,7 @@ coordinates are logarithms; k_y is relative to itself; E = rho 12/h^2 (omega L^2
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Dict, List, Tuple
 
 import numpy as np
@@ -89,7 +89,6 @@ class Design:
     log_det: Dict[str, float]
     peak_deflection: Dict[str, float]
     evaluations: int = 0
-    notes: List[str] = field(default_factory=list)
 
 
 def information(V: np.ndarray, dt: float, p: IPMCParams, limits: DesignLimits) -> Tuple[np.ndarray, float]:
@@ -193,7 +192,7 @@ def design(p: IPMCParams, limits: DesignLimits, seed: int = 1) -> Design:
     spans = [(mode / 4, mode * 2), (mode / 2, min(3 * slow, limits.duration / 4)),
              (slow / 2, min(4 * slow, limits.duration / 2)), (mode / 4, min(slow, limits.duration / 4))]
     kinds = ("binary", "uniform", "five")
-    best, best_value, evaluations, notes = None, -math.inf, 0, []
+    best, best_value, evaluations = None, -math.inf, 0
 
     def score(seg: Segments) -> float:  # a record whose deflection leaves the sensor's range: scaled into it
         nonlocal evaluations
@@ -230,7 +229,7 @@ def design(p: IPMCParams, limits: DesignLimits, seed: int = 1) -> Design:
     for kind, V in records.items():
         F, peaks[kind] = information(V, dt, p, limits)
         widths[kind], dets[kind] = half_widths(F, p), log_det(F)
-    return Design(records["designed"], dt, widths, dets, peaks, evaluations + len(records), notes)
+    return Design(records["designed"], dt, widths, dets, peaks, evaluations + len(records))
 
 
 def write_design(path, d: Design):

@@ -89,12 +89,14 @@ class Record:
         """The voltage the model is driven with from rest: V[0] held for `prehold` samples, then the record's."""
         return np.r_[np.full(self.prehold, self.V[0]), self.V] if self.prehold else self.V
 
-    def response(self, p: IPMCParams, omega: Optional[float] = None) -> Dict[str, np.ndarray]:
+    def response(self, p: IPMCParams, omega: Optional[float] = None, delay: float = 0.0) -> Dict[str, np.ndarray]:
         """The model's i, y_qs and y_tip over the record (after its pre-hold) for p (omega: the mode's, if not
-        p's)."""
+        p's; delay: of the deflection channel, read through the pre-hold)."""
         out = simulate_record(self.voltage(), self.dt, p.replace(beam=False))
         if p.beam:
             out["y_tip"] = beam_response(out["y_qs"], self.dt, p, omega=omega)
+            if delay:
+                out["y_tip"] = delayed(out["y_tip"], delay, self.dt)[0]
         return {k: v[self.prehold:] for k, v in out.items()}
 
 
@@ -474,11 +476,8 @@ def _simulated(r: Record, p: IPMCParams, om: float, delay: float, with_y: bool, 
     """(i and y_tip over the record after its pre-hold, d/d(model coordinates, delay) of each or None)."""
     m = r.prehold  # the model runs from rest through the pre-hold; its residuals start with the record
     if not with_jacobian:
-        out = simulate_record(r.voltage(), r.dt, p.replace(beam=False))
-        sim = {"i": out["i"][m:]}
-        if with_y:
-            sim["y_tip"] = delayed(beam_response(out["y_qs"], r.dt, p, omega=om), delay, r.dt)[0][m:]
-        return sim, None, None
+        out = r.response(p.replace(beam=with_y), om, delay)
+        return {c: out[c] for c in (("i", "y_tip") if with_y else ("i",))}, None, None
     out, Ji, Jy = simulate_record_jacobian(r.voltage(), r.dt, p, om)
     Ji = np.vstack([Ji, np.zeros((1, Ji.shape[1]))])[:, m:]  # the current has no delay
     sim = {"i": out["i"][m:]}
@@ -516,13 +515,13 @@ def fit(records: Sequence[Record], guess: Optional[IPMCParams] = None, fit_mecha
     if initial_state not in ("rest", "fit"):
         raise ValueError(f"initial_state = {initial_state!r}; give 'rest' or 'fit'")
     options = FitOptions(fit_mechanics, fit_offsets, fit_delay, initial_state == "fit")
+    base = (guess or IPMCParams()).replace(R_series=0.0)
     prior = 0
     if options.initial_state and not any(r.prehold for r in records):  # a start for each record's pre-hold
         from ipmc_fmu.controller.identification.initial_state import choose_preholds
 
-        records, prior = choose_preholds(records, (guess or IPMCParams()).replace(R_series=0.0))
+        records, prior = choose_preholds(records, base)
     t0 = time.perf_counter()
-    base = (guess or IPMCParams()).replace(R_series=0.0)
     total = sum(len(r.i) for r in records)
     keep = WARM_SAMPLES // len(records)
     if total > WARM_SAMPLES and keep >= MIN_SAMPLES:  # the same fit on the records' beginnings: a start
@@ -546,17 +545,21 @@ def _held_as(records: Sequence[Record], result: FitResult) -> List[Record]:
             for r in records]
 
 
+def _responses(records: Sequence[Record], result: FitResult) -> List[Dict[str, np.ndarray]]:
+    """The fitted model's response over each record (the records with their fitted pre-holds), its deflection
+    read with the fitted delay."""
+    p = result.params.replace(R_series=0.0)
+    delay = result.delay.value if result.delay is not None else 0.0
+    return [r.response(p.replace(beam=p.beam and r.y is not None), delay=delay) for r in records]
+
+
 def _checked(records: Sequence[Record], result: FitResult, options: FitOptions) -> FitResult:
     """The result with the fitted offsets, the model check of its residuals (model_check.py) and its warnings."""
     from ipmc_fmu.controller.identification.model_check import model_check
 
-    p = result.params.replace(R_series=0.0)
     records = _held_as(records, result)
-    sims = [r.response(p.replace(beam=p.beam and r.y is not None)) for r in records]
+    sims = _responses(records, result)
     with_y = "y_tip_m" in result.residual_rms
-    for r, sim in zip(records, sims, strict=True):
-        if result.delay is not None:
-            sim["y_tip"] = delayed(sim["y_tip"], result.delay.value, r.dt)[0]
     if options.offsets:  # the mean misfit of each channel, with its white-noise 95 % interval
         for r, sim in zip(records, sims, strict=True):
             chans = {}
@@ -793,9 +796,8 @@ def plot_fit(records: Sequence[Record], result: FitResult, path: Path) -> Path:
 
     has_y = all(r.y is not None for r in records)
     plt, fig, axes = new_figure(4 if has_y else 2)
-    p = result.params
-    for r in records:
-        sim = r.response(p)
+    records = _held_as(records, result)
+    for r, sim in zip(records, _responses(records, result), strict=True):
         axes[0].plot(r.t, r.i * 1e3, ".", ms=1, alpha=0.4, label=f"{r.path.name} data")
         axes[0].plot(r.t, sim["i"] * 1e3, label=f"{r.path.name} model")
         axes[1].plot(r.t, (r.i - sim["i"]) * 1e3, lw=0.5)

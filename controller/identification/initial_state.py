@@ -2,11 +2,11 @@
 
 Its initial state is taken as the state the strip reaches holding the record's first voltage from rest for a time
 T (a record whose first seconds were cut off, the usual case, is exactly that), with T estimated per record: the
-model is driven from rest through that pre-hold, its residuals start with the record (Record.prehold).  T is chosen
-on a grid (0, and 10 samples to MAX_PREHOLD_S in steps of 2^(1/2), refined to one sample by golden section between
-the best point's neighbours) by the
-misfit of the current and of the deflection (its scale free: k_y is not known yet), at the guess and again at the
-fitted parameters; a change refits from there.  Every grid point is one counted model evaluation.
+model is driven from rest through that pre-hold, its residuals start with the record (Record.prehold).  This module
+chooses T's start, at the guess: on a grid (0, and 10 samples to MAX_PREHOLD_S in steps of 2^(1/2), refined to one
+sample by golden section between the best point's neighbours), by the misfit of the current and of the deflection
+(its scale free: k_y is not known yet), every point one counted model evaluation.  The fit (fit.py) then moves T
+with the parameters, as a coordinate of its own.
 """
 from __future__ import annotations
 
@@ -64,14 +64,3 @@ def choose_preholds(records: Sequence, p: IPMCParams) -> Tuple[List, int]:
     """(every record with its pre-hold for p, model evaluations)."""
     chosen = [choose_prehold(r, p) for r in records]
     return [r for r, _ in chosen], sum(n for _, n in chosen)
-
-
-def describe(r) -> str:
-    """The initial state found, in words."""
-    T = r.prehold * r.dt
-    if r.prehold == 0:
-        return f"{r.path.name}: initial state: at rest"
-    settled = " (at least: the state has settled by then)" if T >= 0.99 * MAX_PREHOLD_S else ""
-    return (f"{r.path.name}: initial state: as after holding its first voltage, {float(r.V[0]):.4g} V, for "
-            f"{T:.4g} s{settled} from rest")
-
