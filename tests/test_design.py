@@ -7,17 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from lab_strip import STRIP, lab_columns
 
 from ipmc_fmu.controller.cli.main import main
-from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
 from ipmc_fmu.controller.identification.design import DesignLimits, design, plain_step, square_wave
 from ipmc_fmu.controller.identification.fit import fit, load_record
 from ipmc_fmu.controller.reporting.results import read_csv, write_csv
 from ipmc_fmu.models import IPMCParams
 from ipmc_fmu.models.trajectory import simulate_record
 
-STRIP = dict(R_p=500.0, r_0=120.0, r_1=0.25, beta_r=0.5, C_0=0.02, c_1=0.3, beta_c=1.2, k_y=1.5, zeta=0.05,
-             E=400e6)
 LOOSE = ("zeta", "E", "beta_r")  # what a plain step leaves loose
 
 
@@ -69,24 +67,6 @@ def test_the_predicted_half_widths_are_the_fit_s_on_the_guess_itself():
         assert fitted == pytest.approx(predicted, rel=0.3), (name, fitted, predicted)
 
 
-def _lab_record(fmu: Path, V: np.ndarray, dt: float, seed: int, path: Path, limits: DesignLimits) -> Path:
-    """What the lab records when it drives STRIP (IPMC.fmu) with V: i and y_tip with the sensors' white noise."""
-    rng = np.random.default_rng(seed)
-    s = FMUInstance(fmu, f"lab{seed}")
-    s.initialize(start_values={**STRIP, "V": V[0]})
-    vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
-    out = np.zeros((len(V), 2))
-    out[0] = s.get_real_vr(vout)
-    for j in range(len(V) - 1):
-        s.set_real_vr(vin, [V[j]])
-        s.step(dt)
-        out[j + 1] = s.get_real_vr(vout)
-    s.close()
-    return write_csv(path, {"time": np.arange(len(V)) * dt, "V": V,
-                            "i": out[:, 0] + rng.normal(0, limits.noise_i, len(V)),
-                            "y_tip": out[:, 1] + rng.normal(0, limits.noise_y, len(V))})
-
-
 @pytest.mark.slow
 def test_the_designed_record_pins_down_what_a_step_and_a_square_wave_leave_loose(ipmc_fmu, tmp_path, capsys):
     """Designed with a first fit's guess (every parameter 10-20 % off the strip), written by `ipmc design`, run
@@ -103,7 +83,8 @@ def test_the_designed_record_pins_down_what_a_step_and_a_square_wave_leave_loose
     widths = {k: {n: [] for n in LOOSE} for k in records}
     for seed in (1, 2):
         for kind, V in records.items():
-            r = load_record(_lab_record(ipmc_fmu, V, 1e-3, seed, tmp_path / f"{kind}{seed}.csv", limits))
+            r = load_record(write_csv(tmp_path / f"{kind}{seed}.csv",
+                                      lab_columns(ipmc_fmu, V, 1e-3, seed, limits.noise_i, limits.noise_y)))
             res = fit([r])
             for n in LOOSE:
                 e = res.estimates[n]

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from lab_strip import STRIP, drive
 
 from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
 from ipmc_fmu.controller.identification.fit import ELECTRICAL, fit, load_record, step_sequence
@@ -14,8 +15,7 @@ from ipmc_fmu.models import IPMCParams
 
 TABLE_1 = dict(R_p=351.0, r_0=91.3, r_1=0.1, beta_r=0.9, C_0=0.044, c_1=0.1, beta_c=0.6, k_y=IPMCParams().k_y,
                zeta=0.1, E=249e6)
-SET_2 = dict(R_p=500.0, r_0=120.0, r_1=0.25, beta_r=0.5, C_0=0.02, c_1=0.3, beta_c=1.2, k_y=1.5, zeta=0.05,
-             E=400e6)
+SET_2 = STRIP
 SET_3 = dict(R_p=250.0, r_0=60.0, r_1=0.05, beta_r=1.5, C_0=0.08, c_1=0.2, beta_c=0.3, k_y=3.0, zeta=0.2,
              E=150e6)
 FITTED = ELECTRICAL + ("k_y", "zeta", "E")
@@ -28,16 +28,7 @@ def make_record(fmu: Path, truth: dict, seed: int, path: Path, T: float = 40.0, 
     rng = np.random.default_rng(seed + 1000)
     V = step_sequence(seed, T, dt)
     n = len(V)
-    s = FMUInstance(fmu, f"gen{seed}")
-    s.initialize(start_values={**truth, "V": V[0]})
-    vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
-    out = np.zeros((n, 2))
-    out[0] = s.get_real_vr(vout)
-    for j in range(n - 1):
-        s.set_real_vr(vin, [V[j]])
-        s.step(dt)
-        out[j + 1] = s.get_real_vr(vout)
-    s.close()
+    out = drive(fmu, truth, V, dt, f"gen{seed}")
     i = out[:, 0] + rng.normal(0, noise * np.sqrt(np.mean(out[:, 0] ** 2)), n)
     y = out[:, 1] + rng.normal(0, noise * np.sqrt(np.mean(out[:, 1] ** 2)), n)
     return write_csv(path, {"time": np.arange(n) * dt, "V": V, "i": i, "y_tip": y})

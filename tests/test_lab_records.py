@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from lab_strip import STRIP, lab_columns
 
 from ipmc_fmu.controller.cli.main import main
 from ipmc_fmu.controller.identification.fit import load_record
@@ -178,29 +179,6 @@ def test_a_clock_off_its_grid_is_refused_with_where(tmp_path):
         load_record(write_csv(tmp_path / "off.csv", cols))
 
 
-STRIP = dict(R_p=500.0, r_0=120.0, r_1=0.25, beta_r=0.5, C_0=0.02, c_1=0.3, beta_c=1.2, k_y=1.5, zeta=0.05,
-             E=400e6)
-
-
-def _through_fmu(fmu: Path, V: np.ndarray, dt: float, seed: int) -> dict:
-    """STRIP driven by V through IPMC.fmu from rest, i and y_tip with white noise of 10 uA and 5 um (seeded)."""
-    from ipmc_fmu.controller.cosim.fmu_instance import FMUInstance
-
-    s = FMUInstance(fmu, f"lab{seed}")
-    s.initialize(start_values={**STRIP, "V": V[0]})
-    vin, vout = s.vr(["V"]), s.vr(["i", "y_tip"])
-    out = np.zeros((len(V), 2))
-    out[0] = s.get_real_vr(vout)
-    for j in range(len(V) - 1):
-        s.set_real_vr(vin, [V[j]])
-        s.step(dt)
-        out[j + 1] = s.get_real_vr(vout)
-    s.close()
-    rng = np.random.default_rng(seed)
-    return {"time": np.arange(len(V)) * dt, "V": V, "i": out[:, 0] + rng.normal(0, 1e-5, len(V)),
-            "y_tip": out[:, 1] + rng.normal(0, 5e-6, len(V))}
-
-
 def _cut(cols: dict, start: int) -> dict:
     cut = {k: v[start:] for k, v in cols.items()}
     cut["time"] = cut["time"] - cut["time"][0]
@@ -212,7 +190,7 @@ def held_then_stepped(ipmc_fmu):
     """15 s of 0.2 V from rest, then 25 s of steps within +-0.3 V, at 1 kHz."""
     from ipmc_fmu.controller.identification.fit import step_sequence
 
-    return _through_fmu(ipmc_fmu, np.r_[np.full(15000, 0.2), step_sequence(3, 25.0, 1e-3, 0.3)], 1e-3, 1)
+    return lab_columns(ipmc_fmu, np.r_[np.full(15000, 0.2), step_sequence(3, 25.0, 1e-3, 0.3)], 1e-3, 1)
 
 
 def test_a_record_cut_inside_a_hold_is_fitted_with_its_initial_state(tmp_path, held_then_stepped, capsys):
@@ -268,14 +246,14 @@ def test_a_10_khz_record_is_decimated_by_the_stated_rule_only_when_asked(ipmc_fm
     from ipmc_fmu.controller.reporting.results import write_csv
 
     V = step_sequence(8, 12.0, 1e-3, 0.3)
-    fast = load_record(write_csv(tmp_path / "fast.csv", _through_fmu(ipmc_fmu, np.repeat(V, 10), 1e-4, 2)))
+    path = write_csv(tmp_path / "fast.csv", lab_columns(ipmc_fmu, np.repeat(V, 10), 1e-4, 2))
+    fast = load_record(path)
     assert fast.dt == pytest.approx(1e-4) and any("--decimate 10 fits it at about 1 kHz" in n for n in fast.notes)
-    slow = load_record(write_csv(tmp_path / "fast.csv", _through_fmu(ipmc_fmu, np.repeat(V, 10), 1e-4, 2)),
-                       decimate=10)
+    slow = load_record(path, decimate=10)
     said = [n for n in slow.notes if "decimated by 10 as asked" in n]
     assert said and "V the mean over each new step" in said[0] and "within 0 of" in said[0], slow.notes
     assert slow.dt == pytest.approx(1e-3) and len(slow.i) == len(V) - 1
-    reference = fit([load_record(write_csv(tmp_path / "khz.csv", _through_fmu(ipmc_fmu, V, 1e-3, 3)))])
+    reference = fit([load_record(write_csv(tmp_path / "khz.csv", lab_columns(ipmc_fmu, V, 1e-3, 3)))])
     res = fit([slow])
     for name, e in reference.estimates.items():
         assert e.ci95[0] - (e.ci95[1] - e.ci95[0]) / 2 <= res.estimates[name].value <= e.ci95[1] + (
