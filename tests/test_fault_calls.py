@@ -320,11 +320,17 @@ INTERRUPT_CHILD = """
         f.enterInitializationMode()
         f.exitInitializationMode()
     setup()
-    sent = [0]
+    sent, counted = [0], [0]
     def landed():
         return any("interrupted" in m for _, _, m in list(s.log))
     def sender():  # Ctrl-Cs to this process while it steps: 20, and more until one landed in the FMU's Python
         while sent[0] < 20 or (sent[0] < 400 and not landed()):
+            # the next one only once the last is counted: two signals pending at once are one (POSIX does not
+            # queue them), which a busy machine would otherwise make of two Ctrl-Cs sent 10 ms apart
+            for _ in range(10000):  # a lost one fails the count below rather than hang the child
+                if counted[0] >= sent[0]:
+                    break
+                threading.Event().wait(0.001)
             threading.Event().wait(0.01)
             os.kill(os.getpid(), signal.SIGINT)
             sent[0] += 1
@@ -340,6 +346,7 @@ INTERRUPT_CHILD = """
                 k += 1
         except KeyboardInterrupt:
             interrupts += 1
+            counted[0] = interrupts
             running = True
         except FMICallException as err:
             errors.append(err.status)
@@ -347,6 +354,7 @@ INTERRUPT_CHILD = """
             k = int(round(f.getRealStatus(2) / h))
         except KeyboardInterrupt:
             interrupts += 1
+            counted[0] = interrupts
             running = True
     late = [0]  # a Ctrl-C still pending when the sender ends: counted by this handler, whenever it runs
     while True:
