@@ -72,7 +72,11 @@ HEAVY = {
     "tests/test_platforms.py": 230,  # the five-platform build (zig), then its tests, on one worker
     "tests/test_packaging.py::test_wheel_in_a_fresh_venv": 120,
     "tests/test_own_strip.py": 110,  # the strip's build, then its tests
-    "tests/test_identification.py::test_intervals_hold_the_truth": 71,
+    "tests/test_identification.py::test_intervals_under_lab_noise[white]": 60,
+    "tests/test_identification.py::test_intervals_under_lab_noise[relative]": 60,
+    "tests/test_identification.py::test_intervals_under_lab_noise[lowpass 2 ms]": 60,
+    "tests/test_identification.py::test_intervals_under_lab_noise[lowpass 20 ms + 50 Hz]": 60,
+    "tests/test_identification.py::test_intervals_under_lab_noise[quantised]": 60,
     "tests/test_bench_native.py::test_two_copies_of_every_native_fmu": 53,
     "tests/test_controller_c.py::test_the_library_example": 50,
     "tests/test_fmu_fuzz.py": 200,

@@ -614,11 +614,34 @@ def _fit(records, start: IPMCParams, options: FitOptions, max_evaluations, log, 
     joint = _Problem(records, base, theta, free, {"i": elec.channel_rms(sol.fun)["i"], "y": sigma_y},
                      options.offsets)
     sol = joint.solve(max_evaluations)
+    joint, sol = _reweighted(joint, sol, max_evaluations)
     converged, evaluations = converged and sol.converged, evaluations + joint.evaluations
     if log:
         log(f"identify: all parameters after {evaluations} model evaluations")
     result = _joint_result(joint, sol, options, warn, converged, evaluations, t0, max_evaluations)
     return _initial_states(result, _with_preholds(records, joint.theta) if holds else records)
+
+
+REWEIGHT_TOLERANCE = 0.01  # of a channel's weight: the joint fit is weighted by the noise it leaves, to 1 %
+REWEIGHT_PASSES = 3
+
+
+def _reweighted(joint: "_Problem", sol: _Solution, max_evaluations: int) -> Tuple["_Problem", _Solution]:
+    """The joint fit again, each channel of each record weighted by the residual RMS the last pass left, until
+    the weights move by less than REWEIGHT_TOLERANCE (the evaluations count against the stage's limit).
+
+    The stages' weights can be far from the noise the joint fit leaves (the mode grid's deflection residual
+    holds the coarse grid's error; under 20 ms-correlated noise they were up to 45 % off), and the intervals,
+    which take each channel's noise as the fit leaves it, then describe another estimator than the one fitted."""
+    for _ in range(REWEIGHT_PASSES):
+        sigma = joint.channel_rms(sol.fun)
+        moved = max(abs(a / b - 1.0) for c in sigma for a, b in zip(sigma[c], joint.sigma[c], strict=True))
+        if not moved > REWEIGHT_TOLERANCE or joint.evaluations >= max_evaluations:
+            break
+        again = _Problem(joint.records, joint.base, joint.theta, joint.free, sigma, joint.offsets)
+        again.theta, again.evaluations = joint.theta.copy(), joint.evaluations  # the pre-holds too
+        sol, joint = again.solve(max_evaluations), again
+    return joint, sol
 
 
 def _joint_result(joint: "_Problem", sol: _Solution, options: FitOptions, warn, converged, evaluations, t0,
