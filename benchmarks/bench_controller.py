@@ -1,6 +1,6 @@
 """The controller in C, timed: IPMC_MPC.fmu's step in a C host, and the closed loop with every FMU native.
 
-    python benchmarks/bench_controller.py [--dist dist] [--seconds 60] [--repeats 5]
+    python benchmarks/bench_controller.py [--dist dist] [--seconds 60] [--repeats 5] [--learn]
 
 A C master (benchmarks/c/closed_loop_host.c) steps IPMC_MPC.fmu, VoltageDriver_native.fmu, IPMC_native.fmu and
 LaserSensor_native.fmu Gauss-Seidel at 1 ms, in that order (the master of `ipmc control`), on the nominal bench
@@ -33,11 +33,13 @@ LINKS = [("mpc.V_cmd", "driver.V_cmd"), ("driver.V", "ipmc.V"), ("ipmc.y_tip", "
          ("sensor.y_meas", "mpc.y_meas"), ("ipmc.v_shunt", "mpc.v_shunt")]
 
 
-def host_arguments(dist: Path, tmp: Path, seconds: float) -> List[str]:
-    """The C master's command line for the loop of LOOP and LINKS (FMUs unpacked into tmp)."""
+def host_arguments(dist: Path, tmp: Path, seconds: float, learn: bool = False) -> List[str]:
+    """The C master's command line for the loop of LOOP and LINKS (FMUs unpacked into tmp; learn: the MPC's
+    learning layer on)."""
     vrs: Dict[str, Dict[str, str]] = {}
-    args = [str(seconds), "10", str(len(LOOP))]
-    for name, ident, start in LOOP:
+    loop = [(n, i, {**s, "learn": 1} if n == "mpc" and learn else s) for n, i, s in LOOP]
+    args = [str(seconds), "10", str(len(loop))]
+    for name, ident, start in loop:
         guid, vrs[name] = unpack(dist / f"{ident}.fmu", tmp / name)
         args += [str(tmp / name), ident, guid, str(len(start))]
         for var, value in start.items():
@@ -65,13 +67,14 @@ def main() -> int:
     ap.add_argument("--dist", type=Path, default=ROOT / "dist")
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--learn", action="store_true", help="the MPC FMU's learning layer on (learn = 1)")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         exe = tmp / "host"
         subprocess.run(["cc", "-O2", "-std=c99", f"-I{fmi_header_dir()}", "-o", str(exe),
                         str(ROOT / "benchmarks" / "c" / "closed_loop_host.c"), "-ldl"], check=True)
-        args = [str(exe)] + host_arguments(a.dist, tmp, a.seconds)
+        args = [str(exe)] + host_arguments(a.dist, tmp, a.seconds, a.learn)
         rows = []
         for _ in range(a.repeats):
             out = subprocess.run(args, capture_output=True, text=True, check=True).stdout.splitlines()
@@ -83,7 +86,7 @@ def main() -> int:
                          *(np.percentile(loop, q) for q in (50, 99, 99.9)), loop.max(), a.seconds / total])
     r = np.median(np.array(rows), axis=0)
     print(f"C master, {a.seconds:g} s of the sine ({int(a.seconds * 100)} samples of 10 ms), median of {a.repeats} "
-          f"runs:")
+          f"runs{', learning layer on' if a.learn else ''}:")
     print(f"  IPMC_MPC.fmu sampling step: p50 {r[0]:.1f} us  p99 {r[1]:.1f} us  p99.9 {r[2]:.1f} us  max {r[3]:.1f} us")
     print(f"  whole loop per sample:      p50 {r[4]:.1f} us  p99 {r[5]:.1f} us  p99.9 {r[6]:.1f} us  max {r[7]:.1f} us"
           f"   (deadline 10 ms: {1e4 / r[7]:.0f}x margin at the max)")

@@ -6,6 +6,7 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import pytest
@@ -119,7 +120,8 @@ def test_the_qp_solver_answers_only_qps_that_have_an_answer(fmu_dir, monkeypatch
     assert infeasible > 10  # the loop did reach QPs without an answer
 
 
-def _closed_loop_with_the_fmu(fmu_dir: Path, start: dict, stop: float, step: float = 1e-3) -> dict:
+def _closed_loop_with_the_fmu(fmu_dir: Path, start: dict, stop: float, step: float = 1e-3,
+                              record: Optional[dict] = None) -> dict:
     """The nominal bench with IPMC_MPC.fmu stepped first in place of the master's controller."""
     d = bench_system(False, 1, "native").to_dict()
     d["step_size"] = step
@@ -127,7 +129,7 @@ def _closed_loop_with_the_fmu(fmu_dir: Path, start: dict, stop: float, step: flo
     d["connections"] += [["mpc.V_cmd", "driver.V_cmd"], ["sensor.y_meas", "mpc.y_meas"],
                          ["ipmc.v_shunt", "mpc.v_shunt"]]
     d["controller"] = None
-    d["record"].update({"V_mpc": "mpc.V_cmd", "t_sample": "mpc.t_sample"})
+    d["record"].update({"V_mpc": "mpc.V_cmd", "t_sample": "mpc.t_sample", **(record or {})})
     res = Master(SystemDescription.from_dict(d, fmu_dir), fmu_dir).run(stop)
     assert res.error is None, res.error
     return res.columns
@@ -144,6 +146,22 @@ def test_the_mpc_fmu_gives_the_python_masters_voltages(fmu_dir, scenario):
     assert np.max(np.abs(fmu["V_mpc"] - python.columns["V_cmd"])) <= 1e-9
     assert np.max(np.abs(fmu["y_tip"] - python.columns["y_tip"])) <= 1e-12
     assert np.unique(fmu["t_sample"]).size == round(stop / 0.01)  # one sample per 10 ms
+
+
+@needs_cc
+def test_the_mpc_fmu_learns_as_the_python_master_learns(fmu_dir):
+    """learn = 1 on the sine (10 s, six periods, the nominal bench): the same voltages within 1e-9 V as
+    `ipmc control --learn on`, and the same correction (the same C layer inside, ipmcctl_step_learning)."""
+    python = run(fmu_dir, scenario="sine", controller="mpc", plant="native", duration=10.0, learn=True)
+    fmu = _closed_loop_with_the_fmu(fmu_dir, {**SCENARIOS["sine"][0], "learn": 1}, 10.0,
+                                    record={"norm": "mpc.learning_norm"})
+    assert len(fmu["V_mpc"]) == len(python.columns["V_cmd"]) == 10000
+    assert np.max(np.abs(fmu["V_mpc"] - python.columns["V_cmd"])) <= 1e-9
+    norms = python.summary["learning"]["norm_per_period_m"]
+    assert len(norms) == 4 and norms[-1] > 0  # periods 2-5 learned from (the first is the start-up's)
+    assert fmu["norm"][-1] == pytest.approx(norms[-1], rel=1e-9)
+    off = run(fmu_dir, scenario="sine", controller="mpc", plant="native", duration=10.0)
+    assert np.max(np.abs(off.columns["V_cmd"] - python.columns["V_cmd"])) > 1e-6  # it did move the reference
 
 
 @needs_cc
@@ -166,7 +184,8 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
         md = read_model_description({str(fmu_dir / "IPMC_MPC.fmu")!r})
         vr = {{v.name: v.valueReference for v in md.modelVariables}}
         where = extract({str(fmu_dir / "IPMC_MPC.fmu")!r})
-        for case in ("scenario", "limits", "nan", "delays", "negative delay", "tiny R_series", "frequency"):
+        for case in ("scenario", "limits", "nan", "delays", "negative delay", "tiny R_series", "frequency",
+                     "learn a step", "learn no frequency"):
             s = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier="IPMC_MPC", instanceName="x")
             s.instantiate(loggingOn=True)
             s.setupExperiment(startTime=0.0)
@@ -184,6 +203,10 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
                     s.setReal([vr["R_series"]], [5e-324])
                 if case == "frequency":
                     s.setReal([vr["frequency"]], [1e308])
+                if case.startswith("learn"):
+                    s.setInteger([vr["learn"], vr["scenario"]], [1, 1 if case == "learn a step" else 2])
+                if case == "learn no frequency":
+                    s.setReal([vr["frequency"]], [0.0])
                 s.exitInitializationMode()
                 if case == "nan":
                     s.setReal([vr["y_meas"]], [float("nan")])
@@ -203,6 +226,8 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
     assert "REFUSED negative delay" in out and "delay_i = -0.001" in out
     assert "REFUSED tiny R_series" in out and "R_series = 4.94066e-324 Ohm: must be 0" in out
     assert "REFUSED frequency" in out and "parameter frequency = 1e+308 Hz is outside the allowed range" in out
+    assert "REFUSED learn a step" in out and "learn = 1 learns a periodic reference" in out and "scenario = 1" in out
+    assert "REFUSED learn no frequency" in out and "frequency = 0 Hz" in out
     assert "NOT REFUSED" not in r.stdout and r.stdout.strip().endswith("ALIVE")
 
 

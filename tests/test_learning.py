@@ -60,3 +60,32 @@ def test_a_wrong_prediction_model_is_corrected_on_the_sine(fmu_dir):
     L = on.summary["learning"]
     assert L["frequency_Hz"] == 0.6 and len(L["norm_per_period_m"]) >= 10
     assert L["error_rms_per_period_m"][-1] < 0.3 * L["error_rms_per_period_m"][2]
+
+
+@pytest.mark.skipif(__import__("ipmc_fmu.controller.compiled.cache", fromlist=["compiler"]).compiler() is None,
+                    reason="no C compiler: the C controller cannot be built here")
+def test_the_c_layer_learns_what_the_python_layer_learns():
+    """ipmcctl_step_learning (dist/ipmc_controller/, IPMC_MPC.fmu) against HarmonicLearning on one error sequence:
+    a sine's error in its first and third harmonics with noise, over 12 periods: the same periods, error RMS,
+    norms and harmonics to 1e-12 (the same steps; the floor's decisions alike)."""
+    from ipmc_fmu.controller.control import c_controller
+    from ipmc_fmu.controller.control.mpc import MPCConfig
+    from ipmc_fmu.models import IPMCParams
+
+    cfg = MPCConfig()
+    ctl = c_controller.CController(c_controller.load(c_controller.generate_sources(IPMCParams(), cfg)), cfg)
+    ctl.set_learning(0.6, 5, 0.5)
+    layer, rng, w = HarmonicLearning(0.6), np.random.default_rng(8), 2 * math.pi * 0.6
+    for tk in np.arange(0, 12 / 0.6, cfg.Ts):
+        r = 3e-3 * math.sin(w * tk)
+        y = r - (2e-5 * math.sin(w * tk + 0.3) + 4e-6 * math.sin(3 * w * tk) + rng.normal(0, 2e-6))
+        layer.observe(tk, r - y)
+        ctl.step_learning(tk, r, y, 0.0, np.zeros(cfg.N))
+        periods, learned, rms, norm, amplitudes = ctl.learning_state()
+        assert (periods, learned) == (len(layer.error_rms), len(layer.norms))
+        if learned:
+            assert rms == pytest.approx(layer.error_rms[-1], rel=1e-12)
+            assert norm == pytest.approx(layer.norms[-1], rel=1e-12)
+            assert amplitudes == pytest.approx([abs(v) for v in layer.theta], rel=1e-12)
+    # the error does not answer (no loop): ten periods add 10 * 0.5 of its harmonics, |(2e-5, 4e-6)| = 2.04e-5
+    assert learned == 10 and norm == pytest.approx(10 * 0.5 * math.hypot(2e-5, 4e-6), rel=0.02), (learned, norm)

@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from ipmc_fmu.controller.compiled.cache import load_library
-from ipmc_fmu.controller.control import scenarios
+from ipmc_fmu.controller.control import learning, scenarios
 from ipmc_fmu.controller.control.compiled_functions import PREFIX, _dense_named
 from ipmc_fmu.controller.control.estimator import EKF, EKFConfig, LoopDelays
 from ipmc_fmu.controller.control.mpc import (
@@ -73,6 +73,10 @@ def _config_header(mpc: MPC, ekf: EKF, p: IPMCParams, functions: Dict[str, ca.Fu
         f"#define IPMCCTL_SINE_AMPLITUDE {_c(scenarios.SINE_AMPLITUDE)}",
         f"#define IPMCCTL_SINE_FREQUENCY {_c(scenarios.SINE_FREQUENCY)}",
         f"#define IPMCCTL_R_SERIES {_c(p.R_series)}",
+        "/* the learning layer of controller/control/learning.py */",
+        f"#define IPMCCTL_LEARN_HARMONICS {learning.HARMONICS}", f"#define IPMCCTL_LEARN_GAIN {_c(learning.GAIN)}",
+        f"#define IPMCCTL_LEARN_SKIP_PERIODS {learning.SKIP_PERIODS}",
+        f"#define IPMCCTL_LEARN_SIGNIFICANCE {_c(learning.SIGNIFICANCE)}",
         f"#define IPMCCTL_IW_SIZE {iw}", f"#define IPMCCTL_W_SIZE {w}",
         f"#define IPMCCTL_ARG_SIZE {args}", f"#define IPMCCTL_RES_SIZE {res}",
         f"static const double IPMCCTL_Z0[{len(ekf.z)}] = {_array(ekf.z)};",
@@ -130,6 +134,11 @@ def load(files: Dict[str, str]) -> Optional[ctypes.CDLL]:
     lib.ipmcctl_set_series_resistance.argtypes = [ctypes.c_void_p, ctypes.c_double]
     lib.ipmcctl_series_resistance.restype = ctypes.c_double
     lib.ipmcctl_series_resistance.argtypes = [ctypes.c_void_p]
+    lib.ipmcctl_set_learning.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_double]
+    lib.ipmcctl_step_learning.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_double,
+                                          ctypes.c_double, P, P]
+    lib.ipmcctl_learning_amplitude.restype = ctypes.c_double
+    lib.ipmcctl_learning_amplitude.argtypes = [ctypes.c_void_p, ctypes.c_int]
     return lib
 
 
@@ -155,6 +164,27 @@ class CController:
         self._ref[:] = ref
         rc = self._lib.ipmcctl_step(self._mem, y_meas, i_meas, self._ref_p, ctypes.byref(self._u))
         return self._u.value, int(rc)
+
+    def set_learning(self, frequency: float, harmonics: int, gain: float) -> None:
+        """The C learning layer for a periodic reference of this frequency (before the first step)."""
+        if self._lib.ipmcctl_set_learning(self._mem, frequency, harmonics, gain):
+            raise ValueError(f"the learning layer takes a frequency > 0 Hz, 1-16 harmonics and a gain in (0, 1]: "
+                             f"{frequency!r} Hz, {harmonics!r}, {gain!r}")
+        self.harmonics = harmonics
+
+    def step_learning(self, t: float, ref_now: float, y_meas: float, i_meas: float, ref) -> tuple:
+        """As step, the reference moved by the C learning layer, which learns from ref_now - y_meas at t."""
+        self._ref[:] = ref
+        rc = self._lib.ipmcctl_step_learning(self._mem, t, ref_now, y_meas, i_meas, self._ref_p,
+                                             ctypes.byref(self._u))
+        return self._u.value, int(rc)
+
+    def learning_state(self) -> tuple:
+        """(periods seen, periods learned from, the last period's error RMS, the correction's norm, |theta_h|)."""
+        periods, learned, rms, norm = ctypes.c_long(), ctypes.c_long(), ctypes.c_double(), ctypes.c_double()
+        self._lib.ipmcctl_learning_state(self._mem, *(ctypes.byref(v) for v in (periods, learned, rms, norm)))
+        amplitudes = [self._lib.ipmcctl_learning_amplitude(self._mem, h) for h in range(1, self.harmonics + 1)]
+        return periods.value, learned.value, rms.value, norm.value, amplitudes
 
     @property
     def z(self) -> np.ndarray:

@@ -48,6 +48,8 @@ class MPCController:
         if cfg.N <= SYMBOLIC_QP_MAX and enabled():  # an invalid configuration raises in generate_sources
             lib = c_controller.load(c_controller.generate_sources(p, cfg, ekf_cfg, prediction_model, vparams))
             self.c = c_controller.CController(lib, cfg, delays) if lib is not None else None
+            if self.c is not None and learning is not None:  # the layer in C too (ipmcctl_step_learning)
+                self.c.set_learning(learning.frequency, len(learning.h), learning.gain)
         if self.c is None:
             self.mpc = MPC(p, cfg, variant=prediction_model, variant_params=vparams)
             self.ekf = EKF(self.mpc.model, ekf_cfg)
@@ -68,14 +70,18 @@ class MPCController:
     def __call__(self, t: float, meas: Dict[str, float]) -> float:
         Ts, N = self.cfg.Ts, self.cfg.N
         t_u = t + self.delays.u  # the plan starts when the command reaches the plant
-        if self.learning is None:
+        if self.learning is None or self.c is not None:  # the C layer moves the reference itself
             ref = [self.reference(t_u + (k + 1) * Ts) for k in range(N)]
         else:  # the reference moved by what the layer learned of the error the loop leaves (learning.py)
             self.learning.observe(t, self.reference(t) - meas["y_meas"])
             ref = [self.reference(tk) + self.learning.correction(tk) for tk in (t_u + (k + 1) * Ts for k in range(N))]
         if self.c is not None:
             t0 = time.perf_counter()
-            u, status = self.c.step(meas["y_meas"], self.current(meas), ref)
+            if self.learning is None:
+                u, status = self.c.step(meas["y_meas"], self.current(meas), ref)
+            else:
+                u, status = self.c.step_learning(t, self.reference(t), meas["y_meas"], self.current(meas), ref)
+                self.learning.follow(*self.c.learning_state())
             self.solve_s.append(time.perf_counter() - t0)
             self.last_solve_ms = self.solve_s[-1] * 1e3
             if status == c_controller.BAD_INPUT:  # a non-finite reading: the command is held, counted

@@ -31,7 +31,7 @@ class HarmonicLearning:
     def __init__(self, frequency: float, harmonics: int = HARMONICS, gain: float = GAIN) -> None:
         if not (math.isfinite(frequency) and frequency > 0):
             raise ValueError(f"the learning layer needs a periodic reference: frequency = {frequency!r} Hz")
-        self.w, self.period, self.gain = 2 * math.pi * frequency, 1.0 / frequency, gain
+        self.frequency, self.w, self.period, self.gain = frequency, 2 * math.pi * frequency, 1.0 / frequency, gain
         self.h = np.arange(1, harmonics + 1)
         self.theta = np.zeros(len(self.h), dtype=complex)  # c(t) = Re sum theta_h e^{j h w t}
         self._sum = np.zeros(len(self.h), dtype=complex)  # the running period's error harmonics
@@ -69,12 +69,20 @@ class HarmonicLearning:
         self._sum[:] = 0.0
         self._count, self._sq = 0, 0.0
 
+    def follow(self, periods: int, learned: int, error_rms: float, norm: float, amplitudes) -> None:
+        """Record what the C layer (ipmcctl_step_learning, the same steps) has learned, as observe would."""
+        if periods > len(self.error_rms):
+            self.error_rms.append(error_rms)
+        if learned > len(self.norms):
+            self.norms.append(norm)
+        self._amplitudes = list(amplitudes)
+
     def summary(self) -> dict:
         """What it learned: the correction's norm after each period learned from, its harmonics (m)."""
         return {"learning": {"frequency_Hz": self.w / (2 * math.pi), "harmonics": int(len(self.h)),
                              "gain": self.gain, "norm_per_period_m": list(self.norms),
                              "error_rms_per_period_m": list(self.error_rms),
-                             "amplitudes_m": [float(abs(v)) for v in self.theta]}}
+                             "amplitudes_m": getattr(self, "_amplitudes", [float(abs(v)) for v in self.theta])}}
 
 
 def for_reference(frequency: Optional[float]) -> Optional[HarmonicLearning]:

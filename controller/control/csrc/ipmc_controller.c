@@ -18,6 +18,19 @@
 #define TOL IPMCCTL_EXCESS_TOL
 #define PI 3.14159265358979323846 /* math.pi */
 
+#define NH IPMCCTL_LEARN_MAX_HARMONICS
+
+/* the learning layer's state (learning.py HarmonicLearning, the same steps in the same order) */
+typedef struct {
+    int on, harmonics;
+    double w, period, gain;
+    double theta_re[NH], theta_im[NH]; /* c(t) = Re sum theta_h e^{j h w t} */
+    double sum_re[NH], sum_im[NH];     /* the running period's error harmonics */
+    double sq;                         /* the running period's sum of squared errors */
+    long count, index, periods, learned;
+    double error_rms, norm;            /* the last period's error RMS, the correction's norm after it */
+} learning;
+
 struct ipmcctl {
     double z[NZ], P[NZ * NZ];  /* filter estimate and covariance (column-major) */
     double U[N], u;            /* plan and the command applied now */
@@ -28,7 +41,8 @@ struct ipmcctl {
     long solves, constrained, failures, qp_iterations, restarts;
     int failed_in_row;         /* samples in a row that applied the shifted plan */
     /* scratch of one sample (part of the struct so that a copy is the whole state and nothing is allocated) */
-    double z1[NZ], P1[NZ * NZ], U0[N], Uu[N], Y[N], J[N * N], H[N * N], g[N], rate0[N], excess[3];
+    double z1[NZ], P1[NZ * NZ], U0[N], Uu[N], Y[N], J[N * N], H[N * N], g[N], rate0[N], excess[3], ref[N];
+    learning learn;
     casadi_int iw[IPMCCTL_IW_SIZE + 1];
     casadi_real w[IPMCCTL_W_SIZE + 1];
 };
@@ -307,3 +321,104 @@ int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, do
     *u = U[0];
     return bad < 0 ? IPMCCTL_SET_ASIDE : (ok ? IPMCCTL_OK : IPMCCTL_SOLVER_FAILED);
 }
+
+int ipmcctl_set_learning(ipmcctl* c, double frequency, int harmonics, double gain)
+{
+    if (!(frequency > 0.0) || !isfinite(frequency) || harmonics < 1 || harmonics > NH || !(gain > 0.0 && gain <= 1.0) ||
+        c->started)
+        return IPMCCTL_BAD_LEARNING;
+    learning* L = &c->learn;
+    memset(L, 0, sizeof *L);
+    L->on = 1;
+    L->harmonics = harmonics;
+    L->w = 2.0 * PI * frequency;
+    L->period = 1.0 / frequency;
+    L->gain = gain;
+    return IPMCCTL_OK;
+}
+
+/* the period that ended: its error RMS, and (after the start-up's periods) its harmonics above the noise's floor
+ * added to the correction (learning.py _learn) */
+static void learn_period(learning* L)
+{
+    if (L->count) {
+        L->error_rms = sqrt(L->sq / (double)L->count);
+        L->periods++;
+        if (L->index >= IPMCCTL_LEARN_SKIP_PERIODS) {
+            double floor_ = IPMCCTL_LEARN_SIGNIFICANCE * L->error_rms * sqrt(2.0 / (double)L->count), n2 = 0.0;
+            for (int h = 0; h < L->harmonics; ++h) {
+                double re = 2.0 * L->sum_re[h] / (double)L->count, im = 2.0 * L->sum_im[h] / (double)L->count;
+                if (hypot(re, im) > floor_) {
+                    L->theta_re[h] += L->gain * re;
+                    L->theta_im[h] += L->gain * im;
+                }
+                n2 += L->theta_re[h] * L->theta_re[h] + L->theta_im[h] * L->theta_im[h];
+            }
+            L->norm = sqrt(n2);
+            L->learned++;
+        }
+    }
+    memset(L->sum_re, 0, sizeof L->sum_re);
+    memset(L->sum_im, 0, sizeof L->sum_im);
+    L->count = 0;
+    L->sq = 0.0;
+}
+
+/* one sample's error r - y_meas at t (learning.py observe) */
+static void observe(learning* L, double t, double error)
+{
+    long index = (long)floor(t / L->period + 1e-9);
+    if (index != L->index) {
+        learn_period(L);
+        L->index = index;
+    }
+    if (!isfinite(error)) return;
+    for (int h = 0; h < L->harmonics; ++h) {
+        double y = -(double)(h + 1) * L->w * t;
+        L->sum_re[h] += error * cos(y);
+        L->sum_im[h] += error * sin(y);
+    }
+    L->sq += error * error;
+    L->count++;
+}
+
+static double correction(const learning* L, double t)
+{
+    double c = 0.0;
+    for (int h = 0; h < L->harmonics; ++h) {
+        double y = (double)(h + 1) * L->w * t;
+        c += L->theta_re[h] * cos(y) - L->theta_im[h] * sin(y);
+    }
+    return c;
+}
+
+int ipmcctl_step_learning(ipmcctl* c, double t, double ref_now, double y_meas, double i_meas, const double* ref,
+                          double* u)
+{
+    learning* L = &c->learn;
+    if (!L->on) return ipmcctl_step(c, y_meas, i_meas, ref, u);
+    if (!isfinite(t) || !isfinite(ref_now) || !ref) return IPMCCTL_BAD_INPUT;
+    observe(L, t, ref_now - y_meas);
+    for (int k = 0; k < N; ++k) { /* the plan starts when the command reaches the plant (controllers.py) */
+        double tk = t + c->d_u + (double)(k + 1) * IPMCCTL_TS;
+        c->ref[k] = ref[k] + correction(L, tk);
+    }
+    return ipmcctl_step(c, y_meas, i_meas, c->ref, u);
+}
+
+void ipmcctl_learning_state(const ipmcctl* c, long* periods, long* learned, double* error_rms, double* norm)
+{
+    if (periods) *periods = c->learn.periods;
+    if (learned) *learned = c->learn.learned;
+    if (error_rms) *error_rms = c->learn.error_rms;
+    if (norm) *norm = c->learn.norm;
+}
+
+double ipmcctl_learning_amplitude(const ipmcctl* c, int harmonic)
+{
+    if (harmonic < 1 || harmonic > c->learn.harmonics) return 0.0;
+    return hypot(c->learn.theta_re[harmonic - 1], c->learn.theta_im[harmonic - 1]);
+}
+
+int ipmcctl_learn_harmonics(void) { return IPMCCTL_LEARN_HARMONICS; }
+double ipmcctl_learn_gain(void) { return IPMCCTL_LEARN_GAIN; }

@@ -23,6 +23,8 @@
 #define IPMCCTL_BAD_LIMITS 3
 #define IPMCCTL_BAD_DELAYS 4
 #define IPMCCTL_BAD_SERIES 5
+#define IPMCCTL_BAD_LEARNING 6
+#define IPMCCTL_LEARN_MAX_HARMONICS 16
 
 typedef struct ipmcctl ipmcctl;
 
@@ -37,6 +39,21 @@ int ipmcctl_set_delays(ipmcctl* c, double d_y, double d_i, double d_u);
  * parameter set's, IPMCCTL_R_SERIES): the model predicts the current and the terminal voltage through it. */
 int ipmcctl_set_series_resistance(ipmcctl* c, double R_series);
 int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, double* u);
+/* The learning layer for a periodic reference (controller/control/learning.py, `ipmc control --learn on`), before
+ * the first step: frequency > 0 (Hz, the reference's), 1 <= harmonics <= IPMCCTL_LEARN_MAX_HARMONICS, 0 < gain <= 1
+ * (the build's defaults: IPMCCTL_LEARN_HARMONICS, IPMCCTL_LEARN_GAIN).  Then one sample is
+ *   ipmcctl_step_learning(c, t, ref_now, y_meas, i_meas, ref, &u)
+ * with t the sample's time since the start (s) and ref_now = y_ref(t): the layer learns from the error
+ * ref_now - y_meas, period by period, a correction in the reference's harmonics that it adds to ref[k] before
+ * ipmcctl_step (the constraints hold: it only moves the reference).  Without ipmcctl_set_learning it is ipmcctl_step. */
+int ipmcctl_set_learning(ipmcctl* c, double frequency, int harmonics, double gain);
+int ipmcctl_step_learning(ipmcctl* c, double t, double ref_now, double y_meas, double i_meas, const double* ref,
+                          double* u);
+/* periods seen and learned from, the last period's error RMS (m), the correction's norm (m) */
+void ipmcctl_learning_state(const ipmcctl* c, long* periods, long* learned, double* error_rms, double* norm);
+double ipmcctl_learning_amplitude(const ipmcctl* c, int harmonic); /* |theta_h| (m), harmonic 1 .. harmonics */
+int ipmcctl_learn_harmonics(void);         /* the build's defaults (learning.py HARMONICS, GAIN) */
+double ipmcctl_learn_gain(void);
 
 int ipmcctl_horizon(void);                 /* N samples */
 double ipmcctl_sample_time(void);          /* Ts (s) */

@@ -3,7 +3,8 @@
  * ipmcctl_step runs at each sample instant t_start + k Ts, in the first fmi2DoStep that starts at or after it;
  * V_cmd holds between samples.  The reference over the horizon comes from `scenario`: generated inside
  * (1 step, 2 sine) or the input y_ref held (0).  With loop delays the plan, and so the generated reference,
- * starts delay_u after the sample, when the command reaches the plant.
+ * starts delay_u after the sample, when the command reaches the plant.  With learn = 1 (the sine only) the
+ * controller's learning layer moves it by what it learned of the error the loop leaves (ipmcctl_step_learning).
  */
 #include <math.h>
 #include <stdio.h>
@@ -58,7 +59,19 @@ int backend_init(void* b, double* v, double t0, char* msg, size_t size)
         snprintf(msg, size, "parameter R_series = %g Ohm must be finite", R);
         return BACKEND_ERROR;
     }
-    v[VR_V_CMD] = v[VR_SOLVES] = v[VR_SOLVER_FAILURES] = 0.0;
+    if (v[VR_LEARN] != 0.0) { /* the learning layer: a periodic reference of a known frequency */
+        if ((int)v[VR_SCENARIO] != 2) {
+            snprintf(msg, size, "learn = 1 learns a periodic reference: it needs scenario = 2 (the sine), not "
+                     "scenario = %d", (int)v[VR_SCENARIO]);
+            return BACKEND_ERROR;
+        }
+        if (ipmcctl_set_learning(controller(b), v[VR_FREQUENCY], ipmcctl_learn_harmonics(), ipmcctl_learn_gain()) !=
+            IPMCCTL_OK) {
+            snprintf(msg, size, "learn = 1 needs the sine's frequency > 0 Hz, not frequency = %g Hz", v[VR_FREQUENCY]);
+            return BACKEND_ERROR;
+        }
+    }
+    v[VR_V_CMD] = v[VR_SOLVES] = v[VR_SOLVER_FAILURES] = v[VR_LEARNING_NORM] = 0.0;
     v[VR_T_SAMPLE] = 0.0; /* before the first sample */
     m->t_start = t0;
     return BACKEND_OK;
@@ -74,7 +87,11 @@ static int sample(Mpc* m, ipmcctl* ctl, double* v, double t, char* msg, size_t s
     else
         ipmcctl_preview(sc, v[VR_AMPLITUDE], v[VR_FREQUENCY], t - m->t_start + v[VR_DELAY_U], m->ref);
     long restarts = ipmcctl_restarts(ctl);
-    int rc = ipmcctl_step(ctl, v[VR_Y_MEAS], i, m->ref, &u), was_aside = m->aside;
+    double ts = t - m->t_start;
+    int rc = v[VR_LEARN] != 0.0 ? ipmcctl_step_learning(ctl, ts, ipmcctl_reference(sc, v[VR_AMPLITUDE], v[VR_FREQUENCY],
+                                                                                   ts), v[VR_Y_MEAS], i, m->ref, &u)
+                                : ipmcctl_step(ctl, v[VR_Y_MEAS], i, m->ref, &u);
+    int was_aside = m->aside;
     m->aside = rc == IPMCCTL_SET_ASIDE;
     if (rc == IPMCCTL_BAD_INPUT) {
         snprintf(msg, size, "a non-finite measurement (y_meas = %g m, current = %g A) or reference", v[VR_Y_MEAS], i);
@@ -86,6 +103,7 @@ static int sample(Mpc* m, ipmcctl* ctl, double* v, double t, char* msg, size_t s
     v[VR_T_SAMPLE] = t;
     v[VR_SOLVES] = (double)solves;
     v[VR_SOLVER_FAILURES] = (double)failures;
+    ipmcctl_learning_state(ctl, NULL, NULL, NULL, &v[VR_LEARNING_NORM]);
     if (m->aside && !was_aside) { /* the first of a run of them */
         double f = ipmcctl_implausible();
         snprintf(msg, size, "at t = %g s the reading y_meas = %g m, current = %g A is beyond what the bench can give "
