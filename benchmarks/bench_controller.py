@@ -27,7 +27,9 @@ from ipmc_fmu.models.experiments import NOMINAL_BENCH, SINE_AMPLITUDE, SINE_FREQ
 ROOT = Path(__file__).resolve().parent.parent
 
 # (component, FMU, start values): the stepping order of `ipmc control` with the controller as an FMU
-LOOP = [("mpc", "IPMC_MPC", {"scenario": 2}), ("driver", "VoltageDriver_native", NOMINAL_BENCH["driver"]),
+# (the MPC predicts through the bench's shunt and reads the current as v_shunt / R_series, as the plant has it)
+LOOP = [("mpc", "IPMC_MPC", {"scenario": 2, "R_series": NOMINAL_BENCH["ipmc"]["R_series"]}),
+        ("driver", "VoltageDriver_native", NOMINAL_BENCH["driver"]),
         ("ipmc", "IPMC_native", NOMINAL_BENCH["ipmc"]), ("sensor", "LaserSensor_native", NOMINAL_BENCH["sensor"])]
 LINKS = [("mpc.V_cmd", "driver.V_cmd"), ("driver.V", "ipmc.V"), ("ipmc.y_tip", "sensor.y"),
          ("sensor.y_meas", "mpc.y_meas"), ("ipmc.v_shunt", "mpc.v_shunt")]

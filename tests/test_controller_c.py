@@ -466,3 +466,19 @@ def test_loop_delays_out_of_range_are_refused_with_the_limit():
         LoopDelays(y=0.004, u=0.008).validated(0.01)
     with pytest.raises(ValueError, match="loop delay i = nan s must be a finite number >= 0"):
         LoopDelays(i=float("nan")).validated(0.01)
+
+
+@needs_cc
+@pytest.mark.parametrize("learn", [False, True], ids=["plain", "learning"])
+def test_the_c_master_of_the_benchmark_closes_the_loop_and_tracks(fmu_dir, learn):
+    """benchmarks/bench_controller.py as the README runs it, shortened: its C master steps IPMC_MPC.fmu and the
+    native bench for 5 s of the sine without a refused step, and tracks within 1 um (0.27 um in 60 s)."""
+    import re
+
+    root = Path(__file__).resolve().parent.parent
+    r = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_controller.py"), "--dist", str(fmu_dir),
+                        "--seconds", "5", "--repeats", "1"] + (["--learn"] if learn else []),
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rms = float(re.search(r"tracking RMS ([0-9.]+) um", r.stdout).group(1))
+    assert 0 < rms < 1.0, r.stdout
