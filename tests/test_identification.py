@@ -318,10 +318,9 @@ NOISE = ("white", "relative", "lowpass 2 ms", "lowpass 20 ms + 50 Hz", "quantise
 @pytest.mark.parametrize("kind", NOISE)
 def test_intervals_under_lab_noise(ipmc_fmu, kind):
     """40 seeded strips (draw_truth), each a 20 s record through IPMC.fmu read with 1 % noise of one kind: every
-    parameter's 95 % interval holds the truth in at least 35 of the 40 fits, the errors scatter around zero in
-    units of their reported standard deviation, and under correlated noise the fit finds far fewer independent
-    samples than it has (docs/model.md I4).  Measured: 36-40 of 40 in every class but R_p under 20 ms noise (35);
-    issue 32 asks for 36 (90 %) everywhere, which is not reached yet."""
+    parameter's 95 % interval holds the truth in at least 36 of the 40 fits (issue 32's 90 %), the errors scatter
+    around zero in units of their reported standard deviation, and under correlated noise the fit finds far fewer
+    independent samples than it has (docs/model.md I4).  Measured: 36-40 of 40 in every class and parameter."""
     from ipmc_fmu.controller.identification.fit import Record
 
     dt, covered, z, effective = 1e-3, {n: 0 for n in FITTED}, {n: [] for n in FITTED}, []
@@ -338,7 +337,7 @@ def test_intervals_under_lab_noise(ipmc_fmu, kind):
             if 0 < e.ci95[0] < e.ci95[1] < np.inf:  # not an interval the fit calls unidentifiable (0 .. inf)
                 z[n].append(np.log(e.value / truth[n]) / (np.log(e.ci95[1] / e.ci95[0]) / (2 * 1.96)))
         effective.append(res.effective_samples / (2 * len(V)))  # two channels
-    assert all(c >= 35 for c in covered.values()), covered
+    assert all(c >= 36 for c in covered.values()), covered
     assert all(abs(np.mean(v)) < 0.5 for v in z.values()), {n: np.mean(v) for n, v in z.items()}
     low, high = {"lowpass 2 ms": (0.1, 0.6), "lowpass 20 ms + 50 Hz": (0.0, 0.1)}.get(kind, (0.5, 2.0))
     assert low < np.median(effective) < high, np.median(effective)

@@ -615,6 +615,7 @@ def _fit(records, start: IPMCParams, options: FitOptions, max_evaluations, log, 
                      options.offsets)
     sol = joint.solve(max_evaluations)
     joint, sol = _reweighted(joint, sol, max_evaluations)
+    joint, sol = _off_the_bounds(joint, sol, start, max_evaluations)
     converged, evaluations = converged and sol.converged, evaluations + joint.evaluations
     if log:
         log(f"identify: all parameters after {evaluations} model evaluations")
@@ -642,6 +643,31 @@ def _reweighted(joint: "_Problem", sol: _Solution, max_evaluations: int) -> Tupl
         again.theta, again.evaluations = joint.theta.copy(), joint.evaluations  # the pre-holds too
         sol, joint = again.solve(max_evaluations), again
     return joint, sol
+
+
+def _off_the_bounds(joint: "_Problem", sol: _Solution, start: IPMCParams,
+                    max_evaluations: int) -> Tuple["_Problem", _Solution]:
+    """A joint fit that left an electrical parameter at its bound, tried again from the start's electrical
+    parameters (and the fitted rest); the one of lower cost at the first one's weights is kept.
+
+    At a bound of its log coordinate a parameter's effect, and so its gradient, has all but vanished (c_1 at 1e-6
+    leaves the capacitance's growth out, whatever beta_c): the fit cannot come back from there, even when the
+    strip's optimum is elsewhere (under 20 ms-correlated noise the electrical stage, on the current alone, went
+    there once in 200 strips, and the joint fit stayed with a cost 7 % above the strip's optimum)."""
+    lo, hi = joint.bounds()
+    cols = np.array(ELECTRICAL_COLUMNS)
+    if not np.any((joint.theta[cols] <= lo[cols] + 1e-6) | (joint.theta[cols] >= hi[cols] - 1e-6)):
+        return joint, sol
+    theta = joint.theta.copy()
+    theta[cols] = _coordinates(start)[cols]
+    again = _Problem(joint.records, joint.base, theta[:PREHOLD], joint.free, joint.sigma, joint.offsets)
+    again.theta, again.evaluations = theta, joint.evaluations
+    other = again.solve(max_evaluations)
+    other_joint, other = _reweighted(again, other, max_evaluations)
+    better = float(np.sum(joint.residual(other.x) ** 2)) < float(sol.fun @ sol.fun)
+    kept, kept_sol = (other_joint, other) if better else (joint, sol)
+    kept.evaluations = other_joint.evaluations + 1  # the try counts, and the comparison
+    return kept, kept_sol
 
 
 def _joint_result(joint: "_Problem", sol: _Solution, options: FitOptions, warn, converged, evaluations, t0,
