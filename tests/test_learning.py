@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from ipmc_fmu.controller.compiled import cache
 from ipmc_fmu.controller.control.learning import HarmonicLearning
 from ipmc_fmu.controller.experiments.closed_loop import RunSettings, run
 
@@ -62,8 +63,7 @@ def test_a_wrong_prediction_model_is_corrected_on_the_sine(fmu_dir):
     assert L["error_rms_per_period_m"][-1] < 0.3 * L["error_rms_per_period_m"][2]
 
 
-@pytest.mark.skipif(__import__("ipmc_fmu.controller.compiled.cache", fromlist=["compiler"]).compiler() is None,
-                    reason="no C compiler: the C controller cannot be built here")
+@pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
 def test_the_c_layer_learns_what_the_python_layer_learns():
     """ipmcctl_step_learning (dist/ipmc_controller/, IPMC_MPC.fmu) against HarmonicLearning on one error sequence:
     a sine's error in its first and third harmonics with noise, over 12 periods: the same periods, error RMS,

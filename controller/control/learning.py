@@ -39,6 +39,7 @@ class HarmonicLearning:
         self.norms: List[float] = []  # |theta| at the end of each period learned from (m)
         self.error_rms: List[float] = []  # the error's RMS over each period (m)
         self._sq = 0.0
+        self._amplitudes: Optional[List[float]] = None  # |theta_h| as the C layer reports it (follow)
 
     def correction(self, t: float) -> float:
         """c(t) in m."""
@@ -82,7 +83,8 @@ class HarmonicLearning:
         return {"learning": {"frequency_Hz": self.w / (2 * math.pi), "harmonics": int(len(self.h)),
                              "gain": self.gain, "norm_per_period_m": list(self.norms),
                              "error_rms_per_period_m": list(self.error_rms),
-                             "amplitudes_m": getattr(self, "_amplitudes", [float(abs(v)) for v in self.theta])}}
+                             "amplitudes_m": (self._amplitudes if self._amplitudes is not None
+                                              else [float(abs(v)) for v in self.theta])}}
 
 
 def for_reference(frequency: Optional[float]) -> Optional[HarmonicLearning]:
