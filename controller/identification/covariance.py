@@ -23,7 +23,9 @@ from typing import List, Tuple
 
 import numpy as np
 
-BLOCK_FACTOR = 10.0
+# blocks of 20 correlation times: the batch means lose the correlation across the blocks' edges, a bias of about
+# one correlation time per block (at 10, the intervals of R_p, r_0 and E under 20 ms noise were 5-10 % narrow)
+BLOCK_FACTOR = 20.0
 MIN_BLOCK = 20
 MAX_LAG = 2000  # samples: the autocorrelation is summed up to here at most
 MAX_ORDER = 60  # of the residuals' autoregressive model (a 50 Hz tone at 1 kHz takes some 40)
