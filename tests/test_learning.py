@@ -81,11 +81,11 @@ def test_the_c_layer_learns_what_the_python_layer_learns():
         y = r - (2e-5 * math.sin(w * tk + 0.3) + 4e-6 * math.sin(3 * w * tk) + rng.normal(0, 2e-6))
         layer.observe(tk, r - y)
         ctl.step_learning(tk, r, y, 0.0, np.zeros(cfg.N))
-        periods, learned, rms, norm, amplitudes = ctl.learning_state()
+        periods, learned, rms, norm = ctl.learning_state()
         assert (periods, learned) == (len(layer.error_rms), len(layer.norms))
         if learned:
             assert rms == pytest.approx(layer.error_rms[-1], rel=1e-12)
             assert norm == pytest.approx(layer.norms[-1], rel=1e-12)
-            assert amplitudes == pytest.approx([abs(v) for v in layer.theta], rel=1e-12)
+            assert ctl.learning_amplitudes() == pytest.approx([abs(v) for v in layer.theta], rel=1e-12)
     # the error does not answer (no loop): ten periods add 10 * 0.5 of its harmonics, |(2e-5, 4e-6)| = 2.04e-5
     assert learned == 10 and norm == pytest.approx(10 * 0.5 * math.hypot(2e-5, 4e-6), rel=0.02), (learned, norm)

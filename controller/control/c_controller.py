@@ -180,11 +180,14 @@ class CController:
         return self._u.value, int(rc)
 
     def learning_state(self) -> tuple:
-        """(periods seen, periods learned from, the last period's error RMS, the correction's norm, |theta_h|)."""
+        """(periods seen, periods learned from, the last period's error RMS, the correction's norm)."""
         periods, learned, rms, norm = ctypes.c_long(), ctypes.c_long(), ctypes.c_double(), ctypes.c_double()
         self._lib.ipmcctl_learning_state(self._mem, *(ctypes.byref(v) for v in (periods, learned, rms, norm)))
-        amplitudes = [self._lib.ipmcctl_learning_amplitude(self._mem, h) for h in range(1, self.harmonics + 1)]
-        return periods.value, learned.value, rms.value, norm.value, amplitudes
+        return periods.value, learned.value, rms.value, norm.value
+
+    def learning_amplitudes(self) -> list:
+        """|theta_h| of the correction's harmonics (m)."""
+        return [self._lib.ipmcctl_learning_amplitude(self._mem, h) for h in range(1, self.harmonics + 1)]
 
     @property
     def z(self) -> np.ndarray:

@@ -132,7 +132,9 @@ class MPCController:
                 **self._learned()}
 
     def _learned(self) -> dict:
-        return self.learning.summary() if self.learning is not None else {"learning": None}
+        if self.learning is None:
+            return {"learning": None}
+        return self.learning.summary(self.c.learning_amplitudes() if self.c is not None else None)
 
     def adapted(self) -> dict:
         """The adapted parameters' final factors and values, and the output offset (m) the filter ends with."""

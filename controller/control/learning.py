@@ -39,7 +39,6 @@ class HarmonicLearning:
         self.norms: List[float] = []  # |theta| at the end of each period learned from (m)
         self.error_rms: List[float] = []  # the error's RMS over each period (m)
         self._sq = 0.0
-        self._amplitudes: Optional[List[float]] = None  # |theta_h| as the C layer reports it (follow)
 
     def correction(self, t: float) -> float:
         """c(t) in m."""
@@ -70,20 +69,20 @@ class HarmonicLearning:
         self._sum[:] = 0.0
         self._count, self._sq = 0, 0.0
 
-    def follow(self, periods: int, learned: int, error_rms: float, norm: float, amplitudes) -> None:
+    def follow(self, periods: int, learned: int, error_rms: float, norm: float) -> None:
         """Record what the C layer (ipmcctl_step_learning, the same steps) has learned, as observe would."""
         if periods > len(self.error_rms):
             self.error_rms.append(error_rms)
         if learned > len(self.norms):
             self.norms.append(norm)
-        self._amplitudes = list(amplitudes)
 
-    def summary(self) -> dict:
-        """What it learned: the correction's norm after each period learned from, its harmonics (m)."""
+    def summary(self, amplitudes: Optional[List[float]] = None) -> dict:
+        """What it learned: the correction's norm after each period learned from, its harmonics (m; amplitudes:
+        the C layer's |theta_h|, when it learned)."""
         return {"learning": {"frequency_Hz": self.w / (2 * math.pi), "harmonics": int(len(self.h)),
                              "gain": self.gain, "norm_per_period_m": list(self.norms),
                              "error_rms_per_period_m": list(self.error_rms),
-                             "amplitudes_m": (self._amplitudes if self._amplitudes is not None
+                             "amplitudes_m": (amplitudes if amplitudes is not None
                                               else [float(abs(v)) for v in self.theta])}}
 
 

@@ -353,6 +353,12 @@ class _Problem:
         self.channels = [c for c in ("i", "y") if c in sigma]
         self.evaluations = 0
 
+    def continued(self, theta: np.ndarray, sigma: Dict[str, List[float]]) -> "_Problem":
+        """The same problem from theta (its pre-holds included) with these weights, its evaluations counted on."""
+        again = _Problem(self.records, self.base, theta, self.free, sigma, self.offsets)
+        again.theta, again.evaluations = np.array(theta, dtype=float), self.evaluations
+        return again
+
     def params(self, theta: np.ndarray) -> Tuple[IPMCParams, float]:
         """(parameters, mode frequency omega) of a full coordinate vector."""
         vals = {n: float(np.exp(v)) for n, v in zip(ELECTRICAL, theta[:K_Y], strict=True)}
@@ -639,9 +645,8 @@ def _reweighted(joint: "_Problem", sol: _Solution, max_evaluations: int) -> Tupl
         moved = max(abs(a / b - 1.0) for c in sigma for a, b in zip(sigma[c], joint.sigma[c], strict=True))
         if not moved > REWEIGHT_TOLERANCE or joint.evaluations >= max_evaluations:
             break
-        again = _Problem(joint.records, joint.base, joint.theta, joint.free, sigma, joint.offsets)
-        again.theta, again.evaluations = joint.theta.copy(), joint.evaluations  # the pre-holds too
-        sol, joint = again.solve(max_evaluations), again
+        joint = joint.continued(joint.theta, sigma)
+        sol = joint.solve(max_evaluations)
     return joint, sol
 
 
@@ -660,8 +665,7 @@ def _off_the_bounds(joint: "_Problem", sol: _Solution, start: IPMCParams,
         return joint, sol
     theta = joint.theta.copy()
     theta[cols] = _coordinates(start)[cols]
-    again = _Problem(joint.records, joint.base, theta[:PREHOLD], joint.free, joint.sigma, joint.offsets)
-    again.theta, again.evaluations = theta, joint.evaluations
+    again = joint.continued(theta, joint.sigma)
     other = again.solve(max_evaluations)
     other_joint, other = _reweighted(again, other, max_evaluations)
     better = float(np.sum(joint.residual(other.x) ** 2)) < float(sol.fun @ sol.fun)
