@@ -191,7 +191,6 @@ class PlantStepper:
     def reset(self, x: Sequence[float] = REST) -> None:
         """Set the state (default: at rest)."""
         self.x: List[float] = [float(v) for v in x]
-        self.x_before_last_step = self.x
         self._y_qs = quasi_static_at(self.x, self.p)
 
     def coefficients(self, h: float) -> Tuple[float, ...]:
@@ -240,8 +239,16 @@ class PlantStepper:
         if not math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + y):  # nan/inf anywhere
             raise ValueError(f"the state became non-finite stepping {dt!r} s at V = {V!r} V; "
                              f"the parameters are outside the range the integrator can resolve")
-        self.x_before_last_step, self.x, self._y_qs = self.x, list(x), y
+        self.x, self._y_qs = list(x), y
         return a if a is not None else algebraic(x, V, self.p)
+
+    def checkpoint(self) -> tuple:
+        """The state as it is, for rewind (references: a step replaces the state, it never changes it in place)."""
+        return self.x, self._y_qs
+
+    def rewind(self, mark: tuple) -> None:
+        """Back to the state of a checkpoint, exactly (the sub-step's quasi-static tip too)."""
+        self.x, self._y_qs = mark
 
     def outputs(self, V: float) -> Algebraic:
         """Algebraic outputs at the current state for input V."""

@@ -394,3 +394,82 @@ def test_ctrl_c_while_a_python_fmu_steps_abandons_the_call_and_leaves_the_instan
     assert set(out["errors"]) <= {3}, out  # fmi2Error only
     assert out["messages"] >= 1, out  # some landed inside the FMU's Python (it spends most of the time there)
     assert out["y_after"] == out["y_reference"], out
+
+
+# Every point of a step of the Python slaves where CPython raises a Ctrl-C's KeyboardInterrupt (it checks for
+# signals at function entry, loop back-edges and after each call: the opcode after one), tried one at a time: the
+# step either succeeds with the state of a step without interrupt, or fails (False, or the interrupt raised on to
+# the C, which reports fmi2Error) with the state as it was.  In-process slaves in a child (the slave passes the
+# interrupt to the host by _thread.interrupt_main, which the child ignores).
+STEP_TRANSACTION_CHILD = """
+import dis, json, signal, sys
+signal.signal(signal.SIGINT, lambda *_: None)
+from ipmc_fmu.fmu_src.slaves.ipmc import IPMC
+from ipmc_fmu.fmu_src.slaves.laser_sensor import LaserSensor
+from ipmc_fmu.fmu_src.slaves.voltage_driver import VoltageDriver
+KIND = {{"IPMC": (IPMC, "V", 0.1, {{}}), "IPMC_variant": (IPMC, "V", 0.1, {{"variant": 1}}),
+         "LaserSensor": (LaserSensor, "y", 1e-3, {{}}), "VoltageDriver": (VoltageDriver, "V_cmd", 0.1, {{}})}}[{kind!r}]
+CALLS = {{n for n in dis.opmap if n.startswith("CALL")}}
+CHECKED = {{"RESUME", "JUMP_BACKWARD", "JUMP_ABSOLUTE"}}
+def fresh():
+    cls, inp, value, params = KIND
+    s = cls(instance_name="a", resources="", visible=False, logging_callback=None)
+    for name, v in params.items():
+        next(var for var in s.vars.values() if var.name == name).setter(v)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    setattr(s, inp, value)
+    for k in range(5):
+        assert s.do_step(k * 1e-3, 1e-3)
+    return s
+def state(s):
+    return json.dumps(s._snapshot(), sort_keys=True) + repr(s.get_real(sorted(s._real_getter_table())))
+def step(s, at):
+    seen, last = [0], {{}}
+    def tracer(frame, event, arg):
+        frame.f_trace_opcodes = True
+        if event == "opcode":
+            name = dis.opname[frame.f_code.co_code[frame.f_lasti]]
+            checked = name in CHECKED or last.get(id(frame)) in CALLS
+            last[id(frame)] = name
+            if checked:
+                seen[0] += 1
+                if seen[0] == at:
+                    raise KeyboardInterrupt
+        return tracer
+    sys.settrace(tracer)
+    try:
+        r = s.do_step(5e-3, 1e-3)
+    except KeyboardInterrupt:
+        r = None
+    finally:
+        sys.settrace(None)
+    return r, seen[0] >= at
+ref = fresh()
+ref.do_step(5e-3, 1e-3)
+full = state(ref)
+out = {{"points": 0, "failed": 0, "wrong": []}}
+while True:
+    s = fresh()
+    before = state(s)
+    r, hit = step(s, out["points"] + 1)
+    if not hit:
+        break
+    out["points"] += 1
+    after = state(s)
+    out["failed"] += r is not True
+    if not (after == full if r is True else after == before):
+        out["wrong"].append([out["points"], r, after == before, after == full])
+print("RESULT", json.dumps(out))
+"""
+
+
+@pytest.mark.parametrize("kind", ["IPMC", "IPMC_variant", "LaserSensor", "VoltageDriver"])
+def test_a_ctrl_c_anywhere_in_a_python_step_fails_it_unchanged_or_lets_it_finish(kind):
+    """A Ctrl-C at each point of a step where Python can raise it: the step is all or nothing."""
+    r = subprocess.run([sys.executable, "-c", STEP_TRANSACTION_CHILD.format(kind=kind)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])
+    assert out["points"] >= 20 and out["failed"] >= 20, out  # it reached the step's code, and interrupts failed it
+    assert out["wrong"] == [], out

@@ -13,6 +13,8 @@
   ModelStructure/InitialUnknowns.
 * FMU state: `_snapshot()` / `_restore()` of the subclass, with rollback when a
   restore fails, and unreadable serialized states refused.
+* A step is a transaction (`_mark()` / `_rewind()`): one that fails, or that the host's
+  Ctrl-C interrupts anywhere in it, leaves the state as it was.
 
 pythonfmu finds the slave class with the regex `class X(Fmi2Slave):`, so slave
 modules import this class *as* Fmi2Slave.
@@ -216,9 +218,9 @@ class GuardedSlave(_PythonFmuSlave):
         x = self._exchange
         if x is None or not x.pending.value:
             return
-        x.pending.value = 0
         for vr, value in zip(x.vr_in, x.inputs[:], strict=True):
             self.vars[vr].setter(value)
+        x.pending.value = 0  # last: inputs an interrupt leaves half applied are applied again by the next call
 
     def _publish(self) -> None:
         """Write the Real outputs into the C's exchange, which then answers fmi2GetReal of them itself."""
@@ -319,6 +321,10 @@ class GuardedSlave(_PythonFmuSlave):
         self._publish()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        # The host's Ctrl-C raises KeyboardInterrupt at any bytecode of this call when the host is Python (one
+        # interpreter): the step is a transaction, so that an interrupted call either fails with the state as
+        # it was or is not interrupted at all.  One that lands before the snapshot, or in the inputs (applied
+        # again next time, since they stay pending until all are set), reaches the C, which reports it.
         self._error = 0
         try:
             self._take_inputs()
@@ -328,19 +334,40 @@ class GuardedSlave(_PythonFmuSlave):
         if not self._initialized:
             self._fail("fmi2DoStep called before the FMU was initialised successfully")
             return False
+        before = self._mark()
         try:
             self._advance(current_time, step_size)
+            self._publish()
+            return True
         except KeyboardInterrupt:  # the host's Ctrl-C: this step is abandoned, the instance stays usable
+            self._roll_back(before)
             self._fail(f"step at t = {current_time!r} s with h = {step_size!r} s interrupted; the state is unchanged")
             import _thread
 
             _thread.interrupt_main()  # the Ctrl-C is the host's: its Python sees it right after this call
             return False
-        except Exception as err:  # noqa: BLE001 - _advance commits nothing before it succeeds
+        except Exception as err:  # noqa: BLE001
+            self._roll_back(before)
             self._fail(f"step at t = {current_time!r} s with h = {step_size!r} s failed: {err}")
             return False
-        self._publish()
-        return True
+
+    def _mark(self):
+        """What _rewind needs to undo a step (default: a snapshot; a subclass may keep less)."""
+        return self._snapshot()
+
+    def _rewind(self, mark) -> None:
+        """Undo the steps since _mark (default: restore the snapshot)."""
+        self._restore(mark)
+
+    def _roll_back(self, before) -> None:
+        """The state of `before` (a _mark) restored and published, whatever Ctrl-Cs land meanwhile."""
+        while True:
+            try:
+                self._rewind(before)
+                self._publish()
+                return
+            except KeyboardInterrupt:  # a second Ctrl-C: the host still gets one, at the end of the call
+                continue
 
     def terminate(self):
         self._mode = MODE_TERMINATED

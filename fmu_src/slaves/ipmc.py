@@ -160,16 +160,23 @@ class IPMC(guarded_slave.GuardedSlave):
 
     def _advance(self, t: float, dt: float) -> None:
         V, over = self._limit(self.V)
-        a = self._stepper.advance(V, dt)  # raises before changing the state
+        a = self._stepper.advance(V, dt)
         if self._variant is not None:
-            before = self._stepper.x_before_last_step
-            try:
-                a = a._replace(y_tip=self._variant.step(V, a.i, dt))
-            except BaseException:  # an error or the host's Ctrl-C: the plant goes back too
-                self._stepper.reset(before)
-                raise
+            a = a._replace(y_tip=self._variant.step(V, a.i, dt))
         self._V_applied, self._overvoltage = V, over
         self._refresh(a)
+
+    def _mark(self) -> tuple:
+        # every step's rollback point: references only (a step replaces these objects, it does not change them)
+        v = self._variant
+        return (self._stepper.checkpoint(), None if v is None else (v.x, v.y), self._V_applied, self._overvoltage,
+                self._outputs, self._profile_cache)
+
+    def _rewind(self, mark: tuple) -> None:
+        checkpoint, variant, self._V_applied, self._overvoltage, self._outputs, self._profile_cache = mark
+        self._stepper.rewind(checkpoint)
+        if variant is not None:
+            self._variant.x, self._variant.y = variant
 
     def _refresh(self, a=None) -> None:
         if a is None:

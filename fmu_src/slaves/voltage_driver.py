@@ -36,12 +36,7 @@ class VoltageDriver(guarded_slave.GuardedSlave):
         self._model = voltage_driver.VoltageDriver(p)
 
     def _advance(self, t: float, dt: float) -> None:
-        before = self._model.get_state()
-        try:
-            self._model.step(float(self.V_cmd), dt)
-        except Exception:
-            self._model.set_state(before)
-            raise
+        self._model.step(float(self.V_cmd), dt)  # undone by do_step's rollback if it fails
 
     def _snapshot(self) -> dict:
         return {"model": self._model.get_state(), "V_cmd": self.V_cmd}
