@@ -337,24 +337,35 @@ INTERRUPT_CHILD = """
     th = threading.Thread(target=sender)
     th.start()
     interrupts, errors, k, running = 0, [], 0, True
-    while running:
-        try:  # the loop's test inside the try: an interrupt may land anywhere
-            running = k < n or th.is_alive()
-            if running:
-                f.setReal(vin, [{value!r}])
-                f.doStep(k * h, h)
-                k += 1
+    # Python raises a Ctrl-C at a loop's back-edge too, outside any try in its body: the stepping loop runs inside
+    # a try, and the loop that restarts it counts its interrupt only once back inside (the sender waits for the
+    # count), so that no Ctrl-C can arrive at the one back-edge left unguarded
+    while True:
+        try:
+            counted[0] = interrupts
+            k = int(round(f.getRealStatus(2) / h))  # where the FMU is (an interrupt may have come before k += 1)
+            while running:
+                try:
+                    running = k < n or th.is_alive()
+                    if running:
+                        f.setReal(vin, [{value!r}])
+                        f.doStep(k * h, h)
+                        k += 1
+                except KeyboardInterrupt:
+                    interrupts += 1
+                    counted[0] = interrupts
+                    running = True
+                except FMICallException as err:
+                    errors.append(err.status)
+                try:  # an interrupt may land between a step and the count: the FMU's own time says where it is
+                    k = int(round(f.getRealStatus(2) / h))
+                except KeyboardInterrupt:
+                    interrupts += 1
+                    counted[0] = interrupts
+                    running = True
+            break
         except KeyboardInterrupt:
             interrupts += 1
-            counted[0] = interrupts
-            running = True
-        except FMICallException as err:
-            errors.append(err.status)
-        try:  # an interrupt may land between a step and the count: the FMU's own time says where it is
-            k = int(round(f.getRealStatus(2) / h))
-        except KeyboardInterrupt:
-            interrupts += 1
-            counted[0] = interrupts
             running = True
     late = [0]  # a Ctrl-C still pending when the sender ends: counted by this handler, whenever it runs
     while True:
