@@ -132,6 +132,18 @@ class LaserSensor:
         y_meas, v_out, in_range = read(self.z, self.noise, p.range, p.resolution, p.v_full)
         return y_meas, v_out, bool(in_range)
 
+    def checkpoint(self) -> tuple:
+        """The state as it is, for rewind: only what a step changes (the noise generator's state when it draws)."""
+        return (self.t, self.z, self.noise, tuple(self.history) if self.history else None,
+                self.rng.bit_generator.state if self.p.noise_sigma > 0 else None)
+
+    def rewind(self, mark: tuple) -> None:
+        """Back to the state of a checkpoint, exactly."""
+        self.t, self.z, self.noise, history, rng = mark
+        self.history = deque(history or ())
+        if rng is not None:
+            self.rng.bit_generator.state = rng
+
     def get_state(self) -> Dict[str, Any]:
         """Everything needed to continue bit-exactly (JSON-serialisable)."""
         return {"t": self.t, "z": self.z, "noise": self.noise, "history": [list(h) for h in self.history],

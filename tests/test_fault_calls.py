@@ -419,7 +419,9 @@ from ipmc_fmu.fmu_src.slaves.ipmc import IPMC
 from ipmc_fmu.fmu_src.slaves.laser_sensor import LaserSensor
 from ipmc_fmu.fmu_src.slaves.voltage_driver import VoltageDriver
 KIND = {{"IPMC": (IPMC, "V", 0.1, {{}}), "IPMC_variant": (IPMC, "V", 0.1, {{"variant": 1}}),
-         "LaserSensor": (LaserSensor, "y", 1e-3, {{}}), "VoltageDriver": (VoltageDriver, "V_cmd", 0.1, {{}})}}[{kind!r}]
+         "LaserSensor": (LaserSensor, "y", 1e-3, {{}}),
+         "LaserSensor_noise_dead_time": (LaserSensor, "y", 1e-3, {{"noise_sigma": 5e-6, "response_model": 2}}),
+         "VoltageDriver": (VoltageDriver, "V_cmd", 0.1, {{}})}}[{kind!r}]
 CALLS = {{n for n in dis.opmap if n.startswith("CALL")}}
 CHECKED = {{"RESUME", "JUMP_BACKWARD", "JUMP_ABSOLUTE"}}
 def fresh():
@@ -475,7 +477,8 @@ print("RESULT", json.dumps(out))
 """
 
 
-@pytest.mark.parametrize("kind", ["IPMC", "IPMC_variant", "LaserSensor", "VoltageDriver"])
+@pytest.mark.parametrize("kind", ["IPMC", "IPMC_variant", "LaserSensor", "LaserSensor_noise_dead_time",
+                                  "VoltageDriver"])
 def test_a_ctrl_c_anywhere_in_a_python_step_fails_it_unchanged_or_lets_it_finish(kind):
     """A Ctrl-C at each point of a step where Python can raise it: the step is all or nothing."""
     r = subprocess.run([sys.executable, "-c", STEP_TRANSACTION_CHILD.format(kind=kind)],

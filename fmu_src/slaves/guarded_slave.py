@@ -321,10 +321,11 @@ class GuardedSlave(_PythonFmuSlave):
         self._publish()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        # The host's Ctrl-C raises KeyboardInterrupt at any bytecode of this call when the host is Python (one
-        # interpreter): the step is a transaction, so that an interrupted call either fails with the state as
-        # it was or is not interrupted at all.  One that lands before the snapshot, or in the inputs (applied
-        # again next time, since they stay pending until all are set), reaches the C, which reports it.
+        # The host's Ctrl-C raises KeyboardInterrupt anywhere in this call where Python checks for signals when
+        # the host is Python (one interpreter): the step is a transaction, so that an interrupted call either
+        # fails with the state as it was or is not interrupted at all.  One that lands before the mark, or in the
+        # inputs (applied again next time, since they stay pending until all are set), reaches the C, which
+        # reports it.
         self._error = 0
         try:
             self._take_inputs()

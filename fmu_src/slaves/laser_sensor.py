@@ -46,6 +46,14 @@ class LaserSensor(guarded_slave.GuardedSlave):
     def _advance(self, t: float, dt: float) -> None:
         self._reading = self._model.step(float(self.y), dt)
 
+    def _mark(self) -> tuple:
+        # every step's rollback point: the model's checkpoint, not its JSON state (the generator's dict costs 0.7 us)
+        return self._model.checkpoint(), self._reading
+
+    def _rewind(self, mark: tuple) -> None:
+        checkpoint, self._reading = mark
+        self._model.rewind(checkpoint)
+
     def _snapshot(self) -> dict:
         return {"model": self._model.get_state(), "y": self.y}
 
