@@ -115,6 +115,7 @@ def sandwich(J: np.ndarray, r: np.ndarray, segments: List[int]) -> Tuple[np.ndar
     batch = Ainv @ omega @ Ainv
     model = Ainv @ autoregressive_omega(J, r, segments) @ Ainv * n / max(n - k, 1)
     # the larger variance of each parameter, its covariances with the others scaled along (a covariance matrix)
-    scale = np.sqrt(np.maximum(np.diag(batch), np.diag(model)) / np.where(np.diag(batch) > 0, np.diag(batch), 1.0))
+    b = np.diag(batch)
+    scale = np.sqrt(np.maximum(b, np.diag(model)) / np.where(b > 0, b, 1.0))
     cov = batch * np.outer(scale, scale)
     return cov, float(student.ppf(0.975, max(blocks - k, 1))), white
