@@ -410,11 +410,9 @@ def test_ctrl_c_while_a_python_fmu_steps_abandons_the_call_and_leaves_the_instan
 # Every point of a step of the Python slaves where CPython raises a Ctrl-C's KeyboardInterrupt (it checks for
 # signals at function entry, loop back-edges and after each call: the opcode after one), tried one at a time: the
 # step either succeeds with the state of a step without interrupt, or fails (False, or the interrupt raised on to
-# the C, which reports fmi2Error) with the state as it was.  In-process slaves in a child (the slave passes the
-# interrupt to the host by _thread.interrupt_main, which the child ignores).
+# the C, which reports fmi2Error) with the state as it was.  In-process slaves, in a child.
 STEP_TRANSACTION_CHILD = """
-import dis, json, signal, sys
-signal.signal(signal.SIGINT, lambda *_: None)
+import dis, json, sys
 from ipmc_fmu.fmu_src.slaves.ipmc import IPMC
 from ipmc_fmu.fmu_src.slaves.laser_sensor import LaserSensor
 from ipmc_fmu.fmu_src.slaves.voltage_driver import VoltageDriver

@@ -343,10 +343,7 @@ class GuardedSlave(_PythonFmuSlave):
         except KeyboardInterrupt:  # the host's Ctrl-C: this step is abandoned, the instance stays usable
             self._roll_back(before)
             self._fail(f"step at t = {current_time!r} s with h = {step_size!r} s interrupted; the state is unchanged")
-            import _thread
-
-            _thread.interrupt_main()  # the Ctrl-C is the host's: its Python sees it right after this call
-            return False
+            raise  # on to the C, which reports the call failed and raises the Ctrl-C again for the host at its end
         except Exception as err:  # noqa: BLE001
             self._roll_back(before)
             self._fail(f"step at t = {current_time!r} s with h = {step_size!r} s failed: {err}")
