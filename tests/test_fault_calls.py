@@ -485,3 +485,80 @@ def test_a_ctrl_c_anywhere_in_a_python_step_fails_it_unchanged_or_lets_it_finish
     out = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])
     assert out["points"] >= 20 and out["failed"] >= 20, out  # it reached the step's code, and interrupts failed it
     assert out["wrong"] == [], out
+
+
+# The same points, through the FMU in an fmpy host (its Python is the FMU's: the C front, the Python back end and
+# the slave's code unpacked under resources/): each Ctrl-C reaches the host exactly once, the call fails, the
+# instance keeps the state of before it and goes on to the numbers of a step without interrupt.
+CHAIN_CHILD = """
+    import dis
+    CALLS = {{n for n in dis.opmap if n.startswith("CALL")}}
+    CHECKED = {{"RESUME", "JUMP_BACKWARD", "JUMP_ABSOLUTE"}}
+    vin, vy, h = s.vr([{inp!r}]), s.vr([{out!r}]), 1e-3
+    def to_the_sixth_step():
+        f.reset()
+        f.setupExperiment(None, 0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        for k in range(5):
+            f.setReal(vin, [{value!r}])
+            f.doStep(k * h, h)
+    def step(at):
+        seen, last = [0], {{}}
+        def tracer(frame, event, arg):
+            if "/resources/" not in frame.f_code.co_filename:
+                return None  # the FMU's own Python only
+            frame.f_trace_opcodes = True
+            if event == "opcode":
+                name = dis.opname[frame.f_code.co_code[frame.f_lasti]]
+                checked = name in CHECKED or last.get(id(frame)) in CALLS
+                last[id(frame)] = name
+                if checked:
+                    seen[0] += 1
+                    if seen[0] == at:
+                        raise KeyboardInterrupt
+            return tracer
+        hosts, errors = 0, 0
+        sys.settrace(tracer)
+        try:
+            try:
+                f.setReal(vin, [{value!r}])
+                f.doStep(5 * h, h)
+            except FMICallException:
+                errors += 1
+        except KeyboardInterrupt:
+            hosts += 1
+        finally:
+            sys.settrace(None)
+        for _ in range(3):  # an interrupt passed on late would land in one of these calls
+            try:
+                f.getReal(vy)
+            except KeyboardInterrupt:
+                hosts += 1
+        return seen[0] >= at, hosts, errors
+    to_the_sixth_step()
+    before = f.getReal(vy)[0]
+    f.setReal(vin, [{value!r}])
+    f.doStep(5 * h, h)
+    full = f.getReal(vy)[0]
+    out["points"], out["wrong"] = 0, []
+    while True:
+        to_the_sixth_step()
+        hit, hosts, errors = step(out["points"] + 1)
+        if not hit:
+            break
+        out["points"] += 1
+        t, y = f.getRealStatus(2), f.getReal(vy)[0]
+        f.setReal(vin, [{value!r}])
+        f.doStep(5 * h, h)  # then the step without interrupt
+        if not (hosts == 1 and t == 5 * h and y == before and f.getReal(vy)[0] == full):
+            out["wrong"].append([out["points"], hosts, errors, t, y == before])
+"""
+
+
+@pytest.mark.parametrize("kind", ["IPMC", "LaserSensor", "VoltageDriver"])
+def test_a_ctrl_c_anywhere_in_a_python_fmus_step_reaches_the_host_once_and_changes_nothing(fmu_dir, kind):
+    """A Ctrl-C at each point of the FMU's Python where one can land, in fmpy: once to the host, the step undone."""
+    out = run_child(fmu_dir / f"{kind}.fmu", CHAIN_CHILD, inp=INPUT[kind], out=OUTPUT[kind],
+                    value=0.1 if kind != "LaserSensor" else 1e-3)
+    assert out["points"] >= 20 and out["wrong"] == [], out
