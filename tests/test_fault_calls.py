@@ -407,12 +407,39 @@ def test_ctrl_c_while_a_python_fmu_steps_abandons_the_call_and_leaves_the_instan
     assert out["y_after"] == out["y_reference"], out
 
 
+# A trace function raising KeyboardInterrupt at the at-th point where CPython checks for signals (function
+# entry, loop back-edges, and after each call: the opcode after one), in the code objects `mine` accepts; seen[0]
+# counts the points passed.  Spliced into the children below (as {interrupter}).
+INTERRUPTER = """
+import dis
+CALLS = {n for n in dis.opmap if n.startswith("CALL")}
+CHECKED = {"RESUME", "JUMP_BACKWARD", "JUMP_ABSOLUTE"}
+def interrupter(at, mine=lambda code: True):
+    seen, last = [0], {}
+    def tracer(frame, event, arg):
+        if not mine(frame.f_code):
+            return None
+        frame.f_trace_opcodes = True
+        if event == "opcode":
+            name = dis.opname[frame.f_code.co_code[frame.f_lasti]]
+            checked = name in CHECKED or last.get(id(frame)) in CALLS
+            last[id(frame)] = name
+            if checked:
+                seen[0] += 1
+                if seen[0] == at:
+                    raise KeyboardInterrupt
+        return tracer
+    return tracer, seen
+"""
+
+
 # Every point of a step of the Python slaves where CPython raises a Ctrl-C's KeyboardInterrupt (it checks for
 # signals at function entry, loop back-edges and after each call: the opcode after one), tried one at a time: the
 # step either succeeds with the state of a step without interrupt, or fails (False, or the interrupt raised on to
 # the C, which reports fmi2Error) with the state as it was.  In-process slaves, in a child.
 STEP_TRANSACTION_CHILD = """
-import dis, json, sys
+import json, sys
+{interrupter}
 from ipmc_fmu.fmu_src.slaves.ipmc import IPMC
 from ipmc_fmu.fmu_src.slaves.laser_sensor import LaserSensor
 from ipmc_fmu.fmu_src.slaves.voltage_driver import VoltageDriver
@@ -420,8 +447,6 @@ KIND = {{"IPMC": (IPMC, "V", 0.1, {{}}), "IPMC_variant": (IPMC, "V", 0.1, {{"var
          "LaserSensor": (LaserSensor, "y", 1e-3, {{}}),
          "LaserSensor_noise_dead_time": (LaserSensor, "y", 1e-3, {{"noise_sigma": 5e-6, "response_model": 2}}),
          "VoltageDriver": (VoltageDriver, "V_cmd", 0.1, {{}})}}[{kind!r}]
-CALLS = {{n for n in dis.opmap if n.startswith("CALL")}}
-CHECKED = {{"RESUME", "JUMP_BACKWARD", "JUMP_ABSOLUTE"}}
 def fresh():
     cls, inp, value, params = KIND
     s = cls(instance_name="a", resources="", visible=False, logging_callback=None)
@@ -436,18 +461,7 @@ def fresh():
 def state(s):
     return json.dumps(s._snapshot(), sort_keys=True) + repr(s.get_real(sorted(s._real_getter_table())))
 def step(s, at):
-    seen, last = [0], {{}}
-    def tracer(frame, event, arg):
-        frame.f_trace_opcodes = True
-        if event == "opcode":
-            name = dis.opname[frame.f_code.co_code[frame.f_lasti]]
-            checked = name in CHECKED or last.get(id(frame)) in CALLS
-            last[id(frame)] = name
-            if checked:
-                seen[0] += 1
-                if seen[0] == at:
-                    raise KeyboardInterrupt
-        return tracer
+    tracer, seen = interrupter(at)
     sys.settrace(tracer)
     try:
         r = s.do_step(5e-3, 1e-3)
@@ -479,7 +493,7 @@ print("RESULT", json.dumps(out))
                                   "VoltageDriver"])
 def test_a_ctrl_c_anywhere_in_a_python_step_fails_it_unchanged_or_lets_it_finish(kind):
     """A Ctrl-C at each point of a step where Python can raise it: the step is all or nothing."""
-    r = subprocess.run([sys.executable, "-c", STEP_TRANSACTION_CHILD.format(kind=kind)],
+    r = subprocess.run([sys.executable, "-c", STEP_TRANSACTION_CHILD.format(kind=kind, interrupter=INTERRUPTER)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT"))[7:])
@@ -491,9 +505,7 @@ def test_a_ctrl_c_anywhere_in_a_python_step_fails_it_unchanged_or_lets_it_finish
 # the slave's code unpacked under resources/): each Ctrl-C reaches the host exactly once, the call fails, the
 # instance keeps the state of before it and goes on to the numbers of a step without interrupt.
 CHAIN_CHILD = """
-    import dis
-    CALLS = {{n for n in dis.opmap if n.startswith("CALL")}}
-    CHECKED = {{"RESUME", "JUMP_BACKWARD", "JUMP_ABSOLUTE"}}
+    {interrupter}
     vin, vy, h = s.vr([{inp!r}]), s.vr([{out!r}]), 1e-3
     def to_the_sixth_step():
         f.reset()
@@ -504,20 +516,7 @@ CHAIN_CHILD = """
             f.setReal(vin, [{value!r}])
             f.doStep(k * h, h)
     def step(at):
-        seen, last = [0], {{}}
-        def tracer(frame, event, arg):
-            if "/resources/" not in frame.f_code.co_filename:
-                return None  # the FMU's own Python only
-            frame.f_trace_opcodes = True
-            if event == "opcode":
-                name = dis.opname[frame.f_code.co_code[frame.f_lasti]]
-                checked = name in CHECKED or last.get(id(frame)) in CALLS
-                last[id(frame)] = name
-                if checked:
-                    seen[0] += 1
-                    if seen[0] == at:
-                        raise KeyboardInterrupt
-            return tracer
+        tracer, seen = interrupter(at, lambda code: "/resources/" in code.co_filename)  # the FMU's own Python
         hosts, errors = 0, 0
         sys.settrace(tracer)
         try:
@@ -560,5 +559,5 @@ CHAIN_CHILD = """
 def test_a_ctrl_c_anywhere_in_a_python_fmus_step_reaches_the_host_once_and_changes_nothing(fmu_dir, kind):
     """A Ctrl-C at each point of the FMU's Python where one can land, in fmpy: once to the host, the step undone."""
     out = run_child(fmu_dir / f"{kind}.fmu", CHAIN_CHILD, inp=INPUT[kind], out=OUTPUT[kind],
-                    value=0.1 if kind != "LaserSensor" else 1e-3)
+                    value=0.1 if kind != "LaserSensor" else 1e-3, interrupter=INTERRUPTER)
     assert out["points"] >= 20 and out["wrong"] == [], out
