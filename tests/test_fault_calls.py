@@ -320,20 +320,26 @@ INTERRUPT_CHILD = """
         f.enterInitializationMode()
         f.exitInitializationMode()
     setup()
-    sent, counted = [0], [0]
+    sent, counted = [0], [-1]  # the first Ctrl-C waits until the stepping loop, inside its try, counts 0
     def landed():
         return any("interrupted" in m for _, _, m in list(s.log))
+    # the sender says it is done through `done`, not Thread.is_alive: a KeyboardInterrupt inside is_alive marks a
+    # live thread as stopped (CPython 3.11's _wait_for_tstate_lock releases the thread's own lock on the way out)
+    done = [False]
     def sender():  # Ctrl-Cs to this process while it steps: 20, and more until one landed in the FMU's Python
-        while sent[0] < 20 or (sent[0] < 400 and not landed()):
-            # the next one only once the last is counted: two signals pending at once are one (POSIX does not
-            # queue them), which a busy machine would otherwise make of two Ctrl-Cs sent 10 ms apart
-            for _ in range(10000):  # a lost one fails the count below rather than hang the child
-                if counted[0] >= sent[0]:
-                    break
-                threading.Event().wait(0.001)
-            threading.Event().wait(0.01)
-            os.kill(os.getpid(), signal.SIGINT)
-            sent[0] += 1
+        try:
+            while sent[0] < 20 or (sent[0] < 400 and not landed()):
+                # the next one only once the last is counted: two signals pending at once are one (POSIX does not
+                # queue them), which a busy machine would otherwise make of two Ctrl-Cs sent 10 ms apart
+                for _ in range(10000):  # a lost one fails the count below rather than hang the child
+                    if counted[0] >= sent[0]:
+                        break
+                    threading.Event().wait(0.001)
+                threading.Event().wait(0.01)
+                os.kill(os.getpid(), signal.SIGINT)
+                sent[0] += 1
+        finally:
+            done[0] = True
     th = threading.Thread(target=sender)
     th.start()
     interrupts, errors, k, running = 0, [], 0, True
@@ -346,7 +352,7 @@ INTERRUPT_CHILD = """
             k = int(round(f.getRealStatus(2) / h))  # where the FMU is (an interrupt may have come before k += 1)
             while running:
                 try:
-                    running = k < n or th.is_alive()
+                    running = k < n or not done[0]
                     if running:
                         f.setReal(vin, [{value!r}])
                         f.doStep(k * h, h)
@@ -375,10 +381,8 @@ INTERRUPT_CHILD = """
         except KeyboardInterrupt:
             interrupts += 1
     th.join()  # every os.kill returned before the sender ended: its signal is pending or handled by now
-    signal.signal(signal.SIGINT, signal.default_int_handler)  # a call: the pending handlers run before it returns
-    interrupts += late[0]
     messages = [m for lv, _, m in s.log if "interrupted" in m]
-    out["interrupts"], out["errors"], out["messages"] = interrupts, sorted(set(errors)), len(messages)
+    out["errors"], out["messages"] = sorted(set(errors)), len(messages)
     out["sent"] = sent[0]
     out["y_after"] = f.getReal(vy)[0]
     out["k"] = k
@@ -388,6 +392,10 @@ INTERRUPT_CHILD = """
         f.setReal(vin, [{value!r}])
         f.doStep(j * h, h)
     out["y_reference"] = f.getReal(vy)[0]
+    # the handler stays the counting one to the end: a Ctrl-C that arrives late, or one the FMU made up, is
+    # counted (and then breaks interrupts == sent) instead of ending this host somewhere in the rerun
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a call: the pending handlers run before it returns
+    out["interrupts"] = interrupts + late[0]
 """
 
 OUTPUT = {"IPMC": "y_tip", "LaserSensor": "y_meas", "VoltageDriver": "V"}
