@@ -109,7 +109,9 @@ def baselines(dist: Path, T: float, nominal: IPMCParams) -> None:
 ISSUE_33 = (("the same strip", {}, "physics", 3.12),
             ("R_p x0.8, r_0 x1.15, C_0 x0.85, k_y x1.25", {"R_p": 0.8, "r_0": 1.15, "C_0": 0.85, "k_y": 1.25},
              "physics", 18.9),
-            ("--prediction-model xiao", {}, "xiao", 402.0), ("--prediction-model kanno", {}, "kanno", 557.0))
+            ("--prediction-model xiao", {}, "xiao", 402.0), ("--prediction-model kanno", {}, "kanno", 557.0),
+            ("--prediction-model asaka", {}, "asaka", None),
+            ("--prediction-model mallavarapu_leo", {}, "mallavarapu_leo", None))
 
 
 def robustness(dist: Path, T: float, nominal: IPMCParams) -> None:
@@ -126,7 +128,7 @@ def robustness(dist: Path, T: float, nominal: IPMCParams) -> None:
             last = t >= t[-1] - 5 / 0.6
             tail = float(np.sqrt(np.mean((c["y_tip"][last] - c["y_ref"][last]) ** 2)))
             cells.append(f"{r.summary['rms_error_m'] * 1e6:8.2f} / {tail * 1e6:6.2f}")
-        print(f"  {label:44s} {issue:8.2f} {cells[0]:>17s} {cells[1]:>17s}")
+        print(f"  {label:44s} {'-' if issue is None else f'{issue:.2f}':>8s} {cells[0]:>17s} {cells[1]:>17s}")
 
 
 if __name__ == "__main__":

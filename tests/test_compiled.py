@@ -51,7 +51,7 @@ def test_the_symbolic_cholesky_solves_a_positive_definite_system():
 
 def test_the_mpc_iteration_is_the_gauss_newton_step_of_its_prediction():
     """Y and J from the prediction's own (Y, h); U - U0 solves H delta = -g (numpy); excess as defined."""
-    cfg = MPCConfig(V_max=P.V_max)
+    cfg = MPCConfig(V_max=P.V_max).for_model("physics")
     mpc = MPC(P, cfg)
     rng = np.random.default_rng(1)
     N = cfg.N

@@ -11,22 +11,40 @@ from ipmc_fmu.controller.control.learning import HarmonicLearning
 from ipmc_fmu.controller.experiments.closed_loop import RunSettings, run
 
 
-def test_it_learns_what_a_loop_of_known_gain_and_delay_leaves():
-    """A loop whose output is 0.8 times the reference it is given, 50 ms late: the error of a sine and its third
-    harmonic falls by (1 - 0.5 * 0.8 e^(-j h w 0.05)) per period, to below 1 % of the first in 12 periods."""
-    f, Ts = 0.6, 0.01
-    layer = HarmonicLearning(f)
+def _learn_a_loop(gain: float, delay: float, periods: int, f: float = 0.6) -> HarmonicLearning:
+    """The layer on a loop whose output is gain times the reference it is given, delay s late (no noise)."""
+    layer, Ts = HarmonicLearning(f), 0.01
     ref = lambda t: 3e-3 * math.sin(2 * math.pi * f * t) + 0.5e-3 * math.sin(6 * math.pi * f * t)  # noqa: E731
-    t = np.arange(0, 14 / f, Ts)
-    y_of = lambda tt: 0.8 * (ref(tt - 0.05) + layer.correction(tt - 0.05))  # noqa: E731
-    for tk in t:
+    y_of = lambda tt: gain * (ref(tt - delay) + layer.correction(tt - delay))  # noqa: E731
+    for tk in np.arange(0, periods / f, Ts):
         layer.observe(tk, ref(tk) - y_of(tk))
+    return layer
+
+
+def test_it_learns_what_a_loop_of_known_gain_and_delay_leaves():
+    """A loop whose output is 0.8 times the reference it is given, 50 ms late: the layer measures that response,
+    0.8 e^(-j h w 0.05), at the sine's harmonics 1 and 3, and then the error falls by 1 - 0.5 per period, to below
+    1 % of the first in 12 periods."""
+    f = 0.6
+    layer = _learn_a_loop(0.8, 0.05, 14, f)
     first, last = layer.error_rms[1], layer.error_rms[-1]
     assert last < 0.01 * first, layer.error_rms
-    # independent: the fundamental's contraction per period, |1 - 0.5 * 0.8 e^{-j w 0.05}|
-    rho = abs(1 - 0.5 * 0.8 * np.exp(-1j * 2 * math.pi * f * 0.05))
-    assert layer.error_rms[6] / layer.error_rms[5] == pytest.approx(rho, abs=0.05)
+    for h in (1, 3):  # independent: the loop's response, from its gain and delay (to 0.03: a period's first 50 ms
+        # still answer the correction of the period before)
+        assert layer.response[h - 1] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * h * f * 0.05), abs=0.03)
+    assert layer.error_rms[-1] / layer.error_rms[-2] == pytest.approx(0.5, abs=0.05)
     assert len(layer.norms) == len(layer.error_rms) - 1 and layer.norms[-1] > 0
+
+
+def test_it_learns_where_the_loops_phase_has_turned_past_90_degrees():
+    """The same loop 0.3 s late: its phase at the third harmonic is 3.4 rad, where a step of the error itself
+    (the layer without its measured response) makes the error grow; with it the error falls below 1 % in 14
+    periods."""
+    f = 0.6
+    layer = _learn_a_loop(0.8, 0.3, 16, f)
+    assert abs(np.angle(np.exp(-1j * 2 * math.pi * 3 * f * 0.3))) > math.pi / 2  # the premise
+    assert layer.error_rms[-1] < 0.01 * layer.error_rms[1], layer.error_rms
+    assert layer.response[2] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * 3 * f * 0.3), abs=0.03)
 
 
 def test_noise_alone_is_not_learned():
@@ -75,7 +93,7 @@ def test_the_c_layer_learns_what_the_python_layer_learns():
     cfg = MPCConfig()
     ctl = c_controller.CController(c_controller.load(c_controller.generate_sources(IPMCParams(), cfg)), cfg)
     ctl.set_learning(0.6, 5, 0.5)
-    layer, rng, w = HarmonicLearning(0.6), np.random.default_rng(8), 2 * math.pi * 0.6
+    layer, rng, w = HarmonicLearning(0.6, 5), np.random.default_rng(8), 2 * math.pi * 0.6
     for tk in np.arange(0, 12 / 0.6, cfg.Ts):
         r = 3e-3 * math.sin(w * tk)
         y = r - (2e-5 * math.sin(w * tk + 0.3) + 4e-6 * math.sin(3 * w * tk) + rng.normal(0, 2e-6))
@@ -87,5 +105,32 @@ def test_the_c_layer_learns_what_the_python_layer_learns():
             assert rms == pytest.approx(layer.error_rms[-1], rel=1e-12)
             assert norm == pytest.approx(layer.norms[-1], rel=1e-12)
             assert ctl.learning_amplitudes() == pytest.approx([abs(v) for v in layer.theta], rel=1e-12)
-    # the error does not answer (no loop): ten periods add 10 * 0.5 of its harmonics, |(2e-5, 4e-6)| = 2.04e-5
-    assert learned == 10 and norm == pytest.approx(10 * 0.5 * math.hypot(2e-5, 4e-6), rel=0.02), (learned, norm)
+            assert ctl.learning_response() == pytest.approx(layer.response, rel=1e-12)
+    # the error does not answer (no loop): at the fundamental the measured response, noise over a 10 um change, is
+    # below RESPONSE_RANGE and set aside, so ten periods add 10 * 0.5 of its 2e-5 m
+    assert learned == 10 and ctl.learning_amplitudes()[0] == pytest.approx(10 * 0.5 * 2e-5, rel=0.02), learned
+
+
+@pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
+def test_the_c_layer_measures_the_loop_as_the_python_layer_does():
+    """On the loop 0.3 s late of the test above (its output made of the Python layer's correction), the C layer's
+    corrections and measured responses stay those of the Python layer to 1e-12, and the error falls the same."""
+    from ipmc_fmu.controller.control import c_controller
+    from ipmc_fmu.controller.control.mpc import MPCConfig
+    from ipmc_fmu.models import IPMCParams
+
+    cfg = MPCConfig()
+    ctl = c_controller.CController(c_controller.load(c_controller.generate_sources(IPMCParams(), cfg)), cfg)
+    ctl.set_learning(0.6, 13, 0.5)
+    layer, w = HarmonicLearning(0.6, 13), 2 * math.pi * 0.6
+    ref = lambda t: 3e-3 * math.sin(w * t) + 0.5e-3 * math.sin(3 * w * t)  # noqa: E731
+    for tk in np.arange(0, 16 / 0.6, cfg.Ts):
+        y = 0.8 * (ref(tk - 0.3) + layer.correction(tk - 0.3))
+        layer.observe(tk, ref(tk) - y)
+        ctl.step_learning(tk, ref(tk), y, 0.0, np.zeros(cfg.N))
+    periods, learned, rms, norm = ctl.learning_state()
+    assert (periods, learned) == (len(layer.error_rms), len(layer.norms)) and rms == pytest.approx(
+        layer.error_rms[-1], rel=1e-9)
+    assert ctl.learning_amplitudes() == pytest.approx([abs(v) for v in layer.theta], rel=1e-9, abs=1e-15)
+    assert ctl.learning_response() == pytest.approx(layer.response, rel=1e-9)
+    assert rms < 0.01 * layer.error_rms[1]

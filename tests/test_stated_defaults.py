@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from ipmc_fmu.controller.cli.main import SEED_MAX, check_arguments, parser
-from ipmc_fmu.controller.control.mpc import MPCConfig
+from ipmc_fmu.controller.control.mpc import R_DU, R_DU_LITERATURE, MPCConfig
 from ipmc_fmu.controller.experiments.closed_loop import MAX_DURATION, MAX_HORIZON
 from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
 from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS, SINE_AMPLITUDE, SINE_FREQUENCY, STEP_HEIGHT, STEP_SIZE
@@ -23,8 +23,8 @@ UNSET = {"params": "Table 1", "guess": "Table 1", "workers": "one per core", "sc
          "system": "the bench", "columns": "time, V, i, y_tip, or t, u, current, y",
          "units": "SI, or the unit in the header, e.g. time_ms, i [mA]",
          "amplitude": f"{SINE_AMPLITUDE:g}", "frequency": f"{SINE_FREQUENCY:g}", "step_height": f"{STEP_HEIGHT:g}",
-         "V_max": "the strip's V_max", **{k: f"{getattr(MPCConfig, k):g}" for k in ("du_max", "q", "q_v", "r_u",
-                                                                                   "r_du")}}
+         "V_max": "the strip's V_max", **{k: f"{getattr(MPCConfig, k):g}" for k in ("du_max", "q", "q_v", "r_u")},
+         "r_du": f"{R_DU:g}; {R_DU_LITERATURE:g} with a literature prediction model"}
 
 
 def test_what_an_unset_option_means():
@@ -48,7 +48,10 @@ def test_what_an_unset_option_means():
         UNSET["amplitude"], UNSET["frequency"], UNSET["step_height"])
     settings = run_settings(_parsed("control"))  # an unset MPC limit or weight: the strip's, MPCConfig's
     assert settings.mpc.V_max == settings.strip().params().V_max
-    assert all(f"{getattr(settings.mpc, k):g}" == UNSET[k] for k in ("du_max", "q", "q_v", "r_u", "r_du"))
+    assert all(f"{getattr(settings.mpc, k):g}" == UNSET[k] for k in ("du_max", "q", "q_v", "r_u"))
+    assert settings.mpc.r_du is None  # resolved by the MPC for its prediction model:
+    assert [settings.mpc.for_model(m).r_du for m in ("physics", "xiao", "kanno")] == [R_DU, R_DU_LITERATURE,
+                                                                                      R_DU_LITERATURE]
 
 
 def _commands():

@@ -16,12 +16,19 @@ from ipmc_fmu.controller.cli.commands import (
     cmd_simulate,
     cmd_sweep,
 )
-from ipmc_fmu.controller.control.mpc import MPCConfig
+from ipmc_fmu.controller.control.mpc import R_DU, R_DU_LITERATURE, MPCConfig
 from ipmc_fmu.controller.cosim.master import INTERRUPT
 from ipmc_fmu.controller.identification.design import DesignLimits
 from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
 from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS, SINE_AMPLITUDE, SINE_FREQUENCY, STEP_HEIGHT
 from ipmc_fmu.models.variants import VARIANT_IDS
+
+R_DU_DEFAULT = f"{R_DU:g}; {R_DU_LITERATURE:g} with a literature prediction model"
+
+
+def _stated(value) -> str:
+    """A default as the help states it: a number in %g, a sentence as it is."""
+    return value if isinstance(value, str) else f"{value:g}"
 
 PARAMS_HELP = "params.json (from `ipmc identify`): the strip of the plant FMU, the MPC and the EKF (default: Table 1)"
 DIST_HELP = "folder of the FMUs (built there when missing or stale)"
@@ -286,9 +293,10 @@ def _control(sub) -> None:
                                           ("--q-v", "q_v", cfg.q_v, "MPC weight per mm^2 of change of the tracking "
                                                                     "error between samples"),
                                           ("--r-u", "r_u", cfg.r_u, "MPC weight per V^2 of command"),
-                                          ("--r-du", "r_du", cfg.r_du, "MPC weight per V^2 of change per sample")):
+                                          ("--r-du", "r_du", R_DU_DEFAULT, "MPC weight per V^2 of change per "
+                                                                           "sample")):
             c.add_argument(option, dest=dest, type=float, default=None,
-                           help=what if value is None else f"{what} (default: {value:g})")
+                           help=what if value is None else f"{what} (default: {_stated(value)})")
         c.add_argument("--learn", choices=["off", "on"], default="off",
                        help="on: the MPC learns a periodic reference's repeating error in its first 5 harmonics and "
                             "moves the reference it tracks by it (docs/model.md C5; for a prediction model that is "

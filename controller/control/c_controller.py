@@ -77,6 +77,9 @@ def _config_header(mpc: MPC, ekf: EKF, p: IPMCParams, functions: Dict[str, ca.Fu
         f"#define IPMCCTL_LEARN_HARMONICS {learning.HARMONICS}", f"#define IPMCCTL_LEARN_GAIN {_c(learning.GAIN)}",
         f"#define IPMCCTL_LEARN_SKIP_PERIODS {learning.SKIP_PERIODS}",
         f"#define IPMCCTL_LEARN_SIGNIFICANCE {_c(learning.SIGNIFICANCE)}",
+        f"#define IPMCCTL_LEARN_RESIDUAL_FLOOR {_c(learning.RESIDUAL_FLOOR)}",
+        f"#define IPMCCTL_LEARN_RESPONSE_MIN {_c(learning.RESPONSE_RANGE[0])}",
+        f"#define IPMCCTL_LEARN_RESPONSE_MAX {_c(learning.RESPONSE_RANGE[1])}",
         f"#define IPMCCTL_IW_SIZE {iw}", f"#define IPMCCTL_W_SIZE {w}",
         f"#define IPMCCTL_ARG_SIZE {args}", f"#define IPMCCTL_RES_SIZE {res}",
         f"static const double IPMCCTL_Z0[{len(ekf.z)}] = {_array(ekf.z)};",
@@ -139,6 +142,7 @@ def load(files: Dict[str, str]) -> Optional[ctypes.CDLL]:
                                           ctypes.c_double, P, P]
     lib.ipmcctl_learning_amplitude.restype = ctypes.c_double
     lib.ipmcctl_learning_amplitude.argtypes = [ctypes.c_void_p, ctypes.c_int]
+    lib.ipmcctl_learning_response.argtypes = [ctypes.c_void_p, ctypes.c_int, P, P]
     return lib
 
 
@@ -188,6 +192,15 @@ class CController:
     def learning_amplitudes(self) -> list:
         """|theta_h| of the correction's harmonics (m)."""
         return [self._lib.ipmcctl_learning_amplitude(self._mem, h) for h in range(1, self.harmonics + 1)]
+
+    def learning_response(self) -> np.ndarray:
+        """The layer's estimate of the loop's response T(j h w) at each harmonic."""
+        re, im = ctypes.c_double(), ctypes.c_double()
+        out = []
+        for h in range(1, self.harmonics + 1):
+            self._lib.ipmcctl_learning_response(self._mem, h, ctypes.byref(re), ctypes.byref(im))
+            out.append(complex(re.value, im.value))
+        return np.array(out)
 
     @property
     def z(self) -> np.ndarray:

@@ -134,7 +134,9 @@ class MPCController:
     def _learned(self) -> dict:
         if self.learning is None:
             return {"learning": None}
-        return self.learning.summary(self.c.learning_amplitudes() if self.c is not None else None)
+        if self.c is None:
+            return self.learning.summary()
+        return self.learning.summary(self.c.learning_amplitudes(), self.c.learning_response())
 
     def adapted(self) -> dict:
         """The adapted parameters' final factors and values, and the output offset (m) the filter ends with."""

@@ -8,9 +8,13 @@ of the period that ended: c is a sum of the first HARMONICS harmonics of the ref
 period adds GAIN times the error's own harmonics, c <- c + GAIN e_H.  If the closed loop maps r' to y by T, the
 error's harmonic h shrinks by |1 - GAIN T(j h w)| per period: for the MPC's loop T is near 1 at the reference's
 low harmonics (it tracks its own model's prediction with preview), so the error falls by about half a period.
-Higher harmonics, where T's phase turns, are not learned (the truncation is the layer's low-pass filter).  The
-MPC's constraints hold: the correction only moves the reference it tracks.  Non-periodic references leave the
-layer idle.
+That holds while T's phase at the harmonic stays within 90 degrees; beyond it (a prediction model that does not
+know the strip's bending mode, near it) the same step makes the error grow.  So the layer measures T at each
+harmonic from its own steps (docs/model.md C8): the change of the correction between two periods and the change
+of the error it caused give T(j h w) ~ -(E_k - E_k-1) / (c_k - c_k-1), taken when the change of the correction
+stands out of the noise, averaged, and each step is GAIN E / T-estimate.  Harmonics above HARMONICS are not
+learned (the truncation is the layer's low-pass filter).  The MPC's constraints hold: the correction only moves
+the reference it tracks.  Non-periodic references leave the layer idle.
 """
 from __future__ import annotations
 
@@ -19,10 +23,12 @@ from typing import List, Optional
 
 import numpy as np
 
-HARMONICS = 5  # harmonics of the reference's frequency that are learned
+HARMONICS = 13  # harmonics of the reference's frequency that are learned
 GAIN = 0.5  # of the period's error added to the correction each period
 SKIP_PERIODS = 1  # the start-up transient's periods, not learned from
 SIGNIFICANCE = 3.0  # a harmonic is learned when it exceeds this many of its noise standard errors
+RESIDUAL_FLOOR = 0.1  # of the period's RMS: the least the noise is taken to be once the harmonics are removed
+RESPONSE_RANGE = (0.2, 20.0)  # a measured |T(j h w)| outside it is taken for noise, not the loop
 
 
 class HarmonicLearning:
@@ -34,6 +40,8 @@ class HarmonicLearning:
         self.frequency, self.w, self.period, self.gain = frequency, 2 * math.pi * frequency, 1.0 / frequency, gain
         self.h = np.arange(1, harmonics + 1)
         self.theta = np.zeros(len(self.h), dtype=complex)  # c(t) = Re sum theta_h e^{j h w t}
+        self.response = np.ones(len(self.h), dtype=complex)  # the estimate of T(j h w), 1 until measured
+        self._last: Optional[tuple] = None  # (E, theta) of the period learned from last
         self._sum = np.zeros(len(self.h), dtype=complex)  # the running period's error harmonics
         self._count, self._index = 0, 0
         self.norms: List[float] = []  # |theta| at the end of each period learned from (m)
@@ -63,11 +71,23 @@ class HarmonicLearning:
                 E = 2.0 * self._sum / self._count  # the period's error harmonics
                 # a harmonic within what noise of the period's RMS gives is not learned: the layer learns the
                 # loop's repeating error, not the sensor's noise
-                floor = SIGNIFICANCE * self.error_rms[-1] * math.sqrt(2.0 / self._count)
-                self.theta = self.theta + self.gain * np.where(np.abs(E) > floor, E, 0.0)
+                rms, scale = self.error_rms[-1], SIGNIFICANCE * math.sqrt(2.0 / self._count)
+                self._measure_response(E, scale * math.sqrt(max(rms * rms - float(np.sum(np.abs(E) ** 2)) / 2.0,
+                                                                 (RESIDUAL_FLOOR * rms) ** 2)))
+                self.theta = self.theta + self.gain * np.where(np.abs(E) > scale * rms, E / self.response, 0.0)
                 self.norms.append(float(np.linalg.norm(self.theta)))
         self._sum[:] = 0.0
         self._count, self._sq = 0, 0.0
+
+    def _measure_response(self, E: np.ndarray, noise: float) -> None:
+        """The secant estimate of T(j h w) from the last two periods, where the correction's change stands out."""
+        if self._last is not None:
+            dE, dc = E - self._last[0], self.theta - self._last[1]
+            moved = np.abs(dc) > SIGNIFICANCE * noise  # well out of the noise: a quotient of noise is no estimate
+            T = -dE / np.where(moved, dc, 1.0)
+            take = moved & (np.abs(T) > RESPONSE_RANGE[0]) & (np.abs(T) < RESPONSE_RANGE[1])
+            self.response = np.where(take, 0.5 * (self.response + T), self.response)
+        self._last = (E, self.theta)
 
     def follow(self, periods: int, learned: int, error_rms: float, norm: float) -> None:
         """Record what the C layer (ipmcctl_step_learning, the same steps) has learned, as observe would."""
@@ -76,14 +96,17 @@ class HarmonicLearning:
         if learned > len(self.norms):
             self.norms.append(norm)
 
-    def summary(self, amplitudes: Optional[List[float]] = None) -> dict:
-        """What it learned: the correction's norm after each period learned from, its harmonics (m; amplitudes:
-        the C layer's |theta_h|, when it learned)."""
+    def summary(self, amplitudes: Optional[List[float]] = None, response: Optional[np.ndarray] = None) -> dict:
+        """What it learned: the correction's norm after each period learned from, its harmonics (m) and the loop's
+        response it measured (amplitudes, response: the C layer's, when it learned)."""
+        T = self.response if response is None else response
         return {"learning": {"frequency_Hz": self.w / (2 * math.pi), "harmonics": int(len(self.h)),
                              "gain": self.gain, "norm_per_period_m": list(self.norms),
                              "error_rms_per_period_m": list(self.error_rms),
                              "amplitudes_m": (amplitudes if amplitudes is not None
-                                              else [float(abs(v)) for v in self.theta])}}
+                                              else [float(abs(v)) for v in self.theta]),
+                             "loop_response_gain": [float(abs(v)) for v in T],
+                             "loop_response_phase_rad": [float(np.angle(v)) for v in T]}}
 
 
 def for_reference(frequency: Optional[float]) -> Optional[HarmonicLearning]:

@@ -24,11 +24,12 @@ failure counted.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Dict
+from typing import Dict, Optional
 
 import casadi as ca
 import numpy as np
@@ -70,6 +71,12 @@ def quiet_stdout():
         os.close(saved)
 
 
+R_DU = 1e-3  # per V^2 of change per sample: the physics prediction model (it knows the bending mode, q_v damps it)
+# a literature tip model does not know the 6.6 Hz bending mode: a command that changes faster than that model can
+# describe rings the mode (docs/model.md C8: xiao 402 -> 285 um, and the learning layer converges)
+R_DU_LITERATURE = 1.0
+
+
 @dataclass
 class MPCConfig:
     """Horizon, sample time, weights, constraints and solver of the MPC."""
@@ -79,13 +86,20 @@ class MPCConfig:
     q: float = 1.0  # per mm^2 of tracking error
     q_v: float = 20.0  # per mm^2 of change of the tracking error between samples (damps the bending mode)
     r_u: float = 1e-4  # per V^2
-    r_du: float = 1e-3  # per V^2 of change per sample
+    r_du: Optional[float] = None  # per V^2 of change per sample; None: R_DU, R_DU_LITERATURE for a literature model
     V_max: float = 4.0
     du_max: float = 0.5  # V per sample
     y_max: float = 10e-3  # sensor half range (m)
     # move blocking of the constrained QP: sample counts of the free moves (sum = N); the
     # unconstrained path keeps all N moves
     blocks: tuple = (1, 1, 1, 1, 1, 1, 2, 2, 4, 6)
+
+    def for_model(self, prediction_model: str = "physics") -> "MPCConfig":
+        """Self with an unset r_du resolved for the prediction model (R_DU, or R_DU_LITERATURE)."""
+        if self.r_du is not None:
+            return self
+        literature = prediction_model not in ("physics", "chapter4")
+        return dataclasses.replace(self, r_du=R_DU_LITERATURE if literature else R_DU)
 
 
 @dataclass
@@ -201,7 +215,7 @@ class MPC:
                  variant_params=(), compile_code: bool = True) -> None:
         if cfg.N < 1 or not cfg.Ts > 0:
             raise ValueError(f"MPC horizon N = {cfg.N!r} must be >= 1 and Ts = {cfg.Ts!r} s > 0")
-        self.cfg = cfg
+        self.cfg = cfg = cfg.for_model(variant)
         self.model = PredictionModel.build(p, cfg.Ts, adapted, variant, variant_params)
         N = cfg.N
         self.D = np.eye(N) - np.eye(N, k=-1)  # u_k - u_{k-1}

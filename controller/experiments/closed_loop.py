@@ -234,7 +234,8 @@ def check_mpc_limits(cfg: MPCConfig, strip_V_max: float) -> None:
     for option, value, lo, hi, closed in (("--V-max", cfg.V_max, 0.0, strip_V_max, False),
                                           ("--du-max", cfg.du_max, 0.0, 1e3, False),
                                           ("--q", cfg.q, 0.0, 1e12, False), ("--q-v", cfg.q_v, 0.0, 1e12, True),
-                                          ("--r-u", cfg.r_u, 0.0, 1e12, True), ("--r-du", cfg.r_du, 0.0, 1e12, True)):
+                                          ("--r-u", cfg.r_u, 0.0, 1e12, True),
+                                          ("--r-du", cfg.for_model().r_du, 0.0, 1e12, True)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and (lo <= value if closed else lo < value)
                 and value <= hi):
             limit = " (the strip's V_max)" if option == "--V-max" else ""
@@ -336,7 +337,8 @@ def _summary(st: RunSettings, scen: scenarios.Scenario, ctrl, res, nominal: IPMC
                "reference": {"kind": scen.name, **({"height_m": scen.amplitude} if scen.name == "step" else {}),
                              **({"amplitude_m": scen.amplitude, "frequency_Hz": scen.frequency}
                                 if scen.name == "sine" else {})},
-               "mpc": {k: getattr(st.mpc, k) for k in ("q", "q_v", "r_u", "r_du", "V_max", "du_max")}}
+               "mpc": {k: getattr(st.mpc.for_model(st.prediction_model), k)
+                       for k in ("q", "q_v", "r_u", "r_du", "V_max", "du_max")}}
     ref = res.columns["y_ref"]
     limit = nominal.replace(V_max=st.mpc.V_max)
     # the settled tip at V_max, within the sensor's range that the MPC keeps the output in

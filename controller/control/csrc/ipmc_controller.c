@@ -26,6 +26,10 @@ typedef struct {
     double w, period, gain;
     double theta_re[NH], theta_im[NH]; /* c(t) = Re sum theta_h e^{j h w t} */
     double sum_re[NH], sum_im[NH];     /* the running period's error harmonics */
+    double T_re[NH], T_im[NH];         /* the estimate of the loop's response T(j h w), 1 until measured */
+    double last_re[NH], last_im[NH];   /* the error harmonics of the period learned from last */
+    double was_re[NH], was_im[NH];     /* the correction during that period */
+    int has_last;
     double sq;                         /* the running period's sum of squared errors */
     long count, index, periods, learned;
     double error_rms, norm;            /* the last period's error RMS, the correction's norm after it */
@@ -334,7 +338,34 @@ int ipmcctl_set_learning(ipmcctl* c, double frequency, int harmonics, double gai
     L->w = 2.0 * PI * frequency;
     L->period = 1.0 / frequency;
     L->gain = gain;
+    for (int h = 0; h < NH; ++h) L->T_re[h] = 1.0;
     return IPMCCTL_OK;
+}
+
+/* the secant estimate of T(j h w) from the last two periods, where the correction's change stands out of the
+ * noise (learning.py _measure_response) */
+static void measure_response(learning* L, const double* E_re, const double* E_im, double noise)
+{
+    for (int h = 0; h < L->harmonics; ++h) {
+        if (L->has_last) {
+            double dE_re = E_re[h] - L->last_re[h], dE_im = E_im[h] - L->last_im[h];
+            double dc_re = L->theta_re[h] - L->was_re[h], dc_im = L->theta_im[h] - L->was_im[h];
+            if (hypot(dc_re, dc_im) > IPMCCTL_LEARN_SIGNIFICANCE * noise) {
+                double d = dc_re * dc_re + dc_im * dc_im; /* T = -dE / dc */
+                double T_re = -(dE_re * dc_re + dE_im * dc_im) / d, T_im = -(dE_im * dc_re - dE_re * dc_im) / d;
+                double m = hypot(T_re, T_im);
+                if (m > IPMCCTL_LEARN_RESPONSE_MIN && m < IPMCCTL_LEARN_RESPONSE_MAX) {
+                    L->T_re[h] = 0.5 * (L->T_re[h] + T_re);
+                    L->T_im[h] = 0.5 * (L->T_im[h] + T_im);
+                }
+            }
+        }
+        L->last_re[h] = E_re[h];
+        L->last_im[h] = E_im[h];
+        L->was_re[h] = L->theta_re[h];
+        L->was_im[h] = L->theta_im[h];
+    }
+    L->has_last = 1;
 }
 
 /* the period that ended: its error RMS, and (after the start-up's periods) its harmonics above the noise's floor
@@ -345,12 +376,20 @@ static void learn_period(learning* L)
         L->error_rms = sqrt(L->sq / (double)L->count);
         L->periods++;
         if (L->index >= IPMCCTL_LEARN_SKIP_PERIODS) {
-            double floor_ = IPMCCTL_LEARN_SIGNIFICANCE * L->error_rms * sqrt(2.0 / (double)L->count), n2 = 0.0;
+            double scale = IPMCCTL_LEARN_SIGNIFICANCE * sqrt(2.0 / (double)L->count), rms = L->error_rms;
+            double E_re[NH], E_im[NH], power = 0.0, n2 = 0.0;
             for (int h = 0; h < L->harmonics; ++h) {
-                double re = 2.0 * L->sum_re[h] / (double)L->count, im = 2.0 * L->sum_im[h] / (double)L->count;
-                if (hypot(re, im) > floor_) {
-                    L->theta_re[h] += L->gain * re;
-                    L->theta_im[h] += L->gain * im;
+                E_re[h] = 2.0 * L->sum_re[h] / (double)L->count;
+                E_im[h] = 2.0 * L->sum_im[h] / (double)L->count;
+                power += E_re[h] * E_re[h] + E_im[h] * E_im[h];
+            }
+            double least = IPMCCTL_LEARN_RESIDUAL_FLOOR * rms, rest = fmax(rms * rms - power / 2.0, least * least);
+            measure_response(L, E_re, E_im, scale * sqrt(rest));
+            for (int h = 0; h < L->harmonics; ++h) {
+                if (hypot(E_re[h], E_im[h]) > scale * rms) { /* the step E / T */
+                    double d = L->T_re[h] * L->T_re[h] + L->T_im[h] * L->T_im[h];
+                    L->theta_re[h] += L->gain * ((E_re[h] * L->T_re[h] + E_im[h] * L->T_im[h]) / d);
+                    L->theta_im[h] += L->gain * ((E_im[h] * L->T_re[h] - E_re[h] * L->T_im[h]) / d);
                 }
                 n2 += L->theta_re[h] * L->theta_re[h] + L->theta_im[h] * L->theta_im[h];
             }
@@ -418,6 +457,13 @@ double ipmcctl_learning_amplitude(const ipmcctl* c, int harmonic)
 {
     if (harmonic < 1 || harmonic > c->learn.harmonics) return 0.0;
     return hypot(c->learn.theta_re[harmonic - 1], c->learn.theta_im[harmonic - 1]);
+}
+
+void ipmcctl_learning_response(const ipmcctl* c, int harmonic, double* re, double* im)
+{
+    int ok = harmonic >= 1 && harmonic <= c->learn.harmonics;
+    if (re) *re = ok ? c->learn.T_re[harmonic - 1] : NAN;
+    if (im) *im = ok ? c->learn.T_im[harmonic - 1] : NAN;
 }
 
 int ipmcctl_learn_harmonics(void) { return IPMCCTL_LEARN_HARMONICS; }

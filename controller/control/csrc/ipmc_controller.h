@@ -52,6 +52,8 @@ int ipmcctl_step_learning(ipmcctl* c, double t, double ref_now, double y_meas, d
 /* periods seen and learned from, the last period's error RMS (m), the correction's norm (m) */
 void ipmcctl_learning_state(const ipmcctl* c, long* periods, long* learned, double* error_rms, double* norm);
 double ipmcctl_learning_amplitude(const ipmcctl* c, int harmonic); /* |theta_h| (m), harmonic 1 .. harmonics */
+/* the layer's estimate of the loop's response T(j h w) at a harmonic 1 .. harmonics (NaN for another) */
+void ipmcctl_learning_response(const ipmcctl* c, int harmonic, double* re, double* im);
 int ipmcctl_learn_harmonics(void);         /* the build's defaults (learning.py HARMONICS, GAIN) */
 double ipmcctl_learn_gain(void);
 
