@@ -8,6 +8,7 @@ real-time factor of the whole co-simulation (1 ms communication step).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import platform
 import tempfile
@@ -22,19 +23,26 @@ from ipmc_fmu.models import IPMCParams
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def realtime_median(dist: Path, T: float, plant: str, compile_flag: str, repeats: int = 3) -> float:
-    """Median real-time factor of the nominal sine under MPC with IPMC_COMPILE set to compile_flag."""
+@contextlib.contextmanager
+def compile_setting(flag: str):
+    """IPMC_COMPILE set to flag inside the block (the master's loop library looked up again under it)."""
     from ipmc_fmu.controller.cosim import fast_loop
 
     saved = os.environ.get("IPMC_COMPILE")
-    os.environ["IPMC_COMPILE"] = compile_flag
-    fast_loop._LIB.clear()  # the loop library is looked up again under this setting
+    os.environ["IPMC_COMPILE"] = flag
+    fast_loop._LIB.clear()
     try:
-        return float(np.median([run(dist, controller="mpc", scenario="sine", duration=T, plant=plant)
-                                .summary["realtime_factor"] for _ in range(repeats)]))
+        yield
     finally:
         os.environ.pop("IPMC_COMPILE") if saved is None else os.environ.__setitem__("IPMC_COMPILE", saved)
         fast_loop._LIB.clear()
+
+
+def realtime_median(dist: Path, T: float, plant: str, compile_flag: str, repeats: int = 3) -> float:
+    """Median real-time factor of the nominal sine under MPC with IPMC_COMPILE set to compile_flag."""
+    with compile_setting(compile_flag):
+        return float(np.median([run(dist, controller="mpc", scenario="sine", duration=T, plant=plant)
+                                .summary["realtime_factor"] for _ in range(repeats)]))
 
 
 def main() -> int:
@@ -122,8 +130,11 @@ def robustness(dist: Path, T: float, nominal: IPMCParams) -> None:
         mismatch = parse_mismatch([f"{k}={v}" for k, v in factors.items()], nominal)
         cells = []
         for learn in (False, True):
-            r = run(dist, controller="mpc", scenario="sine", duration=T, realistic=True, mismatch=mismatch,
-                    prediction_model=model, learn=learn)
+            # mallavarapu_leo's generated C controller takes minutes and GBs to compile (its current-driven RK4
+            # unrolled over the horizon): the Python path, the same steps
+            with compile_setting("0" if model == "mallavarapu_leo" else os.environ.get("IPMC_COMPILE", "1")):
+                r = run(dist, controller="mpc", scenario="sine", duration=T, realistic=True, mismatch=mismatch,
+                        prediction_model=model, learn=learn)
             t, c = r.columns["time"], r.columns
             last = t >= t[-1] - 5 / 0.6
             tail = float(np.sqrt(np.mean((c["y_tip"][last] - c["y_ref"][last]) ** 2)))

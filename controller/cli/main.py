@@ -298,10 +298,11 @@ def _control(sub) -> None:
             c.add_argument(option, dest=dest, type=float, default=None,
                            help=what if value is None else f"{what} (default: {_stated(value)})")
         c.add_argument("--learn", choices=["off", "on"], default="off",
-                       help="on: the MPC learns a periodic reference's repeating error in its first 5 harmonics and "
-                            "moves the reference it tracks by it (docs/model.md C5; for a prediction model that is "
-                            "wrong, e.g. kanno: 557 -> 67 um; on the physics model it costs about 0.6 um of noise); "
-                            "idle for references with no period")
+                       help="on: the MPC learns a periodic reference's repeating error in its first 13 harmonics, "
+                            "through the loop's response it measures, and moves the reference it tracks by it "
+                            "(docs/model.md C5, C8; for a prediction model that is wrong, e.g. xiao: 285 -> 20 um; "
+                            "on the physics model it costs about 0.8 um of noise); idle for references with no "
+                            "period")
         c.add_argument("--prediction-model", default=None, choices=list(VARIANT_IDS),
                        help="the MPC's prediction model (the plant stays the physics FMU; default: physics); "
                             "docs/models.md")

@@ -403,6 +403,20 @@ static void learn_period(learning* L)
     L->sq = 0.0;
 }
 
+/* e^{j h w t} for h = 1 .. harmonics, as powers of e^{j w t}: one cosine and sine a time instead of one a harmonic
+ * (the correction is wanted at every point of the horizon); they differ from cos(h w t), sin(h w t) by the rounding
+ * of the angle, below 3e-11 within an hour of t */
+static void harmonics_at(const learning* L, double t, double* re, double* im)
+{
+    double c1 = cos(L->w * t), s1 = sin(L->w * t);
+    re[0] = c1;
+    im[0] = s1;
+    for (int h = 1; h < L->harmonics; ++h) {
+        re[h] = re[h - 1] * c1 - im[h - 1] * s1;
+        im[h] = re[h - 1] * s1 + im[h - 1] * c1;
+    }
+}
+
 /* one sample's error r - y_meas at t (learning.py observe) */
 static void observe(learning* L, double t, double error)
 {
@@ -412,10 +426,11 @@ static void observe(learning* L, double t, double error)
         L->index = index;
     }
     if (!isfinite(error)) return;
-    for (int h = 0; h < L->harmonics; ++h) {
-        double y = -(double)(h + 1) * L->w * t;
-        L->sum_re[h] += error * cos(y);
-        L->sum_im[h] += error * sin(y);
+    double re[NH], im[NH];
+    harmonics_at(L, t, re, im);
+    for (int h = 0; h < L->harmonics; ++h) { /* error e^{-j h w t} */
+        L->sum_re[h] += error * re[h];
+        L->sum_im[h] -= error * im[h];
     }
     L->sq += error * error;
     L->count++;
@@ -423,11 +438,9 @@ static void observe(learning* L, double t, double error)
 
 static double correction(const learning* L, double t)
 {
-    double c = 0.0;
-    for (int h = 0; h < L->harmonics; ++h) {
-        double y = (double)(h + 1) * L->w * t;
-        c += L->theta_re[h] * cos(y) - L->theta_im[h] * sin(y);
-    }
+    double c = 0.0, re[NH], im[NH];
+    harmonics_at(L, t, re, im);
+    for (int h = 0; h < L->harmonics; ++h) c += L->theta_re[h] * re[h] - L->theta_im[h] * im[h];
     return c;
 }
 
