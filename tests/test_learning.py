@@ -8,6 +8,7 @@ import pytest
 
 from ipmc_fmu.controller.compiled import cache
 from ipmc_fmu.controller.control.learning import HarmonicLearning
+from ipmc_fmu.controller.control.mpc import R_DU_LITERATURE
 from ipmc_fmu.controller.experiments.closed_loop import RunSettings, run
 
 
@@ -65,20 +66,26 @@ def test_a_reference_with_no_period_leaves_it_idle(fmu_dir):
 
 
 @pytest.mark.slow
-def test_a_wrong_prediction_model_is_corrected_on_the_sine(fmu_dir):
-    """kanno (four real poles) predicting for the physics plant, --realistic: over the last five periods of 20 s
-    the layer takes the error down more than five times, and the summary shows it converge."""
+@pytest.mark.parametrize("model", ["kanno", "xiao"])
+def test_a_wrong_prediction_model_is_corrected_on_the_sine(fmu_dir, model):
+    """kanno (four real poles) and xiao (first order) predicting for the physics plant, --realistic: over the last
+    five periods of 20 s the layer takes the error down more than ten times (xiao's loop past 90 degrees at the 11th
+    and 13th harmonics: the layer before it measured the loop left 384 of 399 um), and the summary shows it
+    converge and what it measured."""
     def last5(r):
         t, c = r.columns["time"], r.columns
         m = t >= t[-1] - 5 / 0.6
         return float(np.sqrt(np.mean((c["y_tip"][m] - c["y_ref"][m]) ** 2)))
 
-    off = run(fmu_dir, RunSettings(realistic=True, prediction_model="kanno"))
-    on = run(fmu_dir, RunSettings(realistic=True, prediction_model="kanno", learn=True))
-    assert last5(on) < last5(off) / 5, (last5(on), last5(off))
+    off = run(fmu_dir, RunSettings(realistic=True, prediction_model=model))
+    on = run(fmu_dir, RunSettings(realistic=True, prediction_model=model, learn=True))
+    assert last5(on) < last5(off) / 10, (last5(on), last5(off))
+    assert on.summary["mpc"]["r_du"] == R_DU_LITERATURE  # the weights for a model without the bending mode
     L = on.summary["learning"]
-    assert L["frequency_Hz"] == 0.6 and len(L["norm_per_period_m"]) >= 10
-    assert L["error_rms_per_period_m"][-1] < 0.3 * L["error_rms_per_period_m"][2]
+    assert L["frequency_Hz"] == 0.6 and len(L["norm_per_period_m"]) >= 10 and L["harmonics"] == 13
+    assert L["error_rms_per_period_m"][-1] < 0.2 * L["error_rms_per_period_m"][2]
+    measured = [g != 1.0 for g in L["loop_response_gain"]]
+    assert measured[0] and sum(measured) >= 5 and all(0.2 < g < 20 for g in L["loop_response_gain"])
 
 
 @pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")

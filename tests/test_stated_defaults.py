@@ -52,6 +52,7 @@ def test_what_an_unset_option_means():
     assert settings.mpc.r_du is None  # resolved by the MPC for its prediction model:
     assert [settings.mpc.for_model(m).r_du for m in ("physics", "xiao", "kanno")] == [R_DU, R_DU_LITERATURE,
                                                                                       R_DU_LITERATURE]
+    assert MPCConfig(r_du=0.01).for_model("xiao").r_du == 0.01  # one that is given stays
 
 
 def _commands():
