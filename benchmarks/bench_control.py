@@ -130,11 +130,8 @@ def robustness(dist: Path, T: float, nominal: IPMCParams) -> None:
         mismatch = parse_mismatch([f"{k}={v}" for k, v in factors.items()], nominal)
         cells = []
         for learn in (False, True):
-            # mallavarapu_leo's generated C controller takes minutes and GBs to compile (its current-driven RK4
-            # unrolled over the horizon): the Python path, the same steps
-            with compile_setting("0" if model == "mallavarapu_leo" else os.environ.get("IPMC_COMPILE", "1")):
-                r = run(dist, controller="mpc", scenario="sine", duration=T, realistic=True, mismatch=mismatch,
-                        prediction_model=model, learn=learn)
+            r = run(dist, controller="mpc", scenario="sine", duration=T, realistic=True, mismatch=mismatch,
+                    prediction_model=model, learn=learn)
             t, c = r.columns["time"], r.columns
             last = t >= t[-1] - 5 / 0.6
             tail = float(np.sqrt(np.mean((c["y_tip"][last] - c["y_ref"][last]) ** 2)))

@@ -80,11 +80,20 @@ def _expm_symbolic(M: Any, squarings: Any = None) -> Any:
     return out
 
 
-def zoh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any) -> Tuple[Any, Any]:
-    """(Ad, Bd) of dz/dt = A z + B u with u held over [0, h]: z(h) = Ad z(0) + Bd u."""
+def zoh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, h_max: Any = None) -> Tuple[Any, Any]:
+    """(Ad, Bd) of dz/dt = A z + B u with u held over [0, h]: z(h) = Ad z(0) + Bd u.
+
+    h_max: a bound on a symbolic h (and numeric A, B), which fixes the squarings of `expm`.
+    """
     n = len(B)
-    rows = [[A[r][c] * h for c in range(n)] + [B[r] * h] for r in range(n)] + [[0.0] * (n + 1)]
-    E = expm(matrix(rows))
+
+    def rows(step):
+        return [[A[r][c] * step for c in range(n)] + [B[r] * step] for r in range(n)] + [[0.0] * (n + 1)]
+
+    squarings = None
+    if h_max is not None and is_symbolic(h):
+        squarings = squarings_for(float(np.max(np.sum(np.abs(np.array(rows(h_max), dtype=float)), axis=1))))
+    E = expm(matrix(rows(h)), squarings)
     return [[E[r, c] for c in range(n)] for r in range(n)], [E[r, n] for r in range(n)]
 
 

@@ -168,3 +168,31 @@ def test_variant_state_is_saved_and_restored_bit_exactly(ipmc_fmu, variant):
     b = [s.step(1e-3) or s.get(["y_tip", "i"]) for _ in range(200)]
     s.close()
     assert a == b
+
+
+@pytest.mark.parametrize("name", ["xiao", "kanno", "mallavarapu_leo"])
+def test_a_voltage_driven_prediction_flows_its_tip_exactly_over_part_of_a_sample(name):
+    """The controller's flow over dt < Ts (loop-delay compensation) of a literature tip model driven by V: its tip
+    states are the exact zero-order hold (scipy's expm, independent), over Ts the flow is the step, and the
+    filter's generated functions stay small (mallavarapu_leo's stiff 6.6e5 1/s pole, by RK4, made 1.9e7
+    instructions and a C compile of minutes and 10 GB)."""
+    from scipy.linalg import expm
+
+    from ipmc_fmu.controller.control.estimator import EKF
+    from ipmc_fmu.controller.control.mpc import MPC, MPCConfig
+    from ipmc_fmu.models.variants import load_fitted
+
+    p, vp = IPMCParams(), load_fitted("A")[name]["params"]
+    model = MPC(p, MPCConfig(), variant=name, variant_params=vp, compile_code=False).model
+    A, B, _ = (np.array(m, dtype=float) for m in VARIANTS[name].state_space(vp, p.L))
+    n = len(B)
+    x = np.r_[1e-4, 0.1, 0.1, 1e-6, np.linspace(1e-4, 3e-4, n)]
+    a, u, dt = np.zeros(model.n_a), 0.7, 3.7e-3
+    M = expm(np.block([[A, B.reshape(-1, 1)], [np.zeros((1, n + 1))]]) * dt)
+    tip = M[:n, :n] @ x[4:] + M[:n, n] * u
+    flowed = np.asarray(model.flow(x, u, a, dt, 10.0)).ravel()
+    assert np.allclose(flowed[4:], tip, rtol=1e-9, atol=1e-15)
+    stepped = np.asarray(model.step(x, u, a, 10.0)).ravel()
+    assert np.allclose(np.asarray(model.flow(x, u, a, model.Ts, 10.0)).ravel(), stepped, rtol=1e-12, atol=0)
+    ekf = EKF(model, compile_code=False)
+    assert sum(f.n_instructions() for f in ekf.functions.values()) < 100_000

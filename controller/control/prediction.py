@@ -126,6 +126,7 @@ def _symbolic_params(p: IPMCParams, adapted: Sequence[str], a, r) -> IPMCParams:
 
 def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name: str, vp: Sequence[float]):
     """Electrical states (q, m_r, m_c, w) + the states of a tip-model variant (models.variants)."""
+    from ipmc_fmu.models.discretise import zoh
     from ipmc_fmu.models.plant import electrical_part_rhs
     from ipmc_fmu.models.variants import VARIANT_STATES, VARIANTS, discrete_model
 
@@ -140,7 +141,8 @@ def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name
     u, r = ca.SX.sym("u"), ca.SX.sym("R_series")
     a = ca.SX.sym("a", len(adapted))
     ps = _symbolic_params(p, adapted, a, r)
-    A, B, c = (ca.DM(m) for m in v.state_space(vp, p.L))
+    space = v.state_space(vp, p.L)
+    A, B, c = (ca.DM(m) for m in space)
 
     def elec(xx):
         d, alg = electrical_part_rhs([xx[0], xx[1], xx[2], xx[3], 0.0], u, ps)
@@ -165,14 +167,17 @@ def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name
     step = ca.Function("step", [x, u, a, r], [x_next], ["x", "u", "a", "R_series"], ["x_next"])
     outputs = ca.Function("outputs", [x, u, a, r], [ca.vertcat(tip, alg.i)], ["x", "u", "a", "R_series"], ["y"])
 
-    def f_all(xx):  # the whole state in continuous time, for the flow over a part of a sample
-        return f(xx) if current_driven else ca.vertcat(f(xx[:n_e]), A @ xx[n_e:] + B * u)
-
-    rho = float(np.max(np.abs(np.linalg.eigvals(np.asarray(A))))) if A.numel() else 0.0
-    n_flow = max(n_sub, math.ceil(Ts * rho / 0.5 - 1e-9))  # RK4 stable and accurate on the fastest mode
     dt = ca.SX.sym("dt")
-    flow = ca.Function("flow", [x, u, a, dt, r], [rk4(f_all, x, dt / n_flow, n_flow)],
-                       ["x", "u", "a", "dt", "R_series"], ["x_next"])
+    if current_driven:  # over a part dt of a sample: RK4, stable and accurate on the fastest mode
+        rho = float(np.max(np.abs(np.linalg.eigvals(np.asarray(A))))) if A.numel() else 0.0
+        n_flow = max(n_sub, math.ceil(Ts * rho / 0.5 - 1e-9))
+        x_dt = rk4(f, x, dt / n_flow, n_flow)
+    else:  # the step's own schemes over dt: RK4 of the electrical states, the tip's exact zero-order hold (a
+        # stiff tip model, mallavarapu_leo's 6.6e5 1/s, would need 13182 RK4 steps a sample)
+        Ad, Bd = zoh(space[0], space[1], dt, Ts)
+        x_dt = ca.vertcat(rk4(f, x[:n_e], dt / n_sub, n_sub), ca.vertcat(*[
+            sum(Ad[i][k] * z[k] for k in range(len(Bd))) + Bd[i] * u for i in range(len(Bd))]))
+    flow = ca.Function("flow", [x, u, a, dt, r], [x_dt], ["x", "u", "a", "dt", "R_series"], ["x_next"])
     return cls(p, Ts, adapted, step, outputs, n_sub, flow, int(x.numel()), name)
 
 
