@@ -11,7 +11,7 @@ IPMC_native.fmu): the same scaling-and-squaring Taylor series on both.
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence, Tuple
+from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -86,15 +86,22 @@ def zoh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, h_max: Any = None)
     h_max: a bound on a symbolic h (and numeric A, B), which fixes the squarings of `expm`.
     """
     n = len(B)
-
-    def rows(step):
-        return [[A[r][c] * step for c in range(n)] + [B[r] * step] for r in range(n)] + [[0.0] * (n + 1)]
-
-    squarings = None
-    if h_max is not None and is_symbolic(h):
-        squarings = squarings_for(float(np.max(np.sum(np.abs(np.array(rows(h_max), dtype=float)), axis=1))))
-    E = expm(matrix(rows(h)), squarings)
+    E = expm(matrix(_zoh_rows(A, B, h)), _bounded_squarings(_zoh_rows, A, B, h, h_max))
     return [[E[r, c] for c in range(n)] for r in range(n)], [E[r, n] for r in range(n)]
+
+
+def _zoh_rows(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any) -> list:
+    # augmented state [z, u], u held
+    n = len(B)
+    return [[A[r][c] * h for c in range(n)] + [B[r] * h] for r in range(n)] + [[0.0] * (n + 1)]
+
+
+def _bounded_squarings(rows, A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, h_max: Any) -> Optional[int]:
+    """The squarings of `expm` for the augmented matrix rows(A, B, h) at the bound h_max of a symbolic h (None:
+    h numeric or unbounded, expm chooses)."""
+    if h_max is None or not is_symbolic(h):
+        return None
+    return squarings_for(float(np.max(np.sum(np.abs(np.array(rows(A, B, h_max), dtype=float)), axis=1))))
 
 
 def _foh_rows(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, coupling: float = 1.0) -> list:
@@ -114,10 +121,7 @@ def foh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, h_max: Any = None)
 
     h_max: a bound on a symbolic h (and numeric A, B), which fixes the squarings of `expm`.
     """
-    squarings = None
-    if h_max is not None and is_symbolic(h):
-        squarings = squarings_for(float(np.max(np.sum(np.abs(np.array(_foh_rows(A, B, h_max), dtype=float)), axis=1))))
-    return _foh_blocks(expm(matrix(_foh_rows(A, B, h)), squarings), len(B))
+    return _foh_blocks(expm(matrix(_foh_rows(A, B, h)), _bounded_squarings(_foh_rows, A, B, h, h_max)), len(B))
 
 
 def foh_derivative(A: Sequence[Sequence[float]], B: Sequence[float], dA: Sequence[Sequence[float]],

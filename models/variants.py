@@ -150,10 +150,11 @@ VARIANT_IDS = {"physics": 0, "chapter4": 1, **{name: 2 + k for k, name in enumer
 VARIANT_STATES = {"physics": 0, "chapter4": 2, **{name: v.n_states for name, v in VARIANTS.items()}}
 
 
-def discrete_model(name: str, p: Sequence[Any], L: Any, dt: Any) -> Tuple[list, list, list]:
-    """(Ad, Bd, c) of a linear variant for its input held over dt (exact, models.discretise.zoh)."""
+def discrete_model(name: str, p: Sequence[Any], L: Any, dt: Any, dt_max: Any = None) -> Tuple[list, list, list]:
+    """(Ad, Bd, c) of a linear variant for its input held over dt (exact, models.discretise.zoh; dt_max: a bound
+    on a symbolic dt)."""
     A, B, c = VARIANTS[name].state_space(p, L)
-    Ad, Bd = zoh(A, B, dt)
+    Ad, Bd = zoh(A, B, dt, dt_max)
     return Ad, Bd, c
 
 

@@ -126,9 +126,8 @@ def _symbolic_params(p: IPMCParams, adapted: Sequence[str], a, r) -> IPMCParams:
 
 def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name: str, vp: Sequence[float]):
     """Electrical states (q, m_r, m_c, w) + the states of a tip-model variant (models.variants)."""
-    from ipmc_fmu.models.discretise import zoh
     from ipmc_fmu.models.plant import electrical_part_rhs
-    from ipmc_fmu.models.variants import VARIANT_STATES, VARIANTS, discrete_model
+    from ipmc_fmu.models.variants import VARIANT_STATES, VARIANTS, discrete_model, variant_update
 
     if name == "chapter4":
         raise ValueError("prediction model 'chapter4' cannot be used for control: its tip is a function of the "
@@ -141,8 +140,7 @@ def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name
     u, r = ca.SX.sym("u"), ca.SX.sym("R_series")
     a = ca.SX.sym("a", len(adapted))
     ps = _symbolic_params(p, adapted, a, r)
-    space = v.state_space(vp, p.L)
-    A, B, c = (ca.DM(m) for m in space)
+    A, B, c = (ca.DM(m) for m in v.state_space(vp, p.L))
 
     def elec(xx):
         d, alg = electrical_part_rhs([xx[0], xx[1], xx[2], xx[3], 0.0], u, ps)
@@ -174,9 +172,9 @@ def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name
         x_dt = rk4(f, x, dt / n_flow, n_flow)
     else:  # the step's own schemes over dt: RK4 of the electrical states, the tip's exact zero-order hold (a
         # stiff tip model, mallavarapu_leo's 6.6e5 1/s, would need 13182 RK4 steps a sample)
-        Ad, Bd = zoh(space[0], space[1], dt, Ts)
-        x_dt = ca.vertcat(rk4(f, x[:n_e], dt / n_sub, n_sub), ca.vertcat(*[
-            sum(Ad[i][k] * z[k] for k in range(len(Bd))) + Bd[i] * u for i in range(len(Bd))]))
+        z_dt, _ = variant_update(name, [z[k] for k in range(z.numel())], u, None, dt,
+                                 discrete_model(name, vp, p.L, dt, Ts))
+        x_dt = ca.vertcat(rk4(f, x[:n_e], dt / n_sub, n_sub), *z_dt)
     flow = ca.Function("flow", [x, u, a, dt, r], [x_dt], ["x", "u", "a", "dt", "R_series"], ["x_next"])
     return cls(p, Ts, adapted, step, outputs, n_sub, flow, int(x.numel()), name)
 
