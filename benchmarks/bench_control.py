@@ -8,7 +8,6 @@ real-time factor of the whole co-simulation (1 ms communication step).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import platform
 import tempfile
@@ -23,26 +22,19 @@ from ipmc_fmu.models import IPMCParams
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@contextlib.contextmanager
-def compile_setting(flag: str):
-    """IPMC_COMPILE set to flag inside the block (the master's loop library looked up again under it)."""
+def realtime_median(dist: Path, T: float, plant: str, compile_flag: str, repeats: int = 3) -> float:
+    """Median real-time factor of the nominal sine under MPC with IPMC_COMPILE set to compile_flag."""
     from ipmc_fmu.controller.cosim import fast_loop
 
     saved = os.environ.get("IPMC_COMPILE")
-    os.environ["IPMC_COMPILE"] = flag
-    fast_loop._LIB.clear()
+    os.environ["IPMC_COMPILE"] = compile_flag
+    fast_loop._LIB.clear()  # the loop library is looked up again under this setting
     try:
-        yield
+        return float(np.median([run(dist, controller="mpc", scenario="sine", duration=T, plant=plant)
+                                .summary["realtime_factor"] for _ in range(repeats)]))
     finally:
         os.environ.pop("IPMC_COMPILE") if saved is None else os.environ.__setitem__("IPMC_COMPILE", saved)
         fast_loop._LIB.clear()
-
-
-def realtime_median(dist: Path, T: float, plant: str, compile_flag: str, repeats: int = 3) -> float:
-    """Median real-time factor of the nominal sine under MPC with IPMC_COMPILE set to compile_flag."""
-    with compile_setting(compile_flag):
-        return float(np.median([run(dist, controller="mpc", scenario="sine", duration=T, plant=plant)
-                                .summary["realtime_factor"] for _ in range(repeats)]))
 
 
 def main() -> int:

@@ -29,7 +29,6 @@ typedef struct {
     double T_re[NH], T_im[NH];         /* the estimate of the loop's response T(j h w), 1 until measured */
     double last_re[NH], last_im[NH];   /* the error harmonics of the period learned from last */
     double was_re[NH], was_im[NH];     /* the correction during that period */
-    int has_last;
     double sq;                         /* the running period's sum of squared errors */
     long count, index, periods, learned;
     double error_rms, norm;            /* the last period's error RMS, the correction's norm after it */
@@ -347,7 +346,7 @@ int ipmcctl_set_learning(ipmcctl* c, double frequency, int harmonics, double gai
 static void measure_response(learning* L, const double* E_re, const double* E_im, double noise)
 {
     for (int h = 0; h < L->harmonics; ++h) {
-        if (L->has_last) {
+        if (L->learned) { /* a period learned from before this one */
             double dE_re = E_re[h] - L->last_re[h], dE_im = E_im[h] - L->last_im[h];
             double dc_re = L->theta_re[h] - L->was_re[h], dc_im = L->theta_im[h] - L->was_im[h];
             if (hypot(dc_re, dc_im) > IPMCCTL_LEARN_SIGNIFICANCE * noise) {
@@ -365,7 +364,6 @@ static void measure_response(learning* L, const double* E_re, const double* E_im
         L->was_re[h] = L->theta_re[h];
         L->was_im[h] = L->theta_im[h];
     }
-    L->has_last = 1;
 }
 
 /* the period that ended: its error RMS, and (after the start-up's periods) its harmonics above the noise's floor
