@@ -12,13 +12,17 @@ from ipmc_fmu.controller.control.mpc import R_DU_LITERATURE
 from ipmc_fmu.controller.experiments.closed_loop import RunSettings, run
 
 
-def _learn_a_loop(gain: float, delay: float, periods: int, f: float = 0.6) -> HarmonicLearning:
-    """The layer on a loop whose output is gain times the reference it is given, delay s late (no noise)."""
+def _learn_a_loop(gain: float, delay: float, periods: int, f: float = 0.6, also=None) -> HarmonicLearning:
+    """The layer on a loop whose output is gain times the reference it is given, delay s late (no noise); also(t,
+    r, y): called with each sample's reference and output."""
     layer, Ts = HarmonicLearning(f), 0.01
     ref = lambda t: 3e-3 * math.sin(2 * math.pi * f * t) + 0.5e-3 * math.sin(6 * math.pi * f * t)  # noqa: E731
     y_of = lambda tt: gain * (ref(tt - delay) + layer.correction(tt - delay))  # noqa: E731
     for tk in np.arange(0, periods / f, Ts):
-        layer.observe(tk, ref(tk) - y_of(tk))
+        y = y_of(tk)
+        layer.observe(tk, ref(tk) - y)
+        if also is not None:
+            also(tk, ref(tk), y)
     return layer
 
 
@@ -129,12 +133,8 @@ def test_the_c_layer_measures_the_loop_as_the_python_layer_does():
     cfg = MPCConfig()
     ctl = c_controller.CController(c_controller.load(c_controller.generate_sources(IPMCParams(), cfg)), cfg)
     ctl.set_learning(0.6, 13, 0.5)
-    layer, w = HarmonicLearning(0.6, 13), 2 * math.pi * 0.6
-    ref = lambda t: 3e-3 * math.sin(w * t) + 0.5e-3 * math.sin(3 * w * t)  # noqa: E731
-    for tk in np.arange(0, 16 / 0.6, cfg.Ts):
-        y = 0.8 * (ref(tk - 0.3) + layer.correction(tk - 0.3))
-        layer.observe(tk, ref(tk) - y)
-        ctl.step_learning(tk, ref(tk), y, 0.0, np.zeros(cfg.N))
+    layer = _learn_a_loop(0.8, 0.3, 16, also=lambda t, r, y: ctl.step_learning(t, r, y, 0.0, np.zeros(cfg.N)))
+    assert len(layer.h) == 13 and cfg.Ts == 0.01  # the loop's layer and samples are the C's
     periods, learned, rms, norm = ctl.learning_state()
     assert (periods, learned) == (len(layer.error_rms), len(layer.norms)) and rms == pytest.approx(
         layer.error_rms[-1], rel=1e-9)
