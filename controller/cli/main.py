@@ -23,13 +23,6 @@ from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
 from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS, SINE_AMPLITUDE, SINE_FREQUENCY, STEP_HEIGHT
 from ipmc_fmu.models.variants import VARIANT_IDS
 
-R_DU_DEFAULT = f"{R_DU:g}; {R_DU_LITERATURE:g} with a literature prediction model"
-
-
-def _stated(value) -> str:
-    """A default as the help states it: a number in %g, a sentence as it is."""
-    return value if isinstance(value, str) else f"{value:g}"
-
 PARAMS_HELP = "params.json (from `ipmc identify`): the strip of the plant FMU, the MPC and the EKF (default: Table 1)"
 DIST_HELP = "folder of the FMUs (built there when missing or stale)"
 SEED_MAX = 2**31 - 1  # the LaserSensor's seed is an FMI Integer (32-bit)
@@ -293,10 +286,11 @@ def _control(sub) -> None:
                                           ("--q-v", "q_v", cfg.q_v, "MPC weight per mm^2 of change of the tracking "
                                                                     "error between samples"),
                                           ("--r-u", "r_u", cfg.r_u, "MPC weight per V^2 of command"),
-                                          ("--r-du", "r_du", R_DU_DEFAULT, "MPC weight per V^2 of change per "
-                                                                           "sample")):
+                                          ("--r-du", "r_du", None, f"MPC weight per V^2 of change per sample "
+                                                                   f"(default: {R_DU:g}; {R_DU_LITERATURE:g} with a "
+                                                                   "literature prediction model)")):
             c.add_argument(option, dest=dest, type=float, default=None,
-                           help=what if value is None else f"{what} (default: {_stated(value)})")
+                           help=what if value is None else f"{what} (default: {value:g})")
         c.add_argument("--learn", choices=["off", "on"], default="off",
                        help="on: the MPC learns a periodic reference's repeating error in its first 13 harmonics, "
                             "through the loop's response it measures, and moves the reference it tracks by it "
