@@ -73,6 +73,18 @@ def read(z, noise, range_, resolution, v_full):
     return y_meas, y_meas * v_full / range_, o.where(o.fabs(z) <= range_, 1.0, 0.0)
 
 
+def reading_lag(response_time: float, step: float, response_model: int = LAG) -> float:
+    """The reading's delay behind a slow input (s) when stepped at `step` with the input held at the step's end."""
+    if response_model != LAG:
+        return float(response_time)
+    if not response_time > 0.0:
+        return 0.0
+    # z_k+1 = (1 - a) y_k+1 + a z_k (lag over one step): (1 - a) / (1 - a z^-1), whose delay at low
+    # frequencies is a / (1 - a) steps; it tends to tau = response_time / ln 10 as the step shrinks
+    a = math.exp(-step * LN10 / response_time)
+    return step * a / (1.0 - a)
+
+
 @dataclass(frozen=True)
 class SensorParams:
     """Parameters of the laser sensor (SI units)."""

@@ -24,7 +24,7 @@ from hosts import (
 )
 
 from ipmc_fmu.controller.cosim.fmu_instance import FMUError, FMUInstance
-from ipmc_fmu.models.laser_sensor import LaserSensor, SensorParams
+from ipmc_fmu.models.laser_sensor import LaserSensor, SensorParams, reading_lag
 from ipmc_fmu.models.voltage_driver import DriverParams, VoltageDriver, waveform
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -82,6 +82,21 @@ def test_sensor_lag_reaches_90_percent_after_the_response_time(sensor):
     t90 = (np.argmax(y >= 0.9e-3 - 5e-6) + 1) * dt  # first reading at 90 % (to the 10 um resolution)
     assert t90 == pytest.approx(2e-3, abs=0.1e-3)
     assert y[-1] == pytest.approx(1e-3, abs=10e-6)
+
+
+def test_the_readings_delay_behind_a_slow_input_is_reading_lag(sensor):
+    """Stepped at 1 ms on the input of each step's end (a Gauss-Seidel master), the 2 ms sensor's reading of a 0.6 Hz
+    sine is reading_lag(2e-3, 1e-3) = 0.462 ms late, measured from its phase (not tau = 0.869 ms, the continuous
+    lag's): what the learning layer takes out of the error (controller.control.learning)."""
+    s, h, w = sensor(resolution=0.0), 1e-3, 2 * math.pi * 0.6
+    t = np.arange(1, 5001) * h  # the end of each step, where its reading belongs
+    y = drive(s, "y", 1e-3 * np.sin(w * t), h, ["y_meas"])[:, 0]
+    m = t >= 1 / 0.6  # after a period: the start-up's transient gone
+    delay = -np.angle(np.mean(y[m] * np.exp(-1j * w * t[m])) / np.mean(np.sin(w * t[m]) * np.exp(-1j * w * t[m]))) / w
+    assert delay == pytest.approx(reading_lag(2e-3, h), rel=0.01)
+    assert reading_lag(2e-3, h) == pytest.approx(0.462e-3, abs=1e-6)
+    assert reading_lag(2e-3, 1e-9) == pytest.approx(2e-3 / math.log(10), rel=1e-5)  # the continuous lag's tau
+    assert reading_lag(2e-3, h, response_model=2) == 2e-3 and reading_lag(0.0, h) == 0.0
 
 
 def test_sensor_dead_time_delays_by_the_response_time(sensor):

@@ -15,6 +15,7 @@ from ipmc_fmu.controller.compiled import cache
 from ipmc_fmu.controller.control.c_controller import CSRC
 from ipmc_fmu.controller.cosim.master import Master, SystemDescription
 from ipmc_fmu.controller.experiments.closed_loop import bench_system, run
+from ipmc_fmu.models.laser_sensor import reading_lag
 from ipmc_fmu.models.stepper import PlantStepper
 
 needs_cc = pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
@@ -121,9 +122,9 @@ def test_the_qp_solver_answers_only_qps_that_have_an_answer(fmu_dir, monkeypatch
 
 
 def _closed_loop_with_the_fmu(fmu_dir: Path, start: dict, stop: float, step: float = 1e-3,
-                              record: Optional[dict] = None) -> dict:
-    """The nominal bench with IPMC_MPC.fmu stepped first in place of the master's controller."""
-    d = bench_system(False, 1, "native").to_dict()
+                              record: Optional[dict] = None, realistic: bool = False) -> dict:
+    """The nominal (or realistic) bench with IPMC_MPC.fmu stepped first in place of the master's controller."""
+    d = bench_system(realistic, 1, "native").to_dict()
     d["step_size"] = step
     d["components"].insert(0, {"name": "mpc", "fmu": "IPMC_MPC.fmu", "start": start})
     d["connections"] += [["mpc.V_cmd", "driver.V_cmd"], ["sensor.y_meas", "mpc.y_meas"],
@@ -149,18 +150,23 @@ def test_the_mpc_fmu_gives_the_python_masters_voltages(fmu_dir, scenario):
 
 
 @needs_cc
-def test_the_mpc_fmu_learns_as_the_python_master_learns(fmu_dir):
-    """learn = 1 on the sine (10 s, six periods, the nominal bench): the same voltages within 1e-9 V as
-    `ipmc control --learn on`, and the same correction (the same C layer inside, ipmcctl_step_learning)."""
-    python = run(fmu_dir, scenario="sine", controller="mpc", plant="native", duration=10.0, learn=True)
-    fmu = _closed_loop_with_the_fmu(fmu_dir, {**SCENARIOS["sine"][0], "learn": 1}, 10.0,
-                                    record={"norm": "mpc.learning_norm"})
+@pytest.mark.parametrize("realistic", [False, True], ids=["nominal", "realistic"])
+def test_the_mpc_fmu_learns_as_the_python_master_learns(fmu_dir, realistic):
+    """learn = 1 on the sine (10 s, six periods, the nominal bench; the realistic one with the sensor's lag given
+    as sensor_lag): the same voltages within 1e-9 V as `ipmc control --learn on`, and the same correction (the same
+    C layer inside, ipmcctl_step_learning)."""
+    python = run(fmu_dir, scenario="sine", controller="mpc", plant="native", duration=10.0, learn=True,
+                 realistic=realistic)
+    lag = python.summary["learning"]["sensor_lag_s"]
+    assert lag == (reading_lag(2e-3, 1e-3) if realistic else 0.0)
+    fmu = _closed_loop_with_the_fmu(fmu_dir, {**SCENARIOS["sine"][0], "learn": 1, "sensor_lag": lag}, 10.0,
+                                    record={"norm": "mpc.learning_norm"}, realistic=realistic)
     assert len(fmu["V_mpc"]) == len(python.columns["V_cmd"]) == 10000
     assert np.max(np.abs(fmu["V_mpc"] - python.columns["V_cmd"])) <= 1e-9
     norms = python.summary["learning"]["norm_per_period_m"]
     assert len(norms) == 4 and norms[-1] > 0  # periods 2-5 learned from (the first is the start-up's)
     assert fmu["norm"][-1] == pytest.approx(norms[-1], rel=1e-9)
-    off = run(fmu_dir, scenario="sine", controller="mpc", plant="native", duration=10.0)
+    off = run(fmu_dir, scenario="sine", controller="mpc", plant="native", duration=10.0, realistic=realistic)
     assert np.max(np.abs(off.columns["V_cmd"] - python.columns["V_cmd"])) > 1e-6  # it did move the reference
 
 
@@ -185,7 +191,7 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
         vr = {{v.name: v.valueReference for v in md.modelVariables}}
         where = extract({str(fmu_dir / "IPMC_MPC.fmu")!r})
         for case in ("scenario", "limits", "nan", "delays", "negative delay", "tiny R_series", "frequency",
-                     "learn a step", "learn no frequency"):
+                     "learn a step", "learn no frequency", "learn a long lag"):
             s = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier="IPMC_MPC", instanceName="x")
             s.instantiate(loggingOn=True)
             s.setupExperiment(startTime=0.0)
@@ -207,6 +213,8 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
                     s.setInteger([vr["learn"], vr["scenario"]], [1, 1 if case == "learn a step" else 2])
                 if case == "learn no frequency":
                     s.setReal([vr["frequency"]], [0.0])
+                if case == "learn a long lag":
+                    s.setReal([vr["sensor_lag"]], [1.0])
                 s.exitInitializationMode()
                 if case == "nan":
                     s.setReal([vr["y_meas"]], [float("nan")])
@@ -228,6 +236,7 @@ def test_the_mpc_fmu_refuses_bad_parameters_and_inputs_in_a_child(fmu_dir):
     assert "REFUSED frequency" in out and "parameter frequency = 1e+308 Hz is outside the allowed range" in out
     assert "REFUSED learn a step" in out and "learn = 1 learns a periodic reference" in out and "scenario = 1" in out
     assert "REFUSED learn no frequency" in out and "frequency = 0 Hz" in out
+    assert "REFUSED learn a long lag" in out and "sensor_lag = 1 s" in out and "(0.416667 s)" in out
     assert "NOT REFUSED" not in r.stdout and r.stdout.strip().endswith("ALIVE")
 
 

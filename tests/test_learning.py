@@ -12,17 +12,19 @@ from ipmc_fmu.controller.control.mpc import R_DU_LITERATURE
 from ipmc_fmu.controller.experiments.closed_loop import RunSettings, run
 
 
-def _learn_a_loop(gain: float, delay: float, periods: int, f: float = 0.6, also=None) -> HarmonicLearning:
-    """The layer on a loop whose output is gain times the reference it is given, delay s late (no noise); also(t,
-    r, y): called with each sample's reference and output."""
-    layer, Ts = HarmonicLearning(f), 0.01
+def _learn_a_loop(gain: float, delay: float, periods: int, f: float = 0.6, also=None, lag: float = 0.0,
+                  sensor_lag: float = 0.0) -> HarmonicLearning:
+    """The layer on a loop whose output is gain times the reference it is given, delay s late (no noise), read lag s
+    later still (the layer told sensor_lag); also(t, r, reading, y): called with each sample's reference, reading
+    and output."""
+    layer, Ts = HarmonicLearning(f, sensor_lag=sensor_lag), 0.01
     ref = lambda t: 3e-3 * math.sin(2 * math.pi * f * t) + 0.5e-3 * math.sin(6 * math.pi * f * t)  # noqa: E731
     y_of = lambda tt: gain * (ref(tt - delay) + layer.correction(tt - delay))  # noqa: E731
     for tk in np.arange(0, periods / f, Ts):
-        y = y_of(tk)
-        layer.observe(tk, ref(tk) - y)
+        y = y_of(tk - lag)
+        layer.observe(tk, ref(tk), y)
         if also is not None:
-            also(tk, ref(tk), y)
+            also(tk, ref(tk), y, y_of(tk))
     return layer
 
 
@@ -52,11 +54,35 @@ def test_it_learns_where_the_loops_phase_has_turned_past_90_degrees():
     assert layer.response[2] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * 3 * f * 0.3), abs=0.03)
 
 
+def test_it_zeroes_the_tips_error_not_that_of_a_reading_which_lags_it():
+    """The loop of the test above read 2 ms late (a sensor's lag): told the lag, the layer takes the tip's error at
+    the fundamental below 0.5 um; not told, it zeroes the reading's error and leaves the tip 3 mm * w * 2 ms = 22.6
+    um off there (the reading's lag, to first order)."""
+    f, lag = 0.6, 2e-3
+    w = 2 * math.pi * f
+
+    def tip_error_at_fundamental(sensor_lag: float) -> float:
+        last = []  # the last period's (t, r - tip)
+        _learn_a_loop(0.8, 0.05, 16, f, lag=lag, sensor_lag=sensor_lag,
+                      also=lambda t, r, y, tip: last.append((t, r - tip)) if t >= 15 / f else None)
+        t, e = np.array(last).T
+        return float(abs(2 * np.mean(e * np.exp(-1j * w * t))))
+
+    assert tip_error_at_fundamental(lag) < 0.5e-6
+    assert tip_error_at_fundamental(0.0) == pytest.approx(3e-3 * w * lag, rel=0.03)
+
+
+def test_a_sensor_lag_out_of_range_is_refused():
+    for bad in (-1e-3, float("nan"), 0.5):  # 0.5 s: more than a quarter of the 0.6 Hz period
+        with pytest.raises(ValueError, match="sensor lag"):
+            HarmonicLearning(0.6, sensor_lag=bad)
+
+
 def test_noise_alone_is_not_learned():
     layer = HarmonicLearning(0.6)
     rng = np.random.default_rng(3)
     for tk in np.arange(0, 20 / 0.6, 0.01):
-        layer.observe(tk, rng.normal(0, 5e-6))
+        layer.observe(tk, 0.0, rng.normal(0, 5e-6))
     # a harmonic passes the 3-sigma floor by chance now and then (about 1 % of them): what it learns stays well
     # below the noise (5 um)
     assert max(layer.norms) < 2e-6 and len(set(layer.norms)) <= 4, layer.norms
@@ -108,7 +134,7 @@ def test_the_c_layer_learns_what_the_python_layer_learns():
     for tk in np.arange(0, 12 / 0.6, cfg.Ts):
         r = 3e-3 * math.sin(w * tk)
         y = r - (2e-5 * math.sin(w * tk + 0.3) + 4e-6 * math.sin(3 * w * tk) + rng.normal(0, 2e-6))
-        layer.observe(tk, r - y)
+        layer.observe(tk, r, y)
         ctl.step_learning(tk, r, y, 0.0, np.zeros(cfg.N))
         periods, learned, rms, norm = ctl.learning_state()
         assert (periods, learned) == (len(layer.error_rms), len(layer.norms))
@@ -124,7 +150,7 @@ def test_the_c_layer_learns_what_the_python_layer_learns():
 
 @pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
 def test_the_c_layer_measures_the_loop_as_the_python_layer_does():
-    """On the loop 0.3 s late of the test above (its output made of the Python layer's correction), the C layer's
+    """On the loop 0.3 s late of the test above, read 1 ms late (its output made of the Python layer's correction), the C layer's
     corrections and measured responses stay those of the Python layer to 1e-12, and the error falls the same."""
     from ipmc_fmu.controller.control import c_controller
     from ipmc_fmu.controller.control.mpc import MPCConfig
@@ -132,8 +158,9 @@ def test_the_c_layer_measures_the_loop_as_the_python_layer_does():
 
     cfg = MPCConfig()
     ctl = c_controller.CController(c_controller.load(c_controller.generate_sources(IPMCParams(), cfg)), cfg)
-    ctl.set_learning(0.6, 13, 0.5)
-    layer = _learn_a_loop(0.8, 0.3, 16, also=lambda t, r, y: ctl.step_learning(t, r, y, 0.0, np.zeros(cfg.N)))
+    ctl.set_learning(0.6, 13, 0.5, 1e-3)
+    layer = _learn_a_loop(0.8, 0.3, 16, lag=1e-3, sensor_lag=1e-3,
+                          also=lambda t, r, y, tip: ctl.step_learning(t, r, y, 0.0, np.zeros(cfg.N)))
     assert len(layer.h) == 13 and cfg.Ts == 0.01  # the loop's layer and samples are the C's
     periods, learned, rms, norm = ctl.learning_state()
     assert (periods, learned) == (len(layer.error_rms), len(layer.norms)) and rms == pytest.approx(

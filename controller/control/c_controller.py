@@ -138,6 +138,7 @@ def load(files: Dict[str, str]) -> Optional[ctypes.CDLL]:
     lib.ipmcctl_series_resistance.restype = ctypes.c_double
     lib.ipmcctl_series_resistance.argtypes = [ctypes.c_void_p]
     lib.ipmcctl_set_learning.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_double]
+    lib.ipmcctl_set_learning_lag.argtypes = [ctypes.c_void_p, ctypes.c_double]
     lib.ipmcctl_step_learning.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_double,
                                           ctypes.c_double, P, P]
     lib.ipmcctl_learning_amplitude.restype = ctypes.c_double
@@ -169,11 +170,15 @@ class CController:
         rc = self._lib.ipmcctl_step(self._mem, y_meas, i_meas, self._ref_p, ctypes.byref(self._u))
         return self._u.value, int(rc)
 
-    def set_learning(self, frequency: float, harmonics: int, gain: float) -> None:
-        """The C learning layer for a periodic reference of this frequency (before the first step)."""
+    def set_learning(self, frequency: float, harmonics: int, gain: float, sensor_lag: float = 0.0) -> None:
+        """The C learning layer for a periodic reference of this frequency, its reading sensor_lag s behind the tip
+        (before the first step)."""
         if self._lib.ipmcctl_set_learning(self._mem, frequency, harmonics, gain):
             raise ValueError(f"the learning layer takes a frequency > 0 Hz, 1-16 harmonics and a gain in (0, 1]: "
                              f"{frequency!r} Hz, {harmonics!r}, {gain!r}")
+        if self._lib.ipmcctl_set_learning_lag(self._mem, sensor_lag):
+            raise ValueError(f"the learning layer's sensor lag = {sensor_lag!r} s must be finite, >= 0 and at most a "
+                             f"quarter of the period")
         self.harmonics = harmonics
 
     def step_learning(self, t: float, ref_now: float, y_meas: float, i_meas: float, ref) -> tuple:

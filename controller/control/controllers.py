@@ -49,7 +49,7 @@ class MPCController:
             lib = c_controller.load(c_controller.generate_sources(p, cfg, ekf_cfg, prediction_model, vparams))
             self.c = c_controller.CController(lib, cfg, delays) if lib is not None else None
             if self.c is not None and learning is not None:  # the layer in C too (ipmcctl_step_learning)
-                self.c.set_learning(learning.frequency, len(learning.h), learning.gain)
+                self.c.set_learning(learning.frequency, len(learning.h), learning.gain, learning.sensor_lag)
         if self.c is None:
             self.mpc = MPC(p, cfg, variant=prediction_model, variant_params=vparams)
             self.ekf = EKF(self.mpc.model, ekf_cfg)
@@ -73,7 +73,7 @@ class MPCController:
         if self.learning is None or self.c is not None:  # the C layer moves the reference itself
             ref = [self.reference(t_u + (k + 1) * Ts) for k in range(N)]
         else:  # the reference moved by what the layer learned of the error the loop leaves (learning.py)
-            self.learning.observe(t, self.reference(t) - meas["y_meas"])
+            self.learning.observe(t, self.reference(t), meas["y_meas"])
             ref = [self.reference(tk) + self.learning.correction(tk) for tk in (t_u + (k + 1) * Ts for k in range(N))]
         if self.c is not None:
             t0 = time.perf_counter()

@@ -13,7 +13,8 @@ know the strip's bending mode, near it) the same step makes the error grow.  So 
 harmonic from its own steps (docs/model.md C8): the change of the correction between two periods and the change
 of the error it caused give T(j h w) ~ -(E_k - E_k-1) / (c_k - c_k-1), taken when the change of the correction
 stands out of the noise, averaged, and each step is GAIN E / T-estimate.  Harmonics above HARMONICS are not
-learned (the truncation is the layer's low-pass filter).  The MPC's constraints hold: the correction only moves
+learned (the truncation is the layer's low-pass filter).  What the layer zeroes is the tip's error, not the
+reading's: given the reading's delay behind the tip (the sensor's lag), it takes that delay out of each harmonic.  The MPC's constraints hold: the correction only moves
 the reference it tracks.  Non-periodic references leave the layer idle.
 """
 from __future__ import annotations
@@ -34,15 +35,21 @@ RESPONSE_RANGE = (0.2, 20.0)  # a measured |T(j h w)| outside it is taken for no
 class HarmonicLearning:
     """The correction c(t) to a periodic reference of `frequency` and how it learns it, period by period."""
 
-    def __init__(self, frequency: float, harmonics: int = HARMONICS, gain: float = GAIN) -> None:
+    def __init__(self, frequency: float, harmonics: int = HARMONICS, gain: float = GAIN,
+                 sensor_lag: float = 0.0) -> None:
         if not (math.isfinite(frequency) and frequency > 0):
             raise ValueError(f"the learning layer needs a periodic reference: frequency = {frequency!r} Hz")
+        if not (math.isfinite(sensor_lag) and 0.0 <= sensor_lag <= 0.25 / frequency):
+            raise ValueError(f"the learning layer's sensor lag = {sensor_lag!r} s must be finite, >= 0 and at most a "
+                             f"quarter of the period ({0.25 / frequency:g} s)")
         self.frequency, self.w, self.period, self.gain = frequency, 2 * math.pi * frequency, 1.0 / frequency, gain
+        self.sensor_lag = float(sensor_lag)  # the reading's delay behind the tip (s): the layer learns the tip's error
         self.h = np.arange(1, harmonics + 1)
         self.theta = np.zeros(len(self.h), dtype=complex)  # c(t) = Re sum theta_h e^{j h w t}
         self.response = np.ones(len(self.h), dtype=complex)  # the estimate of T(j h w), 1 until measured
         self._last: Optional[tuple] = None  # (E, theta) of the period learned from last
         self._sum = np.zeros(len(self.h), dtype=complex)  # the running period's error harmonics
+        self._read = np.zeros(len(self.h), dtype=complex)  # and the reading's
         self._count, self._index = 0, 0
         self.norms: List[float] = []  # |theta| at the end of each period learned from (m)
         self.error_rms: List[float] = []  # the error's RMS over each period (m)
@@ -52,15 +59,18 @@ class HarmonicLearning:
         """c(t) in m."""
         return float(np.real(self.theta @ np.exp(1j * self.h * self.w * t)))
 
-    def observe(self, t: float, error: float) -> None:
-        """One sample's error r - y_meas at time t (samples uniform in time)."""
+    def observe(self, t: float, reference: float, reading: float) -> None:
+        """One sample's reference and sensor reading at time t (samples uniform in time)."""
         index = int(math.floor(t / self.period + 1e-9))
         if index != self._index:  # the period that ended: learn from it
             self._learn()
             self._index = index
+        error = reference - reading
         if not math.isfinite(error):
             return
-        self._sum += error * np.exp(-1j * self.h * self.w * t)
+        z = np.exp(-1j * self.h * self.w * t)
+        self._sum += error * z
+        self._read += reading * z
         self._sq += error * error
         self._count += 1
 
@@ -68,15 +78,22 @@ class HarmonicLearning:
         if self._count:
             self.error_rms.append(math.sqrt(self._sq / self._count))
             if self._index >= SKIP_PERIODS:
-                E = 2.0 * self._sum / self._count  # the period's error harmonics
+                # the period's error harmonics, of the tip: the reading lags the tip by sensor_lag, Y = Y_tip
+                # e^(-j h w lag), so the tip's error is E - (e^(j h w lag) - 1) Y ~ E - j h w lag Y (C9)
+                read = 2.0 * self._sum / self._count
+                E = read - 1j * self.h * (self.w * self.sensor_lag) * (2.0 * self._read / self._count)
+                power = float(np.sum(np.abs(E) ** 2))
                 # a harmonic within what noise of the period's RMS gives is not learned: the layer learns the
-                # loop's repeating error, not the sensor's noise
-                rms, scale = self.error_rms[-1], SIGNIFICANCE * math.sqrt(2.0 / self._count)
-                self._measure_response(E, scale * math.sqrt(max(rms * rms - float(np.sum(np.abs(E) ** 2)) / 2.0,
-                                                                 (RESIDUAL_FLOOR * rms) ** 2)))
+                # loop's repeating error, not the sensor's noise (the RMS of the tip's error: the reading's, with
+                # the power of its harmonics replaced by the tip's)
+                last = self.error_rms[-1]
+                rms = math.sqrt(max(last * last + (power - float(np.sum(np.abs(read) ** 2))) / 2.0, 0.0))
+                scale = SIGNIFICANCE * math.sqrt(2.0 / self._count)
+                self._measure_response(E, scale * math.sqrt(max(rms * rms - power / 2.0, (RESIDUAL_FLOOR * rms) ** 2)))
                 self.theta = self.theta + self.gain * np.where(np.abs(E) > scale * rms, E / self.response, 0.0)
                 self.norms.append(float(np.linalg.norm(self.theta)))
         self._sum[:] = 0.0
+        self._read[:] = 0.0
         self._count, self._sq = 0, 0.0
 
     def _measure_response(self, E: np.ndarray, noise: float) -> None:
@@ -101,7 +118,8 @@ class HarmonicLearning:
         response it measured (amplitudes, response: the C layer's, when it learned)."""
         T = self.response if response is None else response
         return {"learning": {"frequency_Hz": self.w / (2 * math.pi), "harmonics": int(len(self.h)),
-                             "gain": self.gain, "norm_per_period_m": list(self.norms),
+                             "gain": self.gain, "sensor_lag_s": self.sensor_lag,
+                             "norm_per_period_m": list(self.norms),
                              "error_rms_per_period_m": list(self.error_rms),
                              "amplitudes_m": (amplitudes if amplitudes is not None
                                               else [float(abs(v)) for v in self.theta]),
@@ -109,6 +127,6 @@ class HarmonicLearning:
                              "loop_response_phase_rad": [float(np.angle(v)) for v in T]}}
 
 
-def for_reference(frequency: Optional[float]) -> Optional[HarmonicLearning]:
-    """A layer for a reference of this frequency, or None (a reference with no period)."""
-    return HarmonicLearning(frequency) if frequency else None
+def for_reference(frequency: Optional[float], sensor_lag: float = 0.0) -> Optional[HarmonicLearning]:
+    """A layer for a reference of this frequency whose reading lags the tip by sensor_lag s, or None (no period)."""
+    return HarmonicLearning(frequency, sensor_lag=sensor_lag) if frequency else None

@@ -20,6 +20,7 @@ from ipmc_fmu.controller.experiments.reach import SATURATED, SATURATION_LIMIT, S
 from ipmc_fmu.controller.reporting.plots import plot_control, plot_overlay, windows_rms
 from ipmc_fmu.controller.reporting.results import write_csv, write_json
 from ipmc_fmu.models.experiments import NOMINAL_BENCH, R_SHUNT, jacobi_delays  # noqa: F401 (R_SHUNT re-exported)
+from ipmc_fmu.models.laser_sensor import SensorParams, reading_lag
 from ipmc_fmu.models.parameters import IPMCParams, check_parameter, parse_assignments
 from ipmc_fmu.models.params_file import ParameterSet, as_parameter_set, parameter_set
 
@@ -135,14 +136,16 @@ class ControlRun:
 
 
 def make_controller(kind: str, p: IPMCParams, scen: scenarios.Scenario, cfg: MPCConfig, duration: float,
-                    prediction_model: str = "physics", delays: LoopDelays = LoopDelays(), learn: bool = False):
+                    prediction_model: str = "physics", delays: LoopDelays = LoopDelays(), learn: bool = False,
+                    sensor_lag: float = 0.0):
     """Controller object by name (mpc, pid, open-loop); the MPC predicts over the loop's delays (and, with learn,
-    learns a periodic reference's correction: controller.control.learning)."""
+    learns a periodic reference's correction, of the tip that the reading lags by sensor_lag s:
+    controller.control.learning)."""
     if kind == "mpc":
         from ipmc_fmu.controller.control.learning import for_reference
 
         return MPCController(p, scen.reference, cfg, prediction_model=prediction_model, delays=delays,
-                             learning=for_reference(scen.frequency) if learn else None)
+                             learning=for_reference(scen.frequency, sensor_lag) if learn else None)
     if kind == "pid":
         return PIDController(scen.reference, cfg.Ts, cfg.V_max)
     if kind == "open-loop":
@@ -255,6 +258,16 @@ def controller_sources(params: ParameterSet) -> Dict[str, str]:
     return {**files, "README.txt": LIBRARY_README}
 
 
+def reading_delay(st: RunSettings) -> float:
+    """The bench's sensor reading's delay behind the tip (s), which the learning layer takes out; a --system's: 0."""
+    if st.system is not None:
+        return 0.0
+    sensor = SensorParams() if st.realistic else SensorParams(response_time=NOMINAL_BENCH["sensor"]["response_time"])
+    lag = reading_lag(sensor.response_time, COMM_STEP, sensor.response_model)
+    # a Jacobi master steps the sensor on the tip of the step's start: one step more (JACOBI_DELAY_STEPS)
+    return lag + (jacobi_delays(COMM_STEP)["y"] if st.coupling == "jacobi" else 0.0)
+
+
 def loop_delays(st: RunSettings) -> LoopDelays:
     """The delays the MPC predicts over: the bench's with Jacobi coupling, else none."""
     if st.system is None and st.coupling == "jacobi" and st.compensate_delays:
@@ -274,7 +287,7 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
     try:
         fmus = master.fmus()
         ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model, loop_delays(st),
-                               st.learn)
+                               st.learn, reading_delay(st))
     except BaseException:
         master.close()
         raise

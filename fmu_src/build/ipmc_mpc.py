@@ -79,6 +79,9 @@ def variables(config: Dict[str, float], start: Dict[str, float]) -> List[Var]:
             0, 1),
         Var("learning_norm", "Real", "output", "discrete", "m", None,
             "the learning layer's correction: the norm of its harmonics (0 with learn = 0)"),
+        Var("sensor_lag", "Real", "parameter", "fixed", "s", s.get("sensor_lag", 0.0),
+            "with learn = 1: the sensor reading's delay behind the tip, which the learning layer takes out of the "
+            "error it learns (the tip's, not the reading's); at most a quarter of the sine's period", 0.0, INF),
     ]
 
 

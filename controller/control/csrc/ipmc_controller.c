@@ -23,9 +23,10 @@
 /* the learning layer's state (learning.py HarmonicLearning, the same steps in the same order) */
 typedef struct {
     int on, harmonics;
-    double w, period, gain;
+    double w, period, gain, lag;       /* lag: the reading's delay behind the tip (s) */
     double theta_re[NH], theta_im[NH]; /* c(t) = Re sum theta_h e^{j h w t} */
     double sum_re[NH], sum_im[NH];     /* the running period's error harmonics */
+    double read_re[NH], read_im[NH];   /* and the reading's */
     double T_re[NH], T_im[NH];         /* the estimate of the loop's response T(j h w), 1 until measured */
     double last_re[NH], last_im[NH];   /* the error harmonics of the period learned from last */
     double was_re[NH], was_im[NH];     /* the correction during that period */
@@ -341,6 +342,14 @@ int ipmcctl_set_learning(ipmcctl* c, double frequency, int harmonics, double gai
     return IPMCCTL_OK;
 }
 
+int ipmcctl_set_learning_lag(ipmcctl* c, double lag)
+{
+    learning* L = &c->learn;
+    if (!L->on || c->started || !isfinite(lag) || lag < 0.0 || lag > 0.25 * L->period) return IPMCCTL_BAD_LEARNING;
+    L->lag = lag;
+    return IPMCCTL_OK;
+}
+
 /* the secant estimate of T(j h w) from the last two periods, where the correction's change stands out of the
  * noise (learning.py _measure_response) */
 static void measure_response(learning* L, const double* E_re, const double* E_im, double noise)
@@ -374,13 +383,19 @@ static void learn_period(learning* L)
         L->error_rms = sqrt(L->sq / (double)L->count);
         L->periods++;
         if (L->index >= IPMCCTL_LEARN_SKIP_PERIODS) {
-            double scale = IPMCCTL_LEARN_SIGNIFICANCE * sqrt(2.0 / (double)L->count), rms = L->error_rms;
-            double E_re[NH], E_im[NH], power = 0.0, n2 = 0.0;
-            for (int h = 0; h < L->harmonics; ++h) {
-                E_re[h] = 2.0 * L->sum_re[h] / (double)L->count;
-                E_im[h] = 2.0 * L->sum_im[h] / (double)L->count;
+            double scale = IPMCCTL_LEARN_SIGNIFICANCE * sqrt(2.0 / (double)L->count);
+            double E_re[NH], E_im[NH], power = 0.0, power_read = 0.0, n2 = 0.0;
+            for (int h = 0; h < L->harmonics; ++h) { /* the tip's error: E - j h w lag Y (learning.py _learn) */
+                double s = (double)(h + 1) * (L->w * L->lag);
+                double Y_re = 2.0 * L->read_re[h] / (double)L->count, Y_im = 2.0 * L->read_im[h] / (double)L->count;
+                double R_re = 2.0 * L->sum_re[h] / (double)L->count, R_im = 2.0 * L->sum_im[h] / (double)L->count;
+                E_re[h] = R_re + s * Y_im;
+                E_im[h] = R_im - s * Y_re;
                 power += E_re[h] * E_re[h] + E_im[h] * E_im[h];
+                power_read += R_re * R_re + R_im * R_im;
             }
+            /* the RMS of the tip's error: the reading's, the power of its harmonics replaced by the tip's */
+            double rms = sqrt(fmax(L->error_rms * L->error_rms + (power - power_read) / 2.0, 0.0));
             double least = IPMCCTL_LEARN_RESIDUAL_FLOOR * rms, rest = fmax(rms * rms - power / 2.0, least * least);
             measure_response(L, E_re, E_im, scale * sqrt(rest));
             for (int h = 0; h < L->harmonics; ++h) {
@@ -397,6 +412,8 @@ static void learn_period(learning* L)
     }
     memset(L->sum_re, 0, sizeof L->sum_re);
     memset(L->sum_im, 0, sizeof L->sum_im);
+    memset(L->read_re, 0, sizeof L->read_re);
+    memset(L->read_im, 0, sizeof L->read_im);
     L->count = 0;
     L->sq = 0.0;
 }
@@ -415,9 +432,10 @@ static void harmonics_at(const learning* L, double t, double* re, double* im)
     }
 }
 
-/* one sample's error r - y_meas at t (learning.py observe) */
-static void observe(learning* L, double t, double error)
+/* one sample's reference and reading at t (learning.py observe) */
+static void observe(learning* L, double t, double ref_now, double y_meas)
 {
+    double error = ref_now - y_meas;
     long index = (long)floor(t / L->period + 1e-9);
     if (index != L->index) {
         learn_period(L);
@@ -429,6 +447,8 @@ static void observe(learning* L, double t, double error)
     for (int h = 0; h < L->harmonics; ++h) { /* error e^{-j h w t} */
         L->sum_re[h] += error * re[h];
         L->sum_im[h] -= error * im[h];
+        L->read_re[h] += y_meas * re[h];
+        L->read_im[h] -= y_meas * im[h];
     }
     L->sq += error * error;
     L->count++;
@@ -448,7 +468,7 @@ int ipmcctl_step_learning(ipmcctl* c, double t, double ref_now, double y_meas, d
     learning* L = &c->learn;
     if (!L->on) return ipmcctl_step(c, y_meas, i_meas, ref, u);
     if (!isfinite(t) || !isfinite(ref_now) || !ref) return IPMCCTL_BAD_INPUT;
-    observe(L, t, ref_now - y_meas);
+    observe(L, t, ref_now, y_meas);
     for (int k = 0; k < N; ++k) { /* the plan starts when the command reaches the plant (controllers.py) */
         double tk = t + c->d_u + (double)(k + 1) * IPMCCTL_TS;
         c->ref[k] = ref[k] + correction(L, tk);

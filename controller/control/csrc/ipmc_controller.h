@@ -47,6 +47,9 @@ int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, do
  * ref_now - y_meas, period by period, a correction in the reference's harmonics that it adds to ref[k] before
  * ipmcctl_step (the constraints hold: it only moves the reference).  Without ipmcctl_set_learning it is ipmcctl_step. */
 int ipmcctl_set_learning(ipmcctl* c, double frequency, int harmonics, double gain);
+/* After ipmcctl_set_learning, before the first step: the reading's delay behind the tip (s, 0 <= lag <= a quarter of
+ * the period; 0 if not called), e.g. the sensor's lag: the layer zeroes the tip's error, not the reading's. */
+int ipmcctl_set_learning_lag(ipmcctl* c, double lag);
 int ipmcctl_step_learning(ipmcctl* c, double t, double ref_now, double y_meas, double i_meas, const double* ref,
                           double* u);
 /* periods seen and learned from, the last period's error RMS (m), the correction's norm (m) */

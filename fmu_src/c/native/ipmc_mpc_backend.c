@@ -70,6 +70,11 @@ int backend_init(void* b, double* v, double t0, char* msg, size_t size)
             snprintf(msg, size, "learn = 1 needs the sine's frequency > 0 Hz, not frequency = %g Hz", v[VR_FREQUENCY]);
             return BACKEND_ERROR;
         }
+        if (ipmcctl_set_learning_lag(controller(b), v[VR_SENSOR_LAG]) != IPMCCTL_OK) {
+            snprintf(msg, size, "parameter sensor_lag = %g s must be finite, >= 0 and at most a quarter of the sine's "
+                     "period (%g s)", v[VR_SENSOR_LAG], 0.25 / v[VR_FREQUENCY]);
+            return BACKEND_ERROR;
+        }
     }
     v[VR_V_CMD] = v[VR_SOLVES] = v[VR_SOLVER_FAILURES] = v[VR_LEARNING_NORM] = 0.0;
     v[VR_T_SAMPLE] = 0.0; /* before the first sample */
