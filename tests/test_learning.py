@@ -150,8 +150,9 @@ def test_the_c_layer_learns_what_the_python_layer_learns():
 
 @pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
 def test_the_c_layer_measures_the_loop_as_the_python_layer_does():
-    """On the loop 0.3 s late of the test above, read 1 ms late (its output made of the Python layer's correction), the C layer's
-    corrections and measured responses stay those of the Python layer to 1e-12, and the error falls the same."""
+    """On the loop 0.3 s late of the test above, read 1 ms late (its output made of the Python layer's correction),
+    the C layer's corrections and measured responses stay those of the Python layer to 1e-12, and the error falls
+    the same."""
     from ipmc_fmu.controller.control import c_controller
     from ipmc_fmu.controller.control.mpc import MPCConfig
     from ipmc_fmu.models import IPMCParams

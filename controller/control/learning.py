@@ -13,9 +13,10 @@ know the strip's bending mode, near it) the same step makes the error grow.  So 
 harmonic from its own steps (docs/model.md C8): the change of the correction between two periods and the change
 of the error it caused give T(j h w) ~ -(E_k - E_k-1) / (c_k - c_k-1), taken when the change of the correction
 stands out of the noise, averaged, and each step is GAIN E / T-estimate.  Harmonics above HARMONICS are not
-learned (the truncation is the layer's low-pass filter).  What the layer zeroes is the tip's error, not the
-reading's: given the reading's delay behind the tip (the sensor's lag), it takes that delay out of each harmonic.  The MPC's constraints hold: the correction only moves
-the reference it tracks.  Non-periodic references leave the layer idle.
+learned (the truncation is the layer's low-pass filter). What the layer zeroes is the tip's error, not the
+reading's: given the reading's delay behind the tip (the sensor's lag), it takes that delay out of each harmonic.
+The MPC's constraints hold: the correction only moves the reference it tracks. Non-periodic references leave the
+layer idle.
 """
 from __future__ import annotations
 
