@@ -81,14 +81,14 @@ class HarmonicLearning:
             if self._index >= SKIP_PERIODS:
                 # the period's error harmonics, of the tip: the reading lags the tip by sensor_lag, Y = Y_tip
                 # e^(-j h w lag), so the tip's error is E - (e^(j h w lag) - 1) Y ~ E - j h w lag Y (C9)
-                read = 2.0 * self._sum / self._count
-                E = read - 1j * self.h * (self.w * self.sensor_lag) * (2.0 * self._read / self._count)
+                E_read = 2.0 * self._sum / self._count  # the reading's error
+                E = E_read - 1j * self.h * (self.w * self.sensor_lag) * (2.0 * self._read / self._count)
                 power = float(np.sum(np.abs(E) ** 2))
                 # a harmonic within what noise of the period's RMS gives is not learned: the layer learns the
                 # loop's repeating error, not the sensor's noise (the RMS of the tip's error: the reading's, with
                 # the power of its harmonics replaced by the tip's)
                 last = self.error_rms[-1]
-                rms = math.sqrt(max(last * last + (power - float(np.sum(np.abs(read) ** 2))) / 2.0, 0.0))
+                rms = math.sqrt(max(last * last + (power - float(np.sum(np.abs(E_read) ** 2))) / 2.0, 0.0))
                 scale = SIGNIFICANCE * math.sqrt(2.0 / self._count)
                 self._measure_response(E, scale * math.sqrt(max(rms * rms - power / 2.0, (RESIDUAL_FLOOR * rms) ** 2)))
                 self.theta = self.theta + self.gain * np.where(np.abs(E) > scale * rms, E / self.response, 0.0)
