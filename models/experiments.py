@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Dict
 
+from .laser_sensor import SensorParams, reading_lag
 from .parameters import IPMCParams
 
 STEP_SIZE = 1e-3
@@ -45,6 +46,13 @@ JACOBI_DELAY_STEPS: Dict[str, int] = {"y": 1, "i": 0, "u": 2}
 def jacobi_delays(step: float) -> Dict[str, float]:
     """The closed loop's delays (s) with a Jacobi master at communication step `step`."""
     return {k: n * step for k, n in JACOBI_DELAY_STEPS.items()}
+
+
+def reading_delay(sensor: Dict[str, float], step: float, jacobi: bool) -> float:
+    """The delay of a bench's sensor reading behind the tip (s): the sensor of these start values stepped at `step`,
+    one step more with a Jacobi master (it steps the sensor on the tip of the step's start)."""
+    s = SensorParams(**sensor)
+    return reading_lag(s.response_time, step, s.response_model) + (jacobi_delays(step)["y"] if jacobi else 0.0)
 
 
 # the closed-loop scenarios: length and reference (kind, amplitude, frequency)

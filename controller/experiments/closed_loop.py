@@ -20,7 +20,7 @@ from ipmc_fmu.controller.experiments.reach import SATURATED, SATURATION_LIMIT, S
 from ipmc_fmu.controller.reporting.plots import plot_control, plot_overlay, windows_rms
 from ipmc_fmu.controller.reporting.results import write_csv, write_json
 from ipmc_fmu.models.experiments import NOMINAL_BENCH, R_SHUNT, jacobi_delays  # noqa: F401 (R_SHUNT re-exported)
-from ipmc_fmu.models.laser_sensor import SensorParams, reading_lag
+from ipmc_fmu.models.experiments import reading_delay as bench_reading_delay
 from ipmc_fmu.models.parameters import IPMCParams, check_parameter, parse_assignments
 from ipmc_fmu.models.params_file import ParameterSet, as_parameter_set, parameter_set
 
@@ -258,14 +258,12 @@ def controller_sources(params: ParameterSet) -> Dict[str, str]:
     return {**files, "README.txt": LIBRARY_README}
 
 
-def reading_delay(st: RunSettings) -> float:
+def reading_delay(st: RunSettings, system: SystemDescription) -> float:
     """The bench's sensor reading's delay behind the tip (s), which the learning layer takes out; a --system's: 0."""
     if st.system is not None:
         return 0.0
-    sensor = SensorParams() if st.realistic else SensorParams(response_time=NOMINAL_BENCH["sensor"]["response_time"])
-    lag = reading_lag(sensor.response_time, COMM_STEP, sensor.response_model)
-    # a Jacobi master steps the sensor on the tip of the step's start: one step more (JACOBI_DELAY_STEPS)
-    return lag + (jacobi_delays(COMM_STEP)["y"] if st.coupling == "jacobi" else 0.0)
+    sensor = next(c.get("start", {}) for c in system.components if c["name"] == "sensor")
+    return bench_reading_delay(sensor, system.step_size, system.coupling == "jacobi")
 
 
 def loop_delays(st: RunSettings) -> LoopDelays:
@@ -287,7 +285,7 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
     try:
         fmus = master.fmus()
         ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model, loop_delays(st),
-                               st.learn, reading_delay(st))
+                               st.learn, reading_delay(st, system))
     except BaseException:
         master.close()
         raise

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Dict, List, NamedTuple, Tuple
 from xml.sax.saxutils import quoteattr
 
-from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS, NOMINAL_BENCH, STEP_SIZE, jacobi_delays
+from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS, NOMINAL_BENCH, STEP_SIZE, jacobi_delays, reading_delay
 
 from .archive import Archive
 
@@ -73,9 +73,8 @@ def mpc_start(scenario: str) -> Dict[str, float]:
     """IPMC_MPC.fmu's start values that generate a closed-loop scenario's reference inside it."""
     kind, amplitude, frequency = CLOSED_LOOP[scenario]["reference"]
     delays = {f"delay_{k}": v for k, v in jacobi_delays(COMM_STEP).items() if v}  # every SSP host steps Jacobi
-    # with learn = 1 the layer takes out the reading's delay behind the tip: one step through the Jacobi master
-    # (the bench's sensor has no lag; controller.experiments.closed_loop.reading_delay)
-    lag = {"sensor_lag": delays["delay_y"]} if kind == "sine" else {}
+    # with learn = 1 the layer takes out the reading's delay behind the tip (every SSP host steps Jacobi)
+    lag = {"sensor_lag": reading_delay(NOMINAL_BENCH["sensor"], COMM_STEP, jacobi=True)} if kind == "sine" else {}
     return {"scenario": MPC_SCENARIOS[kind], "amplitude": amplitude,
             **({"frequency": frequency} if kind == "sine" else {}), **delays, **lag,
             "R_series": NOMINAL_BENCH["ipmc"]["R_series"]}  # the controller predicts through the bench's shunt
