@@ -388,11 +388,12 @@ static void learn_period(learning* L)
             for (int h = 0; h < L->harmonics; ++h) { /* the tip's error: E - j h w lag Y (learning.py _learn) */
                 double s = (double)(h + 1) * (L->w * L->lag);
                 double Y_re = 2.0 * L->read_re[h] / (double)L->count, Y_im = 2.0 * L->read_im[h] / (double)L->count;
-                double R_re = 2.0 * L->sum_re[h] / (double)L->count, R_im = 2.0 * L->sum_im[h] / (double)L->count;
-                E_re[h] = R_re + s * Y_im;
-                E_im[h] = R_im - s * Y_re;
+                /* the reading's error */
+                double Er_re = 2.0 * L->sum_re[h] / (double)L->count, Er_im = 2.0 * L->sum_im[h] / (double)L->count;
+                E_re[h] = Er_re + s * Y_im;
+                E_im[h] = Er_im - s * Y_re;
                 power += E_re[h] * E_re[h] + E_im[h] * E_im[h];
-                power_read += R_re * R_re + R_im * R_im;
+                power_read += Er_re * Er_re + Er_im * Er_im;
             }
             /* the RMS of the tip's error: the reading's, the power of its harmonics replaced by the tip's */
             double rms = sqrt(fmax(L->error_rms * L->error_rms + (power - power_read) / 2.0, 0.0));
