@@ -90,6 +90,8 @@ def main() -> int:
               f" {s_c['rms_error_m'] * 1e6:.4f} um")
         baselines(dist, T, nominal)
         robustness(dist, T, nominal)
+        if not args.quick:
+            mismatch_sets(dist, nominal)
     return 0
 
 
@@ -129,6 +131,27 @@ def robustness(dist: Path, T: float, nominal: IPMCParams) -> None:
             tail = float(np.sqrt(np.mean((c["y_tip"][last] - c["y_ref"][last]) ** 2)))
             cells.append(f"{r.summary['rms_error_m'] * 1e6:8.2f} / {tail * 1e6:6.2f}")
         print(f"  {label:44s} {'-' if issue is None else f'{issue:.2f}':>8s} {cells[0]:>17s} {cells[1]:>17s}")
+
+
+MISMATCHED = ("R_p", "r_0", "r_1", "beta_r", "C_0", "c_1", "beta_c", "k_y", "zeta", "E")
+
+
+def mismatch_sets(dist: Path, nominal: IPMCParams, seed: int = 33, count: int = 20) -> None:
+    """Issue #33 point 1: random strips four of ten parameters up to 25 % off; how many hold the bounds."""
+    rng = np.random.default_rng(seed)
+    sets = [dict(zip(rng.choice(MISMATCHED, 4, replace=False), rng.uniform(0.75, 1.25, 4), strict=True))
+            for _ in range(count)]
+
+    def go(factors: dict) -> tuple:
+        mismatch = {str(k): getattr(nominal, str(k)) * float(v) for k, v in factors.items()}
+        sine = run(dist, scenario="sine", duration=20.0, realistic=True, mismatch=mismatch, learn=True).summary
+        step = run(dist, scenario="step", duration=5.0, realistic=True, mismatch=mismatch).summary
+        return sine["rms_error_m"], step["settling_time_s"], step["overshoot_frac"]
+
+    r0, st0, ov0 = go({})
+    held = [r <= 1.5 * r0 and st <= 1.5 * st0 and ov <= ov0 + 0.02 for r, st, ov in map(go, sets)]
+    print(f"\nrandom strips (seed {seed}; sine with --learn on within 1.5x the matched {r0 * 1e6:.2f} um, step's "
+          f"settling within 1.5x, overshoot +2 points): {sum(held)} of {count} hold")
 
 
 if __name__ == "__main__":

@@ -56,7 +56,7 @@ def test_the_mpc_iteration_is_the_gauss_newton_step_of_its_prediction():
     rng = np.random.default_rng(1)
     N = cfg.N
     x0 = np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3])
-    U_prev, a, d = rng.uniform(-1, 1, N), np.array([0.1, -0.2, 0.05]), 2e-5
+    U_prev, a, d = rng.uniform(-1, 1, N), np.array([0.1, -0.2, 0.05, 0.15, -0.1, 0.08]), 2e-5
     ref, u_prev = rng.uniform(-2e-3, 2e-3, N), 0.3
     U0, U, Y, J, H, g, rate0, excess = mpc.iteration(x0, U_prev, a, d, ref, u_prev, [cfg.V_max, cfg.du_max, cfg.y_max],
                                                       P.R_series)
@@ -82,8 +82,9 @@ def test_the_filter_step_is_the_extended_kalman_filter_written_out():
     ekf = EKF(mpc.model)
     f, h = augmented(mpc.model)
     rng = np.random.default_rng(7)
-    ekf.z = z = np.r_[2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3, 0.6, -0.1, 0.2, 1e-5]
-    A0 = rng.normal(size=(10, 10)) * 1e-4
+    ekf.z = z = np.r_[2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3, 0.6, -0.1, 0.2, 0.1, -0.05, 0.15, 1e-5]
+    n = len(z)
+    A0 = rng.normal(size=(n, n)) * 1e-4
     ekf.P = Pm = np.diag(np.diag(ekf.P)) + A0 @ A0.T
     u, y, i = 0.4, 3e-4, 2e-3
     ekf.predict_update(u, y, i)
@@ -93,8 +94,8 @@ def test_the_filter_step_is_the_extended_kalman_filter_written_out():
     S = H @ Pf @ H.T + ekf.R
     K = np.linalg.solve(S, H @ Pf).T
     zu = zf + K @ (np.array([y, i]) - hv.ravel())
-    zu[6:9] = np.clip(zu[6:9], -ekf.cfg.a_limit, ekf.cfg.a_limit)
-    IKH = np.eye(10) - K @ H
+    zu[6:12] = np.clip(zu[6:12], -ekf.cfg.a_limit, ekf.cfg.a_limit)
+    IKH = np.eye(n) - K @ H
     Pu = IKH @ Pf @ IKH.T + K @ ekf.R @ K.T
     assert zu[6] == ekf.cfg.a_limit  # the clip acted
     assert np.allclose(ekf.z, zu, rtol=1e-10, atol=1e-18)
@@ -111,7 +112,7 @@ def test_compiled_and_interpreted_functions_agree_to_the_last_bits():
     rng = np.random.default_rng(2)
     for _ in range(20):
         args = (rng.normal(size=6) * [1e-4, 0.3, 0.3, 1e-5, 1e-3, 1e-2], rng.uniform(-4, 4, 20),
-                rng.uniform(-0.5, 0.5, 3), rng.normal() * 1e-5, rng.choice([0.0, 10.0, 33.0]))
+                rng.uniform(-0.5, 0.5, mpc.model.n_a), rng.normal() * 1e-5, rng.choice([0.0, 10.0, 33.0]))
         for c, s in zip(fns["g"](*args), slow(*args), strict=True):
             assert np.allclose(c, s, rtol=1e-14, atol=0)
 
@@ -177,7 +178,7 @@ def test_two_controllers_of_different_configurations_in_one_process_keep_their_o
     b = MPC(P.replace(R_p=200.0), MPCConfig(V_max=3.0, N=12, blocks=(1,) * 12))
     for mpc in (a, b):
         N = mpc.cfg.N
-        args = (np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3]), np.linspace(-1, 1, N), np.zeros(3), 0.0,
+        args = (np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3]), np.linspace(-1, 1, N), np.zeros(mpc.model.n_a), 0.0,
                 np.full(N, 1e-3), 0.1, np.array([mpc.cfg.V_max, mpc.cfg.du_max, mpc.cfg.y_max]), mpc.R_series)
         ref = InterpretedFunction(mpc.iteration_function)(*args)
         for c, s in zip(mpc.iteration(*args), ref, strict=True):

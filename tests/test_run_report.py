@@ -6,18 +6,21 @@ import json
 
 import pytest
 
+from ipmc_fmu.controller.control.prediction import DEFAULT_ADAPTED
 from ipmc_fmu.controller.experiments.closed_loop import RunSettings, run, run_title, write_run
+from ipmc_fmu.models import IPMCParams
 
 
 @pytest.mark.parametrize("compiled", ["1", "0"])
 def test_the_adapted_parameters_are_the_mismatch_the_plant_has(fmu_dir, tmp_path, monkeypatch, compiled):
-    """The plant's r_0 20 % high and C_0 20 % low: the filter ends within 2 % of both factors (C and Python)."""
+    """The plant's k_y 20 % high and beta_r 20 % low: the filter ends within 2 % of both factors (C and Python)."""
     monkeypatch.setenv("IPMC_COMPILE", compiled)
-    r = run(fmu_dir, RunSettings(duration=6.0, mismatch={"r_0": 91.3 * 1.2, "C_0": 0.044 * 0.8}))
+    p = IPMCParams()
+    r = run(fmu_dir, RunSettings(duration=6.0, mismatch={"k_y": p.k_y * 1.2, "beta_r": p.beta_r * 0.8}))
     a = r.summary["adapted"]
-    assert set(a) == {"r_0", "C_0", "k_y"}
-    assert a["r_0"]["factor"] == pytest.approx(1.2, rel=0.02) and a["C_0"]["factor"] == pytest.approx(0.8, rel=0.02)
-    assert a["r_0"]["value"] == pytest.approx(91.3 * a["r_0"]["factor"])
+    assert set(a) == set(DEFAULT_ADAPTED)
+    assert a["k_y"]["factor"] == pytest.approx(1.2, rel=0.02) and a["beta_r"]["factor"] == pytest.approx(0.8, rel=0.02)
+    assert a["k_y"]["value"] == pytest.approx(p.k_y * a["k_y"]["factor"])
     assert abs(r.summary["output_offset_m"]) < 50e-6
     periods = r.summary["rms_error_per_period_m"]
     assert len(periods) == 3 and periods[-1] < periods[0], periods  # 6 s of 0.6 Hz: 3 whole periods, settling

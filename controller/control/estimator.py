@@ -9,8 +9,10 @@ generated C when a compiler is at hand (controller.control.compiled_functions).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Optional, Tuple
 
 import casadi as ca
 import numpy as np
@@ -23,17 +25,38 @@ from ipmc_fmu.controller.control.prediction import PredictionModel, augmented, a
 class EKFConfig:
     """Noise levels (standard deviations per sample)."""
 
-    sigma_y: float = 8e-6  # sensor reading (m): noise, quantisation and what the model cannot explain
-    sigma_i: float = 2e-6  # current (A)
+    # sensor reading (m) and current (A): noise, quantisation and what the model cannot explain; None (here and
+    # below): the prediction model's (MODEL_DEFAULTS)
+    sigma_y: Optional[float] = None
+    sigma_i: Optional[float] = None
     q_charge: float = 1e-7  # process noise on the charge (C per sample)
     q_state: float = 1e-4  # on the migration states
     q_w: float = 1e-7  # on the conductance work
     q_eta: float = 1e-7  # on the mode deflection (m)
     q_eta_dot: float = 1e-4  # on its velocity (m/s)
     q_a: float = 3e-4  # random walk of the log-factors (per sample)
+    q_a_scale: Optional[Tuple[Tuple[str, float], ...]] = None  # (name, factor on q_a) of some factors' walks
     q_d: float = 1e-6  # offset random walk (m)
     a_spread: float = 0.2  # prior standard deviation of the log-factors
+    a_spread_scale: Optional[Tuple[Tuple[str, float], ...]] = None  # (name, factor on a_spread) of some priors
     a_limit: float = 0.7  # |log-factor| bound: the estimate stays within a factor 2 of nominal
+
+    def for_model(self, prediction_model: str = "physics") -> "EKFConfig":
+        """Self with its unset fields resolved for the prediction model (MODEL_DEFAULTS)."""
+        defaults = MODEL_DEFAULTS["physics" if prediction_model in ("physics", "chapter4") else "literature"]
+        return dataclasses.replace(self, **{k: v for k, v in defaults.items() if getattr(self, k) is None})
+
+
+# What the filters assume, per prediction model (docs/model.md C11).  The physics prediction adapts six factors:
+# trusting the readings less keeps them from chasing the sensor's noise and the current's detail; r_1 sets R_s
+# only while the ions migrate (m_r away from +-1), where it acts with r_0, so its walk is slower and R_s's level
+# is left to r_0; and on a sine of one frequency the current is fitted alike by r_0 and by R_p, C_0 and r_1
+# together, so r_0's prior is broader: an r_0 drift is taken by r_0.  A literature tip model's filter adapts two
+# factors and keeps what its loops were measured with (C8-C10).
+MODEL_DEFAULTS = {
+    "physics": {"sigma_y": 1.2e-5, "sigma_i": 6e-6, "q_a_scale": (("r_1", 0.3),), "a_spread_scale": (("r_0", 2.5),)},
+    "literature": {"sigma_y": 8e-6, "sigma_i": 2e-6, "q_a_scale": (), "a_spread_scale": ()},
+}
 
 
 def _filter_functions(model: PredictionModel, Q: np.ndarray, R: np.ndarray, a_limit: float) -> dict:
@@ -110,16 +133,17 @@ class EKF:
     """Discrete EKF at the controller's sample time."""
 
     def __init__(self, model: PredictionModel, cfg: EKFConfig = EKFConfig(), compile_code: bool = True) -> None:
-        self.cfg = cfg
+        self.cfg = cfg = cfg.for_model(model.variant)
         self.n_a = na = model.n_a
         self.n_x = nx = model.n_x
         extra = nx - 4  # the tip states: the bending mode (physics) or a variant's states
         p_tip = [1e-10, 1e-8] if model.variant == "physics" else [1e-10] * extra
         q_tip = [cfg.q_eta, cfg.q_eta_dot] if model.variant == "physics" else [cfg.q_eta] * extra
         self.z = np.r_[np.zeros(nx), np.zeros(na), 0.0]
-        self.P = np.diag(np.r_[1e-10, 1e-6, 1e-6, 1e-10, p_tip, np.full(na, cfg.a_spread**2), 1e-10])
-        self.Q = np.diag(np.square(np.r_[cfg.q_charge, cfg.q_state, cfg.q_state, cfg.q_w, q_tip,
-                                         np.full(na, cfg.q_a), cfg.q_d]))
+        spreads = [cfg.a_spread * dict(cfg.a_spread_scale).get(name, 1.0) for name in model.adapted]
+        self.P = np.diag(np.r_[1e-10, 1e-6, 1e-6, 1e-10, p_tip, np.square(spreads), 1e-10])
+        walks = [cfg.q_a * dict(cfg.q_a_scale).get(name, 1.0) for name in model.adapted]
+        self.Q = np.diag(np.square(np.r_[cfg.q_charge, cfg.q_state, cfg.q_state, cfg.q_w, q_tip, walks, cfg.q_d]))
         self.R = np.diag(np.square([cfg.sigma_y, cfg.sigma_i]))
         self.R_series = float(model.p.R_series)  # the model's series resistance, an input of every function
         self.functions = _filter_functions(model, self.Q, self.R, cfg.a_limit)

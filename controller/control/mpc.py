@@ -29,13 +29,13 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Dict, Optional
+from typing import Dict, Optional, Sequence
 
 import casadi as ca
 import numpy as np
 
 from ipmc_fmu.controller.control.compiled_functions import compile_functions
-from ipmc_fmu.controller.control.prediction import DEFAULT_ADAPTED, PredictionModel, prediction
+from ipmc_fmu.controller.control.prediction import PredictionModel, prediction
 from ipmc_fmu.models.parameters import IPMCParams
 
 Y_SCALE = 1e-3  # tracking error is weighted in mm
@@ -211,8 +211,8 @@ class MPC:
 
     symbolic_qp_max = SYMBOLIC_QP_MAX
 
-    def __init__(self, p: IPMCParams, cfg: MPCConfig, adapted=DEFAULT_ADAPTED, variant: str = "physics",
-                 variant_params=(), compile_code: bool = True) -> None:
+    def __init__(self, p: IPMCParams, cfg: MPCConfig, adapted: Optional[Sequence[str]] = None,
+                 variant: str = "physics", variant_params=(), compile_code: bool = True) -> None:
         if cfg.N < 1 or not cfg.Ts > 0:
             raise ValueError(f"MPC horizon N = {cfg.N!r} must be >= 1 and Ts = {cfg.Ts!r} s > 0")
         self.cfg = cfg = cfg.for_model(variant)

@@ -6,7 +6,8 @@ symbols, and its outputs are `models.plant.algebraic`; a tip-model variant's ele
 RK4 on `models.plant.electrical_part_rhs`.  This module adds what the estimator needs:
 
 * adapted parameters: the specimen-specific parameters that drift with hydration
-  (default r_0, C_0, k_y; thesis 3.2: "R and C depend on the degree of wetness")
+  (thesis 3.2: "R and C depend on the degree of wetness": r_0, C_0, k_y) and the electrical
+  ones a strip differs in most beyond them (R_p, r_1, beta_r; docs/model.md C11)
   enter as factors exp(a_j) on their nominal values (log-factors a keep every
   parameter positive), estimated online by the EKF;
 * an output offset d (random walk): y_meas = y_tip(x; a) + d.
@@ -21,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Sequence, Tuple
+from typing import Optional, Sequence, Tuple
 
 import casadi as ca
 import numpy as np
@@ -31,7 +32,8 @@ from ipmc_fmu.models.parameters import IPMCParams
 from ipmc_fmu.models.plant import N_STATES, algebraic
 from ipmc_fmu.models.stepper import quasi_static_at, substep, substep_coefficients
 
-DEFAULT_ADAPTED = ("r_0", "C_0", "k_y")
+DEFAULT_ADAPTED = ("r_0", "C_0", "k_y", "R_p", "r_1", "beta_r")  # the physics prediction's (C11)
+LITERATURE_ADAPTED = ("r_0", "C_0")  # a literature tip model's: its electrical part's level (C8-C10 measured so)
 
 
 def rk4(f, x, h: float, n: int):
@@ -73,7 +75,7 @@ class PredictionModel:
         return len(self.adapted)
 
     @classmethod
-    def build(cls, p: IPMCParams, Ts: float, adapted: Sequence[str] = DEFAULT_ADAPTED,
+    def build(cls, p: IPMCParams, Ts: float, adapted: Optional[Sequence[str]] = None,
               variant: str = "physics", variant_params: Sequence[float] = ()) -> "PredictionModel":
         """Discretise models.plant for sample time Ts, with factors on the adapted parameters.
 
@@ -83,7 +85,7 @@ class PredictionModel:
         p = p.validated()
         if variant != "physics":
             return _build_variant(cls, p, Ts, adapted_for(variant, adapted), variant, variant_params)
-        adapted = tuple(adapted)
+        adapted = adapted_for(variant, adapted)
         for name in adapted:
             if name not in ("r_0", "C_0", "k_y", "R_p", "r_1", "c_1", "beta_r", "beta_c"):
                 raise ValueError(f"parameter {name!r} cannot be adapted online; choose among r_0, C_0, k_y, R_p, "
@@ -113,8 +115,10 @@ class PredictionModel:
         return cls(p, Ts, adapted, step, outputs, n, flow)
 
 
-def adapted_for(variant: str, adapted: Sequence[str] = DEFAULT_ADAPTED) -> Tuple[str, ...]:
-    """The parameters a prediction model adapts: a literature tip model has no k_y of the physics model's."""
+def adapted_for(variant: str, adapted: Optional[Sequence[str]] = None) -> Tuple[str, ...]:
+    """The parameters a prediction model adapts (None: its default): a literature tip model has no k_y."""
+    if adapted is None:
+        return DEFAULT_ADAPTED if variant == "physics" else LITERATURE_ADAPTED
     return tuple(adapted) if variant == "physics" else tuple(a for a in adapted if a != "k_y")
 
 
