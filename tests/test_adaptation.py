@@ -22,7 +22,7 @@ def _sine(fmu_dir, **factors: float) -> dict:
                                      {"beta_r": 1.2}],
                          ids=lambda f: ",".join(f"{k}={v}" for k, v in f.items()))
 def test_a_strip_off_in_a_parameter_of_the_series_law_or_the_polymer_tracks_as_the_matched_one(fmu_dir, factors):
-    """R_p, r_1 or beta_r 20 % off (the three-factor filter of C4: 11-45 um against the matched run's 2.2 um):
+    """R_p, r_1 or beta_r 20 % off (with r_0, C_0 and k_y adapted alone, 22 % off: 11-45 um against 2.2 um):
     within 1.5x the matched run's RMS (issue #33's bound), and the series law's factors end within 3 % of the
     plant's."""
     matched = _sine(fmu_dir)["rms_error_m"]
