@@ -18,7 +18,7 @@ from ipmc_fmu.controller.control.mpc import (
     MPCConfig,
     solve_time_summary,
 )
-from ipmc_fmu.controller.control.prediction import adapted_for
+from ipmc_fmu.controller.control.prediction import adapted_for, is_literature
 from ipmc_fmu.models.parameters import IPMCParams
 
 
@@ -37,7 +37,7 @@ class MPCController:
         self.learning = learning  # learning.HarmonicLearning for a periodic reference, or None
         self.delays = delays.validated(cfg.Ts)
         vparams = ()
-        if prediction_model not in ("physics", "chapter4"):
+        if is_literature(prediction_model):
             from ipmc_fmu.models.variants import VARIANTS, load_fitted
 
             if prediction_model not in VARIANTS:
@@ -141,7 +141,7 @@ class MPCController:
     def adapted(self) -> dict:
         """The adapted parameters' final factors and values, and the output offset (m) the filter ends with."""
         z = self.c.z if self.c is not None else np.asarray(self.ekf.z, dtype=float).ravel()
-        names = adapted_for("physics" if self.prediction_model == "chapter4" else self.prediction_model)
+        names = adapted_for(self.prediction_model)
         a, d = z[len(z) - 1 - len(names):len(z) - 1], float(z[-1])
         return {"adapted": {n: {"factor": float(np.exp(v)), "value": float(getattr(self.p, n) * np.exp(v))}
                             for n, v in zip(names, a, strict=True)}, "output_offset_m": d}

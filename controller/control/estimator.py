@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from ipmc_fmu.controller.control.compiled_functions import compile_functions
-from ipmc_fmu.controller.control.prediction import PredictionModel, augmented, augmented_flow
+from ipmc_fmu.controller.control.prediction import PredictionModel, augmented, augmented_flow, is_literature
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ class EKFConfig:
 
     def for_model(self, prediction_model: str = "physics") -> "EKFConfig":
         """Self with its unset fields resolved for the prediction model (MODEL_DEFAULTS)."""
-        defaults = MODEL_DEFAULTS["physics" if prediction_model in ("physics", "chapter4") else "literature"]
+        defaults = MODEL_DEFAULTS["literature" if is_literature(prediction_model) else "physics"]
         return dataclasses.replace(self, **{k: v for k, v in defaults.items() if getattr(self, k) is None})
 
 

@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 from ipmc_fmu.controller.control.compiled_functions import compile_functions
-from ipmc_fmu.controller.control.prediction import PredictionModel, prediction
+from ipmc_fmu.controller.control.prediction import PredictionModel, is_literature, prediction
 from ipmc_fmu.models.parameters import IPMCParams
 
 Y_SCALE = 1e-3  # tracking error is weighted in mm
@@ -98,8 +98,7 @@ class MPCConfig:
         """Self with an unset r_du resolved for the prediction model (R_DU, or R_DU_LITERATURE)."""
         if self.r_du is not None:
             return self
-        literature = prediction_model not in ("physics", "chapter4")
-        return dataclasses.replace(self, r_du=R_DU_LITERATURE if literature else R_DU)
+        return dataclasses.replace(self, r_du=R_DU_LITERATURE if is_literature(prediction_model) else R_DU)
 
 
 @dataclass

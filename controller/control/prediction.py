@@ -115,11 +115,16 @@ class PredictionModel:
         return cls(p, Ts, adapted, step, outputs, n, flow)
 
 
+def is_literature(prediction_model: str) -> bool:
+    """A literature tip model (models.variants), not the physics model (nor chapter 4's, which cannot control)."""
+    return prediction_model not in ("physics", "chapter4")
+
+
 def adapted_for(variant: str, adapted: Optional[Sequence[str]] = None) -> Tuple[str, ...]:
     """The parameters a prediction model adapts (None: its default): a literature tip model has no k_y."""
     if adapted is None:
-        return DEFAULT_ADAPTED if variant == "physics" else LITERATURE_ADAPTED
-    return tuple(adapted) if variant == "physics" else tuple(a for a in adapted if a != "k_y")
+        return LITERATURE_ADAPTED if is_literature(variant) else DEFAULT_ADAPTED
+    return tuple(a for a in adapted if a != "k_y") if is_literature(variant) else tuple(adapted)
 
 
 def _symbolic_params(p: IPMCParams, adapted: Sequence[str], a, r) -> IPMCParams:
