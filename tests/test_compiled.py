@@ -94,7 +94,8 @@ def test_the_filter_step_is_the_extended_kalman_filter_written_out():
     S = H @ Pf @ H.T + ekf.R
     K = np.linalg.solve(S, H @ Pf).T
     zu = zf + K @ (np.array([y, i]) - hv.ravel())
-    zu[6:12] = np.clip(zu[6:12], -ekf.cfg.a_limit, ekf.cfg.a_limit)
+    a_slots = slice(ekf.n_x, ekf.n_x + ekf.n_a)  # the log-factors
+    zu[a_slots] = np.clip(zu[a_slots], -ekf.cfg.a_limit, ekf.cfg.a_limit)
     IKH = np.eye(n) - K @ H
     Pu = IKH @ Pf @ IKH.T + K @ ekf.R @ K.T
     assert zu[6] == ekf.cfg.a_limit  # the clip acted
