@@ -96,12 +96,18 @@ def _zoh_rows(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any) -> list:
     return [[A[r][c] * h for c in range(n)] + [B[r] * h] for r in range(n)] + [[0.0] * (n + 1)]
 
 
-def _bounded_squarings(rows, A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, h_max: Any) -> Optional[int]:
-    """The squarings of `expm` for the augmented matrix rows(A, B, h) at the bound h_max of a symbolic h (None:
-    h numeric or unbounded, expm chooses)."""
-    if h_max is None or not is_symbolic(h):
+def _bounded_squarings(rows, A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, h_max: Any,
+                       bound: Optional[Tuple[Sequence[Sequence[float]], Sequence[float]]] = None) -> Optional[int]:
+    """The squarings of `expm` for the augmented matrix rows(A, B, h), at the bound h_max of a symbolic h and the
+    numeric bound (A, B) of a symbolic A, B (None: nothing symbolic to bound, or a symbol unbounded: expm chooses)."""
+    if bound is not None:
+        A, B = bound
+    elif not is_symbolic(h):
         return None
-    return squarings_for(float(np.max(np.sum(np.abs(np.array(rows(A, B, h_max), dtype=float)), axis=1))))
+    length = h_max if is_symbolic(h) else h
+    if length is None or any(is_symbolic(v) for v in [*B, *(v for row in A for v in row)]):
+        return None
+    return squarings_for(float(np.max(np.sum(np.abs(np.array(rows(A, B, length), dtype=float)), axis=1))))
 
 
 def _foh_rows(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, coupling: float = 1.0) -> list:
@@ -116,12 +122,15 @@ def _foh_blocks(E: Any, n: int) -> Tuple[Any, Any, Any]:
             [E[r, n + 1] for r in range(n)])
 
 
-def foh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, h_max: Any = None) -> Tuple[Any, Any, Any]:
+def foh(A: Sequence[Sequence[Any]], B: Sequence[Any], h: Any, h_max: Any = None,
+        bound: Optional[Tuple[Sequence[Sequence[float]], Sequence[float]]] = None) -> Tuple[Any, Any, Any]:
     """(Phi, G0, G1) with z(h) = Phi z(0) + G0 u(0) + G1 (u(h) - u(0)) for u linear over [0, h].
 
-    h_max: a bound on a symbolic h (and numeric A, B), which fixes the squarings of `expm`.
+    h_max: a bound on a symbolic h; bound: numeric (A, B) whose augmented matrix's norm is at least a symbolic
+    A's and B's; together they fix the squarings of `expm`.
     """
-    return _foh_blocks(expm(matrix(_foh_rows(A, B, h)), _bounded_squarings(_foh_rows, A, B, h, h_max)), len(B))
+    return _foh_blocks(expm(matrix(_foh_rows(A, B, h)), _bounded_squarings(_foh_rows, A, B, h, h_max, bound)),
+                       len(B))
 
 
 def foh_derivative(A: Sequence[Sequence[float]], B: Sequence[float], dA: Sequence[Sequence[float]],

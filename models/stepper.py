@@ -65,8 +65,10 @@ def substep_plan(dt: float) -> List[Tuple[int, float]]:
     return plan
 
 
-def substep_coefficients(p: Any, h: Any, omega: Any = None, h_max: Any = None) -> Tuple[Any, ...]:
-    """Everything of a sub-step that depends only on its length h (N_COEFFS values; h_max bounds a symbolic h)."""
+def substep_coefficients(p: Any, h: Any, omega: Any = None, h_max: Any = None,
+                         omega_max: Optional[float] = None) -> Tuple[Any, ...]:
+    """Everything of a sub-step that depends only on its length h (N_COEFFS values; h_max bounds a symbolic h,
+    omega_max a symbolic mode frequency)."""
     o = ops(h, p.beta_r, p.beta_c, p.beam)
     electrical = (o.exp(-p.beta_r * h), o.exp(-p.beta_c * h), o.exp(-0.5 * p.beta_r * h),
                   o.exp(-0.5 * p.beta_c * h))
@@ -74,8 +76,11 @@ def substep_coefficients(p: Any, h: Any, omega: Any = None, h_max: Any = None) -
     if not is_symbolic(p.beam) and not p.beam:
         return electrical + hold
     om = mode_frequency(p.E, p.rho, p.L, p.h) if omega is None else omega
-    # first mode (M3): d/dt (eta, eta_dot) = A (eta, eta_dot) + B y_qs
-    Phi, G0, G1 = foh([[0.0, 1.0], [-om * om, -2.0 * p.zeta * om]], [0.0, om * om], h, h_max)
+
+    def mode(w):  # first mode (M3): d/dt (eta, eta_dot) = A (eta, eta_dot) + B y_qs
+        return [[0.0, 1.0], [-w * w, -2.0 * p.zeta * w]], [0.0, w * w]
+
+    Phi, G0, G1 = foh(*mode(om), h, h_max, None if omega_max is None else mode(omega_max))
     beam = (Phi[0][0], Phi[0][1], G0[0], G1[0], Phi[1][0], Phi[1][1], G0[1], G1[1])
     if is_symbolic(p.beam):
         beam = tuple(o.where(p.beam, v, held) for v, held in zip(beam, hold, strict=True))

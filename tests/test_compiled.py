@@ -56,7 +56,8 @@ def test_the_mpc_iteration_is_the_gauss_newton_step_of_its_prediction():
     rng = np.random.default_rng(1)
     N = cfg.N
     x0 = np.array([2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3])
-    U_prev, a, d = rng.uniform(-1, 1, N), np.array([0.1, -0.2, 0.05, 0.15, -0.1, 0.08]), 2e-5
+    U_prev, d = rng.uniform(-1, 1, N), 2e-5
+    a = np.array([0.1, -0.2, 0.05, 0.15, -0.1, 0.08, -0.12])[:mpc.model.n_a]
     ref, u_prev = rng.uniform(-2e-3, 2e-3, N), 0.3
     U0, U, Y, J, H, g, rate0, excess = mpc.iteration(x0, U_prev, a, d, ref, u_prev, [cfg.V_max, cfg.du_max, cfg.y_max],
                                                       P.R_series)
@@ -82,7 +83,8 @@ def test_the_filter_step_is_the_extended_kalman_filter_written_out():
     ekf = EKF(mpc.model)
     f, h = augmented(mpc.model)
     rng = np.random.default_rng(7)
-    ekf.z = z = np.r_[2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3, 0.6, -0.1, 0.2, 0.1, -0.05, 0.15, 1e-5]
+    factors = np.array([0.6, -0.1, 0.2, 0.1, -0.05, 0.15, -0.12])[:ekf.n_a]  # r_0's near a_limit: the update clips it
+    ekf.z = z = np.r_[2e-4, 0.3, 0.2, 1e-5, 1e-4, 1e-3, factors, 1e-5]
     n = len(z)
     A0 = rng.normal(size=(n, n)) * 1e-4
     ekf.P = Pm = np.diag(np.diag(ekf.P)) + A0 @ A0.T

@@ -20,10 +20,12 @@ PREFIX = "ipmcctl_"  # generated symbols never meet a libc name (a bare `step` c
 
 
 def _dense_named(name: str, f: ca.Function) -> ca.Function:
-    """The same function under the prefixed name, with dense outputs (the buffers are dense)."""
+    """The same function under the prefixed name, with dense outputs (the buffers are dense) and common
+    subexpressions computed once (the prediction's N steps share the mode's exponential in E's factor: 24-29 us
+    per sample without, 14-16 us with)."""
     ins = [ca.SX.sym(f"in{k}", f.sparsity_in(k)) for k in range(f.n_in())]
     outs = f.call(ins)
-    return ca.Function(PREFIX + name, ins, [ca.densify(o) for o in outs])
+    return ca.Function(PREFIX + name, ins, [ca.densify(o) for o in outs], {"cse": True})
 
 
 class _Shape:

@@ -6,8 +6,9 @@ symbols, and its outputs are `models.plant.algebraic`; a tip-model variant's ele
 RK4 on `models.plant.electrical_part_rhs`.  This module adds what the estimator needs:
 
 * adapted parameters: the specimen-specific parameters that drift with hydration
-  (thesis 3.2: "R and C depend on the degree of wetness": r_0, C_0, k_y) and the electrical
-  ones a strip differs in most beyond them (R_p, r_1, beta_r; docs/model.md C11)
+  (thesis 3.2: "R and C depend on the degree of wetness": r_0, C_0, k_y), the electrical
+  ones a strip differs in most beyond them (R_p, r_1, beta_r; docs/model.md C11) and its
+  stiffness E, which sets the bending mode's frequency (C14),
   enter as factors exp(a_j) on their nominal values (log-factors a keep every
   parameter positive), estimated online by the EKF;
 * an output offset d (random walk): y_meas = y_tip(x; a) + d.
@@ -32,7 +33,11 @@ from ipmc_fmu.models.parameters import IPMCParams
 from ipmc_fmu.models.plant import N_STATES, algebraic
 from ipmc_fmu.models.stepper import quasi_static_at, substep, substep_coefficients
 
-DEFAULT_ADAPTED = ("r_0", "C_0", "k_y", "R_p", "r_1", "beta_r")  # the physics prediction's (C11)
+DEFAULT_ADAPTED = ("r_0", "C_0", "k_y", "R_p", "r_1", "beta_r", "E")  # the physics prediction's (C11, C14)
+ADAPTABLE = ("r_0", "C_0", "k_y", "R_p", "r_1", "c_1", "beta_r", "beta_c", "E")
+# with E adapted the mode's exponential is symbolic in it: its squarings are fixed for a mode up to this many
+# times the nominal frequency (E within 4x; the filter keeps every factor within 2x)
+MODE_BOUND = 2.0
 LITERATURE_ADAPTED = ("r_0", "C_0")  # a literature tip model's: its electrical part's level (C8-C10 measured so)
 
 
@@ -87,18 +92,18 @@ class PredictionModel:
             return _build_variant(cls, p, Ts, adapted_for(variant, adapted), variant, variant_params)
         adapted = adapted_for(variant, adapted)
         for name in adapted:
-            if name not in ("r_0", "C_0", "k_y", "R_p", "r_1", "c_1", "beta_r", "beta_c"):
-                raise ValueError(f"parameter {name!r} cannot be adapted online; choose among r_0, C_0, k_y, R_p, "
-                                 f"r_1, c_1, beta_r, beta_c")
+            if name not in ADAPTABLE:
+                raise ValueError(f"parameter {name!r} cannot be adapted online; choose among {', '.join(ADAPTABLE)}")
         n = substeps(p, Ts)
         x = ca.SX.sym("x", N_STATES)
         u, dt, r = ca.SX.sym("u"), ca.SX.sym("dt"), ca.SX.sym("R_series")
         a = ca.SX.sym("a", len(adapted))
         ps = _symbolic_params(p, adapted, a, r)
-        omega = float(mode_frequency(p.E, p.rho, p.L, p.h))
+        mode = float(mode_frequency(p.E, p.rho, p.L, p.h))
+        omega, omega_max = (None, MODE_BOUND * mode) if "E" in adapted else (mode, None)  # None: from E's factor
 
         def advance(h, h_max=None):  # n sub-steps of length h of the plant's scheme, u held
-            c = substep_coefficients(ps, h, omega, h_max)
+            c = substep_coefficients(ps, h, omega, h_max, omega_max)
             xs = [x[k] for k in range(N_STATES)]
             y = quasi_static_at(xs, ps)  # then carried, as PlantStepper does: substep returns it at its end
             for _ in range(n):  # with the corrector: it changes nothing when R_series = 0 (V_s = V exactly)
@@ -121,10 +126,11 @@ def is_literature(prediction_model: str) -> bool:
 
 
 def adapted_for(variant: str, adapted: Optional[Sequence[str]] = None) -> Tuple[str, ...]:
-    """The parameters a prediction model adapts (None: its default): a literature tip model has no k_y."""
+    """The parameters a prediction model adapts (None: its default): a literature tip model has no k_y and no
+    bending mode (E)."""
     if adapted is None:
         return LITERATURE_ADAPTED if is_literature(variant) else DEFAULT_ADAPTED
-    return tuple(a for a in adapted if a != "k_y") if is_literature(variant) else tuple(adapted)
+    return tuple(a for a in adapted if a not in ("k_y", "E")) if is_literature(variant) else tuple(adapted)
 
 
 def _symbolic_params(p: IPMCParams, adapted: Sequence[str], a, r) -> IPMCParams:
