@@ -47,14 +47,15 @@ class EKFConfig:
         return dataclasses.replace(self, **{k: v for k, v in defaults.items() if getattr(self, k) is None})
 
 
-# What the filters assume, per prediction model (docs/model.md C11, C13).  The physics prediction adapts six
-# factors: trusting the readings less keeps them from chasing the sensor's noise and the current's detail; r_1 sets
-# R_s only while the ions migrate (m_r away from +-1), where it acts with r_0, so its walk is slower and R_s's level
-# is left to r_0; on a sine of one frequency the current is fitted alike by r_0 and by R_p, C_0 and r_1 together,
-# so r_0's prior is broader and R_p's, r_1's and beta_r's narrower: in the first samples an r_0 drift is taken by
-# r_0, not spread over the three (beta_r's share mistimes the migration state's zero crossing, where the tip's
-# rate kinks, C13); their own drifts still come out of the data over the run.  A literature tip model's filter
-# adapts two factors and keeps what its loops were measured with (C8-C10).
+# What the filters assume, per prediction model (docs/model.md C11, C13, C14).  The physics prediction adapts
+# seven factors: trusting the readings less keeps them from chasing the sensor's noise and the current's detail;
+# r_1 sets R_s only while the ions migrate (m_r away from +-1), where it acts with r_0, so its walk is slower and
+# R_s's level is left to r_0; on a sine of one frequency the current is fitted alike by r_0 and by R_p, C_0 and
+# r_1 together, so r_0's prior is broader and R_p's, r_1's and beta_r's narrower: in the first samples an r_0
+# drift is taken by r_0, not spread over the three (beta_r's share mistimes the migration state's zero crossing,
+# where the tip's rate kinks, C13); their own drifts still come out of the data over the run.  E's factor (the
+# bending mode, C14) keeps the defaults.  A literature tip model's filter adapts two factors and keeps what its
+# loops were measured with (C8-C10).
 MODEL_DEFAULTS = {
     "physics": {"sigma_y": 1.2e-5, "sigma_i": 6e-6, "q_a_scale": (("r_1", 0.3),),
                 "a_spread_scale": (("r_0", 2.5), ("R_p", 0.3), ("r_1", 0.3), ("beta_r", 0.3))},
