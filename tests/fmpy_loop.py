@@ -39,21 +39,19 @@ def open_slave(path: str, start: dict):
     return s, vr, get, set_
 
 
-def main(dist: str, plant_name: str, coupling: str, changes: list) -> dict:
-    """Run the 20 s sine of the thesis through the hand-wired loop at 1 ms steps."""
-    starts = {"mpc": {"scenario": 2}, "plant": {}}
-    for c in changes:
-        key, value = c.split("=")
-        who, name = key.split(".")
-        starts[who][name] = float(value)
+def run_loop(dist: str, plant_name: str, coupling: str, starts: dict, n: int, h: float = 1e-3) -> tuple:
+    """n steps of h of the loop, from the start values starts["mpc"] and starts["plant"]: per step (t, the y_meas
+    and the current IPMC_MPC is given, its V_cmd, the plant's y_tip after the step), and IPMC_MPC's solver
+    failures."""
     mpc, mv, mget, mset = open_slave(f"{dist}/IPMC_MPC.fmu", starts["mpc"])
     plant, pv, pget, pset = open_slave(f"{dist}/{plant_name}.fmu", starts["plant"])
     current = "i" if starts["mpc"].get("R_series", 0.0) == 0.0 else "v_shunt"  # what IPMC_MPC reads
-    h, n, y, i, V = 1e-3, 20000, 0.0, 0.0, 0.0
-    ys = np.empty(n)
+    y, i, V = 0.0, 0.0, 0.0
+    rows = np.empty((n, 5))
     for k in range(n):
         t = k * h
         mset([mv["y_meas"], mv[current]], [y, i])
+        rows[k, :3] = t, y, i
         if coupling == "jacobi":
             pset([pv["V"]], [V])  # the command of the last communication point
             mpc.doStep(t, h)
@@ -65,8 +63,23 @@ def main(dist: str, plant_name: str, coupling: str, changes: list) -> dict:
             pset([pv["V"]], [V])
             plant.doStep(t, h)
         y, i = pget([pv["y_tip"], pv[current]])
-        ys[k] = y
-    return {"y_tip": ys.tolist(), "failures": int(mpc.getInteger([mv["solver_failures"]])[0])}
+        rows[k, 3:] = V, y
+    failures = int(mpc.getInteger([mv["solver_failures"]])[0])
+    for s in (mpc, plant):
+        s.terminate()
+        s.freeInstance()
+    return rows, failures
+
+
+def main(dist: str, plant_name: str, coupling: str, changes: list) -> dict:
+    """Run the 20 s sine of the thesis through the hand-wired loop at 1 ms steps."""
+    starts = {"mpc": {"scenario": 2}, "plant": {}}
+    for c in changes:
+        key, value = c.split("=")
+        who, name = key.split(".")
+        starts[who][name] = float(value)
+    rows, failures = run_loop(dist, plant_name, coupling, starts, 20000)
+    return {"y_tip": rows[:, 4].tolist(), "failures": failures}
 
 
 if __name__ == "__main__":

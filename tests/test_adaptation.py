@@ -2,12 +2,14 @@
 C13, C14)."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from ipmc_fmu.controller.control.estimator import EKF, EKFConfig
 from ipmc_fmu.controller.control.prediction import DEFAULT_ADAPTED, PredictionModel
 from ipmc_fmu.controller.experiments.closed_loop import R_SHUNT, RunSettings, run
 from ipmc_fmu.models import IPMCParams
+from ipmc_fmu.models.stepper import PlantStepper
 
 NOMINAL = IPMCParams(R_series=R_SHUNT)
 
@@ -55,10 +57,6 @@ def test_the_prediction_with_e_adapted_steps_as_the_plants_mode_at_that_stiffnes
     """E's factor moves the prediction's bending mode: one sample from a deflected, still state, the prediction with
     log-factor a on E gives the plant's own step on a strip of stiffness E e^a (the mode's exponential with its
     squarings fixed for up to twice the nominal frequency, stepper.substep_coefficients' omega_max)."""
-    import numpy as np
-
-    from ipmc_fmu.models.stepper import PlantStepper
-
     model = PredictionModel.build(NOMINAL, 0.01)
     j = model.adapted.index("E")
     x0 = [0.0, 0.0, 0.0, 0.0, 1e-3, 0.0]  # the tip 1 mm out, no charge: the mode rings back

@@ -115,37 +115,17 @@ def test_fmusim_runs_every_other_fmu_with_fmpys_numbers(fmu_dir, tmp_path, ident
     assert any(np.any(got[out][:n] != 0.0) for out in outputs)  # the FMU computed something
 
 
-def _hand_wired_loop(fmu_dir, seconds: float) -> np.ndarray:
-    """IPMC_MPC (the sine scenario) and IPMC_native on their defaults, Gauss-Seidel at 1 ms in fmpy: what the
-    controller was given at each step (time, y_meas, i) and what it commanded."""
-    from fmpy_loop import open_slave
-
-    mpc, mv, mget, mset = open_slave(str(fmu_dir / "IPMC_MPC.fmu"), {"scenario": 2})
-    plant, pv, pget, pset = open_slave(str(fmu_dir / "IPMC_native.fmu"), {})
-    rows, y, i = [], 0.0, 0.0
-    for k in range(int(round(seconds / 1e-3))):
-        t = k * 1e-3
-        mset([mv["y_meas"], mv["i"]], [y, i])
-        mpc.doStep(t, 1e-3)
-        V = mget([mv["V_cmd"]])[0]
-        rows.append((t, y, i, V))
-        pset([pv["V"]], [V])
-        plant.doStep(t, 1e-3)
-        y, i = pget([pv["y_tip"], pv["i"]])
-    for s in (mpc, plant):
-        s.terminate()
-        s.freeInstance()
-    return np.array(rows)
-
-
 def test_fmusim_runs_the_mpc_on_a_closed_loops_measurements_with_the_loops_commands(fmu_dir, tmp_path):
     """IPMC_MPC alone in fmusim, its sine scenario chosen, fed the tip and current it was given in a loop wired by
     hand with IPMC_native in fmpy (a strip's, so the filter follows them; a constant reading with no current is no
     strip's, and the filter, lost, restarts with a warning, on which fmusim stops): it commands what it commanded
     in the loop."""
-    rec = _hand_wired_loop(fmu_dir, 1.0)
+    from fmpy_loop import run_loop
+
+    # IPMC_MPC and IPMC_native on their defaults, Gauss-Seidel at 1 ms in fmpy (tests/test_hand_wired.py's loop)
+    rec, _ = run_loop(str(fmu_dir), "IPMC_native", "gauss-seidel", {"mpc": {"scenario": 2}, "plant": {}}, 1000)
     with open(tmp_path / "in.csv", "w") as fh:
-        fh.write('"time","y_meas","i"\n' + "".join(f"{float(t)!r},{float(y)!r},{float(i)!r}\n" for t, y, i, _ in rec))
+        fh.write('"time","y_meas","i"\n' + "".join(f"{t!r},{y!r},{i!r}\n" for t, y, i in rec[:, :3].tolist()))
     got = _fmusim(fmu_dir / "IPMC_MPC.fmu", tmp_path / "out.csv", stop=1.0, variables=("V_cmd",),
                   extra=("--start-value", "scenario", "2", "--input-file", str(tmp_path / "in.csv")))
     n = min(len(got["time"]) - 1, len(rec))
