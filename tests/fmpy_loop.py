@@ -2,6 +2,7 @@
 
 Run as a child process (tests/test_hand_wired.py): `python fmpy_loop.py DIST PLANT COUPLING [mpc.k=v|plant.k=v ...]`
 prints one JSON line with the tip deflection at the end of every step and IPMC_MPC's solver failures.
+tests/test_fmusim.py calls its run_loop in-process for what IPMC_MPC was given and commanded at each step.
 COUPLING gauss-seidel: the controller steps, its command goes to the plant, the plant steps; jacobi: both step on
 the values of the last communication point.  The plant's current reaches IPMC_MPC as `i` when the controller's R_series
 is 0, as `v_shunt` otherwise (what the FMUs' modelDescription says to connect).
