@@ -54,6 +54,20 @@ def test_it_learns_where_the_loops_phase_has_turned_past_90_degrees():
     assert layer.response[2] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * 3 * f * 0.3), abs=0.03)
 
 
+def test_its_first_estimate_of_the_loop_is_taken_as_it_not_averaged_with_the_guess():
+    """On the loop 0.3 s late, the first estimate of the response (after the second period learned from) is the
+    loop's own at harmonics 1 and 3 (0.8 e^(-j h w 0.3), to 0.08), so the next period's error already falls by
+    1 - GAIN = 0.5; averaged with the starting guess T = 1 (C8's layer), that estimate kept a phase near zero at the
+    third harmonic and the same period's error grew by 1.38x (docs/model.md C16)."""
+    f = 0.6
+    layer = _learn_a_loop(0.8, 0.3, 4, f)
+    assert layer.measured[0] and layer.measured[2] and len(layer.norms) == 2
+    for h in (1, 3):
+        assert layer.response[h - 1] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * h * f * 0.3), abs=0.08)
+    rms = _learn_a_loop(0.8, 0.3, 5, f).error_rms
+    assert rms[3] / rms[2] == pytest.approx(0.5, abs=0.05), rms
+
+
 def test_it_zeroes_the_tips_error_not_that_of_a_reading_which_lags_it():
     """The loop of the test above read 2 ms late (a sensor's lag): told the lag, the layer takes the tip's error at
     the fundamental below 0.5 um; not told, it zeroes the reading's error and leaves the tip 3 mm * w * 2 ms = 22.6

@@ -12,7 +12,9 @@ That holds while T's phase at the harmonic stays within 90 degrees; beyond it (a
 know the strip's bending mode, near it) the same step makes the error grow.  So the layer measures T at each
 harmonic from its own steps (docs/model.md C8): the change of the correction between two periods and the change
 of the error it caused give T(j h w) ~ -(E_k - E_k-1) / (c_k - c_k-1), taken when the change of the correction
-stands out of the noise, averaged, and each step is GAIN E / T-estimate.  Harmonics above HARMONICS are not
+stands out of the noise, and each step is GAIN E / T-estimate.  A harmonic's first estimate replaces the guess
+T = 1 it starts from (C16: averaged with it, a loop past 90 degrees at that harmonic kept a phase near zero for
+periods, and the step grew the error there); later estimates are averaged.  Harmonics above HARMONICS are not
 learned (the truncation is the layer's low-pass filter). What the layer zeroes is the tip's error, not the
 reading's: given the reading's delay behind the tip (the sensor's lag), it takes that delay out of each harmonic.
 The MPC's constraints hold: the correction only moves the reference it tracks. Non-periodic references leave the
@@ -48,6 +50,7 @@ class HarmonicLearning:
         self.h = np.arange(1, harmonics + 1)
         self.theta = np.zeros(len(self.h), dtype=complex)  # c(t) = Re sum theta_h e^{j h w t}
         self.response = np.ones(len(self.h), dtype=complex)  # the estimate of T(j h w), 1 until measured
+        self.measured = np.zeros(len(self.h), dtype=bool)  # T(j h w) measured at least once
         self._last: Optional[tuple] = None  # (E, theta) of the period learned from last
         self._sum = np.zeros(len(self.h), dtype=complex)  # the running period's error harmonics
         self._read = np.zeros(len(self.h), dtype=complex)  # and the reading's
@@ -104,7 +107,9 @@ class HarmonicLearning:
             moved = np.abs(dc) > SIGNIFICANCE * noise  # well out of the noise: a quotient of noise is no estimate
             T = -dE / np.where(moved, dc, 1.0)
             take = moved & (np.abs(T) > RESPONSE_RANGE[0]) & (np.abs(T) < RESPONSE_RANGE[1])
-            self.response = np.where(take, 0.5 * (self.response + T), self.response)
+            # the first estimate replaces the guess 1; later ones are averaged (C16)
+            self.response = np.where(take, np.where(self.measured, 0.5 * (self.response + T), T), self.response)
+            self.measured |= take
         self._last = (E, self.theta)
 
     def follow(self, periods: int, learned: int, error_rms: float, norm: float) -> None:

@@ -28,6 +28,7 @@ typedef struct {
     double sum_re[NH], sum_im[NH];     /* the running period's error harmonics */
     double read_re[NH], read_im[NH];   /* and the reading's */
     double T_re[NH], T_im[NH];         /* the estimate of the loop's response T(j h w), 1 until measured */
+    int measured[NH];                  /* T(j h w) measured at least once */
     double last_re[NH], last_im[NH];   /* the error harmonics of the period learned from last */
     double was_re[NH], was_im[NH];     /* the correction during that period */
     double sq;                         /* the running period's sum of squared errors */
@@ -363,8 +364,10 @@ static void measure_response(learning* L, const double* E_re, const double* E_im
                 double T_re = -(dE_re * dc_re + dE_im * dc_im) / d, T_im = -(dE_im * dc_re - dE_re * dc_im) / d;
                 double m = hypot(T_re, T_im);
                 if (m > IPMCCTL_LEARN_RESPONSE_MIN && m < IPMCCTL_LEARN_RESPONSE_MAX) {
-                    L->T_re[h] = 0.5 * (L->T_re[h] + T_re);
-                    L->T_im[h] = 0.5 * (L->T_im[h] + T_im);
+                    /* the first estimate replaces the guess 1; later ones are averaged (docs/model.md C16) */
+                    L->T_re[h] = L->measured[h] ? 0.5 * (L->T_re[h] + T_re) : T_re;
+                    L->T_im[h] = L->measured[h] ? 0.5 * (L->T_im[h] + T_im) : T_im;
+                    L->measured[h] = 1;
                 }
             }
         }
