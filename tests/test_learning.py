@@ -110,12 +110,14 @@ def test_a_reference_with_no_period_leaves_it_idle(fmu_dir):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("model", ["kanno", "xiao"])
+@pytest.mark.parametrize("model", ["kanno", "xiao", "asaka", "mallavarapu_leo"])
 def test_a_wrong_prediction_model_is_corrected_on_the_sine(fmu_dir, model):
-    """kanno (four real poles) and xiao (first order) predicting for the physics plant, --realistic: over the last
-    five periods of 20 s the layer takes the error down more than ten times (xiao's loop past 90 degrees at the 11th
-    and 13th harmonics: the layer before it measured the loop left 384 of 399 um), and the summary shows it
-    converge and what it measured."""
+    """Each literature tip model (kanno's four real poles, xiao's first order, asaka's current-driven model,
+    mallavarapu_leo's second order) predicting for the physics plant, --realistic: over the last five periods of
+    20 s the layer takes the error down more than ten times (xiao's loop past 90 degrees at the 11th and 13th
+    harmonics: the layer before it measured the loop left 384 of 399 um; mallavarapu_leo's 35.3 of 284 um, 8x,
+    while a harmonic's first estimate was averaged with the guess 1, C16), and the summary shows it converge and
+    what it measured."""
     def last5(r):
         t, c = r.columns["time"], r.columns
         m = t >= t[-1] - 5 / 0.6
