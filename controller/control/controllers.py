@@ -18,7 +18,7 @@ from ipmc_fmu.controller.control.mpc import (
     MPCConfig,
     solve_time_summary,
 )
-from ipmc_fmu.controller.control.prediction import adapted_for, is_literature
+from ipmc_fmu.controller.control.prediction import adapted_for, command_level, is_literature
 from ipmc_fmu.models.parameters import IPMCParams
 
 
@@ -56,7 +56,8 @@ class MPCController:
             self._start = (self.ekf.z.copy(), self.ekf.P.copy())  # where the filter starts again when lost
         self.failed_in_row, self.restarts = 0, 0
         self.sample_time = cfg.Ts
-        self.u = 0.0
+        self.command_steps = cfg.for_model(prediction_model).command_steps
+        self.u = self.u_last = 0.0
         self.started = False
         self.solve_s: list = []
         self.bad_inputs = 0
@@ -67,7 +68,15 @@ class MPCController:
             return meas["v_shunt"] / self.p.R_series
         return meas["i"]
 
+    def levels(self) -> list:
+        """The command over each of the sample's command_steps equal parts: the staircase from the last command."""
+        return [command_level(self.u_last, self.u, i, self.command_steps) for i in range(self.command_steps)]
+
     def __call__(self, t: float, meas: Dict[str, float]) -> float:
+        self.u_last = self.u  # a held command (a reading set aside, a non-finite one) stays where it is
+        return self._sample(t, meas)
+
+    def _sample(self, t: float, meas: Dict[str, float]) -> float:
         Ts, N = self.cfg.Ts, self.cfg.N
         t_u = t + self.delays.u  # the plan starts when the command reaches the plant
         if self.learning is None or self.c is not None:  # the C layer moves the reference itself
@@ -95,6 +104,8 @@ class MPCController:
             self.u = self.mpc.hold(self.u)
             self.last_solve_ms = self.mpc.stats.solve_s[-1] * 1e3
             return self.u
+        if not self.started:  # the staircase starts from the command the plant holds (as the C's filter)
+            self.ekf.hold_command(self.u)
         if self.delays.any:
             self.ekf.delayed_step(self.u, meas["y_meas"], self.current(meas), Ts, self.delays, not self.started)
         elif self.started:

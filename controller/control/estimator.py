@@ -93,9 +93,9 @@ def _filter_functions(model: PredictionModel, Q: np.ndarray, R: np.ndarray, a_li
                  "ekf_step": ca.Function("ekf_step", ins, list(update(*predict(z, P))))}
     # the loop-delay compensation (docs/model.md B3): the time update over a part dt of a sample, with the
     # process noise of that part, and the update by one of the two measurements when they are of different ages
-    dt, fd = ca.SX.sym("dt"), augmented_flow(model)
-    z_dt, A_dt = fd(z, u, dt, r)
-    functions["ekf_advance"] = ca.Function("ekf_advance", [z, P, u, dt, r],
+    dt, t0, fd = ca.SX.sym("dt"), ca.SX.sym("t0"), augmented_flow(model)
+    z_dt, A_dt = fd(z, u, dt, r, t0)
+    functions["ekf_advance"] = ca.Function("ekf_advance", [z, P, u, dt, r, t0],
                                            [z_dt, A_dt @ P @ A_dt.T + Q * (dt / model.Ts)])
     for name, row, meas in (("ekf_update_y", 0, y), ("ekf_update_i", 1, i)):
         functions[name] = ca.Function(name, [z, P, u, meas, r], list(update(z, P, row)))
@@ -140,10 +140,12 @@ class EKF:
         self.cfg = cfg = cfg.for_model(model.variant)
         self.n_a = na = model.n_a
         self.n_x = nx = model.n_x
-        extra = nx - 4  # the tip states: the bending mode (physics) or a variant's states
-        p_tip = [1e-10, 1e-8] if model.variant == "physics" else [1e-10] * extra
-        q_tip = [cfg.q_eta, cfg.q_eta_dot] if model.variant == "physics" else [cfg.q_eta] * extra
+        held = int(model.command_steps > 1)  # the last command, a state the filter knows exactly (no noise)
+        extra = nx - 4 - held  # the tip states: the bending mode (physics) or a variant's states
+        p_tip = ([1e-10, 1e-8] if model.variant == "physics" else [1e-10] * extra) + [0.0] * held
+        q_tip = ([cfg.q_eta, cfg.q_eta_dot] if model.variant == "physics" else [cfg.q_eta] * extra) + [0.0] * held
         self.z = np.r_[np.zeros(nx), np.zeros(na), 0.0]
+        self.command_state = nx - 1 if held else None  # index of the last command in z
         spreads = [cfg.a_spread * dict(cfg.a_spread_scale).get(name, 1.0) for name in model.adapted]
         self.P = np.diag(np.r_[1e-10, 1e-6, 1e-6, 1e-10, p_tip, np.square(spreads), 1e-10])
         walks = [cfg.q_a * dict(cfg.q_a_scale).get(name, 1.0) for name in model.adapted]
@@ -154,6 +156,11 @@ class EKF:
         # one generated C library per filter (compiled once into the user cache), casadi without a compiler
         if compile_code:
             self._fn = compile_functions(self.functions, "ekf")
+
+    def hold_command(self, u: float) -> None:
+        """Set the last command the model's staircase starts from (a held command's model has none)."""
+        if self.command_state is not None:
+            self.z[self.command_state] = u
 
     def predict(self, u: float) -> None:
         """Time update with the input held over one sample."""
@@ -177,29 +184,29 @@ class EKF:
         """
         if first:
             self.update(y_meas, i_meas, u)
-            self._advance(u, delays.u)
+            self._advance(u, 0.0, delays.u)
             return
         ty, ti = Ts - delays.u - delays.y, Ts - delays.u - delays.i
         if ty == ti:
-            self._advance(u, ty)
+            self._advance(u, 0.0, ty)
             self.update(y_meas, i_meas, u)
         else:
             order = [(ty, "ekf_update_y", y_meas), (ti, "ekf_update_i", i_meas)]
             done = 0.0
             for at, name, value in sorted(order, key=lambda e: e[0]):
-                self._advance(u, at - done)
+                self._advance(u, done, at - done)
                 self.z, self.P = self._fn[name](self.z, self.P, u, value, self.R_series)
                 done = at
             ti = done
-        self._advance(u, Ts - ti)
+        self._advance(u, ti, Ts - ti)
 
     def advance(self, u: float, dt: float) -> None:
-        """Advance the estimate over dt with u held, no measurement (a reading set aside; the C's advance)."""
-        self._advance(u, dt)
+        """Advance the estimate over dt from the sample's start, no measurement (a reading set aside; the C's)."""
+        self._advance(u, 0.0, dt)
 
-    def _advance(self, u: float, dt: float) -> None:
+    def _advance(self, u: float, t0: float, dt: float) -> None:
         if dt > 0.0:
-            self.z, self.P = self._fn["ekf_advance"](self.z, self.P, u, dt, self.R_series)
+            self.z, self.P = self._fn["ekf_advance"](self.z, self.P, u, dt, self.R_series, t0)
 
     @property
     def x(self) -> np.ndarray:

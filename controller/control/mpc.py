@@ -1,6 +1,7 @@
 """Nonlinear model-predictive control of the tip deflection (thesis 4.15-4.18).
 
-Problem, over N samples of length Ts with the input held (zero-order hold):
+Problem, over N samples of length Ts with the input held (zero-order hold), or moved from each sample's command to
+the next in MPCConfig.command_steps equal steps (a staircase; the model's state then carries u_(k-1)):
 
     min  sum_k q (y_k - y_ref,k)^2 + r_u u_k^2 + r_du (u_k - u_{k-1})^2
     s.t. x_{k+1} = F(x_k, u_k)            (models.plant via controller.control.prediction)
@@ -75,6 +76,10 @@ R_DU = 1e-3  # per V^2 of change per sample: the physics prediction model (it kn
 # a literature tip model does not know the 6.6 Hz bending mode: a command that changes faster than that model can
 # describe rings the mode (docs/model.md C8: xiao 402 -> 285 um, and the learning layer converges)
 R_DU_LITERATURE = 1.0
+# a literature tip model's command moves to each new value in five steps of 2 ms: its linear prediction leaves the
+# plant's nonlinearity to the learning layer, and a held command mixes the sample rate into it so that the loop
+# repeats only every 5 s, not every period (docs/model.md C12, C17)
+COMMAND_STEPS_LITERATURE = 5
 
 
 @dataclass
@@ -87,6 +92,9 @@ class MPCConfig:
     q_v: float = 20.0  # per mm^2 of change of the tracking error between samples (damps the bending mode)
     r_u: float = 1e-4  # per V^2
     r_du: Optional[float] = None  # per V^2 of change per sample; None: R_DU, R_DU_LITERATURE for a literature model
+    # how the command moves over a sample: 1 held, S from the last command to the new one in S equal steps;
+    # None: 1, COMMAND_STEPS_LITERATURE for a literature model
+    command_steps: Optional[int] = None
     V_max: float = 4.0
     du_max: float = 0.5  # V per sample
     y_max: float = 10e-3  # sensor half range (m)
@@ -95,10 +103,15 @@ class MPCConfig:
     blocks: tuple = (1, 1, 1, 1, 1, 1, 2, 2, 4, 6)
 
     def for_model(self, prediction_model: str = "physics") -> "MPCConfig":
-        """Self with an unset r_du resolved for the prediction model (R_DU, or R_DU_LITERATURE)."""
-        if self.r_du is not None:
-            return self
-        return dataclasses.replace(self, r_du=R_DU_LITERATURE if is_literature(prediction_model) else R_DU)
+        """Self with an unset r_du and command_steps resolved for the prediction model (R_DU or R_DU_LITERATURE,
+        1 or COMMAND_STEPS_LITERATURE)."""
+        literature = is_literature(prediction_model)
+        changes = {}
+        if self.r_du is None:
+            changes["r_du"] = R_DU_LITERATURE if literature else R_DU
+        if self.command_steps is None:
+            changes["command_steps"] = COMMAND_STEPS_LITERATURE if literature else 1
+        return dataclasses.replace(self, **changes) if changes else self
 
 
 @dataclass
@@ -215,7 +228,7 @@ class MPC:
         if cfg.N < 1 or not cfg.Ts > 0:
             raise ValueError(f"MPC horizon N = {cfg.N!r} must be >= 1 and Ts = {cfg.Ts!r} s > 0")
         self.cfg = cfg = cfg.for_model(variant)
-        self.model = PredictionModel.build(p, cfg.Ts, adapted, variant, variant_params)
+        self.model = PredictionModel.build(p, cfg.Ts, adapted, variant, variant_params, cfg.command_steps)
         N = cfg.N
         self.D = np.eye(N) - np.eye(N, k=-1)  # u_k - u_{k-1}
         self.Dy = (np.eye(N) - np.eye(N, k=-1))[1:]  # e_k - e_{k-1} along the horizon

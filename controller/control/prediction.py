@@ -14,6 +14,11 @@ RK4 on `models.plant.electrical_part_rhs`.  This module adds what the estimator 
 * an output offset d (random walk): y_meas = y_tip(x; a) + d.
 Together they are the unknown disturbance Delta of thesis (4.17).
 
+The command between two samples: held (one step, the default of the physics prediction), or moved from the last
+command to the new one in `command_steps` equal steps of Ts / command_steps (docs/model.md C17: a literature tip
+model's default, 5).  A staircase's prediction carries the last command as one more state, so that every
+function keeps its inputs; the master (controller.cosim.master) and the C library's host apply the same steps.
+
 The series resistance R_series (shunt + clamp contact, section 5.3) is an input of every function, not a
 constant of the generated code: the C controller and IPMC_MPC.fmu take it at run time (its parameter
 R_series), so that one build predicts for the bench it is told about.
@@ -39,9 +44,10 @@ ADAPTABLE = ("r_0", "C_0", "k_y", "R_p", "r_1", "c_1", "beta_r", "beta_c", "E")
 # times the nominal frequency (E within 4x; the filter keeps every factor within 2x)
 MODE_BOUND = 2.0
 LITERATURE_ADAPTED = ("r_0", "C_0")  # a literature tip model's: its electrical part's level (C8-C10 measured so)
+MAX_COMMAND_STEPS = 10  # steps of the command's staircase over a sample, at most (one per 1 ms communication step)
 
 
-def rk4(f, x, h: float, n: int):
+def rk4(f, x, h, n: int):
     """n classical Runge-Kutta steps of length h of dx/dt = f(x) (the input held), symbolic."""
     for _ in range(n):
         k1 = f(x)
@@ -55,9 +61,31 @@ def rk4(f, x, h: float, n: int):
 H_PREDICTION = 5e-3  # s, longest sub-step of the prediction
 
 
-def substeps(p: IPMCParams, Ts: float) -> int:
-    """Sub-steps per sample of the physics prediction: h <= 5 ms (the scheme is stable for any h)."""
-    return max(1, math.ceil(Ts / H_PREDICTION - 1e-9))
+def substeps(p: IPMCParams, Ts: float, command_steps: int = 1) -> int:
+    """Sub-steps per sample of the prediction: h <= 5 ms (the scheme is stable for any h), a whole number per
+    command step."""
+    per = math.ceil(max(1, math.ceil(Ts / H_PREDICTION - 1e-9)) / command_steps)
+    return per * command_steps
+
+
+def command_level(u_last, u, i: int, steps: int):
+    """The command over step i (0 .. steps - 1) of a sample's staircase from u_last to u (u itself for one step)."""
+    return u if steps == 1 else u_last + (u - u_last) * ((i + 1) / steps)
+
+
+def staircase_overlaps(t0, dt, Ts: float, steps: int) -> list:
+    """How long each of the staircase's steps lasts within [t0, t0 + dt] of a sample (symbolic in t0, dt)."""
+    w = Ts / steps
+    return [ca.fmax(ca.fmin(t0 + dt, (i + 1) * w) - ca.fmax(t0, i * w), 0.0) for i in range(steps)]
+
+
+def checked_command_steps(command_steps: int) -> int:
+    """command_steps, or ValueError naming the value and the range."""
+    if isinstance(command_steps, bool) or not isinstance(command_steps, int) or not (
+            1 <= command_steps <= MAX_COMMAND_STEPS):
+        raise ValueError(f"command_steps = {command_steps!r} must be a whole number from 1 (the command held over "
+                         f"the sample) to {MAX_COMMAND_STEPS}")
+    return command_steps
 
 
 @dataclass
@@ -70,9 +98,12 @@ class PredictionModel:
     step: ca.Function  # (x, u, a, R_series) -> x_next
     outputs: ca.Function  # (x, u, a, R_series) -> [y_tip, i]
     n_sub: int
-    flow: ca.Function  # (x, u, a, dt, R_series) -> x after dt <= Ts with u held: the loop-delay compensation's
+    # (x, u, a, dt, R_series, t0) -> x after [t0, t0 + dt] of a sample (t0 + dt <= Ts) with u applied as the step
+    # applies it: the loop-delay compensation's
+    flow: ca.Function
     n_x: int = N_STATES
     variant: str = "physics"
+    command_steps: int = 1  # > 1: the last command is the state's last entry (the staircase starts from it)
 
     @property
     def n_a(self) -> int:
@@ -81,43 +112,62 @@ class PredictionModel:
 
     @classmethod
     def build(cls, p: IPMCParams, Ts: float, adapted: Optional[Sequence[str]] = None,
-              variant: str = "physics", variant_params: Sequence[float] = ()) -> "PredictionModel":
+              variant: str = "physics", variant_params: Sequence[float] = (),
+              command_steps: int = 1) -> "PredictionModel":
         """Discretise models.plant for sample time Ts, with factors on the adapted parameters.
 
         variant: the tip model of the prediction (models.variants); the electrical model, which
-        gives the current the estimator measures, is always the physics one.
+        gives the current the estimator measures, is always the physics one.  command_steps: how the command
+        moves over a sample (1: held; S > 1: from the last command to the new one in S equal steps).
         """
         p = p.validated()
+        S = checked_command_steps(command_steps)
         if variant != "physics":
-            return _build_variant(cls, p, Ts, adapted_for(variant, adapted), variant, variant_params)
+            return _build_variant(cls, p, Ts, adapted_for(variant, adapted), variant, variant_params, S)
         adapted = adapted_for(variant, adapted)
         for name in adapted:
             if name not in ADAPTABLE:
                 raise ValueError(f"parameter {name!r} cannot be adapted online; choose among {', '.join(ADAPTABLE)}")
-        n = substeps(p, Ts)
-        x = ca.SX.sym("x", N_STATES)
-        u, dt, r = ca.SX.sym("u"), ca.SX.sym("dt"), ca.SX.sym("R_series")
+        n = substeps(p, Ts, S)
+        per = n // S
+        x = ca.SX.sym("x", N_STATES + (S > 1))
+        u, dt, r, t0 = ca.SX.sym("u"), ca.SX.sym("dt"), ca.SX.sym("R_series"), ca.SX.sym("t0")
         a = ca.SX.sym("a", len(adapted))
         ps = _symbolic_params(p, adapted, a, r)
         mode = float(mode_frequency(p.E, p.rho, p.L, p.h))
         omega, omega_max = (None, MODE_BOUND * mode) if "E" in adapted else (mode, None)  # None: from E's factor
+        u_last = x[N_STATES] if S > 1 else None
 
-        def advance(h, h_max=None):  # n sub-steps of length h of the plant's scheme, u held
-            c = substep_coefficients(ps, h, omega, h_max, omega_max)
+        def advance(pieces, h_max=None):  # the plant's scheme: per (length, level), `per` sub-steps of length / per
             xs = [x[k] for k in range(N_STATES)]
             y = quasi_static_at(xs, ps)  # then carried, as PlantStepper does: substep returns it at its end
-            for _ in range(n):  # with the corrector: it changes nothing when R_series = 0 (V_s = V exactly)
-                xs, y = substep(xs, y, u, ps, c, h, True)
-            return ca.vertcat(*xs)
+            coefficients = {}  # per length: a step's pieces are all Ts / S long
+            for length, level in pieces:
+                h = length / per
+                key = length if isinstance(length, float) else id(length)
+                if key not in coefficients:
+                    coefficients[key] = substep_coefficients(ps, h, omega, h_max, omega_max)
+                c = coefficients[key]
+                for _ in range(per):  # with the corrector: it changes nothing when R_series = 0 (V_s = V exactly)
+                    xs, y = substep(xs, y, level, ps, c, h, True)
+            return xs
 
+        levels = [command_level(u_last, u, i, S) for i in range(S)]
+        x_next = advance([(Ts / S, v) for v in levels])
+        if S == 1:
+            # over dt <= Ts the same n sub-steps, of dt / n, bounded by Ts / n (a fixed count of squarings)
+            x_dt = advance([(dt, u)], Ts / n)
+        else:  # [t0, t0 + dt] cut where the staircase steps; the last command becomes u at the sample's end
+            x_dt = advance(list(zip(staircase_overlaps(t0, dt, Ts, S), levels, strict=True)), Ts / n)
+            x_next = x_next + [u]
+            x_dt = x_dt + [ca.if_else(t0 + dt >= Ts * (1.0 - 1e-9), u, u_last)]
         alg = algebraic([x[k] for k in range(N_STATES)], u, ps)
-        step = ca.Function("step", [x, u, a, r], [advance(Ts / n)], ["x", "u", "a", "R_series"], ["x_next"])
+        step = ca.Function("step", [x, u, a, r], [ca.vertcat(*x_next)], ["x", "u", "a", "R_series"], ["x_next"])
         outputs = ca.Function("outputs", [x, u, a, r], [ca.vertcat(alg.y_tip, alg.i)], ["x", "u", "a", "R_series"],
                               ["y"])
-        # over dt <= Ts the same n sub-steps, of dt / n, bounded by Ts / n (a fixed count of squarings)
-        flow = ca.Function("flow", [x, u, a, dt, r], [advance(dt / n, Ts / n)], ["x", "u", "a", "dt", "R_series"],
+        flow = ca.Function("flow", [x, u, a, dt, r, t0], [ca.vertcat(*x_dt)], ["x", "u", "a", "dt", "R_series", "t0"],
                            ["x_next"])
-        return cls(p, Ts, adapted, step, outputs, n, flow)
+        return cls(p, Ts, adapted, step, outputs, n, flow, N_STATES + (S > 1), "physics", S)
 
 
 def is_literature(prediction_model: str) -> bool:
@@ -139,8 +189,10 @@ def _symbolic_params(p: IPMCParams, adapted: Sequence[str], a, r) -> IPMCParams:
     return dataclasses.replace(p, R_series=r, **factors)
 
 
-def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name: str, vp: Sequence[float]):
-    """Electrical states (q, m_r, m_c, w) + the states of a tip-model variant (models.variants)."""
+def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name: str, vp: Sequence[float],
+                   S: int = 1):
+    """Electrical states (q, m_r, m_c, w) + the states of a tip-model variant (models.variants) [+ the last
+    command, for a staircase of S > 1 steps]."""
     from ipmc_fmu.models.plant import electrical_part_rhs
     from ipmc_fmu.models.variants import VARIANT_STATES, VARIANTS, discrete_model, variant_update
 
@@ -148,50 +200,74 @@ def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name
         raise ValueError("prediction model 'chapter4' cannot be used for control: its tip is a function of the "
                          "time since one step and does not depend on the voltage (docs/models.md)")
     v = VARIANTS[name]
-    n_e = 4
-    n_sub = max(1, math.ceil(Ts / 5e-3 - 1e-9))
-    h = Ts / n_sub
-    x = ca.SX.sym("x", n_e + VARIANT_STATES[name])
-    u, r = ca.SX.sym("u"), ca.SX.sym("R_series")
+    n_e, n_z = 4, VARIANT_STATES[name]
+    n_sub = substeps(p, Ts, S)
+    per, h = n_sub // S, Ts / n_sub
+    x = ca.SX.sym("x", n_e + n_z + (S > 1))
+    u, r, dt, t0 = ca.SX.sym("u"), ca.SX.sym("R_series"), ca.SX.sym("dt"), ca.SX.sym("t0")
     a = ca.SX.sym("a", len(adapted))
     ps = _symbolic_params(p, adapted, a, r)
     A, B, c = (ca.DM(m) for m in v.state_space(vp, p.L))
+    levels = [command_level(x[n_e + n_z] if S > 1 else None, u, i, S) for i in range(S)]
 
-    def elec(xx):
-        d, alg = electrical_part_rhs([xx[0], xx[1], xx[2], xx[3], 0.0], u, ps)
+    def elec(xx, uu):
+        d, alg = electrical_part_rhs([xx[0], xx[1], xx[2], xx[3], 0.0], uu, ps)
         return ca.vertcat(*d), alg
 
-    def f(xx):  # continuous rhs of the electrical states (+ a current-driven variant's states)
-        d, alg = elec(xx)
-        if v.driven_by == "i":
-            return ca.vertcat(d, A @ xx[n_e:] + B * alg.i)
-        return d
-
     current_driven = v.driven_by == "i"
-    xe = rk4(f, x if current_driven else x[:n_e], h, n_sub)
-    z = x[n_e:]
+
+    def rhs(uu):  # continuous rhs of the electrical states (+ a current-driven variant's states), uu held
+        def f(xx):
+            d, alg = elec(xx, uu)
+            return ca.vertcat(d, A @ xx[n_e:] + B * alg.i) if current_driven else d
+        return f
+
+    def tip(z, level, length, model):  # a voltage-driven variant's exact step over length, level held
+        return ca.vertcat(*variant_update(name, [z[k] for k in range(n_z)], level, None, length, model)[0])
+
+    n_x = n_e + n_z
+    xe = x[:n_x] if current_driven else x[:n_e]
+    z = x[n_e:n_x]
+    for level in levels:
+        xe = rk4(rhs(level), xe, h, per)
     if current_driven:
         x_next = xe
-    else:  # driven by V, linear: its exact zero-order-hold discretisation
+    elif S == 1:  # driven by V, linear: its exact zero-order-hold discretisation
         Ad, Bd, _ = discrete_model(name, vp, p.L, Ts)
         x_next = ca.vertcat(xe, ca.DM(Ad) @ z + ca.DM(Bd) * u)
-    tip = ca.dot(c, z)
-    _, alg = elec(x)
-    step = ca.Function("step", [x, u, a, r], [x_next], ["x", "u", "a", "R_series"], ["x_next"])
-    outputs = ca.Function("outputs", [x, u, a, r], [ca.vertcat(tip, alg.i)], ["x", "u", "a", "R_series"], ["y"])
-
-    dt = ca.SX.sym("dt")
+    else:  # exact over each step of the staircase
+        model = discrete_model(name, vp, p.L, Ts / S)
+        for level in levels:
+            z = tip(z, level, Ts / S, model)
+        x_next = ca.vertcat(xe, z)
     if current_driven:  # over a part dt of a sample: RK4, stable and accurate on the fastest mode
         rho = float(np.max(np.abs(np.linalg.eigvals(np.asarray(A))))) if A.numel() else 0.0
         n_flow = max(n_sub, math.ceil(Ts * rho / 0.5 - 1e-9))
-        x_dt = rk4(f, x, dt / n_flow, n_flow)
-    else:  # the step's own schemes over dt: RK4 of the electrical states, the tip's exact zero-order hold (a
-        # stiff tip model, mallavarapu_leo's 6.6e5 1/s, would need 13182 RK4 steps a sample)
-        z_dt, _ = variant_update(name, [z[k] for k in range(z.numel())], u, None, dt,
-                                 discrete_model(name, vp, p.L, dt, Ts))
-        x_dt = ca.vertcat(rk4(f, x[:n_e], dt / n_sub, n_sub), *z_dt)
-    flow = ca.Function("flow", [x, u, a, dt, r], [x_dt], ["x", "u", "a", "dt", "R_series"], ["x_next"])
-    return cls(p, Ts, adapted, step, outputs, n_sub, flow, int(x.numel()), name)
+    if S == 1:
+        if current_driven:
+            x_dt = rk4(rhs(u), x[:n_x], dt / n_flow, n_flow)
+        else:  # the step's own schemes over dt: RK4 of the electrical states, the tip's exact zero-order hold (a
+            # stiff tip model, mallavarapu_leo's 6.6e5 1/s, would need 13182 RK4 steps a sample)
+            z_dt, _ = variant_update(name, [z[k] for k in range(n_z)], u, None, dt,
+                                     discrete_model(name, vp, p.L, dt, Ts))
+            x_dt = ca.vertcat(rk4(rhs(u), x[:n_e], dt / n_sub, n_sub), *z_dt)
+    else:  # the same schemes over each step's part of [t0, t0 + dt]; the last command becomes u at the end
+        xe, z = (x[:n_x], None) if current_driven else (x[:n_e], x[n_e:n_x])
+        m = math.ceil(n_flow / S) if current_driven else per
+        for length, level in zip(staircase_overlaps(t0, dt, Ts, S), levels, strict=True):
+            xe = rk4(rhs(level), xe, length / m, m)
+            if not current_driven:
+                z = tip(z, level, length, discrete_model(name, vp, p.L, length, Ts / S))
+        x_dt = xe if current_driven else ca.vertcat(xe, z)
+    if S > 1:
+        x_next = ca.vertcat(x_next, u)
+        x_dt = ca.vertcat(x_dt, ca.if_else(t0 + dt >= Ts * (1.0 - 1e-9), u, x[n_x]))
+    y_tip = ca.dot(c, x[n_e:n_x])
+    _, alg = elec(x, u)
+    step = ca.Function("step", [x, u, a, r], [x_next], ["x", "u", "a", "R_series"], ["x_next"])
+    outputs = ca.Function("outputs", [x, u, a, r], [ca.vertcat(y_tip, alg.i)], ["x", "u", "a", "R_series"], ["y"])
+    flow = ca.Function("flow", [x, u, a, dt, r, t0], [x_dt], ["x", "u", "a", "dt", "R_series", "t0"], ["x_next"])
+    return cls(p, Ts, adapted, step, outputs, n_sub, flow, int(x.numel()), name, S)
 
 
 def augmented(model: PredictionModel) -> Tuple[ca.Function, ca.Function]:
@@ -209,18 +285,19 @@ def augmented(model: PredictionModel) -> Tuple[ca.Function, ca.Function]:
 
 
 def augmented_flow(model: PredictionModel) -> ca.Function:
-    """The EKF's time update over a part dt of a sample: (z, u, dt, R) -> (z after dt, its Jacobian)."""
+    """The EKF's time update over [t0, t0 + dt] of a sample: (z, u, dt, R, t0) -> (z after dt, its Jacobian)."""
     na, nx = model.n_a, model.n_x
     z, u, dt, r = ca.SX.sym("z", nx + na + 1), ca.SX.sym("u"), ca.SX.sym("dt"), ca.SX.sym("R_series")
-    z_next = ca.vertcat(model.flow(z[:nx], u, z[nx:nx + na], dt, r), z[nx:])
-    return ca.Function("ekf_flow", [z, u, dt, r], [z_next, ca.jacobian(z_next, z)])
+    t0 = ca.SX.sym("t0")
+    z_next = ca.vertcat(model.flow(z[:nx], u, z[nx:nx + na], dt, r, t0), z[nx:])
+    return ca.Function("ekf_flow", [z, u, dt, r, t0], [z_next, ca.jacobian(z_next, z)])
 
 
 def prediction(model: PredictionModel, N: int) -> ca.Function:
     """(x0, U, a, d, R_series) -> (Y, h): the nonlinear prediction and the impulse response of its linearisation.
 
-    Y_k is the predicted sensor reading at the end of sample k (after U_k was held
-    over it), from the nonlinear model.  h_m = c A^m B is the Markov parameter of
+    Y_k is the predicted sensor reading at the end of sample k (after U_k was applied
+    over it, held or as a staircase from U_(k-1)), from the nonlinear model.  h_m = c A^m B is the Markov parameter of
     the model linearised at (x0, U_0): dY_k/dU_j ~ h_(k-j), j <= k.  One call gives
     both: exact where it matters (the free response), approximate only in the
     sensitivities, and cheap enough for a 1 kHz loop.

@@ -199,6 +199,7 @@ class Master:
             self._initialize(plan, n * h)  # the stop time of the steps taken (no FMU steps past it)
             every = max(1, int(round((sample_time or h) / h))) if controller else SEGMENT
             loop = _Loop(plan, cols, rec, controller, self.slaves, self.system.coupling == "jacobi")
+            per = _steps_per_level(every, loop.levels, h)
             # Jacobi: a sample's command reaches its input one step later, as an FMU's output would
             lag = 1 if controller and loop.jacobi else 0
             while done < n:
@@ -206,11 +207,14 @@ class Master:
                 if controller:
                     loop.sample(done * h)
                 reached, failure = loop.advance(done, min(done + lag, end), h)
-                if failure is None:
+                for i in range(loop.levels if failure is None else 0):  # the command's staircase (1: held)
                     if controller:
-                        loop.apply()
-                    reached, failure = loop.advance(reached, end, h)
-                loop.fill(done, reached, h, reference)
+                        loop.apply(i)
+                    stop = end if i == loop.levels - 1 else min(end, done + lag + (i + 1) * per)
+                    reached, failure = loop.advance(reached, stop, h)
+                    if failure is not None:
+                        break
+                loop.fill(done, reached, h, reference, lag, per)
                 done = reached
                 if failure is not None:
                     raise failure
@@ -268,6 +272,15 @@ class Master:
                     plan.values[j] = v
 
 
+def _steps_per_level(every: int, levels: int, h: float) -> int:
+    """Communication steps in each of a sample's `levels` parts, or ValueError when they do not divide it."""
+    if every % levels:
+        raise ValueError(f"the command moves in {levels} steps a sample, but a sample of {every} communication "
+                         f"steps of {h:g} s does not divide into {levels} equal parts: choose a step size that does, "
+                         f"or command_steps 1")
+    return every // levels
+
+
 @dataclass
 class _Plan:
     """The hot path's data: one value table and flat index lists into it."""
@@ -298,6 +311,8 @@ class _Loop:
         self.out_io = slaves[plan.out_ref[0]].real_io([plan.out_ref[1]]) if controller else None
         self.time_col, self.rec, self.cols = cols["time"], rec, cols
         self.command, self.solve_ms = 0.0, 0.0
+        self.levels = int(getattr(controller, "command_steps", 1)) if controller else 1  # parts of a sample
+        self.commands = [0.0] * self.levels
         self.fast = compiled_loop(plan.steps, plan.values, plan.rec_slots, rec, self.time_col, jacobi)
         # Gauss-Seidel: each component's inputs, step and outputs in turn; Jacobi: every input from the values
         # at the step's start, then every step, then every output
@@ -309,12 +324,14 @@ class _Loop:
         meas = {name: float(values[j]) for name, j in zip(plan.in_names, plan.in_slots, strict=True)}
         tc = time.perf_counter()
         self.command = float(self.controller(t, meas))
+        # a controller whose command moves over the sample in steps gives them (MPC's `levels`), else it is held
+        self.commands = [float(v) for v in self.controller.levels()] if self.levels > 1 else [self.command]
         # the controller's own solve time if it reports one (MPC), else the whole call
         self.solve_ms = getattr(self.controller, "last_solve_ms", (time.perf_counter() - tc) * 1e3)
 
-    def apply(self) -> None:
-        """Set the controller's last command on its output variable."""
-        self.out_io.set([self.command])
+    def apply(self, i: int = 0) -> None:
+        """Set the controller's command over the sample's part i on its output variable."""
+        self.out_io.set([self.commands[i]])
 
     def advance(self, k0: int, k1: int, h: float) -> Tuple[int, Optional[FMUError]]:
         """Steps k0 .. k1-1: (the first step not done, the error that stopped them or None)."""
@@ -344,9 +361,14 @@ class _Loop:
         for r, j in enumerate(plan.rec_slots):
             self.rec[r, k] = values[j]
 
-    def fill(self, k0: int, k1: int, h: float, reference) -> None:
-        """The reference, command and solve-time columns of steps k0 .. k1-1."""
+    def fill(self, k0: int, k1: int, h: float, reference, lag: int = 0, per: int = 1) -> None:
+        """The reference, command and solve-time columns of steps k0 .. k1-1 (a sample's from k0; the command's
+        part i from k0 + lag + i per)."""
         c = self.cols
         c["y_ref"][k0:k1] = [reference(k * h + h) for k in range(k0, k1)] if reference else np.nan
-        c["V_cmd"][k0:k1] = self.command
+        if self.levels == 1:
+            c["V_cmd"][k0:k1] = self.command
+        else:
+            part = np.clip((np.arange(k0, k1) - k0 - lag) // per, 0, self.levels - 1)
+            c["V_cmd"][k0:k1] = np.asarray(self.commands)[part]
         c["solve_ms"][k0:k1] = self.solve_ms

@@ -38,7 +38,7 @@ typedef struct {
 
 struct ipmcctl {
     double z[NZ], P[NZ * NZ];  /* filter estimate and covariance (column-major) */
-    double U[N], u;            /* plan and the command applied now */
+    double U[N], u, u_last;    /* plan, the command applied now and the one before it (the staircase's start) */
     int started, delayed;
     double V_max, du_max, y_max;
     double r_series;           /* the model's series resistance (Ohm): an input of every generated function */
@@ -54,6 +54,15 @@ struct ipmcctl {
 
 size_t ipmcctl_size(void) { return sizeof(ipmcctl); }
 int ipmcctl_horizon(void) { return N; }
+int ipmcctl_command_steps(void) { return IPMCCTL_COMMAND_STEPS; }
+
+double ipmcctl_command(const ipmcctl* c, double since)
+{
+    const int S = IPMCCTL_COMMAND_STEPS;
+    if (S == 1 || !(since >= 0.0)) return S == 1 ? c->u : c->u_last;
+    double i = floor(since * S / IPMCCTL_TS + 1e-9); /* the step of the staircase `since` falls in */
+    return i >= S - 1 ? c->u : c->u_last + (c->u - c->u_last) * ((i + 1.0) / S);
+}
 double ipmcctl_sample_time(void) { return IPMCCTL_TS; }
 double ipmcctl_series_resistance(const ipmcctl* c) { return c->r_series; }
 int ipmcctl_state_size(void) { return NZ; }
@@ -108,11 +117,12 @@ int ipmcctl_set_delays(ipmcctl* c, double d_y, double d_i, double d_u)
     return IPMCCTL_OK;
 }
 
-/* z, P <- the filter's time update over dt with the command c->u held (nothing for dt = 0); 1 on failure */
-static int advance(ipmcctl* c, double dt)
+/* z, P <- the filter's time update over [t0, t0 + dt] of a sample with the command c->u applied (held, or its
+ * staircase) (nothing for dt = 0); 1 on failure */
+static int advance(ipmcctl* c, double t0, double dt)
 {
     if (!(dt > 0.0)) return 0;
-    const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, &dt, &c->r_series};
+    const casadi_real* arg[IPMCCTL_ARG_SIZE] = {c->z, c->P, &c->u, &dt, &c->r_series, &t0};
     casadi_real* res[IPMCCTL_RES_SIZE] = {c->z1, c->P1};
     if (ipmcctl_ekf_advance(arg, res, c->iw, c->w, 0)) return 1;
     memcpy(c->z, c->z1, sizeof c->z);
@@ -140,19 +150,19 @@ static int update(ipmcctl* c, int which, double y, double i)
  * measurements fall inside it, Ts - d_u - d_y and Ts - d_u - d_i after its start. */
 static int delayed_filter(ipmcctl* c, double y, double i)
 {
-    if (!c->started) return update(c, -1, y, i) || advance(c, c->d_u);
+    if (!c->started) return update(c, -1, y, i) || advance(c, 0.0, c->d_u);
     double ty = IPMCCTL_TS - c->d_u - c->d_y, ti = IPMCCTL_TS - c->d_u - c->d_i, last;
     int bad;
     if (ty == ti) {
-        bad = advance(c, ty) || update(c, -1, y, i);
+        bad = advance(c, 0.0, ty) || update(c, -1, y, i);
         last = ty;
     } else {
         double first = ty < ti ? ty : ti;
         last = ty < ti ? ti : ty;
-        bad = advance(c, first) || update(c, ty < ti ? 0 : 1, y, i) || advance(c, last - first) ||
+        bad = advance(c, 0.0, first) || update(c, ty < ti ? 0 : 1, y, i) || advance(c, first, last - first) ||
               update(c, ty < ti ? 1 : 0, y, i);
     }
-    return bad || advance(c, IPMCCTL_TS - last);
+    return bad || advance(c, last, IPMCCTL_TS - last);
 }
 
 double ipmcctl_reference(int scenario, double a, double f, double t)
@@ -273,8 +283,11 @@ static int implausible(const ipmcctl* c, double y, double i)
  * failed, -1 if the reading was set aside. */
 static int filter(ipmcctl* c, double y_meas, double i_meas)
 {
-    if (implausible(c, y_meas, i_meas)) return c->started && advance(c, IPMCCTL_TS) ? 1 : -1;
+    if (implausible(c, y_meas, i_meas)) return c->started && advance(c, 0.0, IPMCCTL_TS) ? 1 : -1;
     int bad;
+#if IPMCCTL_COMMAND_STEPS > 1
+    if (!c->started) c->z[IPMCCTL_NX - 1] = c->u; /* the staircase starts from the command the plant holds */
+#endif
     if (c->delayed) {
         bad = delayed_filter(c, y_meas, i_meas);
     } else {
@@ -294,7 +307,10 @@ double ipmcctl_implausible(void) { return IPMCCTL_IMPLAUSIBLE; }
 
 int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, double* u)
 {
-    if (!isfinite(y_meas) || !isfinite(i_meas) || !ref || !all_finite(ref, N)) return IPMCCTL_BAD_INPUT;
+    if (!isfinite(y_meas) || !isfinite(i_meas) || !ref || !all_finite(ref, N)) {
+        c->u_last = c->u; /* the command is held: no staircase */
+        return IPMCCTL_BAD_INPUT;
+    }
     int bad = filter(c, y_meas, i_meas);
     /* the MPC: one Gauss-Newton step from the shifted plan */
     double d = c->z[IPMCCTL_NX + IPMCCTL_NA], lim[3] = {c->V_max, c->du_max, c->y_max}, U[N], delta[N];
@@ -322,6 +338,7 @@ int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, do
     double lo = c->u - c->du_max, hi = c->u + c->du_max;
     U[0] = U[0] > hi ? hi : (U[0] < lo ? lo : U[0]);
     memcpy(c->U, U, sizeof U);
+    c->u_last = c->u;
     c->u = U[0];
     *u = U[0];
     return bad < 0 ? IPMCCTL_SET_ASIDE : (ok ? IPMCCTL_OK : IPMCCTL_SOLVER_FAILED);
@@ -471,7 +488,10 @@ int ipmcctl_step_learning(ipmcctl* c, double t, double ref_now, double y_meas, d
 {
     learning* L = &c->learn;
     if (!L->on) return ipmcctl_step(c, y_meas, i_meas, ref, u);
-    if (!isfinite(t) || !isfinite(ref_now) || !ref) return IPMCCTL_BAD_INPUT;
+    if (!isfinite(t) || !isfinite(ref_now) || !ref) {
+        c->u_last = c->u;
+        return IPMCCTL_BAD_INPUT;
+    }
     observe(L, t, ref_now, y_meas);
     for (int k = 0; k < N; ++k) { /* the plan starts when the command reaches the plant (controllers.py) */
         double tk = t + c->d_u + (double)(k + 1) * IPMCCTL_TS;

@@ -4,7 +4,9 @@
  * One sample:  ipmcctl_step(c, y_meas, i_meas, ref, &u)
  *   y_meas  the sensor reading of the tip deflection (m), i_meas the strip's current (A),
  *   ref     the reference over the horizon: ref[k] = y_ref(t + (k + 1) Ts), k = 0 .. ipmcctl_horizon() - 1 (m),
- *   u       the voltage to apply now and hold for one sample time (V).
+ *   u       the voltage to apply now and hold for one sample time (V), or, when ipmcctl_command_steps() > 1,
+ *           the voltage the command reaches at the sample's end: apply ipmcctl_command(c, s) at s seconds after
+ *           the sample (a staircase from the last command to u in ipmcctl_command_steps() equal steps).
  * With loop delays (ipmcctl_set_delays) u is the voltage for the sample starting when it reaches the plant.
  * Horizon, sample time, weights and the model's parameters are fixed when the sources are generated
  * (`ipmc build`, from the parameter set it was given); the limits can be changed between samples, and the series
@@ -61,6 +63,10 @@ int ipmcctl_learn_harmonics(void);         /* the build's defaults (learning.py 
 double ipmcctl_learn_gain(void);
 
 int ipmcctl_horizon(void);                 /* N samples */
+/* how the command moves over a sample: 1 held; S > 1 from the last command to the new one in S equal steps */
+int ipmcctl_command_steps(void);
+/* the voltage to apply `since` s after the last sample (0 <= since < Ts): its step of the staircase (u when held) */
+double ipmcctl_command(const ipmcctl* c, double since);
 double ipmcctl_sample_time(void);          /* Ts (s) */
 double ipmcctl_series_resistance(const ipmcctl* c); /* R_series (Ohm) the model predicts with */
 int ipmcctl_state_size(void);              /* length of the filter's state z = [x, a, d] */
