@@ -87,7 +87,8 @@ def run_settings(args):
 
     strip = strip_of(args)
     Ts = MPCConfig.Ts if args.sample_time is None else args.sample_time
-    given = {k: getattr(args, k) for k in ("du_max", "q", "q_v", "r_u", "r_du") if getattr(args, k) is not None}
+    given = {k: getattr(args, k) for k in ("du_max", "q", "q_v", "r_u", "r_du", "command_steps")
+             if getattr(args, k) is not None}
     cfg = MPCConfig(N=args.horizon, Ts=Ts, V_max=strip.params().V_max if args.V_max is None else args.V_max, **given)
     shape = {k: getattr(args, k, None) for k in ("amplitude", "frequency", "step_height")}
     return RunSettings(**shape, warn=lambda text: print(f"ipmc: warning: {text}", file=sys.stderr),

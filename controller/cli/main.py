@@ -291,6 +291,10 @@ def _control(sub) -> None:
                                                                    "literature prediction model)")):
             c.add_argument(option, dest=dest, type=float, default=None,
                            help=what if value is None else f"{what} (default: {value:g})")
+        c.add_argument("--command-steps", dest="command_steps", type=int, default=None,
+                       help="how the command moves over a sample: 1 held, S from the last command to the new one in "
+                            "S equal steps, S dividing the sample's communication steps (default: 1; with a "
+                            "literature prediction model 5, docs/model.md C17)")
         c.add_argument("--learn", choices=["off", "on"], default="off",
                        help="on: the MPC learns a periodic reference's repeating error in its first 13 harmonics, "
                             "through the loop's response it measures, and moves the reference it tracks by it "
@@ -334,7 +338,8 @@ def check_arguments(args) -> None:
         return
     mpc_only = {"--horizon": args.horizon, "--prediction-model": args.prediction_model, "--du-max": args.du_max,
                 "--learn": "on" if args.learn == "on" else None,
-                "--q": args.q, "--q-v": args.q_v, "--r-u": args.r_u, "--r-du": args.r_du}
+                "--q": args.q, "--q-v": args.q_v, "--r-u": args.r_u, "--r-du": args.r_du,
+                "--command-steps": args.command_steps}
     if getattr(args, "controller", "mpc") != "mpc":
         given = [k for k, v in mpc_only.items() if v is not None]
         if given:

@@ -145,6 +145,8 @@ def load(files: Dict[str, str]) -> Optional[ctypes.CDLL]:
     lib.ipmcctl_learning_amplitude.restype = ctypes.c_double
     lib.ipmcctl_learning_amplitude.argtypes = [ctypes.c_void_p, ctypes.c_int]
     lib.ipmcctl_learning_response.argtypes = [ctypes.c_void_p, ctypes.c_int, P, P]
+    lib.ipmcctl_command.restype = ctypes.c_double
+    lib.ipmcctl_command.argtypes = [ctypes.c_void_p, ctypes.c_double]
     return lib
 
 
@@ -170,6 +172,10 @@ class CController:
         self._ref[:] = ref
         rc = self._lib.ipmcctl_step(self._mem, y_meas, i_meas, self._ref_p, ctypes.byref(self._u))
         return self._u.value, int(rc)
+
+    def command(self, since: float) -> float:
+        """The voltage to apply `since` s after the last sample: the command, or its step of the staircase."""
+        return float(self._lib.ipmcctl_command(self._mem, since))
 
     def set_learning(self, frequency: float, harmonics: int, gain: float, sensor_lag: float = 0.0) -> None:
         """The C learning layer for a periodic reference of this frequency, its reading sensor_lag s behind the tip

@@ -35,7 +35,7 @@ import numpy as np
 
 from ipmc_fmu.models.mechanical import mode_frequency
 from ipmc_fmu.models.parameters import IPMCParams
-from ipmc_fmu.models.plant import N_STATES, algebraic
+from ipmc_fmu.models.plant import N_STATES, algebraic, electrical_part_rhs
 from ipmc_fmu.models.stepper import quasi_static_at, substep, substep_coefficients
 
 DEFAULT_ADAPTED = ("r_0", "C_0", "k_y", "R_p", "r_1", "beta_r", "E")  # the physics prediction's (C11, C14)
@@ -150,7 +150,7 @@ class PredictionModel:
                 c = coefficients[key]
                 for _ in range(per):  # with the corrector: it changes nothing when R_series = 0 (V_s = V exactly)
                     xs, y = substep(xs, y, level, ps, c, h, True)
-            return xs
+            return list(xs)
 
         levels = [command_level(u_last, u, i, S) for i in range(S)]
         x_next = advance([(Ts / S, v) for v in levels])
@@ -189,81 +189,76 @@ def _symbolic_params(p: IPMCParams, adapted: Sequence[str], a, r) -> IPMCParams:
     return dataclasses.replace(p, R_series=r, **factors)
 
 
+class _VariantScheme:
+    """The schemes of a tip-model variant's prediction: RK4 of the electrical states (with a current-driven
+    variant's), the exact hold of a voltage-driven variant's linear tip, each over a stretch with its input held."""
+
+    def __init__(self, p: IPMCParams, ps: IPMCParams, name: str, vp: Sequence[float]) -> None:
+        from ipmc_fmu.models.variants import VARIANT_STATES, VARIANTS
+
+        v = VARIANTS[name]
+        self.p, self.ps, self.name, self.vp = p, ps, name, vp
+        self.n_e, self.n_z = 4, VARIANT_STATES[name]
+        self.A, self.B, self.c = (ca.DM(m) for m in v.state_space(vp, p.L))
+        self.current_driven = v.driven_by == "i"
+
+    def rhs(self, uu):
+        """The continuous rhs of the electrical states (+ a current-driven variant's states), uu held."""
+        def f(xx):
+            d, alg = electrical_part_rhs([xx[0], xx[1], xx[2], xx[3], 0.0], uu, self.ps)
+            return ca.vertcat(*d, self.A @ xx[self.n_e:] + self.B * alg.i) if self.current_driven else ca.vertcat(*d)
+        return f
+
+    def tip(self, z, level, length, dt_max=None):
+        """A voltage-driven variant's exact step over length with level held (dt_max bounds a symbolic length)."""
+        from ipmc_fmu.models.variants import discrete_model, variant_update
+
+        model = discrete_model(self.name, self.vp, self.p.L, length, dt_max)
+        if isinstance(length, float):  # a whole step of the staircase: its zero-order hold's matrices
+            return ca.DM(model[0]) @ z + ca.DM(model[1]) * level
+        return ca.vertcat(*variant_update(self.name, [z[k] for k in range(self.n_z)], level, None, length, model)[0])
+
+    def flow_steps(self, Ts: float, n_sub: int) -> int:
+        """RK4 steps over a sample of a current-driven variant's flow: stable and accurate on its fastest mode."""
+        rho = float(np.max(np.abs(np.linalg.eigvals(np.asarray(self.A))))) if self.A.numel() else 0.0
+        return max(n_sub, math.ceil(Ts * rho / 0.5 - 1e-9))
+
+    def advance(self, x, pieces, per: int, dt_max=None):
+        """x after the pieces [(length, input)] in turn, `per` RK4 steps each (the states without a last command)."""
+        n_x = self.n_e + self.n_z
+        xe, z = (x[:n_x], None) if self.current_driven else (x[:self.n_e], x[self.n_e:n_x])
+        for length, level in pieces:
+            xe = rk4(self.rhs(level), xe, length / per, per)
+            if not self.current_driven:
+                z = self.tip(z, level, length, dt_max)
+        return xe if self.current_driven else ca.vertcat(xe, z)
+
+
 def _build_variant(cls, p: IPMCParams, Ts: float, adapted: Tuple[str, ...], name: str, vp: Sequence[float],
                    S: int = 1):
     """Electrical states (q, m_r, m_c, w) + the states of a tip-model variant (models.variants) [+ the last
     command, for a staircase of S > 1 steps]."""
-    from ipmc_fmu.models.plant import electrical_part_rhs
-    from ipmc_fmu.models.variants import VARIANT_STATES, VARIANTS, discrete_model, variant_update
-
     if name == "chapter4":
         raise ValueError("prediction model 'chapter4' cannot be used for control: its tip is a function of the "
                          "time since one step and does not depend on the voltage (docs/models.md)")
-    v = VARIANTS[name]
-    n_e, n_z = 4, VARIANT_STATES[name]
-    n_sub = substeps(p, Ts, S)
-    per, h = n_sub // S, Ts / n_sub
-    x = ca.SX.sym("x", n_e + n_z + (S > 1))
     u, r, dt, t0 = ca.SX.sym("u"), ca.SX.sym("R_series"), ca.SX.sym("dt"), ca.SX.sym("t0")
     a = ca.SX.sym("a", len(adapted))
-    ps = _symbolic_params(p, adapted, a, r)
-    A, B, c = (ca.DM(m) for m in v.state_space(vp, p.L))
-    levels = [command_level(x[n_e + n_z] if S > 1 else None, u, i, S) for i in range(S)]
-
-    def elec(xx, uu):
-        d, alg = electrical_part_rhs([xx[0], xx[1], xx[2], xx[3], 0.0], uu, ps)
-        return ca.vertcat(*d), alg
-
-    current_driven = v.driven_by == "i"
-
-    def rhs(uu):  # continuous rhs of the electrical states (+ a current-driven variant's states), uu held
-        def f(xx):
-            d, alg = elec(xx, uu)
-            return ca.vertcat(d, A @ xx[n_e:] + B * alg.i) if current_driven else d
-        return f
-
-    def tip(z, level, length, model):  # a voltage-driven variant's exact step over length, level held
-        return ca.vertcat(*variant_update(name, [z[k] for k in range(n_z)], level, None, length, model)[0])
-
-    n_x = n_e + n_z
-    xe = x[:n_x] if current_driven else x[:n_e]
-    z = x[n_e:n_x]
-    for level in levels:
-        xe = rk4(rhs(level), xe, h, per)
-    if current_driven:
-        x_next = xe
-    elif S == 1:  # driven by V, linear: its exact zero-order-hold discretisation
-        Ad, Bd, _ = discrete_model(name, vp, p.L, Ts)
-        x_next = ca.vertcat(xe, ca.DM(Ad) @ z + ca.DM(Bd) * u)
-    else:  # exact over each step of the staircase
-        model = discrete_model(name, vp, p.L, Ts / S)
-        for level in levels:
-            z = tip(z, level, Ts / S, model)
-        x_next = ca.vertcat(xe, z)
-    if current_driven:  # over a part dt of a sample: RK4, stable and accurate on the fastest mode
-        rho = float(np.max(np.abs(np.linalg.eigvals(np.asarray(A))))) if A.numel() else 0.0
-        n_flow = max(n_sub, math.ceil(Ts * rho / 0.5 - 1e-9))
-    if S == 1:
-        if current_driven:
-            x_dt = rk4(rhs(u), x[:n_x], dt / n_flow, n_flow)
-        else:  # the step's own schemes over dt: RK4 of the electrical states, the tip's exact zero-order hold (a
-            # stiff tip model, mallavarapu_leo's 6.6e5 1/s, would need 13182 RK4 steps a sample)
-            z_dt, _ = variant_update(name, [z[k] for k in range(n_z)], u, None, dt,
-                                     discrete_model(name, vp, p.L, dt, Ts))
-            x_dt = ca.vertcat(rk4(rhs(u), x[:n_e], dt / n_sub, n_sub), *z_dt)
-    else:  # the same schemes over each step's part of [t0, t0 + dt]; the last command becomes u at the end
-        xe, z = (x[:n_x], None) if current_driven else (x[:n_e], x[n_e:n_x])
-        m = math.ceil(n_flow / S) if current_driven else per
-        for length, level in zip(staircase_overlaps(t0, dt, Ts, S), levels, strict=True):
-            xe = rk4(rhs(level), xe, length / m, m)
-            if not current_driven:
-                z = tip(z, level, length, discrete_model(name, vp, p.L, length, Ts / S))
-        x_dt = xe if current_driven else ca.vertcat(xe, z)
-    if S > 1:
+    v = _VariantScheme(p, _symbolic_params(p, adapted, a, r), name, vp)
+    n_x, n_sub = v.n_e + v.n_z, substeps(p, Ts, S)
+    per = n_sub // S
+    x = ca.SX.sym("x", n_x + (S > 1))
+    levels = [command_level(x[n_x] if S > 1 else None, u, i, S) for i in range(S)]
+    # a stiff tip model (mallavarapu_leo's 6.6e5 1/s) would need 13182 RK4 steps a sample: its tip is held exactly
+    x_next = v.advance(x, [(Ts / S, level) for level in levels], per)
+    m = math.ceil(v.flow_steps(Ts, n_sub) / S) if v.current_driven else per
+    if S == 1:  # over a part dt of a sample, the step's own schemes
+        x_dt = v.advance(x, [(dt, u)], m, Ts)
+    else:  # the same over each step's part of [t0, t0 + dt]; the last command becomes u at the sample's end
+        x_dt = v.advance(x, list(zip(staircase_overlaps(t0, dt, Ts, S), levels, strict=True)), m, Ts / S)
         x_next = ca.vertcat(x_next, u)
         x_dt = ca.vertcat(x_dt, ca.if_else(t0 + dt >= Ts * (1.0 - 1e-9), u, x[n_x]))
-    y_tip = ca.dot(c, x[n_e:n_x])
-    _, alg = elec(x, u)
+    y_tip = ca.dot(v.c, x[v.n_e:n_x])
+    _, alg = electrical_part_rhs([x[0], x[1], x[2], x[3], 0.0], u, v.ps)
     step = ca.Function("step", [x, u, a, r], [x_next], ["x", "u", "a", "R_series"], ["x_next"])
     outputs = ca.Function("outputs", [x, u, a, r], [ca.vertcat(y_tip, alg.i)], ["x", "u", "a", "R_series"], ["y"])
     flow = ca.Function("flow", [x, u, a, dt, r, t0], [x_dt], ["x", "u", "a", "dt", "R_series", "t0"], ["x_next"])

@@ -14,7 +14,8 @@ import numpy as np
 from ipmc_fmu.controller.control import scenarios
 from ipmc_fmu.controller.control.controllers import MPCController, OpenLoopController, PIDController
 from ipmc_fmu.controller.control.estimator import LoopDelays
-from ipmc_fmu.controller.control.mpc import MPCConfig
+from ipmc_fmu.controller.control.mpc import COMMAND_STEPS_LITERATURE, MPCConfig
+from ipmc_fmu.controller.control.prediction import checked_command_steps, is_literature
 from ipmc_fmu.controller.cosim.master import COUPLINGS, Master, RunInterrupted, SystemDescription
 from ipmc_fmu.controller.experiments.reach import SATURATED, SATURATION_LIMIT, SaturationWatch, follow_amplitude, reach
 from ipmc_fmu.controller.reporting.plots import plot_control, plot_overlay, windows_rms
@@ -222,6 +223,11 @@ def check_settings(st: RunSettings) -> scenarios.Scenario:
         raise ValueError(f"--frequency = {scen.frequency!r} Hz is not below half the controller's sample rate "
                          f"({0.5 / Ts:g} Hz at --sample-time {Ts:g} s)")
     check_mpc_limits(st.mpc, st.strip().params().V_max)
+    if st.mpc.command_steps is not None:
+        try:
+            checked_command_steps(st.mpc.command_steps)
+        except ValueError as err:
+            raise ValueError(f"--{err}".replace("--command_steps", "--command-steps", 1)) from None
     if st.plant not in PLANT_FMUS:
         raise ValueError(f"plant {st.plant!r} is unknown; choose one of {', '.join(PLANT_FMUS)}")
     if st.coupling not in COUPLINGS:
@@ -230,6 +236,21 @@ def check_settings(st: RunSettings) -> scenarios.Scenario:
 
 
 MAX_HORIZON = 200  # samples: the dense QP is N x N; 200 keeps one solve in milliseconds
+
+
+def with_command_steps(cfg: MPCConfig, prediction_model: str, step_size: float) -> MPCConfig:
+    """cfg with its command's steps per sample resolved for samples of this many communication steps (a literature
+    model's default: the most up to COMMAND_STEPS_LITERATURE that divide them); ValueError if a given count does
+    not divide them."""
+    n = max(1, int(round(cfg.Ts / step_size)))
+    if cfg.command_steps is None:
+        top = COMMAND_STEPS_LITERATURE if is_literature(prediction_model) else 1
+        return dataclasses.replace(cfg, command_steps=max(d for d in range(1, top + 1) if n % d == 0))
+    S = checked_command_steps(cfg.command_steps)
+    if n % S:
+        raise ValueError(f"--command-steps = {S} does not divide the sample's {n} communication steps of "
+                         f"{step_size:g} s: choose a divisor of {n}")
+    return cfg
 
 
 def check_mpc_limits(cfg: MPCConfig, strip_V_max: float) -> None:
@@ -284,6 +305,7 @@ def run(fmu_dir: Path, settings: Optional[RunSettings] = None, **changes) -> Con
     master = Master(system, fmu_dir=fmu_dir, start_overrides={"ipmc": dict(st.mismatch)})
     try:
         fmus = master.fmus()
+        st = dataclasses.replace(st, mpc=with_command_steps(st.mpc, st.prediction_model, system.step_size))
         ctrl = make_controller(st.controller, nominal, scen, st.mpc, duration, st.prediction_model, loop_delays(st),
                                st.learn, reading_delay(st, system))
     except BaseException:
@@ -349,7 +371,7 @@ def _summary(st: RunSettings, scen: scenarios.Scenario, ctrl, res, nominal: IPMC
                              **({"amplitude_m": scen.amplitude, "frequency_Hz": scen.frequency}
                                 if scen.name == "sine" else {})},
                "mpc": {k: getattr(st.mpc.for_model(st.prediction_model), k)
-                       for k in ("q", "q_v", "r_u", "r_du", "V_max", "du_max")}}
+                       for k in ("q", "q_v", "r_u", "r_du", "V_max", "du_max", "command_steps")}}
     ref = res.columns["y_ref"]
     limit = nominal.replace(V_max=st.mpc.V_max)
     # the settled tip at V_max, within the sensor's range that the MPC keeps the output in

@@ -31,6 +31,7 @@ int main(void)
             ipmcctl_preview(2, IPMCCTL_SINE_AMPLITUDE, IPMCCTL_SINE_FREQUENCY, t, ref);
             ipmcctl_step(c, out[1], out[0], ref, &V);
         }
+        V = ipmcctl_command(c, (k % every) * H); /* held, or the controller's staircase over the sample */
         const casadi_real* as[6] = {x, &yqs, &V, p, coeff, &h};
         casadi_real* rs[2] = {xn, &yqs};
         ipmcn_substep(as, rs, 0, 0, 0);

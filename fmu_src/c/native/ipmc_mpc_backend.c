@@ -1,7 +1,7 @@
 /* IPMC_MPC's back end on the one front's value-array back end (native/array_backend.c): the controller library (ipmc_controller.h).
  *
  * ipmcctl_step runs at each sample instant t_start + k Ts, in the first fmi2DoStep that starts at or after it;
- * V_cmd holds between samples.  The reference over the horizon comes from `scenario`: generated inside
+ * V_cmd holds between samples (a controller built with command_steps > 1: its staircase, ipmcctl_command).  The reference over the horizon comes from `scenario`: generated inside
  * (1 step, 2 sine) or the input y_ref held (0).  With loop delays the plan, and so the generated reference,
  * starts delay_u after the sample, when the command reaches the plant.  With learn = 1 (the sine only) the
  * controller's learning layer moves it by what it learned of the error the loop leaves (ipmcctl_step_learning).
@@ -104,7 +104,7 @@ static int sample(Mpc* m, ipmcctl* ctl, double* v, double t, char* msg, size_t s
     }
     long solves, failures;
     ipmcctl_counters(ctl, &solves, NULL, &failures, NULL);
-    v[VR_V_CMD] = u;
+    v[VR_V_CMD] = ipmcctl_command(ctl, 0.0); /* u, or the first step of the staircase towards it */
     v[VR_T_SAMPLE] = t;
     v[VR_SOLVES] = (double)solves;
     v[VR_SOLVER_FAILURES] = (double)failures;
@@ -144,5 +144,6 @@ int backend_step(void* b, double* v, double t, double h, char* msg, size_t size)
         m->k_next = k > m->k_next + 1 ? k : m->k_next + 1;
         return rc; /* a warning: sampled, and said */
     }
+    if (m->k_next > 0) v[VR_V_CMD] = ipmcctl_command(controller(b), t - v[VR_T_SAMPLE]);
     return BACKEND_OK;
 }
