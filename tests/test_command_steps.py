@@ -196,3 +196,36 @@ def test_with_the_staircase_a_literature_models_loop_repeats_in_the_reference_pe
     print("per period from the 6th, staircase:", np.round(stair, 2), "held:", np.round(held, 2))
     assert np.ptp(stair) < 0.2
     assert np.ptp(held) > 1.0
+
+
+@pytest.mark.slow  # builds an IPMC_MPC.fmu with xiao's prediction
+@needs_cc
+def test_an_mpc_fmu_built_with_a_staircase_gives_the_python_masters_voltages(fmu_dir, tmp_path):
+    """IPMC_MPC.fmu built with xiao's prediction (five steps a sample) and stepped by the master before the plant
+    drives the plant with the staircase the Python master applies: the same voltages within 1e-9 V."""
+    from ipmc_fmu.controller.control.c_controller import generate_sources
+    from ipmc_fmu.controller.cosim.master import Master, SystemDescription
+    from ipmc_fmu.controller.experiments.closed_loop import bench_system
+    from ipmc_fmu.fmu_src.build import ipmc_mpc
+
+    for f in fmu_dir.glob("*.fmu"):
+        (tmp_path / f.name).symlink_to(f)
+    (tmp_path / "IPMC_MPC.fmu").unlink()
+    cfg = MPCConfig(V_max=IPMCParams().V_max, command_steps=5)
+    files = generate_sources(IPMCParams(), cfg, variant="xiao", variant_params=load_fitted("A")["xiao"]["params"])
+    ipmc_mpc.build(files, tmp_path, log=lambda *_: None)
+    stop = 2.0
+    python = run(fmu_dir, scenario="sine", prediction_model="xiao", plant="native", duration=stop, progress=False)
+    d = bench_system(False, 1, "native").to_dict()
+    d["components"].insert(0, {"name": "mpc", "fmu": "IPMC_MPC.fmu",
+                               "start": {"scenario": 2, "amplitude": 3e-3, "frequency": 0.6, "R_series": 10.0}})
+    d["connections"] += [["mpc.V_cmd", "driver.V_cmd"], ["sensor.y_meas", "mpc.y_meas"],
+                         ["ipmc.v_shunt", "mpc.v_shunt"]]
+    d["controller"] = None
+    d["record"].update({"V_mpc": "mpc.V_cmd"})
+    fmu = Master(SystemDescription.from_dict(d, tmp_path), tmp_path).run(stop)
+    assert fmu.error is None, fmu.error
+    V = np.asarray(fmu.columns["V_mpc"])
+    assert np.max(np.abs(V - python.columns["V_cmd"])) <= 1e-9
+    steps = V.reshape(-1, 10)
+    assert np.sum(np.abs(steps[:, 1] - steps[:, 2]) > 1e-6) > 50  # the FMU's output moves inside its samples

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from ipmc_fmu.controller.cli.main import SEED_MAX, check_arguments, parser
-from ipmc_fmu.controller.control.mpc import R_DU, R_DU_LITERATURE, MPCConfig
+from ipmc_fmu.controller.control.mpc import COMMAND_STEPS_LITERATURE, R_DU, R_DU_LITERATURE, MPCConfig
 from ipmc_fmu.controller.experiments.closed_loop import MAX_DURATION, MAX_HORIZON
 from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
 from ipmc_fmu.models.experiments import CLOSED_LOOP, EXPERIMENTS, SINE_AMPLITUDE, SINE_FREQUENCY, STEP_HEIGHT, STEP_SIZE
@@ -24,7 +24,8 @@ UNSET = {"params": "Table 1", "guess": "Table 1", "workers": "one per core", "sc
          "units": "SI, or the unit in the header, e.g. time_ms, i [mA]",
          "amplitude": f"{SINE_AMPLITUDE:g}", "frequency": f"{SINE_FREQUENCY:g}", "step_height": f"{STEP_HEIGHT:g}",
          "V_max": "the strip's V_max", **{k: f"{getattr(MPCConfig, k):g}" for k in ("du_max", "q", "q_v", "r_u")},
-         "r_du": f"{R_DU:g}; {R_DU_LITERATURE:g} with a literature prediction model"}
+         "r_du": f"{R_DU:g}; {R_DU_LITERATURE:g} with a literature prediction model",
+         "command_steps": f"1; {COMMAND_STEPS_LITERATURE} with a literature prediction model"}
 
 
 def test_what_an_unset_option_means():
@@ -53,6 +54,9 @@ def test_what_an_unset_option_means():
     assert [settings.mpc.for_model(m).r_du for m in ("physics", "xiao", "kanno")] == [R_DU, R_DU_LITERATURE,
                                                                                       R_DU_LITERATURE]
     assert MPCConfig(r_du=0.01).for_model("xiao").r_du == 0.01  # one that is given stays
+    assert settings.mpc.command_steps is None  # likewise the command's steps a sample
+    assert [settings.mpc.for_model(m).command_steps for m in ("physics", "xiao")] == [1, COMMAND_STEPS_LITERATURE]
+    assert MPCConfig(command_steps=2).for_model("xiao").command_steps == 2
 
 
 def _commands():

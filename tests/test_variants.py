@@ -183,16 +183,18 @@ def test_a_voltage_driven_prediction_flows_its_tip_exactly_over_part_of_a_sample
     from ipmc_fmu.models.variants import load_fitted
 
     p, vp = IPMCParams(), load_fitted("A")[name]["params"]
-    model = MPC(p, MPCConfig(), variant=name, variant_params=vp, compile_code=False).model
     A, B, _ = (np.array(m, dtype=float) for m in VARIANTS[name].state_space(vp, p.L))
     n = len(B)
-    x = np.r_[1e-4, 0.1, 0.1, 1e-6, np.linspace(1e-4, 3e-4, n)]
-    a, u, dt = np.zeros(model.n_a), 0.7, 3.7e-3
+    a, u, dt = None, 0.7, 3.7e-3
     M = expm(np.block([[A, B.reshape(-1, 1)], [np.zeros((1, n + 1))]]) * dt)
-    tip = M[:n, :n] @ x[4:] + M[:n, n] * u
-    flowed = np.asarray(model.flow(x, u, a, dt, 10.0)).ravel()
-    assert np.allclose(flowed[4:], tip, rtol=1e-9, atol=1e-15)
-    stepped = np.asarray(model.step(x, u, a, 10.0)).ravel()
-    assert np.allclose(np.asarray(model.flow(x, u, a, model.Ts, 10.0)).ravel(), stepped, rtol=1e-12, atol=0)
-    ekf = EKF(model, compile_code=False)
-    assert sum(f.n_instructions() for f in ekf.functions.values()) < 100_000
+    for steps in (1, 5):  # held; the staircase (the default), from a last command equal to u: held too
+        model = MPC(p, MPCConfig(command_steps=steps), variant=name, variant_params=vp, compile_code=False).model
+        x = np.r_[1e-4, 0.1, 0.1, 1e-6, np.linspace(1e-4, 3e-4, n), [u] * (steps > 1)]
+        a = np.zeros(model.n_a)
+        tip = M[:n, :n] @ x[4:4 + n] + M[:n, n] * u
+        flowed = np.asarray(model.flow(x, u, a, dt, 10.0, 0.0)).ravel()
+        assert np.allclose(flowed[4:4 + n], tip, rtol=1e-9, atol=1e-15)
+        stepped = np.asarray(model.step(x, u, a, 10.0)).ravel()
+        assert np.allclose(np.asarray(model.flow(x, u, a, model.Ts, 10.0, 0.0)).ravel(), stepped, rtol=1e-12, atol=0)
+        ekf = EKF(model, compile_code=False)
+        assert sum(f.n_instructions() for f in ekf.functions.values()) < 100_000, steps

@@ -16,7 +16,7 @@ from ipmc_fmu.controller.cli.commands import (
     cmd_simulate,
     cmd_sweep,
 )
-from ipmc_fmu.controller.control.mpc import R_DU, R_DU_LITERATURE, MPCConfig
+from ipmc_fmu.controller.control.mpc import COMMAND_STEPS_LITERATURE, R_DU, R_DU_LITERATURE, MPCConfig
 from ipmc_fmu.controller.cosim.master import INTERRUPT
 from ipmc_fmu.controller.identification.design import DesignLimits
 from ipmc_fmu.controller.identification.fit import MAX_EVALUATIONS
@@ -293,8 +293,8 @@ def _control(sub) -> None:
                            help=what if value is None else f"{what} (default: {value:g})")
         c.add_argument("--command-steps", dest="command_steps", type=int, default=None,
                        help="how the command moves over a sample: 1 held, S from the last command to the new one in "
-                            "S equal steps, S dividing the sample's communication steps (default: 1; with a "
-                            "literature prediction model 5, docs/model.md C17)")
+                            "S equal steps, S dividing the sample's communication steps; docs/model.md C17 "
+                            f"(default: 1; {COMMAND_STEPS_LITERATURE} with a literature prediction model)")
         c.add_argument("--learn", choices=["off", "on"], default="off",
                        help="on: the MPC learns a periodic reference's repeating error in its first 13 harmonics, "
                             "through the loop's response it measures, and moves the reference it tracks by it "

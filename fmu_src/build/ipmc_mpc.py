@@ -98,7 +98,7 @@ def config_of(files: Dict[str, str]) -> Dict[str, float]:
                 pass
     return {"N": int(out["N"]), "Ts": out["TS"], "V_max": out["V_MAX"], "du_max": out["DU_MAX"],
             "y_max": out["Y_MAX"], "R_series": out["R_SERIES"], "sine_amplitude": out["SINE_AMPLITUDE"],
-            "sine_frequency": out["SINE_FREQUENCY"]}
+            "sine_frequency": out["SINE_FREQUENCY"], "command_steps": int(out.get("COMMAND_STEPS", 1))}
 
 
 # the generated filter and iteration are long straight-line code: -O1 compiles it in half the time
@@ -112,8 +112,11 @@ def build(files: Dict[str, str], dest_dir: Path, start: Optional[Dict[str, float
     config = config_of(files)
     desc = (f"EKF + real-time-iteration MPC of the IPMC tip deflection (ipmc-fmu), horizon {config['N']} samples "
             f"of Ts = {config['Ts']} s. It samples at Ts whatever the communication step: at the first step "
-            f"starting at or after each sample instant it reads its inputs and holds V_cmd until the next one; "
-            f"a communication step longer than Ts is refused.")
+            f"starting at or after each sample instant it reads its inputs and "
+            + ("holds V_cmd until the next one; " if config["command_steps"] == 1 else
+               f"moves V_cmd from the last command to the new one in {config['command_steps']} equal steps of the "
+               f"sample; ")
+            + "a communication step longer than Ts is refused.")
     # the default experiment steps by Ts over 1000 samples: fmpy simulate then keeps that step (it doubles a
     # default step until the run has at most 1000 of them, and a step longer than Ts is refused)
     fmu = NativeFMU(IDENT, variables(config, start or {}), desc, 1000 * config["Ts"], config["Ts"])
