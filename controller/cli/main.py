@@ -300,7 +300,7 @@ def _control(sub) -> None:
                             "through the loop's response it measures, and moves the reference it tracks by it "
                             "(docs/model.md C5, C8, C9; the tip's error, the bench sensor's lag taken out; "
                             "realistic sine, last five periods: the same strip 3.2 -> 2.0 um, a prediction model that "
-                            "is wrong, e.g. xiao: 285 -> 24 um); idle for references with no period")
+                            "is wrong, e.g. xiao: 296 -> 12.8 um); idle for references with no period")
         c.add_argument("--prediction-model", default=None, choices=list(VARIANT_IDS),
                        help="the MPC's prediction model (the plant stays the physics FMU; default: physics); "
                             "docs/models.md")
