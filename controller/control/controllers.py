@@ -73,7 +73,7 @@ class MPCController:
         return [command_level(self.u_last, self.u, i, self.command_steps) for i in range(self.command_steps)]
 
     def __call__(self, t: float, meas: Dict[str, float]) -> float:
-        self.u_last = self.u  # the staircase's start; a non-finite reading keeps u, so the command stays held
+        self.u_last = self.u  # the staircase starts from the last command (held by the C library on a bad input)
         return self._sample(t, meas)
 
     def _sample(self, t: float, meas: Dict[str, float]) -> float:
