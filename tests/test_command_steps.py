@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from bench_loop import plant_loop
 from scipy.linalg import expm
 
 from ipmc_fmu.controller.compiled import cache
@@ -102,26 +103,6 @@ def test_the_filters_flow_over_two_parts_of_a_sample_is_one_step(name, t1, rtol)
     assert np.max(np.abs(half - step)[:-1] / scale[:-1]) > 1e-4  # half a sample is not the whole
 
 
-def _loop(ctl, p, samples: int, d_y: int = 0, d_u: int = 0) -> tuple:
-    """The bench's loop at 1 ms (PlantStepper), the command applied as the controller's levels: its staircase
-    reaching the plant d_u ms after the sample, the reading d_y ms old."""
-    st = PlantStepper(p)
-    y_hist, V, pending, us, err = [0.0] * (d_y + 1), 0.0, {}, [], []
-    out = st.outputs(0.0)
-    per = 10 // ctl.command_steps
-    for k in range(samples * 10):
-        t = k * 1e-3
-        if k % 10 == 0:
-            us.append(ctl(t, {"y_meas": y_hist[-1 - d_y], "v_shunt": out.i * p.R_series}))
-            for j in range(10):
-                pending[k + d_u + j] = ctl.levels()[j // per]
-        V = pending.pop(k, V)
-        out = st.advance(V, 1e-3)
-        y_hist.append(out.y_tip)
-        err.append(out.y_tip - ctl.reference(t + 1e-3))
-    return np.array(us), float(np.sqrt(np.mean(np.square(err[1000:]))))
-
-
 @needs_cc
 @pytest.mark.parametrize("delays", [(0, 0), (1, 2)])
 def test_the_c_controller_and_the_python_classes_give_one_staircase(monkeypatch, delays):
@@ -136,14 +117,14 @@ def test_the_c_controller_and_the_python_classes_give_one_staircase(monkeypatch,
 
     c_ctl = make()
     assert c_ctl.c is not None and c_ctl.command_steps == 5
-    u_c, rms_c = _loop(c_ctl, P, 150, *delays)
+    u_c, rms_c = plant_loop(c_ctl, P, 150, *delays)
     since = [j * 1e-3 for j in range(10)]
     assert [c_ctl.c.command(s) for s in since] == [c_ctl.levels()[j // 2] for j in range(10)]
     assert c_ctl.levels()[-1] == u_c[-1] and c_ctl.levels()[0] != u_c[-1]
     monkeypatch.setattr(controllers, "enabled", lambda: False)
     py_ctl = make()
     assert py_ctl.c is None
-    u_py, rms_py = _loop(py_ctl, P, 150, *delays)
+    u_py, rms_py = plant_loop(py_ctl, P, 150, *delays)
     assert np.max(np.abs(u_c - u_py)) <= 1e-9
     assert abs(rms_c - rms_py) <= 1e-9
 

@@ -10,13 +10,13 @@ from typing import Optional
 
 import numpy as np
 import pytest
+from bench_loop import plant_loop
 
 from ipmc_fmu.controller.compiled import cache
 from ipmc_fmu.controller.control.c_controller import CSRC
 from ipmc_fmu.controller.cosim.master import Master, SystemDescription
 from ipmc_fmu.controller.experiments.closed_loop import bench_system, run
 from ipmc_fmu.models.laser_sensor import reading_lag
-from ipmc_fmu.models.stepper import PlantStepper
 
 needs_cc = pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
 # IPMC_MPC.fmu's start values on the bench: the reference and the bench's shunt (the FMU's default is the plant's 0)
@@ -330,27 +330,6 @@ def test_the_library_example_closes_the_loop_with_cc_alone(fmu_dir, tmp_path):
     assert out[out.index("failures") + 1] == "0"
 
 
-def _delayed_loop(ctl, p, samples: int, d_y: int = 1, d_u: int = 2, fault=None) -> tuple:
-    """The bench's loop written out, as a Jacobi master runs it at 1 ms: the reading d_y ms old, the current
-    fresh, the command reaching the plant d_u ms after the sample (PlantStepper, the FMUs' scheme); fault(t,
-    readings) may change what the controller reads."""
-    st = PlantStepper(p)
-    y_hist, V, pending, us, err = [0.0] * (d_y + 1), 0.0, {}, [], []
-    out = st.outputs(0.0)
-    for k in range(samples * 10):
-        t = k * 1e-3
-        if k % 10 == 0:
-            readings = {"y_meas": y_hist[-1 - d_y], "v_shunt": out.i * p.R_series}
-            u = ctl(t, fault(t, readings) if fault else readings)
-            us.append(u)
-            pending[k + d_u] = u
-        V = pending.pop(k, V)
-        out = st.advance(V, 1e-3)
-        y_hist.append(out.y_tip)
-        err.append(out.y_tip - ctl.reference(t + 1e-3))
-    return np.array(us), float(np.sqrt(np.mean(np.square(err[1000:]))))
-
-
 @needs_cc
 def test_the_c_controller_and_the_python_classes_compensate_the_same_loop_delays(monkeypatch):
     """With the Jacobi bench's delays the C library and the Python path give one voltage sequence, and the
@@ -365,14 +344,14 @@ def test_the_c_controller_and_the_python_classes_compensate_the_same_loop_delays
     delays = LoopDelays(y=1e-3, i=0.0, u=2e-3)
     c_ctl = controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max), delays=delays)
     assert c_ctl.c is not None
-    u_c, rms_c = _delayed_loop(c_ctl, p, 300)
+    u_c, rms_c = plant_loop(c_ctl, p, 300)
     monkeypatch.setattr(controllers, "enabled", lambda: False)
     py_ctl = controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max), delays=delays)
     assert py_ctl.c is None
-    u_py, rms_py = _delayed_loop(py_ctl, p, 300)
+    u_py, rms_py = plant_loop(py_ctl, p, 300)
     assert np.max(np.abs(u_c - u_py)) <= 1e-9
-    plain, rms_plain = _delayed_loop(controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max)), p, 300)
-    undelayed = _delayed_loop(controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max)), p, 300, 0, 0)[1]
+    plain, rms_plain = plant_loop(controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max)), p, 300)
+    undelayed = plant_loop(controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max)), p, 300, 0, 0)[1]
     print(f"RMS after 1 s: compensated {rms_c * 1e6:.3f} um, uncompensated {rms_plain * 1e6:.3f} um, "
           f"no delay {undelayed * 1e6:.3f} um")
     assert abs(rms_c - undelayed) < 0.1e-6
@@ -402,7 +381,7 @@ def test_an_absurd_reading_is_set_aside_and_the_loop_tracks_on_in_c_and_in_pytho
         for label, f in (("clean", None), ("fault", fault)):
             ctl = controllers.MPCController(p, ref, MPCConfig(V_max=p.V_max))
             assert (ctl.c is not None) == (path == "c")
-            runs[path, label] = (_delayed_loop(ctl, p, 200, 0, 0, f)[0], ctl.summary())
+            runs[path, label] = (plant_loop(ctl, p, 200, 0, 0, f)[0], ctl.summary())
     for path in ("c", "python"):
         (clean, s0), (faulty, s1) = runs[path, "clean"], runs[path, "fault"]
         assert s0["solver_failures"] == 0 and s1["solver_failures"] == 5 and s1["filter_restarts"] == 0, (path, s1)
