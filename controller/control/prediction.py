@@ -79,11 +79,11 @@ def staircase_overlaps(t0, dt, Ts: float, steps: int) -> list:
     return [ca.fmax(ca.fmin(t0 + dt, (i + 1) * w) - ca.fmax(t0, i * w), 0.0) for i in range(steps)]
 
 
-def checked_command_steps(command_steps: int) -> int:
-    """command_steps, or ValueError naming the value and the range."""
+def checked_command_steps(command_steps: int, name: str = "command_steps") -> int:
+    """command_steps, or ValueError naming it (as `name`: the option that gave it) and the range."""
     if isinstance(command_steps, bool) or not isinstance(command_steps, int) or not (
             1 <= command_steps <= MAX_COMMAND_STEPS):
-        raise ValueError(f"command_steps = {command_steps!r} must be a whole number from 1 (the command held over "
+        raise ValueError(f"{name} = {command_steps!r} must be a whole number from 1 (the command held over "
                          f"the sample) to {MAX_COMMAND_STEPS}")
     return command_steps
 

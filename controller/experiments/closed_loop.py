@@ -224,10 +224,7 @@ def check_settings(st: RunSettings) -> scenarios.Scenario:
                          f"({0.5 / Ts:g} Hz at --sample-time {Ts:g} s)")
     check_mpc_limits(st.mpc, st.strip().params().V_max)
     if st.mpc.command_steps is not None:
-        try:
-            checked_command_steps(st.mpc.command_steps)
-        except ValueError as err:
-            raise ValueError(f"--{err}".replace("--command_steps", "--command-steps", 1)) from None
+        checked_command_steps(st.mpc.command_steps, "--command-steps")
     if st.plant not in PLANT_FMUS:
         raise ValueError(f"plant {st.plant!r} is unknown; choose one of {', '.join(PLANT_FMUS)}")
     if st.coupling not in COUPLINGS:
@@ -246,7 +243,7 @@ def with_command_steps(cfg: MPCConfig, prediction_model: str, step_size: float) 
     if cfg.command_steps is None:
         top = COMMAND_STEPS_LITERATURE if is_literature(prediction_model) else 1
         return dataclasses.replace(cfg, command_steps=max(d for d in range(1, top + 1) if n % d == 0))
-    S = checked_command_steps(cfg.command_steps)
+    S = checked_command_steps(cfg.command_steps, "--command-steps")
     if n % S:
         raise ValueError(f"--command-steps = {S} does not divide the sample's {n} communication steps of "
                          f"{step_size:g} s: choose a divisor of {n}")
