@@ -30,42 +30,45 @@ def _learn_a_loop(gain: float, delay: float, periods: int, f: float = 0.6, also=
 
 def test_it_learns_what_a_loop_of_known_gain_and_delay_leaves():
     """A loop whose output is 0.8 times the reference it is given, 50 ms late: the layer measures that response,
-    0.8 e^(-j h w 0.05), at the sine's harmonics 1 and 3, and then the error falls by 1 - 0.5 per period, to below
-    1 % of the first in 12 periods."""
+    0.8 e^(-j h w 0.05), at the sine's harmonics 1 and 3, and then the error falls by 1 - 0.5 per half period,
+    (1 - 0.5)^2 per period, to below 1 % of the first in 12 periods."""
     f = 0.6
     layer = _learn_a_loop(0.8, 0.05, 14, f)
     first, last = layer.error_rms[1], layer.error_rms[-1]
     assert last < 0.01 * first, layer.error_rms
-    for h in (1, 3):  # independent: the loop's response, from its gain and delay (to 0.03: a period's first 50 ms
-        # still answer the correction of the period before)
-        assert layer.response[h - 1] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * h * f * 0.05), abs=0.03)
-    assert layer.error_rms[-1] / layer.error_rms[-2] == pytest.approx(0.5, abs=0.05)
-    assert len(layer.norms) == len(layer.error_rms) - 1 and layer.norms[-1] > 0
+    assert list(layer.h) == [1, 3, 5, 7, 9, 11, 13]  # the odd harmonics
+    for k, h in enumerate((1, 3)):  # independent: the loop's response, from its gain and delay (to 0.03: a half
+        # period's first 50 ms still answer the correction of the one before)
+        assert layer.response[k] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * h * f * 0.05), abs=0.03)
+    assert layer.error_rms[-1] / layer.error_rms[-2] == pytest.approx(0.25, abs=0.05)
+    assert len(layer.norms) == len(layer.error_rms) and layer.norms[-1] > 0
 
 
 def test_it_learns_where_the_loops_phase_has_turned_past_90_degrees():
     """The same loop 0.3 s late: its phase at the third harmonic is 3.4 rad, where a step of the error itself
     (the layer without its measured response) makes the error grow; with it the error falls below 1 % in 14
-    periods."""
+    periods, by (1 - 0.5)^2 a period."""
     f = 0.6
     layer = _learn_a_loop(0.8, 0.3, 16, f)
     assert abs(np.angle(np.exp(-1j * 2 * math.pi * 3 * f * 0.3))) > math.pi / 2  # the premise
     assert layer.error_rms[-1] < 0.01 * layer.error_rms[1], layer.error_rms
-    assert layer.response[2] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * 3 * f * 0.3), abs=0.03)
+    assert layer.error_rms[-1] / layer.error_rms[-2] == pytest.approx(0.25, abs=0.05)
+    # to 0.05: the 0.3 s delay is a third of the 0.83 s half period, whose error answers two corrections
+    assert layer.response[1] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * 3 * f * 0.3), abs=0.05)
 
 
 def test_its_first_estimate_of_the_loop_is_taken_as_it_not_averaged_with_the_guess():
-    """On the loop 0.3 s late, the first estimate of the response (after the second period learned from) is the
-    loop's own at harmonics 1 and 3 (0.8 e^(-j h w 0.3), to 0.08), so the next period's error already falls by
-    1 - GAIN = 0.5; averaged with the starting guess T = 1 (C8's layer), that estimate kept a phase near zero at the
-    third harmonic and the same period's error grew by 1.38x (docs/model.md C16)."""
+    """On the loop 0.3 s late, the first estimate of the response (after the second half period learned from) is
+    the loop's own at harmonics 1 and 3 (0.8 e^(-j h w 0.3), to 0.05), so the next period's error already falls by
+    (1 - GAIN)^2 = 0.25; averaged with the starting guess T = 1 (C8's layer), that estimate kept a phase near zero at
+    the third harmonic and the error grew for a period (1.38x, docs/model.md C16)."""
     f = 0.6
-    layer = _learn_a_loop(0.8, 0.3, 4, f)
-    assert layer.measured[0] and layer.measured[2] and len(layer.norms) == 2
-    for h in (1, 3):
-        assert layer.response[h - 1] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * h * f * 0.3), abs=0.08)
-    rms = _learn_a_loop(0.8, 0.3, 5, f).error_rms
-    assert rms[3] / rms[2] == pytest.approx(0.5, abs=0.05), rms
+    layer = _learn_a_loop(0.8, 0.3, 2, f)  # half periods 1 and 2 learned from (0: the start-up's)
+    assert list(layer.measured) == [True, True] + [False] * 5  # the reference has no 5th harmonic, nor above
+    for k, h in enumerate((1, 3)):
+        assert layer.response[k] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * h * f * 0.3), abs=0.05)
+    rms = _learn_a_loop(0.8, 0.3, 4, f).error_rms
+    assert rms[2] / rms[1] == pytest.approx(0.25, abs=0.05), rms
 
 
 def test_it_zeroes_the_tips_error_not_that_of_a_reading_which_lags_it():
@@ -128,10 +131,10 @@ def test_a_wrong_prediction_model_is_corrected_on_the_sine(fmu_dir, model):
     assert last5(on) < last5(off) / 10, (last5(on), last5(off))
     assert on.summary["mpc"]["r_du"] == R_DU_LITERATURE  # the weights for a model without the bending mode
     L = on.summary["learning"]
-    assert L["frequency_Hz"] == 0.6 and len(L["norm_per_period_m"]) >= 10 and L["harmonics"] == 13
+    assert L["frequency_Hz"] == 0.6 and len(L["norm_per_period_m"]) >= 10 and L["harmonics"] == [1, 3, 5, 7, 9, 11, 13]
     assert L["error_rms_per_period_m"][-1] < 0.2 * L["error_rms_per_period_m"][2]
     measured = [g != 1.0 for g in L["loop_response_gain"]]
-    assert measured[0] and sum(measured) >= 5 and all(0.2 < g < 20 for g in L["loop_response_gain"])
+    assert measured[0] and sum(measured) >= 4 and all(0.2 < g < 20 for g in L["loop_response_gain"])
 
 
 @pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
@@ -160,8 +163,9 @@ def test_the_c_layer_learns_what_the_python_layer_learns():
             assert ctl.learning_amplitudes() == pytest.approx([abs(v) for v in layer.theta], rel=1e-12)
             assert ctl.learning_response() == pytest.approx(layer.response, rel=1e-12)
     # the error does not answer (no loop): at the fundamental the measured response, noise over a 10 um change, is
-    # below RESPONSE_RANGE and set aside, so ten periods add 10 * 0.5 of its 2e-5 m
-    assert learned == 10 and ctl.learning_amplitudes()[0] == pytest.approx(10 * 0.5 * 2e-5, rel=0.02), learned
+    # below RESPONSE_RANGE and set aside, so the 22 half periods learned from (the first is the start-up's; the
+    # 24th has not ended) add 22 * 0.5 of its 2e-5 m
+    assert learned == 11 and ctl.learning_amplitudes()[0] == pytest.approx(22 * 0.5 * 2e-5, rel=0.02), learned
 
 
 @pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")
@@ -178,7 +182,7 @@ def test_the_c_layer_measures_the_loop_as_the_python_layer_does():
     ctl.set_learning(0.6, 13, 0.5, 1e-3)
     layer = _learn_a_loop(0.8, 0.3, 16, lag=1e-3, sensor_lag=1e-3,
                           also=lambda t, r, y, tip: ctl.step_learning(t, r, y, 0.0, np.zeros(cfg.N)))
-    assert len(layer.h) == 13 and cfg.Ts == 0.01  # the loop's layer and samples are the C's
+    assert len(layer.h) == 7 and cfg.Ts == 0.01  # the loop's layer and samples are the C's
     periods, learned, rms, norm = ctl.learning_state()
     assert (periods, learned) == (len(layer.error_rms), len(layer.norms)) and rms == pytest.approx(
         layer.error_rms[-1], rel=1e-9)

@@ -76,7 +76,8 @@ def _config_header(mpc: MPC, ekf: EKF, p: IPMCParams, functions: Dict[str, ca.Fu
         f"#define IPMCCTL_R_SERIES {_c(p.R_series)}",
         "/* the learning layer of controller/control/learning.py */",
         f"#define IPMCCTL_LEARN_HARMONICS {learning.HARMONICS}", f"#define IPMCCTL_LEARN_GAIN {_c(learning.GAIN)}",
-        f"#define IPMCCTL_LEARN_SKIP_PERIODS {learning.SKIP_PERIODS}",
+        f"#define IPMCCTL_LEARN_SKIP_WINDOWS {learning.SKIP_WINDOWS}",
+        f"#define IPMCCTL_LEARN_FORGETTING {_c(learning.FORGETTING)}",
         f"#define IPMCCTL_LEARN_SIGNIFICANCE {_c(learning.SIGNIFICANCE)}",
         f"#define IPMCCTL_LEARN_RESIDUAL_FLOOR {_c(learning.RESIDUAL_FLOOR)}",
         f"#define IPMCCTL_LEARN_RESPONSE_MIN {_c(learning.RESPONSE_RANGE[0])}",
@@ -181,7 +182,8 @@ class CController:
         """The C learning layer for a periodic reference of this frequency, its reading sensor_lag s behind the tip
         (before the first step)."""
         if self._lib.ipmcctl_set_learning(self._mem, frequency, harmonics, gain):
-            raise ValueError(f"the learning layer takes a frequency > 0 Hz, 1-16 harmonics and a gain in (0, 1]: "
+            raise ValueError(f"the learning layer takes a frequency > 0 Hz, a highest harmonic of 1-31 and a gain in "
+                             f"(0, 1]: "
                              f"{frequency!r} Hz, {harmonics!r}, {gain!r}")
         if self._lib.ipmcctl_set_learning_lag(self._mem, sensor_lag):
             raise ValueError(f"the learning layer's sensor lag = {sensor_lag!r} s must be finite, >= 0 and at most a "
@@ -203,14 +205,14 @@ class CController:
 
     def learning_amplitudes(self) -> list:
         """|theta_h| of the correction's harmonics (m)."""
-        return [self._lib.ipmcctl_learning_amplitude(self._mem, h) for h in range(1, self.harmonics + 1)]
+        return [self._lib.ipmcctl_learning_amplitude(self._mem, int(h)) for h in learning.odd_harmonics(self.harmonics)]
 
     def learning_response(self) -> np.ndarray:
         """The layer's estimate of the loop's response T(j h w) at each harmonic."""
         re, im = ctypes.c_double(), ctypes.c_double()
         out = []
-        for h in range(1, self.harmonics + 1):
-            self._lib.ipmcctl_learning_response(self._mem, h, ctypes.byref(re), ctypes.byref(im))
+        for h in learning.odd_harmonics(self.harmonics):
+            self._lib.ipmcctl_learning_response(self._mem, int(h), ctypes.byref(re), ctypes.byref(im))
             out.append(complex(re.value, im.value))
         return np.array(out)
 

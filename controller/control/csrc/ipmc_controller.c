@@ -20,19 +20,20 @@
 
 #define NH IPMCCTL_LEARN_MAX_HARMONICS
 
-/* the learning layer's state (learning.py HarmonicLearning, the same steps in the same order) */
+/* the learning layer's state (learning.py HarmonicLearning, the same steps in the same order); its n harmonics are
+ * the odd ones, 1, 3, .. 2 n - 1, learned from each half period (a window) */
 typedef struct {
-    int on, harmonics;
-    double w, period, gain, lag;       /* lag: the reading's delay behind the tip (s) */
+    int on, harmonics, n;              /* harmonics: the highest learned */
+    double w, period, window, gain, lag; /* lag: the reading's delay behind the tip (s) */
     double theta_re[NH], theta_im[NH]; /* c(t) = Re sum theta_h e^{j h w t} */
-    double sum_re[NH], sum_im[NH];     /* the running period's error harmonics */
+    double sum_re[NH], sum_im[NH];     /* the running window's error harmonics */
     double read_re[NH], read_im[NH];   /* and the reading's */
     double T_re[NH], T_im[NH];         /* the estimate of the loop's response T(j h w), 1 until measured */
-    int measured[NH];                  /* T(j h w) measured at least once */
-    double last_re[NH], last_im[NH];   /* the error harmonics of the period learned from last */
-    double was_re[NH], was_im[NH];     /* the correction during that period */
-    double sq;                         /* the running period's sum of squared errors */
-    long count, index, periods, learned;
+    double fit_re[NH], fit_im[NH], fit_d[NH]; /* the forgetting sums of -dE conj(dc) and |dc|^2 */
+    double last_re[NH], last_im[NH];   /* the error harmonics of the window learned from last */
+    double was_re[NH], was_im[NH];     /* the correction during that window */
+    double sq, period_sq;              /* the running window's and period's sums of squared errors */
+    long count, period_count, index, periods, learned, windows;
     double error_rms, norm;            /* the last period's error RMS, the correction's norm after it */
 } learning;
 
@@ -346,15 +347,17 @@ int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, do
 
 int ipmcctl_set_learning(ipmcctl* c, double frequency, int harmonics, double gain)
 {
-    if (!(frequency > 0.0) || !isfinite(frequency) || harmonics < 1 || harmonics > NH || !(gain > 0.0 && gain <= 1.0) ||
-        c->started)
+    if (!(frequency > 0.0) || !isfinite(frequency) || harmonics < 1 || harmonics > 2 * NH - 1 ||
+        !(gain > 0.0 && gain <= 1.0) || c->started)
         return IPMCCTL_BAD_LEARNING;
     learning* L = &c->learn;
     memset(L, 0, sizeof *L);
     L->on = 1;
     L->harmonics = harmonics;
+    L->n = (harmonics + 1) / 2;
     L->w = 2.0 * PI * frequency;
     L->period = 1.0 / frequency;
+    L->window = 0.5 * L->period;
     L->gain = gain;
     for (int h = 0; h < NH; ++h) L->T_re[h] = 1.0;
     return IPMCCTL_OK;
@@ -368,23 +371,24 @@ int ipmcctl_set_learning_lag(ipmcctl* c, double lag)
     return IPMCCTL_OK;
 }
 
-/* the secant estimate of T(j h w) from the last two periods, where the correction's change stands out of the
- * noise (learning.py _measure_response) */
+/* T(j h w) from the steps so far: the forgetting least-squares fit of -dE = T dc over the windows where the
+ * correction's change stands out of the noise (learning.py _measure_response, docs/model.md C18) */
 static void measure_response(learning* L, const double* E_re, const double* E_im, double noise)
 {
-    for (int h = 0; h < L->harmonics; ++h) {
-        if (L->learned) { /* a period learned from before this one */
+    for (int h = 0; h < L->n; ++h) {
+        if (L->windows) { /* a window learned from before this one */
             double dE_re = E_re[h] - L->last_re[h], dE_im = E_im[h] - L->last_im[h];
             double dc_re = L->theta_re[h] - L->was_re[h], dc_im = L->theta_im[h] - L->was_im[h];
             if (hypot(dc_re, dc_im) > IPMCCTL_LEARN_SIGNIFICANCE * noise) {
                 double d = dc_re * dc_re + dc_im * dc_im; /* T = -dE / dc */
                 double T_re = -(dE_re * dc_re + dE_im * dc_im) / d, T_im = -(dE_im * dc_re - dE_re * dc_im) / d;
                 double m = hypot(T_re, T_im);
-                if (m > IPMCCTL_LEARN_RESPONSE_MIN && m < IPMCCTL_LEARN_RESPONSE_MAX) {
-                    /* the first estimate replaces the guess 1; later ones are averaged (docs/model.md C16) */
-                    L->T_re[h] = L->measured[h] ? 0.5 * (L->T_re[h] + T_re) : T_re;
-                    L->T_im[h] = L->measured[h] ? 0.5 * (L->T_im[h] + T_im) : T_im;
-                    L->measured[h] = 1;
+                if (m > IPMCCTL_LEARN_RESPONSE_MIN && m < IPMCCTL_LEARN_RESPONSE_MAX) { /* -dE conj(dc) */
+                    L->fit_re[h] = IPMCCTL_LEARN_FORGETTING * L->fit_re[h] - (dE_re * dc_re + dE_im * dc_im);
+                    L->fit_im[h] = IPMCCTL_LEARN_FORGETTING * L->fit_im[h] - (dE_im * dc_re - dE_re * dc_im);
+                    L->fit_d[h] = IPMCCTL_LEARN_FORGETTING * L->fit_d[h] + d;
+                    L->T_re[h] = L->fit_re[h] / L->fit_d[h];
+                    L->T_im[h] = L->fit_im[h] / L->fit_d[h];
                 }
             }
         }
@@ -395,18 +399,18 @@ static void measure_response(learning* L, const double* E_re, const double* E_im
     }
 }
 
-/* the period that ended: its error RMS, and (after the start-up's periods) its harmonics above the noise's floor
- * added to the correction (learning.py _learn) */
-static void learn_period(learning* L)
+/* the window that ended: (after the start-up's windows) its harmonics above the noise's floor added to the
+ * correction (learning.py _learn) */
+static void learn_window(learning* L)
 {
     if (L->count) {
-        L->error_rms = sqrt(L->sq / (double)L->count);
-        L->periods++;
-        if (L->index >= IPMCCTL_LEARN_SKIP_PERIODS) {
+        L->period_sq += L->sq;
+        L->period_count += L->count;
+        if (L->index >= IPMCCTL_LEARN_SKIP_WINDOWS) {
             double scale = IPMCCTL_LEARN_SIGNIFICANCE * sqrt(2.0 / (double)L->count);
-            double E_re[NH], E_im[NH], power = 0.0, power_read = 0.0, n2 = 0.0;
-            for (int h = 0; h < L->harmonics; ++h) { /* the tip's error: E - j h w lag Y (learning.py _learn) */
-                double s = (double)(h + 1) * (L->w * L->lag);
+            double E_re[NH], E_im[NH], power = 0.0, power_read = 0.0;
+            for (int h = 0; h < L->n; ++h) { /* the tip's error: E - j h w lag Y (learning.py _learn) */
+                double s = (double)(2 * h + 1) * (L->w * L->lag);
                 double Y_re = 2.0 * L->read_re[h] / (double)L->count, Y_im = 2.0 * L->read_im[h] / (double)L->count;
                 /* the reading's error */
                 double Er_re = 2.0 * L->sum_re[h] / (double)L->count, Er_im = 2.0 * L->sum_im[h] / (double)L->count;
@@ -415,20 +419,23 @@ static void learn_period(learning* L)
                 power += E_re[h] * E_re[h] + E_im[h] * E_im[h];
                 power_read += Er_re * Er_re + Er_im * Er_im;
             }
-            /* the RMS of the tip's error: the reading's, the power of its harmonics replaced by the tip's */
-            double rms = sqrt(fmax(L->error_rms * L->error_rms + (power - power_read) / 2.0, 0.0));
-            double least = IPMCCTL_LEARN_RESIDUAL_FLOOR * rms, rest = fmax(rms * rms - power / 2.0, least * least);
-            measure_response(L, E_re, E_im, scale * sqrt(rest));
-            for (int h = 0; h < L->harmonics; ++h) {
-                if (hypot(E_re[h], E_im[h]) > scale * rms) { /* the step E / T */
+            /* the RMS of the tip's error: the reading's, the power of its harmonics replaced by the tip's; the noise:
+             * what the harmonics leave of it */
+            double rms = sqrt(fmax(L->sq / (double)L->count + (power - power_read) / 2.0, 0.0));
+            /* the residual's variance, its degrees of freedom counted: the harmonics took 2 of them each */
+            double dof = (double)L->count / fmax((double)(L->count - 2 * L->n), 1.0);
+            double least = IPMCCTL_LEARN_RESIDUAL_FLOOR * rms;
+            double rest = fmax((rms * rms - power / 2.0) * dof, least * least);
+            double noise = scale * sqrt(rest);
+            measure_response(L, E_re, E_im, noise);
+            for (int h = 0; h < L->n; ++h) {
+                if (hypot(E_re[h], E_im[h]) > noise) { /* the step E / T */
                     double d = L->T_re[h] * L->T_re[h] + L->T_im[h] * L->T_im[h];
                     L->theta_re[h] += L->gain * ((E_re[h] * L->T_re[h] + E_im[h] * L->T_im[h]) / d);
                     L->theta_im[h] += L->gain * ((E_im[h] * L->T_re[h] - E_re[h] * L->T_im[h]) / d);
                 }
-                n2 += L->theta_re[h] * L->theta_re[h] + L->theta_im[h] * L->theta_im[h];
             }
-            L->norm = sqrt(n2);
-            L->learned++;
+            L->windows++;
         }
     }
     memset(L->sum_re, 0, sizeof L->sum_re);
@@ -439,17 +446,35 @@ static void learn_period(learning* L)
     L->sq = 0.0;
 }
 
-/* e^{j h w t} for h = 1 .. harmonics, as powers of e^{j w t}: one cosine and sine a time instead of one a harmonic
+/* the period that ended: its error RMS, and the correction's norm once it has learned (learning.py _end_period) */
+static void end_period(learning* L)
+{
+    if (L->period_count) {
+        L->error_rms = sqrt(L->period_sq / (double)L->period_count);
+        L->periods++;
+        if (L->windows) {
+            double n2 = 0.0;
+            for (int h = 0; h < L->n; ++h) n2 += L->theta_re[h] * L->theta_re[h] + L->theta_im[h] * L->theta_im[h];
+            L->norm = sqrt(n2);
+            L->learned++;
+        }
+    }
+    L->period_sq = 0.0;
+    L->period_count = 0;
+}
+
+/* e^{j h w t} for h = 1, 3, .. 2 n - 1, as powers of e^{j w t}: one cosine and sine a time instead of one a harmonic
  * (the correction is wanted at every point of the horizon); they differ from cos(h w t), sin(h w t) by the rounding
  * of the angle, below 3e-11 within an hour of t */
 static void harmonics_at(const learning* L, double t, double* re, double* im)
 {
     double c1 = cos(L->w * t), s1 = sin(L->w * t);
+    double c2 = c1 * c1 - s1 * s1, s2 = 2.0 * s1 * c1;
     re[0] = c1;
     im[0] = s1;
-    for (int h = 1; h < L->harmonics; ++h) {
-        re[h] = re[h - 1] * c1 - im[h - 1] * s1;
-        im[h] = re[h - 1] * s1 + im[h - 1] * c1;
+    for (int h = 1; h < L->n; ++h) {
+        re[h] = re[h - 1] * c2 - im[h - 1] * s2;
+        im[h] = re[h - 1] * s2 + im[h - 1] * c2;
     }
 }
 
@@ -457,15 +482,16 @@ static void harmonics_at(const learning* L, double t, double* re, double* im)
 static void observe(learning* L, double t, double ref_now, double y_meas)
 {
     double error = ref_now - y_meas;
-    long index = (long)floor(t / L->period + 1e-9);
+    long index = (long)floor(t / L->window + 1e-9);
     if (index != L->index) {
-        learn_period(L);
+        learn_window(L);
+        if (index / 2 != L->index / 2) end_period(L);
         L->index = index;
     }
     if (!isfinite(error)) return;
     double re[NH], im[NH];
     harmonics_at(L, t, re, im);
-    for (int h = 0; h < L->harmonics; ++h) { /* error e^{-j h w t} */
+    for (int h = 0; h < L->n; ++h) { /* error e^{-j h w t} */
         L->sum_re[h] += error * re[h];
         L->sum_im[h] -= error * im[h];
         L->read_re[h] += y_meas * re[h];
@@ -479,7 +505,7 @@ static double correction(const learning* L, double t)
 {
     double c = 0.0, re[NH], im[NH];
     harmonics_at(L, t, re, im);
-    for (int h = 0; h < L->harmonics; ++h) c += L->theta_re[h] * re[h] - L->theta_im[h] * im[h];
+    for (int h = 0; h < L->n; ++h) c += L->theta_re[h] * re[h] - L->theta_im[h] * im[h];
     return c;
 }
 
@@ -508,17 +534,23 @@ void ipmcctl_learning_state(const ipmcctl* c, long* periods, long* learned, doub
     if (norm) *norm = c->learn.norm;
 }
 
+/* the index of a learned harmonic, or -1 (an even one, or beyond the highest) */
+static int learned_index(const learning* L, int harmonic)
+{
+    return harmonic >= 1 && harmonic <= L->harmonics && harmonic % 2 == 1 ? (harmonic - 1) / 2 : -1;
+}
+
 double ipmcctl_learning_amplitude(const ipmcctl* c, int harmonic)
 {
-    if (harmonic < 1 || harmonic > c->learn.harmonics) return 0.0;
-    return hypot(c->learn.theta_re[harmonic - 1], c->learn.theta_im[harmonic - 1]);
+    int k = learned_index(&c->learn, harmonic);
+    return k < 0 ? 0.0 : hypot(c->learn.theta_re[k], c->learn.theta_im[k]);
 }
 
 void ipmcctl_learning_response(const ipmcctl* c, int harmonic, double* re, double* im)
 {
-    int ok = harmonic >= 1 && harmonic <= c->learn.harmonics;
-    if (re) *re = ok ? c->learn.T_re[harmonic - 1] : NAN;
-    if (im) *im = ok ? c->learn.T_im[harmonic - 1] : NAN;
+    int k = learned_index(&c->learn, harmonic);
+    if (re) *re = k >= 0 ? c->learn.T_re[k] : NAN;
+    if (im) *im = k >= 0 ? c->learn.T_im[k] : NAN;
 }
 
 int ipmcctl_learn_harmonics(void) { return IPMCCTL_LEARN_HARMONICS; }

@@ -42,11 +42,12 @@ int ipmcctl_set_delays(ipmcctl* c, double d_y, double d_i, double d_u);
 int ipmcctl_set_series_resistance(ipmcctl* c, double R_series);
 int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, double* u);
 /* The learning layer for a periodic reference (controller/control/learning.py, `ipmc control --learn on`), before
- * the first step: frequency > 0 (Hz, the reference's), 1 <= harmonics <= IPMCCTL_LEARN_MAX_HARMONICS, 0 < gain <= 1
- * (the build's defaults: IPMCCTL_LEARN_HARMONICS, IPMCCTL_LEARN_GAIN).  Then one sample is
+ * the first step: frequency > 0 (Hz, the reference's), harmonics the highest harmonic learned, 1 <= harmonics <=
+ * 2 IPMCCTL_LEARN_MAX_HARMONICS - 1 (the odd ones up to it are learned), 0 < gain <= 1 (the build's defaults:
+ * IPMCCTL_LEARN_HARMONICS, IPMCCTL_LEARN_GAIN).  Then one sample is
  *   ipmcctl_step_learning(c, t, ref_now, y_meas, i_meas, ref, &u)
  * with t the sample's time since the start (s) and ref_now = y_ref(t): the layer learns from the error
- * ref_now - y_meas, period by period, a correction in the reference's harmonics that it adds to ref[k] before
+ * ref_now - y_meas, half period by half period, a correction in the reference's harmonics that it adds to ref[k] before
  * ipmcctl_step (the constraints hold: it only moves the reference).  Without ipmcctl_set_learning it is ipmcctl_step. */
 int ipmcctl_set_learning(ipmcctl* c, double frequency, int harmonics, double gain);
 /* After ipmcctl_set_learning, before the first step: the reading's delay behind the tip (s, 0 <= lag <= a quarter of
@@ -56,8 +57,9 @@ int ipmcctl_step_learning(ipmcctl* c, double t, double ref_now, double y_meas, d
                           double* u);
 /* periods seen and learned from, the last period's error RMS (m), the correction's norm (m) */
 void ipmcctl_learning_state(const ipmcctl* c, long* periods, long* learned, double* error_rms, double* norm);
-double ipmcctl_learning_amplitude(const ipmcctl* c, int harmonic); /* |theta_h| (m), harmonic 1 .. harmonics */
-/* the layer's estimate of the loop's response T(j h w) at a harmonic 1 .. harmonics (NaN for another) */
+/* |theta_h| (m) of a learned harmonic h (odd, 1 .. harmonics; 0 for another) */
+double ipmcctl_learning_amplitude(const ipmcctl* c, int harmonic);
+/* the layer's estimate of the loop's response T(j h w) at a learned harmonic (NaN for another) */
 void ipmcctl_learning_response(const ipmcctl* c, int harmonic, double* re, double* im);
 int ipmcctl_learn_harmonics(void);         /* the build's defaults (learning.py HARMONICS, GAIN) */
 double ipmcctl_learn_gain(void);
