@@ -37,11 +37,11 @@ def test_it_learns_what_a_loop_of_known_gain_and_delay_leaves():
     first, last = layer.error_rms[1], layer.error_rms[-1]
     assert last < 0.01 * first, layer.error_rms
     assert list(layer.h) == [1, 3, 5, 7, 9, 11, 13]  # the odd harmonics
-    for k, h in enumerate((1, 3)):  # independent: the loop's response, from its gain and delay (to 0.03: a half
-        # period's first 50 ms still answer the correction of the one before)
-        assert layer.response[k] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * h * f * 0.05), abs=0.03)
+    for k, h in enumerate((1, 3)):  # independent: the loop's response, from its gain and delay (to 0.05: a half
+        # period's first 50 ms, 6 % of it, still answer the correction of the one before)
+        assert layer.response[k] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * h * f * 0.05), abs=0.05)
     assert layer.error_rms[-1] / layer.error_rms[-2] == pytest.approx(0.25, abs=0.05)
-    assert len(layer.norms) == len(layer.error_rms) and layer.norms[-1] > 0
+    assert len(layer.norms) == len(layer.error_rms) - 1 and layer.norms[-1] > 0  # the first period not learned
 
 
 def test_it_learns_where_the_loops_phase_has_turned_past_90_degrees():
@@ -53,28 +53,29 @@ def test_it_learns_where_the_loops_phase_has_turned_past_90_degrees():
     assert abs(np.angle(np.exp(-1j * 2 * math.pi * 3 * f * 0.3))) > math.pi / 2  # the premise
     assert layer.error_rms[-1] < 0.01 * layer.error_rms[1], layer.error_rms
     assert layer.error_rms[-1] / layer.error_rms[-2] == pytest.approx(0.25, abs=0.05)
-    # to 0.05: the 0.3 s delay is a third of the 0.83 s half period, whose error answers two corrections
-    assert layer.response[1] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * 3 * f * 0.3), abs=0.05)
+    assert layer.response[1] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * 3 * f * 0.3), abs=0.03)
 
 
 def test_its_first_estimate_of_the_loop_is_taken_as_it_not_averaged_with_the_guess():
-    """On the loop 0.3 s late, the first estimate of the response (after the second half period learned from) is
-    the loop's own at harmonics 1 and 3 (0.8 e^(-j h w 0.3), to 0.05), so the next period's error already falls by
-    (1 - GAIN)^2 = 0.25; averaged with the starting guess T = 1 (C8's layer), that estimate kept a phase near zero at
-    the third harmonic and the error grew for a period (1.38x, docs/model.md C16)."""
+    """On the loop 0.3 s late, once the layer has measured the response at harmonics 1 and 3 (after four periods:
+    at the third, the loop's phase past 90 degrees, the steps of the guess T = 1 first grow the error), the estimate
+    is the loop's own (0.8 e^(-j h w 0.3), to 0.03), so the next period's error falls by (1 - GAIN)^2 = 0.25;
+    averaged with the starting guess (C8's layer), that estimate kept a phase near zero at the third harmonic and
+    the error grew for a period (1.38x, docs/model.md C16)."""
     f = 0.6
-    layer = _learn_a_loop(0.8, 0.3, 2, f)  # half periods 1 and 2 learned from (0: the start-up's)
+    layer = _learn_a_loop(0.8, 0.3, 4, f)
     assert list(layer.measured) == [True, True] + [False] * 5  # the reference has no 5th harmonic, nor above
     for k, h in enumerate((1, 3)):
-        assert layer.response[k] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * h * f * 0.3), abs=0.05)
-    rms = _learn_a_loop(0.8, 0.3, 4, f).error_rms
-    assert rms[2] / rms[1] == pytest.approx(0.25, abs=0.05), rms
+        assert layer.response[k] == pytest.approx(0.8 * np.exp(-1j * 2 * math.pi * h * f * 0.3), abs=0.03)
+    rms = _learn_a_loop(0.8, 0.3, 6, f).error_rms
+    assert rms[4] / rms[3] == pytest.approx(0.25, abs=0.05), rms
 
 
 def test_it_zeroes_the_tips_error_not_that_of_a_reading_which_lags_it():
     """The loop of the test above read 2 ms late (a sensor's lag): told the lag, the layer takes the tip's error at
-    the fundamental below 0.5 um; not told, it zeroes the reading's error and leaves the tip 3 mm * w * 2 ms = 22.6
-    um off there (the reading's lag, to first order)."""
+    the fundamental below 1 um (0.6 um after 16 periods: the half periods' steps of the correction, 50 ms late in
+    the loop, leave it; the layer learning whole periods left 0.3); not told, it zeroes the reading's error and
+    leaves the tip 3 mm * w * 2 ms = 22.6 um off there (the reading's lag, to first order)."""
     f, lag = 0.6, 2e-3
     w = 2 * math.pi * f
 
@@ -85,7 +86,7 @@ def test_it_zeroes_the_tips_error_not_that_of_a_reading_which_lags_it():
         t, e = np.array(last).T
         return float(abs(2 * np.mean(e * np.exp(-1j * w * t))))
 
-    assert tip_error_at_fundamental(lag) < 0.5e-6
+    assert tip_error_at_fundamental(lag) < 1e-6
     assert tip_error_at_fundamental(0.0) == pytest.approx(3e-3 * w * lag, rel=0.03)
 
 
@@ -100,9 +101,10 @@ def test_noise_alone_is_not_learned():
     rng = np.random.default_rng(3)
     for tk in np.arange(0, 20 / 0.6, 0.01):
         layer.observe(tk, 0.0, rng.normal(0, 5e-6))
-    # a harmonic passes the 3-sigma floor by chance now and then (about 1 % of them): what it learns stays well
-    # below the noise (5 um)
-    assert max(layer.norms) < 2e-6 and len(set(layer.norms)) <= 4, layer.norms
+    # a harmonic passes the 3-sigma floor by chance now and then (about 1 % of them; each a step of about
+    # 0.5 * 3 * 5 um * sqrt(2 / 83) = 1.2 um over a half period's 83 samples): what it learns stays well below the
+    # noise (5 um)
+    assert max(layer.norms) < 3e-6 and len(set(layer.norms)) <= 5, layer.norms
 
 
 def test_a_reference_with_no_period_leaves_it_idle(fmu_dir):
@@ -163,9 +165,9 @@ def test_the_c_layer_learns_what_the_python_layer_learns():
             assert ctl.learning_amplitudes() == pytest.approx([abs(v) for v in layer.theta], rel=1e-12)
             assert ctl.learning_response() == pytest.approx(layer.response, rel=1e-12)
     # the error does not answer (no loop): at the fundamental the measured response, noise over a 10 um change, is
-    # below RESPONSE_RANGE and set aside, so the 22 half periods learned from (the first is the start-up's; the
-    # 24th has not ended) add 22 * 0.5 of its 2e-5 m
-    assert learned == 11 and ctl.learning_amplitudes()[0] == pytest.approx(22 * 0.5 * 2e-5, rel=0.02), learned
+    # below RESPONSE_RANGE and set aside, so the 21 half periods learned from (the first two are the start-up's; the
+    # 24th has not ended) add 21 * 0.5 of its 2e-5 m
+    assert learned == 10 and ctl.learning_amplitudes()[0] == pytest.approx(21 * 0.5 * 2e-5, rel=0.02), learned
 
 
 @pytest.mark.skipif(cache.compiler() is None, reason="no C compiler: the C controller cannot be built here")

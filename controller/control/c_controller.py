@@ -77,7 +77,6 @@ def _config_header(mpc: MPC, ekf: EKF, p: IPMCParams, functions: Dict[str, ca.Fu
         "/* the learning layer of controller/control/learning.py */",
         f"#define IPMCCTL_LEARN_HARMONICS {learning.HARMONICS}", f"#define IPMCCTL_LEARN_GAIN {_c(learning.GAIN)}",
         f"#define IPMCCTL_LEARN_SKIP_WINDOWS {learning.SKIP_WINDOWS}",
-        f"#define IPMCCTL_LEARN_FORGETTING {_c(learning.FORGETTING)}",
         f"#define IPMCCTL_LEARN_SIGNIFICANCE {_c(learning.SIGNIFICANCE)}",
         f"#define IPMCCTL_LEARN_RESIDUAL_FLOOR {_c(learning.RESIDUAL_FLOOR)}",
         f"#define IPMCCTL_LEARN_RESPONSE_MIN {_c(learning.RESPONSE_RANGE[0])}",

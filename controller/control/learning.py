@@ -12,16 +12,15 @@ each other (docs/model.md C18).  If the closed loop maps r' to y by T, the error
 |1 - GAIN T(j h w)| per half period: for the MPC's loop T is near 1 at the reference's low harmonics (it tracks
 its own model's prediction with preview), so the error falls by about half each time.  That holds while T's
 phase at the harmonic stays within 90 degrees; beyond it (a prediction model that does not know the strip's
-bending mode, near it) the same step makes the error grow.  So the layer measures T at each harmonic from its own
-steps (docs/model.md C8): the changes of the correction between half periods and the changes of the error they
-caused give T(j h w) ~ -dE / dc, a least-squares fit over the steps taken when the change of the correction stands
-out of the noise, the older ones forgotten by FORGETTING a step (the strip is nonlinear: its response moves as the
-correction grows; C18), and each step is GAIN E / T-estimate, from the guess T = 1 until a first estimate.  A
-harmonic is stepped when it stands SIGNIFICANCE standard errors out of the noise the harmonics leave.
-Harmonics above HARMONICS are not learned (the truncation is the layer's low-pass filter). What the layer zeroes
-is the tip's error, not the reading's: given the reading's delay behind the tip (the sensor's lag), it takes that
-delay out of each harmonic. The MPC's constraints hold: the correction only moves the reference it tracks.
-Non-periodic references leave the layer idle.
+bending mode, near it) the same step makes the error grow.  So the layer measures T at each
+harmonic from its own steps (docs/model.md C8): the change of the correction between two half periods and the
+change of the error it caused give T(j h w) ~ -(E_k - E_k-1) / (c_k - c_k-1), taken when the change of the
+correction stands out of the noise, and each step is GAIN E / T-estimate.  A harmonic's first estimate replaces the
+guess T = 1 it starts from (C16); later estimates are averaged.  Harmonics above HARMONICS are not learned (the
+truncation is the layer's low-pass filter), nor are the even ones (a strip whose bending differs with the
+voltage's sign leaves them in the error, C18).  What the layer zeroes is the tip's error, not the reading's: given
+the reading's delay behind the tip (the sensor's lag), it takes that delay out of each harmonic.  The MPC's
+constraints hold: the correction only moves the reference it tracks.  Non-periodic references leave the layer idle.
 """
 from __future__ import annotations
 
@@ -32,11 +31,10 @@ import numpy as np
 
 HARMONICS = 13  # the highest harmonic of the reference's frequency that is learned (the odd ones up to it)
 GAIN = 0.5  # of the half period's error added to the correction each half period
-SKIP_WINDOWS = 1  # the start-up transient's half periods, not learned from
+SKIP_WINDOWS = 2  # the start-up transient's half periods (its first period), not learned from
 SIGNIFICANCE = 3.0  # a harmonic is learned when it exceeds this many of its noise standard errors
 RESIDUAL_FLOOR = 0.1  # of the half period's RMS: the least the noise is taken to be once the harmonics are removed
 RESPONSE_RANGE = (0.2, 20.0)  # a measured |T(j h w)| outside it is taken for noise, not the loop
-FORGETTING = 0.7  # the weight of the loop's older steps in the estimate of its response, per step
 
 
 def odd_harmonics(highest: int) -> np.ndarray:
@@ -61,7 +59,7 @@ class HarmonicLearning:
         n = len(self.h)
         self.theta = np.zeros(n, dtype=complex)  # c(t) = Re sum theta_h e^{j h w t}
         self.response = np.ones(n, dtype=complex)  # the estimate of T(j h w), 1 until measured
-        self._fit = np.zeros(n, dtype=complex), np.zeros(n)  # the forgetting sums of -dE conj(dc) and |dc|^2
+        self.measured = np.zeros(n, dtype=bool)  # T(j h w) measured at least once
         self._last: Optional[tuple] = None  # (E, theta) of the half period learned from last
         self._sum = np.zeros(n, dtype=complex)  # the running half period's error harmonics
         self._read = np.zeros(n, dtype=complex)  # and the reading's
@@ -69,11 +67,6 @@ class HarmonicLearning:
         self._period_sq, self._period_count = 0.0, 0  # the running period's squared errors
         self.norms: List[float] = []  # |theta| at the end of each period learned in (m)
         self.error_rms: List[float] = []  # the error's RMS over each period (m)
-
-    @property
-    def measured(self) -> np.ndarray:
-        """The harmonics whose response T(j h w) the layer has measured."""
-        return self._fit[1] > 0.0
 
     def correction(self, t: float) -> float:
         """c(t) in m."""
@@ -113,37 +106,28 @@ class HarmonicLearning:
                 E_read = 2.0 * self._sum / self._count  # the reading's error
                 E = E_read - 1j * self.h * (self.w * self.sensor_lag) * (2.0 * self._read / self._count)
                 power = float(np.sum(np.abs(E) ** 2))
-                # the noise is what the harmonics leave of the half period's RMS (of the tip's error: the
-                # reading's, with the power of its harmonics replaced by the tip's); a harmonic within
-                # SIGNIFICANCE of its standard errors is not learned: the layer learns the loop's repeating
-                # error, not the sensor's noise (C18)
+                # a harmonic within what noise of the half period's RMS gives is not learned: the layer learns the
+                # loop's repeating error, not the sensor's noise (the RMS of the tip's error: the reading's, with
+                # the power of its harmonics replaced by the tip's)
                 ms = self._sq / self._count
                 rms = math.sqrt(max(ms + (power - float(np.sum(np.abs(E_read) ** 2))) / 2.0, 0.0))
-                # the residual's variance, its degrees of freedom counted: the harmonics took 2 of them each
-                dof = self._count / max(self._count - 2 * len(self.h), 1)
                 scale = SIGNIFICANCE * math.sqrt(2.0 / self._count)
-                noise = scale * math.sqrt(max((rms * rms - power / 2.0) * dof, (RESIDUAL_FLOOR * rms) ** 2))
-                self._measure_response(E, noise)
-                self.theta = self.theta + self.gain * np.where(np.abs(E) > noise, E / self.response, 0.0)
+                self._measure_response(E, scale * math.sqrt(max(rms * rms - power / 2.0, (RESIDUAL_FLOOR * rms) ** 2)))
+                self.theta = self.theta + self.gain * np.where(np.abs(E) > scale * rms, E / self.response, 0.0)
         self._sum[:] = 0.0
         self._read[:] = 0.0
         self._count, self._sq = 0, 0.0
 
     def _measure_response(self, E: np.ndarray, noise: float) -> None:
-        """T(j h w) from the steps so far, fitted where the correction's change stands out of the noise."""
+        """The secant estimate of T(j h w) from the last two half periods, where the correction's change stands out."""
         if self._last is not None:
             dE, dc = E - self._last[0], self.theta - self._last[1]
             moved = np.abs(dc) > SIGNIFICANCE * noise  # well out of the noise: a quotient of noise is no estimate
             T = -dE / np.where(moved, dc, 1.0)
             take = moved & (np.abs(T) > RESPONSE_RANGE[0]) & (np.abs(T) < RESPONSE_RANGE[1])
-            # the least-squares fit of -dE = T dc over the steps taken, the older forgotten (C18): its first
-            # value is the step's own quotient, which replaces the guess 1 (C16)
-            x, d = self._fit
-            x = np.where(take, FORGETTING * x - dE * np.conj(dc), x)
-            d = np.where(take, FORGETTING * d + (dc.real ** 2 + dc.imag ** 2), d)
-            self._fit = x, d
-            safe = np.where(take, d, 1.0)
-            self.response = np.where(take, x.real / safe + 1j * (x.imag / safe), self.response)
+            # the first estimate replaces the guess 1; later ones are averaged (C16)
+            self.response = np.where(take, np.where(self.measured, 0.5 * (self.response + T), T), self.response)
+            self.measured |= take
         self._last = (E, self.theta)
 
     def follow(self, periods: int, learned: int, error_rms: float, norm: float) -> None:

@@ -29,7 +29,7 @@ typedef struct {
     double sum_re[NH], sum_im[NH];     /* the running window's error harmonics */
     double read_re[NH], read_im[NH];   /* and the reading's */
     double T_re[NH], T_im[NH];         /* the estimate of the loop's response T(j h w), 1 until measured */
-    double fit_re[NH], fit_im[NH], fit_d[NH]; /* the forgetting sums of -dE conj(dc) and |dc|^2 */
+    int measured[NH];                  /* T(j h w) measured at least once */
     double last_re[NH], last_im[NH];   /* the error harmonics of the window learned from last */
     double was_re[NH], was_im[NH];     /* the correction during that window */
     double sq, period_sq;              /* the running window's and period's sums of squared errors */
@@ -371,8 +371,8 @@ int ipmcctl_set_learning_lag(ipmcctl* c, double lag)
     return IPMCCTL_OK;
 }
 
-/* T(j h w) from the steps so far: the forgetting least-squares fit of -dE = T dc over the windows where the
- * correction's change stands out of the noise (learning.py _measure_response, docs/model.md C18) */
+/* the secant estimate of T(j h w) from the last two windows, where the correction's change stands out of the
+ * noise (learning.py _measure_response) */
 static void measure_response(learning* L, const double* E_re, const double* E_im, double noise)
 {
     for (int h = 0; h < L->n; ++h) {
@@ -383,12 +383,11 @@ static void measure_response(learning* L, const double* E_re, const double* E_im
                 double d = dc_re * dc_re + dc_im * dc_im; /* T = -dE / dc */
                 double T_re = -(dE_re * dc_re + dE_im * dc_im) / d, T_im = -(dE_im * dc_re - dE_re * dc_im) / d;
                 double m = hypot(T_re, T_im);
-                if (m > IPMCCTL_LEARN_RESPONSE_MIN && m < IPMCCTL_LEARN_RESPONSE_MAX) { /* -dE conj(dc) */
-                    L->fit_re[h] = IPMCCTL_LEARN_FORGETTING * L->fit_re[h] - (dE_re * dc_re + dE_im * dc_im);
-                    L->fit_im[h] = IPMCCTL_LEARN_FORGETTING * L->fit_im[h] - (dE_im * dc_re - dE_re * dc_im);
-                    L->fit_d[h] = IPMCCTL_LEARN_FORGETTING * L->fit_d[h] + d;
-                    L->T_re[h] = L->fit_re[h] / L->fit_d[h];
-                    L->T_im[h] = L->fit_im[h] / L->fit_d[h];
+                if (m > IPMCCTL_LEARN_RESPONSE_MIN && m < IPMCCTL_LEARN_RESPONSE_MAX) {
+                    /* the first estimate replaces the guess 1; later ones are averaged (docs/model.md C16) */
+                    L->T_re[h] = L->measured[h] ? 0.5 * (L->T_re[h] + T_re) : T_re;
+                    L->T_im[h] = L->measured[h] ? 0.5 * (L->T_im[h] + T_im) : T_im;
+                    L->measured[h] = 1;
                 }
             }
         }
@@ -419,17 +418,12 @@ static void learn_window(learning* L)
                 power += E_re[h] * E_re[h] + E_im[h] * E_im[h];
                 power_read += Er_re * Er_re + Er_im * Er_im;
             }
-            /* the RMS of the tip's error: the reading's, the power of its harmonics replaced by the tip's; the noise:
-             * what the harmonics leave of it */
+            /* the RMS of the tip's error: the reading's, the power of its harmonics replaced by the tip's */
             double rms = sqrt(fmax(L->sq / (double)L->count + (power - power_read) / 2.0, 0.0));
-            /* the residual's variance, its degrees of freedom counted: the harmonics took 2 of them each */
-            double dof = (double)L->count / fmax((double)(L->count - 2 * L->n), 1.0);
-            double least = IPMCCTL_LEARN_RESIDUAL_FLOOR * rms;
-            double rest = fmax((rms * rms - power / 2.0) * dof, least * least);
-            double noise = scale * sqrt(rest);
-            measure_response(L, E_re, E_im, noise);
+            double least = IPMCCTL_LEARN_RESIDUAL_FLOOR * rms, rest = fmax(rms * rms - power / 2.0, least * least);
+            measure_response(L, E_re, E_im, scale * sqrt(rest));
             for (int h = 0; h < L->n; ++h) {
-                if (hypot(E_re[h], E_im[h]) > noise) { /* the step E / T */
+                if (hypot(E_re[h], E_im[h]) > scale * rms) { /* the step E / T */
                     double d = L->T_re[h] * L->T_re[h] + L->T_im[h] * L->T_im[h];
                     L->theta_re[h] += L->gain * ((E_re[h] * L->T_re[h] + E_im[h] * L->T_im[h]) / d);
                     L->theta_im[h] += L->gain * ((E_im[h] * L->T_re[h] - E_re[h] * L->T_im[h]) / d);
