@@ -49,7 +49,7 @@ class MPCController:
             lib = c_controller.load(c_controller.generate_sources(p, cfg, ekf_cfg, prediction_model, vparams))
             self.c = c_controller.CController(lib, cfg, delays) if lib is not None else None
             if self.c is not None and learning is not None:  # the layer in C too (ipmcctl_step_learning)
-                self.c.set_learning(learning.frequency, len(learning.h), learning.gain, learning.sensor_lag)
+                self.c.set_learning(learning.frequency, learning.harmonics, learning.gain, learning.sensor_lag)
         if self.c is None:
             self.mpc = MPC(p, cfg, variant=prediction_model, variant_params=vparams)
             self.ekf = EKF(self.mpc.model, ekf_cfg)

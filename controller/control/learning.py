@@ -55,6 +55,7 @@ class HarmonicLearning:
         self.frequency, self.w, self.period, self.gain = frequency, 2 * math.pi * frequency, 1.0 / frequency, gain
         self.window = 0.5 * self.period  # what it learns from at a time
         self.sensor_lag = float(sensor_lag)  # the reading's delay behind the tip (s): the layer learns the tip's error
+        self.harmonics = int(harmonics)  # the highest harmonic learned
         self.h = odd_harmonics(harmonics)
         n = len(self.h)
         self.theta = np.zeros(n, dtype=complex)  # c(t) = Re sum theta_h e^{j h w t}
