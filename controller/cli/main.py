@@ -296,11 +296,12 @@ def _control(sub) -> None:
                             "S equal steps, S dividing the sample's communication steps; docs/model.md C17 "
                             f"(default: 1; {COMMAND_STEPS_LITERATURE} with a literature prediction model)")
         c.add_argument("--learn", choices=["off", "on"], default="off",
-                       help="on: the MPC learns a periodic reference's repeating error in its first 13 harmonics, "
-                            "through the loop's response it measures, and moves the reference it tracks by it "
-                            "(docs/model.md C5, C8, C9; the tip's error, the bench sensor's lag taken out; "
-                            "realistic sine, last five periods: the same strip 3.2 -> 2.0 um, a prediction model that "
-                            "is wrong, e.g. xiao: 296 -> 12.8 um); idle for references with no period")
+                       help="on: the MPC learns a periodic reference's repeating error in its odd harmonics up to "
+                            "the 13th, from each half period, through the loop's response it measures, and moves the "
+                            "reference it tracks by it (docs/model.md C5, C8, C9, C18; the tip's error, the bench "
+                            "sensor's lag taken out; realistic sine, last five periods: the same strip 3.7 -> 1.9 "
+                            "um, a prediction model that is wrong, e.g. xiao: 294 -> 11.8 um); idle for references "
+                            "with no period")
         c.add_argument("--prediction-model", default=None, choices=list(VARIANT_IDS),
                        help="the MPC's prediction model (the plant stays the physics FMU; default: physics); "
                             "docs/models.md")
