@@ -74,8 +74,9 @@ def variables(config: Dict[str, float], start: Dict[str, float]) -> List[Var]:
             "loop delay: time from the sample until the plant receives V_cmd (two communication steps through a "
             "driver with a Jacobi master); delay_u + delay_y and delay_u + delay_i must not exceed Ts", 0.0, INF),
         Var("learn", "Integer", "parameter", "fixed", "", s.get("learn", 0),
-            "1: the learning layer for the periodic reference (scenario = 2 only): it learns, period by period, a "
-            "correction of the reference in its harmonics from the error the loop leaves (ipmc control --learn on)",
+            "1: the learning layer for the periodic reference (scenario = 2 only): it learns, half period by half "
+            "period, a correction of the reference in its odd harmonics from the error the loop leaves (ipmc control "
+            "--learn on)",
             0, 1),
         Var("learning_norm", "Real", "output", "discrete", "m", None,
             "the learning layer's correction: the norm of its harmonics (0 with learn = 0)"),
