@@ -182,8 +182,7 @@ class CController:
         (before the first step)."""
         if self._lib.ipmcctl_set_learning(self._mem, frequency, harmonics, gain):
             raise ValueError(f"the learning layer takes a frequency > 0 Hz, a highest harmonic of 1-31 and a gain in "
-                             f"(0, 1]: "
-                             f"{frequency!r} Hz, {harmonics!r}, {gain!r}")
+                             f"(0, 1]: {frequency!r} Hz, {harmonics!r}, {gain!r}")
         if self._lib.ipmcctl_set_learning_lag(self._mem, sensor_lag):
             raise ValueError(f"the learning layer's sensor lag = {sensor_lag!r} s must be finite, >= 0 and at most a "
                              f"quarter of the period")

@@ -23,7 +23,7 @@
 /* the learning layer's state (learning.py HarmonicLearning, the same steps in the same order); its n harmonics are
  * the odd ones, 1, 3, .. 2 n - 1, learned from each half period (a window) */
 typedef struct {
-    int on, harmonics, n;              /* harmonics: the highest learned */
+    int on, n;                         /* n: the odd harmonics learned, 1 .. 2 n - 1 */
     double w, period, window, gain, lag; /* lag: the reading's delay behind the tip (s) */
     double theta_re[NH], theta_im[NH]; /* c(t) = Re sum theta_h e^{j h w t} */
     double sum_re[NH], sum_im[NH];     /* the running window's error harmonics */
@@ -353,7 +353,6 @@ int ipmcctl_set_learning(ipmcctl* c, double frequency, int harmonics, double gai
     learning* L = &c->learn;
     memset(L, 0, sizeof *L);
     L->on = 1;
-    L->harmonics = harmonics;
     L->n = (harmonics + 1) / 2;
     L->w = 2.0 * PI * frequency;
     L->period = 1.0 / frequency;
@@ -531,7 +530,7 @@ void ipmcctl_learning_state(const ipmcctl* c, long* periods, long* learned, doub
 /* the index of a learned harmonic, or -1 (an even one, or beyond the highest) */
 static int learned_index(const learning* L, int harmonic)
 {
-    return harmonic >= 1 && harmonic <= L->harmonics && harmonic % 2 == 1 ? (harmonic - 1) / 2 : -1;
+    return harmonic >= 1 && harmonic % 2 == 1 && (harmonic - 1) / 2 < L->n ? (harmonic - 1) / 2 : -1;
 }
 
 double ipmcctl_learning_amplitude(const ipmcctl* c, int harmonic)

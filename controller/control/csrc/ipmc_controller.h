@@ -47,8 +47,9 @@ int ipmcctl_step(ipmcctl* c, double y_meas, double i_meas, const double* ref, do
  * IPMCCTL_LEARN_HARMONICS, IPMCCTL_LEARN_GAIN).  Then one sample is
  *   ipmcctl_step_learning(c, t, ref_now, y_meas, i_meas, ref, &u)
  * with t the sample's time since the start (s) and ref_now = y_ref(t): the layer learns from the error
- * ref_now - y_meas, half period by half period, a correction in the reference's harmonics that it adds to ref[k] before
- * ipmcctl_step (the constraints hold: it only moves the reference).  Without ipmcctl_set_learning it is ipmcctl_step. */
+ * ref_now - y_meas, half period by half period, a correction in the reference's odd harmonics that it adds to
+ * ref[k] before ipmcctl_step (the constraints hold: it only moves the reference).  Without ipmcctl_set_learning it
+ * is ipmcctl_step. */
 int ipmcctl_set_learning(ipmcctl* c, double frequency, int harmonics, double gain);
 /* After ipmcctl_set_learning, before the first step: the reading's delay behind the tip (s, 0 <= lag <= a quarter of
  * the period; 0 if not called), e.g. the sensor's lag: the layer zeroes the tip's error, not the reading's. */
