@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from ipmc_fmu.controller.control.prediction import DEFAULT_ADAPTED
 from ipmc_fmu.controller.experiments.closed_loop import RunSettings, run, run_title, write_run
+from ipmc_fmu.controller.reporting.plots import windows_rms
 from ipmc_fmu.models import IPMCParams
 
 
@@ -38,3 +40,15 @@ def test_the_title_names_what_ran():
     step = {**summary, "controller": "pid", "realistic": False, "mismatch": {},
             "reference": {"kind": "step", "height_m": 0.0045}}
     assert run_title(step) == "pid on the 4.5 mm step\nplant native, ideal instruments, mismatch none"
+
+
+def test_the_error_per_period_counts_every_whole_period_of_the_record():
+    """A 20 s record of 1 ms steps (rows at the steps' ends, as a run writes them) of a 0.6 Hz reference, its error
+    k over the k-th period: twelve windows, of RMS 1 .. 12, the k-th starting at (k - 1) / 0.6 s."""
+    dt, period = 1e-3, 1 / 0.6
+    t = dt * np.arange(1, 20001)
+    e = np.ceil(t / period - 1e-9)
+    starts, rms = windows_rms(t, e, period)
+    assert starts == pytest.approx(period * np.arange(12)) and rms == pytest.approx(np.arange(1, 13), abs=1e-12)
+    starts, rms = windows_rms(t[:-1], e[:-1], period)  # a step short of the twelfth: eleven whole periods
+    assert rms == pytest.approx(np.arange(1, 12), abs=1e-12)

@@ -53,9 +53,15 @@ def plot_bench(cols: Dict[str, Sequence[float]], path: Path, title: str) -> Path
 
 def windows_rms(t: np.ndarray, e: np.ndarray, window: float) -> Tuple[np.ndarray, np.ndarray]:
     """(start of each whole window, RMS of e over it): the error per period of a periodic reference."""
-    n = int(np.floor((t[-1] - t[0]) / window + 1e-9)) if len(t) else 0
-    starts = t[0] + window * np.arange(n) if n else np.zeros(0)
-    rms = np.array([np.sqrt(np.mean(e[(t >= a) & (t < a + window)] ** 2)) for a in starts])
+    if len(t) < 2:
+        return np.zeros(0), np.zeros(0)
+    # a record's sample stands for the step that ends at it (a run's first row is at t = dt, its last at the end),
+    # so the record covers (t[0] - dt, t[-1]] and a window (a, a + window]
+    dt = float(t[1] - t[0])
+    start, tol = float(t[0]) - dt, 1e-6 * dt
+    n = int(np.floor((float(t[-1]) - start) / window + 1e-9))
+    starts = start + window * np.arange(n)
+    rms = np.array([np.sqrt(np.mean(e[(t > a + tol) & (t <= a + window + tol)] ** 2)) for a in starts])
     return starts, rms
 
 
