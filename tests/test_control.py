@@ -197,6 +197,26 @@ def test_ipmc_control_writes_results_summary_and_plot(fmu_dir, tmp_path):
     assert (out / "control.png").stat().st_size > 10000
 
 
+def test_ipmc_control_says_the_error_per_period_of_a_sine(fmu_dir, tmp_path, capsys):
+    """A 3.5 s sine (two whole periods of 0.6 Hz): the console gives the first and the last period's RMS and the RMS
+    over them, as summary.json's rms_error_per_period_m and the record's own samples of those periods give them."""
+    from ipmc_fmu.controller.cli.main import main
+
+    out = tmp_path / "sine"
+    assert main(["--dist", str(fmu_dir), "control", "--scenario", "sine", "--duration", "3.5", "--out", str(out),
+                 "--no-progress"]) == 0
+    per = json.loads((out / "summary.json").read_text())["rms_error_per_period_m"]
+    rows = np.genfromtxt(out / "results.csv", delimiter=",", names=True)
+    e, t = rows["y_tip"] - rows["y_ref"], rows["time"]
+    whole = t <= 2 / 0.6 + 1e-9
+    assert len(per) == 2 and per[1] == pytest.approx(np.sqrt(np.mean(e[whole & (t > 1 / 0.6 + 1e-9)] ** 2)))
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("error per period"))
+    assert line.startswith(f"error per period: {per[0] * 1e6:.2f} um in the first, {per[1] * 1e6:.2f} um in the "
+                           f"last of 2; ") and line.endswith(" um over the last 2"), line
+    # the periods' samples differ by one (1666 and 1667 of 1 ms), so the RMS over both is the record's to 1e-3
+    assert float(line.split("; ")[1].split()[0]) == pytest.approx(np.sqrt(np.mean(e[whole] ** 2)) * 1e6, rel=1e-3)
+
+
 @pytest.mark.slow  # ~3-6 s: the full suite's
 def test_ipmc_control_compare_writes_a_table(fmu_dir, tmp_path):
     from ipmc_fmu.controller.cli.main import main

@@ -143,6 +143,11 @@ def cmd_control(args) -> int:
     print(f"{args.controller} on {args.scenario}: rms error {_um(s['rms_error_m'])} um, "
           f"max {_um(s['max_abs_error_m'])} um, V_peak {s['V_peak']:.3f} V, "
           f"solve median {s['solve_ms_median']:.3f} ms, x{s['realtime_factor']:.1f} real time")
+    per = s.get("rms_error_per_period_m") or []
+    if per:  # a sine's: does the error settle (the learning layer converge), or grow?
+        last = per[-5:]
+        print(f"error per period: {_um(per[0])} um in the first, {_um(per[-1])} um in the last of {len(per)}; "
+              f"{_um(math.sqrt(sum(v * v for v in last) / len(last)))} um over the last {len(last)}")
     for p in paths.values():
         if p:
             print(f"wrote {p}")
